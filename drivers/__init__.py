@@ -1,0 +1,1 @@
+"""Hardware and transport drivers (MAVLink, Zenoh, sensors) behind the interfaces onboard declares."""

@@ -1,0 +1,1 @@
+"""Ground station: monitors the swarm over Zenoh, never commands it, records MCAP."""

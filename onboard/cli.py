@@ -1,0 +1,40 @@
+"""The ``swarm`` command: one entry point whose subcommands live in their own packages.
+
+Subcommands are registered as entry points in the ``swarm.commands`` group (pyproject.toml)
+and imported only when invoked, so ``swarm agent`` on a robot never imports the ground
+station or the simulator, and a missing optional dependency breaks only its own command.
+"""
+
+from __future__ import annotations
+
+from importlib.metadata import entry_points
+
+import click
+
+
+class EntryPointGroup(click.Group):
+    """A click group whose commands are the ``swarm.commands`` entry points, loaded lazily."""
+
+    def _entry_points(self) -> dict[str, object]:
+        return {ep.name: ep for ep in entry_points(group="swarm.commands")}
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted(set(super().list_commands(ctx)) | set(self._entry_points()))
+
+    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
+        command = super().get_command(ctx, cmd_name)
+        if command is not None:
+            return command
+        ep = self._entry_points().get(cmd_name)
+        if ep is None:
+            return None
+        loaded = ep.load()  # type: ignore[attr-defined]
+        if not isinstance(loaded, click.Command):
+            raise click.ClickException(f"entry point {cmd_name!r} is not a click command")
+        return loaded
+
+
+@click.group(cls=EntryPointGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="swarm-seek")
+def main() -> None:
+    """Communication-free source seeking and level curve tracking for robot swarms."""

@@ -1,0 +1,59 @@
+"""The pure core of the distributed active perception strategy (no I/O, no clocks).
+
+Perception (covariance, body_frame), control (control), estimation (estimation) and the
+per-step composition (tick). Imports only numpy and filterpy; checked by import-linter.
+"""
+
+from onboard.core.body_frame import (
+    PrincipalAxes,
+    initial_principal_direction,
+    oja_flow,
+    principal_axes,
+    rotate_plus_90,
+)
+from onboard.core.control import control_law, formation_term, limit_speed
+from onboard.core.covariance import Covariance2D, local_covariance
+from onboard.core.estimation import FieldFilter, FilterParams, FilterStep, field_from_reading
+from onboard.core.tick import (
+    FLAG_NAMES,
+    HOLD_GOAL_REACHED,
+    HOLD_MASK,
+    HOLD_NO_ESTIMATE,
+    HOLD_NO_NEIGHBOURS,
+    SAMPLE_MISSING,
+    SAMPLE_REJECTED,
+    SPEED_LIMITED,
+    ActivePerception,
+    CoreParams,
+    TickOutput,
+    flag_names,
+)
+
+__all__ = [
+    "FLAG_NAMES",
+    "HOLD_GOAL_REACHED",
+    "HOLD_MASK",
+    "HOLD_NO_ESTIMATE",
+    "HOLD_NO_NEIGHBOURS",
+    "SAMPLE_MISSING",
+    "SAMPLE_REJECTED",
+    "SPEED_LIMITED",
+    "ActivePerception",
+    "CoreParams",
+    "Covariance2D",
+    "FieldFilter",
+    "FilterParams",
+    "FilterStep",
+    "PrincipalAxes",
+    "TickOutput",
+    "control_law",
+    "field_from_reading",
+    "flag_names",
+    "formation_term",
+    "initial_principal_direction",
+    "limit_speed",
+    "local_covariance",
+    "oja_flow",
+    "principal_axes",
+    "rotate_plus_90",
+]

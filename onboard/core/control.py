@@ -1,0 +1,79 @@
+"""The control layer: the distributed control law, the formation terms and the speed limit.
+
+Control law (eq:controllaw), for each agent i with body frame (q_i, n_i = R q_i):
+
+    u_i = k1 (z_i − z^d) n_i + k2 q_i
+
+Source seeking is z^d = 0, k2 = 0; level curve tracking is z^d > 0, k2 > 0.
+
+Formation terms (eq:controllawmodified, eq:formation), to keep incomplete graphs together:
+
+    u_i += kf v_i,q   with   v_i,q = Σ_{j∈N_i} (⟨r_j − r_i, q_i⟩ − d_ij) ⟨r_j − r_i, q_i⟩ q_i
+
+and v_i,n the same with n_i in place of q_i. The paper leaves d_ij to the formation; here it
+is a spacing d signed by the side the neighbour is on, d_ij = d · sign⟨r_j − r_i, q_i⟩, so
+each term is a spring along the axis, attractive beyond d and repulsive inside it on both
+sides. (A constant positive d_ij would repel every neighbour on the −q side.)
+
+Speed limit. The law's speed grows with z, real vehicles cannot. ``limit_speed`` shrinks
+|u| and keeps its direction. Two profiles: ``clamp`` (|u| ≤ v_max, the usual choice) and
+``tanh`` (|u| → v_max tanh(|u|/v_max)). The difference matters: the swarm only turns towards
+the source because agents on the high-z side move faster along n than the others; when every
+agent is clamped at v_max those speed differences vanish and the shape stops rotating. The
+smooth profile is strictly increasing, so it keeps the ordering of speeds at any distance.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+
+from onboard.core.body_frame import rotate_plus_90
+from onboard.core.covariance import BoolArray, FloatArray
+
+SpeedLimitProfile = Literal["clamp", "tanh"]
+
+
+def control_law(
+    z: FloatArray, z_desired: float, q_hat: FloatArray, k1: float, k2: float
+) -> FloatArray:
+    """u_i = k1 (z_i − z^d) n_i + k2 q_i (eq:controllaw). z: (N,), q_hat: (N, 2) → (N, 2)."""
+    n_hat = rotate_plus_90(q_hat)
+    return (k1 * (z - z_desired))[:, None] * n_hat + k2 * q_hat
+
+
+def formation_term(
+    offsets_m: FloatArray, valid: BoolArray, axis: FloatArray, spacing_m: float
+) -> FloatArray:
+    """v_i along ``axis`` (eq:formation), with the signed spacing d_ij described above.
+
+    offsets_m: (N, K, 2) neighbour offsets r_j − r_i, valid: (N, K), axis: (N, 2) unit
+    vectors (q_i for v_i,q or n_i for v_i,n). Returns (N, 2).
+    """
+    proj = np.where(
+        valid, offsets_m[..., 0] * axis[:, None, 0] + offsets_m[..., 1] * axis[:, None, 1], 0.0
+    )
+    gain = ((proj - spacing_m * np.sign(proj)) * proj).sum(axis=-1)
+    return gain[:, None] * axis
+
+
+def limit_speed(
+    u: FloatArray, max_speed_mps: float | None, profile: SpeedLimitProfile = "clamp"
+) -> tuple[FloatArray, np.ndarray]:
+    """Bound |u_i| by ``max_speed_mps`` keeping each direction; None leaves u unchanged.
+
+    Returns the limited (N, 2) velocities and an (N,) mask of agents whose speed was reduced.
+    """
+    if max_speed_mps is None:
+        return u, np.zeros(u.shape[0], dtype=bool)
+    speed = np.hypot(u[:, 0], u[:, 1])
+    if profile == "clamp":
+        limited = speed > max_speed_mps
+        scale = np.where(limited, max_speed_mps / np.where(limited, speed, 1.0), 1.0)
+    else:
+        positive = speed > 0.0
+        safe = np.where(positive, speed, 1.0)
+        scale = np.where(positive, max_speed_mps * np.tanh(safe / max_speed_mps) / safe, 1.0)
+        limited = positive
+    return u * scale[:, None], limited

@@ -1,0 +1,306 @@
+"""The scenario format: one YAML file describes a swarm mission for every way of running it.
+
+``swarm sim`` (the lockstep simulator) and ``swarm sitl`` (real agent processes over MAVLink
+and Zenoh) read the same file; ``process:`` holds what only process mode needs. The
+``controller:`` section is onboard.config.ControllerConfig, the very schema a robot's
+agent config uses. Every key, its unit and its default is documented in
+configs/scenarios/README.md; the schema below is the authority.
+
+    name: sim1_left
+    description: 4 agents, complete graph, convex field (paper Fig. Sim1 left)
+    seed: 0
+    field: {kind: convex}
+    swarm:
+      positions_m: [[3.0, 2.0], [3.5, 2.2], [3.2, 2.8], [3.8, 2.6]]   # or random: {...}
+      initial_heading: [-1.0, 0.0]     # fixes the sign of q̂ at t = 0: R q̂_0 · heading ≥ 0
+    graph: {kind: complete}
+    vehicle: {kind: integrator}
+    controller: {mission: {kind: source_seeking, k1: 1.0}}
+    sensing: {light_noise_relative: 0.0, dropout_probability: 0.0, position_noise_m: 0.0}
+    run: {dt_s: 0.01, duration_s: 20.0}
+    criteria: {kind: source_seeking, goal_radius_m: 0.2}
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import Field, ValidationError, model_validator
+
+from onboard.config import (
+    ConfigError,
+    ControllerConfig,
+    LevelCurve,
+    StrictModel,
+    apply_overrides,
+    format_validation_error,
+    load_yaml_mapping,
+)
+
+Vector2 = tuple[float, float]
+
+
+# ---------------------------------------------------------------- fields
+class ConvexField(StrictModel):
+    """z(r) = ‖r − source‖² (the paper's convex field, source at the origin by default)."""
+
+    kind: Literal["convex"] = "convex"
+    source_m: Vector2 = (0.0, 0.0)
+
+
+class NonconvexField(StrictModel):
+    """The paper's non-convex field (section Results), minimum at the origin."""
+
+    kind: Literal["nonconvex"] = "nonconvex"
+
+
+class LightField(StrictModel):
+    """A point light at height h above the sensors' plane, plus ambient light.
+
+    I(r) = power / (‖r − source‖² + h²) + ambient   [lux]; the agents use z = 1/I.
+    """
+
+    kind: Literal["light"] = "light"
+    source_m: Vector2 = (0.0, 0.0)
+    power: float = Field(100.0, gt=0, description="lux · m² at the lamp")
+    height_m: float = Field(0.5, gt=0)
+    ambient: float = Field(1.0, ge=0, description="lux")
+
+
+class GaussianSource(StrictModel):
+    position_m: Vector2
+    peak: float = Field(gt=0, description="lux at the centre")
+    sigma_m: float = Field(gt=0)
+
+
+class GaussianSourcesField(StrictModel):
+    """I(r) = ambient + Σ_k peak_k exp(−‖r − c_k‖² / (2 σ_k²)); the agents use z = 1/I."""
+
+    kind: Literal["gaussian_sources"] = "gaussian_sources"
+    sources: tuple[GaussianSource, ...] = Field(min_length=1)
+    ambient: float = Field(1.0, gt=0, description="lux; > 0 keeps 1/I finite everywhere")
+
+
+FieldConfig = Annotated[
+    ConvexField | NonconvexField | LightField | GaussianSourcesField,
+    Field(discriminator="kind"),
+]
+
+
+# ---------------------------------------------------------------- swarm placement
+class RandomPlacement(StrictModel):
+    """Agents drawn uniformly in a disc (from the scenario's seed), at least min_separation apart."""
+
+    count: int = Field(ge=1)
+    center_m: Vector2 = (0.0, 0.0)
+    radius_m: float = Field(gt=0)
+    min_separation_m: float = Field(0.0, ge=0)
+
+
+class SwarmConfig(StrictModel):
+    positions_m: tuple[Vector2, ...] | None = None
+    random: RandomPlacement | None = None
+    initial_heading: Vector2 = Field(description="n̂ at t = 0 points along it (R q̂_0 · h ≥ 0)")
+    initial_yaw_rad: float | None = Field(
+        None, description="vehicle yaw at t = 0 (unicycles); default: along initial_heading"
+    )
+
+    @model_validator(mode="after")
+    def _one_placement(self) -> SwarmConfig:
+        if (self.positions_m is None) == (self.random is None):
+            raise ValueError("give exactly one of positions_m and random")
+        if self.positions_m is not None and len(self.positions_m) < 1:
+            raise ValueError("positions_m needs at least one agent")
+        if math.hypot(*self.initial_heading) == 0.0:
+            raise ValueError("initial_heading must not be the zero vector")
+        return self
+
+    @property
+    def count(self) -> int:
+        if self.positions_m is not None:
+            return len(self.positions_m)
+        assert self.random is not None
+        return self.random.count
+
+
+# ---------------------------------------------------------------- graphs
+class CompleteGraph(StrictModel):
+    kind: Literal["complete"] = "complete"
+
+
+class LineGraph(StrictModel):
+    """Agent i sees i − 1 and i + 1 (in the order agents are listed)."""
+
+    kind: Literal["line"] = "line"
+
+
+class RingGraph(StrictModel):
+    kind: Literal["ring"] = "ring"
+
+
+class EdgeListGraph(StrictModel):
+    """A static undirected graph: each edge [i, j] lets i and j see each other."""
+
+    kind: Literal["edges"] = "edges"
+    edges: tuple[tuple[int, int], ...] = Field(min_length=1)
+
+
+class NearestGraph(StrictModel):
+    """Dynamic: each agent's neighbours are its k closest agents at each instant."""
+
+    kind: Literal["knn"] = "knn"
+    k: int = Field(ge=1)
+
+
+class RangeGraph(StrictModel):
+    """Dynamic: each agent sees every agent within radius_m."""
+
+    kind: Literal["range"] = "range"
+    radius_m: float = Field(gt=0)
+
+
+GraphConfig = Annotated[
+    CompleteGraph | LineGraph | RingGraph | EdgeListGraph | NearestGraph | RangeGraph,
+    Field(discriminator="kind"),
+]
+
+
+# ---------------------------------------------------------------- vehicles
+class IntegratorVehicle(StrictModel):
+    kind: Literal["integrator"] = "integrator"
+
+
+class BlimpVehicle(StrictModel):
+    kind: Literal["blimp"] = "blimp"
+    time_constant_s: float = Field(1.5, gt=0)
+    max_speed_mps: float = Field(0.3, gt=0)
+    max_accel_mps2: float = Field(0.2, gt=0)
+
+
+class UnicycleVehicle(StrictModel):
+    kind: Literal["unicycle"] = "unicycle"
+    projection_distance_m: float = Field(0.05, gt=0)
+    max_speed_mps: float = Field(0.2, gt=0)
+    max_turn_rate_rps: float = Field(3.6, gt=0)
+
+
+VehicleConfig = Annotated[
+    IntegratorVehicle | BlimpVehicle | UnicycleVehicle, Field(discriminator="kind")
+]
+
+
+# ---------------------------------------------------------------- sensing, run, criteria
+class SensingConfig(StrictModel):
+    """Imperfect sensing. Light noise is relative (I · (1 + σ ξ)); positions get N(0, σ²)."""
+
+    light_noise_relative: float = Field(0.0, ge=0)
+    dropout_probability: float = Field(0.0, ge=0, lt=1)
+    position_noise_m: float = Field(0.0, ge=0)
+    saturation: float | None = Field(None, gt=0, description="sensor clips readings here")
+
+
+class RunConfig(StrictModel):
+    dt_s: float = Field(0.01, gt=0)
+    duration_s: float = Field(gt=0)
+    stop_at_goal: bool = Field(False, description="end the run once the criteria are met")
+
+    @property
+    def steps(self) -> int:
+        return max(1, round(self.duration_s / self.dt_s))
+
+
+class SourceSeekingCriteria(StrictModel):
+    """Success: the swarm centre comes within goal_radius_m of the source (by max_time)."""
+
+    kind: Literal["source_seeking"] = "source_seeking"
+    goal_radius_m: float = Field(gt=0)
+    max_time_to_goal_s: float | None = Field(None, gt=0)
+    max_final_distance_m: float | None = Field(None, gt=0)
+
+
+class LevelCurveCriteria(StrictModel):
+    """Success: mean |z_i − z^d| over the second half of the run stays under the threshold."""
+
+    kind: Literal["level_curve"] = "level_curve"
+    max_level_curve_mae: float = Field(gt=0)
+
+
+CriteriaConfig = Annotated[
+    SourceSeekingCriteria | LevelCurveCriteria, Field(discriminator="kind")
+]
+
+
+class ProcessConfig(StrictModel):
+    """What only ``swarm sitl`` (process mode) needs; ignored by the lockstep simulator."""
+
+    control_rate_hz: float = Field(20.0, gt=0)
+    pose_rate_hz: float = Field(20.0, gt=0)
+    autopilot_profile: Literal["ardupilot_rover", "ardupilot_copter", "ardupilot_blimp", "px4"] = (
+        "ardupilot_copter"
+    )
+    zenoh_mode: Literal["peer", "router"] = "peer"
+    base_port: int = Field(0, ge=0, le=65535, description="0: pick free ports")
+    pose_timeout_s: float = Field(1.0, gt=0)
+
+
+# ---------------------------------------------------------------- the scenario
+class Scenario(StrictModel):
+    name: str = Field(min_length=1)
+    description: str = ""
+    paper_figure: str | None = None
+    seed: int = 0
+    field: FieldConfig
+    swarm: SwarmConfig
+    graph: GraphConfig = Field(default_factory=CompleteGraph)
+    vehicle: VehicleConfig = Field(default_factory=IntegratorVehicle)
+    controller: ControllerConfig = Field(default_factory=ControllerConfig)
+    sensing: SensingConfig = Field(default_factory=SensingConfig)
+    run: RunConfig
+    criteria: CriteriaConfig
+    process: ProcessConfig = Field(default_factory=ProcessConfig)
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Scenario:
+        light = self.field.kind in ("light", "gaussian_sources")
+        measured = self.controller.measurement.kind
+        if light and measured != "inverse_intensity":
+            raise ValueError(
+                f"controller.measurement.kind: a {self.field.kind} field is read as light "
+                "intensity, so it must be inverse_intensity (z = 1/I)"
+            )
+        if not light and measured != "field":
+            raise ValueError(
+                f"controller.measurement.kind: a {self.field.kind} field is read directly, "
+                "so it must be field"
+            )
+        count = self.swarm.count
+        if isinstance(self.graph, EdgeListGraph):
+            for i, j in self.graph.edges:
+                if not (0 <= i < count and 0 <= j < count) or i == j:
+                    raise ValueError(
+                        f"graph.edges: edge [{i}, {j}] must join two different agents 0..{count - 1}"
+                    )
+        if isinstance(self.graph, NearestGraph) and self.graph.k >= count:
+            raise ValueError(f"graph.k: {self.graph.k} nearest needs more than {count} agents")
+        level = isinstance(self.controller.mission, LevelCurve)
+        if level != (self.criteria.kind == "level_curve"):
+            raise ValueError("criteria.kind: must match controller.mission.kind")
+        return self
+
+
+def parse_scenario(document: dict[str, Any], source: str = "scenario") -> Scenario:
+    """Validate a loaded document; ConfigError lists every problem with its key."""
+    try:
+        return Scenario.model_validate(document)
+    except ValidationError as exc:
+        raise ConfigError(source, format_validation_error(exc)) from exc
+
+
+def load_scenario(path: Path | str, overrides: list[str] | None = None) -> Scenario:
+    """Load, apply ``key.path=value`` overrides, validate."""
+    document = load_yaml_mapping(path)
+    if overrides:
+        document = apply_overrides(document, overrides)
+    return parse_scenario(document, str(path))
