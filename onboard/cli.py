@@ -28,10 +28,22 @@ class EntryPointGroup(click.Group):
         ep = self._entry_points().get(cmd_name)
         if ep is None:
             return None
-        loaded = ep.load()  # type: ignore[attr-defined]
+        try:
+            loaded = ep.load()  # type: ignore[attr-defined]
+        except ImportError as exc:
+            return _unavailable(cmd_name, exc)
         if not isinstance(loaded, click.Command):
             raise click.ClickException(f"entry point {cmd_name!r} is not a click command")
         return loaded
+
+
+def _unavailable(name: str, error: ImportError) -> click.Command:
+    """A stand-in that says why a subcommand cannot run here, instead of a traceback."""
+
+    def explain() -> None:
+        raise click.UsageError(f"swarm {name} is not available in this install: {error}")
+
+    return click.Command(name, callback=explain, help=f"(unavailable: {error})")
 
 
 @click.group(cls=EntryPointGroup, context_settings={"help_option_names": ["-h", "--help"]})
