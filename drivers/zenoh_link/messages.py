@@ -1,0 +1,548 @@
+"""The swarm's wire messages: frozen dataclasses, UTF-8 JSON on the wire, a JSON Schema each.
+
+Three message types, one per topic of keys.py:
+
+- PoseMessage: a robot's own position and velocity in the swarm's shared frame (x = north,
+  y = east, metres). The only inter-agent information of the strategy (ALGORITHM.md).
+- TelemetryMessage: what the robot measured and decided (z, the filter, the body frame
+  q/n and λ, the setpoint, the loop's health, the autopilot's state). Monitoring only; no
+  agent ever subscribes to it.
+- EventMessage: a health event or warning with a severity.
+
+Every message carries ``schema_version``, ``robot_id``, ``seq`` (per robot and topic,
+increasing by one per message, so a receiver sees gaps and reordering), ``timestamp_s`` (the
+sender's monotonic clock, for rates and ages on that robot) and ``wall_time_s`` (UNIX time,
+to merge logs of several machines).
+
+JSON, not a binary format, so an MCAP recording opens in Foxglove with the schema below as
+its channel schema (encoding ``jsonschema``, draft 2020-12). Each field is declared once as
+a FieldSpec, from which both the validation and the JSON Schema are derived, so the two
+cannot drift apart. Validation runs on construction as well as on decoding: an agent cannot
+publish a NaN, and a receiver gets a FieldError naming the field, never a crash deep inside.
+Missing values are ``null`` (JSON has no NaN).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Final, Literal, TypeVar
+
+from drivers.zenoh_link.errors import (
+    FieldError,
+    IdentityMismatchError,
+    MalformedMessageError,
+    SchemaVersionError,
+    WireError,
+)
+from drivers.zenoh_link.keys import ID_PATTERN, Topic, parse_topic_key
+from onboard.interfaces import Pose2D
+
+SCHEMA_VERSION: Final = 1
+MAX_PAYLOAD_BYTES: Final = 64 * 1024
+JSON_SCHEMA_DIALECT: Final = "https://json-schema.org/draft/2020-12/schema"
+_UINT63_MAX: Final = 2**63 - 1
+_ID_RE: Final = re.compile(ID_PATTERN)
+
+Kind = Literal["int", "float", "str", "id", "bool", "vec2", "id_list", "enum"]
+Severity = Literal["debug", "info", "warning", "error", "critical"]
+SEVERITIES: Final[tuple[Severity, ...]] = ("debug", "info", "warning", "error", "critical")
+LinkState = Literal["ok", "stale", "lost", "unknown"]
+LINK_STATES: Final[tuple[LinkState, ...]] = ("ok", "stale", "lost", "unknown")
+
+
+@dataclass(frozen=True)
+class FieldSpec:
+    """One field's type and bounds, the single source of its validation and its JSON Schema."""
+
+    name: str
+    kind: Kind
+    description: str
+    nullable: bool = False
+    minimum: float | None = None
+    maximum: float | None = None
+    max_length: int | None = None
+    choices: tuple[str, ...] = ()
+
+    def check(self, value: Any) -> Any:
+        """Return the value in its canonical Python type, or raise FieldError."""
+        if value is None:
+            if self.nullable:
+                return None
+            raise FieldError(self.name, value, "must not be null")
+        checker = _CHECKERS[self.kind]
+        return checker(self, value)
+
+    def json_schema(self) -> dict[str, Any]:
+        schema = _schema_of_kind(self)
+        schema["description"] = self.description
+        if self.nullable:
+            schema = {"anyOf": [schema, {"type": "null"}], "description": self.description}
+        return schema
+
+
+def _check_number(spec: FieldSpec, value: Any) -> float:
+    # bool is an int in Python; a JSON true is never a number here.
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise FieldError(spec.name, value, "must be a number")
+    number = float(value)
+    if not math.isfinite(number):
+        raise FieldError(spec.name, value, "must be finite")
+    _check_range(spec, number)
+    return number
+
+
+def _check_int(spec: FieldSpec, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise FieldError(spec.name, value, "must be an integer")
+    _check_range(spec, value)
+    return value
+
+
+def _check_range(spec: FieldSpec, number: float) -> None:
+    if spec.minimum is not None and number < spec.minimum:
+        raise FieldError(spec.name, number, f"must be >= {spec.minimum}")
+    if spec.maximum is not None and number > spec.maximum:
+        raise FieldError(spec.name, number, f"must be <= {spec.maximum}")
+
+
+def _check_str(spec: FieldSpec, value: Any) -> str:
+    if not isinstance(value, str):
+        raise FieldError(spec.name, value, "must be a string")
+    if spec.max_length is not None and len(value) > spec.max_length:
+        raise FieldError(spec.name, value, f"must be at most {spec.max_length} characters")
+    return value
+
+
+def _check_id(spec: FieldSpec, value: Any) -> str:
+    if not isinstance(value, str) or not _ID_RE.fullmatch(value):
+        raise FieldError(spec.name, value, f"must match {ID_PATTERN}")
+    return value
+
+
+def _check_bool(spec: FieldSpec, value: Any) -> bool:
+    if not isinstance(value, bool):
+        raise FieldError(spec.name, value, "must be true or false")
+    return value
+
+
+def _check_vec2(spec: FieldSpec, value: Any) -> tuple[float, float]:
+    if not isinstance(value, list | tuple) or len(value) != 2:
+        raise FieldError(spec.name, value, "must be a pair of numbers")
+    first, second = (_check_number(spec, item) for item in value)
+    return (first, second)
+
+
+def _check_id_list(spec: FieldSpec, value: Any) -> tuple[str, ...]:
+    if not isinstance(value, list | tuple):
+        raise FieldError(spec.name, value, "must be a list of ids")
+    if spec.max_length is not None and len(value) > spec.max_length:
+        raise FieldError(spec.name, value, f"must hold at most {spec.max_length} ids")
+    return tuple(_check_id(spec, item) for item in value)
+
+
+def _check_enum(spec: FieldSpec, value: Any) -> str:
+    if value not in spec.choices:
+        raise FieldError(spec.name, value, f"must be one of {', '.join(spec.choices)}")
+    return str(value)
+
+
+_CHECKERS: Final = {
+    "int": _check_int,
+    "float": _check_number,
+    "str": _check_str,
+    "id": _check_id,
+    "bool": _check_bool,
+    "vec2": _check_vec2,
+    "id_list": _check_id_list,
+    "enum": _check_enum,
+}
+
+
+def _bounds(spec: FieldSpec) -> dict[str, Any]:
+    bounds: dict[str, Any] = {}
+    if spec.minimum is not None:
+        bounds["minimum"] = spec.minimum
+    if spec.maximum is not None:
+        bounds["maximum"] = spec.maximum
+    return bounds
+
+
+def _schema_of_kind(spec: FieldSpec) -> dict[str, Any]:
+    number = {"type": "number", **_bounds(spec)}
+    id_string = {"type": "string", "pattern": ID_PATTERN}
+    by_kind: dict[str, dict[str, Any]] = {
+        "int": {"type": "integer", **_bounds(spec)},
+        "float": number,
+        "str": {"type": "string", **({"maxLength": spec.max_length} if spec.max_length else {})},
+        "id": id_string,
+        "bool": {"type": "boolean"},
+        "vec2": {"type": "array", "prefixItems": [number, number], "items": False, "minItems": 2},
+        "id_list": {
+            "type": "array",
+            "items": id_string,
+            **({"maxItems": spec.max_length} if spec.max_length else {}),
+        },
+        "enum": {"type": "string", "enum": list(spec.choices)},
+    }
+    return dict(by_kind[spec.kind])
+
+
+HEADER_FIELDS: Final = (
+    FieldSpec("robot_id", "id", "The sending robot's id (the same as in the key)."),
+    FieldSpec("seq", "int", "Per robot and topic, +1 per message.", minimum=0, maximum=_UINT63_MAX),
+    FieldSpec("timestamp_s", "float", "Sender's monotonic clock [s].", minimum=0.0),
+    FieldSpec("wall_time_s", "float", "Sender's UNIX time [s], to merge logs.", minimum=0.0),
+)
+
+_M = TypeVar("_M", bound="WireMessage")
+
+
+@dataclass(frozen=True, kw_only=True)
+class WireMessage:
+    """The header every message carries; subclasses add FIELDS and a TOPIC."""
+
+    TOPIC: ClassVar[Topic]
+    SCHEMA_NAME: ClassVar[str]
+    DESCRIPTION: ClassVar[str]
+    FIELDS: ClassVar[tuple[FieldSpec, ...]]
+
+    robot_id: str
+    seq: int
+    timestamp_s: float
+    wall_time_s: float
+
+    def __post_init__(self) -> None:
+        for spec in self.all_fields():
+            # Canonical types (int -> float, list -> tuple) so equal messages compare equal.
+            object.__setattr__(self, spec.name, spec.check(getattr(self, spec.name)))
+
+    @classmethod
+    def all_fields(cls) -> tuple[FieldSpec, ...]:
+        return HEADER_FIELDS + cls.FIELDS
+
+    def to_json_dict(self) -> dict[str, Any]:
+        document: dict[str, Any] = {"schema_version": SCHEMA_VERSION}
+        for spec in self.all_fields():
+            value = getattr(self, spec.name)
+            document[spec.name] = list(value) if isinstance(value, tuple) else value
+        return document
+
+    def encode(self) -> bytes:
+        """Compact UTF-8 JSON; never NaN (validation already refused it)."""
+        return json.dumps(
+            self.to_json_dict(), allow_nan=False, separators=(",", ":"), ensure_ascii=False
+        ).encode("utf-8")
+
+    @classmethod
+    def from_json_dict(cls: type[_M], document: Mapping[str, Any]) -> _M:
+        """Build from a decoded JSON object; every problem is a WireError subclass."""
+        version = document.get("schema_version")
+        if version != SCHEMA_VERSION or isinstance(version, bool):
+            raise SchemaVersionError(version, SCHEMA_VERSION)
+        specs = cls.all_fields()
+        known = {spec.name for spec in specs} | {"schema_version"}
+        unknown = sorted(set(document) - known)
+        if unknown:
+            raise FieldError(unknown[0], document[unknown[0]], f"unknown field in {cls.TOPIC}")
+        values: dict[str, Any] = {}
+        for spec in specs:
+            if spec.name not in document and not spec.nullable:
+                raise FieldError(spec.name, None, "required field is missing")
+            values[spec.name] = document.get(spec.name)
+        return cls(**values)
+
+    @classmethod
+    def decode(
+        cls: type[_M], payload: bytes | bytearray | memoryview | str, key_expr: str | None = None
+    ) -> _M:
+        """Parse and validate one payload. Errors carry ``key_expr`` when it is given.
+
+        With a key, the payload's robot_id must be the key's: a robot cannot speak for another.
+        """
+        try:
+            message = cls.from_json_dict(parse_json_object(payload))
+            if key_expr is not None:
+                key = parse_topic_key(key_expr)
+                if key.topic != cls.TOPIC:
+                    raise MalformedMessageError(f"a {key.topic} key does not carry {cls.TOPIC}")
+                if key.robot_id != message.robot_id:
+                    raise IdentityMismatchError(key.robot_id, message.robot_id, key_expr=key_expr)
+        except WireError as exc:
+            raise (exc.at_key(key_expr) if key_expr else exc) from None
+        return message
+
+    @classmethod
+    def json_schema(cls) -> dict[str, Any]:
+        """The JSON Schema (draft 2020-12) of this message, used as the MCAP channel schema."""
+        specs = cls.all_fields()
+        properties: dict[str, Any] = {
+            "schema_version": {"const": SCHEMA_VERSION, "description": "Wire format version."}
+        }
+        properties.update({spec.name: spec.json_schema() for spec in specs})
+        return {
+            "$schema": JSON_SCHEMA_DIALECT,
+            "$id": f"urn:swarm-seek:{cls.SCHEMA_NAME}:v{SCHEMA_VERSION}",
+            "title": cls.SCHEMA_NAME,
+            "description": cls.DESCRIPTION,
+            "type": "object",
+            "properties": properties,
+            "required": ["schema_version", *(s.name for s in specs if not s.nullable)],
+            "additionalProperties": False,
+        }
+
+    @classmethod
+    def json_schema_bytes(cls) -> bytes:
+        return json.dumps(cls.json_schema(), sort_keys=True).encode("utf-8")
+
+
+def parse_json_object(payload: bytes | bytearray | memoryview | str) -> dict[str, Any]:
+    """A bounded UTF-8 JSON object, with NaN/Infinity refused; MalformedMessageError otherwise."""
+    if isinstance(payload, str):
+        text = payload
+        if len(text) > MAX_PAYLOAD_BYTES:
+            raise MalformedMessageError(f"payload longer than {MAX_PAYLOAD_BYTES} characters")
+    else:
+        raw = bytes(payload)
+        if len(raw) > MAX_PAYLOAD_BYTES:
+            raise MalformedMessageError(f"payload of {len(raw)} bytes > {MAX_PAYLOAD_BYTES}")
+        try:
+            text = raw.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise MalformedMessageError(f"payload is not UTF-8: {exc.reason}") from None
+    try:
+        document = json.loads(text, parse_constant=_refuse_constant)
+    except (json.JSONDecodeError, RecursionError) as exc:
+        raise MalformedMessageError(f"payload is not JSON: {exc}") from None
+    if not isinstance(document, dict):
+        raise MalformedMessageError(f"payload is a JSON {type(document).__name__}, not an object")
+    return document
+
+
+def _refuse_constant(name: str) -> Any:
+    raise MalformedMessageError(f"payload contains {name}, which is not JSON")
+
+
+_POSITION_LIMIT_M: Final = 1.0e6
+_SPEED_LIMIT_MPS: Final = 1.0e3
+
+
+@dataclass(frozen=True, kw_only=True)
+class PoseMessage(WireMessage):
+    """A robot's own position and velocity in the swarm's shared frame (x north, y east)."""
+
+    TOPIC: ClassVar[Topic] = "pose"
+    SCHEMA_NAME: ClassVar[str] = "swarm_seek.Pose"
+    DESCRIPTION: ClassVar[str] = (
+        "A robot's own position and velocity in the swarm's shared horizontal frame "
+        "(x = north, y = east, metres). The only inter-agent information."
+    )
+    FIELDS: ClassVar[tuple[FieldSpec, ...]] = (
+        FieldSpec("frame_id", "id", "The shared frame, e.g. local_ned from a common origin."),
+        FieldSpec(
+            "north_m",
+            "float",
+            "Position north [m].",
+            minimum=-_POSITION_LIMIT_M,
+            maximum=_POSITION_LIMIT_M,
+        ),
+        FieldSpec(
+            "east_m",
+            "float",
+            "Position east [m].",
+            minimum=-_POSITION_LIMIT_M,
+            maximum=_POSITION_LIMIT_M,
+        ),
+        FieldSpec(
+            "vn_mps",
+            "float",
+            "Velocity north [m/s].",
+            minimum=-_SPEED_LIMIT_MPS,
+            maximum=_SPEED_LIMIT_MPS,
+        ),
+        FieldSpec(
+            "ve_mps",
+            "float",
+            "Velocity east [m/s].",
+            minimum=-_SPEED_LIMIT_MPS,
+            maximum=_SPEED_LIMIT_MPS,
+        ),
+    )
+
+    frame_id: str
+    north_m: float
+    east_m: float
+    vn_mps: float
+    ve_mps: float
+
+    def to_pose2d(self) -> Pose2D:
+        """The pose as the agent's interfaces see it (timestamp on the sender's clock)."""
+        return Pose2D(self.north_m, self.east_m, self.vn_mps, self.ve_mps, self.timestamp_s)
+
+    @classmethod
+    def from_pose2d(
+        cls, pose: Pose2D, *, robot_id: str, seq: int, wall_time_s: float, frame_id: str
+    ) -> PoseMessage:
+        return cls(
+            robot_id=robot_id,
+            seq=seq,
+            timestamp_s=pose.timestamp_s,
+            wall_time_s=wall_time_s,
+            frame_id=frame_id,
+            north_m=pose.north_m,
+            east_m=pose.east_m,
+            vn_mps=pose.vn_mps,
+            ve_mps=pose.ve_mps,
+        )
+
+
+@dataclass(frozen=True, kw_only=True)
+class TelemetryMessage(WireMessage):
+    """What one agent measured and decided in a control step: for monitoring, never control."""
+
+    TOPIC: ClassVar[Topic] = "telemetry"
+    SCHEMA_NAME: ClassVar[str] = "swarm_seek.Telemetry"
+    DESCRIPTION: ClassVar[str] = (
+        "One agent's measurement, filter state, PCA body frame, setpoint and loop health. "
+        "Monitoring only: agents never subscribe to it."
+    )
+    FIELDS: ClassVar[tuple[FieldSpec, ...]] = (
+        FieldSpec(
+            "z_measured",
+            "float",
+            "Field value z measured this step (1/I for light).",
+            nullable=True,
+        ),
+        FieldSpec("z_filtered", "float", "Filtered z used by the control law.", nullable=True),
+        FieldSpec(
+            "z_filter_variance",
+            "float",
+            "Variance of the z filter's estimate.",
+            nullable=True,
+            minimum=0.0,
+        ),
+        FieldSpec(
+            "q",
+            "vec2",
+            "Principal axis q (north, east), unit.",
+            nullable=True,
+            minimum=-1.000001,
+            maximum=1.000001,
+        ),
+        FieldSpec(
+            "n",
+            "vec2",
+            "Minor axis n = R q (north, east), unit.",
+            nullable=True,
+            minimum=-1.000001,
+            maximum=1.000001,
+        ),
+        FieldSpec("lambda_q", "float", "Covariance eigenvalue along q [m^2].", nullable=True),
+        FieldSpec("lambda_n", "float", "Covariance eigenvalue along n [m^2].", nullable=True),
+        FieldSpec(
+            "setpoint_vn_mps", "float", "Velocity setpoint sent, north [m/s].", nullable=True
+        ),
+        FieldSpec("setpoint_ve_mps", "float", "Velocity setpoint sent, east [m/s].", nullable=True),
+        FieldSpec("neighbour_ids", "id_list", "Neighbours used this step.", max_length=1024),
+        FieldSpec(
+            "flags", "id_list", "Conditions in force, e.g. no_neighbours, holding.", max_length=64
+        ),
+        FieldSpec("loop_rate_hz", "float", "Measured control-loop rate [Hz].", minimum=0.0),
+        FieldSpec(
+            "deadline_overruns",
+            "int",
+            "Control steps that missed their deadline, cumulative.",
+            minimum=0,
+            maximum=_UINT63_MAX,
+        ),
+        FieldSpec(
+            "autopilot_mode",
+            "str",
+            "The autopilot's flight mode name.",
+            nullable=True,
+            max_length=64,
+        ),
+        FieldSpec("armed", "bool", "Whether the autopilot reports armed.", nullable=True),
+        FieldSpec(
+            "autopilot_link_state", "enum", "State of the autopilot link.", choices=LINK_STATES
+        ),
+        FieldSpec(
+            "autopilot_link_age_s",
+            "float",
+            "Age of the last autopilot heartbeat [s].",
+            nullable=True,
+            minimum=0.0,
+        ),
+        FieldSpec(
+            "battery_voltage_v",
+            "float",
+            "Battery voltage [V], if known.",
+            nullable=True,
+            minimum=0.0,
+        ),
+        FieldSpec(
+            "battery_remaining_pct",
+            "float",
+            "Battery remaining [%], if known.",
+            nullable=True,
+            minimum=0.0,
+            maximum=100.0,
+        ),
+    )
+
+    z_measured: float | None = None
+    z_filtered: float | None = None
+    z_filter_variance: float | None = None
+    q: tuple[float, float] | None = None
+    n: tuple[float, float] | None = None
+    lambda_q: float | None = None
+    lambda_n: float | None = None
+    setpoint_vn_mps: float | None = None
+    setpoint_ve_mps: float | None = None
+    neighbour_ids: tuple[str, ...] = field(default_factory=tuple)
+    flags: tuple[str, ...] = field(default_factory=tuple)
+    loop_rate_hz: float = 0.0
+    deadline_overruns: int = 0
+    autopilot_mode: str | None = None
+    armed: bool | None = None
+    autopilot_link_state: LinkState = "unknown"
+    autopilot_link_age_s: float | None = None
+    battery_voltage_v: float | None = None
+    battery_remaining_pct: float | None = None
+
+
+@dataclass(frozen=True, kw_only=True)
+class EventMessage(WireMessage):
+    """A health event or warning, e.g. a neighbour lost, a dark sensor, a deadline overrun."""
+
+    TOPIC: ClassVar[Topic] = "event"
+    SCHEMA_NAME: ClassVar[str] = "swarm_seek.Event"
+    DESCRIPTION: ClassVar[str] = "A health event or warning from one robot, with a severity."
+    FIELDS: ClassVar[tuple[FieldSpec, ...]] = (
+        FieldSpec("severity", "enum", "How serious it is.", choices=SEVERITIES),
+        FieldSpec("code", "id", "A stable machine-readable name, e.g. autopilot_link_lost."),
+        FieldSpec("text", "str", "What happened, for a person.", max_length=1000),
+    )
+
+    severity: Severity
+    code: str
+    text: str
+
+
+MESSAGE_TYPES: Final[Mapping[Topic, type[WireMessage]]] = {
+    "pose": PoseMessage,
+    "telemetry": TelemetryMessage,
+    "event": EventMessage,
+}
+
+
+def decode_for_key(key_expr: str, payload: bytes | bytearray | memoryview | str) -> WireMessage:
+    """Decode a payload as the message type its key's topic names (the ground station's entry)."""
+    try:
+        key = parse_topic_key(key_expr)
+    except WireError as exc:
+        raise exc.at_key(key_expr) from None
+    return MESSAGE_TYPES[key.topic].decode(payload, key_expr)
