@@ -1,0 +1,124 @@
+"""Alarms the ground station raises for an operator: pure functions of a robot's status.
+
+Three conditions matter on a flight day, each a watchdog on one link:
+
+- a silent robot: nothing heard from it for ``silent_after_s``, or its liveliness token was
+  dropped (the Zenoh session closed or the process died). Liveliness is the faster signal;
+  the message timeout catches a robot whose process hangs with its session still open.
+- a low loop rate: the agent's measured control-loop rate below ``min_loop_rate_fraction``
+  of the rate it is configured for (or below ``min_loop_rate_hz`` when it does not say). A
+  slow loop means stale setpoints and a filter fed irregularly.
+- a lost autopilot link: the agent reports its autopilot link down, or the heartbeat age it
+  reported, plus the age of that report, exceeds ``autopilot_link_timeout_s``.
+
+They are functions of (status, now, thresholds) and nothing else, so they are tested by
+hand-worked cases, and the terminal view, the rerun view and a recorded replay all agree.
+A silent robot's other values are stale, so it raises only the silence alarm.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import StrEnum
+
+from groundstation.robot_status import RobotStatus
+
+
+class AlarmKind(StrEnum):
+    SILENT = "silent"
+    LOW_LOOP_RATE = "low loop rate"
+    AUTOPILOT_LINK_LOST = "autopilot link lost"
+
+
+@dataclass(frozen=True)
+class Alarm:
+    """One alarm on one robot, with a one-line explanation for the operator."""
+
+    kind: AlarmKind
+    robot_id: str
+    detail: str
+
+
+@dataclass(frozen=True)
+class AlarmThresholds:
+    """When each alarm fires. Defaults suit agents publishing telemetry at 5 Hz or more."""
+
+    silent_after_s: float = 1.5
+    min_loop_rate_fraction: float = 0.8
+    min_loop_rate_hz: float | None = None
+    autopilot_link_timeout_s: float = 2.0
+
+    def __post_init__(self) -> None:
+        if self.silent_after_s <= 0 or self.autopilot_link_timeout_s <= 0:
+            raise ValueError("alarm timeouts must be positive")
+        if not 0 < self.min_loop_rate_fraction <= 1:
+            raise ValueError("min_loop_rate_fraction must be in (0, 1]")
+        if self.min_loop_rate_hz is not None and self.min_loop_rate_hz <= 0:
+            raise ValueError("min_loop_rate_hz must be positive")
+
+
+def silent_robot(status: RobotStatus, now_s: float, thresholds: AlarmThresholds) -> Alarm | None:
+    """Raised when the liveliness token is gone or nothing was heard for silent_after_s."""
+    if status.alive is False:
+        return Alarm(AlarmKind.SILENT, status.robot_id, "liveliness token lost")
+    age_s = status.link_age_s(now_s)
+    if age_s > thresholds.silent_after_s:
+        return Alarm(AlarmKind.SILENT, status.robot_id, f"nothing heard for {age_s:.1f} s")
+    return None
+
+
+def low_loop_rate(status: RobotStatus, thresholds: AlarmThresholds) -> Alarm | None:
+    """Raised when the reported loop rate is below the fraction of its target (or the floor)."""
+    rate_hz = status.loop_rate_hz
+    if rate_hz is None:
+        return None
+    if status.target_loop_rate_hz is not None:
+        floor_hz = thresholds.min_loop_rate_fraction * status.target_loop_rate_hz
+        if rate_hz < floor_hz:
+            return Alarm(
+                AlarmKind.LOW_LOOP_RATE,
+                status.robot_id,
+                f"loop at {rate_hz:.1f} Hz of {status.target_loop_rate_hz:.1f} Hz",
+            )
+        return None
+    if thresholds.min_loop_rate_hz is not None and rate_hz < thresholds.min_loop_rate_hz:
+        return Alarm(
+            AlarmKind.LOW_LOOP_RATE,
+            status.robot_id,
+            f"loop at {rate_hz:.1f} Hz, below {thresholds.min_loop_rate_hz:.1f} Hz",
+        )
+    return None
+
+
+def autopilot_link_lost(
+    status: RobotStatus, now_s: float, thresholds: AlarmThresholds
+) -> Alarm | None:
+    """Raised when the agent says its autopilot link is down or its heartbeat is too old."""
+    if status.autopilot_link_ok is False:
+        return Alarm(AlarmKind.AUTOPILOT_LINK_LOST, status.robot_id, "agent reports link down")
+    age_s = status.autopilot_link_age_now_s(now_s)
+    if age_s is not None and age_s > thresholds.autopilot_link_timeout_s:
+        return Alarm(
+            AlarmKind.AUTOPILOT_LINK_LOST,
+            status.robot_id,
+            f"no autopilot heartbeat for {age_s:.1f} s",
+        )
+    return None
+
+
+def robot_alarms(
+    status: RobotStatus, now_s: float, thresholds: AlarmThresholds
+) -> tuple[Alarm, ...]:
+    """Every alarm on one robot; a silent robot raises only the silence alarm."""
+    silent = silent_robot(status, now_s, thresholds)
+    if silent is not None:
+        return (silent,)
+    found = (low_loop_rate(status, thresholds), autopilot_link_lost(status, now_s, thresholds))
+    return tuple(alarm for alarm in found if alarm is not None)
+
+
+def swarm_alarms(
+    statuses: list[RobotStatus], now_s: float, thresholds: AlarmThresholds
+) -> dict[str, tuple[Alarm, ...]]:
+    """Alarms of every robot, keyed by robot id (robots without alarms map to ())."""
+    return {status.robot_id: robot_alarms(status, now_s, thresholds) for status in statuses}

@@ -1,0 +1,206 @@
+"""The swarm in rerun: positions, trails, the n and q arrows, the graph and z as colour.
+
+One ``SwarmFrame`` of plain arrays is logged per view tick, all robots in one batched call
+per entity (rerun manages about 22k log calls/s, so one call per robot per message would
+not keep up with 100 robots at 50 Hz; sampling the swarm at ``view_rate_hz`` does). The
+live ground station builds frames from its robot statuses; replay builds them from a
+recording, so both views look the same.
+
+Screen frame: rerun's 2-D views put +y down, so a robot at (north, east) is drawn at
+(east, -north): east to the right, north up, as on a map of the room.
+
+Entities:
+    swarm/robots      Points2D, labelled by robot id, coloured by measured z
+    swarm/trails      LineStrips2D, each robot's recent path
+    swarm/n, swarm/q  Arrows2D of the body frame (n̂ = R q̂), ``arrow_length_m`` long
+    swarm/graph       LineStrips2D, one segment per neighbour pair
+    robots/<id>/z     Scalars, the measured z against time
+
+The recording stream is passed in (``rr.RecordingStream``) and the caller chooses its sink:
+a viewer (``spawn``) or an .rrd file (``save``), see ``rerun_recording``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+import numpy.typing as npt
+
+from groundstation.robot_status import RobotStatus, natural_sort_key
+
+if TYPE_CHECKING:
+    import rerun as rr
+
+FloatArray = npt.NDArray[np.float64]
+NAN2 = (math.nan, math.nan)
+
+
+@dataclass(frozen=True)
+class SwarmFrame:
+    """The swarm at one instant as plain arrays, N robots; NaN marks an unknown value.
+
+    positions_m, n_hat, q_hat: (N, 2) in the shared frame (north, east).
+    z: (N,) measured (filtered) field value. edges: pairs of indices into robot_ids.
+    trails_m: one (K, 2) array per robot.
+    """
+
+    time_s: float
+    robot_ids: tuple[str, ...]
+    positions_m: FloatArray
+    n_hat: FloatArray
+    q_hat: FloatArray
+    z: FloatArray
+    edges: tuple[tuple[int, int], ...] = ()
+    trails_m: tuple[FloatArray, ...] = field(default=())
+
+    def __post_init__(self) -> None:
+        count = len(self.robot_ids)
+        for name in ("positions_m", "n_hat", "q_hat"):
+            if getattr(self, name).shape != (count, 2):
+                raise ValueError(f"{name} must have shape ({count}, 2)")
+        if self.z.shape != (count,):
+            raise ValueError(f"z must have shape ({count},)")
+
+
+def frame_from_statuses(time_s: float, statuses: Sequence[RobotStatus]) -> SwarmFrame:
+    """The robots with a known position, in id order; edges from each one's neighbour list."""
+    placed = sorted(
+        (s for s in statuses if s.position_m is not None),
+        key=lambda s: natural_sort_key(s.robot_id),
+    )
+    ids = tuple(s.robot_id for s in placed)
+    index = {robot_id: i for i, robot_id in enumerate(ids)}
+    edges = set()
+    for status in placed:
+        for neighbour in status.neighbour_ids:
+            j = index.get(neighbour)
+            if j is not None and j != index[status.robot_id]:
+                edges.add(tuple(sorted((index[status.robot_id], j))))
+    return SwarmFrame(
+        time_s=time_s,
+        robot_ids=ids,
+        positions_m=_vectors([s.position_m for s in placed]),
+        n_hat=_vectors([s.n_hat for s in placed]),
+        q_hat=_vectors([s.q_hat for s in placed]),
+        z=np.array([math.nan if s.z is None else s.z for s in placed], dtype=np.float64),
+        edges=tuple(sorted(edges)),  # type: ignore[arg-type]
+        trails_m=tuple(np.array(s.trail_m, dtype=np.float64).reshape(-1, 2) for s in placed),
+    )
+
+
+def _vectors(values: Sequence[tuple[float, float] | None]) -> FloatArray:
+    rows = [NAN2 if v is None else v for v in values]
+    return np.array(rows, dtype=np.float64).reshape(-1, 2)
+
+
+def to_screen(north_east_m: FloatArray) -> FloatArray:
+    """(north, east) -> rerun's 2-D (x right, y down): (east, -north)."""
+    return np.column_stack((north_east_m[:, 1], -north_east_m[:, 0]))
+
+
+class ZColourScale:
+    """Colours for z on a log scale over the range seen so far, so colours stay comparable.
+
+    z spans decades on a light field (z = 1/I), so a linear scale would paint every robot
+    but the farthest the same colour. Unknown z is drawn grey.
+    """
+
+    def __init__(self) -> None:
+        self._low = math.inf
+        self._high = -math.inf
+
+    def colours(self, z: FloatArray) -> npt.NDArray[np.uint8]:
+        from matplotlib import colormaps
+
+        known = np.isfinite(z) & (z > 0)
+        if known.any():
+            logs = np.log10(z[known])
+            self._low = min(self._low, float(logs.min()))
+            self._high = max(self._high, float(logs.max()))
+        span = self._high - self._low
+        rgba = np.full((len(z), 4), (128, 128, 128, 255), dtype=np.uint8)
+        if known.any():
+            scaled = (np.log10(z[known]) - self._low) / span if span > 0 else 0.5
+            mapped = colormaps["viridis"](scaled)
+            rgba[known] = (np.asarray(mapped) * 255).astype(np.uint8)
+        return rgba
+
+
+class SwarmRerunView:
+    """Logs SwarmFrames to a rerun recording stream it is given."""
+
+    def __init__(self, recording: rr.RecordingStream, arrow_length_m: float = 0.3) -> None:
+        self._recording = recording
+        self._arrow_length_m = arrow_length_m
+        self._colours = ZColourScale()
+        self.frames_logged = 0
+
+    def log_frame(self, frame: SwarmFrame) -> None:
+        import rerun as rr
+
+        rec = self._recording
+        rec.set_time("time", duration=frame.time_s)
+        screen = to_screen(frame.positions_m)
+        colours = self._colours.colours(frame.z)
+        rec.log(
+            "swarm/robots",
+            rr.Points2D(screen, colors=colours, radii=0.06, labels=list(frame.robot_ids)),
+        )
+        rec.log(
+            "swarm/trails",
+            rr.LineStrips2D([to_screen(t) for t in frame.trails_m], colors=colours, radii=0.01),
+        )
+        for name, vectors, colour in (
+            ("n", frame.n_hat, (230, 60, 60)),
+            ("q", frame.q_hat, (60, 120, 230)),
+        ):
+            known = np.isfinite(vectors).all(axis=1) & np.isfinite(frame.positions_m).all(axis=1)
+            rec.log(
+                f"swarm/{name}",
+                rr.Arrows2D(
+                    vectors=to_screen(vectors[known]) * self._arrow_length_m,
+                    origins=screen[known],
+                    colors=colour,
+                ),
+            )
+        segments = [screen[[i, j]] for i, j in frame.edges]
+        rec.log("swarm/graph", rr.LineStrips2D(segments, colors=(150, 150, 150), radii=0.005))
+        for robot_id, z in zip(frame.robot_ids, frame.z, strict=True):
+            if math.isfinite(z):
+                rec.log(f"robots/{robot_id}/z", rr.Scalars(float(z)))
+        self.frames_logged += 1
+
+
+@contextmanager
+def rerun_recording(
+    application_id: str, rrd_path: Path | None, spawn_viewer: bool
+) -> Iterator[rr.RecordingStream]:
+    """A recording stream saving to ``rrd_path`` and/or streaming to a spawned viewer.
+
+    Without a display there is no viewer to spawn: pass ``spawn_viewer=False`` and a path.
+    On exit the stream is flushed and disconnected, which writes the .rrd footer.
+    """
+    import rerun as rr
+
+    recording = rr.RecordingStream(application_id)
+    if rrd_path is not None:
+        rrd_path.parent.mkdir(parents=True, exist_ok=True)
+    if spawn_viewer and rrd_path is not None:
+        # Both at once: start the viewer without connecting, then stream to it and the file.
+        recording.spawn(connect=False)
+        recording.set_sinks(rr.GrpcSink(), rr.FileSink(str(rrd_path)))
+    elif spawn_viewer:
+        recording.spawn()
+    elif rrd_path is not None:
+        recording.save(rrd_path)
+    try:
+        yield recording
+    finally:
+        recording.flush()
+        recording.disconnect()

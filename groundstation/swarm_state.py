@@ -1,0 +1,113 @@
+"""The swarm as the ground station hears it: decoded wire messages folded into robot statuses.
+
+The ingest thread calls ``apply`` for every decoded message and ``set_alive`` for every
+liveliness change; the views call ``snapshot`` at their own rate. One lock guards the map;
+updates are a handful of attribute writes, so the views never hold the ingest up for long.
+
+Warnings shown per robot are the telemetry's current ``flags`` plus the events of severity
+warning or worse heard in the last ``event_memory_s`` (an operator glancing at the screen
+must still see a warning that came and went a few seconds ago).
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import deque
+from dataclasses import dataclass
+
+from drivers.zenoh_link.messages import EventMessage, PoseMessage, TelemetryMessage, WireMessage
+from groundstation.robot_status import RobotStatus
+
+SERIOUS_SEVERITIES = frozenset({"warning", "error", "critical"})
+
+
+@dataclass(frozen=True)
+class RecentEvent:
+    heard_s: float
+    text: str
+
+
+class SwarmState:
+    """Robot statuses keyed by robot id, safe to update and read from different threads."""
+
+    def __init__(self, event_memory_s: float = 10.0) -> None:
+        self._lock = threading.Lock()
+        self._robots: dict[str, RobotStatus] = {}
+        self._events: dict[str, deque[RecentEvent]] = {}
+        self._event_memory_s = event_memory_s
+
+    def _robot(self, robot_id: str, now_s: float) -> RobotStatus:
+        status = self._robots.get(robot_id)
+        if status is None:
+            status = RobotStatus(robot_id=robot_id, first_heard_s=now_s, last_heard_s=now_s)
+            self._robots[robot_id] = status
+        return status
+
+    def apply(self, message: WireMessage, received_s: float) -> None:
+        """Fold one validated message in; ``received_s`` is the ground station's clock."""
+        with self._lock:
+            status = self._robot(message.robot_id, received_s)
+            status.last_heard_s = max(status.last_heard_s, received_s)
+            status.messages_received += 1
+            if isinstance(message, PoseMessage):
+                status.position_m = (message.north_m, message.east_m)
+                status.velocity_mps = (message.vn_mps, message.ve_mps)
+                status.pose_heard_s = received_s
+                status.trail_m.append(status.position_m)
+            elif isinstance(message, TelemetryMessage):
+                self._apply_telemetry(status, message, received_s)
+            elif isinstance(message, EventMessage):
+                self._apply_event(status, message, received_s)
+
+    @staticmethod
+    def _apply_telemetry(
+        status: RobotStatus, message: TelemetryMessage, received_s: float
+    ) -> None:
+        status.telemetry_heard_s = received_s
+        status.mode = message.autopilot_mode
+        status.armed = message.armed
+        status.autopilot_link_age_s = message.autopilot_link_age_s
+        # "stale" and "unknown" decide nothing by themselves: the reported age does.
+        status.autopilot_link_ok = {"ok": True, "lost": False}.get(message.autopilot_link_state)
+        status.loop_rate_hz = message.loop_rate_hz
+        status.overruns = message.deadline_overruns
+        # The z the control law used, falling back to the raw reading without a filter.
+        status.z = message.z_filtered if message.z_filtered is not None else message.z_measured
+        status.n_hat = message.n
+        status.q_hat = message.q
+        status.neighbour_ids = message.neighbour_ids
+        status.flags = message.flags
+
+    def _apply_event(self, status: RobotStatus, message: EventMessage, received_s: float) -> None:
+        if message.severity not in SERIOUS_SEVERITIES:
+            return
+        recent = self._events.setdefault(status.robot_id, deque(maxlen=8))
+        recent.append(RecentEvent(received_s, f"{message.code}: {message.text}"))
+
+    def set_alive(self, robot_id: str, alive: bool, now_s: float) -> None:
+        """A liveliness token appeared (True) or was dropped (False)."""
+        with self._lock:
+            status = self._robot(robot_id, now_s)
+            status.alive = alive
+            status.liveliness_changed_s = now_s
+            if alive:
+                # A token is a sign of life too: a restarted robot is not silent meanwhile.
+                status.last_heard_s = max(status.last_heard_s, now_s)
+
+    def snapshot(self, now_s: float) -> list[RobotStatus]:
+        """Copies of every robot's status, with warnings as of ``now_s``."""
+        with self._lock:
+            copies = []
+            for robot_id, status in self._robots.items():
+                copy = status.snapshot()
+                events = self._events.get(robot_id, ())
+                recent = tuple(
+                    e.text for e in events if now_s - e.heard_s <= self._event_memory_s
+                )
+                copy.warnings = tuple(status.flags) + recent
+                copies.append(copy)
+            return copies
+
+    def __len__(self) -> int:
+        with self._lock:
+            return len(self._robots)
