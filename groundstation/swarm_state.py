@@ -60,9 +60,7 @@ class SwarmState:
                 self._apply_event(status, message, received_s)
 
     @staticmethod
-    def _apply_telemetry(
-        status: RobotStatus, message: TelemetryMessage, received_s: float
-    ) -> None:
+    def _apply_telemetry(status: RobotStatus, message: TelemetryMessage, received_s: float) -> None:
         status.telemetry_heard_s = received_s
         status.mode = message.autopilot_mode
         status.armed = message.armed
@@ -101,9 +99,7 @@ class SwarmState:
             for robot_id, status in self._robots.items():
                 copy = status.snapshot()
                 events = self._events.get(robot_id, ())
-                recent = tuple(
-                    e.text for e in events if now_s - e.heard_s <= self._event_memory_s
-                )
+                recent = tuple(e.text for e in events if now_s - e.heard_s <= self._event_memory_s)
                 copy.warnings = tuple(status.flags) + recent
                 copies.append(copy)
             return copies

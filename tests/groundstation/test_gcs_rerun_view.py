@@ -31,8 +31,16 @@ def entity_rows(path: Path) -> dict[str, int]:
 
 
 def robots() -> list[RobotStatus]:
-    a = RobotStatus("b1", 0.0, 1.0, position_m=(1.0, 2.0), z=0.5, n_hat=(0.0, 1.0),
-                    q_hat=(-1.0, 0.0), neighbour_ids=("b2", "ghost"))
+    a = RobotStatus(
+        "b1",
+        0.0,
+        1.0,
+        position_m=(1.0, 2.0),
+        z=0.5,
+        n_hat=(0.0, 1.0),
+        q_hat=(-1.0, 0.0),
+        neighbour_ids=("b2", "ghost"),
+    )
     b = RobotStatus("b2", 0.0, 1.0, position_m=(0.0, 0.0), z=None, neighbour_ids=("b1",))
     unplaced = RobotStatus("b3", 0.0, 1.0)
     a.trail_m.extend([(0.0, 0.0), (1.0, 2.0)])

@@ -12,8 +12,15 @@ def test_pose_sets_position_velocity_and_trail() -> None:
     state = SwarmState()
     for seq, north in enumerate((1.0, 1.5)):
         state.apply(
-            PoseMessage(seq=seq, frame_id="local_ned", north_m=north, east_m=2.0, vn_mps=0.3,
-                        ve_mps=0.4, **HEADER),
+            PoseMessage(
+                seq=seq,
+                frame_id="local_ned",
+                north_m=north,
+                east_m=2.0,
+                vn_mps=0.3,
+                ve_mps=0.4,
+                **HEADER,
+            ),
             received_s=10.0 + seq,
         )
     (robot,) = state.snapshot(11.0)
@@ -27,15 +34,31 @@ def test_pose_sets_position_velocity_and_trail() -> None:
 def test_telemetry_sets_the_columns_of_the_view() -> None:
     state = SwarmState()
     state.apply(
-        TelemetryMessage(seq=0, z_measured=0.2, z_filtered=0.19, q=(1.0, 0.0), n=(0.0, 1.0),
-                         neighbour_ids=("b2", "b3"), flags=("holding",), loop_rate_hz=49.5,
-                         deadline_overruns=3, autopilot_mode="VELOCITY", armed=True,
-                         autopilot_link_state="lost", autopilot_link_age_s=4.0, **HEADER),
+        TelemetryMessage(
+            seq=0,
+            z_measured=0.2,
+            z_filtered=0.19,
+            q=(1.0, 0.0),
+            n=(0.0, 1.0),
+            neighbour_ids=("b2", "b3"),
+            flags=("holding",),
+            loop_rate_hz=49.5,
+            deadline_overruns=3,
+            autopilot_mode="VELOCITY",
+            armed=True,
+            autopilot_link_state="lost",
+            autopilot_link_age_s=4.0,
+            **HEADER,
+        ),
         received_s=10.0,
     )
     (robot,) = state.snapshot(10.0)
     assert (robot.mode, robot.armed, robot.loop_rate_hz, robot.overruns) == (
-        "VELOCITY", True, 49.5, 3)
+        "VELOCITY",
+        True,
+        49.5,
+        3,
+    )
     assert robot.z == 0.19  # the filtered value the control law used
     assert robot.neighbour_ids == ("b2", "b3")
     assert robot.autopilot_link_ok is False
@@ -44,10 +67,14 @@ def test_telemetry_sets_the_columns_of_the_view() -> None:
 
 def test_serious_events_are_shown_for_a_while_then_forgotten() -> None:
     state = SwarmState(event_memory_s=10.0)
-    state.apply(EventMessage(seq=0, severity="warning", code="dark_sensor", text="no light",
-                             **HEADER), received_s=10.0)
-    state.apply(EventMessage(seq=1, severity="info", code="started", text="hello", **HEADER),
-                received_s=10.0)
+    state.apply(
+        EventMessage(seq=0, severity="warning", code="dark_sensor", text="no light", **HEADER),
+        received_s=10.0,
+    )
+    state.apply(
+        EventMessage(seq=1, severity="info", code="started", text="hello", **HEADER),
+        received_s=10.0,
+    )
     assert state.snapshot(19.0)[0].warnings == ("dark_sensor: no light",)
     assert state.snapshot(20.5)[0].warnings == ()
 
@@ -64,10 +91,14 @@ def test_liveliness_marks_robots_alive_and_gone() -> None:
 
 def test_snapshot_is_a_copy_the_ingest_can_go_on_updating() -> None:
     state = SwarmState()
-    state.apply(PoseMessage(seq=0, frame_id="f", north_m=0.0, east_m=0.0, vn_mps=0.0,
-                            ve_mps=0.0, **HEADER), received_s=1.0)
+    state.apply(
+        PoseMessage(seq=0, frame_id="f", north_m=0.0, east_m=0.0, vn_mps=0.0, ve_mps=0.0, **HEADER),
+        received_s=1.0,
+    )
     (before,) = state.snapshot(1.0)
-    state.apply(PoseMessage(seq=1, frame_id="f", north_m=5.0, east_m=0.0, vn_mps=0.0,
-                            ve_mps=0.0, **HEADER), received_s=2.0)
+    state.apply(
+        PoseMessage(seq=1, frame_id="f", north_m=5.0, east_m=0.0, vn_mps=0.0, ve_mps=0.0, **HEADER),
+        received_s=2.0,
+    )
     assert before.position_m == (0.0, 0.0)
     assert len(before.trail_m) == 1
