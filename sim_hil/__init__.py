@@ -1,1 +1,4 @@
-"""Simulation and hardware-in-the-loop: fields, graphs, vehicle models, the lockstep simulator, SITL vehicles."""
+"""Simulation and hardware-in-the-loop.
+
+Fields, sensing graphs, vehicle models, the lockstep simulator and the SITL vehicles.
+"""

@@ -91,7 +91,7 @@ FieldConfig = Annotated[
 
 # ---------------------------------------------------------------- swarm placement
 class RandomPlacement(StrictModel):
-    """Agents drawn uniformly in a disc (from the scenario's seed), at least min_separation apart."""
+    """Agents drawn uniformly in a disc (seeded), at least min_separation_m apart."""
 
     count: int = Field(ge=1)
     center_m: Vector2 = (0.0, 0.0)
@@ -280,7 +280,8 @@ class Scenario(StrictModel):
             for i, j in self.graph.edges:
                 if not (0 <= i < count and 0 <= j < count) or i == j:
                     raise ValueError(
-                        f"graph.edges: edge [{i}, {j}] must join two different agents 0..{count - 1}"
+                        f"graph.edges: edge [{i}, {j}] must join two different agents "
+                        f"0..{count - 1}"
                     )
         if isinstance(self.graph, NearestGraph) and self.graph.k >= count:
             raise ValueError(f"graph.k: {self.graph.k} nearest needs more than {count} agents")

@@ -10,10 +10,16 @@ Formation terms (eq:controllawmodified, eq:formation), to keep incomplete graphs
 
     u_i += kf v_i,q   with   v_i,q = Σ_{j∈N_i} (⟨r_j − r_i, q_i⟩ − d_ij) ⟨r_j − r_i, q_i⟩ q_i
 
-and v_i,n the same with n_i in place of q_i. The paper leaves d_ij to the formation; here it
-is a spacing d signed by the side the neighbour is on, d_ij = d · sign⟨r_j − r_i, q_i⟩, so
-each term is a spring along the axis, attractive beyond d and repulsive inside it on both
-sides. (A constant positive d_ij would repel every neighbour on the −q side.)
+and v_i,n the same with n_i in place of q_i. Written as it stands, with one positive d_ij, the
+term is a spring only for neighbours on the +q side: for a neighbour at p = ⟨r_j − r_i, q_i⟩ < 0,
+(p − d) p > 0 pushes agent i along +q, away from it, at any distance, so a swarm with
+neighbours on both sides is driven apart (it diverges in the Sim3 set-up). We therefore use the
+term mirrored for the −q side,
+
+    v_i,q = Σ_{j∈N_i} (|p_ij| − d) p_ij q_i,
+
+which equals eq:formation for every neighbour with p_ij > 0 and is the same spring (rest
+length d, attractive beyond it, repulsive inside) for those with p_ij < 0.
 
 Speed limit. The law's speed grows with z, real vehicles cannot. ``limit_speed`` shrinks
 |u| and keeps its direction. Two profiles: ``clamp`` (|u| ≤ v_max, the usual choice) and
@@ -46,7 +52,7 @@ def control_law(
 def formation_term(
     offsets_m: FloatArray, valid: BoolArray, axis: FloatArray, spacing_m: float
 ) -> FloatArray:
-    """v_i along ``axis`` (eq:formation), with the signed spacing d_ij described above.
+    """v_i along ``axis`` (eq:formation), mirrored for the −axis side as described above.
 
     offsets_m: (N, K, 2) neighbour offsets r_j − r_i, valid: (N, K), axis: (N, 2) unit
     vectors (q_i for v_i,q or n_i for v_i,n). Returns (N, 2).
@@ -54,7 +60,7 @@ def formation_term(
     proj = np.where(
         valid, offsets_m[..., 0] * axis[:, None, 0] + offsets_m[..., 1] * axis[:, None, 1], 0.0
     )
-    gain = ((proj - spacing_m * np.sign(proj)) * proj).sum(axis=-1)
+    gain = ((np.abs(proj) - spacing_m) * proj).sum(axis=-1)
     return gain[:, None] * axis
 
 

@@ -1,0 +1,86 @@
+"""``swarm sim``: run a scenario in the lockstep simulator.
+
+    swarm sim SCENARIO.yaml --out DIR [--set key.path=value ...] [--record-every K]
+
+Writes DIR/metrics.json, DIR/trajectory.csv and DIR/plot.png. Exit code 0 when the
+scenario's criteria hold, 1 when they fail, 2 for a bad scenario (one message naming each
+bad key).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import click
+
+from onboard.config import ConfigError
+from sim_hil.scenario import LevelCurveCriteria, Scenario, load_scenario
+
+EXIT_SUCCESS, EXIT_CRITERIA_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+
+
+def load_or_exit(path: Path, overrides: list[str]) -> Scenario:
+    """Load a scenario or print why not and exit with code 2."""
+    try:
+        return load_scenario(path, overrides)
+    except ConfigError as exc:
+        click.echo(f"error: bad scenario {exc.source}:", err=True)
+        for problem in exc.problems:
+            click.echo(f"  {problem}", err=True)
+        sys.exit(EXIT_BAD_INPUT)
+
+
+def write_outputs(result: object, out: Path) -> None:
+    from sim_hil.lockstep import SimulationResult
+    from sim_hil.plot import plot_trajectories
+
+    assert isinstance(result, SimulationResult)
+    out.mkdir(parents=True, exist_ok=True)
+    metrics = result.metrics.to_json()
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    (out / "trajectory.csv").write_text(result.trajectory.to_csv())
+    scenario = result.scenario
+    level = isinstance(scenario.criteria, LevelCurveCriteria)
+    plot_trajectories(
+        out / "plot.png",
+        result.trajectory.positions_m,
+        n_hat=result.trajectory.n_hat,
+        source_m=result.field.source_m,
+        field_z=result.field.z,
+        edges=result.final_edges,
+        title=f"{scenario.name}: {scenario.description}"[:90],
+        z_desired=scenario.controller.z_desired if level else None,
+    )
+
+
+@click.command("sim")
+@click.argument("scenario_path", metavar="SCENARIO.yaml", type=click.Path(path_type=Path))
+@click.option("--out", "out", required=True, type=click.Path(path_type=Path, file_okay=False),
+              help="Directory for metrics.json, trajectory.csv and plot.png.")
+@click.option("--set", "overrides", multiple=True, metavar="KEY.PATH=VALUE",
+              help="Override a scenario key; the value is parsed as YAML. Repeatable.")
+@click.option("--record-every", default=1, show_default=True, type=click.IntRange(min=1),
+              help="Record every K-th step in trajectory.csv (thins long runs).")
+def sim_command(scenario_path: Path, out: Path, overrides: tuple[str, ...],
+                record_every: int) -> None:
+    """Run SCENARIO.yaml in the deterministic lockstep simulator."""
+    from sim_hil.lockstep import run_lockstep
+
+    scenario = load_or_exit(scenario_path, list(overrides))
+    try:
+        result = run_lockstep(scenario, record_every=record_every)
+    except ValueError as exc:  # e.g. an impossible random placement
+        click.echo(f"error: bad scenario {scenario_path}: {exc}", err=True)
+        sys.exit(EXIT_BAD_INPUT)
+    write_outputs(result, out)
+    m = result.metrics
+    verdict = "success" if m.success else "criteria FAILED"
+    ttg = "n/a" if m.time_to_goal_s is None else f"{m.time_to_goal_s:.2f} s"
+    mae = "" if m.level_curve_mae is None else f", level-curve MAE {m.level_curve_mae:.4f}"
+    click.echo(
+        f"{scenario.name}: {verdict}: time to goal {ttg}, final centre distance "
+        f"{m.final_center_distance:.3f} m{mae}, {m.steps - 1} steps -> {out}"
+    )
+    sys.exit(EXIT_SUCCESS if m.success else EXIT_CRITERIA_FAILED)

@@ -1,0 +1,235 @@
+"""The lockstep simulator: every agent runs the same core, all at once, one step at a time.
+
+Each step, at t = k·dt:
+  1. the sensing graph gives each agent its neighbours at the current positions;
+  2. each agent senses its own reading and its neighbours' offsets (sim_hil.sensing);
+  3. the core (onboard.core.ActivePerception, the code the robots run) returns setpoints;
+  4. the vehicle models move under those setpoints for dt.
+Deterministic for a given scenario and seed: no clocks, one seeded Generator.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from onboard.core import ActivePerception
+from sim_hil.fields import ScalarField, make_field
+from sim_hil.graphs import SensingGraph, make_graph
+from sim_hil.metrics import MetricsAccumulator, MissionMetrics
+from sim_hil.scenario import (
+    BlimpVehicle,
+    IntegratorVehicle,
+    RandomPlacement,
+    Scenario,
+    UnicycleVehicle,
+)
+from sim_hil.sensing import SimulatedSensing
+from sim_hil.vehicles import BlimpVehicles, IntegratorVehicles, UnicycleVehicles, VehicleModel
+
+FloatArray = NDArray[np.float64]
+
+TRAJECTORY_COLUMNS = ("t", "agent", "x", "y", "z", "qx", "qy", "nx", "ny", "ux", "uy")
+
+
+def random_positions(placement: RandomPlacement, rng: np.random.Generator) -> FloatArray:
+    """Uniform in a disc, by rejection so that agents keep min_separation_m apart."""
+    centre = np.asarray(placement.center_m, dtype=np.float64)
+    points: list[FloatArray] = []
+    for _ in range(1000 * placement.count):
+        radius = placement.radius_m * math.sqrt(rng.random())
+        angle = 2.0 * math.pi * rng.random()
+        p = centre + radius * np.array([math.cos(angle), math.sin(angle)])
+        if all(math.dist(p, q) >= placement.min_separation_m for q in points):
+            points.append(p)
+            if len(points) == placement.count:
+                return np.array(points)
+    raise ValueError(
+        f"swarm.random: could not place {placement.count} agents {placement.min_separation_m} m "
+        f"apart in a disc of radius {placement.radius_m} m"
+    )
+
+
+def initial_positions(scenario: Scenario, rng: np.random.Generator) -> FloatArray:
+    if scenario.swarm.positions_m is not None:
+        return np.array(scenario.swarm.positions_m, dtype=np.float64)
+    assert scenario.swarm.random is not None
+    return random_positions(scenario.swarm.random, rng)
+
+
+def initial_yaw_rad(scenario: Scenario) -> float:
+    if scenario.swarm.initial_yaw_rad is not None:
+        return scenario.swarm.initial_yaw_rad
+    hx, hy = scenario.swarm.initial_heading
+    return math.atan2(hy, hx)
+
+
+def make_vehicles(scenario: Scenario, positions_m: FloatArray) -> VehicleModel:
+    v = scenario.vehicle
+    yaw = np.full(len(positions_m), initial_yaw_rad(scenario))
+    if isinstance(v, IntegratorVehicle):
+        return IntegratorVehicles(positions_m, yaw)
+    if isinstance(v, BlimpVehicle):
+        return BlimpVehicles(positions_m, v.time_constant_s, v.max_speed_mps, v.max_accel_mps2, yaw)
+    assert isinstance(v, UnicycleVehicle)
+    return UnicycleVehicles(
+        positions_m, yaw, v.projection_distance_m, v.max_speed_mps, v.max_turn_rate_rps
+    )
+
+
+# Beyond this distance from the origin a run has escaped for good (z = |r|^2 escapes in finite
+# time once an agent's n points outward); stop before positions overflow.
+DIVERGENCE_LIMIT_M = 1e6
+
+
+class DivergenceError(Exception):
+    """An agent's position became non-finite or left every plausible arena."""
+
+    def __init__(self, step: int, agent: int) -> None:
+        self.step, self.agent = step, agent
+        super().__init__(f"agent {agent} diverged at step {step}")
+
+
+@dataclass
+class Trajectory:
+    """Recorded states, (T, N, ...) arrays; row k is the state at times_s[k]."""
+
+    times_s: FloatArray
+    positions_m: FloatArray
+    z: FloatArray  # true field value the strategy uses, at the agent
+    q_hat: FloatArray
+    n_hat: FloatArray
+    setpoints_mps: FloatArray
+
+    def to_csv(self) -> str:
+        """trajectory.csv text; fixed formatting so equal runs give identical bytes."""
+        steps, count = self.z.shape
+        t = np.repeat(self.times_s, count)
+        agent = np.tile(np.arange(count), steps)
+        cols = [
+            self.positions_m[..., 0], self.positions_m[..., 1], self.z,
+            self.q_hat[..., 0], self.q_hat[..., 1], self.n_hat[..., 0], self.n_hat[..., 1],
+            self.setpoints_mps[..., 0], self.setpoints_mps[..., 1],
+        ]
+        table = np.column_stack([c.reshape(-1) for c in cols])
+        lines = [",".join(TRAJECTORY_COLUMNS)]
+        lines.extend(
+            f"{ti:.6f},{ai}," + ",".join(f"{v:.9g}" for v in row)
+            for ti, ai, row in zip(t, agent, table, strict=True)
+        )
+        return "\n".join(lines) + "\n"
+
+
+@dataclass
+class SimulationResult:
+    scenario: Scenario
+    field: ScalarField
+    trajectory: Trajectory
+    metrics: MissionMetrics
+    final_edges: list[tuple[int, int]]
+
+
+class LockstepSimulation:
+    """A scenario's agents, graph, field and vehicles, advanced with ``step``."""
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.scenario = scenario
+        self.rng = np.random.default_rng(scenario.seed)
+        self.field = make_field(scenario.field)
+        positions = initial_positions(scenario, self.rng)
+        self.count = len(positions)
+        self.graph: SensingGraph = make_graph(scenario.graph, self.count)
+        self.vehicles = make_vehicles(scenario, positions)
+        self.sensing = SimulatedSensing(scenario.sensing, self.rng)
+        self.core = ActivePerception(
+            self.count, scenario.controller.core_params(), np.array(scenario.swarm.initial_heading)
+        )
+        self.dt = scenario.run.dt_s
+        self.step_index = 0
+
+    def step(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """One lockstep step; returns (positions before, q̂, n̂, setpoints) of this step."""
+        positions = self.vehicles.positions_m
+        table = self.graph.neighbours(positions)
+        offsets = self.sensing.offsets(positions, table)
+        readings = self.sensing.readings(self.field.reading(positions))
+        out = self.core.step(readings, offsets, table.valid, self.dt)
+        self.vehicles.step(out.setpoint, self.dt)
+        self.step_index += 1
+        after = self.vehicles.positions_m
+        bad = ~(np.abs(after) < DIVERGENCE_LIMIT_M).all(axis=1)
+        if bad.any():
+            raise DivergenceError(self.step_index, int(np.argmax(bad)))
+        return positions, out.q_hat, out.n_hat, out.setpoint
+
+    def edges(self) -> list[tuple[int, int]]:
+        table = self.graph.neighbours(self.vehicles.positions_m)
+        pairs = {
+            (min(i, int(j)), max(i, int(j)))
+            for i in range(self.count)
+            for j, ok in zip(table.index[i], table.valid[i], strict=True)
+            if ok
+        }
+        return sorted(pairs)
+
+
+def run_lockstep(
+    scenario: Scenario,
+    record_every: int = 1,
+    on_progress: Callable[[int, int], None] | None = None,
+) -> SimulationResult:
+    """Run a scenario to its duration (or to its goal with run.stop_at_goal)."""
+    if record_every < 1:
+        raise ValueError("record_every must be at least 1")
+    sim = LockstepSimulation(scenario)
+    steps = scenario.run.steps
+    n, dt = sim.count, sim.dt
+    rows = (steps - 1) // record_every + 2  # thinned steps plus the final state
+    times = np.zeros(rows)
+    pos = np.zeros((rows, n, 2))
+    z_rec = np.zeros((rows, n))
+    q_rec = np.zeros((rows, n, 2))
+    n_rec = np.zeros((rows, n, 2))
+    u_rec = np.zeros((rows, n, 2))
+    metrics = MetricsAccumulator(
+        scenario.criteria, sim.field.source_m, scenario.controller.z_desired
+    )
+    start = sim.vehicles.positions_m
+    metrics.add(0.0, start, sim.field.z(start), np.zeros(n))
+    row = 0
+    q_hat = n_hat = np.zeros((n, 2))
+    for k in range(steps):
+        try:
+            positions, q_hat, n_hat, u = sim.step()
+        except DivergenceError as exc:
+            metrics.mark_diverged(exc.step * dt, exc.agent)
+            break
+        if k % record_every == 0:
+            times[row] = k * dt
+            pos[row], z_rec[row], q_rec[row], n_rec[row], u_rec[row] = (
+                positions, sim.field.z(positions), q_hat, n_hat, u
+            )
+            row += 1
+        after = sim.vehicles.positions_m
+        velocity = sim.vehicles.velocities_mps
+        speeds = np.hypot(velocity[:, 0], velocity[:, 1])
+        metrics.add((k + 1) * dt, after, sim.field.z(after), speeds)
+        if on_progress is not None and (k % 100 == 0 or k == steps - 1):
+            on_progress(k + 1, steps)
+        if scenario.run.stop_at_goal and metrics.success_now():
+            break
+    # The final state, with the frame of the last step and no setpoint yet.
+    final = np.clip(
+        np.nan_to_num(sim.vehicles.positions_m), -DIVERGENCE_LIMIT_M, DIVERGENCE_LIMIT_M
+    )
+    times[row], pos[row], z_rec[row] = sim.step_index * dt, final, sim.field.z(final)
+    q_rec[row], n_rec[row] = q_hat, n_hat
+    row += 1
+    trajectory = Trajectory(
+        times[:row], pos[:row], z_rec[:row], q_rec[:row], n_rec[:row], u_rec[:row]
+    )
+    return SimulationResult(scenario, sim.field, trajectory, metrics.result(), sim.edges())
