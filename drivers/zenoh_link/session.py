@@ -1,0 +1,84 @@
+"""Opening a Zenoh session from a ZenohConfig: the one place that turns config into sockets.
+
+The returned ``zenoh.Session`` is a context manager (``with open_session(cfg) as session:``)
+and is passed into the publishers and the neighbour tracker, which never open anything
+themselves. Zenoh is imported here, lazily, so the wire formats and the MCAP tools work on
+a machine without it.
+
+The embedded session tries to hold the rendezvous port and, when another process already
+holds it, listens on an ephemeral loopback port and connects to the rendezvous instead
+(see config.py for why and what was measured).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from typing import TYPE_CHECKING, Any
+
+from drivers.zenoh_link.config import (
+    EmbeddedSession,
+    FileSession,
+    ZenohConfig,
+    loopback_endpoint,
+    zenoh_json,
+)
+from drivers.zenoh_link.errors import ZenohLinkError
+
+if TYPE_CHECKING:
+    import zenoh
+
+_LOG = logging.getLogger(__name__)
+
+
+def open_session(config: ZenohConfig) -> zenoh.Session:
+    """Open the session ``config`` describes; ZenohLinkError if Zenoh refuses."""
+    import zenoh
+
+    session = config.session
+    if isinstance(session, FileSession):
+        try:
+            zenoh_config = zenoh.Config.from_file(str(session.path))
+        except (zenoh.ZError, ValueError) as exc:
+            raise ZenohLinkError(f"cannot use Zenoh config {session.path}: {exc}") from exc
+        return _open(zenoh_config, str(session.path))
+    if isinstance(session, EmbeddedSession):
+        return _open_embedded(session, config.block_timeout_s)
+    document = zenoh_json(session, block_timeout_s=config.block_timeout_s)
+    endpoints = ", ".join(document["connect"]["endpoints"] + document["listen"]["endpoints"])
+    return _open(_config_from(document), endpoints)
+
+
+def _open_embedded(session: EmbeddedSession, block_timeout_s: float) -> zenoh.Session:
+    import zenoh
+
+    rendezvous = loopback_endpoint(session.rendezvous_port)
+    try:
+        opened = zenoh.open(_config_from(zenoh_json(session, block_timeout_s=block_timeout_s)))
+    except zenoh.ZError as exc:
+        # Most likely another process holds the rendezvous port: join it instead.
+        _LOG.debug("rendezvous %s not bindable (%s); joining it", rendezvous, exc)
+    else:
+        _LOG.info("zenoh: holding the rendezvous %s", rendezvous)
+        return opened
+    document = zenoh_json(
+        session, block_timeout_s=block_timeout_s, listen_override=(loopback_endpoint(0),)
+    )
+    document["connect"]["endpoints"].insert(0, rendezvous)
+    _LOG.info("zenoh: joining the swarm through the rendezvous %s", rendezvous)
+    return _open(_config_from(document), rendezvous)
+
+
+def _config_from(document: dict[str, Any]) -> zenoh.Config:
+    import zenoh
+
+    return zenoh.Config.from_json5(json.dumps(document))
+
+
+def _open(zenoh_config: zenoh.Config, endpoint: str) -> zenoh.Session:
+    import zenoh
+
+    try:
+        return zenoh.open(zenoh_config)
+    except zenoh.ZError as exc:
+        raise ZenohLinkError(f"cannot open a Zenoh session: {exc}", endpoint=endpoint) from exc
