@@ -50,3 +50,7 @@ def _unavailable(name: str, error: ImportError) -> click.Command:
 @click.version_option(package_name="swarm-seek")
 def main() -> None:
     """Communication-free source seeking and level curve tracking for robot swarms."""
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,24 @@
+# Realistic: 4 differential-drive robots (Robotarium-like, 0.2 m/s, turn rate 3.6 rad/s) in a
+# 3 m x 2 m arena with a virtual convex field projected on the floor, complete graph with the
+# q-formation term (the paper's 4-robot experiment). Positions from overhead tracking (1 cm).
+# k1 is chosen so that speeds stay below the 0.2 m/s limit over most of the arena: where every
+# robot is saturated their speeds are equal and the shape cannot turn (with profile: clamp this
+# scenario drives straight out of the arena; tests/sim_hil/test_saturation.py shows it).
+name: ground_arena
+description: 4 unicycle robots, 0.2 m/s, 3 m x 2 m arena, virtual convex field
+seed: 12
+field: {kind: convex, source_m: [0.9, 0.4]}
+swarm:
+  positions_m: [[-1.2, -0.3], [-1.0, -0.6], [-0.8, -0.4], [-1.1, -0.8]]
+  initial_heading: [1.0, 0.2]
+graph: {kind: complete}
+vehicle: {kind: unicycle, projection_distance_m: 0.05, max_speed_mps: 0.2, max_turn_rate_rps: 3.6}
+controller:
+  mission: {kind: source_seeking, k1: 0.2}
+  measurement: {kind: field}
+  speed_limit: {max_speed_mps: 0.2, profile: tanh}
+  formation: {gain: 0.5, spacing_m: 0.3, axes: [q]}
+sensing: {position_noise_m: 0.01}
+run: {dt_s: 0.033, duration_s: 60.0}
+criteria: {kind: source_seeking, goal_radius_m: 0.2, max_time_to_goal_s: 45.0, max_final_distance_m: 0.4}
+process: {control_rate_hz: 20.0, autopilot_profile: ardupilot_rover}

@@ -1,0 +1,26 @@
+"""Consequences of the speed limit, tested rather than assumed away (ALGORITHM.md).
+
+The swarm turns only because agents move along n at different speeds. Where every robot is
+saturated those speeds are equal: with the hard clamp the shape stops rotating and the swarm
+drives straight on; the smooth tanh profile keeps the speeds ordered and still turns.
+"""
+
+from sim_hil.lockstep import run_lockstep
+from sim_hil.scenario import load_scenario
+
+ARENA = "configs/scenarios/ground_arena.yaml"
+
+
+def test_saturated_clamp_loses_the_source_where_tanh_finds_it() -> None:
+    tanh = run_lockstep(load_scenario(ARENA)).metrics
+    clamp = run_lockstep(load_scenario(ARENA, ["controller.speed_limit.profile=clamp"])).metrics
+    assert tanh.success
+    assert not clamp.success
+    assert clamp.final_center_distance > 3.0  # it left the 3 m x 2 m arena
+
+
+def test_clamp_is_fine_when_gains_keep_speeds_under_the_limit() -> None:
+    slow = run_lockstep(
+        load_scenario(ARENA, ["controller.speed_limit.profile=clamp", "controller.mission.k1=0.1"])
+    ).metrics
+    assert slow.time_to_goal_s is not None
