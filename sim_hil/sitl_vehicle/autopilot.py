@@ -1,0 +1,408 @@
+"""The autopilot's rules: flight mode, arming, which velocity targets count, and the timeouts.
+
+This is what makes the SITL vehicle behave as the profile it impersonates, apart from the
+wire: a mode switch or arming is accepted or refused with a MAV_RESULT and the autopilot's
+STATUSTEXT; a velocity target is used only where the firmware would use it; and when the
+setpoints stop, the vehicle stops the way the firmware does. The numbers (mode numbers, the
+velocity mode, the timeout parameter and its default, the PX4 pre-stream rule, the Blimp stick
+maths) come from drivers.mavlink.profiles, shared with the driver. The rules below are the
+vehicle's side, each with the firmware source it models:
+
+- Velocity targets (SET_POSITION_TARGET_LOCAL_NED): ArduPilot Rover and Copter use them in
+  GUIDED only and drop others silently; they drop a target whose acceleration is not masked
+  out, with a STATUSTEXT; frames other than LOCAL_NED, LOCAL_OFFSET_NED, BODY_NED and
+  BODY_OFFSET_NED are dropped silently (GCS_MAVLink_{Rover,Copter}.cpp). ArduPilot Blimp
+  has no handler at all. PX4 counts every target towards the offboard signal and flies it
+  in OFFBOARD only (mavlink_receiver.cpp, commander).
+- Timeouts: Rover stops 3 s after the last target ("target not received last 3secs,
+  stopping", mode_guided.cpp); Copter zeroes the velocity target after GUID_TIMEOUT and holds;
+  PX4 declares offboard loss after COM_OF_LOSS_T and switches by COM_OBL_RC_ACT; a Blimp's
+  RC override lapses after RC_OVERRIDE_TIME and the sticks fall back to the (absent) radio.
+- PX4 refuses OFFBOARD unless setpoints have streamed for more than 1 s above 2 Hz.
+- Arming is refused in modes the firmware will not arm in (Copter: AUTO, RTL, LAND, BRAKE,
+  CIRCLE, FLIP, SMART_RTL, AUTO_RTL, FOLLOW, AVOID_ADSB, AUTOROTATE, each mode's
+  allows_arming(); Blimp: LAND, RTL; Rover: INITIALISING), and while a pre-arm check fails
+  (inject one with ``fail_prearm``); force (param2 = 21196) skips pre-arm checks only.
+- RC override is accepted only from the GCS system id (MAV_GCS_SYSID / SYSID_MYGCS),
+  GCS_Common.cpp handle_rc_channels_override, and flown as a velocity in VELOCITY mode.
+
+Outside its velocity mode, disarmed, or after a timeout the vehicle holds still: the SITL
+vehicle flies no missions and no position targets.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+from drivers.mavlink.profiles import (
+    MAV_AUTOPILOT_PX4,
+    AutopilotProfile,
+    BlimpRcBridge,
+    RcChannelCalibration,
+    VelocityCommand,
+    blimp_pwm_to_velocity,
+)
+from sim_hil.sitl_vehicle.params import ParameterTable
+
+MAV_RESULT_ACCEPTED = 0
+MAV_RESULT_TEMPORARILY_REJECTED = 1
+MAV_RESULT_DENIED = 2
+MAV_RESULT_UNSUPPORTED = 3
+MAV_RESULT_FAILED = 4
+
+MAV_SEVERITY_CRITICAL = 2
+MAV_SEVERITY_WARNING = 4
+MAV_SEVERITY_INFO = 6
+
+MAV_FRAME_LOCAL_NED = 1
+MAV_FRAME_LOCAL_OFFSET_NED = 7
+MAV_FRAME_BODY_NED = 8
+MAV_FRAME_BODY_OFFSET_NED = 9
+_BODY_FRAMES = (MAV_FRAME_BODY_NED, MAV_FRAME_BODY_OFFSET_NED)
+_ACCEPTED_FRAMES = (MAV_FRAME_LOCAL_NED, MAV_FRAME_LOCAL_OFFSET_NED, *_BODY_FRAMES)
+
+_IGNORE_VX, _IGNORE_VY = 1 << 3, 1 << 4
+_IGNORE_ACCEL = (1 << 6) | (1 << 7) | (1 << 8)
+
+_NOT_ARMABLE_MODES = {
+    "ardupilot_copter": frozenset(
+        {
+            "AUTO",
+            "RTL",
+            "LAND",
+            "BRAKE",
+            "CIRCLE",
+            "FLIP",
+            "SMART_RTL",
+            "AUTO_RTL",
+            "FOLLOW",
+            "AVOID_ADSB",
+            "AUTOROTATE",
+        }
+    ),
+    "ardupilot_blimp": frozenset({"LAND", "RTL"}),
+    "ardupilot_rover": frozenset({"INITIALISING"}),
+    "px4": frozenset({"AUTO_LAND", "AUTO_RTL"}),
+}
+_INITIAL_MODE = {
+    "ardupilot_copter": "STABILIZE",
+    "ardupilot_blimp": "MANUAL",
+    "ardupilot_rover": "MANUAL",
+    "px4": "POSCTL",
+}
+# COM_OBL_RC_ACT (PX4 commander_params.c): 0 position, 1 altitude, 2 manual, 3 return,
+# 4 land, 5 hold, 6 terminate, 7 disarm.
+_PX4_OFFBOARD_LOSS_MODES = {
+    0: "POSCTL",
+    1: "ALTCTL",
+    2: "MANUAL",
+    3: "AUTO_RTL",
+    4: "AUTO_LAND",
+    5: "AUTO_LOITER",
+}
+_RC_STICK_AXES = ("ROLL", "PITCH", "THROTTLE", "YAW")
+RC_OVERRIDE_IGNORE = 0xFFFF
+
+
+@dataclass(frozen=True)
+class CommandOutcome:
+    """The COMMAND_ACK result of a request, and the STATUSTEXT that explains a refusal."""
+
+    result: int
+    statustext: str | None = None
+
+    @property
+    def accepted(self) -> bool:
+        return self.result == MAV_RESULT_ACCEPTED
+
+
+ACCEPTED = CommandOutcome(MAV_RESULT_ACCEPTED)
+
+
+@dataclass(frozen=True)
+class PositionTarget:
+    """The fields of SET_POSITION_TARGET_LOCAL_NED the rules look at."""
+
+    type_mask: int
+    frame: int
+    vx_mps: float
+    vy_mps: float
+
+
+@dataclass(frozen=True)
+class VelocityTarget:
+    """A velocity target as the autopilot holds it: north/east [m/s] and when it came."""
+
+    north_mps: float
+    east_mps: float
+    received_s: float
+
+
+class AutopilotRules:
+    """Mode, arming and velocity targets of one vehicle, governed by its profile's rules.
+
+    Pure state: the caller passes the time and the vehicle's yaw in; STATUSTEXTs the
+    autopilot would send collect in ``statustexts`` for the vehicle to transmit.
+    """
+
+    def __init__(
+        self,
+        profile: AutopilotProfile,
+        params: ParameterTable,
+        now_s: float,
+        initial_mode: str | None = None,
+    ) -> None:
+        self.profile = profile
+        self.params = params
+        self.mode_name = initial_mode or _INITIAL_MODE[profile.name]
+        profile.custom_mode(self.mode_name)  # KeyError names the modes if the name is wrong
+        self.armed = False
+        self.prearm_failure: str | None = None
+        self.statustexts: deque[tuple[int, str]] = deque(maxlen=64)
+        self._target: VelocityTarget | None = None
+        self._target_timed_out = False
+        # PX4 offboard signal: when the current unbroken stream of targets started.
+        self._stream_started_s: float | None = None
+        self._last_stream_s: float | None = None
+        self._rc_override_pwm: dict[int, int] = {}
+        self._rc_override_s: float | None = None
+        self.rc_override_rejected = 0
+        self.targets_dropped = 0
+        self._now_s = now_s
+
+    # ---------------------------------------------------------------- state
+    @property
+    def custom_mode(self) -> int:
+        return self.profile.custom_mode(self.mode_name)
+
+    @property
+    def is_px4(self) -> bool:
+        return self.profile.mav_autopilot == MAV_AUTOPILOT_PX4
+
+    @property
+    def in_velocity_mode(self) -> bool:
+        return self.mode_name == self.profile.velocity_mode
+
+    @property
+    def last_command_s(self) -> float | None:
+        """When the latest velocity command (target or RC override) was received."""
+        received = self._target.received_s if self._target is not None else None
+        times = [t for t in (received, self._rc_override_s) if t is not None]
+        return max(times) if times else None
+
+    def _say(self, severity: int, text: str) -> None:
+        self.statustexts.append((severity, text[:50]))
+
+    def offboard_stream_s(self, now_s: float) -> float:
+        """How long targets have streamed without a gap longer than PX4 tolerates."""
+        if self._stream_started_s is None or self._last_stream_s is None:
+            return 0.0
+        if now_s - self._last_stream_s > self._stream_gap_s():
+            return 0.0
+        return now_s - self._stream_started_s
+
+    def _stream_gap_s(self) -> float:
+        pre = self.profile.pre_stream
+        return 1.0 / pre.min_rate_hz if pre is not None else math.inf
+
+    def _setpoint_timeout_s(self) -> float:
+        timeout = self.profile.setpoint_timeout
+        if timeout.parameter is None:
+            return timeout.default_s
+        return self.params.get(timeout.parameter, timeout.default_s)
+
+    # ---------------------------------------------------------------- modes
+    def request_mode(self, custom_mode: int, now_s: float) -> CommandOutcome:
+        """MAV_CMD_DO_SET_MODE / SET_MODE: switch if the profile's rules allow it."""
+        name = self.profile.mode_name(custom_mode)
+        if name is None:
+            text = f"Unknown mode {custom_mode}" if not self.is_px4 else "Unknown mode"
+            self._say(MAV_SEVERITY_WARNING, text)
+            return CommandOutcome(MAV_RESULT_FAILED, text)
+        if name == self.mode_name:
+            return ACCEPTED
+        pre = self.profile.pre_stream
+        if name == self.profile.velocity_mode and pre is not None:
+            streamed_s = self.offboard_stream_s(now_s)
+            if streamed_s <= pre.min_duration_s:
+                text = "Switching to Offboard is currently not available"
+                self._say(MAV_SEVERITY_CRITICAL, text)
+                return CommandOutcome(MAV_RESULT_TEMPORARILY_REJECTED, text)
+        self._enter_mode(name)
+        return ACCEPTED
+
+    def _enter_mode(self, name: str) -> None:
+        self.mode_name = name
+        # Entering GUIDED starts from a stop, as ArduPilot's mode init does; PX4 enters
+        # OFFBOARD flying the stream it already has.
+        if not self.is_px4:
+            self._target = None
+        self._target_timed_out = False
+
+    # ---------------------------------------------------------------- arming
+    def request_arm(self, arm: bool, force: bool, now_s: float) -> CommandOutcome:
+        """MAV_CMD_COMPONENT_ARM_DISARM with the profile's arming rules."""
+        if not arm:
+            self.armed = False
+            self._target = None
+            return ACCEPTED
+        if self.armed:
+            return ACCEPTED
+        if self.mode_name in _NOT_ARMABLE_MODES[self.profile.name]:
+            text = (
+                f"Arming denied: not armable in {self.mode_name}"
+                if self.is_px4
+                else f"Arm: {self.mode_name} mode not armable"
+            )
+            self._say(MAV_SEVERITY_CRITICAL, text)
+            return CommandOutcome(MAV_RESULT_FAILED, text)
+        if self.is_px4 and self.in_velocity_mode and self.offboard_stream_s(now_s) <= 0.0:
+            text = "Arming denied: no offboard signal"
+            self._say(MAV_SEVERITY_CRITICAL, text)
+            return CommandOutcome(MAV_RESULT_FAILED, text)
+        if self.prearm_failure is not None and not force:
+            prefix = "Preflight Fail: " if self.is_px4 else "PreArm: "
+            text = prefix + self.prearm_failure
+            self._say(MAV_SEVERITY_CRITICAL, text)
+            return CommandOutcome(MAV_RESULT_FAILED, text)
+        self.armed = True
+        return ACCEPTED
+
+    # ---------------------------------------------------------------- velocity targets
+    def on_position_target(self, target: PositionTarget, yaw_rad: float, now_s: float) -> bool:
+        """SET_POSITION_TARGET_LOCAL_NED; returns whether the target was taken."""
+        if not self._target_acceptable(target, now_s):
+            self.targets_dropped += 1
+            return False
+        north, east = target.vx_mps, target.vy_mps
+        if target.frame in _BODY_FRAMES:
+            c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+            north, east = (
+                c * target.vx_mps - s * target.vy_mps,
+                s * target.vx_mps + c * target.vy_mps,
+            )
+        self._target = VelocityTarget(north, east, now_s)
+        self._target_timed_out = False
+        return True
+
+    def _target_acceptable(self, target: PositionTarget, now_s: float) -> bool:
+        if self.profile.velocity_command is not VelocityCommand.POSITION_TARGET_LOCAL_NED:
+            return False  # ArduPilot Blimp: no handler, silently ignored
+        if target.frame not in _ACCEPTED_FRAMES:
+            return False
+        if self.is_px4:
+            # Every target counts towards the offboard signal, whatever the mode.
+            if self._last_stream_s is None or now_s - self._last_stream_s > self._stream_gap_s():
+                self._stream_started_s = now_s
+            self._last_stream_s = now_s
+        elif not self.in_velocity_mode:
+            return False
+        elif target.type_mask & _IGNORE_ACCEL != _IGNORE_ACCEL:
+            self._say(MAV_SEVERITY_WARNING, "Ignoring SET_POSITION_TARGET: accel not supported")
+            return False
+        if target.type_mask & (_IGNORE_VX | _IGNORE_VY):
+            return False  # position-only targets: not simulated
+        return math.isfinite(target.vx_mps) and math.isfinite(target.vy_mps)
+
+    # ---------------------------------------------------------------- RC override (Blimp)
+    def gcs_system_id(self) -> int:
+        name = self.profile.gcs_sysid_parameter or "SYSID_MYGCS"
+        return int(self.params.get(name, self.params.get("SYSID_MYGCS", 255)))
+
+    def on_rc_override(self, sender_system_id: int, channels_pwm: list[int], now_s: float) -> bool:
+        """RC_CHANNELS_OVERRIDE chan1..chan8; returns whether it was accepted."""
+        if self.profile.velocity_command is not VelocityCommand.RC_CHANNELS_OVERRIDE:
+            return False
+        if sender_system_id != self.gcs_system_id():
+            self.rc_override_rejected += 1
+            return False
+        for channel, pwm in enumerate(channels_pwm[:8], start=1):
+            if pwm == RC_OVERRIDE_IGNORE:
+                continue
+            if pwm == 0:
+                self._rc_override_pwm.pop(channel, None)
+            else:
+                self._rc_override_pwm[channel] = int(pwm)
+        self._rc_override_s = now_s
+        return True
+
+    def blimp_bridge(self) -> BlimpRcBridge:
+        """The stick mapping the vehicle's parameters describe (RCMAP_*, RCn_*, LOIT_MAX_VEL*)."""
+        channels = [
+            int(self.params.get(f"RCMAP_{axis}", default))
+            for default, axis in enumerate(_RC_STICK_AXES, start=1)
+        ]
+        calibrations = [self._calibration(channel) for channel in channels]
+        return BlimpRcBridge(
+            right_channel=channels[0],
+            front_channel=channels[1],
+            up_channel=channels[2],
+            yaw_channel=channels[3],
+            right=calibrations[0],
+            front=calibrations[1],
+            up=calibrations[2],
+            yaw=calibrations[3],
+            max_vel_x_mps=self.params.get("LOIT_MAX_VELX", 0.5),
+            max_vel_y_mps=self.params.get("LOIT_MAX_VELY", 0.5),
+            simple_mode=self.params.get("SIMPLE", 0.0) != 0.0,
+        )
+
+    def _calibration(self, channel: int) -> RcChannelCalibration:
+        default = RcChannelCalibration()
+        return RcChannelCalibration(
+            trim_pwm=int(self.params.get(f"RC{channel}_TRIM", default.trim_pwm)),
+            min_pwm=int(self.params.get(f"RC{channel}_MIN", default.min_pwm)),
+            max_pwm=int(self.params.get(f"RC{channel}_MAX", default.max_pwm)),
+            dead_zone_pwm=int(self.params.get(f"RC{channel}_DZ", default.dead_zone_pwm)),
+            reversed=self.params.get(f"RC{channel}_REVERSED", 0.0) != 0.0,
+        )
+
+    def _rc_override_live(self, now_s: float) -> bool:
+        if self._rc_override_s is None or not self._rc_override_pwm:
+            return False
+        timeout_s = self.params.get("RC_OVERRIDE_TIME", self.profile.setpoint_timeout.default_s)
+        return timeout_s < 0 or now_s - self._rc_override_s <= timeout_s
+
+    # ---------------------------------------------------------------- the tick
+    def velocity_setpoint(self, now_s: float, yaw_rad: float) -> tuple[float, float]:
+        """The horizontal velocity (north, east) [m/s] the autopilot flies now.
+
+        Call once per physics step: it also runs the setpoint timeouts, which may change the
+        mode (PX4) and queue the firmware's STATUSTEXT.
+        """
+        self._now_s = now_s
+        if self.profile.velocity_command is VelocityCommand.RC_CHANNELS_OVERRIDE:
+            return self._blimp_velocity(now_s, yaw_rad)
+        if self.is_px4 and self.in_velocity_mode and self.armed:
+            last_s = self._last_stream_s
+            if last_s is None or now_s - last_s > self._setpoint_timeout_s():
+                self._offboard_lost()
+                return 0.0, 0.0
+        if not (self.armed and self.in_velocity_mode) or self._target is None:
+            return 0.0, 0.0
+        if now_s - self._target.received_s > self._setpoint_timeout_s():
+            if not self._target_timed_out:
+                self._target_timed_out = True
+                if self.profile.name == "ardupilot_rover":
+                    self._say(MAV_SEVERITY_WARNING, "target not received last 3secs, stopping")
+            return 0.0, 0.0
+        return self._target.north_mps, self._target.east_mps
+
+    def _offboard_lost(self) -> None:
+        action = int(self.params.get("COM_OBL_RC_ACT", 0.0))
+        mode = _PX4_OFFBOARD_LOSS_MODES.get(action)
+        self._say(MAV_SEVERITY_CRITICAL, "Failsafe activated: no offboard signal")
+        if mode is None:
+            self.armed = False
+            mode = "AUTO_LOITER"
+        self._enter_mode(mode)
+
+    def _blimp_velocity(self, now_s: float, yaw_rad: float) -> tuple[float, float]:
+        if not (self.armed and self.in_velocity_mode and self._rc_override_live(now_s)):
+            return 0.0, 0.0
+        bridge = self.blimp_bridge()
+        right = self._rc_override_pwm.get(bridge.right_channel, bridge.right.trim_pwm)
+        front = self._rc_override_pwm.get(bridge.front_channel, bridge.front.trim_pwm)
+        return blimp_pwm_to_velocity(right, front, yaw_rad, bridge)

@@ -1,0 +1,208 @@
+"""The SITL vehicle's link: MAVLink 2 framing (with optional signing) over a UDP endpoint.
+
+An autopilot's telemetry port talks to whoever is on the other end. Here that is a UDP socket
+bound to 127.0.0.1:<port> that answers *every* peer that has sent to it (pymavlink's udpin
+answers only the last sender, which breaks as soon as a ground station and the agent's driver
+share a vehicle), plus fixed udpout targets it streams to from the start, the way
+ArduPilot SITL's ``--out`` feeds a listening MAVSDK (``udpin://``) or MAVProxy.
+
+Framing is MAVLink 2, always: the v20 dialect module is imported explicitly, so the
+environment's MAVLINK20 variable cannot drop the vehicle back to MAVLink 1. Each peer gets its
+own decoder (a datagram cut short by one peer cannot corrupt another's stream). With a
+signing key, outgoing frames are signed and incoming frames that are unsigned or wrongly
+signed are rejected and counted, as an autopilot with signing enabled does.
+"""
+
+from __future__ import annotations
+
+import socket
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+Address = tuple[str, int]
+MavlinkMessage = Any  # pymavlink's generated message classes carry no type information
+
+# Seconds of silence after which a peer that once sent to us is no longer streamed to: long
+# enough to ride out a link fault test, short enough not to spray a dead port forever.
+PEER_TIMEOUT_S = 30.0
+# pymavlink's signing timestamps count 10 us ticks since 2015-01-01 (the MAVLink 2 spec).
+SIGNING_EPOCH_S = 1_420_070_400
+MAX_DATAGRAM_BYTES = 65_535
+
+
+class SitlLinkError(Exception):
+    """The vehicle's link failed; ``address`` names the endpoint, ``reason`` what happened."""
+
+    def __init__(self, address: Address, reason: str) -> None:
+        self.address = address
+        self.reason = reason
+        super().__init__(f"udp {address[0]}:{address[1]}: {reason}")
+
+
+def signing_timestamp() -> int:
+    """Now in MAVLink 2 signing ticks (10 us since 2015-01-01 UTC)."""
+    return int((max(time.time(), SIGNING_EPOCH_S) - SIGNING_EPOCH_S) * 100_000)
+
+
+@dataclass
+class DecodeCounters:
+    """What a link has rejected: frames with a bad signature (or none, when one is required)
+    and frames that failed to decode for any other reason (CRC, length)."""
+
+    rejected_signature: int = 0
+    rejected_other: int = 0
+    accepted: int = 0
+    rejection_reasons: list[str] = field(default_factory=list)
+
+
+class MavlinkCodec:
+    """MAVLink 2 encoder for one vehicle, and a factory of per-peer decoders."""
+
+    def __init__(self, system_id: int, component_id: int, signing_key: bytes | None) -> None:
+        self.system_id = system_id
+        self.component_id = component_id
+        self.signing_key = signing_key
+        self.counters = DecodeCounters()
+        self._encoder = self._new_mavlink()
+        if signing_key is not None:
+            self._encoder.signing.sign_outgoing = True
+
+    def _new_mavlink(self) -> mavlink2.MAVLink:
+        mav = mavlink2.MAVLink(None, srcSystem=self.system_id, srcComponent=self.component_id)
+        mav.robust_parsing = True
+        if self.signing_key is not None:
+            mav.signing.secret_key = self.signing_key
+            mav.signing.timestamp = signing_timestamp()
+            mav.signing.link_id = 0
+            # No allow_unsigned_callback: an unsigned frame decodes as BAD_DATA.
+        return mav
+
+    def encode(self, message: MavlinkMessage) -> bytes:
+        """Frame one message as this vehicle (next sequence number, signed if keyed)."""
+        return bytes(message.pack(self._encoder))
+
+    def new_decoder(self) -> Callable[[bytes], list[MavlinkMessage]]:
+        """A decoder for one peer's datagrams; rejected frames are counted, not returned."""
+        mav = self._new_mavlink()
+        counters = self.counters
+
+        def decode(datagram: bytes) -> list[MavlinkMessage]:
+            accepted = []
+            for message in mav.parse_buffer(datagram) or ():
+                if message.get_type() == "BAD_DATA":
+                    reason = str(getattr(message, "reason", ""))
+                    if "signature" in reason.lower():
+                        counters.rejected_signature += 1
+                    else:
+                        counters.rejected_other += 1
+                    if len(counters.rejection_reasons) < 32:
+                        counters.rejection_reasons.append(reason)
+                    continue
+                counters.accepted += 1
+                accepted.append(message)
+            return accepted
+
+        return decode
+
+
+class UdpEndpoint:
+    """A UDP socket that answers every peer that has sent to it and streams to fixed targets.
+
+    The constructor only records the addresses; ``open()`` (or ``with``) binds the socket.
+    ``receive()`` drains what is waiting without blocking; ``send()`` writes one datagram to
+    every live peer and every target. Delivery failures to one peer (ICMP port unreachable
+    surfaces as ConnectionRefusedError on Linux) are counted, not raised: a ground station
+    that went away must not take the vehicle down.
+    """
+
+    def __init__(
+        self,
+        bind_host: str,
+        port: int,
+        targets: tuple[Address, ...] = (),
+        peer_timeout_s: float = PEER_TIMEOUT_S,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.bind_address: Address = (bind_host, port)
+        self.targets = targets
+        self.peer_timeout_s = peer_timeout_s
+        self._clock = clock
+        self._socket: socket.socket | None = None
+        self._peer_last_heard_s: dict[Address, float] = {}
+        self.send_failures = 0
+
+    def open(self) -> int:
+        """Bind the socket; returns the port (the chosen one when asked for port 0)."""
+        if self._socket is not None:
+            return self.port
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            sock.bind(self.bind_address)
+        except OSError as exc:
+            sock.close()
+            raise SitlLinkError(self.bind_address, f"cannot bind: {exc.strerror or exc}") from exc
+        sock.setblocking(False)
+        self._socket = sock
+        return self.port
+
+    def close(self) -> None:
+        if self._socket is not None:
+            self._socket.close()
+            self._socket = None
+
+    def __enter__(self) -> UdpEndpoint:
+        self.open()
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        self.close()
+
+    @property
+    def port(self) -> int:
+        if self._socket is None:
+            raise SitlLinkError(self.bind_address, "endpoint is not open")
+        return int(self._socket.getsockname()[1])
+
+    def fileno(self) -> int:
+        if self._socket is None:
+            raise SitlLinkError(self.bind_address, "endpoint is not open")
+        return self._socket.fileno()
+
+    @property
+    def peers(self) -> tuple[Address, ...]:
+        """Everyone we answer: live peers first, then targets not already among them."""
+        now = self._clock()
+        live = [a for a, t in self._peer_last_heard_s.items() if now - t <= self.peer_timeout_s]
+        return tuple(live) + tuple(t for t in self.targets if t not in live)
+
+    def receive(self) -> list[tuple[bytes, Address]]:
+        """Every datagram waiting now, each with its sender (who becomes a peer)."""
+        if self._socket is None:
+            return []
+        datagrams = []
+        while True:
+            try:
+                datagram, sender = self._socket.recvfrom(MAX_DATAGRAM_BYTES)
+            except (BlockingIOError, InterruptedError):
+                break
+            except ConnectionRefusedError:
+                # An earlier send hit a closed port; the error is reported on the next call.
+                self.send_failures += 1
+                continue
+            address = (str(sender[0]), int(sender[1]))
+            self._peer_last_heard_s[address] = self._clock()
+            datagrams.append((datagram, address))
+        return datagrams
+
+    def send(self, frame: bytes) -> None:
+        if self._socket is None:
+            return
+        for address in self.peers:
+            try:
+                self._socket.sendto(frame, address)
+            except (BlockingIOError, ConnectionRefusedError, OSError):
+                self.send_failures += 1

@@ -1,0 +1,419 @@
+"""One SITL vehicle: a simulated autopilot on a UDP port, moved by a vehicle model.
+
+SitlVehicle wires the pieces of this package together: the link (transport), the rules of
+the profile it impersonates (autopilot), its parameters (params), commands (commands), the
+minimal microservices (microservices), its telemetry (telemetry) and a model from
+sim_hil.vehicles that it steps in real time. It does no timing of its own: SitlFleet calls
+``receive``, ``step`` and ``send_due`` from its real-time loop, so several vehicles share one
+thread and one clock. The constructor opens nothing; ``open()`` binds the port.
+
+Test hooks, each modelled on a real fault: ``cut_link(seconds)`` (the radio goes quiet
+both ways, the vehicle flies on under its own failsafes), ``fail_prearm(reason)`` (a pre-arm
+check fails, so arming is refused with that reason unless forced). ``applied_setpoints``
+records when each command reached the physics, for the latency benchmark.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from drivers.mavlink.profiles import MAV_AUTOPILOT_PX4, profile_by_name
+from sim_hil.scenario import BlimpVehicle, IntegratorVehicle, VehicleConfig
+from sim_hil.sitl_vehicle.autopilot import MAV_RESULT_DENIED, AutopilotRules, PositionTarget
+from sim_hil.sitl_vehicle.commands import CommandHandler, Params
+from sim_hil.sitl_vehicle.config import SitlVehicleConfig
+from sim_hil.sitl_vehicle.frame import SharedFrame
+from sim_hil.sitl_vehicle.microservices import ftp_reply, mission_reply, timesync_reply
+from sim_hil.sitl_vehicle.params import ParameterTable, profile_parameters
+from sim_hil.sitl_vehicle.telemetry import MessageFactory, TelemetrySchedule, VehicleSnapshot
+from sim_hil.sitl_vehicle.transport import (
+    Address,
+    MavlinkCodec,
+    MavlinkMessage,
+    UdpEndpoint,
+)
+from sim_hil.vehicles import BlimpVehicles, IntegratorVehicles, UnicycleVehicles, VehicleModel
+
+_LOG = logging.getLogger(__name__)
+
+_SET_MODE_COMMAND_ID = 11  # ArduPilot ACKs SET_MODE as COMMAND_ACK(command = 11)
+_APPLIED_SETPOINT_HISTORY = 20_000
+
+
+def build_model(
+    config: VehicleConfig, position_m: tuple[float, float], yaw_rad: float
+) -> VehicleModel:
+    """A one-vehicle model of the configured kind, at its start pose in the shared frame."""
+    positions = np.array([position_m], dtype=np.float64)
+    headings = np.array([yaw_rad])
+    if isinstance(config, IntegratorVehicle):
+        return IntegratorVehicles(positions, headings)
+    if isinstance(config, BlimpVehicle):
+        return BlimpVehicles(
+            positions, config.time_constant_s, config.max_speed_mps, config.max_accel_mps2, headings
+        )
+    return UnicycleVehicles(
+        positions,
+        headings,
+        config.projection_distance_m,
+        config.max_speed_mps,
+        config.max_turn_rate_rps,
+    )
+
+
+@dataclass(frozen=True)
+class AppliedSetpoint:
+    """A command reaching the physics: when it was received, when first flown, its velocity."""
+
+    received_s: float
+    applied_s: float
+    north_mps: float
+    east_mps: float
+
+
+class SitlVehicle:
+    """A simulated autopilot (profile, parameters, rules, telemetry) around a vehicle model."""
+
+    def __init__(
+        self,
+        config: SitlVehicleConfig,
+        frame: SharedFrame,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.config = config
+        self.frame = frame
+        self._clock = clock
+        self.profile = profile_by_name(config.profile)
+        now_s = clock()
+        self._boot_s = now_s
+        self.params = ParameterTable(
+            profile_parameters(self.profile, config.system_id, config.gcs_system_id),
+            bytewise_integers=self.profile.mav_autopilot == MAV_AUTOPILOT_PX4,
+        )
+        self.params.override(config.parameters)
+        self.rules = AutopilotRules(self.profile, self.params, now_s, config.initial_mode)
+        self.schedule = TelemetrySchedule(config.telemetry, now_s)
+        self.factory = MessageFactory(self.profile, frame, config.system_id)
+        self._commands = CommandHandler(self.rules, self.schedule, self.factory)
+        self._model = build_model(config.model, config.start_position_m, config.start_yaw_rad)
+        self.codec = MavlinkCodec(config.system_id, config.component_id, config.signing_key)
+        self._endpoint = UdpEndpoint(
+            config.bind_host, config.port, config.udpout_addresses, clock=clock
+        )
+        self._decoders: dict[Address, Callable[[bytes], list[MavlinkMessage]]] = {}
+        self._lock = threading.RLock()
+        self._silent_until_s = -math.inf
+        self._yaw_rate_rps = 0.0
+        self._last_command_s: float | None = None
+        self._next_step_s = now_s
+        self.applied_setpoints: deque[AppliedSetpoint] = deque(maxlen=_APPLIED_SETPOINT_HISTORY)
+        self.statustexts_sent: list[str] = []
+        self.handler_errors = 0
+        self._handlers: dict[str, Callable[[MavlinkMessage, float], None]] = {
+            "COMMAND_LONG": self._handle_command,
+            "COMMAND_INT": self._handle_command,
+            "SET_MODE": self._handle_set_mode,
+            "SET_POSITION_TARGET_LOCAL_NED": self._handle_position_target,
+            "RC_CHANNELS_OVERRIDE": self._handle_rc_override,
+            "REQUEST_DATA_STREAM": self._handle_data_stream,
+            "MISSION_REQUEST_LIST": lambda m, _t: self._reply_with(mission_reply(m)),
+            "MISSION_COUNT": lambda m, _t: self._reply_with(mission_reply(m)),
+            "MISSION_CLEAR_ALL": lambda m, _t: self._reply_with(mission_reply(m)),
+            "FILE_TRANSFER_PROTOCOL": lambda m, _t: self._reply_with(ftp_reply(m)),
+            "TIMESYNC": lambda m, _t: self._reply_with(timesync_reply(m, time.monotonic_ns())),
+        }
+
+    # ---------------------------------------------------------------- lifecycle
+    def open(self) -> int:
+        """Bind the UDP port; returns it."""
+        return self._endpoint.open()
+
+    def close(self) -> None:
+        self._endpoint.close()
+
+    def __enter__(self) -> SitlVehicle:
+        self.open()
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        self.close()
+
+    def fileno(self) -> int:
+        return self._endpoint.fileno()
+
+    # ---------------------------------------------------------------- what tests read
+    @property
+    def port(self) -> int:
+        return self._endpoint.port
+
+    @property
+    def system_id(self) -> int:
+        return self.config.system_id
+
+    @property
+    def mode_name(self) -> str:
+        return self.rules.mode_name
+
+    @property
+    def armed(self) -> bool:
+        return self.rules.armed
+
+    @property
+    def position_ned_m(self) -> tuple[float, float, float]:
+        with self._lock:
+            north, east = (float(v) for v in self._model.positions_m[0])
+        return north, east, 0.0 - self.config.altitude_m + 0.0
+
+    @property
+    def velocity_ned_mps(self) -> tuple[float, float, float]:
+        with self._lock:
+            vn, ve = (float(v) for v in self._model.velocities_mps[0])
+        return vn, ve, 0.0
+
+    @property
+    def yaw_rad(self) -> float:
+        return float(self._model.headings_rad[0])
+
+    @property
+    def rejected_signature_count(self) -> int:
+        return self.codec.counters.rejected_signature
+
+    @property
+    def peers(self) -> tuple[Address, ...]:
+        return self._endpoint.peers
+
+    # ---------------------------------------------------------------- faults
+    def cut_link(self, duration_s: float) -> None:
+        """Go silent both ways for duration_s: nothing sent, everything received dropped."""
+        with self._lock:
+            self._silent_until_s = self._clock() + max(0.0, duration_s)
+
+    @property
+    def link_cut(self) -> bool:
+        return self._clock() < self._silent_until_s
+
+    def fail_prearm(self, reason: str | None) -> None:
+        """Make a pre-arm check fail with this reason (None: all checks pass again)."""
+        with self._lock:
+            self.rules.prearm_failure = reason
+
+    # ---------------------------------------------------------------- the loop's calls
+    def snapshot(self, now_s: float) -> VehicleSnapshot:
+        return VehicleSnapshot(
+            time_boot_s=now_s - self._boot_s,
+            position_ned_m=self.position_ned_m,
+            velocity_ned_mps=self.velocity_ned_mps,
+            yaw_rad=self.yaw_rad,
+            yaw_rate_rps=self._yaw_rate_rps,
+            armed=self.rules.armed,
+            custom_mode=self.rules.custom_mode,
+            in_velocity_mode=self.rules.in_velocity_mode,
+            prearm_ok=self.rules.prearm_failure is None,
+        )
+
+    @property
+    def next_step_s(self) -> float:
+        return self._next_step_s
+
+    def step_due(self, now_s: float) -> None:
+        """Advance the physics by whole steps up to now (the fixed physics rate)."""
+        dt_s = 1.0 / self.config.physics_rate_hz
+        with self._lock:
+            if now_s - self._next_step_s > 1.0:
+                # The process stalled (debugger, overloaded host): resume rather than
+                # replaying a second of physics in a burst.
+                self._next_step_s = now_s
+            while self._next_step_s <= now_s:
+                self._step(dt_s, self._next_step_s, now_s)
+                self._next_step_s += dt_s
+            self._flush_statustexts()
+
+    def _step(self, dt_s: float, step_s: float, now_s: float) -> None:
+        yaw_before = self.yaw_rad
+        north, east = self.rules.velocity_setpoint(step_s, yaw_before)
+        self._model.step(np.array([[north, east]]), dt_s)
+        turn = math.atan2(math.sin(self.yaw_rad - yaw_before), math.cos(self.yaw_rad - yaw_before))
+        self._yaw_rate_rps = turn / dt_s
+        command_s = self.rules.last_command_s
+        if command_s is not None and command_s != self._last_command_s:
+            self._last_command_s = command_s
+            self.applied_setpoints.append(AppliedSetpoint(command_s, now_s, north, east))
+
+    def send_due(self, now_s: float) -> None:
+        """Send every telemetry message whose interval has come round."""
+        with self._lock:
+            names = self.schedule.due(now_s)
+            if names:
+                snapshot = self.snapshot(now_s)
+                for name in names:
+                    self._send(self.factory.build(name, snapshot))
+
+    def receive(self, now_s: float) -> None:
+        """Read and handle every datagram waiting on the port."""
+        datagrams = self._endpoint.receive()
+        with self._lock:
+            if now_s < self._silent_until_s:
+                return
+            for datagram, sender in datagrams:
+                decoder = self._decoders.get(sender)
+                if decoder is None:
+                    decoder = self._decoders[sender] = self.codec.new_decoder()
+                for message in decoder(datagram):
+                    try:
+                        self._handle(message, now_s)
+                    except Exception:  # one bad message must not stop the vehicle
+                        self.handler_errors += 1
+                        _LOG.exception("vehicle %d: handling %s failed", self.system_id, message)
+            self._flush_statustexts()
+
+    # ---------------------------------------------------------------- sending
+    def _send(self, message: MavlinkMessage) -> None:
+        if self._clock() < self._silent_until_s:
+            return
+        self._endpoint.send(self.codec.encode(message))
+
+    def _flush_statustexts(self) -> None:
+        while self.rules.statustexts:
+            severity, text = self.rules.statustexts.popleft()
+            self.statustexts_sent.append(text)
+            _LOG.info("vehicle %d: %s", self.system_id, text)
+            self._send(mavlink2.MAVLink_statustext_message(severity, text.encode()))
+
+    # ---------------------------------------------------------------- handling
+    def _for_us(self, message: MavlinkMessage) -> bool:
+        target_system = getattr(message, "target_system", 0)
+        target_component = getattr(message, "target_component", 0)
+        return target_system in (0, self.system_id) and target_component in (
+            0,
+            self.config.component_id,
+        )
+
+    def _handle(self, message: MavlinkMessage, now_s: float) -> None:
+        kind = message.get_type()
+        if kind in ("HEARTBEAT", "RADIO_STATUS") or not self._for_us(message):
+            return
+        handler = self._handlers.get(kind)
+        if handler is None and kind.startswith("PARAM_"):
+            handler = self._handle_param
+        if handler is not None:
+            handler(message, now_s)
+
+    def _reply_with(self, reply: MavlinkMessage | None) -> None:
+        if reply is not None:
+            self._send(reply)
+
+    def _handle_set_mode(self, message: MavlinkMessage, now_s: float) -> None:
+        if not message.base_mode & mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            result = MAV_RESULT_DENIED
+        else:
+            result = self.rules.request_mode(message.custom_mode, now_s).result
+        self._ack(message, _SET_MODE_COMMAND_ID, result)
+
+    def _handle_position_target(self, message: MavlinkMessage, now_s: float) -> None:
+        self.rules.on_position_target(
+            PositionTarget(
+                type_mask=message.type_mask,
+                frame=message.coordinate_frame,
+                vx_mps=message.vx,
+                vy_mps=message.vy,
+            ),
+            self.yaw_rad,
+            now_s,
+        )
+
+    def _handle_rc_override(self, message: MavlinkMessage, now_s: float) -> None:
+        channels = [getattr(message, f"chan{i}_raw") for i in range(1, 9)]
+        self.rules.on_rc_override(message.get_srcSystem(), channels, now_s)
+
+    def _handle_data_stream(self, message: MavlinkMessage, now_s: float) -> None:
+        rate_hz = float(message.req_message_rate)
+        start = bool(message.start_stop)
+        self.schedule.request_data_stream(message.req_stream_id, rate_hz, start, now_s)
+
+    def _ack(self, request: MavlinkMessage, command: int, result: int) -> None:
+        self._send(
+            mavlink2.MAVLink_command_ack_message(
+                command, result, 0, 0, request.get_srcSystem(), request.get_srcComponent()
+            )
+        )
+
+    def _handle_command(self, message: MavlinkMessage, now_s: float) -> None:
+        if message.get_type() == "COMMAND_INT":
+            params: Params = (
+                message.param1,
+                message.param2,
+                message.param3,
+                message.param4,
+                float(message.x),
+                float(message.y),
+                message.z,
+            )
+        else:
+            params = (
+                message.param1,
+                message.param2,
+                message.param3,
+                message.param4,
+                message.param5,
+                message.param6,
+                message.param7,
+            )
+        reply = self._commands.handle(message.command, params, now_s)
+        self._ack(message, message.command, reply.outcome.result)
+        if reply.message_interval is not None:
+            self._send(mavlink2.MAVLink_message_interval_message(*reply.message_interval))
+        if reply.followups:
+            snapshot = self.snapshot(now_s)
+            for name in reply.followups:
+                self._send(self.factory.build(name, snapshot))
+
+    def _send_param(self, name: str) -> None:
+        value = self.params.value_of(name)
+        if value is not None:
+            self._send(
+                mavlink2.MAVLink_param_value_message(
+                    value.name.encode(),
+                    value.wire_value,
+                    value.param_type,
+                    value.count,
+                    value.index,
+                )
+            )
+
+    def _handle_param(self, message: MavlinkMessage, _now_s: float = 0.0) -> None:
+        kind = message.get_type()
+        if kind == "PARAM_REQUEST_LIST":
+            for name in self.params.names():
+                self._send_param(name)
+        elif kind == "PARAM_REQUEST_READ":
+            if message.param_index >= 0:
+                value = self.params.value_at(message.param_index)
+                if value is not None:
+                    self._send_param(value.name)
+            else:
+                self._send_param(_param_id(message.param_id))
+        elif kind == "PARAM_SET":
+            name = _param_id(message.param_id)
+            if name not in self.params:
+                return  # ArduPilot and PX4 ignore unknown names; the client times out
+            wire_value = self.params.from_wire(name, message.param_value, message.param_type)
+            try:
+                self.params.set(name, wire_value)
+            except ValueError as exc:
+                self.rules.statustexts.append((4, f"Param {name}: {exc}"[:50]))
+            # The echo (with the value now held) is the acknowledgement, accepted or not.
+            self._send_param(name)
+
+
+def _param_id(raw: str | bytes) -> str:
+    text = raw.decode(errors="replace") if isinstance(raw, bytes) else str(raw)
+    return text.split("\0", 1)[0]
