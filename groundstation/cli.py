@@ -1,0 +1,201 @@
+"""``swarm gcs``: watch and record the whole swarm; never command it.
+
+    swarm gcs [--zenoh-config FILE] [--swarm-id ID] [--out DIR] [--rrd FILE]
+              [--no-tui] [--rerun/--no-rerun] [--duration S]
+
+Listens to every key under the swarm id and to the agents' liveliness tokens, shows the
+robots in the terminal (or prints a status line every few seconds with ``--no-tui``),
+optionally in rerun (a viewer with ``--rerun``, a file with ``--rrd``), and records every
+message to MCAP under DIR (default logs/gcs-<UTC time>/). SIGTERM and SIGINT stop it
+cleanly: the queue is drained and the MCAP file closed with its index. A SIGKILL loses at
+most the last second (the recording closes chunks on time as well as on size).
+
+Exit codes: 0 after a clean stop, 2 for a bad configuration or a Zenoh session that cannot
+be opened.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime as dt
+import os
+import signal
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+from types import FrameType
+
+import click
+from pydantic import ValidationError
+
+from drivers.zenoh_link.config import ZenohConfig
+from drivers.zenoh_link.errors import ZenohLinkError
+from groundstation.alarms import AlarmThresholds
+from groundstation.recording import GcsRecording
+from groundstation.station import GroundStation, StationSettings
+from onboard.config import ConfigError, format_validation_error, load_yaml_mapping
+
+
+def load_zenoh_config(path: Path | None, swarm_id: str | None) -> ZenohConfig:
+    """A bare ZenohConfig file, or any config with a ``zenoh:`` section (an agent's)."""
+    document: dict[str, object] = {}
+    if path is not None:
+        loaded = load_yaml_mapping(path)
+        section = loaded.get("zenoh", loaded)
+        if not isinstance(section, dict):
+            raise ConfigError(str(path), ["zenoh: must be a mapping"])
+        document = dict(section)
+    if swarm_id is not None:
+        document["swarm_id"] = swarm_id
+    try:
+        return ZenohConfig.model_validate(document)
+    except ValidationError as exc:
+        raise ConfigError(str(path or "--swarm-id"), format_validation_error(exc)) from exc
+
+
+def default_out_dir() -> Path:
+    stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%SZ")
+    return Path("logs") / f"gcs-{stamp}"
+
+
+def has_display() -> bool:
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+@contextlib.contextmanager
+def stop_on_signals(station: GroundStation) -> Iterator[None]:
+    """SIGTERM and SIGINT ask the station to stop; the previous handlers come back after."""
+
+    def handle(signum: int, frame: FrameType | None) -> None:
+        station.stop()
+
+    previous = {sig: signal.signal(sig, handle) for sig in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+@click.command("gcs")
+@click.option(
+    "--zenoh-config",
+    "zenoh_config_path",
+    type=click.Path(path_type=Path),
+    help="Zenoh settings (configs/zenoh/*.yaml, or an agent config's zenoh: section).",
+)
+@click.option("--swarm-id", help="Override the swarm id of the Zenoh config.")
+@click.option(
+    "--out",
+    "out_dir",
+    type=click.Path(path_type=Path, file_okay=False),
+    help="Directory for the MCAP recording [default: logs/gcs-<UTC time>].",
+)
+@click.option(
+    "--rrd",
+    "rrd_path",
+    type=click.Path(path_type=Path, dir_okay=False),
+    help="Also save the rerun view to this .rrd file (works without a display).",
+)
+@click.option("--no-tui", is_flag=True, help="No live table: print a status line instead.")
+@click.option(
+    "--rerun/--no-rerun",
+    "spawn_rerun",
+    default=None,
+    help="Open a rerun viewer [default: when a display is available].",
+)
+@click.option(
+    "--duration",
+    "duration_s",
+    type=click.FloatRange(min=0, min_open=True),
+    help="Stop after this many seconds.",
+)
+@click.option(
+    "--silent-after-s",
+    type=click.FloatRange(min=0, min_open=True),
+    default=1.5,
+    show_default=True,
+    help="Alarm when nothing is heard from a robot for this long.",
+)
+@click.option(
+    "--min-loop-rate-hz",
+    type=click.FloatRange(min=0, min_open=True),
+    help="Alarm when a robot's control loop runs slower than this.",
+)
+def gcs_command(
+    *,
+    zenoh_config_path: Path | None,
+    swarm_id: str | None,
+    out_dir: Path | None,
+    rrd_path: Path | None,
+    no_tui: bool,
+    spawn_rerun: bool | None,
+    duration_s: float | None,
+    silent_after_s: float,
+    min_loop_rate_hz: float | None,
+) -> None:
+    """Monitor and record the swarm (never sends a command)."""
+    try:
+        zenoh_config = load_zenoh_config(zenoh_config_path, swarm_id)
+    except ConfigError as exc:
+        click.echo(f"swarm gcs: bad configuration: {exc}", err=True)
+        sys.exit(2)
+    if spawn_rerun is None:
+        spawn_rerun = has_display()
+    settings = StationSettings(
+        swarm_id=zenoh_config.swarm_id,
+        duration_s=duration_s,
+        thresholds=AlarmThresholds(
+            silent_after_s=silent_after_s, min_loop_rate_hz=min_loop_rate_hz
+        ),
+    )
+    try:
+        run_station(
+            zenoh_config,
+            settings,
+            out_dir=out_dir or default_out_dir(),
+            rrd_path=rrd_path,
+            tui=not no_tui,
+            spawn_rerun=spawn_rerun,
+        )
+    except ZenohLinkError as exc:
+        click.echo(f"swarm gcs: {exc}", err=True)
+        sys.exit(2)
+
+
+def run_station(
+    zenoh_config: ZenohConfig,
+    settings: StationSettings,
+    *,
+    out_dir: Path,
+    rrd_path: Path | None,
+    tui: bool,
+    spawn_rerun: bool,
+) -> None:
+    """Open the session, the recording and the views, run until stopped, close in order."""
+    from drivers.zenoh_link.session import open_session
+    from groundstation.rerun_view import SwarmRerunView, rerun_recording
+
+    with contextlib.ExitStack() as stack:
+        recording = stack.enter_context(GcsRecording.open(out_dir, swarm_id=settings.swarm_id))
+        view = None
+        if rrd_path is not None or spawn_rerun:
+            stream = stack.enter_context(rerun_recording("swarm-gcs", rrd_path, spawn_rerun))
+            view = SwarmRerunView(stream)
+        session = stack.enter_context(open_session(zenoh_config))
+        console = None
+        if tui:
+            from rich.console import Console
+
+            console = Console(stderr=False)
+        station = GroundStation(
+            settings,
+            session,
+            recording,
+            recording_name=str(recording.path),
+            console=console,
+            rerun_view=view,
+            status_stream=sys.stdout,
+        )
+        stack.enter_context(stop_on_signals(station))
+        station.run()

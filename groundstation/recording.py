@@ -1,0 +1,91 @@
+"""The ground station's MCAP recording: every valid message, as received, one channel each.
+
+A thin adapter from the ingest's ``MessageRecorder`` to drivers.mcap_log's rotating writer:
+channels ``/<robot_id>/<topic>`` with the wire message's JSON Schema (Foxglove opens the
+files), log time = the ground station's wall clock at receipt, publish time = the sender's
+wall clock, MCAP sequence = the message's seq. Files are ``<out>/gcs_0000.mcap``,
+``gcs_0001.mcap``, ... rotating at ``max_file_bytes``; a restarted ground station continues
+the numbering in the same directory instead of overwriting.
+
+Bounded loss is the writer's: chunks close on size and on age (``max_chunk_age_s``, checked
+by its flusher thread too), so a SIGKILL loses at most about that much, at any message rate.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import socket
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+from drivers.mcap_log.rotation import RotatingMcapLog
+from drivers.mcap_log.writer import ChannelSchema, seconds_to_ns
+from drivers.zenoh_link.messages import MESSAGE_TYPES, WireMessage
+
+RECORDING_STEM = "gcs"
+DEFAULT_MAX_FILE_BYTES = 512 * 1024 * 1024
+# Half a second of chunk age plus the flusher's 0.1 s period keeps a SIGKILL's loss well
+# inside the one second the issue allows.
+DEFAULT_MAX_CHUNK_AGE_S = 0.5
+
+
+class GcsRecording:
+    """Records wire messages into a RotatingMcapLog it is given (see ``open``)."""
+
+    def __init__(self, log: RotatingMcapLog) -> None:
+        self._log = log
+        # One schema object per message type: re-serialising the schema per message would
+        # cost as much as the message itself.
+        self._schemas = {
+            message_type: ChannelSchema.of(message_type) for message_type in MESSAGE_TYPES.values()
+        }
+
+    @classmethod
+    @contextmanager
+    def open(
+        cls,
+        out_dir: Path,
+        *,
+        max_file_bytes: int = DEFAULT_MAX_FILE_BYTES,
+        max_chunk_age_s: float = DEFAULT_MAX_CHUNK_AGE_S,
+        swarm_id: str | None = None,
+    ) -> Iterator[GcsRecording]:
+        """The recording in ``out_dir``, finished (index and summary written) on exit."""
+        metadata = {
+            "recorder": "swarm gcs",
+            "host": socket.gethostname(),
+            "started_utc": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+        }
+        if swarm_id is not None:
+            metadata["swarm_id"] = swarm_id
+        log = RotatingMcapLog(
+            out_dir,
+            RECORDING_STEM,
+            max_file_bytes=max_file_bytes,
+            max_chunk_age_s=max_chunk_age_s,
+            metadata=metadata,
+        )
+        with log:
+            yield cls(log)
+
+    @property
+    def path(self) -> Path | None:
+        """The file being written now."""
+        return self._log.current_path
+
+    @property
+    def paths(self) -> list[Path]:
+        """Every file of this session so far, in order."""
+        return list(self._log.paths)
+
+    def record(self, message: WireMessage, payload: bytes, log_time_ns: int) -> None:
+        self._log.write(
+            message.robot_id,
+            message.TOPIC,
+            self._schemas[type(message)],
+            payload,
+            log_time_ns=log_time_ns,
+            publish_time_ns=seconds_to_ns(message.wall_time_s),
+            sequence=message.seq,
+        )

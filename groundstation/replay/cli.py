@@ -1,0 +1,217 @@
+"""``swarm replay``: look at recorded runs again.
+
+    swarm replay FILE.mcap [FILE ...] [--summary] [--plot PNG] [--rrd FILE]
+                 [--republish [--speed X] [--swarm-id ID] [--zenoh-config FILE]]
+
+Several files (the ground station's parts, the robots' black boxes) are merged by time.
+With no action given, ``--summary`` is implied. Damaged, truncated or foreign files are
+named with what is wrong with them, and everything readable in them is still used.
+
+Exit codes: 0 when every file was read completely; 1 when some file was damaged, foreign
+or partly undecodable (the outputs were still produced from what could be read); 2 when
+nothing usable was found or the options are wrong.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import sys
+from pathlib import Path
+
+import click
+from rich.console import Console
+from rich.table import Table
+
+from groundstation.replay.recording import Recordings, describe, load_recordings
+from groundstation.replay.summary import RunSummary, summarise
+
+EXIT_OK, EXIT_DAMAGED, EXIT_UNUSABLE = 0, 1, 2
+
+
+def render_summary(summary: RunSummary, console: Console) -> None:
+    """The summary as a few compact tables."""
+    if summary.start_ns is not None:
+        start = dt.datetime.fromtimestamp(summary.start_ns / 1e9, dt.UTC)
+        console.print(
+            f"[bold]{len(summary.robots)} robots[/] over {summary.duration_s:.1f} s, "
+            f"from {start.isoformat(timespec='seconds')}: {', '.join(summary.robots)}"
+        )
+    topics = Table(title="messages per topic", title_justify="left", box=None)
+    for column in ("topic", "messages", "swarm Hz", "per robot Hz", "lost (seq)", "restarts"):
+        topics.add_column(column, justify="left" if column == "topic" else "right")
+    for figures in summary.topics:
+        topics.add_row(
+            figures.topic,
+            str(figures.messages),
+            f"{figures.rate_hz:.1f}",
+            f"{figures.robot_rate_min_hz:.1f}-{figures.robot_rate_max_hz:.1f}",
+            str(figures.lost_by_seq),
+            str(figures.restarts),
+        )
+    console.print(topics)
+    if summary.gaps:
+        gaps = Table(title=f"gaps ({len(summary.gaps)})", title_justify="left", box=None)
+        for column in ("robot", "topic", "at s", "length s"):
+            gaps.add_column(column)
+        for gap in summary.gaps[:30]:
+            gaps.add_row(gap.robot_id, gap.topic, f"{gap.start_s:.1f}", f"{gap.length_s:.2f}")
+        console.print(gaps)
+        if len(summary.gaps) > 30:
+            console.print(f"... and {len(summary.gaps) - 30} more gaps")
+    else:
+        console.print("no gaps")
+    mission = summary.mission
+    if mission.centre_end_m is not None and mission.centre_start_m is not None:
+        console.print(
+            "swarm centre (north, east) m: "
+            f"({mission.centre_start_m[0]:.2f}, {mission.centre_start_m[1]:.2f}) -> "
+            f"({mission.centre_end_m[0]:.2f}, {mission.centre_end_m[1]:.2f}), "
+            f"travelled {mission.centre_travel_m:.2f} m; max speed {mission.max_speed_mps:.2f} m/s"
+        )
+    if mission.z_first_last:
+        console.print(
+            "z first -> last: "
+            + ", ".join(f"{r} {a:.4g}->{b:.4g}" for r, (a, b) in mission.z_first_last.items())
+        )
+    for name, values in summary.metadata.items():
+        console.print(f"metadata {name}: " + ", ".join(f"{k}={v}" for k, v in values.items()))
+
+
+def report_files(recordings: Recordings) -> bool:
+    """Print one line per file on stderr; True if every file was read completely."""
+    complete = True
+    for report in recordings.files:
+        if not report.complete:
+            complete = False
+            click.echo(f"warning: {describe(report)}", err=True)
+    return complete
+
+
+@click.command("replay")
+@click.argument("files", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.option("--summary", "show_summary", is_flag=True, help="Print the run's summary.")
+@click.option(
+    "--plot",
+    "plot_path",
+    type=click.Path(path_type=Path, dir_okay=False),
+    help="Write the trajectory plot (PNG).",
+)
+@click.option(
+    "--rrd",
+    "rrd_path",
+    type=click.Path(path_type=Path, dir_okay=False),
+    help="Export to a rerun .rrd file.",
+)
+@click.option("--republish", is_flag=True, help="Publish the run on Zenoh again.")
+@click.option(
+    "--speed",
+    type=click.FloatRange(min=0, min_open=True),
+    default=1.0,
+    show_default=True,
+    help="Republish this many times faster than recorded.",
+)
+@click.option(
+    "--swarm-id",
+    default=None,
+    help="Swarm id to republish on [default: replay]; never a live swarm's.",
+)
+@click.option(
+    "--zenoh-config",
+    "zenoh_config_path",
+    type=click.Path(path_type=Path),
+    help="Zenoh settings for --republish (as for swarm gcs).",
+)
+@click.option(
+    "--gap-threshold-s",
+    type=click.FloatRange(min=0, min_open=True),
+    default=1.0,
+    show_default=True,
+    help="Report silences longer than this per robot and topic.",
+)
+def replay_command(
+    *,
+    files: tuple[Path, ...],
+    show_summary: bool,
+    plot_path: Path | None,
+    rrd_path: Path | None,
+    republish: bool,
+    speed: float,
+    swarm_id: str | None,
+    zenoh_config_path: Path | None,
+    gap_threshold_s: float,
+) -> None:
+    """Summarise, plot, export or re-publish recorded MCAP files."""
+    if not (plot_path or rrd_path or republish):
+        show_summary = True
+    recordings = load_recordings(files)
+    complete = report_files(recordings)
+    if not recordings.records:
+        click.echo("error: no usable message in " + ", ".join(map(str, files)), err=True)
+        sys.exit(EXIT_UNUSABLE)
+    if show_summary:
+        summary = summarise(
+            recordings.records, recordings.files, recordings.metadata, gap_threshold_s
+        )
+        render_summary(summary, Console(highlight=False))
+    if plot_path is not None:
+        _plot(plot_path, recordings, files)
+    if rrd_path is not None:
+        from groundstation.replay.rerun_export import export_rrd
+
+        frames = export_rrd(rrd_path, recordings.records)
+        click.echo(f"wrote {rrd_path} ({frames} frames)")
+    if republish:
+        _republish(recordings, speed, swarm_id, zenoh_config_path)
+    sys.exit(EXIT_OK if complete else EXIT_DAMAGED)
+
+
+def _plot(plot_path: Path, recordings: Recordings, files: tuple[Path, ...]) -> None:
+    from groundstation.replay.plot import NothingToPlotError, plot_recording
+
+    try:
+        robots = plot_recording(
+            plot_path,
+            recordings.records,
+            recordings.metadata,
+            title=", ".join(f.name for f in files),
+        )
+    except NothingToPlotError as exc:
+        click.echo(f"warning: no plot: {exc}", err=True)
+        return
+    click.echo(f"wrote {plot_path} ({len(robots)} robots)")
+
+
+def _republish(
+    recordings: Recordings, speed: float, swarm_id: str | None, zenoh_config_path: Path | None
+) -> None:
+    from drivers.zenoh_link.errors import ZenohLinkError
+    from drivers.zenoh_link.session import open_session
+    from groundstation.cli import load_zenoh_config
+    from groundstation.replay.republish import DEFAULT_REPLAY_SWARM_ID, Republisher
+    from onboard.config import ConfigError
+
+    try:
+        config = load_zenoh_config(zenoh_config_path, swarm_id or DEFAULT_REPLAY_SWARM_ID)
+    except ConfigError as exc:
+        click.echo(f"error: bad configuration: {exc}", err=True)
+        sys.exit(EXIT_UNUSABLE)
+    try:
+        with open_session(config) as session:
+            republisher = Republisher(session, config.swarm_id, speed)
+            click.echo(
+                f"republishing {len(recordings.records)} messages on swarm "
+                f"{config.swarm_id!r} at {speed:g}x",
+                err=True,
+            )
+            try:
+                result = republisher.run(recordings.records)
+            except KeyboardInterrupt:
+                republisher.stop()
+                raise
+    except ZenohLinkError as exc:
+        click.echo(f"error: {exc}", err=True)
+        sys.exit(EXIT_UNUSABLE)
+    click.echo(
+        f"republished {result.messages} messages in {result.duration_s:.1f} s "
+        f"(at most {result.max_lateness_s * 1e3:.1f} ms late)"
+    )
