@@ -407,13 +407,16 @@ def pwm_from_stick(stick: float, calibration: RcChannelCalibration) -> int:
     if not math.isfinite(stick):
         raise ValueError(f"stick deflection must be finite, got {stick}")
     stick = max(-1.0, min(1.0, -stick if calibration.reversed else stick))
-    if stick == 0.0:
+    high_edge = calibration.trim_pwm + calibration.dead_zone_pwm
+    low_edge = calibration.trim_pwm - calibration.dead_zone_pwm
+    span_pwm = calibration.max_pwm - high_edge if stick > 0.0 else low_edge - calibration.min_pwm
+    # Less than half a microsecond of travel is zero (rounding noise such as cos(π/2) must
+    # not push the stick to the dead-zone edge).
+    if abs(stick) * span_pwm < 0.5:
         return calibration.trim_pwm
     if stick > 0.0:
-        high_edge = calibration.trim_pwm + calibration.dead_zone_pwm
-        return round(high_edge + stick * (calibration.max_pwm - high_edge))
-    low_edge = calibration.trim_pwm - calibration.dead_zone_pwm
-    return round(low_edge + stick * (low_edge - calibration.min_pwm))
+        return round(high_edge + stick * span_pwm)
+    return round(low_edge + stick * span_pwm)
 
 
 @dataclass(frozen=True)
