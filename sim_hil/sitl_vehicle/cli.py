@@ -39,6 +39,7 @@ MODEL_KINDS = ("integrator", "blimp", "unicycle")
 
 
 def fleet_from_flags(
+    *,
     profile: str,
     count: int,
     first_system_id: int,
@@ -89,6 +90,7 @@ def fleet_from_flags(
 @click.option("--silent-for", type=click.FloatRange(0), default=0.0)
 @click.option("--log-level", type=click.Choice(["DEBUG", "INFO", "WARNING"]), default="WARNING")
 def sitl_vehicle_command(
+    *,
     config_path: Path | None,
     overrides: tuple[str, ...],
     profile: str,
@@ -112,8 +114,16 @@ def sitl_vehicle_command(
             config = load_fleet_config(config_path, list(overrides))
         else:
             config = fleet_from_flags(
-                profile, count, first_system_id, port, spacing_m, model, udpout,
-                signing_key, gcs_system_id, home,
+                profile=profile,
+                count=count,
+                first_system_id=first_system_id,
+                port=port,
+                spacing_m=spacing_m,
+                model=model,
+                udpout=udpout,
+                signing_key=signing_key,
+                gcs_system_id=gcs_system_id,
+                home=home,
             )
     except ConfigError as exc:
         raise click.ClickException(str(exc)) from exc

@@ -98,7 +98,10 @@ class CommandHandler:
         handler = handlers.get(command)
         if handler is None:
             return CommandReply(CommandOutcome(MAV_RESULT_UNSUPPORTED))
-        return handler(command, params, now_s)
+        # NaN marks an unused parameter (MAVSDK sends it for every one it leaves out);
+        # treat it as the parameter's default, 0, rather than let it reach int().
+        cleaned = tuple(p if math.isfinite(p) else 0.0 for p in params)
+        return handler(command, cleaned, now_s)  # type: ignore[arg-type]
 
     def _set_mode(self, _command: int, params: Params, now_s: float) -> CommandReply:
         if not int(params[0]) & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:

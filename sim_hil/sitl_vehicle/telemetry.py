@@ -12,8 +12,9 @@ The fields follow what ground software reads:
   (and SAFETY_ARMED, GUIDED_ENABLED in the velocity mode), custom_mode, system_status
   STANDBY when disarmed and ACTIVE when armed.
 - SYS_STATUS: sensors present, enabled and healthy (gyro, accel, mag, baro, GPS, the control
-  loops, motor outputs, AHRS, battery, the pre-arm check), so MAVProxy sees a healthy vehicle
-  rather than a fence breach; the pre-arm health bit clears while a pre-arm check fails.
+  loops, motor outputs, AHRS, battery, the pre-arm check) and the fence healthy though absent,
+  as ArduPilot reports it, so MAVProxy sees a healthy vehicle rather than a fence breach; the
+  pre-arm health bit clears while a pre-arm check fails.
 - AUTOPILOT_VERSION: MAVLINK2, COMMAND_INT, MISSION_INT, PARAM_FLOAT, the SET_POSITION_TARGET
   bits (advertised even by Blimp, as the firmware does) and the parameter encoding (C cast on
   ArduPilot, bytewise on PX4).
@@ -218,6 +219,10 @@ class MessageFactory:
         health = (
             SENSOR_BITS if snapshot.prearm_ok else SENSOR_BITS & ~_M.MAV_SYS_STATUS_PREARM_CHECK
         )
+        # ArduPilot reports the fence healthy (not breached) even with no fence present or
+        # enabled (GCS_Common.cpp update_sensor_status_flags); MAVProxy reads a missing
+        # health bit as a breach.
+        health |= _M.MAV_SYS_STATUS_GEOFENCE
         return _M.MAVLink_sys_status_message(
             SENSOR_BITS, SENSOR_BITS, health, 100, 12600, -1, 100, 0, 0, 0, 0, 0, 0
         )

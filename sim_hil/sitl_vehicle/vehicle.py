@@ -28,7 +28,12 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from drivers.mavlink.profiles import MAV_AUTOPILOT_PX4, profile_by_name
 from sim_hil.scenario import BlimpVehicle, IntegratorVehicle, VehicleConfig
-from sim_hil.sitl_vehicle.autopilot import MAV_RESULT_DENIED, AutopilotRules, PositionTarget
+from sim_hil.sitl_vehicle.autopilot import (
+    MAV_RESULT_DENIED,
+    MAV_RESULT_FAILED,
+    AutopilotRules,
+    PositionTarget,
+)
 from sim_hil.sitl_vehicle.commands import CommandHandler, Params
 from sim_hil.sitl_vehicle.config import SitlVehicleConfig
 from sim_hil.sitl_vehicle.frame import SharedFrame
@@ -367,7 +372,13 @@ class SitlVehicle:
                 message.param6,
                 message.param7,
             )
-        reply = self._commands.handle(message.command, params, now_s)
+        try:
+            reply = self._commands.handle(message.command, params, now_s)
+        except Exception:
+            # Every command is ACKed, even one that breaks the handler: a client waiting
+            # on the ACK must learn that it failed, not time out.
+            self._ack(message, message.command, MAV_RESULT_FAILED)
+            raise
         self._ack(message, message.command, reply.outcome.result)
         if reply.message_interval is not None:
             self._send(mavlink2.MAVLink_message_interval_message(*reply.message_interval))

@@ -1,0 +1,212 @@
+"""Ground software nobody here wrote accepts the SITL vehicle (issue 3 point 10).
+
+MAVProxy (PyPI, run headless) must detect the vehicle, show its mode (and a mode change made
+by another peer on the same port), and fetch every parameter, which it only does after the
+vehicle NAKs its MAVFTP request. MAVSDK 4.x (PyPI, the ctypes binding) must discover the
+vehicle, arm it and fly it in offboard velocity mode so that the position MAVSDK itself
+reports follows the commanded velocity.
+
+Everything runs on 127.0.0.1 on ports picked by the OS; MAVProxy is a child process killed
+by PID in a finally block.
+"""
+
+from __future__ import annotations
+
+import os
+import queue
+import re
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from sim_hil.sitl_vehicle import SitlFleet, SitlFleetConfig, SitlVehicleConfig
+
+pytestmark = pytest.mark.timeout(120)
+
+MAVPROXY_INITIAL_MODE = {
+    "ardupilot_rover": "MANUAL",
+    "ardupilot_blimp": "MANUAL",
+    "ardupilot_copter": "STABILIZE",
+    "px4": "POSCTL",
+}
+
+
+def mavproxy_executable() -> str:
+    script = Path(sys.executable).with_name("mavproxy.py")
+    return str(script) if script.exists() else "mavproxy.py"
+
+
+class LineReader:
+    """Collects a child's output lines on a thread, so the test can wait for one."""
+
+    def __init__(self, process: subprocess.Popen[str]) -> None:
+        self.lines: list[str] = []
+        self._queue: queue.Queue[str | None] = queue.Queue()
+        self._thread = threading.Thread(target=self._read, args=(process,), daemon=True)
+        self._thread.start()
+
+    def _read(self, process: subprocess.Popen[str]) -> None:
+        assert process.stdout is not None
+        for line in process.stdout:
+            self._queue.put(line.rstrip("\n"))
+        self._queue.put(None)
+
+    def wait_for(self, pattern: str, timeout_s: float) -> re.Match[str]:
+        regex = re.compile(pattern)
+        for line in self.lines:
+            if match := regex.search(line):
+                return match
+        deadline = time.monotonic() + timeout_s
+        while (remaining := deadline - time.monotonic()) > 0:
+            try:
+                line = self._queue.get(timeout=remaining)
+            except queue.Empty:
+                break
+            if line is None:
+                break
+            self.lines.append(line)
+            if match := regex.search(line):
+                return match
+        output = "\n".join(self.lines)
+        raise AssertionError(f"no line matching {pattern!r} within {timeout_s} s:\n{output}")
+
+
+def send_mode_change(port: int, profile_name: str, mode: str) -> None:
+    """A second ground station on the same port asks for a mode change."""
+    from drivers.mavlink.profiles import profile_by_name
+
+    params = profile_by_name(profile_name).set_mode_params(mode)
+    mav = mavlink2.MAVLink(None, srcSystem=254, srcComponent=190)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.sendto(
+            mavlink2.MAVLink_command_long_message(1, 1, 176, 0, *params, 0, 0, 0, 0).pack(mav),
+            ("127.0.0.1", port),
+        )
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("profile", "other_mode"),
+    [("ardupilot_rover", "GUIDED"), ("ardupilot_blimp", "VELOCITY"), ("px4", "OFFBOARD")],
+)
+def test_mavproxy_detects_vehicle_shows_mode_and_fetches_parameters(
+    profile: str, other_mode: str, tmp_path: Path
+) -> None:
+    config = SitlFleetConfig(vehicles=(SitlVehicleConfig(profile=profile),))
+    with SitlFleet(config) as fleet:
+        vehicle = fleet.vehicles[0]
+        command = [
+            mavproxy_executable(),
+            f"--master=udpout:127.0.0.1:{vehicle.port}",
+            "--non-interactive",
+            f"--state-basedir={tmp_path}",
+            "--nowait",
+        ]
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        process = subprocess.Popen(
+            command,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            text=True,
+            cwd=tmp_path,
+            env=env,
+        )
+        try:
+            output = LineReader(process)
+            output.wait_for(r"Detected vehicle 1:1", 20.0)
+            output.wait_for(rf"Mode {MAVPROXY_INITIAL_MODE[profile]}\b", 10.0)
+            received = output.wait_for(r"Received (\d+) parameters", 30.0)
+            assert int(received.group(1)) == len(vehicle.params)
+            if profile == "px4":
+                # PX4 refuses OFFBOARD without a setpoint stream: MAVProxy must show the
+                # refusal's STATUSTEXT, and the mode must not change.
+                send_mode_change(vehicle.port, profile, other_mode)
+                output.wait_for(r"Switching to Offboard is currently not available", 10.0)
+                assert vehicle.mode_name == "POSCTL"
+            else:
+                send_mode_change(vehicle.port, profile, other_mode)
+                output.wait_for(rf"Mode {other_mode}\b", 10.0)
+            assert not any("fence breach" in line for line in output.lines)
+            saved = (tmp_path / "mav.parm").read_text()
+            for name in vehicle.params.names():
+                assert re.search(rf"^{name}\s", saved, re.MULTILINE), name
+        finally:
+            if process.poll() is None:
+                process.send_signal(signal.SIGINT)
+                try:
+                    process.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    process.kill()
+                    process.wait(timeout=10)
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("profile", "connection"),
+    [("px4", "udpin"), ("ardupilot_rover", "udpout"), ("ardupilot_copter", "udpin")],
+)
+def test_mavsdk_discovers_arms_and_flies_offboard_velocity(profile: str, connection: str) -> None:
+    from mavsdk import ComponentType, Configuration, Mavsdk
+    from mavsdk.plugins.action import Action
+    from mavsdk.plugins.offboard import Offboard, VelocityNedYaw
+    from mavsdk.plugins.telemetry import Telemetry
+
+    gcs_port = free_udp_port()
+    udpout = (f"127.0.0.1:{gcs_port}",) if connection == "udpin" else ()
+    config = SitlFleetConfig(
+        vehicles=(SitlVehicleConfig(profile=profile, udpout=udpout, start_position_m=(2.0, -1.0)),)
+    )
+    with SitlFleet(config) as fleet:
+        vehicle = fleet.vehicles[0]
+        sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        try:
+            url = (
+                f"udpin://127.0.0.1:{gcs_port}"
+                if connection == "udpin"
+                else f"udpout://127.0.0.1:{vehicle.port}"
+            )
+            sdk.add_any_connection(url)
+            system = sdk.first_autopilot(15.0)
+            assert system is not None, "MAVSDK did not discover the vehicle"
+            action, offboard, telemetry = Action(system), Offboard(system), Telemetry(system)
+            telemetry.set_rate_position_velocity_ned(20.0)
+            action.arm()
+            assert vehicle.armed
+            velocity = (0.5, 0.2)
+            offboard.set_velocity_ned(VelocityNedYaw(*velocity, 0.0, 0.0))
+            # PX4 needs more than 1 s of setpoints before it accepts OFFBOARD.
+            time.sleep(1.2)
+            offboard.start()
+            assert vehicle.mode_name == vehicle.profile.velocity_mode
+            start = telemetry.position_velocity_ned().position
+            started_s = time.monotonic()
+            time.sleep(2.0)
+            end = telemetry.position_velocity_ned().position
+            elapsed_s = time.monotonic() - started_s
+            moved = (end.north_m - start.north_m, end.east_m - start.east_m)
+            # MAVSDK's own telemetry follows the command: displacement = v · t, give or take
+            # one telemetry period (20 Hz: 0.05 s) at each end, 0.05 m at 0.5 m/s.
+            for axis in range(2):
+                expected_m = velocity[axis] * elapsed_s
+                assert moved[axis] == pytest.approx(expected_m, abs=0.05 + 0.02)
+            assert end.north_m > 2.0  # positions are in the shared frame, from the start pose
+            assert end.east_m > -1.0
+            offboard.stop()
+            action.disarm()
+            assert not vehicle.armed
+        finally:
+            sdk.destroy()
