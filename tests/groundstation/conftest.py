@@ -43,6 +43,43 @@ def connector_config(port: int, swarm_id: str = "test") -> ZenohConfig:
     )
 
 
+class Loopback:
+    """Free ports and Zenoh configs on 127.0.0.1, for tests to build their own topologies."""
+
+    free_port = staticmethod(free_port)
+    listener = staticmethod(listener_config)
+    connector = staticmethod(connector_config)
+
+    @staticmethod
+    def wait_for_subscriber(session: Any, key_expr: str, timeout_s: float = 10.0) -> None:
+        """Block until some subscriber matches ``key_expr`` as seen from ``session``.
+
+        Publishing before the subscriber's declaration has reached the publisher would
+        drop messages by design; this is the readiness signal Zenoh offers for it.
+        """
+        import time
+
+        publisher = session.declare_publisher(key_expr)
+        try:
+            deadline = time.monotonic() + timeout_s
+            while not publisher.matching_status.matching:
+                if time.monotonic() > deadline:
+                    raise AssertionError(f"no subscriber matched {key_expr} in {timeout_s} s")
+                time.sleep(0.01)
+        finally:
+            publisher.undeclare()
+
+    @staticmethod
+    def yaml(config: ZenohConfig) -> str:
+        """The config as the YAML a ``--zenoh-config`` file holds."""
+        return json.dumps(config.model_dump(mode="json"))
+
+
+@pytest.fixture(scope="session")
+def loopback() -> type[Loopback]:
+    return Loopback
+
+
 @pytest.fixture
 def zenoh_port() -> int:
     return free_port()
@@ -51,9 +88,10 @@ def zenoh_port() -> int:
 @pytest.fixture
 def peer_pair(zenoh_port: int) -> Iterator[tuple[Any, Any]]:
     """(ground station session listening, robot-side session connected to it)."""
-    with open_session(listener_config(zenoh_port)) as gcs_session, open_session(
-        connector_config(zenoh_port)
-    ) as robot_session:
+    with (
+        open_session(listener_config(zenoh_port)) as gcs_session,
+        open_session(connector_config(zenoh_port)) as robot_session,
+    ):
         yield gcs_session, robot_session
 
 
@@ -71,8 +109,16 @@ def ts_mcap_reader(tmp_path_factory: pytest.TempPathFactory) -> Any:
     (directory / "package.json").write_text('{"name": "mcap-check", "private": true}')
     # wasm-zstd and lz4js: node 20 has no zstd, and MCAP chunks may use either compression.
     subprocess.run(
-        [npm, "install", "--silent", "--no-audit", "--no-fund",
-         "@mcap/core", "@foxglove/wasm-zstd", "lz4js"],
+        [
+            npm,
+            "install",
+            "--silent",
+            "--no-audit",
+            "--no-fund",
+            "@mcap/core",
+            "@foxglove/wasm-zstd",
+            "lz4js",
+        ],
         cwd=directory,
         check=True,
         timeout=240,

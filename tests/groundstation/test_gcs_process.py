@@ -1,0 +1,221 @@
+"""``swarm gcs`` as a real process on loopback: a clean stop on SIGTERM leaves a complete,
+indexed file; a SIGKILL loses at most the last second, at low and high message rates; a
+restarted ground station records into the next file and the robots do not notice."""
+
+from __future__ import annotations
+
+import os
+import queue
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from drivers.mcap_log.reader import read_log
+from drivers.zenoh_link.config import PeerSession, ZenohConfig
+from drivers.zenoh_link.keys import telemetry_key
+from drivers.zenoh_link.messages import TelemetryMessage
+from drivers.zenoh_link.publish import MONITORING_DELIVERY, declare_publisher
+
+SWARM_ID = "test"
+
+
+def wait_for(condition: Callable[[], bool], timeout_s: float, what: str) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+        time.sleep(0.02)
+
+
+@contextmanager
+def gcs_process(out_dir: Path, config_path: Path) -> Iterator[subprocess.Popen[str]]:
+    """``swarm gcs --no-tui`` connecting to the test's session; killed by PID on exit."""
+    command = [
+        sys.executable,
+        "-c",
+        "from onboard.cli import main; main()",
+        "gcs",
+        "--zenoh-config",
+        str(config_path),
+        "--out",
+        str(out_dir),
+        "--no-tui",
+        "--no-rerun",
+    ]
+    process = subprocess.Popen(
+        command,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+    lines: queue.Queue[str] = queue.Queue()
+    threading.Thread(
+        target=lambda: [lines.put(line) for line in process.stdout],  # type: ignore[union-attr]
+        daemon=True,
+    ).start()
+    process.output_lines = lines  # type: ignore[attr-defined]
+    try:
+        deadline = time.monotonic() + 30
+        while True:
+            try:
+                line = lines.get(timeout=max(0.0, deadline - time.monotonic()))
+            except queue.Empty:
+                raise AssertionError("swarm gcs never said it was listening") from None
+            if line.startswith("gcs: listening"):
+                break
+        yield process
+    finally:
+        if process.poll() is None:
+            process.kill()
+        process.wait(10)
+
+
+def output_of(process: subprocess.Popen[str]) -> str:
+    lines: queue.Queue[str] = process.output_lines  # type: ignore[attr-defined]
+    collected = []
+    while not lines.empty():
+        collected.append(lines.get())
+    return "".join(collected)
+
+
+class Robot:
+    """One robot's telemetry publisher on the test's session, remembering when it sent what."""
+
+    def __init__(self, session: Any, robot_id: str = "b1") -> None:
+        self.robot_id = robot_id
+        self._publisher = declare_publisher(
+            session, telemetry_key(SWARM_ID, robot_id), MONITORING_DELIVERY
+        )
+        self.sent_wall_s: dict[int, float] = {}
+
+    def send(self) -> None:
+        seq = len(self.sent_wall_s)
+        now = time.time()
+        message = TelemetryMessage(
+            robot_id=self.robot_id,
+            seq=seq,
+            timestamp_s=time.monotonic(),
+            wall_time_s=now,
+            z_measured=0.5,
+            loop_rate_hz=50.0,
+        )
+        self._publisher.put(message.encode())
+        self.sent_wall_s[seq] = now
+
+    def close(self) -> None:
+        self._publisher.undeclare()
+
+
+def recorded_seqs(out_dir: Path) -> list[int]:
+    seqs = []
+    for path in sorted(out_dir.glob("*.mcap")):
+        for message in read_log(path).messages:
+            seqs.append(int(message.json()["seq"]))
+    return seqs
+
+
+@pytest.fixture
+def robot_side(loopback: Any, tmp_path: Path) -> Iterator[tuple[Any, Path]]:
+    """The robots' session listening on a free port, and a gcs config connecting to it."""
+    from drivers.zenoh_link.session import open_session
+
+    port = loopback.free_port()
+    config_path = tmp_path / "gcs-zenoh.yaml"
+    gcs_config = ZenohConfig(
+        swarm_id=SWARM_ID,
+        session=PeerSession(connect=(f"tcp/127.0.0.1:{port}",), gossip=False),
+    )
+    config_path.write_text(loopback.yaml(gcs_config))
+    with open_session(loopback.listener(port, SWARM_ID)) as session:
+        yield session, config_path
+
+
+def test_sigterm_closes_the_file_cleanly_with_every_message(
+    robot_side: tuple[Any, Path], tmp_path: Path, loopback: Any
+) -> None:
+    session, config_path = robot_side
+    out_dir = tmp_path / "rec"
+    robot = Robot(session)
+    with gcs_process(out_dir, config_path) as gcs:
+        loopback.wait_for_subscriber(session, telemetry_key(SWARM_ID, "b1"))
+        for _ in range(300):
+            robot.send()
+        # The open file is readable by the streaming reader while it grows.
+        wait_for(lambda: len(recorded_seqs(out_dir)) == 300, 15, "300 messages on disk")
+        gcs.send_signal(signal.SIGTERM)
+        assert gcs.wait(15) == 0, output_of(gcs)
+    robot.close()
+    (path,) = sorted(out_dir.glob("*.mcap"))
+    log = read_log(path)
+    assert log.mode == "indexed"
+    assert log.problem is None
+    assert sorted(int(m.json()["seq"]) for m in log.messages) == list(range(300))
+
+
+@pytest.mark.parametrize("rate_hz", [2.0, 500.0])
+def test_sigkill_loses_at_most_the_last_second(
+    robot_side: tuple[Any, Path], tmp_path: Path, loopback: Any, rate_hz: float
+) -> None:
+    session, config_path = robot_side
+    out_dir = tmp_path / "rec"
+    robot = Robot(session)
+    with gcs_process(out_dir, config_path) as gcs:
+        loopback.wait_for_subscriber(session, telemetry_key(SWARM_ID, "b1"))
+        started = time.monotonic()
+        next_due = started
+        while time.monotonic() - started < 3.0:
+            robot.send()
+            next_due += 1.0 / rate_hz
+            time.sleep(max(0.0, next_due - time.monotonic()))
+        killed_wall_s = time.time()
+        gcs.kill()
+        gcs.wait(10)
+    robot.close()
+    (path,) = sorted(out_dir.glob("*.mcap"))
+    log = read_log(path)
+    assert log.mode == "streaming"  # no index after a kill: read record by record
+    recorded = set(recorded_seqs(out_dir))
+    due = {seq for seq, sent_s in robot.sent_wall_s.items() if sent_s < killed_wall_s - 1.0}
+    assert due, "the test sent nothing more than a second before the kill"
+    missing = sorted(due - recorded)
+    assert not missing, f"{len(missing)} messages older than 1 s lost, first {missing[:5]}"
+
+
+def test_restarted_gcs_records_into_the_next_file_and_robots_carry_on(
+    robot_side: tuple[Any, Path], tmp_path: Path, loopback: Any
+) -> None:
+    from drivers.zenoh_link.publish import MonitoringPublisher
+
+    session, config_path = robot_side
+    out_dir = tmp_path / "rec"
+    with MonitoringPublisher(session, swarm_id=SWARM_ID, robot_id="b2") as monitor:
+        for run in range(2):
+            with gcs_process(out_dir, config_path) as gcs:
+                loopback.wait_for_subscriber(session, telemetry_key(SWARM_ID, "b2"))
+                for _ in range(50):
+                    monitor.telemetry(timestamp_s=time.monotonic(), loop_rate_hz=50.0)
+                wait_for(
+                    lambda r=run: len(recorded_seqs(out_dir)) == 50 * (r + 1),
+                    15,
+                    "the messages of this run",
+                )
+                gcs.send_signal(signal.SIGTERM)
+                assert gcs.wait(15) == 0, output_of(gcs)
+            # The robot keeps publishing while no ground station listens.
+            for _ in range(10):
+                monitor.telemetry(timestamp_s=time.monotonic(), loop_rate_hz=50.0)
+        assert monitor.dropped_count == 0
+    names = [p.name for p in sorted(out_dir.glob("*.mcap"))]
+    assert names == ["gcs_0000.mcap", "gcs_0001.mcap"]
+    seqs = recorded_seqs(out_dir)
+    assert seqs[:50] == list(range(50))
+    assert seqs[50:] == list(range(60, 110))
