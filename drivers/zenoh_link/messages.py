@@ -85,10 +85,14 @@ class FieldSpec:
 
 
 def _check_number(spec: FieldSpec, value: Any) -> float:
-    # bool is an int in Python; a JSON true is never a number here.
-    if isinstance(value, bool) or not isinstance(value, int | float):
+    # Exact type tests: bool is an int in Python, and a JSON true is never a number here.
+    kind = type(value)
+    if kind is float:
+        number = value
+    elif kind is int:
+        number = float(value)
+    else:
         raise FieldError(spec.name, value, "must be a number")
-    number = float(value)
     if not math.isfinite(number):
         raise FieldError(spec.name, value, "must be finite")
     _check_range(spec, number)
@@ -96,7 +100,7 @@ def _check_number(spec: FieldSpec, value: Any) -> float:
 
 
 def _check_int(spec: FieldSpec, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, int):
+    if type(value) is not int:
         raise FieldError(spec.name, value, "must be an integer")
     _check_range(spec, value)
     return value
@@ -244,9 +248,8 @@ class WireMessage:
         if version != SCHEMA_VERSION or isinstance(version, bool):
             raise SchemaVersionError(version, SCHEMA_VERSION)
         specs = cls.all_fields()
-        known = {spec.name for spec in specs} | {"schema_version"}
-        unknown = sorted(set(document) - known)
-        if unknown:
+        if not _field_names(cls).issuperset(document):
+            unknown = sorted(set(document) - _field_names(cls))
             raise FieldError(unknown[0], document[unknown[0]], f"unknown field in {cls.TOPIC}")
         values: dict[str, Any] = {}
         for spec in specs:
@@ -296,7 +299,29 @@ class WireMessage:
 
     @classmethod
     def json_schema_bytes(cls) -> bytes:
-        return json.dumps(cls.json_schema(), sort_keys=True).encode("utf-8")
+        """The schema as UTF-8 JSON, computed once per message type."""
+        return _schema_bytes(cls)
+
+
+# Per message type, computed once: both are on the hot path of every decoded or logged message.
+_FIELD_NAMES: dict[type[WireMessage], frozenset[str]] = {}
+_SCHEMA_BYTES: dict[type[WireMessage], bytes] = {}
+
+
+def _field_names(message_type: type[WireMessage]) -> frozenset[str]:
+    names = _FIELD_NAMES.get(message_type)
+    if names is None:
+        names = frozenset(spec.name for spec in message_type.all_fields()) | {"schema_version"}
+        _FIELD_NAMES[message_type] = names
+    return names
+
+
+def _schema_bytes(message_type: type[WireMessage]) -> bytes:
+    schema = _SCHEMA_BYTES.get(message_type)
+    if schema is None:
+        schema = json.dumps(message_type.json_schema(), sort_keys=True).encode("utf-8")
+        _SCHEMA_BYTES[message_type] = schema
+    return schema
 
 
 def parse_json_object(payload: bytes | bytearray | memoryview | str) -> dict[str, Any]:
