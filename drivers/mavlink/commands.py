@@ -24,6 +24,8 @@ from drivers.mavlink.wire import enum_name
 
 MAV_RESULT_ACCEPTED = 0
 MAV_RESULT_IN_PROGRESS = 5
+IN_PROGRESS_TIMEOUT_S = 3.0
+"""After an IN_PROGRESS ack, wait this long (or the ack timeout, if longer) for the next."""
 STATUSTEXT_REASON_WINDOW_S = 1.0
 """STATUSTEXT lines this long before the command, or after it, explain a refusal."""
 STATUSTEXT_AFTER_ACK_S = 0.2
@@ -113,7 +115,7 @@ class CommandTracker:
                 if ack is not None and ack.result == MAV_RESULT_IN_PROGRESS:
                     # Keep waiting for the final answer, from now on.
                     self._acks.pop(command)
-                    deadline_s = self._monotonic() + timeout_s
+                    deadline_s = self._monotonic() + max(timeout_s, IN_PROGRESS_TIMEOUT_S)
                     continue
                 if ack is not None:
                     return ack

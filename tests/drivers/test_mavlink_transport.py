@@ -33,8 +33,9 @@ def test_network_connection_strings(text, kind, host, port):
 
 def test_serial_device_with_baud_in_the_string_or_from_config():
     assert parse_connection("/dev/ttyACM0,921600").baud_rate == 921600
-    spec = parse_connection("/dev/serial/by-id/usb-ArduPilot", baud_rate=115200)
-    assert (spec.kind, spec.device, spec.baud_rate) == ("serial", "/dev/serial/by-id/usb-ArduPilot", 115200)
+    device = "/dev/serial/by-id/usb-ArduPilot"
+    spec = parse_connection(device, baud_rate=115200)
+    assert (spec.kind, spec.device, spec.baud_rate) == ("serial", device, 115200)
     assert parse_connection("COM3").device == "COM3"
 
 
