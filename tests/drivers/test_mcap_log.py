@@ -287,3 +287,20 @@ def test_merge_orders_several_logs_by_log_time() -> None:
             b.write_message(pose("b2", seq), log_time_s=2.0 * seq + 1.0)
     logs = [read_log(io.BytesIO(s.getvalue())) for s in (first, second)]
     assert [m.log_time_s for m in merge_by_log_time(logs)] == [float(t) for t in range(10)]
+
+
+def test_another_tools_valid_mcap_is_read_with_its_own_encodings() -> None:
+    from mcap.writer import Writer
+
+    stream = io.BytesIO()
+    writer = Writer(stream)
+    writer.start()
+    schema_id = writer.register_schema("sensor_msgs/Image", "ros2msg", b"uint8[] data")
+    camera = writer.register_channel("/camera/image", "cdr", schema_id)
+    writer.add_message(camera, log_time=10, data=b"\x00\x01", publish_time=9)
+    writer.finish()
+    log = read_log(io.BytesIO(stream.getvalue()))
+    assert log.complete
+    (message,) = log.messages
+    assert (message.message_encoding, message.schema_name) == ("cdr", "sensor_msgs/Image")
+    assert message.data == b"\x00\x01"

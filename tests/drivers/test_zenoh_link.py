@@ -293,3 +293,49 @@ def test_zenoh_json_of_embedded_is_loopback_with_multicast_off() -> None:
     assert document["scouting"]["multicast"]["enabled"] is False
     assert document["scouting"]["gossip"]["enabled"] is True
     zenoh.Config.from_json5(json.dumps(document))
+
+
+def _mesh_complete(sessions: list[zenoh.Session], timeout_s: float) -> None:
+    """Every session receives every other session's samples (Zenoh peers do not forward)."""
+    received: list[set[str]] = [set() for _ in sessions]
+    with ExitStack() as stack:
+        for index, session in enumerate(sessions):
+            stack.enter_context(
+                session.declare_subscriber(
+                    "mesh/*", lambda sample, got=received[index]: got.add(str(sample.key_expr))
+                )
+            )
+        publishers = [
+            stack.enter_context(session.declare_publisher(f"mesh/{index}"))
+            for index, session in enumerate(sessions)
+        ]
+
+        def complete() -> bool:
+            for publisher in publishers:
+                publisher.put(b"x")
+            return all(len(got) == len(sessions) for got in received)
+
+        wait_until(complete, timeout_s=timeout_s)
+
+
+def test_four_embedded_sessions_form_a_full_mesh_through_the_rendezvous() -> None:
+    config = ZenohConfig(session=EmbeddedSession(rendezvous_port=free_port()))
+    with ExitStack() as stack:
+        sessions = [stack.enter_context(open_session(config)) for _ in range(4)]
+        started_s = time.monotonic()
+        _mesh_complete(sessions, timeout_s=10.0)
+        print(f"full mesh of 4 in {time.monotonic() - started_s:.3f} s")
+
+
+def test_a_new_process_takes_the_rendezvous_over_and_the_others_reconnect() -> None:
+    config = ZenohConfig(session=EmbeddedSession(rendezvous_port=free_port()))
+    holder = open_session(config)
+    try:
+        with open_session(config) as second, open_session(config) as third:
+            holder.close()
+            # The newcomer finds the port free, binds it, and the others' connectors retry.
+            with open_session(config) as newcomer:
+                _mesh_complete([second, third, newcomer], timeout_s=20.0)
+    finally:
+        if not holder.is_closed():
+            holder.close()
