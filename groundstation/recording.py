@@ -28,6 +28,8 @@ DEFAULT_MAX_FILE_BYTES = 512 * 1024 * 1024
 # Half a second of chunk age plus the flusher's 0.1 s period keeps a SIGKILL's loss well
 # inside the one second the issue allows.
 DEFAULT_MAX_CHUNK_AGE_S = 0.5
+# 100 robots at 50 Hz fill 256 KiB in about 0.2 s; smaller chunks would only cost overhead.
+DEFAULT_CHUNK_SIZE_BYTES = 256 * 1024
 
 
 class GcsRecording:
@@ -49,6 +51,7 @@ class GcsRecording:
         *,
         max_file_bytes: int = DEFAULT_MAX_FILE_BYTES,
         max_chunk_age_s: float = DEFAULT_MAX_CHUNK_AGE_S,
+        chunk_size_bytes: int = DEFAULT_CHUNK_SIZE_BYTES,
         swarm_id: str | None = None,
     ) -> Iterator[GcsRecording]:
         """The recording in ``out_dir``, finished (index and summary written) on exit."""
@@ -64,6 +67,7 @@ class GcsRecording:
             RECORDING_STEM,
             max_file_bytes=max_file_bytes,
             max_chunk_age_s=max_chunk_age_s,
+            chunk_size_bytes=chunk_size_bytes,
             metadata=metadata,
         )
         with log:

@@ -27,17 +27,23 @@ def sample_swarm(
     """
     if period_s <= 0:
         raise ValueError("period_s must be > 0")
+    # Integer nanoseconds: a float grid drifts (49 * 0.1 < 4.9) and would take a sample
+    # just before the records it is labelled with.
+    period_ns = round(period_s * NS_PER_S)
     state = SwarmState()
     origin_ns: int | None = None
-    next_s = 0.0
-    time_s = 0.0
+    samples = 0
+    offset_ns = 0
     for record in records:
         if origin_ns is None:
             origin_ns = record.log_time_ns
-        time_s = (record.log_time_ns - origin_ns) / NS_PER_S
-        while time_s > next_s:
-            yield next_s, state.snapshot(next_s)
-            next_s += period_s
-        state.apply(record.message, time_s)
+        offset_ns = record.log_time_ns - origin_ns
+        while offset_ns > samples * period_ns:
+            sample_s = samples * period_ns / NS_PER_S
+            yield sample_s, state.snapshot(sample_s)
+            samples += 1
+        state.apply(record.message, offset_ns / NS_PER_S)
     if origin_ns is not None:
-        yield time_s, state.snapshot(time_s)
+        # The end of the run, unless the grid's last sample already was at that time.
+        end_s = offset_ns / NS_PER_S
+        yield end_s, state.snapshot(end_s)
