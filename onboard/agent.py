@@ -1,0 +1,248 @@
+"""The onboard agent: the core wired to a light sensor, neighbour offsets and an autopilot.
+
+Every control period, on a monotonic clock:
+
+    read the light sensor → read the neighbours' offsets → core tick (filter 1/I, PCA body
+    frame, control law, speed limit) → safety checks → send the setpoint (or hold) →
+    publish own pose → telemetry and the black box.
+
+The agent sees only the Protocols of onboard.interfaces, so it cannot tell a BH1750 from a
+simulated sensor or a flight controller from a SITL vehicle. Inter-agent traffic is geometry
+only: the neighbour source gives offsets from the other robots' poses; the field reading, the
+filter and the body frame go to monitoring and the black box and are never read back.
+
+Safety, documented and logged:
+- the setpoint goes out only while the autopilot link is connected and this agent has
+  control; otherwise the vehicle is held (and its own setpoint timeout stops it if the link
+  is gone);
+- no own pose (no position from the autopilot) → hold: there are no offsets to act on;
+- the core's holds (no neighbours, no valid z, goal reached) → hold;
+- the speed limit is the core's; the MAVLink driver clamps again at its own limit.
+Deadline overruns are counted and reported, never absorbed: a late tick runs at once and
+the schedule skips the periods it missed.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from onboard.core import ActivePerception, CoreParams, TickOutput, flag_names
+from onboard.interfaces import (
+    Clock,
+    LightReading,
+    LightSensor,
+    NeighbourOffset,
+    OwnPoseSource,
+    Pose2D,
+    RelativePositionSource,
+    SetpointSink,
+)
+
+log = logging.getLogger("onboard.agent")
+
+
+@dataclass(frozen=True)
+class AutopilotStatus:
+    """What the agent needs to know about its flight controller before it commands it."""
+
+    link_state: str  # "connected", "connecting", "lost", ...
+    link_age_s: float | None
+    mode: str | None
+    armed: bool | None
+    in_control: bool
+
+    @property
+    def commandable(self) -> bool:
+        return self.link_state == "connected" and self.in_control
+
+
+class Autopilot(SetpointSink, Protocol):
+    def status(self) -> AutopilotStatus: ...
+
+    def take_control(self) -> None: ...
+
+    def release_control(self) -> None: ...
+
+
+class AgentOutputs(Protocol):
+    """Where the agent's records go: pose exchange, monitoring, black box."""
+
+    def pose(self, pose: Pose2D, now_s: float) -> None: ...
+
+    def tick(self, record: TickRecord) -> None: ...
+
+    def event(self, severity: str, code: str, text: str, now_s: float) -> None: ...
+
+
+@dataclass(frozen=True)
+class TickRecord:
+    """One control step: its inputs exactly as the core saw them, and what it decided."""
+
+    t_s: float
+    dt_s: float
+    reading: LightReading
+    own_pose: Pose2D | None
+    neighbours: tuple[NeighbourOffset, ...]
+    output: TickOutput
+    sent: str  # "velocity" or "hold:<reason>"
+    setpoint_sent: tuple[float, float]
+    autopilot: AutopilotStatus
+    loop_rate_hz: float
+    deadline_overruns: int
+
+
+@dataclass
+class LoopStats:
+    ticks: int = 0
+    overruns: int = 0
+    started_s: float | None = None
+    last_tick_s: float | None = None
+    rate_hz: float = 0.0
+    holds: dict[str, int] = field(default_factory=dict)
+
+
+def core_inputs(
+    reading: LightReading, neighbours: list[NeighbourOffset]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The (1,)/(1, K, 2)/(1, K) arrays the core takes, from one tick's sensed values."""
+    value = reading.lux if reading.usable else math.nan
+    offsets = np.array([[(n.north_m, n.east_m) for n in neighbours]], dtype=np.float64)
+    offsets = offsets.reshape(1, len(neighbours), 2)
+    return np.array([value]), offsets, np.ones((1, len(neighbours)), dtype=bool)
+
+
+class Agent:
+    """One robot's control loop. Construct with its parts; ``run`` until stopped."""
+
+    def __init__(
+        self,
+        *,
+        robot_id: str,
+        params: CoreParams,
+        initial_heading: tuple[float, float],
+        control_hz: float,
+        light: LightSensor,
+        own_pose: OwnPoseSource,
+        neighbours: RelativePositionSource,
+        autopilot: Autopilot,
+        clock: Clock,
+        outputs: AgentOutputs,
+        take_control_when: Callable[[AutopilotStatus], bool] = lambda _s: True,
+    ) -> None:
+        self.robot_id = robot_id
+        self.period_s = 1.0 / control_hz
+        self.core = ActivePerception(1, params, np.array(initial_heading))
+        self.light = light
+        self.own_pose = own_pose
+        self.neighbours = neighbours
+        self.autopilot = autopilot
+        self.clock = clock
+        self.outputs = outputs
+        self.take_control_when = take_control_when
+        self.stats = LoopStats()
+        self._last_sent: str | None = None
+
+    def run(self, stop: threading.Event, duration_s: float | None = None) -> LoopStats:
+        """Tick at the control rate until ``stop`` is set (or ``duration_s`` has passed)."""
+        start = self.clock.monotonic()
+        self.stats.started_s = start
+        deadline = start
+        while not stop.is_set():
+            now = self.clock.monotonic()
+            if duration_s is not None and now - start >= duration_s:
+                break
+            if now < deadline:
+                self.clock.sleep_until(deadline)
+                now = self.clock.monotonic()
+            late_periods = int((now - deadline) // self.period_s)
+            if late_periods >= 1:
+                # The tick is a whole period late (or more): count it, run now, skip ahead.
+                self.stats.overruns += late_periods
+                deadline += late_periods * self.period_s
+            self.tick(now)
+            deadline += self.period_s
+        return self.stats
+
+    def tick(self, now_s: float) -> TickRecord:
+        """One control step at time ``now_s`` (monotonic seconds)."""
+        stats = self.stats
+        dt = self.period_s if stats.last_tick_s is None else now_s - stats.last_tick_s
+        dt = min(max(dt, 1e-4), 10.0 * self.period_s)  # a stalled process must not jump τ
+        if stats.last_tick_s is not None:
+            instant = 1.0 / max(now_s - stats.last_tick_s, 1e-6)
+            stats.rate_hz = instant if stats.ticks < 2 else 0.9 * stats.rate_hz + 0.1 * instant
+        stats.last_tick_s = now_s
+        stats.ticks += 1
+
+        reading = self.light.read()
+        pose = self.own_pose.latest_pose()
+        neighbours = self.neighbours.neighbour_offsets(now_s)
+        out = self.core.step(*core_inputs(reading, neighbours), dt)
+        status = self.autopilot.status()
+
+        if not status.in_control and status.link_state == "connected" and self.take_control_when(
+            status
+        ):
+            self._take_control(now_s)
+            status = self.autopilot.status()
+        sent, setpoint = self._decide(out, pose, status)
+        if sent == "velocity":
+            self.autopilot.send_velocity(*setpoint)
+        elif status.link_state == "connected" and status.in_control:
+            self.autopilot.hold()
+        if sent != self._last_sent:
+            self.outputs.event("info", "command", f"{self.robot_id}: {sent}", now_s)
+            self._last_sent = sent
+        if sent != "velocity":
+            stats.holds[sent] = stats.holds.get(sent, 0) + 1
+        if pose is not None:
+            self.outputs.pose(pose, now_s)
+        record = TickRecord(
+            t_s=now_s, dt_s=dt, reading=reading, own_pose=pose, neighbours=tuple(neighbours),
+            output=out, sent=sent, setpoint_sent=setpoint, autopilot=status,
+            loop_rate_hz=stats.rate_hz, deadline_overruns=stats.overruns,
+        )
+        self.outputs.tick(record)
+        return record
+
+    def _decide(
+        self, out: TickOutput, pose: Pose2D | None, status: AutopilotStatus
+    ) -> tuple[str, tuple[float, float]]:
+        if not status.commandable:
+            why = "not_in_control" if status.link_state == "connected" else status.link_state
+            return f"hold:autopilot_{why}", (0.0, 0.0)
+        if pose is None:
+            return "hold:no_own_pose", (0.0, 0.0)
+        if out.holding[0]:
+            reasons = [n for n in flag_names(int(out.flags[0])) if n in
+                       ("no_neighbours", "no_estimate", "goal_reached")]
+            return "hold:" + "+".join(reasons), (0.0, 0.0)
+        return "velocity", (float(out.setpoint[0, 0]), float(out.setpoint[0, 1]))
+
+    def _take_control(self, now_s: float) -> None:
+        try:
+            self.autopilot.take_control()
+            self.outputs.event("info", "control_taken", f"{self.robot_id} took control", now_s)
+        except Exception as exc:  # a refusal is reported, the loop goes on holding
+            self.outputs.event("error", "take_control_failed", str(exc), now_s)
+            log.error("take control failed: %s", exc)
+
+    def shutdown(self) -> None:
+        """Hand the vehicle back: hold, then release control (the profile's hold mode)."""
+        now = self.clock.monotonic()
+        try:
+            status = self.autopilot.status()
+            if status.in_control:
+                self.autopilot.hold()
+                self.autopilot.release_control()
+                self.outputs.event("info", "control_released", f"{self.robot_id} released", now)
+        except Exception as exc:
+            self.outputs.event("error", "release_failed", str(exc), now)
+            log.error("release control failed: %s", exc)

@@ -1,0 +1,66 @@
+"""``swarm agent --config ROBOT.yaml``: run one robot's agent until stopped.
+
+Exit codes: 0 after a clean stop (SIGINT, SIGTERM or --duration), 2 for a bad config, 3 when
+the agent cannot start (no vehicle heartbeat, no sensor, Zenoh unreachable), with one
+message that says which part failed and why.
+"""
+
+from __future__ import annotations
+
+import logging
+import signal
+import sys
+import threading
+from pathlib import Path
+from types import FrameType
+
+import click
+
+from onboard.config import ConfigError
+
+EXIT_BAD_CONFIG, EXIT_START_FAILED = 2, 3
+
+
+@click.command("agent")
+@click.option("--config", "config_path", required=True, type=click.Path(path_type=Path),
+              help="The robot's agent config (YAML).")
+@click.option("--set", "overrides", multiple=True, metavar="KEY.PATH=VALUE",
+              help="Override a config key; the value is parsed as YAML. Repeatable.")
+@click.option("--duration", type=float, default=None, help="Stop after this many seconds.")
+@click.option("--log-level", default="INFO", show_default=True,
+              type=click.Choice(["DEBUG", "INFO", "WARNING", "ERROR"]))
+def agent_command(config_path: Path, overrides: tuple[str, ...], duration: float | None,
+                  log_level: str) -> None:
+    """Run the onboard agent of one robot."""
+    logging.basicConfig(level=log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    from onboard.agent_config import load_agent_config
+
+    try:
+        config = load_agent_config(config_path, list(overrides))
+    except ConfigError as exc:
+        click.echo(f"error: bad agent config {exc.source}:", err=True)
+        for problem in exc.problems:
+            click.echo(f"  {problem}", err=True)
+        sys.exit(EXIT_BAD_CONFIG)
+
+    stop = threading.Event()
+
+    def on_signal(signum: int, _frame: FrameType | None) -> None:
+        logging.getLogger("onboard.agent").info("signal %d: stopping", signum)
+        stop.set()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    from onboard.wiring import open_agent
+
+    try:
+        with open_agent(config) as running:
+            click.echo(f"AGENT-READY robot_id={config.robot_id}", err=False)
+            sys.stdout.flush()
+            stats = running.agent.run(stop, duration)
+    except Exception as exc:
+        click.echo(f"error: agent {config.robot_id} could not run: {type(exc).__name__}: {exc}",
+                   err=True)
+        sys.exit(EXIT_START_FAILED)
+    click.echo(f"agent {config.robot_id}: {stats.ticks} ticks, {stats.overruns} overruns, "
+               f"holds {stats.holds}")

@@ -1,0 +1,160 @@
+"""One robot's agent configuration: everything ``swarm agent`` needs, validated at load time.
+
+    robot_id: b1
+    vehicle_kind: blimp                      # blimp | ground_robot | multirotor
+    initial_heading: [1.0, 0.0]              # n̂ at the first tick points along it (north, east)
+    autopilot: {kind: mavlink, connection: /dev/ttyACM0, baud_rate: 921600,
+                profile: ardupilot_blimp, ...}                 # drivers.mavlink.config
+    light_sensor: {kind: bh1750, bus: 1, address: 0x23, ...}   # drivers.light.config
+               or {kind: simulated, field: {...}, ...}         # SITL: sim_hil.simulated_sensor
+    relative_positions: {kind: zenoh_poses, max_pose_age_s: 0.5, neighbours: {kind: all}}
+                     or {kind: motion_capture, system: vicon, hostname: ..., ...}
+    controller: {...}                        # onboard.config.ControllerConfig, as in scenarios
+    rates: {control_hz: 20, pose_hz: 20, telemetry_hz: 10}
+    zenoh: {swarm_id: lab, session: {kind: embedded}}           # drivers.zenoh_link.config
+    blackbox: {directory: logs/blackbox, max_file_mb: 256}
+    start: {trigger: immediate}              # or {trigger: armed} / {trigger: mode, mode: GUIDED}
+
+A ``kind:`` key selects each implementation. Hardware kinds are validated by their driver's
+schema; ``light_sensor.kind: simulated`` is validated by sim_hil's, imported only when a
+config asks for it (a robot never loads the simulator).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import Field, ValidationError, field_validator, model_validator
+
+from drivers.light.config import parse_light_sensor_config
+from drivers.mavlink.config import MavlinkConfig
+from drivers.zenoh_link.config import ZenohConfig
+from drivers.zenoh_link.keys import validate_id
+from drivers.zenoh_link.policy import AllVisible, NeighbourPolicy
+from onboard.config import (
+    ConfigError,
+    ControllerConfig,
+    StrictModel,
+    apply_overrides,
+    format_validation_error,
+    load_yaml_mapping,
+)
+
+Vector2 = tuple[float, float]
+
+
+class ZenohPoses(StrictModel):
+    """Neighbours from the poses other agents publish over Zenoh (shared frame)."""
+
+    kind: Literal["zenoh_poses"] = "zenoh_poses"
+    max_pose_age_s: float = Field(0.5, gt=0)
+    neighbours: NeighbourPolicy = Field(default_factory=AllVisible)
+    frame_id: str = "swarm"
+    require_liveliness: bool = True
+
+
+class MotionCapture(StrictModel):
+    """Neighbours' positions straight from a motion-capture system (``motioncapture`` package).
+
+    Each robot is a rigid body named by its robot id; this robot's own body gives r_i.
+    """
+
+    kind: Literal["motion_capture"] = "motion_capture"
+    system: Literal["vicon", "optitrack", "qualisys", "vrpn", "mock"]
+    hostname: str | None = None
+    options: dict[str, str] = Field(default_factory=dict)
+    max_pose_age_s: float = Field(0.5, gt=0)
+    neighbours: NeighbourPolicy = Field(default_factory=AllVisible)
+    frame: Literal["enu", "ned"] = Field(
+        "enu", description="axes of the mocap world frame; converted to north/east"
+    )
+
+
+class Rates(StrictModel):
+    control_hz: float = Field(20.0, gt=0, le=200)
+    pose_hz: float = Field(20.0, gt=0, le=200)
+    telemetry_hz: float = Field(10.0, gt=0, le=200)
+
+
+class BlackBoxConfig(StrictModel):
+    directory: Path = Path("logs/blackbox")
+    max_file_mb: float = Field(256.0, gt=0.1)
+    max_chunk_age_s: float = Field(0.5, gt=0, le=5)
+
+
+class StartConfig(StrictModel):
+    """When the agent takes control: at once, once the pilot arms, or in a given mode.
+
+    Until then it runs the whole loop, logs and publishes, but sends nothing to the vehicle.
+    """
+
+    trigger: Literal["immediate", "armed", "mode"] = "immediate"
+    mode: str | None = None
+
+    @model_validator(mode="after")
+    def _mode_named(self) -> StartConfig:
+        if (self.trigger == "mode") != (self.mode is not None):
+            raise ValueError("mode: give it exactly when trigger is mode")
+        return self
+
+
+class AgentConfig(StrictModel):
+    robot_id: str
+    vehicle_kind: Literal["blimp", "ground_robot", "multirotor"] = "blimp"
+    initial_heading: Vector2 = (1.0, 0.0)
+    autopilot: MavlinkConfig
+    light_sensor: Any  # a driver's config model, chosen by kind (see _light_sensor)
+    relative_positions: ZenohPoses | MotionCapture = Field(
+        default_factory=ZenohPoses, discriminator="kind"
+    )
+    controller: ControllerConfig = Field(default_factory=ControllerConfig)
+    rates: Rates = Field(default_factory=Rates)
+    zenoh: ZenohConfig = Field(default_factory=ZenohConfig)
+    blackbox: BlackBoxConfig = Field(default_factory=BlackBoxConfig)
+    start: StartConfig = Field(default_factory=StartConfig)
+
+    @field_validator("robot_id")
+    @classmethod
+    def _id(cls, value: str) -> str:
+        try:
+            return validate_id(value)
+        except Exception as exc:
+            raise ValueError(str(exc)) from None
+
+    @field_validator("initial_heading")
+    @classmethod
+    def _heading(cls, value: Vector2) -> Vector2:
+        if value[0] == 0.0 and value[1] == 0.0:
+            raise ValueError("must not be the zero vector")
+        return value
+
+    @field_validator("light_sensor", mode="before")
+    @classmethod
+    def _light_sensor(cls, value: Any) -> Any:
+        if isinstance(value, StrictModel):
+            return value
+        if isinstance(value, dict) and value.get("kind") == "simulated":
+            from sim_hil.simulated_sensor import SimulatedLightSensorConfig
+
+            return SimulatedLightSensorConfig.model_validate(value)
+        try:
+            return parse_light_sensor_config(value)
+        except ConfigError as exc:
+            # Re-raise as a plain error so pydantic reports it under light_sensor.
+            raise ValueError("; ".join(exc.problems)) from None
+
+
+def parse_agent_config(document: dict[str, Any], source: str = "agent config") -> AgentConfig:
+    try:
+        return AgentConfig.model_validate(document)
+    except ValidationError as exc:
+        raise ConfigError(source, format_validation_error(exc)) from exc
+
+
+def load_agent_config(path: Path | str, overrides: list[str] | None = None) -> AgentConfig:
+    """Load a robot's YAML config, apply ``key.path=value`` overrides, validate."""
+    document = load_yaml_mapping(path)
+    if overrides:
+        document = apply_overrides(document, overrides)
+    return parse_agent_config(document, str(path))

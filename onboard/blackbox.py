@@ -1,0 +1,135 @@
+"""The robot's black box: every control step's inputs and decisions, in a local MCAP file.
+
+It holds what is needed to re-execute the run offline (onboard.reexecute): the controller's
+parameters and initial heading (channel ``/<robot>/config``, once), and per control step
+(``/<robot>/tick``) the raw light reading, the neighbours' offsets exactly as the core took
+them (with ids and ages), the own pose from the autopilot, the filter state, the body frame,
+the core's setpoint, what was sent (velocity or which hold), the autopilot status, the loop
+rate and overruns. Published poses, telemetry and health events are logged as the wire
+messages they were (``/<robot>/pose``, ``/telemetry``, ``/event``).
+
+Floats are written as JSON numbers with Python's shortest round-trip repr, so a re-executed
+core sees bit-identical inputs. NaN and infinities (not JSON) are written as null.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict
+from typing import TYPE_CHECKING, Any, Final
+
+from onboard.core import CoreParams, FilterParams, flag_names
+
+if TYPE_CHECKING:
+    from onboard.agent import TickRecord
+
+TICK_TOPIC: Final = "tick"
+CONFIG_TOPIC: Final = "config"
+BLACKBOX_VERSION: Final = 1
+
+_NUMBER = {"type": ["number", "null"]}
+_PAIR = {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2}
+
+TICK_SCHEMA: Final[dict[str, Any]] = {
+    "$schema": "https://json-schema.org/draft/2020-12/schema",
+    "title": "swarm_seek.BlackBoxTick",
+    "type": "object",
+    "required": ["version", "robot_id", "t_s", "dt_s", "reading", "neighbours", "core", "sent"],
+    "properties": {
+        "version": {"type": "integer"},
+        "robot_id": {"type": "string"},
+        "t_s": {"type": "number", "description": "agent monotonic clock [s]"},
+        "dt_s": {"type": "number", "description": "control period the core used [s]"},
+        "reading": {
+            "type": "object",
+            "properties": {"lux": _NUMBER, "status": {"type": "string"},
+                           "timestamp_s": {"type": "number"}},
+        },
+        "own_pose": {"type": ["object", "null"]},
+        "neighbours": {
+            "type": "array",
+            "items": {
+                "type": "object",
+                "properties": {"robot_id": {"type": "string"}, "north_m": {"type": "number"},
+                               "east_m": {"type": "number"}, "age_s": {"type": "number"}},
+            },
+        },
+        "core": {
+            "type": "object",
+            "description": "TickOutput of onboard.core for this agent",
+            "properties": {"setpoint": _PAIR, "z_measured": _NUMBER, "z_estimate": _NUMBER,
+                           "q_hat": _PAIR, "n_hat": _PAIR, "lambda_q": _NUMBER,
+                           "lambda_n": _NUMBER, "flags": {"type": "array"}},
+        },
+        "sent": {"type": "string"},
+        "setpoint_sent": _PAIR,
+        "autopilot": {"type": "object"},
+        "loop_rate_hz": {"type": "number"},
+        "deadline_overruns": {"type": "integer"},
+    },
+}
+
+CONFIG_SCHEMA: Final[dict[str, Any]] = {
+    "$schema": "https://json-schema.org/draft/2020-12/schema",
+    "title": "swarm_seek.BlackBoxConfig",
+    "type": "object",
+    "required": ["version", "robot_id", "core_params", "initial_heading"],
+}
+
+
+def _num(value: float) -> float | None:
+    return value if math.isfinite(value) else None
+
+
+def core_params_to_json(params: CoreParams) -> dict[str, Any]:
+    return asdict(params)
+
+
+def core_params_from_json(document: dict[str, Any]) -> CoreParams:
+    values = dict(document)
+    if values.get("filter") is not None:
+        values["filter"] = FilterParams(**values["filter"])
+    values["formation_axes"] = tuple(values.get("formation_axes", ("q",)))
+    return CoreParams(**values)
+
+
+def config_record(robot_id: str, params: CoreParams, heading: tuple[float, float],
+                  control_hz: float) -> dict[str, Any]:
+    return {"version": BLACKBOX_VERSION, "robot_id": robot_id,
+            "core_params": core_params_to_json(params),
+            "initial_heading": list(heading), "control_hz": control_hz}
+
+
+def tick_record(robot_id: str, record: TickRecord) -> dict[str, Any]:
+    out = record.output
+    pose = record.own_pose
+    return {
+        "version": BLACKBOX_VERSION,
+        "robot_id": robot_id,
+        "t_s": record.t_s,
+        "dt_s": record.dt_s,
+        "reading": {"lux": _num(record.reading.lux), "status": record.reading.status,
+                    "timestamp_s": record.reading.timestamp_s},
+        "own_pose": None if pose is None else asdict(pose),
+        "neighbours": [asdict(n) for n in record.neighbours],
+        "core": {
+            "setpoint": [float(out.setpoint[0, 0]), float(out.setpoint[0, 1])],
+            "z_measured": _num(float(out.z_measured[0])),
+            "z_estimate": _num(float(out.z_estimate[0])),
+            "q_hat": [float(out.q_hat[0, 0]), float(out.q_hat[0, 1])],
+            "n_hat": [float(out.n_hat[0, 0]), float(out.n_hat[0, 1])],
+            "lambda_q": _num(float(out.lambda_q[0])),
+            "lambda_n": _num(float(out.lambda_n[0])),
+            "flags": flag_names(int(out.flags[0])),
+        },
+        "sent": record.sent,
+        "setpoint_sent": list(record.setpoint_sent),
+        "autopilot": asdict(record.autopilot),
+        "loop_rate_hz": record.loop_rate_hz,
+        "deadline_overruns": record.deadline_overruns,
+    }
+
+
+def schema_bytes(schema: dict[str, Any]) -> bytes:
+    return json.dumps(schema, sort_keys=True).encode()

@@ -1,0 +1,228 @@
+"""Builds a running agent from its config: opens the drivers, the Zenoh session, the black box.
+
+This is the one place that knows which implementation each ``kind:`` names. Hardware SDKs
+(smbus2, motioncapture) and the simulator's sensor are imported only when a config asks for
+them. Everything opened here is closed, in reverse order, by the ExitStack of ``open_agent``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import math
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from drivers.mavlink.driver import MavlinkDriver, SystemClock
+from drivers.mcap_log.rotation import RotatingMcapLog
+from drivers.mcap_log.writer import ChannelSchema
+from drivers.zenoh_link.neighbours import NeighbourTracker
+from drivers.zenoh_link.publish import MonitoringPublisher, PosePublisher, Presence
+from drivers.zenoh_link.session import open_session
+from onboard.agent import Agent, AutopilotStatus, TickRecord
+from onboard.agent_config import AgentConfig, MotionCapture, StartConfig
+from onboard.blackbox import (
+    CONFIG_SCHEMA,
+    CONFIG_TOPIC,
+    TICK_SCHEMA,
+    TICK_TOPIC,
+    config_record,
+    schema_bytes,
+    tick_record,
+)
+from onboard.core import flag_names
+from onboard.interfaces import LightSensor, OwnPoseSource, Pose2D, RelativePositionSource
+
+log = logging.getLogger("onboard.wiring")
+
+_TICK_SCHEMA = ChannelSchema("swarm_seek.BlackBoxTick", schema_bytes(TICK_SCHEMA))
+_CONFIG_SCHEMA = ChannelSchema("swarm_seek.BlackBoxConfig", schema_bytes(CONFIG_SCHEMA))
+
+
+class MavlinkAutopilot:
+    """The MAVLink driver seen as the agent's Autopilot (SetpointSink plus status)."""
+
+    def __init__(self, driver: MavlinkDriver) -> None:
+        self.driver = driver
+
+    def status(self) -> AutopilotStatus:
+        heartbeat = self.driver.telemetry.heartbeat
+        return AutopilotStatus(
+            link_state=self.driver.link_state.value,
+            link_age_s=self.driver.health().heartbeat_age_s,
+            mode=None if heartbeat is None else heartbeat.mode_name,
+            armed=None if heartbeat is None else heartbeat.armed,
+            in_control=self.driver.in_control,
+        )
+
+    def take_control(self) -> None:
+        self.driver.take_control()
+
+    def release_control(self) -> None:
+        self.driver.release_control()
+
+    def send_velocity(self, vn_mps: float, ve_mps: float) -> None:
+        self.driver.send_velocity(vn_mps, ve_mps)
+
+    def hold(self) -> None:
+        self.driver.hold()
+
+
+def start_trigger(start: StartConfig) -> Any:
+    """When to take control (issue: the pilot's or the crew's explicit go)."""
+    if start.trigger == "armed":
+        return lambda status: bool(status.armed)
+    if start.trigger == "mode":
+        return lambda status: status.mode == start.mode
+    return lambda _status: True
+
+
+class AgentRecorder:
+    """The agent's outputs: pose exchange, monitoring at telemetry_hz, and the black box."""
+
+    def __init__(self, robot_id: str, poses: PosePublisher, monitoring: MonitoringPublisher,
+                 blackbox: RotatingMcapLog, telemetry_hz: float) -> None:
+        self.robot_id = robot_id
+        self.poses = poses
+        self.monitoring = monitoring
+        self.blackbox = blackbox
+        self.telemetry_period_s = 1.0 / telemetry_hz
+        self._next_telemetry_s: float | None = None
+
+    def log_config(self, record: dict[str, Any]) -> None:
+        now = time.time()
+        self.blackbox.write(self.robot_id, CONFIG_TOPIC, _CONFIG_SCHEMA,
+                            json.dumps(record).encode(), log_time_ns=round(now * 1e9),
+                            publish_time_ns=round(now * 1e9))
+
+    def pose(self, pose: Pose2D, now_s: float) -> None:
+        message = self.poses.publish_if_due(pose, now_s)
+        if message is not None:
+            self.blackbox.write_message(message, log_time_s=message.wall_time_s)
+
+    def tick(self, record: TickRecord) -> None:
+        now = time.time()
+        payload = json.dumps(tick_record(self.robot_id, record)).encode()
+        self.blackbox.write(self.robot_id, TICK_TOPIC, _TICK_SCHEMA, payload,
+                            log_time_ns=round(now * 1e9), publish_time_ns=round(now * 1e9))
+        if self._next_telemetry_s is not None and record.t_s < self._next_telemetry_s:
+            return
+        self._next_telemetry_s = record.t_s + self.telemetry_period_s
+        out, ap = record.output, record.autopilot
+        message = self.monitoring.telemetry(
+            timestamp_s=record.t_s,
+            z_measured=_finite(out.z_measured[0]) if record.reading.usable else None,
+            z_filtered=_finite(out.z_estimate[0]),
+            q=(float(out.q_hat[0, 0]), float(out.q_hat[0, 1])),
+            n=(float(out.n_hat[0, 0]), float(out.n_hat[0, 1])),
+            lambda_q=_finite(out.lambda_q[0]), lambda_n=_finite(out.lambda_n[0]),
+            setpoint_vn_mps=record.setpoint_sent[0], setpoint_ve_mps=record.setpoint_sent[1],
+            neighbour_ids=tuple(n.robot_id for n in record.neighbours),
+            flags=_telemetry_flags(record),
+            loop_rate_hz=record.loop_rate_hz, deadline_overruns=record.deadline_overruns,
+            autopilot_mode=ap.mode, armed=ap.armed,
+            autopilot_link_state=_link_state(ap.link_state), autopilot_link_age_s=ap.link_age_s,
+        )
+        self.blackbox.write_message(message, log_time_s=message.wall_time_s)
+
+    def event(self, severity: str, code: str, text: str, now_s: float) -> None:
+        message = self.monitoring.event(timestamp_s=now_s, severity=severity,  # type: ignore[arg-type]
+                                        code=code, text=text[:500])
+        self.blackbox.write_message(message, log_time_s=message.wall_time_s)
+
+
+def _telemetry_flags(record: TickRecord) -> tuple[str, ...]:
+    """The core's flags, plus the agent's own hold reason (e.g. hold_autopilot_lost)."""
+    flags = flag_names(int(record.output.flags[0]))
+    if record.sent.startswith("hold:autopilot") or record.sent == "hold:no_own_pose":
+        flags.append(record.sent.replace(":", "_"))
+    return tuple(flags)
+
+
+def _finite(value: float) -> float | None:
+    value = float(value)
+    return value if math.isfinite(value) else None
+
+
+def _link_state(state: str) -> Any:
+    """The MAVLink driver's link state in the wire's words."""
+    return {"connected": "ok", "lost": "lost"}.get(state, "unknown")
+
+
+@dataclass
+class RunningAgent:
+    agent: Agent
+    recorder: AgentRecorder
+    blackbox_paths: list[Path]
+
+
+def open_light_sensor_for(config: AgentConfig, own_pose: OwnPoseSource,
+                          clock: SystemClock) -> Any:
+    sensor = config.light_sensor
+    if getattr(sensor, "kind", None) == "simulated":
+        from sim_hil.simulated_sensor import SimulatedLightSensor
+
+        return contextlib.nullcontext(SimulatedLightSensor(sensor, own_pose, clock.monotonic))
+    from drivers.light.factory import open_light_sensor
+
+    return open_light_sensor(sensor, clock.monotonic)
+
+
+def open_relative_positions(config: AgentConfig, session: Any,
+                            own_pose: OwnPoseSource) -> Any:
+    source = config.relative_positions
+    if isinstance(source, MotionCapture):
+        from drivers.mocap import MotionCaptureNeighbours
+
+        return MotionCaptureNeighbours(source, own_robot_id=config.robot_id)
+    return NeighbourTracker(
+        session, swarm_id=config.zenoh.swarm_id, own_robot_id=config.robot_id,
+        own_pose=own_pose, frame_id=source.frame_id, max_pose_age_s=source.max_pose_age_s,
+        policy=source.neighbours, require_liveliness=source.require_liveliness,
+    )
+
+
+@contextlib.contextmanager
+def open_agent(config: AgentConfig) -> Iterator[RunningAgent]:
+    """Open every part of one robot's agent; yields it ready to ``run``; closes all on exit."""
+    clock = SystemClock()
+    with contextlib.ExitStack() as stack:
+        config.blackbox.directory.mkdir(parents=True, exist_ok=True)
+        blackbox = stack.enter_context(RotatingMcapLog(
+            config.blackbox.directory, f"blackbox-{config.robot_id}",
+            max_file_bytes=int(config.blackbox.max_file_mb * 1024 * 1024),
+            max_chunk_age_s=config.blackbox.max_chunk_age_s,
+            metadata={"robot_id": config.robot_id},
+        ))
+        session = stack.enter_context(open_session(config.zenoh))
+        stack.enter_context(Presence(session, swarm_id=config.zenoh.swarm_id,
+                                     robot_id=config.robot_id))
+        poses = stack.enter_context(PosePublisher(
+            session, swarm_id=config.zenoh.swarm_id, robot_id=config.robot_id,
+            frame_id=getattr(config.relative_positions, "frame_id", "swarm"),
+            rate_hz=config.rates.pose_hz))
+        monitoring = stack.enter_context(MonitoringPublisher(
+            session, swarm_id=config.zenoh.swarm_id, robot_id=config.robot_id))
+        recorder = AgentRecorder(config.robot_id, poses, monitoring, blackbox,
+                                 config.rates.telemetry_hz)
+        driver = stack.enter_context(MavlinkDriver(config.autopilot, clock))
+        light: LightSensor = stack.enter_context(open_light_sensor_for(config, driver, clock))
+        neighbours: RelativePositionSource = stack.enter_context(
+            open_relative_positions(config, session, driver))
+        params = config.controller.core_params()
+        recorder.log_config(config_record(config.robot_id, params, config.initial_heading,
+                                          config.rates.control_hz))
+        agent = Agent(
+            robot_id=config.robot_id, params=params, initial_heading=config.initial_heading,
+            control_hz=config.rates.control_hz, light=light, own_pose=driver,
+            neighbours=neighbours, autopilot=MavlinkAutopilot(driver), clock=clock,
+            outputs=recorder, take_control_when=start_trigger(config.start),
+        )
+        try:
+            yield RunningAgent(agent, recorder, blackbox.paths)
+        finally:
+            agent.shutdown()
