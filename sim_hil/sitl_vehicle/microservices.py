@@ -42,16 +42,16 @@ def mission_reply(message: MavlinkMessage) -> MavlinkMessage | None:
     mission_type = int(getattr(message, "mission_type", 0))
     if kind == "MISSION_REQUEST_LIST":
         return mavlink2.MAVLink_mission_count_message(
-            sender_system, sender_component, 0, mission_type, 0
+            sender_system, sender_component, 0, mission_type
         )
     if kind == "MISSION_COUNT":
         result = MAV_MISSION_ACCEPTED if message.count == 0 else MAV_MISSION_UNSUPPORTED
         return mavlink2.MAVLink_mission_ack_message(
-            sender_system, sender_component, result, mission_type, 0
+            sender_system, sender_component, result, mission_type
         )
     if kind == "MISSION_CLEAR_ALL":
         return mavlink2.MAVLink_mission_ack_message(
-            sender_system, sender_component, MAV_MISSION_ACCEPTED, mission_type, 0
+            sender_system, sender_component, MAV_MISSION_ACCEPTED, mission_type
         )
     return None
 

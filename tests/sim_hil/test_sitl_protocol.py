@@ -1,0 +1,551 @@
+"""The SITL vehicle speaks MAVLink 2 the way the autopilots do (issue 3 point 7).
+
+A ground-station client made of a UDP socket and pymavlink's MAVLink 2 codec talks to
+vehicles started in-process on 127.0.0.1 (free ports). Read-only protocol behaviour shares one
+fleet with one vehicle per profile; tests that change mode, arming or parameters get a fresh
+vehicle.
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+import time
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from drivers.mavlink.profiles import (
+    ARM_DISARM_FORCE_MAGIC,
+    PROFILES,
+    VELOCITY_2D_TYPE_MASK,
+    VELOCITY_3D_TYPE_MASK,
+    profile_by_name,
+)
+from sim_hil.sitl_vehicle import SitlFleet, SitlFleetConfig, SitlVehicleConfig
+from sim_hil.sitl_vehicle.transport import signing_timestamp
+
+pytestmark = pytest.mark.timeout(60)
+
+M = mavlink2
+PROFILE_NAMES = tuple(PROFILES)
+
+
+class Gcs:
+    """A minimal ground station: one UDP socket, pymavlink's MAVLink 2 framing."""
+
+    def __init__(
+        self,
+        port: int,
+        system_id: int = 255,
+        component_id: int = 190,
+        key: bytes | None = None,
+        target_system: int = 1,
+    ) -> None:
+        self.target_system = target_system
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.address = ("127.0.0.1", port)
+        self.mav = M.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self.mav.robust_parsing = True
+        if key is not None:
+            self.mav.signing.secret_key = key
+            self.mav.signing.sign_outgoing = True
+            self.mav.signing.timestamp = signing_timestamp()
+        self.raw_frames: list[bytes] = []
+        self.send(M.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3))  # become a peer
+
+    def close(self) -> None:
+        self.sock.close()
+
+    def send(self, message: Any) -> None:
+        self.sock.sendto(message.pack(self.mav), self.address)
+
+    def messages(self, timeout_s: float) -> Iterator[Any]:
+        deadline = time.monotonic() + timeout_s
+        while (remaining := deadline - time.monotonic()) > 0:
+            self.sock.settimeout(remaining)
+            try:
+                datagram = self.sock.recv(65535)
+            except TimeoutError:
+                return
+            self.raw_frames.append(datagram)
+            for message in self.mav.parse_buffer(datagram) or ():
+                if message.get_type() != "BAD_DATA":
+                    yield message
+
+    def recv(
+        self, kind: str, timeout_s: float = 3.0, where: Callable[[Any], bool] | None = None
+    ) -> Any:
+        for message in self.messages(timeout_s):
+            if message.get_type() == kind and (where is None or where(message)):
+                return message
+        raise AssertionError(f"no {kind} within {timeout_s} s")
+
+    def collect(self, kind: str, duration_s: float, until_count: int | None = None) -> list[Any]:
+        found = []
+        for message in self.messages(duration_s):
+            if message.get_type() == kind:
+                found.append(message)
+                if until_count is not None and len(found) >= until_count:
+                    break
+        return found
+
+    def command(self, command: int, *params: float, timeout_s: float = 3.0) -> Any:
+        padded = [*params, *([0.0] * (7 - len(params)))]
+        self.send(M.MAVLink_command_long_message(self.target_system, 1, command, 0, *padded))
+        return self.recv("COMMAND_ACK", timeout_s, lambda m: m.command == command)
+
+    def set_mode(self, profile_name: str, mode: str) -> Any:
+        return self.command(176, *profile_by_name(profile_name).set_mode_params(mode))
+
+    def velocity(self, north: float, east: float, mask: int, frame: int = 1) -> None:
+        self.send(
+            M.MAVLink_set_position_target_local_ned_message(
+                0, 1, 1, frame, mask, 0, 0, 0, north, east, 0, 0, 0, 0, 0, 0
+            )
+        )
+
+    def stream_velocity(self, north: float, east: float, mask: int, duration_s: float) -> None:
+        end = time.monotonic() + duration_s
+        while time.monotonic() < end:
+            self.velocity(north, east, mask)
+            time.sleep(0.05)
+
+    def set_param(self, name: str, value: float, param_type: int = 9) -> Any:
+        self.send(M.MAVLink_param_set_message(1, 1, name.encode(), value, param_type))
+        return self.recv("PARAM_VALUE", 3.0, lambda m: m.param_id == name)
+
+
+def wait_until(condition: Callable[[], bool], timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if condition():
+            return True
+        time.sleep(0.01)
+    return condition()
+
+
+@pytest.fixture(scope="module")
+def shared_fleet() -> Iterator[list[SitlFleet]]:
+    """One untouched vehicle per profile, for tests that only read."""
+    fleets = [
+        SitlFleet(SitlFleetConfig(vehicles=(SitlVehicleConfig(profile=name),)))
+        for name in PROFILE_NAMES
+    ]
+    try:
+        for fleet in fleets:
+            fleet.start()
+        yield fleets
+    finally:
+        for fleet in fleets:
+            fleet.stop()
+
+
+@pytest.fixture
+def fresh() -> Iterator[Callable[..., tuple[Any, Gcs]]]:
+    started: list[tuple[SitlFleet, Gcs]] = []
+
+    def start(profile: str, **overrides: Any) -> tuple[Any, Gcs]:
+        fleet = SitlFleet(
+            SitlFleetConfig(vehicles=(SitlVehicleConfig(profile=profile, **overrides),))
+        )
+        fleet.start()
+        gcs = Gcs(fleet.vehicles[0].port)
+        started.append((fleet, gcs))
+        return fleet.vehicles[0], gcs
+
+    try:
+        yield start
+    finally:
+        for fleet, gcs in started:
+            gcs.close()
+            fleet.stop()
+
+
+def shared_vehicle(fleets: Any, profile: str) -> Any:
+    return fleets[PROFILE_NAMES.index(profile)].vehicles[0]
+
+
+# ---------------------------------------------------------------- identity and status
+def test_heartbeat_identifies_the_profile_in_mavlink2_at_1hz(shared_fleet: Any) -> None:
+    clients = [Gcs(shared_vehicle(shared_fleet, name).port) for name in PROFILE_NAMES]
+    try:
+        time.sleep(2.3)  # a measurement window: every vehicle streams into its client's buffer
+        for profile, gcs in zip(PROFILE_NAMES, clients, strict=True):
+            vehicle = shared_vehicle(shared_fleet, profile)
+            beats = gcs.collect("HEARTBEAT", 0.05)
+            facts = profile_by_name(profile)
+            assert 2 <= len(beats) <= 3, profile
+            beat = beats[-1]
+            assert (beat.type, beat.autopilot) == (facts.mav_type, facts.mav_autopilot)
+            assert beat.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+            assert not beat.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+            assert beat.custom_mode == facts.custom_mode(vehicle.mode_name)
+            assert beat.system_status == M.MAV_STATE_STANDBY
+            assert all(frame[0] == 0xFD for frame in gcs.raw_frames)  # MAVLink 2 magic
+    finally:
+        for gcs in clients:
+            gcs.close()
+
+
+@pytest.mark.parametrize("profile", PROFILE_NAMES)
+def test_sys_status_reports_sensors_present_enabled_and_healthy(
+    shared_fleet: Any, profile: str
+) -> None:
+    gcs = Gcs(shared_vehicle(shared_fleet, profile).port)
+    try:
+        status = gcs.recv("SYS_STATUS", 3.0)
+        gps_and_ahrs = M.MAV_SYS_STATUS_SENSOR_GPS | M.MAV_SYS_STATUS_AHRS
+        assert status.onboard_control_sensors_present & gps_and_ahrs == gps_and_ahrs
+        assert status.onboard_control_sensors_enabled == status.onboard_control_sensors_present
+        assert status.onboard_control_sensors_health & status.onboard_control_sensors_present == (
+            status.onboard_control_sensors_present
+        )
+        assert status.onboard_control_sensors_health & M.MAV_SYS_STATUS_GEOFENCE
+    finally:
+        gcs.close()
+
+
+@pytest.mark.parametrize("profile", PROFILE_NAMES)
+def test_autopilot_version_on_request_message_and_on_the_old_request(
+    shared_fleet: Any, profile: str
+) -> None:
+    gcs = Gcs(shared_vehicle(shared_fleet, profile).port)
+    try:
+        for command, params in ((512, (148,)), (520, (1,))):
+            ack = gcs.command(command, *params)
+            assert ack.result == M.MAV_RESULT_ACCEPTED
+            version = gcs.recv("AUTOPILOT_VERSION", 2.0)
+            assert version.capabilities & M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+            encoding = (
+                M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+                if profile == "px4"
+                else M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+            )
+            assert version.capabilities & encoding
+    finally:
+        gcs.close()
+
+
+def test_home_position_and_every_command_acked(shared_fleet: Any) -> None:
+    gcs = Gcs(shared_vehicle(shared_fleet, "ardupilot_rover").port)
+    try:
+        assert gcs.command(410).result == M.MAV_RESULT_ACCEPTED
+        home = gcs.recv("HOME_POSITION", 2.0)
+        assert home.latitude == round(-35.363262 * 1e7)
+        assert gcs.command(512, 242).result == M.MAV_RESULT_ACCEPTED
+        gcs.recv("HOME_POSITION", 2.0)
+        assert gcs.command(31999).result == M.MAV_RESULT_UNSUPPORTED  # unknown: still ACKed
+        gcs.send(M.MAVLink_command_int_message(1, 1, 0, 31998, 0, 0, 0, 0, 0, 0, 0, 0, 0))
+        ack = gcs.recv("COMMAND_ACK", 2.0, lambda m: m.command == 31998)
+        assert ack.result == M.MAV_RESULT_UNSUPPORTED
+        assert ack.target_system == 255  # the ACK is addressed to who asked
+        nan = float("nan")
+        assert gcs.command(512, 148, nan, nan, nan, nan, nan, nan).result == M.MAV_RESULT_ACCEPTED
+    finally:
+        gcs.close()
+
+
+# ---------------------------------------------------------------- parameters
+@pytest.mark.parametrize(
+    ("profile", "expected"),
+    [
+        ("ardupilot_copter", {"GUID_TIMEOUT": 3.0, "SYSID_THISMAV": 1.0, "SYSID_MYGCS": 255.0}),
+        ("ardupilot_rover", {"SYSID_THISMAV": 1.0}),
+        (
+            "ardupilot_blimp",
+            {"LOIT_MAX_VELX": 0.5, "MAV_GCS_SYSID": 255.0, "RC_OVERRIDE_TIME": 3.0},
+        ),
+        ("px4", {"COM_OF_LOSS_T": 1.0}),
+    ],
+)
+def test_param_request_list_streams_every_parameter_with_index_and_count(
+    shared_fleet: Any, profile: str, expected: dict[str, float]
+) -> None:
+    vehicle = shared_vehicle(shared_fleet, profile)
+    gcs = Gcs(vehicle.port)
+    try:
+        gcs.send(M.MAVLink_param_request_list_message(1, 1))
+        streamed = gcs.collect("PARAM_VALUE", 2.0, until_count=len(vehicle.params))
+        values = {m.param_index: m for m in streamed}
+        assert set(values) == set(range(len(vehicle.params)))
+        assert {m.param_count for m in values.values()} == {len(vehicle.params)}
+        by_name = {m.param_id: m.param_value for m in values.values()}
+        for name, value in expected.items():
+            assert by_name[name] == pytest.approx(value)
+    finally:
+        gcs.close()
+
+
+def test_param_read_by_name_and_index_and_unknown_name_unanswered(shared_fleet: Any) -> None:
+    vehicle = shared_vehicle(shared_fleet, "ardupilot_copter")
+    gcs = Gcs(vehicle.port)
+    try:
+        gcs.send(M.MAVLink_param_request_read_message(1, 1, b"GUID_TIMEOUT", -1))
+        by_name = gcs.recv("PARAM_VALUE", 2.0)
+        assert (by_name.param_id, by_name.param_value) == ("GUID_TIMEOUT", pytest.approx(3.0))
+        gcs.send(M.MAVLink_param_request_read_message(1, 1, b"", by_name.param_index))
+        assert gcs.recv("PARAM_VALUE", 2.0).param_id == "GUID_TIMEOUT"
+        gcs.send(M.MAVLink_param_request_read_message(1, 1, b"NO_SUCH_PARAM", -1))
+        assert gcs.collect("PARAM_VALUE", 0.5) == []
+    finally:
+        gcs.close()
+
+
+def test_param_set_is_echoed_and_out_of_range_keeps_the_old_value(fresh: Any) -> None:
+    vehicle, gcs = fresh("ardupilot_copter")
+    assert gcs.set_param("GUID_TIMEOUT", 1.5).param_value == pytest.approx(1.5)
+    assert vehicle.params["GUID_TIMEOUT"] == pytest.approx(1.5)
+    assert gcs.set_param("GUID_TIMEOUT", 99.0).param_value == pytest.approx(1.5)
+
+
+def test_px4_integer_parameters_travel_bytewise(fresh: Any) -> None:
+    import struct
+
+    vehicle, gcs = fresh("px4")
+    gcs.send(M.MAVLink_param_request_read_message(1, 1, b"COM_OBL_RC_ACT", -1))
+    reply = gcs.recv("PARAM_VALUE", 2.0)
+    assert reply.param_type == M.MAV_PARAM_TYPE_INT32
+    wire = struct.unpack("<f", struct.pack("<i", 5))[0]
+    echo = gcs.set_param("COM_OBL_RC_ACT", wire, M.MAV_PARAM_TYPE_INT32)
+    assert struct.unpack("<i", struct.pack("<f", echo.param_value))[0] == 5
+    assert vehicle.params["COM_OBL_RC_ACT"] == 5.0
+
+
+# ---------------------------------------------------------------- mission, FTP, streams
+def test_mission_fence_and_rally_lists_are_empty(shared_fleet: Any) -> None:
+    gcs = Gcs(shared_vehicle(shared_fleet, "ardupilot_rover").port)
+    try:
+        for mission_type in (0, 1, 2):
+            gcs.send(M.MAVLink_mission_request_list_message(1, 1, mission_type))
+            count = gcs.recv("MISSION_COUNT", 2.0, lambda m, t=mission_type: m.mission_type == t)
+            assert count.count == 0
+    finally:
+        gcs.close()
+
+
+def test_mavftp_requests_are_nacked_so_clients_fall_back(shared_fleet: Any) -> None:
+    import struct
+
+    gcs = Gcs(shared_vehicle(shared_fleet, "ardupilot_rover").port)
+    try:
+        name = b"@PARAM/param.pck"
+        header = struct.pack("<HBBBBBBI", 7, 0, 4, len(name), 0, 0, 0, 0)
+        payload = list((header + name).ljust(251, b"\0"))
+        gcs.send(M.MAVLink_file_transfer_protocol_message(0, 1, 1, payload))
+        reply = gcs.recv("FILE_TRANSFER_PROTOCOL", 2.0)
+        seq, _, opcode, size, req_opcode, *_ = struct.unpack_from("<HBBBBBBI", bytes(reply.payload))
+        assert (seq, opcode, size, req_opcode) == (8, 129, 1, 4)  # NAK of OpenFileRO
+        assert reply.payload[12] == 10  # FileNotFound
+    finally:
+        gcs.close()
+
+
+def test_set_message_interval_and_request_data_stream_change_rates(fresh: Any) -> None:
+    _vehicle, gcs = fresh("ardupilot_rover")
+    local_position_ned = 32
+    assert gcs.command(511, local_position_ned, 20_000).result == M.MAV_RESULT_ACCEPTED
+    gcs.collect("LOCAL_POSITION_NED", 0.1)
+    assert 20 <= len(gcs.collect("LOCAL_POSITION_NED", 0.5)) <= 28
+    gcs.command(510, local_position_ned)
+    assert gcs.recv("MESSAGE_INTERVAL", 2.0).interval_us == 20_000
+    gcs.send(M.MAVLink_request_data_stream_message(1, 1, 6, 0, 0))  # POSITION group off
+    gcs.collect("GLOBAL_POSITION_INT", 0.2)  # let in-flight messages drain
+    assert gcs.collect("GLOBAL_POSITION_INT", 0.5) == []
+    gcs.send(M.MAVLink_request_data_stream_message(1, 1, 6, 20, 1))
+    gcs.collect("GLOBAL_POSITION_INT", 0.1)
+    assert 8 <= len(gcs.collect("GLOBAL_POSITION_INT", 0.5)) <= 13
+
+
+# ---------------------------------------------------------------- modes and arming
+def test_mode_change_by_command_and_by_set_mode(fresh: Any) -> None:
+    vehicle, gcs = fresh("ardupilot_rover")
+    assert gcs.set_mode("ardupilot_rover", "GUIDED").result == M.MAV_RESULT_ACCEPTED
+    assert vehicle.mode_name == "GUIDED"
+    beat = gcs.recv("HEARTBEAT", 2.0, lambda m: m.custom_mode == 15)
+    assert beat.base_mode & M.MAV_MODE_FLAG_GUIDED_ENABLED
+    gcs.send(M.MAVLink_set_mode_message(1, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4))
+    assert gcs.recv("COMMAND_ACK", 2.0, lambda m: m.command == 11).result == 0
+    assert vehicle.mode_name == "HOLD"
+    refused = gcs.command(176, 1, 77)
+    assert refused.result == M.MAV_RESULT_FAILED
+    assert vehicle.mode_name == "HOLD"
+
+
+def test_arming_refused_in_a_mode_that_forbids_it_with_the_reason(fresh: Any) -> None:
+    vehicle, gcs = fresh("ardupilot_copter", initial_mode="RTL")
+    ack = gcs.command(400, 1)
+    assert ack.result == M.MAV_RESULT_FAILED
+    text = gcs.recv("STATUSTEXT", 2.0).text
+    assert "RTL mode not armable" in text
+    assert not vehicle.armed
+
+
+def test_failing_prearm_check_refuses_arming_unless_forced(fresh: Any) -> None:
+    vehicle, gcs = fresh("ardupilot_blimp")
+    vehicle.fail_prearm("Battery below minimum")
+    assert gcs.command(400, 1).result == M.MAV_RESULT_FAILED
+    assert gcs.recv("STATUSTEXT", 2.0).text == "PreArm: Battery below minimum"
+    status = gcs.recv("SYS_STATUS", 2.0)
+    assert not status.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK
+    assert gcs.command(400, 1, ARM_DISARM_FORCE_MAGIC).result == M.MAV_RESULT_ACCEPTED
+    assert vehicle.armed
+    beat = gcs.recv("HEARTBEAT", 2.0, lambda m: m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+    assert beat.system_status == M.MAV_STATE_ACTIVE
+    assert gcs.command(400, 0).result == M.MAV_RESULT_ACCEPTED
+    assert not vehicle.armed
+
+
+# ---------------------------------------------------------------- velocity and timeouts
+def test_rover_flies_velocity_only_in_guided_and_stops_after_3s(fresh: Any) -> None:
+    vehicle, gcs = fresh("ardupilot_rover")
+    gcs.command(400, 1)
+    gcs.stream_velocity(1.0, 0.0, VELOCITY_2D_TYPE_MASK, 0.3)
+    assert vehicle.position_ned_m[0] == 0.0  # MANUAL: targets dropped silently
+    gcs.set_mode("ardupilot_rover", "GUIDED")
+    gcs.velocity(0.5, 0.0, VELOCITY_2D_TYPE_MASK & ~(1 << 6))  # acceleration used: dropped
+    assert "accel" in gcs.recv("STATUSTEXT", 2.0).text
+    gcs.stream_velocity(0.5, -0.5, VELOCITY_2D_TYPE_MASK, 1.0)
+    north, east, _ = vehicle.position_ned_m
+    assert north == pytest.approx(0.5, abs=0.06)
+    assert east == pytest.approx(-0.5, abs=0.06)
+    stopped = gcs.recv("STATUSTEXT", 4.0, lambda m: "stopping" in m.text)
+    assert stopped.text == "target not received last 3secs, stopping"
+    assert vehicle.velocity_ned_mps[:2] == (0.0, 0.0)
+
+
+def test_copter_stops_after_guid_timeout(fresh: Any) -> None:
+    vehicle, gcs = fresh("ardupilot_copter", parameters={"GUID_TIMEOUT": 0.5})
+    gcs.set_mode("ardupilot_copter", "GUIDED")
+    gcs.command(400, 1)
+    gcs.stream_velocity(0.4, 0.0, VELOCITY_3D_TYPE_MASK, 0.5)
+    assert vehicle.velocity_ned_mps[0] == pytest.approx(0.4)
+    last_s = time.monotonic()
+    assert wait_until(lambda: vehicle.velocity_ned_mps[0] == 0.0, 1.5)
+    assert 0.4 < time.monotonic() - last_s < 0.75  # GUID_TIMEOUT, plus one physics step
+    assert vehicle.mode_name == "GUIDED"
+
+
+def test_px4_offboard_needs_a_setpoint_stream_and_fails_safe_when_it_stops(fresh: Any) -> None:
+    vehicle, gcs = fresh("px4", parameters={"COM_OF_LOSS_T": 0.5})
+    refused = gcs.set_mode("px4", "OFFBOARD")
+    assert refused.result == M.MAV_RESULT_TEMPORARILY_REJECTED
+    assert "Offboard" in gcs.recv("STATUSTEXT", 2.0).text
+    gcs.stream_velocity(0.3, 0.0, VELOCITY_3D_TYPE_MASK, 0.5)
+    assert gcs.set_mode("px4", "OFFBOARD").result == M.MAV_RESULT_TEMPORARILY_REJECTED
+    gcs.stream_velocity(0.3, 0.0, VELOCITY_3D_TYPE_MASK, 0.7)
+    gcs.velocity(0.3, 0.0, VELOCITY_3D_TYPE_MASK)
+    assert gcs.set_mode("px4", "OFFBOARD").result == M.MAV_RESULT_ACCEPTED
+    assert gcs.command(400, 1).result == M.MAV_RESULT_ACCEPTED
+    gcs.stream_velocity(0.3, 0.0, VELOCITY_3D_TYPE_MASK, 0.5)
+    assert vehicle.velocity_ned_mps[0] == pytest.approx(0.3)
+    assert wait_until(lambda: vehicle.mode_name == "POSCTL", 1.5)  # COM_OBL_RC_ACT = 0
+    assert "offboard" in gcs.recv("STATUSTEXT", 2.0).text.lower()
+    assert vehicle.velocity_ned_mps[:2] == (0.0, 0.0)
+
+
+def test_blimp_rc_override_only_from_the_gcs_sysid_drives_velocity_mode(fresh: Any) -> None:
+    vehicle, gcs = fresh("ardupilot_blimp", parameters={"RC_OVERRIDE_TIME": 0.5})
+    gcs.set_mode("ardupilot_blimp", "VELOCITY")
+    gcs.command(400, 1)
+    gcs.stream_velocity(0.3, 0.0, VELOCITY_3D_TYPE_MASK, 0.2)
+    assert vehicle.velocity_ned_mps[0] == 0.0  # no SET_POSITION_TARGET handler on Blimp
+    front_full = [1500, 1900, 1500, 1500, 0xFFFF, 0xFFFF, 0xFFFF, 0xFFFF]
+    stranger = Gcs(vehicle.port, system_id=42)
+    try:
+        stranger.send(M.MAVLink_rc_channels_override_message(1, 1, *front_full))
+        time.sleep(0.1)
+        assert vehicle.velocity_ned_mps[0] == 0.0
+        assert vehicle.rules.rc_override_rejected >= 1
+    finally:
+        stranger.close()
+    gcs.send(M.MAVLink_rc_channels_override_message(1, 1, *front_full))
+    # Full front stick flies LOIT_MAX_VELX forward (yaw 0: forward is north).
+    assert wait_until(lambda: vehicle.velocity_ned_mps[0] == pytest.approx(0.5), 0.5)
+    assert wait_until(lambda: vehicle.velocity_ned_mps[0] == 0.0, 1.0)  # override lapsed
+
+
+# ---------------------------------------------------------------- link, peers, signing
+def test_every_peer_and_every_udpout_target_is_answered(fresh: Any) -> None:
+    listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    listener.bind(("127.0.0.1", 0))
+    listener.settimeout(3.0)
+    try:
+        target = f"127.0.0.1:{listener.getsockname()[1]}"
+        vehicle, first = fresh("px4", udpout=(target,))
+        second = Gcs(vehicle.port, system_id=250)
+        try:
+            first.recv("HEARTBEAT", 2.0)
+            second.recv("HEARTBEAT", 2.0)
+            frame = listener.recv(65535)  # the target never sent anything
+            assert frame[0] == 0xFD
+        finally:
+            second.close()
+    finally:
+        listener.close()
+
+
+def test_cut_link_silences_the_vehicle_then_it_resumes(fresh: Any) -> None:
+    vehicle, gcs = fresh("ardupilot_rover")
+    gcs.recv("HEARTBEAT", 2.0)
+    vehicle.cut_link(1.2)
+    gcs.collect("HEARTBEAT", 0.05)
+    assert gcs.collect("HEARTBEAT", 1.0) == []
+    with pytest.raises(AssertionError):
+        gcs.command(400, 1, timeout_s=0.05)  # commands are lost too, as on a cut radio
+    assert not vehicle.armed
+    assert wait_until(lambda: not vehicle.link_cut, 1.0)
+    assert gcs.command(400, 1, timeout_s=2.0).result == M.MAV_RESULT_ACCEPTED
+    gcs.recv("HEARTBEAT", 1.5)
+
+
+KEY = bytes(range(32))
+
+
+def test_signing_rejects_unsigned_and_wrongly_signed_and_answers_signed(fresh: Any) -> None:
+    vehicle, _ = fresh("ardupilot_rover", signing_key_hex=KEY.hex())
+    unsigned = Gcs(vehicle.port)
+    wrong = Gcs(vehicle.port, system_id=254, key=bytes(32))
+    signed = Gcs(vehicle.port, system_id=253, key=KEY)
+    try:
+        for gcs in (unsigned, wrong):
+            with pytest.raises(AssertionError):
+                gcs.command(400, 1, timeout_s=0.5)
+        assert not vehicle.armed
+        assert vehicle.rejected_signature_count >= 4  # two heartbeats, two commands
+        assert signed.command(400, 1).result == M.MAV_RESULT_ACCEPTED
+        assert vehicle.armed
+        assert signed.raw_frames[-1][2] & M.MAVLINK_IFLAG_SIGNED  # replies are signed
+    finally:
+        for gcs in (unsigned, wrong, signed):
+            gcs.close()
+
+
+def test_vehicles_of_a_fleet_share_one_frame() -> None:
+    config = SitlFleetConfig(
+        vehicles=(
+            SitlVehicleConfig(profile="ardupilot_blimp", system_id=1, start_position_m=(0.0, 0.0)),
+            SitlVehicleConfig(profile="ardupilot_blimp", system_id=2, start_position_m=(3.0, 4.0)),
+        )
+    )
+    with SitlFleet(config) as fleet:
+        gcs = [Gcs(v.port, target_system=v.system_id) for v in fleet.vehicles]
+        try:
+            local = [g.recv("LOCAL_POSITION_NED", 2.0) for g in gcs]
+            assert (local[1].x - local[0].x, local[1].y - local[0].y) == pytest.approx((3.0, 4.0))
+            glob = [g.recv("GLOBAL_POSITION_INT", 2.0) for g in gcs]
+            north_m = math.radians((glob[1].lat - glob[0].lat) * 1e-7) * 6_378_100
+            east_m = (
+                math.radians((glob[1].lon - glob[0].lon) * 1e-7)
+                * 6_378_100
+                * math.cos(math.radians(glob[0].lat * 1e-7))
+            )
+            assert (north_m, east_m) == pytest.approx((3.0, 4.0), abs=0.02)
+            homes = [g.command(410) and g.recv("HOME_POSITION", 2.0) for g in gcs]
+            assert homes[0].latitude == homes[1].latitude
+        finally:
+            for g in gcs:
+                g.close()
