@@ -1,0 +1,190 @@
+"""``swarm sitl-vehicle`` runs vehicles as a process, and fleet configs are checked at load.
+
+The process tests start the command on free ports, wait for its SITL-READY lines (the
+readiness signal the package docstring promises), talk MAVLink to it, and stop it with
+SIGTERM, killing it by PID in a finally block if it does not go.
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from onboard.config import ConfigError
+from sim_hil.sitl_vehicle import SitlFleet, SitlFleetConfig, SitlVehicleConfig, load_fleet_config
+
+pytestmark = pytest.mark.timeout(60)
+READY = re.compile(r"SITL-READY system_id=(\d+) port=(\d+) profile=(\w+)")
+
+
+def swarm_executable() -> str:
+    script = Path(sys.executable).with_name("swarm")
+    found = str(script) if script.exists() else shutil.which("swarm")
+    assert found, "the swarm command is not installed (pip install -e .)"
+    return found
+
+
+def start(*args: str) -> tuple[subprocess.Popen[str], list[tuple[int, int, str]]]:
+    process = subprocess.Popen(
+        [swarm_executable(), "sitl-vehicle", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    return process, []
+
+
+def wait_ready(process: subprocess.Popen[str], count: int) -> list[tuple[int, int, str]]:
+    assert process.stdout is not None
+    ready = []
+    while len(ready) < count:
+        line = process.stdout.readline()  # the test's timeout bounds a hung child
+        if not line:
+            _, err = process.communicate(timeout=5)
+            raise AssertionError(f"sitl-vehicle exited before ready: {err}")
+        if match := READY.search(line):
+            ready.append((int(match.group(1)), int(match.group(2)), match.group(3)))
+    return ready
+
+
+def stop(process: subprocess.Popen[str]) -> int:
+    if process.poll() is None:
+        process.send_signal(signal.SIGTERM)
+        try:
+            return process.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait(timeout=5)
+            raise
+    return process.returncode
+
+
+def heartbeats(port: int, duration_s: float) -> list[object]:
+    mav = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        sock.sendto(
+            mavlink2.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(mav), ("127.0.0.1", port)
+        )
+        found = []
+        deadline = time.monotonic() + duration_s
+        while (remaining := deadline - time.monotonic()) > 0:
+            sock.settimeout(remaining)
+            try:
+                datagram = sock.recv(65535)
+            except TimeoutError:
+                break
+            found += [m for m in mav.parse_buffer(datagram) or () if m.get_type() == "HEARTBEAT"]
+        return found
+
+
+def test_process_serves_several_vehicles_and_stops_cleanly_on_sigterm() -> None:
+    process, _ = start("--profile", "ardupilot_blimp", "--count", "2", "--system-id", "5")
+    try:
+        ready = wait_ready(process, 2)
+        assert [r[0] for r in ready] == [5, 6]
+        assert {r[2] for r in ready} == {"ardupilot_blimp"}
+        for system_id, port, _ in ready:
+            beat = heartbeats(port, 1.5)[0]
+            assert beat.get_srcSystem() == system_id
+            assert beat.type == 7  # MAV_TYPE_AIRSHIP
+        started_s = time.monotonic()
+        assert stop(process) == 0
+        assert time.monotonic() - started_s < 3.0
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait(timeout=5)
+
+
+def test_process_link_fault_flag_silences_the_vehicle_for_a_while() -> None:
+    process, _ = start("--profile", "px4", "--silent-after", "0", "--silent-for", "1.5")
+    try:
+        ((_, port, _),) = wait_ready(process, 1)
+        assert heartbeats(port, 1.1) == []
+        assert heartbeats(port, 2.0)  # back after the fault
+    finally:
+        stop(process)
+
+
+def test_process_reports_a_bad_config_naming_the_key(tmp_path: Path) -> None:
+    path = tmp_path / "fleet.yaml"
+    path.write_text(yaml.safe_dump({"vehicles": [{"profile": "px4", "max_speed": 1.0}]}))
+    result = subprocess.run(
+        [swarm_executable(), "sitl-vehicle", "--config", str(path)],
+        capture_output=True,
+        text=True,
+        timeout=30,
+        check=False,
+    )
+    assert result.returncode != 0
+    assert "vehicles.0.max_speed" in result.stderr
+
+
+def test_fleet_file_loads_with_overrides(tmp_path: Path) -> None:
+    path = tmp_path / "fleet.yaml"
+    path.write_text(
+        yaml.safe_dump(
+            {
+                "home": {"latitude_deg": 52.0, "longitude_deg": 4.37, "altitude_amsl_m": 0.0},
+                "vehicles": [
+                    {
+                        "profile": "ardupilot_blimp",
+                        "system_id": 1,
+                        "model": {"kind": "blimp"},
+                        "parameters": {"LOIT_MAX_VELX": 0.3},
+                    },
+                    {"profile": "ardupilot_blimp", "system_id": 2, "start_position_m": [2, 0]},
+                ],
+            }
+        )
+    )
+    config = load_fleet_config(path, ["home.latitude_deg=51.5"])
+    assert config.home.latitude_deg == 51.5
+    assert config.vehicles[0].parameters == {"LOIT_MAX_VELX": 0.3}
+    assert config.vehicles[1].start_position_m == (2.0, 0.0)
+
+
+@pytest.mark.parametrize(
+    ("document", "key"),
+    [
+        ({"vehicles": [{"profile": "px4", "parameters": {"GUID_TIMEOUT": 1}}]}, "parameters.GUID"),
+        (
+            {"vehicles": [{"profile": "ardupilot_copter", "parameters": {"GUID_TIMEOUT": 50}}]},
+            "GUID_TIMEOUT",
+        ),
+        ({"vehicles": [{"profile": "px4", "initial_mode": "GUIDED"}]}, "initial_mode"),
+        ({"vehicles": [{"profile": "px4"}, {"profile": "px4"}]}, "system_id"),
+        ({"vehicles": [{"profile": "px4", "signing_key_hex": "abc"}]}, "signing_key_hex"),
+        ({"vehicles": [{"profile": "px4", "udpout": ["localhost"]}]}, "udpout"),
+        ({"vehicles": [{"profile": "apm"}]}, "vehicles.0.profile"),
+    ],
+)
+def test_invalid_fleet_configs_are_refused_naming_the_key(
+    document: dict[str, object], key: str, tmp_path: Path
+) -> None:
+    path = tmp_path / "fleet.yaml"
+    path.write_text(yaml.safe_dump(document))
+    with pytest.raises(ConfigError) as caught:
+        load_fleet_config(path)
+    assert key in str(caught.value)
+
+
+def test_fleet_releases_its_ports_on_exit() -> None:
+    fleet = SitlFleet(SitlFleetConfig(vehicles=(SitlVehicleConfig(profile="px4"),)))
+    with fleet:
+        port = fleet.vehicles[0].port
+        assert fleet.running
+    assert not fleet.running
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", port))  # free again
