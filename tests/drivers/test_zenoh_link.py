@@ -163,12 +163,15 @@ def test_telemetry_and_events_never_reach_the_neighbour_tracker(two_sessions) ->
         )
         garbage = first.declare_publisher(keys.telemetry_key(SWARM, "b1"))
         wait_until(lambda: "b1" in tracker.book.alive_ids())
+        # Until the witness's subscription has reached `first`, puts are not routed to it.
+        wait_until(lambda: garbage.put(b"probe") or bool(ground_got))
+        already = len(ground_got)
         for step in range(500):
             monitoring.telemetry(
                 timestamp_s=float(step), z_measured=1e9 * step, q=(1.0, 0.0), loop_rate_hz=1e6
             )
             garbage.put(b"not even json")
-        wait_until(lambda: len(ground_got) >= 1000)
+        wait_until(lambda: len(ground_got) >= already + 1000)
         garbage.undeclare()
         assert tracker.book.refusals == {}
         assert tracker.book.visible(time.monotonic()) == []
