@@ -25,6 +25,7 @@ hand it a BytesIO); opening files is rotation.py's job.
 from __future__ import annotations
 
 import os
+import re
 import threading
 import time
 from collections.abc import Callable
@@ -45,6 +46,8 @@ SCHEMA_ENCODING: Final = "jsonschema"
 PROFILE: Final = ""  # no ROS profile: plain JSON
 LIBRARY: Final = "swarm-seek drivers.mcap_log"
 _NS_PER_S: Final = 1_000_000_000
+# The same token rule as the Zenoh ids (drivers.zenoh_link.keys), so "/<robot>/<topic>" parses.
+_NAME_RE: Final = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$")
 _UINT32: Final = 2**32
 
 
@@ -259,6 +262,9 @@ class McapLogWriter:
     def _register_locked(
         self, writer: Writer, robot_id: str, topic: str, schema: ChannelSchema
     ) -> int:
+        for what, name in (("robot_id", robot_id), ("topic", topic)):
+            if not _NAME_RE.fullmatch(name):
+                raise LogWriteError(f"{what} {name!r} is not a channel name ({_NAME_RE.pattern})")
         schema_id = self._schema_ids.get(schema.name)
         if schema_id is None:
             schema_id = writer.register_schema(

@@ -177,6 +177,13 @@ def test_writing_outside_the_with_is_an_error() -> None:
     writer.close()  # idempotent
 
 
+@pytest.mark.parametrize(("robot_id", "topic"), [("b/1", "pose"), ("b1", ""), ("", "pose")])
+def test_channel_names_that_would_not_parse_back_are_refused(robot_id: str, topic: str) -> None:
+    schema = ChannelSchema("x", b"{}")
+    with McapLogWriter(io.BytesIO()) as writer, pytest.raises(LogWriteError):
+        writer.write(robot_id, topic, schema, b"{}", log_time_ns=0, publish_time_ns=0)
+
+
 def test_any_binary_payload_and_schema_can_be_logged() -> None:
     stream = io.BytesIO()
     schema = ChannelSchema("swarm_seek.Light", b'{"type": "object"}')
