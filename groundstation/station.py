@@ -141,6 +141,8 @@ class GroundStation:
             message_rate_hz=self._rate_hz,
             queue_depth=self.ingest.queue_depth,
             recording=self._recording_name,
+            last_bad=counters.last_bad[-1] if counters.last_bad else None,
+            last_record_failure=counters.last_record_failure,
         )
 
     def render(self, now_s: float) -> Any:
@@ -154,9 +156,11 @@ class GroundStation:
         alarms = swarm_alarms(statuses, now_s, self.settings.thresholds)
         line = summary_line(statuses, alarms, self.ingest_summary()).plain
         raised = [f"{a.robot_id} {a.kind}" for robot in alarms.values() for a in robot]
-        failures = self.ingest.counters.record_failures
-        if failures:
-            line += f" | {failures} NOT RECORDED: {self.ingest.counters.last_record_failure}"
+        counters = self.ingest.counters
+        if counters.bad:
+            line += f" | last bad: {counters.last_bad[-1]}"
+        if counters.record_failures:
+            line += f" | {counters.record_failures} NOT RECORDED: {counters.last_record_failure}"
         return line + (" | alarms: " + ", ".join(raised) if raised else "")
 
     def _say(self, text: str) -> None:

@@ -25,8 +25,8 @@ from groundstation.alarms import Alarm, AlarmKind
 from groundstation.robot_status import RobotStatus, natural_sort_key
 
 MISSING = "-"
-# Lines the view needs besides the robot rows: title, header, the "more" line, summary.
-FIXED_LINES = 4
+# Lines the view needs besides the robot rows: header, rule, "more", summary, bad, failure.
+FIXED_LINES = 6
 
 
 @dataclass(frozen=True)
@@ -39,6 +39,8 @@ class IngestSummary:
     message_rate_hz: float = 0.0
     queue_depth: int = 0
     recording: str | None = None
+    last_bad: str | None = None
+    last_record_failure: str | None = None
 
 
 def _fmt(value: float | None, spec: str) -> str:
@@ -123,6 +125,10 @@ def render_swarm(
     if hidden:
         parts.append(Text(f"... and {hidden} more robots without alarms", style="dim"))
     parts.append(summary_line(robots, alarms, summary))
+    if summary.last_bad:
+        parts.append(Text(f"last bad message: {summary.last_bad}", style="red", no_wrap=True))
+    if summary.last_record_failure:
+        parts.append(Text(f"NOT RECORDING: {summary.last_record_failure}", style="bold red"))
     return Group(*parts)
 
 

@@ -11,6 +11,7 @@ import subprocess
 import sys
 import threading
 import time
+import warnings
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -36,7 +37,7 @@ def wait_for(condition: Callable[[], bool], timeout_s: float, what: str) -> None
 
 
 @contextmanager
-def gcs_process(out_dir: Path, config_path: Path) -> Iterator[subprocess.Popen[str]]:
+def gcs_process(out_dir: Path, config_path: Path, *extra: str) -> Iterator[subprocess.Popen[str]]:
     """``swarm gcs --no-tui`` connecting to the test's session; killed by PID on exit."""
     command = [
         sys.executable,
@@ -49,6 +50,7 @@ def gcs_process(out_dir: Path, config_path: Path) -> Iterator[subprocess.Popen[s
         str(out_dir),
         "--no-tui",
         "--no-rerun",
+        *extra,
     ]
     process = subprocess.Popen(
         command,
@@ -144,8 +146,9 @@ def test_sigterm_closes_the_file_cleanly_with_every_message(
 ) -> None:
     session, config_path = robot_side
     out_dir = tmp_path / "rec"
+    rrd = tmp_path / "view.rrd"
     robot = Robot(session)
-    with gcs_process(out_dir, config_path) as gcs:
+    with gcs_process(out_dir, config_path, "--rrd", str(rrd)) as gcs:
         loopback.wait_for_subscriber(session, telemetry_key(SWARM_ID, "b1"))
         for _ in range(300):
             robot.send()
@@ -159,6 +162,13 @@ def test_sigterm_closes_the_file_cleanly_with_every_message(
     assert log.mode == "indexed"
     assert log.problem is None
     assert sorted(int(m.json()["seq"]) for m in log.messages) == list(range(300))
+    # The rerun view went to the .rrd file, without a display, and was closed properly.
+    from rerun.chunk import RrdReader
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        entities = {str(chunk.entity_path) for chunk in RrdReader(rrd).stream()}
+    assert {"/swarm/robots", "/swarm/trails", "/swarm/graph"} <= entities
 
 
 @pytest.mark.parametrize("rate_hz", [2.0, 500.0])

@@ -65,7 +65,7 @@ def test_fifty_robots_fit_one_line_each_with_a_summary() -> None:
 
 
 def test_short_terminal_folds_healthy_robots_never_alarmed_ones() -> None:
-    text = render_text(swarm(50, silent={40, 45}), height=14)
+    text = render_text(swarm(50, silent={40, 45}), height=16)
     robot_lines = [line for line in text.splitlines() if line.lstrip().startswith("blimp")]
     assert len(robot_lines) == 10
     assert {line.split()[0] for line in robot_lines[:2]} == {"blimp40", "blimp45"}
