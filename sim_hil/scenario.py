@@ -243,6 +243,12 @@ class ProcessConfig(StrictModel):
     zenoh_mode: Literal["peer", "router"] = "peer"
     base_port: int = Field(0, ge=0, le=65535, description="0: pick free ports")
     pose_timeout_s: float = Field(1.0, gt=0)
+    external_vehicles: tuple[str, ...] | None = Field(
+        None,
+        description="MAVLink connection strings of vehicles started elsewhere (ArduPilot/PX4 "
+        "SITL, a hardware-in-the-loop rig), one per robot in order; then no SITL vehicle is "
+        "started and only the light sensors are simulated, from the positions they report",
+    )
 
 
 # ---------------------------------------------------------------- the scenario
@@ -285,6 +291,11 @@ class Scenario(StrictModel):
                     )
         if isinstance(self.graph, NearestGraph) and self.graph.k >= count:
             raise ValueError(f"graph.k: {self.graph.k} nearest needs more than {count} agents")
+        external = self.process.external_vehicles
+        if external is not None and len(external) != count:
+            raise ValueError(
+                f"process.external_vehicles: {len(external)} endpoints for {count} robots"
+            )
         level = isinstance(self.controller.mission, LevelCurve)
         if level != (self.criteria.kind == "level_curve"):
             raise ValueError("criteria.kind: must match controller.mission.kind")

@@ -1,0 +1,108 @@
+"""``swarm sitl``: the whole swarm as real processes on 127.0.0.1, the project's main job.
+
+    swarm sitl [SCENARIO.yaml] [--out DIR] [--duration S] [--headless] [--set key=value ...]
+
+With no scenario it runs the default demo: four blimps find a lamp in a 4 m × 4 m room
+(configs/scenarios/blimp_room.yaml of the checkout, found from any working folder).
+Writes to DIR (default logs/<UTC time>-<scenario>/): the ground station's MCAP (gcs/), each
+robot's black box (blackbox/), per-process logs (logs/), metrics.json with the keys of
+``swarm sim`` computed from the recording, plot.png and swarm.rrd.
+
+Exit codes: 0 success, 1 criteria failed, 2 bad scenario or a failed start (a child that
+could not start or died is named with its exit code and the tail of its log).
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import signal
+import sys
+import threading
+from pathlib import Path
+from types import FrameType
+
+import click
+from rich.console import Console
+from rich.live import Live
+from rich.text import Text
+
+from sim_hil.cli import EXIT_BAD_INPUT, EXIT_CRITERIA_FAILED, EXIT_SUCCESS, load_or_exit
+from sim_hil.sitl.runner import Progress, run_sitl
+
+DEFAULT_SCENARIO = "blimp_room.yaml"
+
+
+def default_scenario_path() -> Path:
+    """configs/scenarios/blimp_room.yaml of the checkout this package runs from."""
+    return Path(__file__).resolve().parents[2] / "configs" / "scenarios" / DEFAULT_SCENARIO
+
+
+def describe(progress: Progress) -> Text:
+    parts = [f"t = {progress.elapsed_s:6.1f} s", f"robots alive {progress.alive}/{progress.robots}"]
+    if progress.level_error is not None:
+        parts.append(f"level-curve error {progress.level_error:.3f}")
+    elif progress.center_distance_m is not None:
+        parts.append(f"centre to source {progress.center_distance_m:.2f} m")
+    else:
+        parts.append("waiting for poses")
+    return Text("  ".join(parts))
+
+
+@click.command("sitl")
+@click.argument("scenario_path", metavar="[SCENARIO.yaml]", required=False,
+                type=click.Path(path_type=Path))
+@click.option("--out", type=click.Path(path_type=Path, file_okay=False), default=None,
+              help="Output directory (default logs/<UTC time>-<scenario>/).")
+@click.option("--duration", type=float, default=None, help="Run at most this long [s].")
+@click.option("--headless", is_flag=True, help="No live display: one progress line a second.")
+@click.option("--set", "overrides", multiple=True, metavar="KEY.PATH=VALUE",
+              help="Override a scenario key; the value is parsed as YAML. Repeatable.")
+@click.option("--no-stop-at-goal", is_flag=True, help="Run the full duration even on success.")
+def sitl_command(*, scenario_path: Path | None, out: Path | None, duration: float | None,
+                 headless: bool, overrides: tuple[str, ...], no_stop_at_goal: bool) -> None:
+    """Run a scenario with real agent processes, SITL vehicles and the ground station."""
+    path = scenario_path or default_scenario_path()
+    scenario = load_or_exit(path, list(overrides))
+    if out is None:
+        stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%SZ")
+        out = Path("logs") / f"{stamp}-{scenario.name}"
+    console = Console(stderr=True)
+    stop = threading.Event()
+
+    def on_signal(signum: int, _frame: FrameType | None) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    console.print(f"swarm sitl: {scenario.name} ({scenario.swarm.count} robots) -> {out}")
+    last_line = [0.0]
+
+    if headless or not console.is_terminal:
+        def show(progress: Progress) -> None:
+            if progress.elapsed_s - last_line[0] >= 1.0:
+                last_line[0] = progress.elapsed_s
+                console.print(describe(progress))
+
+        result = run_sitl(scenario, out, duration_s=duration, stop_at_goal=not no_stop_at_goal,
+                          on_progress=show, stop_event=stop)
+    else:
+        with Live(Text("starting..."), console=console, refresh_per_second=4) as live:
+            result = run_sitl(scenario, out, duration_s=duration,
+                              stop_at_goal=not no_stop_at_goal,
+                              on_progress=lambda p: live.update(describe(p)), stop_event=stop)
+    if result.failure is not None:
+        console.print(f"[red]error:[/red] {result.failure}")
+        sys.exit(EXIT_BAD_INPUT)
+    if result.metrics is None:
+        console.print("[red]error:[/red] nothing was recorded")
+        sys.exit(EXIT_BAD_INPUT)
+    for problem in result.problems:
+        console.print(f"[yellow]warning:[/yellow] {problem}")
+    m = result.metrics
+    ttg = "n/a" if m.time_to_goal_s is None else f"{m.time_to_goal_s:.1f} s"
+    mae = "" if m.level_curve_mae is None else f", level-curve MAE {m.level_curve_mae:.3f}"
+    verdict = "success" if m.success else "criteria FAILED"
+    console.print(f"{scenario.name}: {verdict} (stopped: {result.stopped_because}): time to "
+                  f"goal {ttg}, final centre distance {m.final_center_distance:.2f} m{mae} "
+                  f"-> {out}")
+    sys.exit(EXIT_SUCCESS if m.success else EXIT_CRITERIA_FAILED)

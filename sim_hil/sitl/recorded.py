@@ -1,0 +1,90 @@
+"""Mission metrics of a process-mode run, computed from the ground station's MCAP recording.
+
+Not from simulator internals: the poses are the ones the agents published over Zenoh (from
+their autopilots' LOCAL_POSITION_NED) and the ground station recorded, so the figures check
+the whole path — vehicle, MAVLink, agent, Zenoh, recording. The swarm state is sampled on a
+regular grid at each robot's latest pose (zero-order hold), starting when every robot has
+been heard; the metrics are sim_hil.metrics' with the same keys as ``swarm sim``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from drivers.mcap_log.reader import merge_by_log_time, read_log
+from sim_hil.fields import ScalarField
+from sim_hil.metrics import MetricsAccumulator, MissionMetrics
+from sim_hil.scenario import Scenario
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass
+class RecordedSwarm:
+    robot_ids: list[str]
+    times_s: FloatArray  # (T,) from the first complete state
+    positions_m: FloatArray  # (T, N, 2)
+    speeds_mps: FloatArray  # (T, N)
+    n_hat: FloatArray  # (T, N, 2), from telemetry (zero where none yet)
+    problems: list[str]
+
+
+def sample_recording(paths: list[Path], robot_ids: list[str], period_s: float) -> RecordedSwarm:
+    """Poses and n̂ of every robot on a grid of ``period_s``, from MCAP files merged by time."""
+    logs = [read_log(p) for p in paths]
+    problems = [f"{log.source}: {log.problem}" for log in logs if log.problem is not None]
+    index = {rid: i for i, rid in enumerate(robot_ids)}
+    count = len(robot_ids)
+    pos = np.full((count, 2), np.nan)
+    vel = np.zeros((count, 2))
+    n_hat = np.zeros((count, 2))
+    times: list[float] = []
+    rows_p: list[FloatArray] = []
+    rows_v: list[FloatArray] = []
+    rows_n: list[FloatArray] = []
+    next_t: float | None = None
+    for message in merge_by_log_time(logs):
+        i = index.get(message.robot_id or "")
+        if i is None or message.topic not in ("pose", "telemetry"):
+            continue
+        try:
+            doc = message.json()
+        except ValueError:
+            problems.append(f"undecodable {message.channel_topic} message")
+            continue
+        t = message.log_time_s
+        if next_t is not None:
+            while t >= next_t:
+                times.append(next_t)
+                rows_p.append(pos.copy())
+                rows_v.append(np.hypot(vel[:, 0], vel[:, 1]))
+                rows_n.append(n_hat.copy())
+                next_t += period_s
+        if message.topic == "pose":
+            pos[i] = (doc["north_m"], doc["east_m"])
+            vel[i] = (doc["vn_mps"], doc["ve_mps"])
+            if next_t is None and not np.isnan(pos).any():
+                next_t = t
+        elif doc.get("n") is not None:
+            n_hat[i] = doc["n"]
+    if not times:
+        return RecordedSwarm(robot_ids, np.zeros(0), np.zeros((0, count, 2)),
+                             np.zeros((0, count)), np.zeros((0, count, 2)),
+                             [*problems, "no complete swarm state was recorded"])
+    t0 = times[0]
+    return RecordedSwarm(robot_ids, np.array(times) - t0, np.array(rows_p), np.array(rows_v),
+                         np.array(rows_n), problems)
+
+
+def metrics_from_recording(scenario: Scenario, swarm: RecordedSwarm,
+                           field: ScalarField) -> MissionMetrics:
+    metrics = MetricsAccumulator(scenario.criteria, field.source_m,
+                                 scenario.controller.z_desired)
+    for t, positions, speeds in zip(swarm.times_s, swarm.positions_m, swarm.speeds_mps,
+                                    strict=True):
+        metrics.add(float(t), positions, field.z(positions), speeds)
+    return metrics.result()
