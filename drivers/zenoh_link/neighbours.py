@@ -45,6 +45,8 @@ if TYPE_CHECKING:
 
 _LOG = logging.getLogger(__name__)
 MonotonicClock = Callable[[], float]
+PoseObserver = Callable[[PoseMessage, float, bool], None]
+"""Called with every decoded pose, its receive time and whether it was kept (black box)."""
 
 
 @dataclass(frozen=True)
@@ -153,6 +155,8 @@ class NeighbourTracker:
     """RelativePositionSource over Zenoh: neighbours' offsets from their published poses.
 
     ``own_pose`` gives r_i; ``monotonic`` must be the clock the agent passes as ``now_s``.
+    ``on_pose`` sees every decoded pose as received (for the black-box log); it runs on a
+    Zenoh thread, and an exception in it is logged, never allowed to stop the tracking.
     """
 
     def __init__(
@@ -167,6 +171,7 @@ class NeighbourTracker:
         policy: NeighbourPolicy | None = None,
         require_liveliness: bool = True,
         monotonic: MonotonicClock = time.monotonic,
+        on_pose: PoseObserver | None = None,
     ) -> None:
         self._session = session
         self._poses_key = all_poses_key(swarm_id)
@@ -174,6 +179,7 @@ class NeighbourTracker:
         self._own_pose = own_pose
         self._policy: NeighbourPolicy = policy if policy is not None else AllVisible()
         self._monotonic = monotonic
+        self._pose_observer = on_pose
         self.book = PoseBook(
             own_robot_id=own_robot_id,
             frame_id=frame_id,
@@ -232,7 +238,12 @@ class NeighbourTracker:
         except WireError as error:
             self.book.refuse_undecodable(error)
             return
-        self.book.offer(message, received_s)
+        kept = self.book.offer(message, received_s)
+        if self._pose_observer is not None:
+            try:
+                self._pose_observer(message, received_s, kept)
+            except Exception:  # the observer's failure must not stop pose tracking
+                _LOG.exception("pose observer failed on %s", sample.key_expr)
 
     def _on_liveliness(self, sample: zenoh.Sample) -> None:
         import zenoh

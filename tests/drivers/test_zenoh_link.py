@@ -95,6 +95,36 @@ def test_a_neighbour_pose_arrives_as_an_offset_from_the_own_pose(two_sessions) -
         assert 0.0 <= offset.age_s < 1.0
 
 
+def test_every_received_pose_reaches_the_observer_with_its_fate(two_sessions) -> None:
+    first, second = two_sessions
+    seen: list[tuple[int, bool]] = []
+
+    def observe(message: PoseMessage, received_s: float, kept: bool) -> None:
+        seen.append((message.seq, kept))
+        raise RuntimeError("a failing black box must not stop the tracker")
+
+    with (
+        tracker_for(second, on_pose=observe) as tracker,
+        Presence(first, swarm_id=SWARM, robot_id="b1"),
+        publisher_for(first) as publisher,
+    ):
+
+        def arrived() -> bool:
+            publisher.publish(Pose2D(0.0, 0.0, 0.0, 0.0, 0.0))
+            return bool(tracker.neighbour_offsets(time.monotonic()))
+
+        wait_until(arrived)
+        replayed = PoseMessage.from_pose2d(
+            Pose2D(9.0, 9.0, 0.0, 0.0, 0.0), robot_id="b1", seq=0, wall_time_s=0.0, frame_id=FRAME
+        )
+        publisher.publish(Pose2D(0.0, 0.0, 0.0, 0.0, 0.0))  # seq >= 1: the held one is newer
+        wait_until(
+            lambda: first.put(keys.pose_key(SWARM, "b1"), replayed.encode()) or (0, False) in seen
+        )
+        assert (0, True) in seen
+        assert tracker.neighbour_offsets(time.monotonic())[0].north_m == -1.0
+
+
 def test_a_neighbour_leaves_at_once_when_its_liveliness_token_goes(two_sessions) -> None:
     first, second = two_sessions
     with tracker_for(second) as tracker, publisher_for(first) as publisher:
