@@ -18,7 +18,8 @@ KEY_HEX = "00112233445566778899aabbccddeeff" * 2
 
 def _config(**overrides: object) -> MavlinkConfig:
     document: dict[str, object] = {
-        "connection": "udpin:127.0.0.1:14550", "profile": "ardupilot_rover",
+        "connection": "udpin:127.0.0.1:14550",
+        "profile": "ardupilot_rover",
     }
     document.update(overrides)
     return MavlinkConfig.model_validate(document)

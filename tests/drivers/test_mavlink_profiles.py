@@ -82,8 +82,17 @@ STICK = pf.RcChannelCalibration(trim_pwm=1500, min_pwm=1100, max_pwm=1900, dead_
 
 @pytest.mark.parametrize(
     ("pwm", "stick"),
-    [(1500, 0.0), (1520, 0.0), (1480, 0.0), (1710, 0.5), (1290, -0.5), (1900, 1.0),
-     (1100, -1.0), (2000, 1.0), (1000, -1.0)],
+    [
+        (1500, 0.0),
+        (1520, 0.0),
+        (1480, 0.0),
+        (1710, 0.5),
+        (1290, -0.5),
+        (1900, 1.0),
+        (1100, -1.0),
+        (2000, 1.0),
+        (1000, -1.0),
+    ],
 )
 def test_stick_from_pwm_is_linear_from_the_dead_zone_edge(pwm, stick):
     assert pf.stick_from_pwm(pwm, STICK) == pytest.approx(stick)
@@ -155,8 +164,8 @@ def test_rc_override_touches_only_the_stick_channels_and_releases_them():
     channels = pf.rc_override_channels(sticks, bridge)
     assert len(channels) == 18
     assert channels[:4] == [1400, 1500, 1700, 1600]
-    assert channels[4:8] == [0xFFFF] * 4   # chan5-8: UINT16_MAX = leave alone
-    assert channels[8:] == [0] * 10        # chan9-18: 0 = leave alone
+    assert channels[4:8] == [0xFFFF] * 4  # chan5-8: UINT16_MAX = leave alone
+    assert channels[8:] == [0] * 10  # chan9-18: 0 = leave alone
     released = pf.rc_override_channels(None, bridge)
-    assert released[:4] == [0, 0, 0, 0]    # 0 on chan1-8 hands the channel back to the radio
+    assert released[:4] == [0, 0, 0, 0]  # 0 on chan1-8 hands the channel back to the radio
     assert released[4:8] == [0xFFFF] * 4

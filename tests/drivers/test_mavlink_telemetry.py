@@ -52,8 +52,11 @@ def test_attitude_in_radians():
 
 
 def test_global_position_int_units_and_unknown_heading():
-    message = _decoded(mavlink2.MAVLink_global_position_int_message(
-        5000, -353632620, 1491652370, 584_120, 1_250, 25, -50, 10, 0xFFFF))
+    message = _decoded(
+        mavlink2.MAVLink_global_position_int_message(
+            5000, -353632620, 1491652370, 584_120, 1_250, 25, -50, 10, 0xFFFF
+        )
+    )
     gps = GlobalPosition.from_message(message, 2.0)
     assert (gps.latitude_deg, gps.longitude_deg) == pytest.approx((-35.363262, 149.165237))
     assert (gps.altitude_amsl_m, gps.relative_altitude_m) == pytest.approx((584.12, 1.25))
@@ -70,8 +73,11 @@ def test_impossible_latitude_is_rejected():
 
 
 def test_heartbeat_mode_name_and_armed_flag_from_the_profile():
-    message = _decoded(mavlink2.MAVLink_heartbeat_message(
-        10, 3, pf.MAV_MODE_FLAG_SAFETY_ARMED | pf.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 15, 4, 3))
+    message = _decoded(
+        mavlink2.MAVLink_heartbeat_message(
+            10, 3, pf.MAV_MODE_FLAG_SAFETY_ARMED | pf.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 15, 4, 3
+        )
+    )
     heartbeat = VehicleHeartbeat.from_message(message, pf.ARDUPILOT_ROVER, 3.0)
     assert (heartbeat.system_id, heartbeat.mode_name, heartbeat.armed) == (7, "GUIDED", True)
     unknown = _decoded(mavlink2.MAVLink_heartbeat_message(10, 3, 0, 99, 4, 3))
@@ -80,8 +86,11 @@ def test_heartbeat_mode_name_and_armed_flag_from_the_profile():
 
 
 def test_sys_status_battery_and_unhealthy_sensors():
-    message = _decoded(mavlink2.MAVLink_sys_status_message(
-        0b111, 0b111, 0b101, 250, 11_800, -1, 87, 150, 0, 0, 0, 0, 0))
+    message = _decoded(
+        mavlink2.MAVLink_sys_status_message(
+            0b111, 0b111, 0b101, 250, 11_800, -1, 87, 150, 0, 0, 0, 0, 0
+        )
+    )
     status = SystemStatus.from_message(message, 0.0)
     assert status.unhealthy_sensors == 0b010
     assert (status.load_percent, status.battery_voltage_v) == pytest.approx((25.0, 11.8))
@@ -100,11 +109,12 @@ def test_statustext_is_a_clean_log_line():
 # --- GPS to the shared frame -----------------------------------------------------------------
 
 
-def test_a_thousandth_of_a_degree_at_45_north_in_metres():
+def test_a_thousandth_of_a_degree_at_45_north_is_measured_as_ardupilot_does():
     origin = GeodeticOrigin(45.0, 7.0)
-    # WGS84 at 45°: 111 132.95 m per degree of latitude, 78 846.8 m per degree of longitude.
-    assert geodetic_to_local_ne(45.001, 7.0, origin) == pytest.approx((111.133, 0.0), abs=0.005)
-    assert geodetic_to_local_ne(45.0, 7.001, origin) == pytest.approx((0.0, 78.847), abs=0.005)
+    # ArduPilot: LOCATION_SCALING_FACTOR = 0.011131884502145034 m per 1e-7 degree, longitude
+    # scaled by cos(latitude): 0.001 degree is 111.3188 m north, 78.7137 m east at 45°.
+    assert geodetic_to_local_ne(45.001, 7.0, origin) == pytest.approx((111.3188, 0.0), abs=1e-3)
+    assert geodetic_to_local_ne(45.0, 7.001, origin) == pytest.approx((0.0, 78.7137), abs=1e-3)
 
 
 def test_local_to_geodetic_inverts_it_and_longitude_wraps():

@@ -1,0 +1,248 @@
+"""The driver against the SITL vehicle, every profile: connect, mode, arming, velocity, stops.
+
+Each test starts its own vehicle on 127.0.0.1 (free port) and its own driver; both are
+stopped by fixtures. Positions are checked against the vehicle model's prediction from the
+commanded velocity, using the pose the driver reports.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from drivers.mavlink.errors import (
+    BridgeMismatchError,
+    CommandRefusedError,
+    HeartbeatTimeoutError,
+    ProfileMismatchError,
+)
+from drivers.mavlink.link import LinkState
+from drivers.mavlink.profiles import PROFILES
+from sim_hil.vehicles import BlimpVehicles
+
+MAVLINK_PROFILES = tuple(PROFILES)
+
+
+def _speed(vehicle) -> float:
+    vn, ve, _vd = vehicle.velocity_ned_mps
+    return math.hypot(vn, ve)
+
+
+def _model_options(profile: str) -> dict:
+    # The Blimp's sticks are body-frame unless SIMPLE is set; the integrator model turns its
+    # heading to the velocity at once, which a body-frame bridge would chase. SIMPLE = 1 keeps
+    # the integrator's perfect tracking meaningful; the blimp model is tested body-frame below.
+    return {"parameters": {"SIMPLE": 1}} if profile == "ardupilot_blimp" else {}
+
+
+@pytest.mark.parametrize("profile", MAVLINK_PROFILES)
+def test_connects_and_reads_telemetry(profile, sitl, open_driver, make_config, wait_for):
+    vehicle = sitl(profile, start_position_m=(3.0, -2.0))
+    driver = open_driver(make_config(vehicle))
+    assert driver.link_state is LinkState.CONNECTED
+    assert driver.telemetry.heartbeat.mode_name == vehicle.mode_name
+    pose = wait_for(driver.latest_pose, 2.0, "a pose")
+    assert (pose.north_m, pose.east_m) == pytest.approx((3.0, -2.0), abs=1e-3)
+
+    def position_rate_hz() -> float:
+        return driver.health().message_rates_hz.get("LOCAL_POSITION_NED", 0.0)
+
+    # The rate window is 2 s: once it has filled, the vehicle's 10 Hz shows.
+    assert wait_for(lambda: position_rate_hz() >= 8.0, 4.0, "LOCAL_POSITION_NED at 10 Hz")
+    assert position_rate_hz() <= 12.0
+
+
+def test_gps_pose_about_the_shared_origin_agrees_with_local_ned(
+    sitl, open_driver, make_config, wait_for
+):
+    vehicle = sitl("ardupilot_rover", start_position_m=(12.0, -7.5))
+    home = {"latitude_deg": -35.363262, "longitude_deg": 149.165237}  # the fleet's default
+    driver = open_driver(
+        make_config(vehicle, pose={"source": "global_position_int", "origin": home})
+    )
+    pose = wait_for(driver.latest_pose, 2.0, "a GPS pose")
+    # GLOBAL_POSITION_INT carries 1e-7 degree (about 1 cm) resolution.
+    assert (pose.north_m, pose.east_m) == pytest.approx((12.0, -7.5), abs=0.03)
+
+
+def test_no_vehicle_is_a_heartbeat_timeout_naming_the_connection(sitl, make_config):
+    vehicle = sitl("ardupilot_rover")
+    config = make_config(
+        vehicle, connection="udpout:127.0.0.1:9", timeouts={"heartbeat_wait_s": 0.5}
+    )
+    from drivers.mavlink.driver import MavlinkDriver
+
+    started = time.monotonic()
+    with pytest.raises(HeartbeatTimeoutError, match=r"udpout:127\.0\.0\.1:9") as caught:
+        MavlinkDriver(config).open()
+    assert caught.value.timeout_s == 0.5
+    assert time.monotonic() - started < 2.0
+
+
+def test_wrong_profile_is_refused_at_connect(sitl, open_driver, make_config):
+    vehicle = sitl("ardupilot_copter")
+    with pytest.raises(ProfileMismatchError, match="MAV_TYPE"):
+        open_driver(make_config(vehicle, profile="ardupilot_rover"))
+    px4 = sitl("px4")
+    with pytest.raises(ProfileMismatchError, match="MAV_AUTOPILOT"):
+        open_driver(make_config(px4, profile="ardupilot_copter"))
+
+
+@pytest.mark.parametrize("profile", MAVLINK_PROFILES)
+def test_take_control_sets_the_velocity_mode_and_arms_only_when_asked(
+    profile, sitl, open_driver, make_config
+):
+    velocity_mode = PROFILES[profile].velocity_mode
+    vehicle = sitl(profile)
+    driver = open_driver(make_config(vehicle, arm=False))
+    driver.take_control()
+    assert (vehicle.mode_name, vehicle.armed) == (velocity_mode, False)
+    driver.arm()
+    assert vehicle.armed
+    assert driver.telemetry.heartbeat.armed
+    assert driver.in_control
+
+
+@pytest.mark.parametrize("profile", MAVLINK_PROFILES)
+def test_streamed_velocity_moves_the_vehicle_as_the_integrator_predicts(
+    profile, sitl, open_driver, make_config, wait_for
+):
+    vehicle = sitl(profile, **_model_options(profile))
+    driver = open_driver(make_config(vehicle, arm=True))
+    driver.take_control()
+    start = wait_for(driver.latest_pose, 2.0, "a pose")
+    command = (0.2, -0.1)
+    commanded_s = time.monotonic()
+    while time.monotonic() - commanded_s < 2.0:
+        driver.send_velocity(*command)
+        time.sleep(0.05)
+    pose = driver.latest_pose()
+    elapsed_s = pose.timestamp_s - commanded_s
+    # dr/dt = u: the displacement is the integrated setpoint; the allowance covers one stream
+    # interval of the driver (50 ms, Blimp override 100 ms) plus a physics step.
+    expected = np.array(command) * elapsed_s
+    moved = np.array([pose.north_m - start.north_m, pose.east_m - start.east_m])
+    assert moved == pytest.approx(expected, abs=0.25 * 0.12)
+    assert (pose.vn_mps, pose.ve_mps) == pytest.approx(command, abs=0.01)
+
+
+def test_blimp_body_frame_bridge_flies_the_blimp_model_as_predicted(
+    sitl, open_driver, make_config, wait_for
+):
+    model = {"kind": "blimp", "time_constant_s": 1.0, "max_speed_mps": 0.3, "max_accel_mps2": 0.5}
+    vehicle = sitl("ardupilot_blimp", model=model, start_yaw_rad=0.7)
+    driver = open_driver(make_config(vehicle, arm=True))
+    driver.take_control()
+    wait_for(lambda: driver.telemetry.attitude, 2.0, "attitude (yaw for body-frame sticks)")
+    start = wait_for(driver.latest_pose, 2.0, "a pose")
+    command = (0.15, 0.1)
+    commanded_s = time.monotonic()
+    while time.monotonic() - commanded_s < 2.5:
+        driver.send_velocity(*command)
+        time.sleep(0.05)
+    pose = driver.latest_pose()
+    prediction = BlimpVehicles(
+        np.array([[0.0, 0.0]]), time_constant_s=1.0, max_speed_mps=0.3, max_accel_mps2=0.5
+    )
+    for _ in range(round((pose.timestamp_s - commanded_s) / 0.01)):
+        prediction.step(np.array([command]), 0.01)
+    moved = np.array([pose.north_m - start.north_m, pose.east_m - start.east_m])
+    # Allowance: the override is sent at 10 Hz (up to 0.1 s late) and quantised to 1 µs.
+    assert moved == pytest.approx(prediction.positions_m[0], abs=0.03)
+    assert (pose.vn_mps, pose.ve_mps) == pytest.approx(prediction.velocities_mps[0], abs=0.02)
+
+
+@pytest.mark.parametrize("profile", MAVLINK_PROFILES)
+def test_hold_and_a_silent_agent_both_stop_the_vehicle(
+    profile, sitl, open_driver, make_config, wait_for
+):
+    vehicle = sitl(profile, **_model_options(profile))
+    driver = open_driver(make_config(vehicle, arm=True, timeouts={"setpoint_stale_s": 0.5}))
+    driver.take_control()
+    driver.send_velocity(0.2, 0.0)
+    wait_for(lambda: _speed(vehicle) > 0.15, 2.0, "the vehicle moving")
+    driver.hold()
+    wait_for(lambda: _speed(vehicle) < 0.01, 1.0, "the vehicle stopped by hold()")
+    assert vehicle.mode_name == PROFILES[profile].velocity_mode
+
+    driver.send_velocity(0.2, 0.0)
+    wait_for(lambda: _speed(vehicle) > 0.15, 2.0, "the vehicle moving again")
+    quiet_s = time.monotonic()  # the agent sends nothing from here on
+    wait_for(lambda: _speed(vehicle) < 0.01, 1.5, "the vehicle stopped by the stale watchdog")
+    stopped_after_s = time.monotonic() - quiet_s
+    assert 0.3 < stopped_after_s < 0.5 + 0.35
+
+
+@pytest.mark.parametrize("profile", MAVLINK_PROFILES)
+def test_vehicle_stops_within_its_own_timeout_when_setpoints_stop(
+    profile, sitl, open_driver, make_config, wait_for
+):
+    timeout_s = PROFILES[profile].setpoint_timeout.default_s
+    vehicle = sitl(profile, **_model_options(profile))
+    driver = open_driver(
+        make_config(vehicle, arm=True, hold_on_close=False, timeouts={"setpoint_stale_s": 30.0})
+    )
+    driver.take_control()
+    driver.send_velocity(0.2, 0.0)
+    wait_for(lambda: _speed(vehicle) > 0.15, 2.0, "the vehicle moving")
+    driver.close()  # the stream stops dead: no hold, no mode change, no override release
+    stopped_s = time.monotonic()
+    wait_for(lambda: _speed(vehicle) < 0.01, timeout_s + 1.0, "the vehicle's own timeout")
+    assert timeout_s - 0.3 < time.monotonic() - stopped_s < timeout_s + 0.5
+
+
+@pytest.mark.parametrize("profile", MAVLINK_PROFILES)
+def test_refused_arming_is_reported_with_the_vehicles_reason(
+    profile, sitl, open_driver, make_config
+):
+    vehicle = sitl(profile)
+    vehicle.fail_prearm("Battery 1 below minimum voltage")
+    driver = open_driver(make_config(vehicle, arm=True))
+    with pytest.raises(CommandRefusedError) as caught:
+        driver.take_control()
+    error = caught.value
+    assert error.command == "ARM"
+    assert error.result_name in (
+        "MAV_RESULT_FAILED",
+        "MAV_RESULT_DENIED",
+        "MAV_RESULT_TEMPORARILY_REJECTED",
+    )
+    assert any("Battery 1 below minimum voltage" in line for line in error.reason)
+    assert not vehicle.armed
+    assert not driver.in_control
+
+
+def test_px4_refuses_offboard_without_the_pre_stream(sitl, open_driver, make_config):
+    vehicle = sitl("px4")
+    driver = open_driver(make_config(vehicle))
+    with pytest.raises(CommandRefusedError) as caught:
+        driver.set_mode("OFFBOARD")  # no setpoints streamed yet
+    assert caught.value.command == "DO_SET_MODE OFFBOARD"
+    driver.take_control()  # pre-streams for pre_stream_s first
+    assert vehicle.mode_name == "OFFBOARD"
+
+
+def test_blimp_bridge_refuses_a_blimp_whose_gcs_is_someone_else(sitl, open_driver, make_config):
+    vehicle = sitl("ardupilot_blimp", gcs_system_id=200)
+    driver = open_driver(make_config(vehicle))
+    with pytest.raises(BridgeMismatchError, match="MAV_GCS_SYSID") as caught:
+        driver.take_control()
+    assert caught.value.vehicle == 200
+    assert vehicle.mode_name != "VELOCITY"
+
+
+@pytest.mark.parametrize("profile", MAVLINK_PROFILES)
+def test_close_hands_the_vehicle_back_in_its_hold_mode(
+    profile, sitl, open_driver, make_config, wait_for
+):
+    vehicle = sitl(profile, **_model_options(profile))
+    driver = open_driver(make_config(vehicle, arm=True))
+    driver.take_control()
+    driver.send_velocity(0.2, 0.0)
+    wait_for(lambda: _speed(vehicle) > 0.15, 2.0, "the vehicle moving")
+    driver.close()
+    assert vehicle.mode_name == PROFILES[profile].hold_mode
+    wait_for(lambda: _speed(vehicle) < 0.01, 1.0, "the vehicle holding")
