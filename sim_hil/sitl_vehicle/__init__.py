@@ -43,7 +43,13 @@ Once every socket is open it prints one line per vehicle to stdout and flushes i
 Wait for that line (it is the readiness signal), then connect to 127.0.0.1:<port>. SIGTERM or
 SIGINT stops it cleanly (exit status 0). ``--udpout HOST:PORT`` also streams to a listening
 client (MAVSDK's ``udpin://``); ``--signing-key HEX`` requires MAVLink 2 signing;
-``--silent-after S --silent-for D`` cuts the link once, for link-loss tests.
+``--silent-after S --silent-for D`` cuts the link once, for link-loss tests;
+``--fail-prearm REASON`` refuses arming with that reason (the refusal path).
+
+Vehicle hooks for in-process tests: ``vehicle.cut_link(seconds)``,
+``vehicle.fail_prearm(reason)``, ``vehicle.mode_name``, ``vehicle.armed``,
+``vehicle.params``, ``vehicle.statustexts_sent``, ``vehicle.rejected_signature_count``,
+``vehicle.applied_setpoints`` (when each command reached the physics).
 
 The transport is a UDP endpoint bound to 127.0.0.1:<port> that answers every peer that has
 sent to it (pymavlink's udpin would answer only the last one), plus optional udpout targets it

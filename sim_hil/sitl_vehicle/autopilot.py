@@ -185,13 +185,6 @@ class AutopilotRules:
     def in_velocity_mode(self) -> bool:
         return self.mode_name == self.profile.velocity_mode
 
-    @property
-    def last_command_s(self) -> float | None:
-        """When the latest velocity command (target or RC override) was received."""
-        received = self._target.received_s if self._target is not None else None
-        times = [t for t in (received, self._rc_override_s) if t is not None]
-        return max(times) if times else None
-
     def _say(self, severity: int, text: str) -> None:
         self.statustexts.append((severity, text[:50]))
 

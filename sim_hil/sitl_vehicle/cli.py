@@ -9,7 +9,8 @@ per vehicle and flushes stdout, so a test or a launcher can wait for it::
 
 SIGTERM and SIGINT stop the vehicles cleanly (exit status 0). ``--silent-after S
 --silent-for D`` cuts every vehicle's link once, D seconds long, S seconds after start,
-for link-loss tests run against a separate process.
+for link-loss tests run against a separate process; ``--fail-prearm REASON`` makes arming
+fail with that reason (COMMAND_ACK FAILED and STATUSTEXT "PreArm: REASON") unless forced.
 """
 
 from __future__ import annotations
@@ -50,6 +51,7 @@ def fleet_from_flags(
     signing_key: str | None,
     gcs_system_id: int,
     home: tuple[float, float, float] | None,
+    physics_rate_hz: float = 100.0,
 ) -> SitlFleetConfig:
     """A fleet of ``count`` like vehicles in a row along east, consecutive ids and ports."""
     vehicles: list[dict[str, Any]] = []
@@ -64,6 +66,7 @@ def fleet_from_flags(
                 "udpout": udpout,
                 "signing_key_hex": signing_key,
                 "gcs_system_id": gcs_system_id,
+                "physics_rate_hz": physics_rate_hz,
             }
         )
     document: dict[str, Any] = {"vehicles": vehicles}
@@ -88,6 +91,8 @@ def fleet_from_flags(
 @click.option("--home", type=(float, float, float), default=None, help="LAT LON ALT_AMSL")
 @click.option("--silent-after", type=click.FloatRange(0), default=None)
 @click.option("--silent-for", type=click.FloatRange(0), default=0.0)
+@click.option("--physics-rate-hz", type=click.FloatRange(10, 1000), default=100.0)
+@click.option("--fail-prearm", default=None, help="a pre-arm failure reason: arming refused")
 @click.option("--log-level", type=click.Choice(["DEBUG", "INFO", "WARNING"]), default="WARNING")
 def sitl_vehicle_command(
     *,
@@ -105,6 +110,8 @@ def sitl_vehicle_command(
     home: tuple[float, float, float] | None,
     silent_after: float | None,
     silent_for: float,
+    physics_rate_hz: float,
+    fail_prearm: str | None,
     log_level: str,
 ) -> None:
     """Run SITL MAVLink vehicles (ArduPilot Rover/Copter/Blimp or PX4) until stopped."""
@@ -124,6 +131,7 @@ def sitl_vehicle_command(
                 signing_key=signing_key,
                 gcs_system_id=gcs_system_id,
                 home=home,
+                physics_rate_hz=physics_rate_hz,
             )
     except ConfigError as exc:
         raise click.ClickException(str(exc)) from exc
@@ -142,6 +150,7 @@ def sitl_vehicle_command(
         raise click.ClickException(str(exc)) from exc
     try:
         for vehicle in fleet.vehicles:
+            vehicle.fail_prearm(fail_prearm)
             click.echo(
                 f"SITL-READY system_id={vehicle.system_id} port={vehicle.port} "
                 f"profile={vehicle.profile.name}"

@@ -77,7 +77,8 @@ def build_model(
 
 @dataclass(frozen=True)
 class AppliedSetpoint:
-    """A command reaching the physics: when it was received, when first flown, its velocity."""
+    """A command reaching the physics: when it was received and first flown (monotonic
+    clock, seconds), and its velocity: as commanded for a target, as flown for RC override."""
 
     received_s: float
     applied_s: float
@@ -118,7 +119,7 @@ class SitlVehicle:
         self._lock = threading.RLock()
         self._silent_until_s = -math.inf
         self._yaw_rate_rps = 0.0
-        self._last_command_s: float | None = None
+        self._pending_command: tuple[float, tuple[float, float] | None] | None = None
         self._next_step_s = now_s
         self.applied_setpoints: deque[AppliedSetpoint] = deque(maxlen=_APPLIED_SETPOINT_HISTORY)
         self.statustexts_sent: list[str] = []
@@ -248,10 +249,13 @@ class SitlVehicle:
         self._model.step(np.array([[north, east]]), dt_s)
         turn = math.atan2(math.sin(self.yaw_rad - yaw_before), math.cos(self.yaw_rad - yaw_before))
         self._yaw_rate_rps = turn / dt_s
-        command_s = self.rules.last_command_s
-        if command_s is not None and command_s != self._last_command_s:
-            self._last_command_s = command_s
-            self.applied_setpoints.append(AppliedSetpoint(command_s, now_s, north, east))
+        if self._pending_command is not None:
+            # The command reached the physics in this step. An earlier one superseded
+            # within the same step never flew and is not recorded.
+            received_s, commanded = self._pending_command
+            self._pending_command = None
+            flown = commanded if commanded is not None else (north, east)
+            self.applied_setpoints.append(AppliedSetpoint(received_s, now_s, *flown))
 
     def send_due(self, now_s: float) -> None:
         """Send every telemetry message whose interval has come round."""
@@ -324,7 +328,7 @@ class SitlVehicle:
         self._ack(message, _SET_MODE_COMMAND_ID, result)
 
     def _handle_position_target(self, message: MavlinkMessage, now_s: float) -> None:
-        self.rules.on_position_target(
+        taken = self.rules.on_position_target(
             PositionTarget(
                 type_mask=message.type_mask,
                 frame=message.coordinate_frame,
@@ -334,10 +338,13 @@ class SitlVehicle:
             self.yaw_rad,
             now_s,
         )
+        if taken:
+            self._pending_command = (now_s, (float(message.vx), float(message.vy)))
 
     def _handle_rc_override(self, message: MavlinkMessage, now_s: float) -> None:
         channels = [getattr(message, f"chan{i}_raw") for i in range(1, 9)]
-        self.rules.on_rc_override(message.get_srcSystem(), channels, now_s)
+        if self.rules.on_rc_override(message.get_srcSystem(), channels, now_s):
+            self._pending_command = (now_s, None)  # recorded as the velocity it flies
 
     def _handle_data_stream(self, message: MavlinkMessage, now_s: float) -> None:
         rate_hz = float(message.req_message_rate)

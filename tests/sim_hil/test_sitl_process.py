@@ -188,3 +188,24 @@ def test_fleet_releases_its_ports_on_exit() -> None:
     assert not fleet.running
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
         sock.bind(("127.0.0.1", port))  # free again
+
+
+def test_process_refusal_flag_refuses_arming_with_the_reason() -> None:
+    process, _ = start("--profile", "ardupilot_rover", "--fail-prearm", "Battery below minimum")
+    try:
+        ((_, port, _),) = wait_ready(process, 1)
+        mav = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+            sock.bind(("127.0.0.1", 0))
+            arm = mavlink2.MAVLink_command_long_message(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+            sock.sendto(arm.pack(mav), ("127.0.0.1", port))
+            replies: dict[str, object] = {}
+            sock.settimeout(3.0)
+            while len(replies) < 2:
+                for message in mav.parse_buffer(sock.recv(65535)) or ():
+                    if message.get_type() in ("COMMAND_ACK", "STATUSTEXT"):
+                        replies[message.get_type()] = message
+        assert replies["COMMAND_ACK"].result == mavlink2.MAV_RESULT_FAILED
+        assert replies["STATUSTEXT"].text == "PreArm: Battery below minimum"
+    finally:
+        stop(process)
