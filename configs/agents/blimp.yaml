@@ -1,0 +1,36 @@
+# A miniature blimp: Raspberry Pi companion computer, ArduPilot Blimp on the serial port, a
+# BH1750 light sensor on I2C bus 1, positions from motion capture fed to the autopilot's EKF
+# (LOCAL_POSITION_NED in the room's shared frame), Zenoh through the lab's router.
+robot_id: blimp1
+vehicle_kind: blimp
+initial_heading: [1.0, 0.0]
+autopilot:
+  kind: mavlink
+  connection: /dev/ttyAMA0
+  baud_rate: 921600
+  profile: ardupilot_blimp
+  system_id: 255            # ArduPilot accepts RC override only from MAV_GCS_SYSID (SYSID_MYGCS)
+  max_speed_mps: 0.3
+  setpoint_rate_hz: 10.0
+  arm: false                # the pilot arms; the agent takes over once armed (start.trigger)
+  pose: {source: local_position_ned, max_age_s: 0.5}
+light_sensor:
+  kind: bh1750
+  bus: 1
+  address: 0x23
+relative_positions:
+  kind: zenoh_poses
+  max_pose_age_s: 0.5
+  neighbours: {kind: all}
+controller:
+  mission: {kind: source_seeking, k1: 12.0, stop_below_z: 0.0056}
+  measurement: {kind: inverse_intensity, saturation: 54000.0}
+  filter: {kind: kalman, process_accel_std: 0.002, relative_noise: 0.05, noise_floor: 0.0001}
+  speed_limit: {max_speed_mps: 0.3, profile: tanh}
+  formation: {gain: 0.3, spacing_m: 0.6, axes: [q, n]}
+rates: {control_hz: 20.0, pose_hz: 20.0, telemetry_hz: 10.0}
+zenoh:
+  swarm_id: lab
+  session: {kind: client, connect: ["tcp/192.168.1.10:7447"]}
+blackbox: {directory: /var/log/swarm/blackbox, max_file_mb: 256}
+start: {trigger: armed}

@@ -1,0 +1,59 @@
+"""Robot configs: every example loads; a bad key is named; kinds select implementations."""
+
+from pathlib import Path
+
+import pytest
+
+from onboard.agent_config import load_agent_config, parse_agent_config
+from onboard.config import ConfigError
+
+EXAMPLES = sorted(Path("configs/agents").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("path", EXAMPLES, ids=lambda p: p.stem)
+def test_example_agent_configs_load(path: Path) -> None:
+    config = load_agent_config(path)
+    assert config.controller.core_params().k1 > 0
+    assert config.light_sensor.kind in {"bh1750", "tsl2591", "ads1115_photodiode"}
+
+
+def test_there_is_an_example_for_a_blimp_and_a_ground_robot() -> None:
+    kinds = {load_agent_config(p).vehicle_kind for p in EXAMPLES}
+    assert {"blimp", "ground_robot"} <= kinds
+
+
+def minimal(**changes: object) -> dict[str, object]:
+    doc: dict[str, object] = {
+        "robot_id": "r1",
+        "autopilot": {"kind": "mavlink", "connection": "udpout:127.0.0.1:14550",
+                      "profile": "ardupilot_rover"},
+        "light_sensor": {"kind": "simulated", "field": {"kind": "convex"}},
+    }
+    doc.update(changes)
+    return doc
+
+
+def test_simulated_sensor_kind_is_validated_by_the_simulator_schema() -> None:
+    config = parse_agent_config(minimal())
+    assert type(config.light_sensor).__name__ == "SimulatedLightSensorConfig"
+    with pytest.raises(ConfigError, match="light_sensor"):
+        parse_agent_config(minimal(light_sensor={"kind": "simulated", "field": {"kind": "x"}}))
+
+
+@pytest.mark.parametrize(
+    ("changes", "key"),
+    [
+        ({"robot_id": "has space"}, "robot_id"),
+        ({"initial_heading": [0, 0]}, "initial_heading"),
+        ({"rates": {"control_hz": -1}}, "rates.control_hz"),
+        ({"light_sensor": {"kind": "bh1750", "bus": 1, "adress": 35}}, "light_sensor"),
+        ({"start": {"trigger": "mode"}}, "start"),
+        ({"autopilot": {"kind": "mavlink", "connection": "carrier-pigeon",
+                        "profile": "ardupilot_rover"}}, "autopilot.connection"),
+        ({"controler": {}}, "controler"),
+    ],
+)
+def test_bad_config_names_the_key(changes: dict[str, object], key: str) -> None:
+    with pytest.raises(ConfigError) as info:
+        parse_agent_config(minimal(**changes))
+    assert any(p.startswith(key) for p in info.value.problems), info.value.problems

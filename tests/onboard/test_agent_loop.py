@@ -1,0 +1,175 @@
+"""The agent's loop and safety decisions, driven tick by tick with an explicit clock.
+
+The parts around the agent are small in-memory stand-ins (the agent under test is real; the
+drivers have their own tests against real SITL vehicles and Zenoh peers).
+"""
+
+import math
+import threading
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from onboard.agent import Agent, AutopilotStatus, TickRecord
+from onboard.blackbox import config_record, tick_record
+from onboard.core import CoreParams
+from onboard.interfaces import LightReading, NeighbourOffset, Pose2D
+from onboard.reexecute import reexecute
+
+PARAMS = CoreParams(k1=1.0, filter=None, max_speed_mps=1.0)
+
+
+@dataclass
+class StepClock:
+    now: float = 0.0
+    sleeps: list[float] = field(default_factory=list)
+
+    def monotonic(self) -> float:
+        return self.now
+
+    def sleep_until(self, deadline_s: float) -> None:
+        self.sleeps.append(deadline_s)
+        self.now = max(self.now, deadline_s)
+
+
+@dataclass
+class Lamp:
+    values: list[float]
+    i: int = 0
+
+    def read(self) -> LightReading:
+        v = self.values[self.i % len(self.values)]
+        self.i += 1
+        return LightReading(v, "ok" if v > 0 else "dark", 0.0)
+
+    def close(self) -> None: ...
+
+
+@dataclass
+class Pose:
+    pose: Pose2D | None = field(default_factory=lambda: Pose2D(0.0, 0.0, 0.0, 0.0, 0.0))
+
+    def latest_pose(self) -> Pose2D | None:
+        return self.pose
+
+
+@dataclass
+class Neighbours:
+    offsets: list[NeighbourOffset] = field(default_factory=lambda: [
+        NeighbourOffset("b", 1.0, 0.0, 0.0), NeighbourOffset("c", -1.0, 0.2, 0.0)])
+
+    def neighbour_offsets(self, now_s: float) -> list[NeighbourOffset]:
+        return list(self.offsets)
+
+
+@dataclass
+class Autopilot:
+    link: str = "connected"
+    controlled: bool = False
+    sent: list[tuple[str, float, float]] = field(default_factory=list)
+
+    def status(self) -> AutopilotStatus:
+        return AutopilotStatus(self.link, 0.1, "GUIDED", True, self.controlled)
+
+    def take_control(self) -> None:
+        self.controlled = True
+
+    def release_control(self) -> None:
+        self.controlled = False
+
+    def send_velocity(self, vn: float, ve: float) -> None:
+        self.sent.append(("v", vn, ve))
+
+    def hold(self) -> None:
+        self.sent.append(("hold", 0.0, 0.0))
+
+
+@dataclass
+class Outputs:
+    ticks: list[TickRecord] = field(default_factory=list)
+    events: list[str] = field(default_factory=list)
+    poses: int = 0
+
+    def pose(self, pose: Pose2D, now_s: float) -> None:
+        self.poses += 1
+
+    def tick(self, record: TickRecord) -> None:
+        self.ticks.append(record)
+
+    def event(self, severity: str, code: str, text: str, now_s: float) -> None:
+        self.events.append(code)
+
+
+def make_agent(**parts: object) -> tuple[Agent, dict[str, object]]:
+    p: dict[str, object] = {"light": Lamp([2.0, 2.1, 1.9]), "own_pose": Pose(),
+                            "neighbours": Neighbours(), "autopilot": Autopilot(),
+                            "clock": StepClock(), "outputs": Outputs()}
+    p.update(parts)
+    agent = Agent(robot_id="a", params=PARAMS, initial_heading=(0.0, 1.0), control_hz=10.0,
+                  **p)  # type: ignore[arg-type]
+    return agent, p
+
+
+def test_streams_the_core_setpoint_when_all_is_well() -> None:
+    agent, p = make_agent()
+    record = agent.tick(0.0)
+    assert record.sent == "velocity"
+    ap = p["autopilot"]
+    assert ap.sent[-1][0] == "v"  # type: ignore[attr-defined]
+    assert math.hypot(*record.setpoint_sent) > 0
+    np.testing.assert_allclose(record.setpoint_sent, record.output.setpoint[0])
+
+
+def test_holds_when_the_autopilot_link_is_lost_and_sends_nothing() -> None:
+    agent, p = make_agent(autopilot=Autopilot(link="lost", controlled=False))
+    record = agent.tick(0.0)
+    assert record.sent == "hold:autopilot_lost"
+    assert p["autopilot"].sent == []  # type: ignore[attr-defined]
+
+
+def test_holds_without_own_pose_or_neighbours() -> None:
+    agent, _ = make_agent(own_pose=Pose(None))
+    assert agent.tick(0.0).sent == "hold:no_own_pose"
+    agent, p = make_agent(neighbours=Neighbours([]))
+    assert agent.tick(0.0).sent == "hold:no_neighbours"
+    assert p["autopilot"].sent[-1] == ("hold", 0.0, 0.0)  # type: ignore[attr-defined]
+
+
+def test_waits_for_the_start_trigger_before_taking_control() -> None:
+    armed = threading.Event()
+    agent, p = make_agent()
+    agent.take_control_when = lambda _status: armed.is_set()
+    assert agent.tick(0.0).sent == "hold:autopilot_not_in_control"
+    armed.set()
+    assert agent.tick(0.1).sent == "velocity"
+    assert "control_taken" in p["outputs"].events  # type: ignore[attr-defined]
+
+
+def test_run_keeps_the_rate_and_counts_overruns() -> None:
+    clock = StepClock()
+    agent, p = make_agent(clock=clock)
+    original = agent.tick
+
+    def slow_tick(now_s: float) -> TickRecord:
+        record = original(now_s)
+        if len(p["outputs"].ticks) == 5:  # type: ignore[attr-defined]
+            clock.now += 0.35  # the tick at 0.4 s ends at 0.75 s: 0.5 and 0.6 never start
+        return record
+
+    agent.tick = slow_tick  # type: ignore[method-assign]
+    stats = agent.run(threading.Event(), duration_s=2.0)
+    assert stats.overruns == 2  # missed periods are counted, and skipped, not run late
+    assert 17 <= stats.ticks <= 19  # 20 periods in 2 s, two of them lost
+
+
+def test_black_box_records_reexecute_exactly() -> None:
+    agent, p = make_agent(light=Lamp([2.0, 0.0, 2.1, math.nan, 1.9]))
+    for k in range(20):
+        agent.tick(0.1 * k + 0.01 * (k % 3))  # jittery periods: dt is logged
+    config = config_record("a", PARAMS, (0.0, 1.0), 10.0)
+    ticks = [tick_record("a", r) for r in p["outputs"].ticks]  # type: ignore[attr-defined]
+    result = reexecute("a", config, ticks)
+    assert result.ticks == 20
+    assert result.exact, result
+    ticks[7]["reading"]["lux"] = 5.0  # a doctored log is caught
+    assert not reexecute("a", config, ticks).exact
