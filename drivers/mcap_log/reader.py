@@ -23,8 +23,9 @@ from pathlib import Path
 from typing import IO, Any, Final, Literal
 
 from mcap.exceptions import EndOfFile
-from mcap.reader import NonSeekingReader, SeekingReader
-from mcap.records import Channel, Message, Schema
+from mcap.reader import SeekingReader
+from mcap.records import Channel, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
 
 from drivers.mcap_log.errors import CorruptLogError, LogReadError, NotMcapError, TruncatedLogError
 
@@ -65,6 +66,7 @@ class RecoveredLog:
     messages: list[LoggedMessage] = field(default_factory=list)
     mode: ReadMode | None = None
     problem: LogReadError | None = None
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
 
     @property
     def complete(self) -> bool:
@@ -103,6 +105,8 @@ class McapLogReader:
         self._stream = stream
         self.source = source
         self.mode: ReadMode | None = None
+        self.metadata: dict[str, dict[str, str]] = {}
+        """Metadata records by name, filled in as the file is read."""
 
     def messages(self) -> Iterator[LoggedMessage]:
         """Every readable message; then LogReadError if the file was not read to its end."""
@@ -136,6 +140,8 @@ class McapLogReader:
         )
         recovered = 0
         try:
+            for record in reader.iter_metadata():
+                self.metadata[record.name] = dict(record.metadata)
             for schema, channel, message in reader.iter_messages(log_time_order=True):
                 yield _logged(schema, channel, message)
                 recovered += 1
@@ -143,15 +149,35 @@ class McapLogReader:
             raise CorruptLogError(self.source, f"damaged chunk: {exc}", recovered) from exc
 
     def _streaming(self) -> Iterator[LoggedMessage]:
+        # Records one by one (not NonSeekingReader.iter_messages), to keep Metadata records
+        # too: the black box stores the agent's config there, which re-execution needs.
         self._stream.seek(0)
-        reader = NonSeekingReader(
+        records = StreamReader(
             self._stream, validate_crcs=True, record_size_limit=RECORD_SIZE_LIMIT_BYTES
-        )
+        ).records
+        schemas: dict[int, Schema] = {}
+        channels: dict[int, Channel] = {}
         recovered = 0
         try:
-            for schema, channel, message in reader.iter_messages(log_time_order=False):
-                yield _logged(schema, channel, message)
-                recovered += 1
+            for record in records:
+                if isinstance(record, Schema):
+                    schemas[record.id] = record
+                elif isinstance(record, Channel):
+                    channels[record.id] = record
+                elif isinstance(record, Metadata):
+                    self.metadata[record.name] = dict(record.metadata)
+                elif isinstance(record, Message):
+                    channel = channels.get(record.channel_id)
+                    if channel is None:
+                        raise CorruptLogError(
+                            self.source,
+                            f"message on unknown channel {record.channel_id}",
+                            recovered,
+                        )
+                    yield _logged(schemas.get(channel.schema_id), channel, record)
+                    recovered += 1
+        except LogReadError:
+            raise
         except EndOfFile as exc:
             raise TruncatedLogError(
                 self.source, "the file ends inside a record (writer killed?)", recovered
@@ -184,6 +210,7 @@ def _read_stream(stream: IO[bytes], name: str) -> RecoveredLog:
     except LogReadError as problem:
         result.problem = problem
     result.mode = reader.mode
+    result.metadata = reader.metadata
     return result
 
 

@@ -65,6 +65,7 @@ class RotatingMcapLog:
         self._file: IO[bytes] | None = None
         self._writer: McapLogWriter | None = None
         self._index = 0
+        self._metadata: dict[str, dict[str, str]] = {}
         self.paths: list[Path] = []
 
     @property
@@ -129,6 +130,12 @@ class RotatingMcapLog:
             sequence=message.seq,
         )
 
+    def write_metadata(self, name: str, values: dict[str, str]) -> None:
+        """As McapLogWriter.write_metadata; repeated in every later file, so each stands alone."""
+        with self._lock:
+            self._require_writer_locked().write_metadata(name, values)
+            self._metadata[name] = dict(values)
+
     def flush(self) -> None:
         with self._lock:
             self._require_writer_locked().flush()
@@ -152,6 +159,8 @@ class RotatingMcapLog:
             stream.close()
             raise
         self._file, self._writer = stream, writer
+        for name, values in self._metadata.items():
+            writer.write_metadata(name, values)
         self.paths.append(path)
         self._index += 1
 

@@ -236,6 +236,20 @@ class McapLogWriter:
             sequence=message.seq,
         )
 
+    def write_metadata(self, name: str, values: dict[str, str]) -> None:
+        """A named string map in the file (e.g. the agent's config, for re-execution).
+
+        It goes out with the next flush, like the messages around it.
+        """
+        if not all(isinstance(k, str) and isinstance(v, str) for k, v in values.items()):
+            raise LogWriteError(f"metadata {name!r}: keys and values must be strings")
+        with self._lock:
+            writer = self._require_open_locked()
+            try:
+                writer.add_metadata(name, dict(values))
+            except (OSError, ValueError) as exc:
+                raise LogWriteError(f"could not write metadata {name!r}: {exc}") from exc
+
     def flush(self) -> None:
         """Close the chunk in progress and push everything to the stream (and disk if fsync)."""
         with self._lock:

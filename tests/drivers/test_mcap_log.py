@@ -311,3 +311,30 @@ def test_another_tools_valid_mcap_is_read_with_its_own_encodings() -> None:
     (message,) = log.messages
     assert (message.message_encoding, message.schema_name) == ("cdr", "sensor_msgs/Image")
     assert message.data == b"\x00\x01"
+
+
+def test_metadata_is_read_back_indexed_and_from_a_truncated_file() -> None:
+    stream = io.BytesIO()
+    config = {"robot_id": "b1", "config_yaml": "controller: {mission: {kind: source_seeking}}"}
+    with McapLogWriter(stream, flush_period_s=None) as writer:
+        writer.write_metadata("agent_config", config)
+        for seq in range(50):
+            writer.write_message(pose("b1", seq), log_time_s=float(seq))
+        writer.flush()
+        truncated = stream.getvalue()
+    assert read_log(io.BytesIO(stream.getvalue())).metadata == {"agent_config": config}
+    streamed = read_log(io.BytesIO(truncated))
+    assert streamed.mode == "streaming"
+    assert (streamed.metadata, len(streamed.messages)) == ({"agent_config": config}, 50)
+    with McapLogWriter(io.BytesIO()) as writer, pytest.raises(LogWriteError):
+        writer.write_metadata("bad", {"n": 1})  # type: ignore[dict-item]
+
+
+def test_rotation_repeats_metadata_in_every_file(tmp_path: Path) -> None:
+    with RotatingMcapLog(tmp_path, "bb", max_file_bytes=64 * 1024, compression="none") as log:
+        log.write_metadata("agent_config", {"robot_id": "b1"})
+        for index, message in enumerate(messages_of_two_robots(300)):
+            log.write_message(message, log_time_s=float(index))
+    parts = [read_log(path) for path in log.paths]
+    assert len(parts) >= 2
+    assert all(part.metadata == {"agent_config": {"robot_id": "b1"}} for part in parts)
