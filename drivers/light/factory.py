@@ -14,7 +14,7 @@ from __future__ import annotations
 from drivers.light import ads1115, bh1750, tsl2591
 from drivers.light.bus import I2CBus, open_i2c_bus
 from drivers.light.config import Ads1115PhotodiodeConfig, Bh1750Config, Tsl2591Config
-from drivers.light.sampling import Chip, Clock, PolledLightSensor
+from drivers.light.sampling import Chip, MonotonicClock, PolledLightSensor
 
 AnyLightSensorConfig = Bh1750Config | Tsl2591Config | Ads1115PhotodiodeConfig
 
@@ -44,7 +44,7 @@ def build_chip(config: AnyLightSensorConfig, bus: I2CBus) -> tuple[Chip, int]:
 
 
 def open_light_sensor(
-    config: AnyLightSensorConfig, clock: Clock, *, bus: I2CBus | None = None
+    config: AnyLightSensorConfig, clock: MonotonicClock, *, bus: I2CBus | None = None
 ) -> PolledLightSensor:
     """Open the configured sensor and start sampling; a context manager.
 

@@ -41,7 +41,7 @@ RECOVERY_INTERVAL_S = 0.5
 MIN_STALL_ALLOWANCE_S = 0.05
 
 T = TypeVar("T")
-Clock = Callable[[], float]
+MonotonicClock = Callable[[], float]  # seconds, e.g. time.monotonic
 
 
 @dataclass(frozen=True)
@@ -144,7 +144,7 @@ class PolledLightSensor:
     def __init__(
         self,
         chip: Chip,
-        clock: Clock,
+        clock: MonotonicClock,
         *,
         bus_number: int,
         auto_range: bool,

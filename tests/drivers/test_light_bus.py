@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import subprocess
 import sys
 
 import pytest
@@ -79,3 +80,12 @@ def test_factory_without_a_bus_opens_the_configured_one() -> None:
     with pytest.raises(BusUnavailableError) as raised:
         open_light_sensor(config, FakeClock())
     assert raised.value.bus == 97
+
+
+def test_importing_the_drivers_does_not_import_smbus2() -> None:
+    # A fresh interpreter: this process may already hold smbus2 from another test.
+    probe = "import sys, drivers.light, drivers.light.cli; print('smbus2' in sys.modules)"
+    result = subprocess.run(
+        [sys.executable, "-c", probe], capture_output=True, text=True, check=True, timeout=60
+    )
+    assert result.stdout.strip() == "False"

@@ -11,6 +11,7 @@ from fake_i2c_bh1750 import FakeBh1750
 
 from drivers.light.calibration import (
     CalibrationError,
+    SensorCalibration,
     apply_calibration,
     collect_samples,
     fit_sensor_noise,
@@ -119,14 +120,14 @@ ROBOT = {
 }
 
 
-def _calibration() -> object:
+def _calibration() -> SensorCalibration:
     return fit_sensor_noise(
         [1.0, 3.0] * 5, [102.0, 98.0] * 5, dark_resolution_lux=0.01, lit_resolution_lux=0.01
     )
 
 
 def test_apply_calibration_writes_the_filter_and_dark_level_and_keeps_the_rest() -> None:
-    updated = apply_calibration(ROBOT, _calibration())  # type: ignore[arg-type]
+    updated = apply_calibration(ROBOT, _calibration())
     assert updated["light_sensor"] == {"kind": "bh1750", "address": 0x23, "dark_lux": 2.0}
     filter_section = updated["controller"]["filter"]
     assert filter_section["kind"] == "kalman"
@@ -142,15 +143,15 @@ def test_apply_calibration_writes_the_filter_and_dark_level_and_keeps_the_rest()
 
 def test_apply_calibration_replaces_a_disabled_filter_and_creates_a_missing_controller() -> None:
     no_filter = {**ROBOT, "controller": {"filter": {"kind": "none"}}}
-    assert apply_calibration(no_filter, _calibration())["controller"]["filter"]["kind"] == "kalman"  # type: ignore[arg-type]
+    assert apply_calibration(no_filter, _calibration())["controller"]["filter"]["kind"] == "kalman"
     bare = {"light_sensor": {"kind": "bh1750"}}
-    updated = apply_calibration(bare, _calibration())  # type: ignore[arg-type]
+    updated = apply_calibration(bare, _calibration())
     assert set(updated["controller"]["filter"]) == {"kind", "relative_noise", "noise_floor"}
 
 
 def test_apply_calibration_needs_a_light_sensor_section() -> None:
     with pytest.raises(CalibrationError):
-        apply_calibration({"controller": {}}, _calibration())  # type: ignore[arg-type]
+        apply_calibration({"controller": {}}, _calibration())
 
 
 def _bh1750(clock: FakeClock, chip: FakeBh1750, **config: object):
