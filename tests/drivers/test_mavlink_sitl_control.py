@@ -16,7 +16,6 @@ import pytest
 from drivers.mavlink.errors import (
     BridgeMismatchError,
     CommandRefusedError,
-    HeartbeatTimeoutError,
     ProfileMismatchError,
 )
 from drivers.mavlink.link import LinkState
@@ -66,20 +65,6 @@ def test_gps_pose_about_the_shared_origin_agrees_with_local_ned(
     pose = wait_for(driver.latest_pose, 2.0, "a GPS pose")
     # GLOBAL_POSITION_INT carries 1e-7 degree (about 1 cm) resolution.
     assert (pose.north_m, pose.east_m) == pytest.approx((12.0, -7.5), abs=0.03)
-
-
-def test_no_vehicle_is_a_heartbeat_timeout_naming_the_connection(sitl, make_config):
-    vehicle = sitl("ardupilot_rover")
-    config = make_config(
-        vehicle, connection="udpout:127.0.0.1:9", timeouts={"heartbeat_wait_s": 0.5}
-    )
-    from drivers.mavlink.driver import MavlinkDriver
-
-    started = time.monotonic()
-    with pytest.raises(HeartbeatTimeoutError, match=r"udpout:127\.0\.0\.1:9") as caught:
-        MavlinkDriver(config).open()
-    assert caught.value.timeout_s == 0.5
-    assert time.monotonic() - started < 2.0
 
 
 def test_wrong_profile_is_refused_at_connect(sitl, open_driver, make_config):

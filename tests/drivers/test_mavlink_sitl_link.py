@@ -1,0 +1,155 @@
+"""The driver's link against the SITL vehicle: loss and restoration, TCP reconnection, signing.
+
+Every vehicle and relay is on 127.0.0.1 with free ports, started and stopped by fixtures.
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+import time
+
+import pytest
+
+from drivers.mavlink.driver import MavlinkDriver
+from drivers.mavlink.errors import CommandTimeoutError, HeartbeatTimeoutError
+from drivers.mavlink.link import LinkState
+from drivers.mavlink.profiles import PROFILES
+
+MAVLINK_PROFILES = tuple(PROFILES)
+KEY_HEX = "5a" * 32
+OTHER_KEY_HEX = "a5" * 32
+
+
+def _speed(vehicle) -> float:
+    vn, ve, _vd = vehicle.velocity_ned_mps
+    return math.hypot(vn, ve)
+
+
+def _model_options(profile: str) -> dict:
+    # Earth-frame Blimp sticks with the integrator model (see test_mavlink_sitl_control).
+    return {"parameters": {"SIMPLE": 1}} if profile == "ardupilot_blimp" else {}
+
+
+def test_silent_peer_is_a_heartbeat_timeout_naming_the_connection(sitl, make_config):
+    vehicle = sitl("ardupilot_rover")
+    silent = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    silent.bind(("127.0.0.1", 0))  # a port that is open but never answers
+    try:
+        connection = f"udpout:127.0.0.1:{silent.getsockname()[1]}"
+        config = make_config(
+            vehicle, connection=connection, timeouts={"heartbeat_wait_s": 0.5}
+        )
+        started = time.monotonic()
+        with pytest.raises(HeartbeatTimeoutError) as caught:
+            MavlinkDriver(config).open()
+        assert caught.value.connection == connection
+        assert connection in str(caught.value)
+        assert "nothing received" in str(caught.value)
+        assert time.monotonic() - started < 2.0
+    finally:
+        silent.close()
+
+
+@pytest.mark.parametrize("profile", MAVLINK_PROFILES)
+def test_link_cut_is_detected_within_three_heartbeats_and_restored(
+    profile, sitl, open_driver, make_config, wait_for
+):
+    vehicle = sitl(profile, **_model_options(profile))
+    driver = open_driver(make_config(vehicle, arm=True))
+    driver.take_control()
+    driver.send_velocity(0.2, 0.0)
+    wait_for(lambda: _speed(vehicle) > 0.15, 2.0, "the vehicle moving")
+
+    vehicle.cut_link(4.5)
+    cut_s = time.monotonic()
+    while driver.link_state is LinkState.CONNECTED:
+        driver.send_velocity(0.2, 0.0)  # the agent keeps commanding through the outage
+        assert time.monotonic() - cut_s < 3.5, "loss not detected within 3 missed heartbeats"
+        time.sleep(0.02)
+    detected_after_s = time.monotonic() - cut_s
+    # The last heartbeat came at most 1 s before the cut: loss after 2..3 s of silence.
+    assert 1.9 < detected_after_s < 3.3
+    assert driver.link_state is LinkState.LOST
+    assert not driver.in_control
+
+    wait_for(lambda: driver.link_state is LinkState.CONNECTED, 4.0, "the link restored")
+    health = driver.health()
+    assert (health.losses, health.reconnections) == (1, 1)
+    # The vehicle stopped on its own timeout, and a velocity from before the outage is
+    # not resumed: only a new command moves it.
+    assert _speed(vehicle) < 0.01
+    if not driver.in_control:  # PX4 left OFFBOARD after COM_OF_LOSS_T
+        driver.take_control()
+    driver.send_velocity(0.0, 0.2)
+    wait_for(lambda: _speed(vehicle) > 0.15, 2.0, "the vehicle moving after restoration")
+
+
+def test_tcp_stream_broken_is_reopened_and_the_vehicle_heard_again(
+    sitl, tcp_relay, open_driver, make_config, wait_for
+):
+    vehicle = sitl("ardupilot_copter")
+    relay = tcp_relay(vehicle)
+    driver = open_driver(
+        make_config(
+            vehicle,
+            connection=f"tcp:127.0.0.1:{relay.port}",
+            arm=True,
+            timeouts={"reconnect_interval_s": 0.2},
+        )
+    )
+    driver.take_control()
+    relay.break_connection()
+    wait_for(lambda: driver.link_state is LinkState.LOST, 1.0, "EOF seen as loss at once")
+    wait_for(lambda: driver.link_state is LinkState.CONNECTED, 3.0, "the TCP link reopened")
+    health = driver.health()
+    assert health.transport_reopens >= 1
+    assert relay.connections >= 2
+    assert driver.in_control  # GUIDED survived the short outage
+    driver.send_velocity(0.2, 0.0)
+    wait_for(lambda: _speed(vehicle) > 0.15, 2.0, "the vehicle moving over the new stream")
+
+
+@pytest.mark.parametrize("profile", MAVLINK_PROFILES)
+def test_signed_link_with_the_same_key_is_accepted(
+    profile, sitl, open_driver, make_config, wait_for
+):
+    vehicle = sitl(profile, signing_key_hex=KEY_HEX, **_model_options(profile))
+    driver = open_driver(make_config(vehicle, arm=True, signing={"key_hex": KEY_HEX}))
+    driver.take_control()
+    driver.send_velocity(0.2, 0.0)
+    wait_for(lambda: _speed(vehicle) > 0.15, 2.0, "the vehicle moving on a signed link")
+    health = driver.health()
+    assert (health.unsigned_rejected, health.bad_signature_rejected) == (0, 0)
+    assert vehicle.rejected_signature_count == 0
+
+
+@pytest.mark.parametrize("profile", MAVLINK_PROFILES)
+def test_wrongly_signed_vehicle_is_rejected_and_counted(profile, sitl, make_config):
+    vehicle = sitl(profile, signing_key_hex=OTHER_KEY_HEX)
+    config = make_config(vehicle, signing={"key_hex": KEY_HEX}, timeouts={"heartbeat_wait_s": 1.5})
+    with pytest.raises(HeartbeatTimeoutError, match="wrongly signed frames rejected"):
+        MavlinkDriver(config).open()
+    assert vehicle.rejected_signature_count > 0  # and it rejected ours
+
+
+@pytest.mark.parametrize("profile", MAVLINK_PROFILES)
+def test_unsigned_vehicle_is_rejected_when_signing_is_required(profile, sitl, make_config):
+    vehicle = sitl(profile)
+    config = make_config(vehicle, signing={"key_hex": KEY_HEX}, timeouts={"heartbeat_wait_s": 1.5})
+    with pytest.raises(HeartbeatTimeoutError, match="unsigned") as caught:
+        MavlinkDriver(config).open()
+    assert "0 unsigned" not in str(caught.value)
+
+
+@pytest.mark.parametrize("profile", MAVLINK_PROFILES)
+def test_unsigned_driver_cannot_command_a_signing_vehicle(profile, sitl, open_driver, make_config):
+    vehicle = sitl(profile, signing_key_hex=KEY_HEX)
+    # Without a key pymavlink accepts signed frames, so the driver hears the vehicle...
+    driver = open_driver(
+        make_config(vehicle, timeouts={"command_ack_s": 0.3, "command_attempts": 1})
+    )
+    # ...but the vehicle drops every unsigned command.
+    with pytest.raises(CommandTimeoutError):
+        driver.set_mode(PROFILES[profile].hold_mode)
+    assert vehicle.rejected_signature_count > 0
