@@ -15,7 +15,14 @@ from typing import Any
 import pytest
 from mcap.reader import NonSeekingReader, SeekingReader
 
-from drivers.zenoh_link.publish import MonitoringPublisher, PosePublisher, Presence
+from drivers.zenoh_link.keys import pose_key
+from drivers.zenoh_link.messages import PoseMessage
+from drivers.zenoh_link.publish import (
+    MONITORING_DELIVERY,
+    MonitoringPublisher,
+    Presence,
+    declare_publisher,
+)
 from groundstation.recording import GcsRecording
 from groundstation.station import GroundStation, StationSettings
 from onboard.interfaces import Pose2D
@@ -54,24 +61,29 @@ def running_station(session: Any, out_dir: Path) -> Iterator[GroundStation]:
 
 
 def publish_swarm(session: Any, steps: int) -> int:
-    """Poses, telemetry and one event from each robot; returns how many were sent."""
+    """Poses, telemetry and one event from each robot; returns how many were sent.
+
+    Poses go out RELIABLE + BLOCK here, not with the agents' DROP policy: under a loaded CPU
+    DROP may shed a burst of poses at the sender, and this test is about the receiver.
+    """
     sent = 0
     with ExitStack() as stack:
         poses = {
-            r: stack.enter_context(
-                PosePublisher(
-                    session, swarm_id="test", robot_id=r, frame_id="local_ned", rate_hz=100.0
-                )
-            )
-            for r in ROBOTS
+            r: declare_publisher(session, pose_key("test", r), MONITORING_DELIVERY) for r in ROBOTS
         }
+        for publisher in poses.values():
+            stack.callback(publisher.undeclare)
         monitors = {
             r: stack.enter_context(MonitoringPublisher(session, swarm_id="test", robot_id=r))
             for r in ROBOTS
         }
         for k in range(steps):
             for i, robot_id in enumerate(ROBOTS):
-                poses[robot_id].publish(Pose2D(float(i), 0.1 * k, 0.0, 1.0, 0.01 * k))
+                pose = Pose2D(float(i), 0.1 * k, 0.0, 1.0, 0.01 * k)
+                message = PoseMessage.from_pose2d(
+                    pose, robot_id=robot_id, seq=k, wall_time_s=time.time(), frame_id="local_ned"
+                )
+                poses[robot_id].put(message.encode())
                 monitors[robot_id].telemetry(
                     timestamp_s=0.01 * k,
                     z_measured=1.0 + k,
@@ -121,7 +133,11 @@ def recorded(tmp_path_factory: pytest.TempPathFactory, loopback: Any) -> dict[st
             # A malformed payload and a robot speaking for another: counted, never fatal.
             robot_session.put("swarm/test/b1/pose", b"{not json")
             robot_session.put("swarm/test/b2/telemetry", b'{"schema_version": 1}')
-            wait_for(lambda: station.ingest.counters.received >= sent + 2, 20, "all messages")
+            wait_for(
+                lambda: station.ingest.counters.received >= sent + 2,
+                20,
+                f"all {sent + 2} messages",
+            )
         wait_for(lambda: station.ingest.counters.liveliness_changes >= 2, 10, "token drop")
         snapshot = {s.robot_id: s for s in station.state.snapshot(time.monotonic())}
         counters = station.ingest.counters
