@@ -14,9 +14,9 @@ addressed through the command byte 0xA0 | register (CMD bit 7, TRANSACTION 01 = 
 Gain scaling relative to low gain (datasheet, "Optical Characteristics", typical): low 1,
 medium 24.5, high 400, maximum 9200 (channel 0; Adafruit's library uses 25, 428 and 9876,
 which differ within the datasheet's spread: a range change can step the reading by a few
-percent). Full scale (datasheet, "ATIME"): 65535 counts, except 37888 at 100 ms; we take
-36863 (0x8FFF, the value in Adafruit's library) at 100 ms, the lower of the two published
-numbers, so a saturated reading is never mistaken for a valid one.
+percent). Full scale: 65535 counts, but less at 100 ms, where the ADC runs fewer cycles
+(the datasheet's ATIME table gives 37888; Adafruit's library uses 36863 = 0x8FFF). We take
+the lower of the two, so a saturated reading is never mistaken for a valid one.
 
 Lux (ams/TAOS application note, coefficients as in Adafruit's TSL2591 library), with the
 counts per lux cpl = ATIME_ms · AGAIN / DF and DF = 408:

@@ -166,3 +166,17 @@ def test_bus_errors_transient_then_persistent(clock: FakeClock) -> None:
     assert sensor.read().status == "error"
     chip.fail_always(False)
     assert next_sample(sensor, clock).lux == pytest.approx(1000.0, abs=0.2)
+
+
+def test_an_adc_reset_in_flight_never_gives_a_plausible_lux(clock: FakeClock) -> None:
+    # After a power-on reset the ADC is idle with Conversion = 0: the driver reads 0 V
+    # (dark, no lux) once, then its next conversion rewrites the whole configuration.
+    chip = FakeAds1115(clock)
+    chip.volts[0] = 0.1
+    sensor = open_ads(chip, clock, auto_range=False, full_scale_volts=0.256)
+    next_sample(sensor, clock)
+    chip.brown_out()
+    interrupted = next_sample(sensor, clock)
+    after = next_sample(sensor, clock)
+    assert interrupted.status == "dark"
+    assert (after.status, after.lux) == ("ok", pytest.approx(100.0, abs=0.01))
