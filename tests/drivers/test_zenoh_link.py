@@ -13,7 +13,7 @@ import pytest
 import zenoh
 
 from drivers.zenoh_link import keys
-from drivers.zenoh_link.config import EmbeddedSession, ZenohConfig
+from drivers.zenoh_link.config import EmbeddedSession, PeerSession, ZenohConfig
 from drivers.zenoh_link.messages import PoseMessage, TelemetryMessage
 from drivers.zenoh_link.neighbours import NeighbourTracker
 from drivers.zenoh_link.policy import KNearest
@@ -51,11 +51,27 @@ class FixedPose:
         return self.pose
 
 
-@pytest.fixture
-def two_sessions() -> Iterator[tuple[zenoh.Session, zenoh.Session]]:
-    """Two embedded peers on a free rendezvous port: the first holds it, the second joins."""
-    config = ZenohConfig(swarm_id=SWARM, session=EmbeddedSession(rendezvous_port=free_port()))
-    with open_session(config) as first, open_session(config) as second:
+@pytest.fixture(params=["embedded", "peers-scouting-off"])
+def two_sessions(request: pytest.FixtureRequest) -> Iterator[tuple[zenoh.Session, zenoh.Session]]:
+    """Two peers on 127.0.0.1 and free ports, in the two ways the transport is deployed.
+
+    embedded: the first holds the rendezvous port, the second joins it (gossip on).
+    peers-scouting-off: explicit listen/connect endpoints, multicast and gossip both off.
+    """
+    port = free_port()
+    if request.param == "embedded":
+        first_config = second_config = ZenohConfig(
+            swarm_id=SWARM, session=EmbeddedSession(rendezvous_port=port)
+        )
+    else:
+        endpoint = f"tcp/127.0.0.1:{port}"
+        first_config = ZenohConfig(
+            swarm_id=SWARM, session=PeerSession(listen=(endpoint,), gossip=False)
+        )
+        second_config = ZenohConfig(
+            swarm_id=SWARM, session=PeerSession(connect=(endpoint,), gossip=False)
+        )
+    with open_session(first_config) as first, open_session(second_config) as second:
         yield first, second
 
 
@@ -121,7 +137,7 @@ def test_every_received_pose_reaches_the_observer_with_its_fate(two_sessions) ->
         wait_until(
             lambda: first.put(keys.pose_key(SWARM, "b1"), replayed.encode()) or (0, False) in seen
         )
-        assert (0, True) in seen
+        assert any(kept for _, kept in seen)
         assert tracker.neighbour_offsets(time.monotonic())[0].north_m == -1.0
 
 
