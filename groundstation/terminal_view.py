@@ -86,24 +86,26 @@ def render_swarm(
     table = Table(
         box=box.SIMPLE_HEAD,
         pad_edge=False,
-        padding=(0, 1),
+        padding=(0, 1, 0, 0),
         show_edge=False,
         title=None,
         expand=False,
     )
-    for name, justify in (
-        ("robot", "left"),
-        ("mode", "left"),
-        ("armed", "left"),
-        ("link s", "right"),
-        ("loop Hz", "right"),
-        ("overruns", "right"),
-        ("z", "right"),
-        ("nbrs", "right"),
-        ("speed m/s", "right"),
-        ("warnings", "left"),
+    # The data columns keep their width (a truncated mode or z is misleading); only the
+    # free-text warnings column gives way on a narrow terminal.
+    for name, justify, width in (
+        ("robot", "left", 6),
+        ("mode", "left", 8),
+        ("armed", "left", 8),
+        ("link s", "right", 6),
+        ("loop Hz", "right", 7),
+        ("overruns", "right", 8),
+        ("z", "right", 7),
+        ("nbrs", "right", 4),
+        ("speed m/s", "right", 9),
     ):
-        table.add_column(name, justify=justify, no_wrap=True)  # type: ignore[arg-type]
+        table.add_column(name, justify=justify, no_wrap=True, min_width=width)  # type: ignore[arg-type]
+    table.add_column("warnings", justify="left", no_wrap=True, overflow="ellipsis")
     for status in shown:
         robot_alarms = alarms.get(status.robot_id, ())
         notes = [f"{a.kind}: {a.detail}" for a in robot_alarms] + list(status.warnings)
