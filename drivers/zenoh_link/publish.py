@@ -117,7 +117,11 @@ class PosePublisher:
             self._publisher = None
 
     def publish(self, pose: Pose2D) -> PoseMessage:
-        """Send ``pose`` now and return the message sent (for the black-box log)."""
+        """Send ``pose`` now and return the message sent (for the black-box log).
+
+        A pose that is not finite or out of range raises FieldError and nothing is sent:
+        a neighbour must never receive a NaN position.
+        """
         if self._publisher is None:
             raise ZenohLinkError(f"PosePublisher for {self._key_expr} used outside its `with`")
         message = PoseMessage.from_pose2d(
@@ -239,7 +243,11 @@ class MonitoringPublisher:
         self._sender = None
 
     def telemetry(self, *, timestamp_s: float, **fields: Any) -> TelemetryMessage:
-        """Queue one telemetry message (fields as in TelemetryMessage) and return it."""
+        """Queue one telemetry message (fields as in TelemetryMessage) and return it.
+
+        Missing values are None (a NaN raises FieldError): e.g. z_measured=None for a dark
+        or saturated light reading.
+        """
         message = TelemetryMessage(
             robot_id=self._robot_id,
             seq=self._take_seq("telemetry"),

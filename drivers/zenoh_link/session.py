@@ -66,7 +66,14 @@ def _open_embedded(session: EmbeddedSession, block_timeout_s: float) -> zenoh.Se
     )
     document["connect"]["endpoints"].insert(0, rendezvous)
     _LOG.info("zenoh: joining the swarm through the rendezvous %s", rendezvous)
-    return _open(_config_from(document), rendezvous)
+    joined = _open(_config_from(document), rendezvous)
+    if not list(joined.info.peers_zid()):
+        # The port is held, but not by a Zenoh peer that answered (another program, or a
+        # holder that is just exiting): say so, since this process is alone until it is.
+        _LOG.warning(
+            "zenoh: nothing answered at the rendezvous %s; retrying in the background", rendezvous
+        )
+    return joined
 
 
 def _config_from(document: dict[str, Any]) -> zenoh.Config:

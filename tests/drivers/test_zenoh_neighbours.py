@@ -247,3 +247,16 @@ def test_a_broken_zenoh_file_is_a_link_error(tmp_path: Path) -> None:
 
 def test_embedded_session_default_is_the_zenoh_section_default() -> None:
     assert ZenohConfig().session == EmbeddedSession()
+
+
+def test_a_rendezvous_held_by_something_else_is_reported(caplog: pytest.LogCaptureFixture) -> None:
+    import socket
+
+    with socket.socket() as squatter:
+        squatter.bind(("127.0.0.1", 0))
+        squatter.listen()
+        port = int(squatter.getsockname()[1])
+        config = ZenohConfig(session=EmbeddedSession(rendezvous_port=port))
+        with caplog.at_level("WARNING"), open_session(config):
+            pass
+    assert any("nothing answered at the rendezvous" in r.getMessage() for r in caplog.records)
