@@ -116,18 +116,6 @@ def _decode_log(log: RecoveredLog) -> tuple[list[ReplayRecord], FileReport]:
     return records, report
 
 
-def read_metadata(path: Path) -> dict[str, dict[str, str]]:
-    """The MCAP metadata records of an intact file (name -> key/value); {} if unreadable."""
-    from mcap.reader import make_reader
-
-    try:
-        with path.open("rb") as stream:
-            reader = make_reader(stream)
-            return {record.name: dict(record.metadata) for record in reader.iter_metadata()}
-    except Exception:  # a truncated or foreign file has no usable metadata index
-        return {}
-
-
 def load_recordings(paths: Iterable[Path]) -> Recordings:
     """Read, decode and merge every file; problems go into the file reports."""
     result = Recordings()
@@ -142,8 +130,11 @@ def load_recordings(paths: Iterable[Path]) -> Recordings:
             continue
         records, report = _decode_log(log)
         result.files.append(report)
-        for name, values in read_metadata(path).items():
-            result.metadata.setdefault(name, {}).update(values)
+        for name, values in log.metadata.items():
+            # The same record name in several files (every part of a rotated recording
+            # repeats it) is shown once; differing contents are kept apart by file.
+            if result.metadata.setdefault(name, values) != values:
+                result.metadata[f"{name} [{Path(log.source).name}]"] = values
         per_file.append(sorted(records, key=_log_time))
     seen: set[tuple[str, str, int, float]] = set()
     for record in heapq.merge(*per_file, key=_log_time):

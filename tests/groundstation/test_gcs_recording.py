@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+import zenoh
 from mcap.reader import NonSeekingReader, SeekingReader
 
 from drivers.zenoh_link.keys import pose_key
@@ -126,6 +127,13 @@ def recorded(tmp_path_factory: pytest.TempPathFactory, loopback: Any) -> dict[st
         open_session(loopback.connector(port)) as robot_session,
         running_station(gcs_session, out_dir) as station,
     ):
+        # Anything reaching the robots' session from elsewhere came from the ground station.
+        from_gcs: list[str] = []
+        observer = robot_session.declare_subscriber(
+            "**",
+            lambda sample: from_gcs.append(str(sample.key_expr)),
+            allowed_origin=zenoh.Locality.REMOTE,
+        )
         with Presence(robot_session, swarm_id="test", robot_id="b9"):
             wait_for(lambda: any(s.alive for s in station.state.snapshot(0.0)), 10, "token")
             loopback.wait_for_subscriber(robot_session, "swarm/test/b1/pose")
@@ -139,9 +147,16 @@ def recorded(tmp_path_factory: pytest.TempPathFactory, loopback: Any) -> dict[st
                 f"all {sent + 2} messages",
             )
         wait_for(lambda: station.ingest.counters.liveliness_changes >= 2, 10, "token drop")
+        observer.undeclare()
         snapshot = {s.robot_id: s for s in station.state.snapshot(time.monotonic())}
         counters = station.ingest.counters
-    return {"out": out_dir, "sent": sent, "counters": counters, "robots": snapshot}
+    return {
+        "out": out_dir,
+        "sent": sent,
+        "counters": counters,
+        "robots": snapshot,
+        "from_gcs": from_gcs,
+    }
 
 
 def test_every_valid_message_is_recorded_and_bad_ones_counted(recorded: dict[str, Any]) -> None:
@@ -150,6 +165,10 @@ def test_every_valid_message_is_recorded_and_bad_ones_counted(recorded: dict[str
     assert counters.bad == 2
     assert set(counters.bad_by_kind) == {"MalformedMessageError", "FieldError"}
     assert counters.record_failures == 0
+
+
+def test_ground_station_never_publishes(recorded: dict[str, Any]) -> None:
+    assert recorded["from_gcs"] == []
 
 
 def test_liveliness_token_seen_and_its_loss_noticed(recorded: dict[str, Any]) -> None:
