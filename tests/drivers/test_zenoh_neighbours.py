@@ -252,11 +252,16 @@ def test_embedded_session_default_is_the_zenoh_section_default() -> None:
 def test_a_rendezvous_held_by_something_else_is_reported(caplog: pytest.LogCaptureFixture) -> None:
     import socket
 
-    with socket.socket() as squatter:
+    squatter = socket.socket()
+    try:
         squatter.bind(("127.0.0.1", 0))
         squatter.listen()
         port = int(squatter.getsockname()[1])
         config = ZenohConfig(session=EmbeddedSession(rendezvous_port=port))
-        with caplog.at_level("WARNING"), open_session(config):
-            pass
+        with caplog.at_level("WARNING"):
+            session = open_session(config)
+    finally:
+        # Closed before the session, whose close would otherwise wait out the handshake.
+        squatter.close()
+    session.close()
     assert any("nothing answered at the rendezvous" in r.getMessage() for r in caplog.records)
