@@ -14,6 +14,10 @@ this wrapper calls it when the oldest message in the open chunk is ``max_chunk_a
 -- checked on every write, and by a flusher thread for when writes stop. After a SIGKILL
 the file holds every chunk closed so far, which the streaming reader recovers (reader.py):
 the loss is bounded by ``max_chunk_age_s`` plus the flusher's period, at any message rate.
+Measured with the defaults (0.5 s, 0.1 s; tests/drivers/test_mcap_kill.py, run with -s):
+at 1000 msg/s the newest recovered message was 0.3 s older than the SIGKILL; at 1 msg/s
+a message written 0.7 s before the kill was recovered. Compression is per chunk, so small
+chunks cost some ratio, not rate (benchmarks/mcap_write.py).
 ``fsync`` additionally survives a power cut (the OS page cache survives only a process
 kill), at the cost of a disk sync per chunk.
 
