@@ -9,10 +9,11 @@ MCAP convention.
 Bounded loss. The mcap writer keeps messages in memory until a chunk fills (1 MiB by
 default): a killed writer at 1000 msg/s had written nothing at all (FIELD_NOTES.md), and at
 1 msg/s a chunk takes hours to fill. Chunks are therefore closed on size *and* on time:
-``Writer.flush()`` (mcap >= 1.2) finishes the chunk in progress and flushes the stream, and
-this wrapper calls it when the oldest message in the open chunk is ``max_chunk_age_s`` old
--- checked on every write, and by a flusher thread for when writes stop. After a SIGKILL
-the file holds every chunk closed so far, which the streaming reader recovers (reader.py):
+``Writer.flush()`` (mcap >= 1.6, hence the pin) finishes the chunk in progress and
+flushes the stream, and this wrapper calls it when the oldest message in the open chunk
+is ``max_chunk_age_s`` old -- checked on every write, and by a flusher thread for when
+writes stop. After a SIGKILL the file holds every chunk closed so far, which the
+streaming reader recovers (reader.py):
 the loss is bounded by ``max_chunk_age_s`` plus the flusher's period, at any message rate.
 Measured with the defaults (0.5 s, 0.1 s; tests/drivers/test_mcap_kill.py, run with -s):
 at 1000 msg/s the newest recovered message was 0.3 s older than the SIGKILL; at 1 msg/s
