@@ -1,7 +1,7 @@
 """``swarm gcs``: watch and record the whole swarm; never command it.
 
     swarm gcs [--zenoh-config FILE] [--swarm-id ID] [--out DIR] [--rrd FILE]
-              [--no-tui] [--rerun/--no-rerun] [--duration S]
+              [--no-tui] [--rerun/--no-rerun] [--max-file-mb MB] [--duration S]
 
 Listens to every key under the swarm id and to the agents' liveliness tokens, shows the
 robots in the terminal (or prints a status line every few seconds with ``--no-tui``),
@@ -31,7 +31,7 @@ from pydantic import ValidationError
 from drivers.zenoh_link.config import ZenohConfig
 from drivers.zenoh_link.errors import ZenohLinkError
 from groundstation.alarms import AlarmThresholds
-from groundstation.recording import GcsRecording
+from groundstation.recording import DEFAULT_MAX_FILE_BYTES, GcsRecording
 from groundstation.station import GroundStation, StationSettings
 from onboard.config import ConfigError, format_validation_error, load_yaml_mapping
 
@@ -105,6 +105,13 @@ def stop_on_signals(station: GroundStation) -> Iterator[None]:
     help="Open a rerun viewer [default: when a display is available].",
 )
 @click.option(
+    "--max-file-mb",
+    type=click.IntRange(min=1),
+    default=512,
+    show_default=True,
+    help="Start a new MCAP file when the current one reaches this size.",
+)
+@click.option(
     "--duration",
     "duration_s",
     type=click.FloatRange(min=0, min_open=True),
@@ -130,6 +137,7 @@ def gcs_command(
     rrd_path: Path | None,
     no_tui: bool,
     spawn_rerun: bool | None,
+    max_file_mb: int,
     duration_s: float | None,
     silent_after_s: float,
     min_loop_rate_hz: float | None,
@@ -157,6 +165,7 @@ def gcs_command(
             rrd_path=rrd_path,
             tui=not no_tui,
             spawn_rerun=spawn_rerun,
+            max_file_bytes=max_file_mb * 1024 * 1024,
         )
     except ZenohLinkError as exc:
         click.echo(f"swarm gcs: {exc}", err=True)
@@ -171,13 +180,16 @@ def run_station(
     rrd_path: Path | None,
     tui: bool,
     spawn_rerun: bool,
+    max_file_bytes: int = DEFAULT_MAX_FILE_BYTES,
 ) -> None:
     """Open the session, the recording and the views, run until stopped, close in order."""
     from drivers.zenoh_link.session import open_session
     from groundstation.rerun_view import SwarmRerunView, rerun_recording
 
     with contextlib.ExitStack() as stack:
-        recording = stack.enter_context(GcsRecording.open(out_dir, swarm_id=settings.swarm_id))
+        recording = stack.enter_context(
+            GcsRecording.open(out_dir, swarm_id=settings.swarm_id, max_file_bytes=max_file_bytes)
+        )
         view = None
         if rrd_path is not None or spawn_rerun:
             stream = stack.enter_context(rerun_recording("swarm-gcs", rrd_path, spawn_rerun))

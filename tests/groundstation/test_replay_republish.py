@@ -9,12 +9,15 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from click.testing import CliRunner
 
 from drivers.zenoh_link.keys import liveliness_key
 from drivers.zenoh_link.messages import PoseMessage, TelemetryMessage
 from groundstation.recording import GcsRecording
+from groundstation.replay.cli import replay_command
 from groundstation.replay.recording import load_recordings
 from groundstation.replay.republish import LiveSwarmError, Republisher, live_robots
+from groundstation.station import GroundStation, StationSettings
 
 T0_NS = 1_800_000_000 * 10**9
 
@@ -100,3 +103,62 @@ def test_republish_refuses_a_swarm_with_live_robots(
 def test_speed_must_be_positive(peer_pair: tuple[Any, Any]) -> None:
     with pytest.raises(ValueError, match="speed"):
         Republisher(peer_pair[0], "replay", speed=0.0)
+
+
+def test_ground_station_watches_a_republished_run_as_if_live(
+    peer_pair: tuple[Any, Any], two_second_run: Path, loopback: Any, tmp_path: Path
+) -> None:
+    watcher, replayer = peer_pair
+    with GcsRecording.open(tmp_path / "watched") as recording:
+        station = GroundStation(StationSettings(swarm_id="replay"), watcher, recording)
+        thread = threading.Thread(target=station.run, daemon=True)
+        thread.start()
+        try:
+            assert station.ready.wait(10)
+            loopback.wait_for_subscriber(replayer, "swarm/replay/b1/pose")
+            Republisher(replayer, "replay", speed=8.0).run(
+                load_recordings([two_second_run]).records
+            )
+            deadline = time.monotonic() + 10
+            while station.ingest.counters.recorded < 80:
+                assert time.monotonic() < deadline, "the station did not get the whole run"
+                time.sleep(0.01)
+        finally:
+            station.stop()
+            thread.join(10)
+    robots = {s.robot_id: s for s in station.state.snapshot(time.monotonic())}
+    assert sorted(robots) == ["b1", "b2"]
+    assert robots["b1"].position_m == (19.0, 0.0)
+
+
+def test_replay_command_republishes(loopback: Any, two_second_run: Path, tmp_path: Path) -> None:
+    from drivers.zenoh_link.session import open_session
+
+    port = loopback.free_port()
+    config_path = tmp_path / "replayer.yaml"
+    config_path.write_text(loopback.yaml(loopback.connector(port, "replay")))
+    received: list[str] = []
+    with open_session(loopback.listener(port, "replay")) as watcher:
+        subscriber = watcher.declare_subscriber(
+            "swarm/replay/**", lambda sample: received.append(str(sample.key_expr))
+        )
+        try:
+            result = CliRunner().invoke(
+                replay_command,
+                [
+                    str(two_second_run),
+                    "--republish",
+                    "--speed",
+                    "20",
+                    "--zenoh-config",
+                    str(config_path),
+                ],
+            )
+            assert result.exit_code == 0, result.output
+            assert "republished 80 messages" in result.output
+            deadline = time.monotonic() + 10
+            while len(received) < 80:
+                assert time.monotonic() < deadline, f"{len(received)} of 80 arrived"
+                time.sleep(0.01)
+        finally:
+            subscriber.undeclare()
