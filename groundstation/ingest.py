@@ -19,6 +19,7 @@ drivers.mcap_log satisfies through groundstation.recording); tests pass their ow
 
 from __future__ import annotations
 
+import logging
 import queue
 import threading
 import time
@@ -33,6 +34,8 @@ from drivers.zenoh_link.errors import WireError
 from drivers.zenoh_link.keys import parse_liveliness_key
 from drivers.zenoh_link.messages import WireMessage, decode_for_key
 from groundstation.swarm_state import SwarmState
+
+_LOG = logging.getLogger(__name__)
 
 # How many messages the ingest thread takes off the queue per wake-up: large enough to
 # amortise the queue's locking at 5000 msg/s, small enough that the view stays current.
@@ -140,7 +143,13 @@ class SwarmIngest:
             for queued in batch:
                 if queued is None:
                     return
-                self.process(queued)
+                try:
+                    self.process(queued)
+                except Exception as exc:
+                    # A bug on one message must not end the ingest: every later message
+                    # would be lost silently. Count it, say so, carry on.
+                    _LOG.exception("ingest failed on %s", queued[3])
+                    self._count_bad("IngestError", f"{queued[3]}: {type(exc).__name__}: {exc}")
 
     def process(self, item: _Item) -> None:
         """Handle one queued item (public so a test can drive the ingest without a thread)."""

@@ -98,9 +98,7 @@ class GroundStation:
                         live.update(self.render(now_s))
                     next_view_s = now_s + 1.0 / self.settings.view_rate_hz
                 if self._rerun_view is not None and now_s >= next_rerun_s:
-                    self._rerun_view.log_frame(
-                        frame_from_statuses(now_s - started_s, self.state.snapshot(now_s))
-                    )
+                    self._log_rerun(now_s - started_s, now_s)
                     next_rerun_s = now_s + 1.0 / self.settings.rerun_rate_hz
                 if live is None and now_s >= next_status_s:
                     self._say(self.status_text(now_s))
@@ -124,6 +122,15 @@ class GroundStation:
                 screen=False,
             )
         )
+
+    def _log_rerun(self, elapsed_s: float, now_s: float) -> None:
+        """One rerun frame; a failing viewer is switched off, never allowed to stop recording."""
+        assert self._rerun_view is not None
+        try:
+            self._rerun_view.log_frame(frame_from_statuses(elapsed_s, self.state.snapshot(now_s)))
+        except Exception as exc:
+            self._say(f"gcs: rerun view stopped ({type(exc).__name__}: {exc}); still recording")
+            self._rerun_view = None
 
     def _update_rate(self, now_s: float) -> None:
         window_start_s, count_then = self._rate_window
