@@ -44,8 +44,11 @@ def _calibration(read_parameter: Callable[[str], float], channel: int) -> RcChan
         return round(read_parameter(f"RC{channel}_{name}"))
 
     return RcChannelCalibration(
-        trim_pwm=read_int("TRIM"), min_pwm=read_int("MIN"), max_pwm=read_int("MAX"),
-        dead_zone_pwm=read_int("DZ"), reversed=bool(read_int("REVERSED")),
+        trim_pwm=read_int("TRIM"),
+        min_pwm=read_int("MIN"),
+        max_pwm=read_int("MAX"),
+        dead_zone_pwm=read_int("DZ"),
+        reversed=bool(read_int("REVERSED")),
     )
 
 
@@ -59,7 +62,9 @@ def bridge_from_vehicle(
     gcs_system_id = read_gcs_system_id(read_parameter)
     if round(gcs_system_id) != system_id:
         raise BridgeMismatchError(
-            "MAV_GCS_SYSID", system_id, gcs_system_id,
+            "MAV_GCS_SYSID",
+            system_id,
+            gcs_system_id,
             f"the blimp ignores RC override from system {system_id}; set system_id and "
             f"blimp.gcs_system_id to {round(gcs_system_id)}, or the parameter to {system_id}",
         )
@@ -85,8 +90,12 @@ def bridge_from_vehicle(
     log.info(
         "blimp bridge from vehicle: right=ch%d front=ch%d up=ch%d yaw=ch%d, "
         "LOIT_MAX_VELX=%.2f LOIT_MAX_VELY=%.2f m/s, %s sticks",
-        bridge.right_channel, bridge.front_channel, bridge.up_channel, bridge.yaw_channel,
-        bridge.max_vel_x_mps, bridge.max_vel_y_mps,
+        bridge.right_channel,
+        bridge.front_channel,
+        bridge.up_channel,
+        bridge.yaw_channel,
+        bridge.max_vel_x_mps,
+        bridge.max_vel_y_mps,
         "earth-frame (SIMPLE)" if bridge.simple_mode else "body-frame",
     )
     return bridge

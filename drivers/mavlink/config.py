@@ -181,18 +181,27 @@ class BlimpBridgeConfig(StrictModel):
 
     def rc_bridge(self) -> BlimpRcBridge:
         stick = RcChannelCalibration(
-            trim_pwm=self.trim_pwm, min_pwm=self.min_pwm, max_pwm=self.max_pwm,
+            trim_pwm=self.trim_pwm,
+            min_pwm=self.min_pwm,
+            max_pwm=self.max_pwm,
             dead_zone_pwm=self.dead_zone_pwm,
         )
         return BlimpRcBridge(
-            right_channel=self.right_channel, front_channel=self.front_channel,
-            up_channel=self.up_channel, yaw_channel=self.yaw_channel,
-            right=stick, front=stick,
+            right_channel=self.right_channel,
+            front_channel=self.front_channel,
+            up_channel=self.up_channel,
+            yaw_channel=self.yaw_channel,
+            right=stick,
+            front=stick,
             up=RcChannelCalibration(
-                trim_pwm=self.trim_pwm, min_pwm=self.min_pwm, max_pwm=self.max_pwm,
+                trim_pwm=self.trim_pwm,
+                min_pwm=self.min_pwm,
+                max_pwm=self.max_pwm,
                 dead_zone_pwm=30,
             ),
-            yaw=stick, max_vel_x_mps=self.max_vel_x_mps, max_vel_y_mps=self.max_vel_y_mps,
+            yaw=stick,
+            max_vel_x_mps=self.max_vel_x_mps,
+            max_vel_y_mps=self.max_vel_y_mps,
             simple_mode=self.simple_mode,
         )
 
@@ -220,10 +229,14 @@ class MavlinkConfig(StrictModel):
     """On close, switch the vehicle to the hold mode (Blimp: release the override)."""
     pre_stream_s: float = Field(1.5, ge=0)
     """PX4: setpoints streamed for this long before asking for OFFBOARD (must exceed 1 s)."""
-    message_rates_hz: dict[str, float] = Field(default_factory=lambda: {
-        "LOCAL_POSITION_NED": 10.0, "ATTITUDE": 10.0, "GLOBAL_POSITION_INT": 5.0,
-        "SYS_STATUS": 1.0,
-    })
+    message_rates_hz: dict[str, float] = Field(
+        default_factory=lambda: {
+            "LOCAL_POSITION_NED": 10.0,
+            "ATTITUDE": 10.0,
+            "GLOBAL_POSITION_INT": 5.0,
+            "SYS_STATUS": 1.0,
+        }
+    )
     """Requested with MAV_CMD_SET_MESSAGE_INTERVAL after connecting ({} requests nothing)."""
     check_vehicle_type: bool = True
     """Refuse a vehicle whose HEARTBEAT autopilot/type differ from the profile's."""
@@ -259,17 +272,25 @@ class MavlinkConfig(StrictModel):
     def _fits_profile(self) -> MavlinkConfig:
         profile = self.autopilot_profile
         if self.hold_mode is not None and self.hold_mode not in profile.modes:
-            raise ValueError(f"hold_mode {self.hold_mode!r} is not a {profile.name} mode "
-                             f"({', '.join(profile.modes)})")
+            raise ValueError(
+                f"hold_mode {self.hold_mode!r} is not a {profile.name} mode "
+                f"({', '.join(profile.modes)})"
+            )
         if profile.pre_stream is not None:
             if self.setpoint_rate_hz <= profile.pre_stream.min_rate_hz:
-                raise ValueError(f"setpoint_rate_hz must exceed {profile.pre_stream.min_rate_hz:g} "
-                                 f"Hz for {profile.name} (OFFBOARD drops out below it)")
+                raise ValueError(
+                    f"setpoint_rate_hz must exceed {profile.pre_stream.min_rate_hz:g} "
+                    f"Hz for {profile.name} (OFFBOARD drops out below it)"
+                )
             if self.pre_stream_s <= profile.pre_stream.min_duration_s:
-                raise ValueError(f"pre_stream_s must exceed {profile.pre_stream.min_duration_s:g} "
-                                 f"s for {profile.name}")
-        if (profile.velocity_command is VelocityCommand.RC_CHANNELS_OVERRIDE
-                and self.system_id != self.blimp.gcs_system_id):
+                raise ValueError(
+                    f"pre_stream_s must exceed {profile.pre_stream.min_duration_s:g} "
+                    f"s for {profile.name}"
+                )
+        if (
+            profile.velocity_command is VelocityCommand.RC_CHANNELS_OVERRIDE
+            and self.system_id != self.blimp.gcs_system_id
+        ):
             raise ValueError(
                 f"system_id {self.system_id} != blimp.gcs_system_id {self.blimp.gcs_system_id}: "
                 "ArduPilot accepts RC_CHANNELS_OVERRIDE only from its GCS system id "

@@ -25,12 +25,10 @@ The constructor opens nothing; open() (or entering the context) does.
 from __future__ import annotations
 
 import logging
-import math
 import select
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import replace
 
 from drivers.mavlink import profiles as pf
 from drivers.mavlink.blimp_bridge import bridge_from_vehicle
@@ -41,62 +39,32 @@ from drivers.mavlink.errors import (
     LinkNotUpError,
     MavlinkError,
     ModeNotReachedError,
-    ProfileMismatchError,
-    TelemetryRejectedError,
 )
 from drivers.mavlink.geodesy import GeodeticOrigin, geodetic_to_local_ne
-from drivers.mavlink.link import LinkHealth, LinkMonitor, LinkState, RateMeter
+from drivers.mavlink.link import LinkHealth, LinkState
 from drivers.mavlink.setpoints import (
     SetpointHold,
     blimp_sticks_for,
     send_rc_override,
     send_velocity_target,
 )
-from drivers.mavlink.telemetry import (
-    Attitude,
-    GlobalPosition,
-    LocalPositionNed,
-    StatusText,
-    SystemStatus,
-    TelemetrySnapshot,
-    VehicleHeartbeat,
-)
+from drivers.mavlink.telemetry import StatusText, TelemetrySnapshot, VehicleHeartbeat
 from drivers.mavlink.transport import (
     ConnectionSpec,
     Transport,
     TransportClosedError,
     open_transport,
 )
-from drivers.mavlink.wire import (
-    Codec,
-    Message,
-    enable_signing,
-    frame_was_signed,
-    is_signature_rejection,
-    message_id,
-    new_codec,
-)
+from drivers.mavlink.vehicle_state import VehicleState
+from drivers.mavlink.wire import Codec, enable_signing, message_id, new_codec
 from onboard.interfaces import Clock, Pose2D
 
-VEHICLE_HEARTBEAT_INTERVAL_S = 1.0
-"""ArduPilot and PX4 both send HEARTBEAT at 1 Hz; loss is counted in these intervals."""
 MAV_STATE_ACTIVE = 4
 MAX_READS_PER_WAKE = 64
-REJECTION_LOG_INTERVAL_S = 5.0
 RELEASE_OVERRIDE_REPEATS = 3
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 STREAM_TRANSPORTS = ("tcp", "serial")
 """Transports that are reopened while the link is lost (a UDP socket needs no reopening)."""
-
-# HEARTBEAT types each profile may report: Copter's depends on the frame, Rover's on boat or
-# rover, PX4's on the airframe (MAV_TYPE in common.xml).
-_ACCEPTED_MAV_TYPES: dict[str, frozenset[int] | None] = {
-    "ardupilot_rover": frozenset({10, 11}),
-    "ardupilot_copter": frozenset({2, 3, 4, 7, 13, 14, 15, 29}),
-    "ardupilot_blimp": frozenset({7}),
-    "px4": None,
-}
-_TELEMETRY_TYPES = ("LOCAL_POSITION_NED", "ATTITUDE", "GLOBAL_POSITION_INT", "SYS_STATUS")
 
 
 class SystemClock:
@@ -130,31 +98,37 @@ class MavlinkDriver:
         self._transport_factory = transport_factory
         self._log = logger or logging.getLogger("drivers.mavlink")
         self._wall_time_s = wall_time_s
-        self._lock = threading.Condition(threading.RLock())
         self._codec_lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._codec: Codec | None = None
         self._sink_write: Callable[[Callable[[bytes], None] | None], None] | None = None
         self._transport: Transport | None = None
-        self._monitor = LinkMonitor(VEHICLE_HEARTBEAT_INTERVAL_S, config.timeouts.loss_heartbeats)
-        self._rates = RateMeter()
         self._commands = CommandTracker(self._clock.monotonic)
+        self._vehicle = VehicleState(
+            self.profile,
+            self._commands,
+            self._log,
+            connection=self._spec.text,
+            target_system=config.target_system,
+            target_component=config.target_component,
+            loss_heartbeats=config.timeouts.loss_heartbeats,
+            check_vehicle_type=config.check_vehicle_type,
+        )
+        self._lock = self._vehicle.lock
         self._setpoints = SetpointHold(config.max_speed_mps, config.timeouts.setpoint_stale_s)
-        self._target_system = config.target_system
-        self._telemetry = TelemetrySnapshot()
-        self._profile_error: ProfileMismatchError | None = None
+        self._sent_setpoints = 0
+        self.io_errors = 0
+        """Unexpected exceptions caught in the I/O loop (logged with their traceback)."""
         self._pending_failure: BaseException | None = None
         self._streaming = False
         self._bridge: pf.BlimpRcBridge | None = None
         self._last_stream_reason = "no_command"
         self._opened_s = 0.0
-        self._counts = {"unsigned": 0, "bad_signature": 0, "telemetry": 0, "malformed": 0,
-                        "setpoints": 0}
-        self._rejections_logged = (0, -math.inf)
         self._origin = (
             GeodeticOrigin(config.pose.origin.latitude_deg, config.pose.origin.longitude_deg)
-            if config.pose.origin is not None else None
+            if config.pose.origin is not None
+            else None
         )
 
     # --- lifecycle -------------------------------------------------------------------------
@@ -178,8 +152,11 @@ class MavlinkDriver:
         codec, sink = new_codec(self.config.system_id, self.config.component_id)
         if key is not None and self.config.signing is not None:
             enable_signing(
-                codec, key, self.config.signing.link_id,
-                [message_id(n) for n in self.config.signing.allow_unsigned], self._wall_time_s,
+                codec,
+                key,
+                self.config.signing.link_id,
+                [message_id(n) for n in self.config.signing.allow_unsigned],
+                self._wall_time_s,
             )
         self._codec = codec
 
@@ -213,9 +190,7 @@ class MavlinkDriver:
             self._stop.set()
             self._thread.join(timeout=5.0)
             self._thread = None
-            with self._lock:
-                self._monitor.close()
-                self._lock.notify_all()
+            self._vehicle.close()
             self._commands.close()
             self._detach()
 
@@ -245,7 +220,7 @@ class MavlinkDriver:
                     raise LinkNotUpError(self._spec.text, "closed")
                 self._require_connected()
             self.set_mode(self.profile.velocity_mode)
-            heartbeat = self._telemetry.heartbeat
+            heartbeat = self._vehicle.telemetry.heartbeat
             if self.config.arm and (heartbeat is None or not heartbeat.armed):
                 self.arm()
         except BaseException:
@@ -270,9 +245,15 @@ class MavlinkDriver:
             # Hand the sticks back to the radio; without one, the blimp's own radio
             # failsafe decides (FS_THR), as it would for a pilot who switched off.
             for _ in range(RELEASE_OVERRIDE_REPEATS):
-                self._send(lambda c: send_rc_override(
-                    c, target_system=self._target(), target_component=self.config.target_component,
-                    sticks=None, bridge=self._bridge_or_default()))
+                self._send(
+                    lambda c: send_rc_override(
+                        c,
+                        target_system=self._target(),
+                        target_component=self.config.target_component,
+                        sticks=None,
+                        bridge=self._bridge_or_default(),
+                    )
+                )
 
     # --- SetpointSink ----------------------------------------------------------------------
 
@@ -290,7 +271,7 @@ class MavlinkDriver:
     def latest_pose(self) -> Pose2D | None:
         """Own pose in the shared frame, None if unknown or older than pose.max_age_s."""
         now_s = self._clock.monotonic()
-        snapshot = self._telemetry
+        snapshot = self._vehicle.telemetry
         if self.config.pose.source == "local_position_ned":
             local = snapshot.local_position
             if local is None or now_s - local.received_s > self.config.pose.max_age_s:
@@ -305,19 +286,20 @@ class MavlinkDriver:
 
     @property
     def telemetry(self) -> TelemetrySnapshot:
-        return self._telemetry
+        return self._vehicle.telemetry
 
     @property
     def link_state(self) -> LinkState:
-        with self._lock:
-            return self._monitor.state
+        return self._vehicle.state
 
     @property
     def in_control(self) -> bool:
         """Streaming, and the vehicle's HEARTBEAT shows the velocity mode (armed if arming)."""
-        heartbeat = self._telemetry.heartbeat
+        heartbeat = self._vehicle.telemetry.heartbeat
         return (
-            self._streaming and self._link_up() and heartbeat is not None
+            self._streaming
+            and self._link_up()
+            and heartbeat is not None
             and heartbeat.mode_name == self.profile.velocity_mode
             and (heartbeat.armed or not self.config.arm)
         )
@@ -327,18 +309,23 @@ class MavlinkDriver:
 
     def health(self) -> LinkHealth:
         now_s = self._clock.monotonic()
+        vehicle = self._vehicle
         with self._lock:
+            monitor, counts = vehicle.monitor, vehicle.counts
             return LinkHealth(
-                connection=self._spec.text, state=self._monitor.state,
-                heartbeat_age_s=self._monitor.heartbeat_age_s(now_s),
-                message_rates_hz=self._rates.rates_hz(now_s), losses=self._monitor.losses,
-                reconnections=self._monitor.reconnections,
-                transport_reopens=self._monitor.transport_reopens,
-                unsigned_rejected=self._counts["unsigned"],
-                bad_signature_rejected=self._counts["bad_signature"],
-                telemetry_rejected=self._counts["telemetry"],
-                malformed_frames=self._counts["malformed"],
-                sent_setpoints=self._counts["setpoints"], in_control=self.in_control,
+                connection=self._spec.text,
+                state=monitor.state,
+                heartbeat_age_s=monitor.heartbeat_age_s(now_s),
+                message_rates_hz=vehicle.rates.rates_hz(now_s),
+                losses=monitor.losses,
+                reconnections=monitor.reconnections,
+                transport_reopens=monitor.transport_reopens,
+                unsigned_rejected=counts["unsigned"],
+                bad_signature_rejected=counts["bad_signature"],
+                telemetry_rejected=counts["telemetry"],
+                malformed_frames=counts["malformed"],
+                sent_setpoints=self._sent_setpoints,
+                in_control=self.in_control,
             )
 
     # --- commands --------------------------------------------------------------------------
@@ -365,9 +352,13 @@ class MavlinkDriver:
         timeouts = self.config.timeouts
         return self._commands.read_parameter(
             name,
-            lambda: self._send(lambda c: c.param_request_read_send(
-                self._target(), self.config.target_component, name.encode("ascii"), -1)),
-            timeouts.parameter_s, timeouts.command_attempts,
+            lambda: self._send(
+                lambda c: c.param_request_read_send(
+                    self._target(), self.config.target_component, name.encode("ascii"), -1
+                )
+            ),
+            timeouts.parameter_s,
+            timeouts.command_attempts,
         )
 
     def _command(self, name: str, command: int, *params: float) -> None:
@@ -375,11 +366,17 @@ class MavlinkDriver:
         values = (list(params) + [0.0] * 7)[:7]
 
         def send(confirmation: int) -> None:
-            self._send(lambda c: c.command_long_send(
-                self._target(), self.config.target_component, command, confirmation, *values))
+            self._send(
+                lambda c: c.command_long_send(
+                    self._target(), self.config.target_component, command, confirmation, *values
+                )
+            )
 
         self._commands.run_command(
-            name, command, send, self.config.timeouts.command_ack_s,
+            name,
+            command,
+            send,
+            self.config.timeouts.command_ack_s,
             self.config.timeouts.command_attempts,
         )
 
@@ -388,11 +385,11 @@ class MavlinkDriver:
         deadline_s = self._clock.monotonic() + timeout_s
         with self._lock:
             while True:
-                heartbeat = self._telemetry.heartbeat
+                heartbeat = self._vehicle.telemetry.heartbeat
                 if heartbeat is not None and condition(heartbeat):
                     return
                 remaining_s = deadline_s - self._clock.monotonic()
-                if remaining_s <= 0 or self._monitor.state is LinkState.CLOSED:
+                if remaining_s <= 0 or self._vehicle.monitor.state is LinkState.CLOSED:
                     heard = None if heartbeat is None else heartbeat.mode_name
                     raise ModeNotReachedError(what, heard, timeout_s)
                 self._lock.wait(remaining_s)
@@ -401,8 +398,12 @@ class MavlinkDriver:
         """Ask for the telemetry we use at useful rates (best effort: logged, not fatal)."""
         for name, rate_hz in self.config.message_rates_hz.items():
             try:
-                self._command(f"SET_MESSAGE_INTERVAL {name}", MAV_CMD_SET_MESSAGE_INTERVAL,
-                              float(message_id(name)), 1e6 / rate_hz)
+                self._command(
+                    f"SET_MESSAGE_INTERVAL {name}",
+                    MAV_CMD_SET_MESSAGE_INTERVAL,
+                    float(message_id(name)),
+                    1e6 / rate_hz,
+                )
             except MavlinkError as exc:
                 self._log.warning("could not set %s to %.1f Hz: %s", name, rate_hz, exc)
 
@@ -421,18 +422,17 @@ class MavlinkDriver:
             transport.close()
 
     def _target(self) -> int:
-        return self._target_system if self._target_system is not None else 1
+        target = self._vehicle.target_system
+        return target if target is not None else 1
 
     def _bridge_or_default(self) -> pf.BlimpRcBridge:
         return self._bridge if self._bridge is not None else self.config.blimp.rc_bridge()
 
     def _link_up(self) -> bool:
-        with self._lock:
-            return self._monitor.state is LinkState.CONNECTED
+        return self._vehicle.state is LinkState.CONNECTED
 
     def _require_connected(self) -> None:
-        with self._lock:
-            state = self._monitor.state
+        state = self._vehicle.state
         if state is not LinkState.CONNECTED:
             raise LinkNotUpError(self._spec.text, state.value)
 
@@ -451,57 +451,67 @@ class MavlinkDriver:
     def _wait_for_vehicle(self) -> None:
         timeout_s = self.config.timeouts.heartbeat_wait_s
         deadline_s = self._clock.monotonic() + timeout_s
+        vehicle = self._vehicle
         with self._lock:
-            while self._monitor.state is not LinkState.CONNECTED and self._profile_error is None:
-                remaining_s = deadline_s - self._clock.monotonic()
-                if remaining_s <= 0:
-                    raise HeartbeatTimeoutError(self._spec.text, timeout_s, self._silence_detail())
-                self._lock.wait(remaining_s)
-            if self._profile_error is not None:
-                raise self._profile_error
-
-    def _silence_detail(self) -> str:
-        unsigned, bad = self._counts["unsigned"], self._counts["bad_signature"]
-        if unsigned or bad:
-            return f"{unsigned} unsigned and {bad} wrongly signed frames rejected: check the key"
-        if self._rates.rates_hz(self._clock.monotonic()):
-            return f"frames heard, but no autopilot heartbeat from system {self._target_system}"
-        return "nothing received"
+            while (
+                vehicle.profile_error is None and vehicle.monitor.state is not LinkState.CONNECTED
+            ):
+                now_s = self._clock.monotonic()
+                if now_s >= deadline_s:
+                    detail = vehicle.silence_detail(now_s)
+                    raise HeartbeatTimeoutError(self._spec.text, timeout_s, detail)
+                self._lock.wait(deadline_s - now_s)
+            if vehicle.profile_error is not None:
+                raise vehicle.profile_error
 
     # --- the I/O thread --------------------------------------------------------------------
 
     def _run(self) -> None:
-        heartbeat_interval_s = 1.0 / self.config.heartbeat_rate_hz
         stream_rate_hz = (
             self.config.blimp.override_rate_hz
             if self.profile.velocity_command is pf.VelocityCommand.RC_CHANNELS_OVERRIDE
             else self.config.setpoint_rate_hz
         )
-        stream_interval_s = 1.0 / stream_rate_hz
         now_s = self._clock.monotonic()
-        next_heartbeat_s, next_stream_s, next_reopen_s = now_s, now_s, now_s
+        # Next due times: our heartbeat, the setpoint stream, the next reopen attempt.
+        due_s = {"heartbeat": now_s, "stream": now_s, "reopen": now_s}
+        intervals_s = {
+            "heartbeat": 1.0 / self.config.heartbeat_rate_hz,
+            "stream": 1.0 / stream_rate_hz,
+        }
         while not self._stop.is_set():
-            now_s = self._clock.monotonic()
-            wait_s = max(0.0, min(next_heartbeat_s, next_stream_s, now_s + 0.05) - now_s)
-            self._poll(wait_s)
-            if self._pending_failure is not None:
-                failure, self._pending_failure = self._pending_failure, None
-                self._on_transport_failed(failure)
-            now_s = self._clock.monotonic()
-            self._update_link(now_s)
-            if now_s >= next_heartbeat_s:
-                self._send(lambda c: c.heartbeat_send(
-                    pf.MAV_TYPE_ONBOARD_CONTROLLER, pf.MAV_AUTOPILOT_INVALID, 0, 0,
-                    MAV_STATE_ACTIVE))
-                next_heartbeat_s = max(next_heartbeat_s + heartbeat_interval_s, now_s)
-            if now_s >= next_stream_s:
-                if self._streaming:
-                    self._stream(now_s)
-                # Keep the phase (a steady rate), but never try to catch up a backlog.
-                next_stream_s = max(next_stream_s + stream_interval_s, now_s)
-            if now_s >= next_reopen_s and self._needs_reopen():
-                self._reopen()
-                next_reopen_s = now_s + self.config.timeouts.reconnect_interval_s
+            try:
+                self._tick(due_s, intervals_s)
+            except Exception:
+                # A bug in one frame's handling must not silence the link for good: log it,
+                # count it, and keep the heartbeat and the stream going.
+                self.io_errors += 1
+                self._log.exception("MAVLink I/O loop error on %s", self._spec.text)
+                self._stop.wait(0.01)
+
+    def _tick(self, due_s: dict[str, float], intervals_s: dict[str, float]) -> None:
+        now_s = self._clock.monotonic()
+        self._poll(max(0.0, min(due_s["heartbeat"], due_s["stream"], now_s + 0.05) - now_s))
+        if self._pending_failure is not None:
+            failure, self._pending_failure = self._pending_failure, None
+            self._on_transport_failed(failure)
+        now_s = self._clock.monotonic()
+        self._update_link(now_s)
+        if now_s >= due_s["heartbeat"]:
+            self._send(
+                lambda c: c.heartbeat_send(
+                    pf.MAV_TYPE_ONBOARD_CONTROLLER, pf.MAV_AUTOPILOT_INVALID, 0, 0, MAV_STATE_ACTIVE
+                )
+            )
+            due_s["heartbeat"] = max(due_s["heartbeat"] + intervals_s["heartbeat"], now_s)
+        if now_s >= due_s["stream"]:
+            if self._streaming:
+                self._stream(now_s)
+            # Keep the phase (a steady rate), but never try to catch up a backlog.
+            due_s["stream"] = max(due_s["stream"] + intervals_s["stream"], now_s)
+        if now_s >= due_s["reopen"] and self._needs_reopen():
+            self._reopen()
+            due_s["reopen"] = now_s + self.config.timeouts.reconnect_interval_s
 
     def _poll(self, wait_s: float) -> None:
         transport = self._transport
@@ -520,15 +530,14 @@ class MavlinkDriver:
                     messages = self._codec.parse_buffer(data) or []  # type: ignore[union-attr]
                 now_s = self._clock.monotonic()
                 for message in messages:
-                    self._handle(message, now_s)
+                    self._vehicle.handle(message, now_s)
         except (TransportClosedError, OSError, ValueError) as exc:
             self._on_transport_failed(exc)
 
     def _on_transport_failed(self, exc: BaseException) -> None:
+        self._vehicle.transport_failed(self._clock.monotonic())
         with self._lock:
-            self._monitor.on_transport_failed(self._clock.monotonic())
             self._setpoints.forget()
-            self._lock.notify_all()
         self._log.warning("MAVLink transport %s failed: %s", self._spec.text, exc)
         if self._sink_write is not None:
             self._sink_write(None)
@@ -549,138 +558,62 @@ class MavlinkDriver:
             self._log.info("reconnect to %s failed: %s", self._spec.text, exc)
             return
         with self._lock:
-            self._monitor.on_transport_reopened()
+            self._vehicle.monitor.on_transport_reopened()
         self._log.info("reopened %s; waiting for the vehicle's heartbeat", self._spec.text)
 
     def _update_link(self, now_s: float) -> None:
-        with self._lock:
-            before = self._monitor.state
-            after = self._monitor.update(now_s)
-            if after is not before:
+        before, after = self._vehicle.update(now_s)
+        if after is not before:
+            with self._lock:
                 self._setpoints.forget()
-                self._lock.notify_all()
         if before is LinkState.CONNECTED and after is LinkState.LOST:
             self._log.warning(
                 "link %s lost: no heartbeat for %.1f s; streaming zero velocity, reconnecting",
-                self._spec.text, self._monitor.loss_after_s)
+                self._spec.text,
+                self._vehicle.monitor.loss_after_s,
+            )
 
     def _stream(self, now_s: float) -> None:
         with self._lock:
-            value = self._setpoints.value(now_s, self._monitor.state is LinkState.CONNECTED)
+            value = self._setpoints.value(now_s, self._vehicle.monitor.state is LinkState.CONNECTED)
         if value.reason != self._last_stream_reason:
             if value.reason == "stale":
-                self._log.warning("no setpoint for %.2f s: streaming zero velocity",
-                                  self.config.timeouts.setpoint_stale_s)
+                self._log.warning(
+                    "no setpoint for %.2f s: streaming zero velocity",
+                    self.config.timeouts.setpoint_stale_s,
+                )
             self._last_stream_reason = value.reason
         if self._bridge is not None:
-            attitude = self._telemetry.attitude
+            attitude = self._vehicle.telemetry.attitude
             fresh = attitude is not None and (
-                now_s - attitude.received_s <= self.config.blimp.attitude_max_age_s)
+                now_s - attitude.received_s <= self.config.blimp.attitude_max_age_s
+            )
             sticks = blimp_sticks_for(
-                value.vn_mps, value.ve_mps, attitude.yaw_rad if fresh and attitude else None,
-                self._bridge)
-            self._send(lambda c: send_rc_override(
-                c, target_system=self._target(), target_component=self.config.target_component,
-                sticks=sticks, bridge=self._bridge_or_default()))
+                value.vn_mps,
+                value.ve_mps,
+                attitude.yaw_rad if fresh and attitude else None,
+                self._bridge,
+            )
+            self._send(
+                lambda c: send_rc_override(
+                    c,
+                    target_system=self._target(),
+                    target_component=self.config.target_component,
+                    sticks=sticks,
+                    bridge=self._bridge_or_default(),
+                )
+            )
         else:
             time_boot_ms = int((now_s - self._opened_s) * 1000.0)
-            self._send(lambda c: send_velocity_target(
-                c, profile=self.profile, target_system=self._target(),
-                target_component=self.config.target_component, time_boot_ms=time_boot_ms,
-                vn_mps=value.vn_mps, ve_mps=value.ve_mps))
-        self._counts["setpoints"] += 1
-
-    # --- incoming messages -----------------------------------------------------------------
-
-    def _handle(self, message: Message, now_s: float) -> None:
-        message_type = message.get_type()
-        if message_type == "BAD_DATA":
-            self._on_bad_data(message, now_s)
-            return
-        if (message_type == "HEARTBEAT" and self._target_system is None
-                and self._is_autopilot_heartbeat(message)):
-                self._target_system = message.get_srcSystem()
-                self._log.info("vehicle is system %d", self._target_system)
-        if (message.get_srcSystem() != self._target_system
-                or message.get_srcComponent() != self.config.target_component):
-            return
-        with self._lock:
-            self._rates.record(message_type, now_s)
-        try:
-            self._dispatch(message_type, message, now_s)
-        except TelemetryRejectedError as exc:
-            self._counts["telemetry"] += 1
-            self._log.debug("%s", exc)
-
-    def _dispatch(self, message_type: str, message: Message, now_s: float) -> None:
-        if message_type == "HEARTBEAT":
-            self._on_heartbeat(VehicleHeartbeat.from_message(message, self.profile, now_s))
-        elif message_type == "LOCAL_POSITION_NED":
-            self._store(local_position=LocalPositionNed.from_message(message, now_s))
-        elif message_type == "ATTITUDE":
-            self._store(attitude=Attitude.from_message(message, now_s))
-        elif message_type == "GLOBAL_POSITION_INT":
-            self._store(global_position=GlobalPosition.from_message(message, now_s))
-        elif message_type == "SYS_STATUS":
-            self._store(system_status=SystemStatus.from_message(message, now_s))
-        elif message_type == "STATUSTEXT":
-            text = StatusText.from_message(message, now_s)
-            level = logging.WARNING if text.severity <= 4 else logging.INFO
-            self._log.log(level, "%s", text.log_line())
-            self._commands.on_statustext(text)
-        elif message_type == "COMMAND_ACK":
-            self._commands.on_command_ack(int(message.command), int(message.result), now_s)
-        elif message_type == "PARAM_VALUE":
-            name = message.param_id
-            if isinstance(name, bytes):
-                name = name.decode("ascii", errors="replace")
-            self._commands.on_param_value(
-                str(name).rstrip("\x00"), float(message.param_value), now_s)
-
-    def _store(self, **latest: object) -> None:
-        with self._lock:
-            self._telemetry = replace(self._telemetry, **latest)  # type: ignore[arg-type]
-
-    def _on_heartbeat(self, heartbeat: VehicleHeartbeat) -> None:
-        if self.config.check_vehicle_type and self._profile_error is None:
-            self._profile_error = self._check_profile(heartbeat)
-            if self._profile_error is not None:
-                self._log.error("%s", self._profile_error)
-        with self._lock:
-            previous = self._monitor.state
-            self._telemetry = replace(self._telemetry, heartbeat=heartbeat)
-            self._monitor.on_vehicle_heartbeat(heartbeat.received_s)
-            self._lock.notify_all()
-        if previous is LinkState.LOST:
-            self._log.info("link %s restored (mode %s)", self._spec.text, heartbeat.mode_name)
-
-    def _check_profile(self, heartbeat: VehicleHeartbeat) -> ProfileMismatchError | None:
-        types = _ACCEPTED_MAV_TYPES.get(self.profile.name)
-        if heartbeat.autopilot != self.profile.mav_autopilot:
-            return ProfileMismatchError(
-                self.profile.name, f"MAV_AUTOPILOT {self.profile.mav_autopilot}",
-                f"MAV_AUTOPILOT {heartbeat.autopilot}")
-        if types is not None and heartbeat.mav_type not in types:
-            return ProfileMismatchError(
-                self.profile.name, f"MAV_TYPE in {sorted(types)}", f"MAV_TYPE {heartbeat.mav_type}")
-        return None
-
-    @staticmethod
-    def _is_autopilot_heartbeat(message: Message) -> bool:
-        return bool(
-            message.autopilot != pf.MAV_AUTOPILOT_INVALID
-            and message.type not in (pf.MAV_TYPE_GCS, pf.MAV_TYPE_ONBOARD_CONTROLLER)
-        )
-
-    def _on_bad_data(self, message: Message, now_s: float) -> None:
-        if not is_signature_rejection(message):
-            self._counts["malformed"] += 1
-            return
-        self._counts["bad_signature" if frame_was_signed(message) else "unsigned"] += 1
-        total = self._counts["unsigned"] + self._counts["bad_signature"]
-        logged_total, logged_s = self._rejections_logged
-        if logged_total == 0 or now_s - logged_s >= REJECTION_LOG_INTERVAL_S:
-            self._log.warning(
-                "MAVLink signing: rejected %d unsigned and %d wrongly signed frames so far on %s",
-                self._counts["unsigned"], self._counts["bad_signature"], self._spec.text)
-            self._rejections_logged = (total, now_s)
+            self._send(
+                lambda c: send_velocity_target(
+                    c,
+                    profile=self.profile,
+                    target_system=self._target(),
+                    target_component=self.config.target_component,
+                    time_boot_ms=time_boot_ms,
+                    vn_mps=value.vn_mps,
+                    ve_mps=value.ve_mps,
+                )
+            )
+        self._sent_setpoints += 1

@@ -104,12 +104,22 @@ def send_velocity_target(
     """SET_POSITION_TARGET_LOCAL_NED with the profile's velocity-only type_mask and frame."""
     assert profile.velocity_type_mask is not None
     codec.set_position_target_local_ned_send(
-        time_boot_ms & 0xFFFFFFFF, target_system, target_component,
-        profile.velocity_frame, profile.velocity_type_mask,
-        0.0, 0.0, 0.0,          # position: ignored by the mask
-        vn_mps, ve_mps, 0.0,    # velocity, vz = 0: hold altitude
-        0.0, 0.0, 0.0,          # acceleration: ignored (Rover drops the message otherwise)
-        0.0, 0.0,               # yaw, yaw rate: ignored
+        time_boot_ms & 0xFFFFFFFF,
+        target_system,
+        target_component,
+        profile.velocity_frame,
+        profile.velocity_type_mask,
+        0.0,
+        0.0,
+        0.0,  # position: ignored by the mask
+        vn_mps,
+        ve_mps,
+        0.0,  # velocity, vz = 0: hold altitude
+        0.0,
+        0.0,
+        0.0,  # acceleration: ignored (Rover drops the message otherwise)
+        0.0,
+        0.0,  # yaw, yaw rate: ignored
     )
 
 

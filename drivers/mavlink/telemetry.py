@@ -26,7 +26,14 @@ from drivers.mavlink.wire import Message
 UINT16_UNKNOWN = 0xFFFF
 INT16_UNKNOWN = -1
 MAV_SEVERITY_NAMES = (
-    "EMERGENCY", "ALERT", "CRITICAL", "ERROR", "WARNING", "NOTICE", "INFO", "DEBUG",
+    "EMERGENCY",
+    "ALERT",
+    "CRITICAL",
+    "ERROR",
+    "WARNING",
+    "NOTICE",
+    "INFO",
+    "DEBUG",
 )
 
 
@@ -53,12 +60,22 @@ class LocalPositionNed:
     def from_message(cls, message: Message, received_s: float) -> LocalPositionNed:
         _finite(
             "LOCAL_POSITION_NED",
-            x=message.x, y=message.y, z=message.z, vx=message.vx, vy=message.vy, vz=message.vz,
+            x=message.x,
+            y=message.y,
+            z=message.z,
+            vx=message.vx,
+            vy=message.vy,
+            vz=message.vz,
         )
         return cls(
-            north_m=float(message.x), east_m=float(message.y), down_m=float(message.z),
-            vn_mps=float(message.vx), ve_mps=float(message.vy), vd_mps=float(message.vz),
-            time_boot_s=message.time_boot_ms / 1000.0, received_s=received_s,
+            north_m=float(message.x),
+            east_m=float(message.y),
+            down_m=float(message.z),
+            vn_mps=float(message.vx),
+            ve_mps=float(message.vy),
+            vd_mps=float(message.vz),
+            time_boot_s=message.time_boot_ms / 1000.0,
+            received_s=received_s,
         )
 
 
@@ -78,14 +95,23 @@ class Attitude:
     @classmethod
     def from_message(cls, message: Message, received_s: float) -> Attitude:
         _finite(
-            "ATTITUDE", roll=message.roll, pitch=message.pitch, yaw=message.yaw,
-            rollspeed=message.rollspeed, pitchspeed=message.pitchspeed, yawspeed=message.yawspeed,
+            "ATTITUDE",
+            roll=message.roll,
+            pitch=message.pitch,
+            yaw=message.yaw,
+            rollspeed=message.rollspeed,
+            pitchspeed=message.pitchspeed,
+            yawspeed=message.yawspeed,
         )
         return cls(
-            roll_rad=float(message.roll), pitch_rad=float(message.pitch),
-            yaw_rad=float(message.yaw), roll_rate_radps=float(message.rollspeed),
-            pitch_rate_radps=float(message.pitchspeed), yaw_rate_radps=float(message.yawspeed),
-            time_boot_s=message.time_boot_ms / 1000.0, received_s=received_s,
+            roll_rad=float(message.roll),
+            pitch_rad=float(message.pitch),
+            yaw_rad=float(message.yaw),
+            roll_rate_radps=float(message.rollspeed),
+            pitch_rate_radps=float(message.pitchspeed),
+            yaw_rate_radps=float(message.yawspeed),
+            time_boot_s=message.time_boot_ms / 1000.0,
+            received_s=received_s,
         )
 
 
@@ -114,10 +140,16 @@ class GlobalPosition:
             raise TelemetryRejectedError("GLOBAL_POSITION_INT", f"longitude {longitude_deg}°")
         heading = None if message.hdg == UINT16_UNKNOWN else message.hdg / 100.0
         return cls(
-            latitude_deg=latitude_deg, longitude_deg=longitude_deg,
-            altitude_amsl_m=message.alt / 1000.0, relative_altitude_m=message.relative_alt / 1000.0,
-            vn_mps=message.vx / 100.0, ve_mps=message.vy / 100.0, vd_mps=message.vz / 100.0,
-            heading_deg=heading, time_boot_s=message.time_boot_ms / 1000.0, received_s=received_s,
+            latitude_deg=latitude_deg,
+            longitude_deg=longitude_deg,
+            altitude_amsl_m=message.alt / 1000.0,
+            relative_altitude_m=message.relative_alt / 1000.0,
+            vn_mps=message.vx / 100.0,
+            ve_mps=message.vy / 100.0,
+            vd_mps=message.vz / 100.0,
+            heading_deg=heading,
+            time_boot_s=message.time_boot_ms / 1000.0,
+            received_s=received_s,
         )
 
 
@@ -145,10 +177,15 @@ class VehicleHeartbeat:
         cls, message: Message, profile: AutopilotProfile, received_s: float
     ) -> VehicleHeartbeat:
         return cls(
-            system_id=message.get_srcSystem(), component_id=message.get_srcComponent(),
-            mav_type=message.type, autopilot=message.autopilot, base_mode=message.base_mode,
-            custom_mode=message.custom_mode, system_status=message.system_status,
-            mode_name=profile.mode_name(message.custom_mode), received_s=received_s,
+            system_id=message.get_srcSystem(),
+            component_id=message.get_srcComponent(),
+            mav_type=message.type,
+            autopilot=message.autopilot,
+            base_mode=message.base_mode,
+            custom_mode=message.custom_mode,
+            system_status=message.system_status,
+            mode_name=profile.mode_name(message.custom_mode),
+            received_s=received_s,
         )
 
 
@@ -210,8 +247,10 @@ class StatusText:
         if isinstance(text, bytes):
             text = text.decode("utf-8", errors="replace")
         return cls(
-            severity=int(message.severity), text=str(text).rstrip("\x00").strip(),
-            system_id=message.get_srcSystem(), received_s=received_s,
+            severity=int(message.severity),
+            text=str(text).rstrip("\x00").strip(),
+            system_id=message.get_srcSystem(),
+            received_s=received_s,
         )
 
     def log_line(self) -> str:

@@ -1,0 +1,226 @@
+"""What the driver knows of its vehicle: who it is, its latest telemetry, how well it is heard.
+
+Every frame the I/O thread decodes comes here. Frames that failed the signature check are
+counted (unsigned apart from wrongly signed) and logged at most every few seconds; frames from
+other systems on the link (a ground station, another robot behind the same radio) are
+ignored; the first autopilot HEARTBEAT fixes the target system unless the config names one,
+and is checked against the profile (MAV_AUTOPILOT and MAV_TYPE), so a driver configured for
+ArduPilot Rover refuses to command a Copter. Telemetry from the target is validated into
+typed values (drivers.mavlink.telemetry); COMMAND_ACK, PARAM_VALUE and STATUSTEXT go to the
+CommandTracker that callers wait on.
+
+State is read by other threads (the agent, the ground-station reporter) and waited on by the
+driver's commands, all under one condition variable, ``lock``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+from dataclasses import replace
+
+from drivers.mavlink import profiles as pf
+from drivers.mavlink.commands import CommandTracker
+from drivers.mavlink.errors import ProfileMismatchError, TelemetryRejectedError
+from drivers.mavlink.link import LinkMonitor, LinkState, RateMeter
+from drivers.mavlink.telemetry import (
+    Attitude,
+    GlobalPosition,
+    LocalPositionNed,
+    StatusText,
+    SystemStatus,
+    TelemetrySnapshot,
+    VehicleHeartbeat,
+)
+from drivers.mavlink.wire import Message, frame_was_signed, is_signature_rejection
+
+VEHICLE_HEARTBEAT_INTERVAL_S = 1.0
+"""ArduPilot and PX4 both send HEARTBEAT at 1 Hz; loss is counted in these intervals."""
+REJECTION_LOG_INTERVAL_S = 5.0
+MAV_SEVERITY_WARNING = 4
+
+# HEARTBEAT types each profile may report: Copter's depends on the frame, Rover's on boat or
+# rover, PX4's on the airframe (MAV_TYPE in common.xml). None: any type.
+ACCEPTED_MAV_TYPES: dict[str, frozenset[int] | None] = {
+    "ardupilot_rover": frozenset({10, 11}),
+    "ardupilot_copter": frozenset({2, 3, 4, 7, 13, 14, 15, 29}),
+    "ardupilot_blimp": frozenset({7}),
+    "px4": None,
+}
+
+
+def is_autopilot_heartbeat(message: Message) -> bool:
+    """A HEARTBEAT from a flight controller, not from a GCS or another companion computer."""
+    return bool(
+        message.autopilot != pf.MAV_AUTOPILOT_INVALID
+        and message.type not in (pf.MAV_TYPE_GCS, pf.MAV_TYPE_ONBOARD_CONTROLLER)
+    )
+
+
+class VehicleState:
+    """The vehicle as heard over the link; fed by the I/O thread, read by everyone else."""
+
+    def __init__(
+        self,
+        profile: pf.AutopilotProfile,
+        commands: CommandTracker,
+        log: logging.Logger,
+        *,
+        connection: str,
+        target_system: int | None,
+        target_component: int,
+        loss_heartbeats: int,
+        check_vehicle_type: bool = True,
+    ) -> None:
+        self.profile = profile
+        self.lock = threading.Condition(threading.RLock())
+        self.monitor = LinkMonitor(VEHICLE_HEARTBEAT_INTERVAL_S, loss_heartbeats)
+        self.rates = RateMeter()
+        self.telemetry = TelemetrySnapshot()
+        self.target_system = target_system
+        self.target_component = target_component
+        self.profile_error: ProfileMismatchError | None = None
+        self.counts = {"unsigned": 0, "bad_signature": 0, "telemetry": 0, "malformed": 0}
+        self._commands = commands
+        self._log = log
+        self._connection = connection
+        self._check_vehicle_type = check_vehicle_type
+        self._rejections_logged_s = -math.inf
+
+    # --- read by other threads -------------------------------------------------------------
+
+    @property
+    def state(self) -> LinkState:
+        with self.lock:
+            return self.monitor.state
+
+    def silence_detail(self, now_s: float) -> str:
+        """Why no vehicle heartbeat was accepted, for HeartbeatTimeoutError."""
+        unsigned, bad = self.counts["unsigned"], self.counts["bad_signature"]
+        if unsigned or bad:
+            return f"{unsigned} unsigned and {bad} wrongly signed frames rejected: check the key"
+        with self.lock:
+            heard = self.rates.rates_hz(now_s)
+        if heard:
+            return f"frames heard, but no autopilot heartbeat from system {self.target_system}"
+        return "nothing received"
+
+    # --- fed by the I/O thread -------------------------------------------------------------
+
+    def update(self, now_s: float) -> tuple[LinkState, LinkState]:
+        """Advance the link state machine; returns (before, after)."""
+        with self.lock:
+            before = self.monitor.state
+            after = self.monitor.update(now_s)
+            if after is not before:
+                self.lock.notify_all()
+        return before, after
+
+    def transport_failed(self, now_s: float) -> None:
+        with self.lock:
+            self.monitor.on_transport_failed(now_s)
+            self.lock.notify_all()
+
+    def close(self) -> None:
+        with self.lock:
+            self.monitor.close()
+            self.lock.notify_all()
+
+    def handle(self, message: Message, now_s: float) -> None:
+        """One decoded frame (or BAD_DATA) from the link."""
+        message_type = message.get_type()
+        if message_type == "BAD_DATA":
+            self._on_bad_data(message, now_s)
+            return
+        if (
+            message_type == "HEARTBEAT"
+            and self.target_system is None
+            and is_autopilot_heartbeat(message)
+        ):
+            self.target_system = message.get_srcSystem()
+            self._log.info("vehicle on %s is system %d", self._connection, self.target_system)
+        if (
+            message.get_srcSystem() != self.target_system
+            or message.get_srcComponent() != self.target_component
+        ):
+            return
+        with self.lock:
+            self.rates.record(message_type, now_s)
+        try:
+            self._dispatch(message_type, message, now_s)
+        except TelemetryRejectedError as exc:
+            self.counts["telemetry"] += 1
+            self._log.debug("%s", exc)
+
+    def _dispatch(self, message_type: str, message: Message, now_s: float) -> None:
+        if message_type == "HEARTBEAT":
+            self._on_heartbeat(VehicleHeartbeat.from_message(message, self.profile, now_s))
+        elif message_type == "LOCAL_POSITION_NED":
+            self._store(local_position=LocalPositionNed.from_message(message, now_s))
+        elif message_type == "ATTITUDE":
+            self._store(attitude=Attitude.from_message(message, now_s))
+        elif message_type == "GLOBAL_POSITION_INT":
+            self._store(global_position=GlobalPosition.from_message(message, now_s))
+        elif message_type == "SYS_STATUS":
+            self._store(system_status=SystemStatus.from_message(message, now_s))
+        elif message_type == "STATUSTEXT":
+            text = StatusText.from_message(message, now_s)
+            level = logging.WARNING if text.severity <= MAV_SEVERITY_WARNING else logging.INFO
+            self._log.log(level, "%s", text.log_line())
+            self._commands.on_statustext(text)
+        elif message_type == "COMMAND_ACK":
+            self._commands.on_command_ack(int(message.command), int(message.result), now_s)
+        elif message_type == "PARAM_VALUE":
+            name = message.param_id
+            if isinstance(name, bytes):
+                name = name.decode("ascii", errors="replace")
+            self._commands.on_param_value(
+                str(name).rstrip("\x00"), float(message.param_value), now_s
+            )
+
+    def _store(self, **latest: object) -> None:
+        with self.lock:
+            self.telemetry = replace(self.telemetry, **latest)  # type: ignore[arg-type]
+
+    def _on_heartbeat(self, heartbeat: VehicleHeartbeat) -> None:
+        if self._check_vehicle_type and self.profile_error is None:
+            self.profile_error = self._check_profile(heartbeat)
+            if self.profile_error is not None:
+                self._log.error("%s", self.profile_error)
+        with self.lock:
+            previous = self.monitor.state
+            self.telemetry = replace(self.telemetry, heartbeat=heartbeat)
+            self.monitor.on_vehicle_heartbeat(heartbeat.received_s)
+            self.lock.notify_all()
+        if previous is LinkState.LOST:
+            self._log.info("link %s restored (mode %s)", self._connection, heartbeat.mode_name)
+
+    def _check_profile(self, heartbeat: VehicleHeartbeat) -> ProfileMismatchError | None:
+        profile = self.profile
+        if heartbeat.autopilot != profile.mav_autopilot:
+            return ProfileMismatchError(
+                profile.name,
+                f"MAV_AUTOPILOT {profile.mav_autopilot}",
+                f"MAV_AUTOPILOT {heartbeat.autopilot}",
+            )
+        types = ACCEPTED_MAV_TYPES.get(profile.name)
+        if types is not None and heartbeat.mav_type not in types:
+            return ProfileMismatchError(
+                profile.name, f"MAV_TYPE in {sorted(types)}", f"MAV_TYPE {heartbeat.mav_type}"
+            )
+        return None
+
+    def _on_bad_data(self, message: Message, now_s: float) -> None:
+        if not is_signature_rejection(message):
+            self.counts["malformed"] += 1
+            return
+        self.counts["bad_signature" if frame_was_signed(message) else "unsigned"] += 1
+        if now_s - self._rejections_logged_s >= REJECTION_LOG_INTERVAL_S:
+            self._log.warning(
+                "MAVLink signing: rejected %d unsigned and %d wrongly signed frames so far on %s",
+                self.counts["unsigned"],
+                self.counts["bad_signature"],
+                self._connection,
+            )
+            self._rejections_logged_s = now_s
