@@ -26,8 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from drivers.mavlink.profiles import MAV_AUTOPILOT_PX4, profile_by_name
-from sim_hil.scenario import BlimpVehicle, IntegratorVehicle, VehicleConfig
+from drivers.mavlink.profiles import MAV_AUTOPILOT_PX4, VelocityCommand, profile_by_name
+from sim_hil.scenario import BlimpVehicle, IntegratorVehicle, UnicycleVehicle, VehicleConfig
 from sim_hil.sitl_vehicle.autopilot import (
     MAV_RESULT_DENIED,
     MAV_RESULT_FAILED,
@@ -111,6 +111,12 @@ class SitlVehicle:
         self.factory = MessageFactory(self.profile, frame, config.system_id)
         self._commands = CommandHandler(self.rules, self.schedule, self.factory)
         self._model = build_model(config.model, config.start_position_m, config.start_yaw_rad)
+        # ArduPilot Blimp in VELOCITY mode holds its heading while the yaw stick is centred
+        # (the bridge leaves it at trim), so its yaw does not follow the track as the
+        # lockstep models' does; only a unicycle's heading drives its motion.
+        self._yaw_held = self.profile.velocity_command is VelocityCommand.RC_CHANNELS_OVERRIDE and (
+            not isinstance(config.model, UnicycleVehicle)
+        )
         self.codec = MavlinkCodec(config.system_id, config.component_id, config.signing_key)
         self._endpoint = UdpEndpoint(
             config.bind_host, config.port, config.udpout_addresses, clock=clock
@@ -187,6 +193,8 @@ class SitlVehicle:
 
     @property
     def yaw_rad(self) -> float:
+        if self._yaw_held:
+            return self.config.start_yaw_rad
         return float(self._model.headings_rad[0])
 
     @property

@@ -549,3 +549,16 @@ def test_vehicles_of_a_fleet_share_one_frame() -> None:
         finally:
             for g in gcs:
                 g.close()
+
+
+def test_blimp_sticks_are_body_frame_and_heading_is_held(fresh: Any) -> None:
+    vehicle, gcs = fresh("ardupilot_blimp", start_yaw_rad=math.pi / 2)  # nose east
+    gcs.set_mode("ardupilot_blimp", "VELOCITY")
+    gcs.command(400, 1)
+    right_full = [1900, 1500, 1500, 1500, 0xFFFF, 0xFFFF, 0xFFFF, 0xFFFF]
+    gcs.send(M.MAVLink_rc_channels_override_message(1, 1, *right_full))
+    # Right of an east-facing blimp is south: LOIT_MAX_VELY (0.5 m/s) towards -north.
+    assert wait_until(lambda: vehicle.velocity_ned_mps[0] == pytest.approx(-0.5), 0.5)
+    assert vehicle.velocity_ned_mps[1] == pytest.approx(0.0, abs=1e-9)
+    attitude = gcs.recv("ATTITUDE", 1.0)
+    assert attitude.yaw == pytest.approx(math.pi / 2, abs=1e-6)  # yaw stick centred: held
