@@ -23,7 +23,7 @@ from rich.console import Console
 from rich.table import Table
 
 from groundstation.replay.recording import Recordings, describe, load_recordings
-from groundstation.replay.summary import RunSummary, summarise
+from groundstation.replay.summary import RunSummary, mission_metrics_beside, summarise
 
 EXIT_OK, EXIT_DAMAGED, EXIT_UNUSABLE = 0, 1, 2
 
@@ -72,6 +72,11 @@ def render_summary(summary: RunSummary, console: Console) -> None:
         console.print(
             "z first -> last: "
             + ", ".join(f"{r} {a:.4g}->{b:.4g}" for r, (a, b) in mission.z_first_last.items())
+        )
+    if summary.mission_metrics:
+        console.print(
+            "[bold]mission metrics[/]: "
+            + ", ".join(f"{k}={v}" for k, v in summary.mission_metrics.items())
         )
     for name, values in summary.metadata.items():
         console.print(f"metadata {name}: " + ", ".join(f"{k}={v}" for k, v in values.items()))
@@ -149,8 +154,15 @@ def replay_command(
         click.echo("error: no usable message in " + ", ".join(map(str, files)), err=True)
         sys.exit(EXIT_UNUSABLE)
     if show_summary:
+        beside = mission_metrics_beside(files)
+        if beside is not None:
+            click.echo(f"mission metrics from {beside[0]}")
         summary = summarise(
-            recordings.records, recordings.files, recordings.metadata, gap_threshold_s
+            recordings.records,
+            recordings.files,
+            recordings.metadata,
+            gap_threshold_s,
+            mission_metrics=beside[1] if beside is not None else None,
         )
         render_summary(summary, Console(highlight=False))
     if plot_path is not None:

@@ -9,17 +9,21 @@ What a team reads first after a flight, computed from the merged records alone:
 - losses: messages missing by sequence number (``seq`` rises by one per message per robot
   and topic, so a jump of k means k − 1 never arrived; a fall means the agent restarted);
 - mission figures from the poses and telemetry: the swarm centre's start and end and the
-  distance it travelled, the largest speed, each robot's first and last z; and any
-  metadata the recorder stored (for example ``swarm sitl``'s mission metrics).
+  distance it travelled, the largest speed, each robot's first and last z; any metadata
+  the recorders stored; and the mission's metrics when the run has them: the
+  ``metrics.json`` that ``swarm sim``/``swarm sitl`` write beside the recordings (same
+  keys in both modes), or a metadata record named ``mission_metrics``.
 
 Pure functions over ``ReplayRecord``s, so it is tested on hand-made records.
 """
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from drivers.zenoh_link.messages import PoseMessage, TelemetryMessage
 from groundstation.replay.recording import FileReport, ReplayRecord
@@ -66,6 +70,7 @@ class RunSummary:
     gaps: tuple[Gap, ...]
     mission: MissionFigures
     metadata: Mapping[str, Mapping[str, str]] = field(default_factory=dict)
+    mission_metrics: Mapping[str, object] | None = None
 
     @property
     def duration_s(self) -> float:
@@ -91,6 +96,7 @@ def summarise(
     files: Iterable[FileReport] = (),
     metadata: Mapping[str, Mapping[str, str]] | None = None,
     gap_threshold_s: float = 1.0,
+    mission_metrics: Mapping[str, object] | None = None,
 ) -> RunSummary:
     """One pass over records in time order (as ``merged_records`` yields them)."""
     streams: dict[tuple[str, str], _Stream] = {}
@@ -135,6 +141,9 @@ def summarise(
         ),
         mission=mission.result(),
         metadata=dict(metadata or {}),
+        mission_metrics=mission_metrics
+        if mission_metrics is not None
+        else (metadata or {}).get("mission_metrics"),
     )
 
 
@@ -215,3 +224,25 @@ class _MissionAccumulator:
             max_speed_mps=self._max_speed_mps,
             z_first_last=dict(sorted(self._z.items(), key=lambda kv: natural_sort_key(kv[0]))),
         )
+
+
+METRICS_FILE = "metrics.json"
+
+
+def mission_metrics_beside(paths: Iterable[Path]) -> tuple[Path, dict[str, object]] | None:
+    """The ``metrics.json`` in the directory of a recording (or the one above, for a
+    ground station's own sub-directory), if there is one that holds a JSON object."""
+    seen: set[Path] = set()
+    for path in paths:
+        for directory in (path.parent, path.parent.parent):
+            candidate = (directory / METRICS_FILE).resolve()
+            if candidate in seen or not candidate.is_file():
+                continue
+            seen.add(candidate)
+            try:
+                loaded = json.loads(candidate.read_text())
+            except (OSError, ValueError):
+                continue
+            if isinstance(loaded, dict):
+                return candidate, loaded
+    return None

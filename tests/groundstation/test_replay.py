@@ -3,6 +3,7 @@ export, the command line, and files that are truncated, corrupt, foreign or not 
 
 from __future__ import annotations
 
+import json
 import shutil
 import warnings
 from pathlib import Path
@@ -250,3 +251,18 @@ def test_missing_file_is_reported_not_a_traceback(tmp_path: Path) -> None:
     result = CliRunner().invoke(replay_command, [str(tmp_path / "nope.mcap")])
     assert result.exit_code == 2
     assert "cannot open" in result.output
+
+
+def test_mission_metrics_beside_the_recording_are_shown(flight_file: Path) -> None:
+    # swarm sitl's layout: DIR/metrics.json beside DIR/gcs/gcs_0000.mcap.
+    metrics = {"success": True, "time_to_goal_s": 12.5, "final_center_distance": 0.1}
+    (flight_file.parent.parent / "metrics.json").write_text(json.dumps(metrics))
+    result = CliRunner().invoke(replay_command, [str(flight_file)])
+    assert result.exit_code == 0, result.output
+    assert "mission metrics" in result.output
+    assert "time_to_goal_s=12.5" in result.output
+
+
+def test_no_mission_metrics_without_a_metrics_file(flight_file: Path) -> None:
+    result = CliRunner().invoke(replay_command, [str(flight_file)])
+    assert "mission metrics" not in result.output
