@@ -10,11 +10,15 @@ Screen frame: rerun's 2-D views put +y down, so a robot at (north, east) is draw
 (east, -north): east to the right, north up, as on a map of the room.
 
 Entities:
-    swarm/robots      Points2D, labelled by robot id, coloured by measured z
+    swarm/robots      Points2D, labelled by robot id, coloured by the robot's measured z
     swarm/trails      LineStrips2D, each robot's recent path
     swarm/n, swarm/q  Arrows2D of the body frame (n̂ = R q̂), ``arrow_length_m`` long
     swarm/graph       LineStrips2D, one segment per neighbour pair
     robots/<id>/z     Scalars, the measured z against time
+
+The z shown is what the robot measured, after its own filter when it runs one (the value
+its control law used, as telemetry reports it): never a true field value, which a robot
+cannot know.
 
 The recording stream is passed in (``rr.RecordingStream``) and the caller chooses its sink:
 a viewer (``spawn``) or an .rrd file (``save``), see ``rerun_recording``.
@@ -46,7 +50,7 @@ class SwarmFrame:
     """The swarm at one instant as plain arrays, N robots; NaN marks an unknown value.
 
     positions_m, n_hat, q_hat: (N, 2) in the shared frame (north, east).
-    z: (N,) measured (filtered) field value. edges: pairs of indices into robot_ids.
+    z: (N,) the robots' measured (filtered) z. edges: pairs of indices into robot_ids.
     trails_m: one (K, 2) array per robot.
     """
 
