@@ -1,0 +1,51 @@
+"""swarm fc-check against a SITL vehicle: reports the link, checks the Blimp bridge, exits 1 on
+problems."""
+
+from __future__ import annotations
+
+from click.testing import CliRunner
+
+from drivers.mavlink.cli import fc_check_command
+
+
+def _config_file(tmp_path, vehicle, profile: str, extra: str = "") -> str:
+    path = tmp_path / "robot.yaml"
+    path.write_text(
+        "flight_controller:\n"
+        "  kind: mavlink\n"
+        f"  connection: udpout:127.0.0.1:{vehicle.port}\n"
+        f"  profile: {profile}\n"
+        "  timeouts: {heartbeat_wait_s: 3.0}\n" + extra
+    )
+    return str(path)
+
+
+def test_fc_check_reports_a_healthy_blimp_and_its_bridge(sitl, tmp_path):
+    vehicle = sitl("ardupilot_blimp")
+    result = CliRunner().invoke(
+        fc_check_command, [_config_file(tmp_path, vehicle, "ardupilot_blimp")]
+    )
+    assert result.exit_code == 0, result.output
+    assert "mode MANUAL" in result.output
+    assert "LOCAL_POSITION_NED 10.0" in result.output
+    assert "blimp bridge" in result.output
+    assert result.output.rstrip().endswith("OK")
+    assert vehicle.mode_name == "MANUAL"  # read-only: nothing commanded
+
+
+def test_fc_check_take_control_holds_then_hands_back(sitl, tmp_path):
+    vehicle = sitl("px4")
+    config = _config_file(tmp_path, vehicle, "px4", "  arm: true\n")
+    result = CliRunner().invoke(fc_check_command, [config, "--take-control", "0.5"])
+    assert result.exit_code == 0, result.output
+    assert "in control (OFFBOARD)" in result.output
+    assert vehicle.mode_name == "AUTO_LOITER"
+
+
+def test_fc_check_fails_when_the_blimp_would_ignore_our_override(sitl, tmp_path):
+    vehicle = sitl("ardupilot_blimp", gcs_system_id=200)
+    result = CliRunner().invoke(
+        fc_check_command, [_config_file(tmp_path, vehicle, "ardupilot_blimp")]
+    )
+    assert result.exit_code == 1
+    assert "PROBLEM: MAV_GCS_SYSID is 200 on the vehicle" in result.output
