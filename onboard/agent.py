@@ -109,10 +109,14 @@ class LoopStats:
 
 
 def core_inputs(
-    reading: LightReading, neighbours: list[NeighbourOffset]
+    reading: LightReading, neighbours: list[NeighbourOffset], *, repeated: bool = False
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The (1,)/(1, K, 2)/(1, K) arrays the core takes, from one tick's sensed values."""
-    value = reading.lux if reading.usable else math.nan
+    """The (1,)/(1, K, 2)/(1, K) arrays the core takes, from one tick's sensed values.
+
+    repeated: the sensor returned the sample it already gave (same timestamp: it has not
+    finished a new conversion). A filter must not fuse it twice, so it goes in as missing.
+    """
+    value = reading.lux if reading.usable and not repeated else math.nan
     offsets = np.array([[(n.north_m, n.east_m) for n in neighbours]], dtype=np.float64)
     offsets = offsets.reshape(1, len(neighbours), 2)
     return np.array([value]), offsets, np.ones((1, len(neighbours)), dtype=bool)
@@ -148,6 +152,8 @@ class Agent:
         self.take_control_when = take_control_when
         self.stats = LoopStats()
         self._last_sent: str | None = None
+        self._filtered = params.filter is not None
+        self._last_sample_s: float | None = None
 
     def run(self, stop: threading.Event, duration_s: float | None = None) -> LoopStats:
         """Tick at the control rate until ``stop`` is set (or ``duration_s`` has passed)."""
@@ -182,9 +188,11 @@ class Agent:
         stats.ticks += 1
 
         reading = self.light.read()
+        repeated = self._filtered and reading.timestamp_s == self._last_sample_s
+        self._last_sample_s = reading.timestamp_s
         pose = self.own_pose.latest_pose()
         neighbours = self.neighbours.neighbour_offsets(now_s)
-        out = self.core.step(*core_inputs(reading, neighbours), dt)
+        out = self.core.step(*core_inputs(reading, neighbours, repeated=repeated), dt)
         status = self.autopilot.status()
 
         if not status.in_control and status.link_state == "connected" and self.take_control_when(

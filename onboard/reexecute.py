@@ -48,6 +48,7 @@ def reexecute(
         raise ReexecutionError(f"{robot_id}: config record unusable: {exc}") from exc
     core = ActivePerception(1, params, heading)
     worst, first, count = 0.0, None, 0
+    last_sample_s: float | None = None
     for tick in ticks:
         try:
             raw = tick["reading"]
@@ -59,7 +60,10 @@ def reexecute(
             dt = float(tick["dt_s"])
         except (KeyError, TypeError, ValueError) as exc:
             raise ReexecutionError(f"{robot_id}: tick {count} malformed: {exc}") from exc
-        out = core.step(*core_inputs(reading, neighbours), dt)
+        # The agent's rule (onboard.agent.core_inputs): a repeated sample is not fused twice.
+        repeated = params.filter is not None and reading.timestamp_s == last_sample_s
+        last_sample_s = reading.timestamp_s
+        out = core.step(*core_inputs(reading, neighbours, repeated=repeated), dt)
         deviation = math.hypot(out.setpoint[0, 0] - logged[0], out.setpoint[0, 1] - logged[1])
         worst = max(worst, deviation)
         if deviation > 0.0 and first is None:

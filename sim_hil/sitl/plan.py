@@ -89,7 +89,7 @@ def plan_swarm(scenario: Scenario, *, swarm_id: str, rendezvous_port: int,
             "connection": "udpout:127.0.0.1:0",  # the runner puts the vehicle's port here
             "profile": proc.autopilot_profile,
             "system_id": 255,
-            "arm": proc.autopilot_profile in ("ardupilot_copter", "px4", "ardupilot_blimp"),
+            "arm": True,  # every autopilot drives only when armed; SITL has no pilot to do it
             "max_speed_mps": speed_limit if speed_limit is not None else 1e3,
             "setpoint_rate_hz": control_hz,
             "message_rates_hz": {"LOCAL_POSITION_NED": pose_rate_hz, "SYS_STATUS": 1.0,

@@ -100,12 +100,12 @@ class Outputs:
         self.events.append(code)
 
 
-def make_agent(**parts: object) -> tuple[Agent, dict[str, object]]:
+def make_agent(params: CoreParams = PARAMS, **parts: object) -> tuple[Agent, dict[str, object]]:
     p: dict[str, object] = {"light": Lamp([2.0, 2.1, 1.9]), "own_pose": Pose(),
                             "neighbours": Neighbours(), "autopilot": Autopilot(),
                             "clock": StepClock(), "outputs": Outputs()}
     p.update(parts)
-    agent = Agent(robot_id="a", params=PARAMS, initial_heading=(0.0, 1.0), control_hz=10.0,
+    agent = Agent(robot_id="a", params=params, initial_heading=(0.0, 1.0), control_hz=10.0,
                   **p)  # type: ignore[arg-type]
     return agent, p
 
@@ -160,6 +160,19 @@ def test_run_keeps_the_rate_and_counts_overruns() -> None:
     stats = agent.run(threading.Event(), duration_s=2.0)
     assert stats.overruns == 2  # missed periods are counted, and skipped, not run late
     assert 17 <= stats.ticks <= 19  # 20 periods in 2 s, two of them lost
+
+
+def test_a_repeated_sample_is_not_fused_twice() -> None:
+    from onboard.core import FilterParams
+
+    class Slow(Lamp):
+        def read(self) -> LightReading:  # one new conversion every other tick
+            reading = super().read()
+            return LightReading(reading.lux, reading.status, float(self.i // 2))
+
+    agent, _ = make_agent(CoreParams(k1=1.0, filter=FilterParams()), light=Slow([2.0]))
+    fused = [bool(agent.tick(0.1 * k).output.flags[0] & 16) for k in range(6)]
+    assert fused == [False, False, True, False, True, False]  # SAMPLE_MISSING on repeats
 
 
 def test_black_box_records_reexecute_exactly() -> None:

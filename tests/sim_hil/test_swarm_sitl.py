@@ -1,0 +1,164 @@
+"""`swarm sitl` end to end: real agent processes, SITL vehicles, Zenoh, the ground station.
+
+Each test starts `swarm sitl` itself on 127.0.0.1, snapshots the process tree it spawned, and
+checks that none of it outlives the run, however it stops.
+"""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import psutil
+import pytest
+
+from sim_hil.lockstep import run_lockstep
+from sim_hil.scenario import load_scenario
+
+pytestmark = pytest.mark.slow
+
+
+def sitl(*args: str) -> list[str]:
+    return [sys.executable, "-m", "onboard.cli", "sitl", "--headless", *args]
+
+
+def run_and_watch(argv: list[str], *, timeout_s: float = 240.0,
+                  stop_after_s: float | None = None, stop_signal: int = signal.SIGINT,
+                  kill_child: str | None = None) -> tuple[int, str, set[int]]:
+    """Run to the end; returns exit code, stderr, and every descendant PID ever seen."""
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    seen: set[int] = set()
+    start = time.monotonic()
+    try:
+        while proc.poll() is None:
+            try:
+                children = psutil.Process(proc.pid).children(recursive=True)
+            except psutil.NoSuchProcess:
+                break
+            seen.update(c.pid for c in children)
+            elapsed = time.monotonic() - start
+            if kill_child is not None and elapsed > 15:
+                victim = next((c for c in children
+                               if any(kill_child in part for part in c.cmdline())), None)
+                if victim is not None:
+                    victim.kill()
+                    kill_child = None
+            if stop_after_s is not None and elapsed > stop_after_s:
+                proc.send_signal(stop_signal)
+                stop_after_s = None
+            if elapsed > timeout_s:
+                raise AssertionError("swarm sitl did not finish in time")
+            time.sleep(0.2)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    return proc.returncode, err, seen
+
+
+def assert_nothing_left(pids: set[int]) -> None:
+    deadline = time.monotonic() + 10
+    alive = [p for p in pids if psutil.pid_exists(p)]
+    while alive and time.monotonic() < deadline:
+        time.sleep(0.2)
+        alive = [p for p in pids if psutil.pid_exists(p) and
+                 psutil.Process(p).status() != psutil.STATUS_ZOMBIE]
+    assert not alive, f"processes left behind: {alive}"
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory: pytest.TempPathFactory) -> tuple[int, str, set[int], Path]:
+    out = tmp_path_factory.mktemp("demo")
+    code, err, pids = run_and_watch(sitl("--out", str(out)))
+    return code, err, pids, out
+
+
+def test_default_demo_succeeds_end_to_end(demo: tuple[int, str, set[int], Path]) -> None:
+    code, err, pids, out = demo
+    assert code == 0, err
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["success"] is True
+    assert metrics["max_speed"] <= 0.3 + 0.02  # the blimps' limit, as reported over MAVLink
+    assert len(list((out / "blackbox").glob("blackbox-r*_0000.mcap"))) == 4
+    assert list((out / "gcs").glob("*.mcap"))
+    for name in ("plot.png", "swarm.rrd", "logs/vehicles.log", "logs/gcs.log",
+                 "logs/agent-r1.log"):
+        assert (out / name).stat().st_size > 0, name
+    assert len(pids) >= 6  # fleet, gcs and four agents really were separate processes
+    assert_nothing_left(pids)
+
+
+def test_process_and_lockstep_modes_agree(demo: tuple[int, str, set[int], Path]) -> None:
+    """Same scenario, seed and vehicle model: both succeed, times to goal within 30 %.
+
+    Both run the core at dt = 0.05 s (20 Hz); process mode adds what lockstep leaves out: the
+    MAVLink round trip, pose exchange latency, the vehicle's own 100 Hz physics and real-time
+    jitter. Measured on this 2-core machine: see the tolerance in the issue notes; 30 % keeps
+    the test meaningful (a broken path fails it by far) without flaking on a loaded machine.
+    """
+    _, _, _, out = demo
+    process = json.loads((out / "metrics.json").read_text())
+    lockstep = run_lockstep(load_scenario("configs/scenarios/blimp_room.yaml")).metrics
+    assert process["success"]
+    assert lockstep.success
+    assert lockstep.time_to_goal_s is not None
+    ratio = process["time_to_goal_s"] / lockstep.time_to_goal_s
+    assert 0.7 <= ratio <= 1.3, (process["time_to_goal_s"], lockstep.time_to_goal_s)
+
+
+def test_ground_robot_scenario_succeeds(tmp_path: Path) -> None:
+    code, err, pids = run_and_watch(sitl("configs/scenarios/ground_arena.yaml", "--out",
+                                         str(tmp_path)))
+    assert code == 0, err
+    assert json.loads((tmp_path / "metrics.json").read_text())["success"]
+    assert_nothing_left(pids)
+
+
+def test_level_curve_scenario_keeps_its_error_under_threshold(tmp_path: Path) -> None:
+    code, err, pids = run_and_watch(sitl("configs/scenarios/lct7_left.yaml", "--out",
+                                         str(tmp_path), "--duration", "30"))
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    criteria = load_scenario("configs/scenarios/lct7_left.yaml").criteria
+    threshold = criteria.max_level_curve_mae  # type: ignore[union-attr]
+    assert metrics["level_curve_mae"] is not None
+    assert metrics["level_curve_mae"] < threshold, metrics
+    assert code == 0, err
+    assert_nothing_left(pids)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["sigint", "sigterm"])
+def test_teardown_on_signal_leaves_nothing(tmp_path: Path, sig: int) -> None:
+    code, err, pids = run_and_watch(sitl("--out", str(tmp_path)), stop_after_s=12,
+                                    stop_signal=sig)
+    assert code in (0, 1), err  # metrics of the part that ran; interrupted before the goal
+    assert (tmp_path / "metrics.json").exists()
+    assert len(pids) >= 6
+    assert_nothing_left(pids)
+
+
+def test_timeout_fails_the_criteria_and_leaves_nothing(tmp_path: Path) -> None:
+    code, err, pids = run_and_watch(sitl("--out", str(tmp_path), "--duration", "8"))
+    assert code == 1, err
+    assert json.loads((tmp_path / "metrics.json").read_text())["success"] is False
+    assert_nothing_left(pids)
+
+
+def test_crashed_child_is_reported_with_its_log_and_everything_stops(tmp_path: Path) -> None:
+    code, err, pids = run_and_watch(sitl("--out", str(tmp_path)), kill_child="r2.yaml")
+    assert code == 2
+    assert "agent-r2" in err, err
+    assert "exit code -9" in err, err
+    assert "last lines of its log" in err
+    assert_nothing_left(pids)
+
+
+def test_bad_scenario_fails_with_a_clear_message(tmp_path: Path) -> None:
+    result = subprocess.run(sitl("configs/scenarios/blimp_room.yaml", "--out", str(tmp_path),
+                                 "--set", "process.control_rate_hz=-5"),
+                            capture_output=True, text=True, timeout=60, check=False)
+    assert result.returncode == 2
+    assert "process.control_rate_hz" in result.stderr
+    assert "Traceback" not in result.stderr
