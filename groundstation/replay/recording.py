@@ -10,6 +10,10 @@ decodes. What cannot be used is counted and explained per file, never fatal:
 - messages on channels that are not ours, or that do not decode as our wire messages (a
   foreign MCAP with other topics, another version): skipped and counted.
 
+A black box's own channels (``/<robot>/tick``, ``/<robot>/config``: schemas named
+``swarm_seek.*`` that are not wire topics) are kept aside, in time order, as
+``Recordings.blackbox``: they are what re-execution of an agent consumes.
+
 A message present in two files (the ground station's recording and the robot's black box
 both hold the robot's telemetry) is kept once: same robot, topic and seq, in the same run.
 
@@ -28,6 +32,9 @@ from drivers.mcap_log.reader import LoggedMessage, RecoveredLog, read_log
 from drivers.zenoh_link.errors import WireError
 from drivers.zenoh_link.keys import TOPICS, Topic
 from drivers.zenoh_link.messages import MESSAGE_TYPES, WireMessage
+
+# Every schema this project writes is named swarm_seek.<Name> (wire messages, black box).
+OUR_SCHEMA_PREFIX = "swarm_seek."
 
 
 @dataclass(frozen=True)
@@ -68,6 +75,9 @@ class Recordings:
     records: list[ReplayRecord] = field(default_factory=list)
     files: list[FileReport] = field(default_factory=list)
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    # Our own channels that are not wire messages (a black box's per-step ``tick`` and its
+    # ``config``), in log-time order: the input of re-execution (issue 4, point 11).
+    blackbox: list[LoggedMessage] = field(default_factory=list)
 
     @property
     def robots(self) -> list[str]:
@@ -90,11 +100,26 @@ def decode_logged(message: LoggedMessage) -> ReplayRecord | str | None:
     return ReplayRecord(message.log_time_ns, decoded.robot_id, topic, decoded, message.data)
 
 
-def _decode_log(log: RecoveredLog) -> tuple[list[ReplayRecord], FileReport]:
+def is_blackbox_channel(message: LoggedMessage) -> bool:
+    """One of our channels that is not a wire topic: a black box's tick or config record."""
+    return (
+        message.robot_id is not None
+        and message.topic not in TOPICS
+        and (message.schema_name or "").startswith(OUR_SCHEMA_PREFIX)
+    )
+
+
+def _decode_log(
+    log: RecoveredLog,
+) -> tuple[list[ReplayRecord], list[LoggedMessage], FileReport]:
     records: list[ReplayRecord] = []
+    blackbox: list[LoggedMessage] = []
     foreign = undecodable = 0
     first_bad: str | None = None
     for logged in log.messages:
+        if is_blackbox_channel(logged):
+            blackbox.append(logged)
+            continue
         outcome = decode_logged(logged)
         if outcome is None:
             foreign += 1
@@ -107,13 +132,13 @@ def _decode_log(log: RecoveredLog) -> tuple[list[ReplayRecord], FileReport]:
         path=log.source,
         mode=log.mode,
         messages_read=len(log.messages),
-        messages_used=len(records),
+        messages_used=len(records) + len(blackbox),
         foreign_messages=foreign,
         undecodable_messages=undecodable,
         problem=str(log.problem) if log.problem is not None else None,
         first_undecodable=first_bad,
     )
-    return records, report
+    return records, blackbox, report
 
 
 def load_recordings(paths: Iterable[Path]) -> Recordings:
@@ -128,14 +153,16 @@ def load_recordings(paths: Iterable[Path]) -> Recordings:
                 FileReport(str(path), None, 0, 0, 0, 0, f"cannot open: {exc.strerror or exc}")
             )
             continue
-        records, report = _decode_log(log)
+        records, blackbox, report = _decode_log(log)
         result.files.append(report)
+        result.blackbox.extend(blackbox)
         for name, values in log.metadata.items():
             # The same record name in several files (every part of a rotated recording
             # repeats it) is shown once; differing contents are kept apart by file.
             if result.metadata.setdefault(name, values) != values:
                 result.metadata[f"{name} [{Path(log.source).name}]"] = values
         per_file.append(sorted(records, key=_log_time))
+    result.blackbox.sort(key=lambda m: m.log_time_ns)
     seen: set[tuple[str, str, int, float]] = set()
     for record in heapq.merge(*per_file, key=_log_time):
         # seq restarts with the agent; its monotonic timestamp tells two runs apart.

@@ -266,3 +266,31 @@ def test_mission_metrics_beside_the_recording_are_shown(flight_file: Path) -> No
 def test_no_mission_metrics_without_a_metrics_file(flight_file: Path) -> None:
     result = CliRunner().invoke(replay_command, [str(flight_file)])
     assert "mission metrics" not in result.output
+
+
+def test_black_box_channels_are_ours_and_kept_for_reexecution(
+    flight_file: Path, tmp_path: Path
+) -> None:
+    from drivers.mcap_log.writer import ChannelSchema, McapLogWriter
+    from onboard.blackbox import TICK_SCHEMA, schema_bytes
+
+    black_box = tmp_path / "b1_blackbox.mcap"
+    tick_schema = ChannelSchema("swarm_seek.BlackBoxTick", schema_bytes(TICK_SCHEMA))
+    with black_box.open("wb") as stream, McapLogWriter(stream, flush_period_s=None) as writer:
+        for k in range(5):
+            writer.write(
+                "b1",
+                "tick",
+                tick_schema,
+                b'{"version": 1}',
+                log_time_ns=T0_NS + k * 10**8,
+                publish_time_ns=T0_NS,
+            )
+            message = telemetry("b1", k, k / 10, 5.0 - 0.1 * k)
+            writer.write_message(message, log_time_s=(T0_NS + k * 10**8) / 1e9)
+    recordings = load_recordings([flight_file, black_box])
+    assert len(recordings.blackbox) == 5
+    assert {m.topic for m in recordings.blackbox} == {"tick"}
+    assert all(report.complete for report in recordings.files)
+    result = CliRunner().invoke(replay_command, [str(flight_file), str(black_box)])
+    assert result.exit_code == 0, result.output
