@@ -17,6 +17,9 @@ Prints, from one run on 127.0.0.1 (all clocks are this process's time.monotonic)
    vehicle acting on it, and from the agent's send_velocity() call to the vehicle acting on
    the new value (which includes waiting for the driver's next stream tick).
 
+4. the cost of a fleet: CPU time (all threads) per wall second for 1 and 10 vehicles in one
+   process, each stepping at 100 Hz and streaming default telemetry to one ground station.
+
 For each stream the rate and jitter (standard deviation and p99 of |interval − period|) are
 measured where the setpoints arrive, on the vehicle. Figures are wall-clock on a shared
 2-core machine: compare within one run.
@@ -235,6 +238,29 @@ def driver_into_vehicle(
     return from_driver, from_call, [a.received_s for a in applied]
 
 
+def fleet_cpu_share(count: int, seconds: float) -> float:
+    """CPU seconds per wall second of a fleet of ``count`` vehicles with one peer each."""
+    vehicles = tuple(
+        SitlVehicleConfig(profile="ardupilot_rover", system_id=i + 1, start_position_m=(0, i))
+        for i in range(count)
+    )
+    with SitlFleet(SitlFleetConfig(vehicles=vehicles)) as fleet:
+        mav = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+        peers = []
+        for vehicle in fleet.vehicles:
+            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            sock.bind(("127.0.0.1", 0))
+            heartbeat = mavlink2.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3)
+            sock.sendto(heartbeat.pack(mav), ("127.0.0.1", vehicle.port))
+            peers.append(sock)
+        cpu_start, wall_start = time.process_time(), time.monotonic()
+        time.sleep(seconds)
+        share = (time.process_time() - cpu_start) / (time.monotonic() - wall_start)
+        for sock in peers:
+            sock.close()
+    return share
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=10.0)
@@ -266,6 +292,11 @@ def main() -> None:
     print(f"  send_velocity() -> vehicle acted on:         {percentiles_ms(from_call)}")
     driver_stream = stream_figures(driver_arrivals, args.rate_hz)
     print(f"  driver stream at the vehicle:                {driver_stream}")
+    for count in (1, 10):
+        share = fleet_cpu_share(count, min(args.seconds, 5.0))
+        print(
+            f"  fleet of {count:2d} vehicles in one process:     {share * 100:5.1f} % of one core"
+        )
     wait_ms = statistics.median(acted) * 1e3 - statistics.median(received) * 1e3
     print(
         "  ('acted on' includes waiting for the next 100 Hz physics step, 0-10 ms by the"

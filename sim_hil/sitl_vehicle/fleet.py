@@ -99,14 +99,16 @@ class SitlFleet:
                 next_step_s = min(v.next_step_s for v in self.vehicles)
                 wait_s = min(max(0.0, next_step_s - now_s), _MAX_WAIT_S)
                 for key, _ in selector.select(wait_s):
-                    self._guarded(key.data, "receive")
+                    vehicle = key.data
+                    self._guarded(vehicle, vehicle.receive)
                 for vehicle in self.vehicles:
-                    self._guarded(vehicle, "step_due")
-                    self._guarded(vehicle, "send_due")
+                    self._guarded(vehicle, vehicle.step_due)
+                    self._guarded(vehicle, vehicle.send_due)
 
-    def _guarded(self, vehicle: SitlVehicle, method: str) -> None:
+    def _guarded(self, vehicle: SitlVehicle, action: Callable[[float], None]) -> None:
+        """Run one vehicle's part of the loop; its failure is logged, not propagated."""
         try:
-            getattr(vehicle, method)(self._clock())
+            action(self._clock())
         except Exception:
             self.loop_errors += 1
-            _LOG.exception("SITL vehicle %d: %s failed", vehicle.system_id, method)
+            _LOG.exception("SITL vehicle %d: %s failed", vehicle.system_id, action.__name__)

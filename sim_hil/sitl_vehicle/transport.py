@@ -204,5 +204,5 @@ class UdpEndpoint:
         for address in self.peers:
             try:
                 self._socket.sendto(frame, address)
-            except (BlockingIOError, ConnectionRefusedError, OSError):
+            except OSError:  # a full buffer or a closed port: count it, keep serving
                 self.send_failures += 1
