@@ -1,1 +1,4 @@
-"""Hardware and transport drivers (MAVLink, Zenoh, sensors) behind the interfaces onboard declares."""
+"""Hardware and transport drivers behind the interfaces onboard declares.
+
+MAVLink autopilots, the Zenoh transport, MCAP logs, light sensors, motion capture.
+"""
