@@ -83,6 +83,12 @@ class MavlinkCodec:
 
     def encode(self, message: MavlinkMessage) -> bytes:
         """Frame one message as this vehicle (next sequence number, signed if keyed)."""
+        if self.signing_key is not None:
+            # pymavlink only adds one tick per signed frame; without catching up with the
+            # clock, a vehicle that has run for minutes signs with a timestamp a receiver
+            # starting a new stream rejects as over a minute old (MAVLink 2 signing spec).
+            signing = self._encoder.signing
+            signing.timestamp = max(signing.timestamp, signing_timestamp())
         return bytes(message.pack(self._encoder))
 
     def new_decoder(self) -> Callable[[bytes], list[MavlinkMessage]]:
@@ -91,6 +97,9 @@ class MavlinkCodec:
         counters = self.counters
 
         def decode(datagram: bytes) -> list[MavlinkMessage]:
+            if mav.signing.secret_key is not None:
+                # The 'too old' test for a new stream compares with our clock: keep it now.
+                mav.signing.timestamp = max(mav.signing.timestamp, signing_timestamp())
             accepted = []
             for message in mav.parse_buffer(datagram) or ():
                 if message.get_type() == "BAD_DATA":

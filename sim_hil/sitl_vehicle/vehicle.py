@@ -128,7 +128,7 @@ class SitlVehicle:
         self._pending_command: tuple[float, tuple[float, float] | None] | None = None
         self._next_step_s = now_s
         self.applied_setpoints: deque[AppliedSetpoint] = deque(maxlen=_APPLIED_SETPOINT_HISTORY)
-        self.statustexts_sent: list[str] = []
+        self.statustexts_sent: deque[str] = deque(maxlen=1000)
         self.handler_errors = 0
         self._handlers: dict[str, Callable[[MavlinkMessage, float], None]] = {
             "COMMAND_LONG": self._handle_command,
