@@ -5,9 +5,10 @@ Three conditions matter on a flight day, each a watchdog on one link:
 - a silent robot: nothing heard from it for ``silent_after_s``, or its liveliness token was
   dropped (the Zenoh session closed or the process died). Liveliness is the faster signal;
   the message timeout catches a robot whose process hangs with its session still open.
-- a low loop rate: the agent's measured control-loop rate below ``min_loop_rate_fraction``
-  of the rate it is configured for (or below ``min_loop_rate_hz`` when it does not say). A
-  slow loop means stale setpoints and a filter fed irregularly.
+- a low loop rate: the agent's measured control-loop rate below ``min_loop_rate_hz`` when
+  the operator set one, else below ``min_loop_rate_fraction`` of the robot's target rate
+  (RobotStatus.target_loop_rate_hz: the best rate it has sustained). A slow loop means
+  stale setpoints and a filter fed irregularly.
 - a lost autopilot link: the agent reports its autopilot link down, or the heartbeat age it
   reported, plus the age of that report, exceeds ``autopilot_link_timeout_s``.
 
@@ -68,24 +69,24 @@ def silent_robot(status: RobotStatus, now_s: float, thresholds: AlarmThresholds)
 
 
 def low_loop_rate(status: RobotStatus, thresholds: AlarmThresholds) -> Alarm | None:
-    """Raised when the reported loop rate is below the fraction of its target (or the floor)."""
+    """Raised below the operator's floor if one is set, else below the fraction of target."""
     rate_hz = status.loop_rate_hz
     if rate_hz is None:
         return None
-    if status.target_loop_rate_hz is not None:
-        floor_hz = thresholds.min_loop_rate_fraction * status.target_loop_rate_hz
-        if rate_hz < floor_hz:
+    if thresholds.min_loop_rate_hz is not None:
+        if rate_hz < thresholds.min_loop_rate_hz:
             return Alarm(
                 AlarmKind.LOW_LOOP_RATE,
                 status.robot_id,
-                f"loop at {rate_hz:.1f} Hz of {status.target_loop_rate_hz:.1f} Hz",
+                f"loop at {rate_hz:.1f} Hz, below {thresholds.min_loop_rate_hz:.1f} Hz",
             )
         return None
-    if thresholds.min_loop_rate_hz is not None and rate_hz < thresholds.min_loop_rate_hz:
+    target_hz = status.target_loop_rate_hz
+    if target_hz is not None and rate_hz < thresholds.min_loop_rate_fraction * target_hz:
         return Alarm(
             AlarmKind.LOW_LOOP_RATE,
             status.robot_id,
-            f"loop at {rate_hz:.1f} Hz, below {thresholds.min_loop_rate_hz:.1f} Hz",
+            f"loop at {rate_hz:.1f} Hz of {target_hz:.1f} Hz",
         )
     return None
 

@@ -127,7 +127,8 @@ def stop_on_signals(station: GroundStation) -> Iterator[None]:
 @click.option(
     "--min-loop-rate-hz",
     type=click.FloatRange(min=0, min_open=True),
-    help="Alarm when a robot's control loop runs slower than this.",
+    help="Alarm when a robot's control loop runs slower than this "
+    "[default: below 0.8 of the best rate that robot has sustained].",
 )
 def gcs_command(
     *,

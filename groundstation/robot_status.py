@@ -22,6 +22,8 @@ Vector2 = tuple[float, float]
 # Positions kept per robot for the rerun trails: 30 s at 10 Hz of view sampling is plenty
 # to see where a robot came from without the view growing without bound.
 TRAIL_LENGTH = 300
+# Loop-rate reports whose median makes a "sustained" rate: 2 s of telemetry at 10 Hz.
+SUSTAINED_WINDOW = 20
 
 
 @dataclass
@@ -50,6 +52,9 @@ class RobotStatus:
     autopilot_link_age_s: float | None = None
     autopilot_link_ok: bool | None = None
     loop_rate_hz: float | None = None
+    # The rate this robot's loop should run at. The wire does not carry the configured
+    # rate, so it is the best rate the loop has sustained: the largest median of
+    # SUSTAINED_WINDOW consecutive reports (a median, so one fast report cannot raise it).
     target_loop_rate_hz: float | None = None
     overruns: int | None = None
     z: float | None = None

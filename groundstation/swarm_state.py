@@ -11,12 +11,13 @@ must still see a warning that came and went a few seconds ago).
 
 from __future__ import annotations
 
+import statistics
 import threading
 from collections import deque
 from dataclasses import dataclass
 
 from drivers.zenoh_link.messages import EventMessage, PoseMessage, TelemetryMessage, WireMessage
-from groundstation.robot_status import RobotStatus
+from groundstation.robot_status import SUSTAINED_WINDOW, RobotStatus
 
 SERIOUS_SEVERITIES = frozenset({"warning", "error", "critical"})
 
@@ -34,6 +35,7 @@ class SwarmState:
         self._lock = threading.Lock()
         self._robots: dict[str, RobotStatus] = {}
         self._events: dict[str, deque[RecentEvent]] = {}
+        self._loop_rates: dict[str, deque[float]] = {}
         self._event_memory_s = event_memory_s
 
     def _robot(self, robot_id: str, now_s: float) -> RobotStatus:
@@ -59,8 +61,18 @@ class SwarmState:
             elif isinstance(message, EventMessage):
                 self._apply_event(status, message, received_s)
 
-    @staticmethod
-    def _apply_telemetry(status: RobotStatus, message: TelemetryMessage, received_s: float) -> None:
+    def _track_sustained_rate(self, status: RobotStatus, rate_hz: float) -> None:
+        recent = self._loop_rates.setdefault(status.robot_id, deque(maxlen=SUSTAINED_WINDOW))
+        recent.append(rate_hz)
+        if len(recent) < SUSTAINED_WINDOW:
+            return
+        median_hz = statistics.median(recent)
+        if status.target_loop_rate_hz is None or median_hz > status.target_loop_rate_hz:
+            status.target_loop_rate_hz = median_hz
+
+    def _apply_telemetry(
+        self, status: RobotStatus, message: TelemetryMessage, received_s: float
+    ) -> None:
         status.telemetry_heard_s = received_s
         status.mode = message.autopilot_mode
         status.armed = message.armed
@@ -68,6 +80,7 @@ class SwarmState:
         # "stale" and "unknown" decide nothing by themselves: the reported age does.
         status.autopilot_link_ok = {"ok": True, "lost": False}.get(message.autopilot_link_state)
         status.loop_rate_hz = message.loop_rate_hz
+        self._track_sustained_rate(status, message.loop_rate_hz)
         status.overruns = message.deadline_overruns
         # The z the control law used, falling back to the raw reading without a filter.
         status.z = message.z_filtered if message.z_filtered is not None else message.z_measured

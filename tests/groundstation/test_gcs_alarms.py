@@ -55,11 +55,15 @@ def test_loop_rate_against_the_target_rate() -> None:
     assert alarm.detail == "loop at 39.9 Hz of 50.0 Hz"
 
 
-def test_loop_rate_against_the_absolute_floor_when_no_target_is_known() -> None:
+def test_the_operators_floor_overrides_the_target() -> None:
     floor = AlarmThresholds(min_loop_rate_hz=8.0)
-    assert low_loop_rate(status(loop_rate_hz=8.0), floor) is None
-    assert low_loop_rate(status(loop_rate_hz=7.5), floor) is not None
-    # No target and no floor: nothing to compare with, no alarm.
+    assert low_loop_rate(status(loop_rate_hz=8.0, target_loop_rate_hz=50.0), floor) is None
+    alarm = low_loop_rate(status(loop_rate_hz=7.5, target_loop_rate_hz=50.0), floor)
+    assert alarm is not None
+    assert alarm.detail == "loop at 7.5 Hz, below 8.0 Hz"
+
+
+def test_no_target_and_no_floor_raises_nothing() -> None:
     assert low_loop_rate(status(loop_rate_hz=0.5), THRESHOLDS) is None
 
 

@@ -102,3 +102,24 @@ def test_snapshot_is_a_copy_the_ingest_can_go_on_updating() -> None:
     )
     assert before.position_m == (0.0, 0.0)
     assert len(before.trail_m) == 1
+
+
+def test_target_loop_rate_is_the_best_sustained_median() -> None:
+    state = SwarmState()
+
+    def report(seq: int, rate_hz: float) -> None:
+        state.apply(TelemetryMessage(seq=seq, loop_rate_hz=rate_hz, **HEADER), received_s=seq)
+
+    # 19 reports: not yet a window of 20, so no target.
+    for seq in range(19):
+        report(seq, 20.0)
+    assert state.snapshot(0.0)[0].target_loop_rate_hz is None
+    # One fast report completes the window; the median stays 20 Hz.
+    report(19, 35.0)
+    assert state.snapshot(0.0)[0].target_loop_rate_hz == 20.0
+    # The loop slows to 12 Hz: the target remembers the 20 Hz it sustained.
+    for seq in range(20, 60):
+        report(seq, 12.0)
+    robot = state.snapshot(0.0)[0]
+    assert robot.target_loop_rate_hz == 20.0
+    assert robot.loop_rate_hz == 12.0
