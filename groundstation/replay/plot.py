@@ -109,7 +109,8 @@ def plot_recording(
     from sim_hil.plot import plot_trajectories
 
     ids, positions, n_hat, edges = trajectory_arrays(records)
-    has_n = np.isfinite(n_hat[[0, -1]]).all()
+    # quiver leaves NaN arrows out: a robot that never had a body frame just has none.
+    has_n = bool(np.isfinite(n_hat[[0, -1]]).any())
     path.parent.mkdir(parents=True, exist_ok=True)
     plot_trajectories(
         path,
