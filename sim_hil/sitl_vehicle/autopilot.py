@@ -27,7 +27,9 @@ vehicle's side, each with the firmware source it models:
   GCS_Common.cpp handle_rc_channels_override, and flown as a velocity in VELOCITY mode.
 
 Outside its velocity mode, disarmed, or after a timeout the vehicle holds still: the SITL
-vehicle flies no missions and no position targets.
+vehicle flies no missions and no position targets. It is always at its configured altitude
+(the autopilot's altitude hold is taken as given), so a Copter flies GUIDED velocity once
+armed, without the takeoff a real one would need first; MAV_CMD_NAV_TAKEOFF is ACKed.
 """
 
 from __future__ import annotations
