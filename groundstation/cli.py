@@ -10,8 +10,8 @@ message to MCAP under DIR (default logs/gcs-<UTC time>/). SIGTERM and SIGINT sto
 cleanly: the queue is drained and the MCAP file closed with its index. A SIGKILL loses at
 most the last second (the recording closes chunks on time as well as on size).
 
-Exit codes: 0 after a clean stop, 2 for a bad configuration or a Zenoh session that cannot
-be opened.
+Exit codes: 0 after a clean stop, 2 for a bad configuration, a Zenoh session that cannot
+be opened or a recording that cannot be created.
 """
 
 from __future__ import annotations
@@ -28,6 +28,7 @@ from types import FrameType
 import click
 from pydantic import ValidationError
 
+from drivers.mcap_log.errors import McapLogError
 from drivers.zenoh_link.config import ZenohConfig
 from drivers.zenoh_link.errors import ZenohLinkError
 from groundstation.alarms import AlarmThresholds
@@ -170,6 +171,9 @@ def gcs_command(
         )
     except ZenohLinkError as exc:
         click.echo(f"swarm gcs: {exc}", err=True)
+        sys.exit(2)
+    except (McapLogError, OSError) as exc:
+        click.echo(f"swarm gcs: cannot record: {exc}", err=True)
         sys.exit(2)
 
 

@@ -82,3 +82,13 @@ def test_long_sessions_rotate_into_complete_files_that_replay_merges(tmp_path: P
         assert log.problem is None
     merged = load_recordings(paths)
     assert [r.message.seq for r in merged.records] == list(range(count))
+
+
+def test_an_unwritable_recording_directory_is_a_clear_error(tmp_path: Path) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    result = CliRunner().invoke(
+        gcs_command, ["--swarm-id", "t", "--out", str(blocker / "rec"), "--no-tui", "--no-rerun"]
+    )
+    assert result.exit_code == 2
+    assert "cannot record" in result.output
