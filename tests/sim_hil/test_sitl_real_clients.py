@@ -12,6 +12,7 @@ by PID in a finally block.
 
 from __future__ import annotations
 
+import math
 import os
 import queue
 import re
@@ -91,10 +92,14 @@ def send_mode_change(port: int, profile_name: str, mode: str) -> None:
         )
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize(
     ("profile", "other_mode"),
-    [("ardupilot_rover", "GUIDED"), ("ardupilot_blimp", "VELOCITY"), ("px4", "OFFBOARD")],
+    [
+        ("ardupilot_rover", "GUIDED"),
+        ("ardupilot_copter", "GUIDED"),
+        ("ardupilot_blimp", "VELOCITY"),
+        ("px4", "OFFBOARD"),
+    ],
 )
 def test_mavproxy_detects_vehicle_shows_mode_and_fetches_parameters(
     profile: str, other_mode: str, tmp_path: Path
@@ -154,7 +159,6 @@ def free_udp_port() -> int:
         return int(sock.getsockname()[1])
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize(
     ("profile", "connection"),
     [("px4", "udpin"), ("ardupilot_rover", "udpout"), ("ardupilot_copter", "udpin")],
@@ -208,5 +212,51 @@ def test_mavsdk_discovers_arms_and_flies_offboard_velocity(profile: str, connect
             offboard.stop()
             action.disarm()
             assert not vehicle.armed
+        finally:
+            sdk.destroy()
+
+
+def test_mavsdk_discovers_and_arms_a_blimp_but_cannot_fly_it_offboard() -> None:
+    """ArduPilot Blimp has no GUIDED mode and no SET_POSITION_TARGET handler, and MAVSDK
+    knows no offboard mode for MAV_TYPE_AIRSHIP: offboard must fail, as on the real blimp,
+    which is why the driver flies blimps through RC override instead."""
+    from mavsdk import ComponentType, Configuration, Mavsdk
+    from mavsdk.plugins.action import Action
+    from mavsdk.plugins.offboard import Offboard, OffboardError, VelocityNedYaw
+    from mavsdk.plugins.telemetry import Telemetry
+
+    config = SitlFleetConfig(
+        vehicles=(
+            SitlVehicleConfig(
+                profile="ardupilot_blimp", initial_mode="VELOCITY", start_position_m=(1.0, 2.0)
+            ),
+        )
+    )
+    with SitlFleet(config) as fleet:
+        vehicle = fleet.vehicles[0]
+        sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        try:
+            sdk.add_any_connection(f"udpout://127.0.0.1:{vehicle.port}")
+            system = sdk.first_autopilot(15.0)
+            assert system is not None, "MAVSDK did not discover the vehicle"
+            action, offboard, telemetry = Action(system), Offboard(system), Telemetry(system)
+            action.arm()
+            assert vehicle.armed
+            deadline = time.monotonic() + 5.0
+            position = telemetry.position_velocity_ned().position
+            while math.isnan(position.north_m) and time.monotonic() < deadline:
+                time.sleep(0.05)  # MAVSDK reports NaN until its first LOCAL_POSITION_NED
+                position = telemetry.position_velocity_ned().position
+            assert (position.north_m, position.east_m) == pytest.approx((1.0, 2.0))
+            offboard.set_velocity_ned(VelocityNedYaw(0.5, 0.0, 0.0, 0.0))
+            with pytest.raises(OffboardError):
+                offboard.start()
+            assert vehicle.mode_name == "VELOCITY"
+            # MAVSDK streams the setpoint anyway; the Blimp drops every one of them.
+            deadline = time.monotonic() + 3.0
+            while vehicle.rules.targets_dropped == 0 and time.monotonic() < deadline:
+                time.sleep(0.02)
+            assert vehicle.rules.targets_dropped > 0
+            assert vehicle.velocity_ned_mps[:2] == (0.0, 0.0)
         finally:
             sdk.destroy()
