@@ -20,6 +20,7 @@ from pathlib import Path
 
 import click
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 from groundstation.replay.recording import Recordings, describe, load_recordings
@@ -76,10 +77,15 @@ def render_summary(summary: RunSummary, console: Console) -> None:
     if summary.mission_metrics:
         console.print(
             "[bold]mission metrics[/]: "
-            + ", ".join(f"{k}={v}" for k, v in summary.mission_metrics.items())
+            + escape(", ".join(f"{k}={_figure(v)}" for k, v in summary.mission_metrics.items()))
         )
     for name, values in summary.metadata.items():
-        console.print(f"metadata {name}: " + ", ".join(f"{k}={v}" for k, v in values.items()))
+        line = f"metadata {name}: " + ", ".join(f"{k}={v}" for k, v in values.items())
+        console.print(escape(line))
+
+
+def _figure(value: object) -> str:
+    return f"{value:.4g}" if isinstance(value, float) else str(value)
 
 
 def report_files(recordings: Recordings) -> bool:
@@ -185,12 +191,21 @@ def _plot(plot_path: Path, recordings: Recordings, files: tuple[Path, ...]) -> N
             plot_path,
             recordings.records,
             recordings.metadata,
-            title=", ".join(f.name for f in files),
+            title=_title(files),
         )
     except NothingToPlotError as exc:
         click.echo(f"warning: no plot: {exc}", err=True)
         return
     click.echo(f"wrote {plot_path} ({len(robots)} robots)")
+
+
+def _title(files: tuple[Path, ...]) -> str:
+    """The run's directory and how many files: file names alone would not fit a title."""
+    first = files[0].resolve()
+    run = (
+        first.parent.parent.name if first.parent.name in {"gcs", "blackbox"} else first.parent.name
+    )
+    return f"{run} ({len(files)} file{'s' if len(files) > 1 else ''})"
 
 
 def _republish(

@@ -4,7 +4,8 @@ What a team reads first after a flight, computed from the merged records alone:
 
 - robots and the recording's time span (MCAP log times, the recorder's wall clock);
 - per topic: messages, the swarm's aggregate rate, and the per-robot rate range;
-- gaps: on each robot's topic, every interval without a message longer than
+- gaps: on each robot's periodic topic (pose, telemetry; events come when something
+  happens, so silence there means nothing), every interval without a message longer than
   ``gap_threshold_s`` (a robot out of range, a stalled process, a ground station restart);
 - losses: messages missing by sequence number (``seq`` rises by one per message per robot
   and topic, so a jump of k means k − 1 never arrived; a fall means the agent restarted);
@@ -30,6 +31,7 @@ from groundstation.replay.recording import FileReport, ReplayRecord
 from groundstation.robot_status import natural_sort_key
 
 NS_PER_S = 1e9
+PERIODIC_TOPICS = frozenset({"pose", "telemetry"})
 
 
 @dataclass(frozen=True)
@@ -113,7 +115,7 @@ def summarise(
         stream = streams.get(key)
         if stream is None:
             stream = streams[key] = _Stream(first_ns=t_ns, last_ns=t_ns)
-        elif t_ns - stream.last_ns > threshold_ns:
+        elif record.topic in PERIODIC_TOPICS and t_ns - stream.last_ns > threshold_ns:
             gaps.append((record.robot_id, record.topic, stream.last_ns, t_ns))
         stream.last_ns = max(stream.last_ns, t_ns)
         stream.messages += 1

@@ -294,3 +294,23 @@ def test_black_box_channels_are_ours_and_kept_for_reexecution(
     assert all(report.complete for report in recordings.files)
     result = CliRunner().invoke(replay_command, [str(flight_file), str(black_box)])
     assert result.exit_code == 0, result.output
+
+
+def test_silence_between_events_is_not_a_gap() -> None:
+    from groundstation.replay.recording import ReplayRecord
+
+    def event(seq: int, t_s: float) -> ReplayRecord:
+        message = EventMessage(
+            robot_id="b1",
+            seq=seq,
+            timestamp_s=t_s,
+            wall_time_s=1.8e9,
+            severity="info",
+            code="note",
+            text="x",
+        )
+        return ReplayRecord(T0_NS + round(t_s * 1e9), "b1", "event", message, message.encode())
+
+    summary = summarise([event(0, 0.0), event(1, 30.0)])
+    assert summary.gaps == ()
+    assert summary.duration_s == 30.0
