@@ -25,7 +25,6 @@ The constructor opens nothing; open() (or entering the context) does.
 from __future__ import annotations
 
 import logging
-import select
 import threading
 import time
 from collections.abc import Callable
@@ -42,6 +41,7 @@ from drivers.mavlink.errors import (
 )
 from drivers.mavlink.geodesy import GeodeticOrigin, geodetic_to_local_ne
 from drivers.mavlink.link import LinkHealth, LinkState
+from drivers.mavlink.link_io import LinkIO, TransportFactory
 from drivers.mavlink.setpoints import (
     SetpointHold,
     blimp_sticks_for,
@@ -49,22 +49,15 @@ from drivers.mavlink.setpoints import (
     send_velocity_target,
 )
 from drivers.mavlink.telemetry import StatusText, TelemetrySnapshot, VehicleHeartbeat
-from drivers.mavlink.transport import (
-    ConnectionSpec,
-    Transport,
-    TransportClosedError,
-    open_transport,
-)
+from drivers.mavlink.transport import open_transport
 from drivers.mavlink.vehicle_state import VehicleState
 from drivers.mavlink.wire import Codec, enable_signing, message_id, new_codec
 from onboard.interfaces import Clock, Pose2D
 
-MAV_STATE_ACTIVE = 4
-MAX_READS_PER_WAKE = 64
 RELEASE_OVERRIDE_REPEATS = 3
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
-STREAM_TRANSPORTS = ("tcp", "serial")
-"""Transports that are reopened while the link is lost (a UDP socket needs no reopening)."""
+IMMEDIATE_SEND_MAX_RATE_HZ = 50.0
+"""A new command is sent at once (not at the next stream tick) at most this often."""
 
 
 class SystemClock:
@@ -75,9 +68,6 @@ class SystemClock:
 
     def sleep_until(self, deadline_s: float) -> None:
         time.sleep(max(0.0, deadline_s - time.monotonic()))
-
-
-TransportFactory = Callable[[ConnectionSpec, float], Transport]
 
 
 class MavlinkDriver:
@@ -98,12 +88,9 @@ class MavlinkDriver:
         self._transport_factory = transport_factory
         self._log = logger or logging.getLogger("drivers.mavlink")
         self._wall_time_s = wall_time_s
-        self._codec_lock = threading.Lock()
         self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        self._codec: Codec | None = None
-        self._sink_write: Callable[[Callable[[bytes], None] | None], None] | None = None
-        self._transport: Transport | None = None
+        self._io: LinkIO | None = None
+        self._closed = False
         self._commands = CommandTracker(self._clock.monotonic)
         self._vehicle = VehicleState(
             self.profile,
@@ -118,9 +105,6 @@ class MavlinkDriver:
         self._lock = self._vehicle.lock
         self._setpoints = SetpointHold(config.max_speed_mps, config.timeouts.setpoint_stale_s)
         self._sent_setpoints = 0
-        self.io_errors = 0
-        """Unexpected exceptions caught in the I/O loop (logged with their traceback)."""
-        self._pending_failure: BaseException | None = None
         self._streaming = False
         self._bridge: pf.BlimpRcBridge | None = None
         self._last_stream_reason = "no_command"
@@ -146,8 +130,8 @@ class MavlinkDriver:
         Raises ConnectionOpenError, SigningKeyError, HeartbeatTimeoutError (naming the
         connection) or ProfileMismatchError; the driver is closed again when it raises.
         """
-        if self._thread is not None:
-            raise RuntimeError("MavlinkDriver is already open")
+        if self._io is not None or self._closed:
+            raise RuntimeError("a MavlinkDriver opens once; make a new one to reconnect")
         key = self.config.signing.load_key() if self.config.signing is not None else None
         codec, sink = new_codec(self.config.system_id, self.config.component_id)
         if key is not None and self.config.signing is not None:
@@ -158,17 +142,35 @@ class MavlinkDriver:
                 [message_id(n) for n in self.config.signing.allow_unsigned],
                 self._wall_time_s,
             )
-        self._codec = codec
-
-        def plug(write: Callable[[bytes], None] | None) -> None:
-            sink.write_frame = write
-
-        self._sink_write = plug
-        self._attach(self._transport_factory(self._spec, self.config.timeouts.connect_s))
+        blimp = self.profile.velocity_command is pf.VelocityCommand.RC_CHANNELS_OVERRIDE
+        stream_rate_hz = (
+            self.config.blimp.override_rate_hz if blimp else self.config.setpoint_rate_hz
+        )
+        self._io = LinkIO(
+            self._spec,
+            codec,
+            sink,
+            self._vehicle,
+            monotonic=self._clock.monotonic,
+            log=self._log,
+            transport_factory=self._transport_factory,
+            connect_timeout_s=self.config.timeouts.connect_s,
+            reconnect_interval_s=self.config.timeouts.reconnect_interval_s,
+            heartbeat_rate_hz=self.config.heartbeat_rate_hz,
+            stream_rate_hz=stream_rate_hz,
+            # The Blimp's override is never sent faster than its configured rate.
+            immediate_max_rate_hz=min(stream_rate_hz, IMMEDIATE_SEND_MAX_RATE_HZ)
+            if blimp
+            else IMMEDIATE_SEND_MAX_RATE_HZ,
+            on_stream_tick=self._stream,
+            on_link_change=self._forget_command,
+        )
         self._opened_s = self._clock.monotonic()
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name="mavlink-io", daemon=True)
-        self._thread.start()
+        try:
+            self._io.start()
+        except BaseException:
+            self._io = None
+            raise
         try:
             self._wait_for_vehicle()
             self._request_message_rates()
@@ -178,7 +180,7 @@ class MavlinkDriver:
 
     def close(self) -> None:
         """Hand the vehicle back (hold mode / override released), stop the thread, close."""
-        if self._thread is None:
+        if self._io is None:
             return
         try:
             if self.config.hold_on_close and self._streaming:
@@ -186,13 +188,18 @@ class MavlinkDriver:
         except MavlinkError as exc:
             self._log.warning("closing without a clean hand-back: %s", exc)
         finally:
-            self._streaming = False
+            self._set_streaming(False)
             self._stop.set()
-            self._thread.join(timeout=5.0)
-            self._thread = None
+            self._io.stop()
+            self._io = None
+            self._closed = True
             self._vehicle.close()
             self._commands.close()
-            self._detach()
+
+    @property
+    def io_errors(self) -> int:
+        """Unexpected exceptions caught in the I/O loop (logged with their traceback)."""
+        return 0 if self._io is None else self._io.io_errors
 
     # --- taking and giving back control ----------------------------------------------------
 
@@ -212,7 +219,7 @@ class MavlinkDriver:
             )
         with self._lock:
             self._setpoints.forget()
-            self._streaming = True
+        self._set_streaming(True)
         try:
             if self.profile.pre_stream is not None:
                 self._log.info("pre-streaming setpoints for %.1f s", self.config.pre_stream_s)
@@ -238,9 +245,18 @@ class MavlinkDriver:
         finally:
             self._stop_streaming()
 
-    def _stop_streaming(self) -> None:
+    def _set_streaming(self, streaming: bool) -> None:
+        self._streaming = streaming
+        if self._io is not None:
+            self._io.streaming = streaming
+
+    def _forget_command(self) -> None:
         with self._lock:
-            was_streaming, self._streaming = self._streaming, False
+            self._setpoints.forget()
+
+    def _stop_streaming(self) -> None:
+        was_streaming = self._streaming
+        self._set_streaming(False)
         if was_streaming and self._bridge is not None:
             # Hand the sticks back to the radio; without one, the blimp's own radio
             # failsafe decides (FS_THR), as it would for a pilot who switched off.
@@ -261,6 +277,8 @@ class MavlinkDriver:
         """Command a horizontal velocity in local NED; clamped to max_speed_mps, streamed."""
         with self._lock:
             self._setpoints.command(vn_mps, ve_mps, self._clock.monotonic())
+        if self._io is not None:
+            self._io.wake()
 
     def hold(self) -> None:
         """Zero velocity, still streamed (the vehicle stays in its velocity mode)."""
@@ -409,18 +427,6 @@ class MavlinkDriver:
 
     # --- link plumbing ---------------------------------------------------------------------
 
-    def _attach(self, transport: Transport) -> None:
-        self._transport = transport
-        assert self._sink_write is not None
-        self._sink_write(transport.write)
-
-    def _detach(self) -> None:
-        if self._sink_write is not None:
-            self._sink_write(None)
-        transport, self._transport = self._transport, None
-        if transport is not None:
-            transport.close()
-
     def _target(self) -> int:
         target = self._vehicle.target_system
         return target if target is not None else 1
@@ -437,16 +443,8 @@ class MavlinkDriver:
             raise LinkNotUpError(self._spec.text, state.value)
 
     def _send(self, build: Callable[[Codec], None]) -> None:
-        """Pack and write one message under the codec lock (the codec is not thread-safe)."""
-        codec = self._codec
-        if codec is None:
-            return
-        try:
-            with self._codec_lock:
-                build(codec)
-        except TransportClosedError as exc:
-            # Handled by the I/O thread, which owns the transport.
-            self._pending_failure = exc
+        if self._io is not None:
+            self._io.send(build)
 
     def _wait_for_vehicle(self) -> None:
         timeout_s = self.config.timeouts.heartbeat_wait_s
@@ -464,114 +462,7 @@ class MavlinkDriver:
             if vehicle.profile_error is not None:
                 raise vehicle.profile_error
 
-    # --- the I/O thread --------------------------------------------------------------------
-
-    def _run(self) -> None:
-        stream_rate_hz = (
-            self.config.blimp.override_rate_hz
-            if self.profile.velocity_command is pf.VelocityCommand.RC_CHANNELS_OVERRIDE
-            else self.config.setpoint_rate_hz
-        )
-        now_s = self._clock.monotonic()
-        # Next due times: our heartbeat, the setpoint stream, the next reopen attempt.
-        due_s = {"heartbeat": now_s, "stream": now_s, "reopen": now_s}
-        intervals_s = {
-            "heartbeat": 1.0 / self.config.heartbeat_rate_hz,
-            "stream": 1.0 / stream_rate_hz,
-        }
-        while not self._stop.is_set():
-            try:
-                self._tick(due_s, intervals_s)
-            except Exception:
-                # A bug in one frame's handling must not silence the link for good: log it,
-                # count it, and keep the heartbeat and the stream going.
-                self.io_errors += 1
-                self._log.exception("MAVLink I/O loop error on %s", self._spec.text)
-                self._stop.wait(0.01)
-
-    def _tick(self, due_s: dict[str, float], intervals_s: dict[str, float]) -> None:
-        now_s = self._clock.monotonic()
-        self._poll(max(0.0, min(due_s["heartbeat"], due_s["stream"], now_s + 0.05) - now_s))
-        if self._pending_failure is not None:
-            failure, self._pending_failure = self._pending_failure, None
-            self._on_transport_failed(failure)
-        now_s = self._clock.monotonic()
-        self._update_link(now_s)
-        if now_s >= due_s["heartbeat"]:
-            self._send(
-                lambda c: c.heartbeat_send(
-                    pf.MAV_TYPE_ONBOARD_CONTROLLER, pf.MAV_AUTOPILOT_INVALID, 0, 0, MAV_STATE_ACTIVE
-                )
-            )
-            due_s["heartbeat"] = max(due_s["heartbeat"] + intervals_s["heartbeat"], now_s)
-        if now_s >= due_s["stream"]:
-            if self._streaming:
-                self._stream(now_s)
-            # Keep the phase (a steady rate), but never try to catch up a backlog.
-            due_s["stream"] = max(due_s["stream"] + intervals_s["stream"], now_s)
-        if now_s >= due_s["reopen"] and self._needs_reopen():
-            self._reopen()
-            due_s["reopen"] = now_s + self.config.timeouts.reconnect_interval_s
-
-    def _poll(self, wait_s: float) -> None:
-        transport = self._transport
-        if transport is None:
-            self._stop.wait(wait_s)
-            return
-        try:
-            readable, _, _ = select.select([transport.fileno()], [], [], wait_s)
-            if not readable:
-                return
-            for _ in range(MAX_READS_PER_WAKE):
-                data = transport.read()
-                if not data:
-                    break
-                with self._codec_lock:
-                    messages = self._codec.parse_buffer(data) or []  # type: ignore[union-attr]
-                now_s = self._clock.monotonic()
-                for message in messages:
-                    self._vehicle.handle(message, now_s)
-        except (TransportClosedError, OSError, ValueError) as exc:
-            self._on_transport_failed(exc)
-
-    def _on_transport_failed(self, exc: BaseException) -> None:
-        self._vehicle.transport_failed(self._clock.monotonic())
-        with self._lock:
-            self._setpoints.forget()
-        self._log.warning("MAVLink transport %s failed: %s", self._spec.text, exc)
-        if self._sink_write is not None:
-            self._sink_write(None)
-        transport, self._transport = self._transport, None
-        if transport is not None:
-            transport.close()
-
-    def _needs_reopen(self) -> bool:
-        if self._transport is None:
-            return True
-        return self._spec.kind in STREAM_TRANSPORTS and self.link_state is LinkState.LOST
-
-    def _reopen(self) -> None:
-        self._detach()
-        try:
-            self._attach(self._transport_factory(self._spec, self.config.timeouts.connect_s))
-        except MavlinkError as exc:
-            self._log.info("reconnect to %s failed: %s", self._spec.text, exc)
-            return
-        with self._lock:
-            self._vehicle.monitor.on_transport_reopened()
-        self._log.info("reopened %s; waiting for the vehicle's heartbeat", self._spec.text)
-
-    def _update_link(self, now_s: float) -> None:
-        before, after = self._vehicle.update(now_s)
-        if after is not before:
-            with self._lock:
-                self._setpoints.forget()
-        if before is LinkState.CONNECTED and after is LinkState.LOST:
-            self._log.warning(
-                "link %s lost: no heartbeat for %.1f s; streaming zero velocity, reconnecting",
-                self._spec.text,
-                self._vehicle.monitor.loss_after_s,
-            )
+    # --- the setpoint stream (called by the I/O thread at the stream rate) ---------------
 
     def _stream(self, now_s: float) -> None:
         with self._lock:

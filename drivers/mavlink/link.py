@@ -17,8 +17,7 @@ from __future__ import annotations
 import enum
 from collections import deque
 from collections.abc import Mapping
-from dataclasses import dataclass, field
-from types import MappingProxyType
+from dataclasses import dataclass
 
 
 class LinkState(enum.Enum):
@@ -55,7 +54,6 @@ class LinkHealth:
     sent_setpoints: int
     in_control: bool = False
     """The vehicle's HEARTBEAT shows the profile's velocity mode (and armed, if arming)."""
-    extra: Mapping[str, float] = field(default_factory=lambda: MappingProxyType({}))
 
 
 class RateMeter:

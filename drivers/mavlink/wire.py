@@ -55,7 +55,7 @@ def mavutil() -> ModuleType:
     return module
 
 
-class _FrameSink:
+class FrameSink:
     """Where the codec's send() writes: the current transport, swapped on reconnection."""
 
     def __init__(self) -> None:
@@ -66,13 +66,13 @@ class _FrameSink:
             self.write_frame(bytes(frame))
 
 
-def new_codec(system_id: int, component_id: int) -> tuple[Codec, _FrameSink]:
+def new_codec(system_id: int, component_id: int) -> tuple[Codec, FrameSink]:
     """A MAVLink 2 codec sending as (system_id, component_id), and the sink it writes to.
 
     The codec outlives reconnections (its sequence numbers and signing timestamps must keep
     increasing), so the transport is plugged into the sink, not into the codec.
     """
-    sink = _FrameSink()
+    sink = FrameSink()
     codec = mavlink2.MAVLink(sink, srcSystem=system_id, srcComponent=component_id)
     codec.robust_parsing = True  # malformed input becomes BAD_DATA, never an exception
     if mavlink2.WIRE_PROTOCOL_VERSION != "2.0":

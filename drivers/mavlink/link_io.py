@@ -1,0 +1,248 @@
+"""The link's I/O thread: one thread owns the transport and the codec's receive side.
+
+It waits in select() on the transport and on a wake-up socket, parses every frame it reads
+into VehicleState, sends our HEARTBEAT at its rate, calls the stream tick at the stream rate
+(or at once, rate-capped, when the agent sends a new command), advances the link state
+machine, and reopens the transport after a failure (TCP closed, serial unplugged) or, for a
+stream transport, while the link is lost. Other threads send through ``send`` under the codec
+lock; a transport failure they hit is handed to this thread, which alone replaces the
+transport.
+
+An unexpected exception in one iteration is logged with its traceback and counted
+(``io_errors``); the loop carries on, so one malformed frame cannot silence the heartbeat.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import select
+import socket
+import threading
+from collections.abc import Callable
+
+from drivers.mavlink import profiles as pf
+from drivers.mavlink.errors import MavlinkError
+from drivers.mavlink.link import LinkState
+from drivers.mavlink.transport import ConnectionSpec, Transport, TransportClosedError
+from drivers.mavlink.vehicle_state import VehicleState
+from drivers.mavlink.wire import Codec, FrameSink
+
+MAV_STATE_ACTIVE = 4
+MAX_READS_PER_WAKE = 64
+MAX_WAIT_S = 0.05
+"""Longest select() wait, so stop() and loss detection are prompt."""
+STREAM_TRANSPORTS = ("tcp", "serial")
+"""Transports reopened while the link is lost (a UDP socket needs no reopening)."""
+
+TransportFactory = Callable[[ConnectionSpec, float], Transport]
+
+
+class LinkIO:
+    """The I/O thread of one MAVLink link; start() opens, stop() closes everything."""
+
+    def __init__(
+        self,
+        spec: ConnectionSpec,
+        codec: Codec,
+        sink: FrameSink,
+        vehicle: VehicleState,
+        *,
+        monotonic: Callable[[], float],
+        log: logging.Logger,
+        transport_factory: TransportFactory,
+        connect_timeout_s: float,
+        reconnect_interval_s: float,
+        heartbeat_rate_hz: float,
+        stream_rate_hz: float,
+        immediate_max_rate_hz: float,
+        on_stream_tick: Callable[[float], None],
+        on_link_change: Callable[[], None],
+    ) -> None:
+        self.spec = spec
+        self.codec = codec
+        self._sink = sink
+        self._vehicle = vehicle
+        self._monotonic = monotonic
+        self._log = log
+        self._transport_factory = transport_factory
+        self._connect_timeout_s = connect_timeout_s
+        self._reconnect_interval_s = reconnect_interval_s
+        self._intervals_s = {
+            "heartbeat": 1.0 / heartbeat_rate_hz,
+            "stream": 1.0 / stream_rate_hz,
+            "immediate": 1.0 / immediate_max_rate_hz,
+        }
+        self._on_stream_tick = on_stream_tick
+        self._on_link_change = on_link_change
+        self._codec_lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._transport: Transport | None = None
+        self._pending_failure: BaseException | None = None
+        self._wake_reader: socket.socket | None = None
+        self._wake_writer: socket.socket | None = None
+        self._new_command = False
+        self._last_stream_s = -1e9
+        self.streaming = False
+        """Set by the driver: whether stream ticks happen at all."""
+        self.io_errors = 0
+
+    # --- lifecycle (the driver's thread) ---------------------------------------------------
+
+    def start(self) -> None:
+        """Open the transport (ConnectionOpenError if it cannot) and start the thread."""
+        self._attach(self._transport_factory(self.spec, self._connect_timeout_s))
+        self._wake_reader, self._wake_writer = socket.socketpair()
+        self._wake_reader.setblocking(False)
+        self._wake_writer.setblocking(False)
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="mavlink-io", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+            self._thread = None
+        self._detach()
+        for wake in (self._wake_reader, self._wake_writer):
+            if wake is not None:
+                wake.close()
+        self._wake_reader = self._wake_writer = None
+
+    # --- used from any thread --------------------------------------------------------------
+
+    def send(self, build: Callable[[Codec], None]) -> None:
+        """Pack and write one message under the codec lock (the codec is not thread-safe)."""
+        try:
+            with self._codec_lock:
+                build(self.codec)
+        except TransportClosedError as exc:
+            self._pending_failure = exc  # the I/O thread replaces the transport
+
+    def wake(self) -> None:
+        """A new command is waiting: stream it now rather than at the next tick."""
+        writer = self._wake_writer
+        if writer is not None:
+            # A full socket buffer already means "wake up"; a closed one means closing.
+            with contextlib.suppress(OSError):
+                writer.send(b"\0")
+
+    # --- the thread ------------------------------------------------------------------------
+
+    def _run(self) -> None:
+        now_s = self._monotonic()
+        due_s = {"heartbeat": now_s, "stream": now_s, "reopen": now_s}
+        while not self._stop.is_set():
+            try:
+                self._tick(due_s)
+            except Exception:
+                self.io_errors += 1
+                self._log.exception("MAVLink I/O loop error on %s", self.spec.text)
+                self._stop.wait(0.01)
+
+    def _tick(self, due_s: dict[str, float]) -> None:
+        intervals_s = self._intervals_s
+        now_s = self._monotonic()
+        self._poll(max(0.0, min(due_s["heartbeat"], due_s["stream"], now_s + MAX_WAIT_S) - now_s))
+        if self._pending_failure is not None:
+            failure, self._pending_failure = self._pending_failure, None
+            self._on_transport_failed(failure)
+        now_s = self._monotonic()
+        before, after = self._vehicle.update(now_s)
+        if after is not before:
+            self._on_link_change()
+            if after is LinkState.LOST:
+                self._log.warning(
+                    "link %s lost: no heartbeat for %.1f s; streaming zero velocity, reconnecting",
+                    self.spec.text,
+                    self._vehicle.monitor.loss_after_s,
+                )
+        if now_s >= due_s["heartbeat"]:
+            self.send(
+                lambda c: c.heartbeat_send(
+                    pf.MAV_TYPE_ONBOARD_CONTROLLER, pf.MAV_AUTOPILOT_INVALID, 0, 0, MAV_STATE_ACTIVE
+                )
+            )
+            due_s["heartbeat"] = max(due_s["heartbeat"] + intervals_s["heartbeat"], now_s)
+        if (
+            self._new_command
+            and self.streaming
+            and now_s - self._last_stream_s >= intervals_s["immediate"]
+        ):
+            # A new command goes out now; the stream's phase restarts from it.
+            self._stream(now_s)
+            due_s["stream"] = now_s + intervals_s["stream"]
+        elif now_s >= due_s["stream"]:
+            if self.streaming:
+                self._stream(now_s)
+            # Keep the phase (a steady rate), but never try to catch up a backlog.
+            due_s["stream"] = max(due_s["stream"] + intervals_s["stream"], now_s)
+        if now_s >= due_s["reopen"] and self._needs_reopen():
+            self._reopen()
+            due_s["reopen"] = now_s + self._reconnect_interval_s
+
+    def _stream(self, now_s: float) -> None:
+        self._new_command = False
+        self._last_stream_s = now_s
+        self._on_stream_tick(now_s)
+
+    def _poll(self, wait_s: float) -> None:
+        transport, wake = self._transport, self._wake_reader
+        if transport is None or wake is None:
+            self._stop.wait(wait_s)
+            return
+        try:
+            fileno = transport.fileno()
+            readable, _, _ = select.select([fileno, wake.fileno()], [], [], wait_s)
+            if wake.fileno() in readable:
+                with contextlib.suppress(BlockingIOError):
+                    while wake.recv(4096):
+                        pass
+                self._new_command = True
+            if fileno not in readable:
+                return
+            for _ in range(MAX_READS_PER_WAKE):
+                data = transport.read()
+                if not data:
+                    break
+                with self._codec_lock:
+                    messages = self.codec.parse_buffer(data) or []
+                now_s = self._monotonic()
+                for message in messages:
+                    self._vehicle.handle(message, now_s)
+        except (TransportClosedError, OSError, ValueError) as exc:
+            self._on_transport_failed(exc)
+
+    def _attach(self, transport: Transport) -> None:
+        self._transport = transport
+        self._sink.write_frame = transport.write
+
+    def _detach(self) -> None:
+        self._sink.write_frame = None
+        transport, self._transport = self._transport, None
+        if transport is not None:
+            transport.close()
+
+    def _on_transport_failed(self, exc: BaseException) -> None:
+        self._vehicle.transport_failed(self._monotonic())
+        self._on_link_change()
+        self._log.warning("MAVLink transport %s failed: %s", self.spec.text, exc)
+        self._detach()
+
+    def _needs_reopen(self) -> bool:
+        if self._transport is None:
+            return True
+        return self.spec.kind in STREAM_TRANSPORTS and self._vehicle.state is LinkState.LOST
+
+    def _reopen(self) -> None:
+        self._detach()
+        try:
+            self._attach(self._transport_factory(self.spec, self._connect_timeout_s))
+        except MavlinkError as exc:
+            self._log.info("reconnect to %s failed: %s", self.spec.text, exc)
+            return
+        with self._vehicle.lock:
+            self._vehicle.monitor.on_transport_reopened()
+        self._log.info("reopened %s; waiting for the vehicle's heartbeat", self.spec.text)
