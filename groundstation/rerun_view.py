@@ -11,7 +11,9 @@ Screen frame: rerun's 2-D views put +y down, so a robot at (north, east) is draw
 
 Entities:
     swarm/robots      Points2D, labelled by robot id, coloured by the robot's measured z
-    swarm/trails      LineStrips2D, each robot's recent path
+    swarm/trails      LineStrips2D, each robot's recent path, every ``trail_every_frames``
+                      frames and at most ``max_trail_points`` points: full trails at every
+                      frame would make a 100-robot .rrd grow by about 2 GB an hour
     swarm/n, swarm/q  Arrows2D of the body frame (n̂ = R q̂), ``arrow_length_m`` long
     swarm/graph       LineStrips2D, one segment per neighbour pair
     robots/<id>/z     Scalars, the measured z against time
@@ -108,6 +110,14 @@ def to_screen(north_east_m: FloatArray) -> FloatArray:
     return np.column_stack((north_east_m[:, 1], -north_east_m[:, 0]))
 
 
+def decimate(path_m: FloatArray, max_points: int) -> FloatArray:
+    """At most ``max_points`` of a path, evenly spaced, always keeping its last point."""
+    if len(path_m) <= max_points:
+        return path_m
+    keep = np.linspace(0, len(path_m) - 1, max_points).round().astype(int)
+    return path_m[keep]
+
+
 class ZColourScale:
     """Colours for z on a log scale over the range seen so far, so colours stay comparable.
 
@@ -139,9 +149,19 @@ class ZColourScale:
 class SwarmRerunView:
     """Logs SwarmFrames to a rerun recording stream it is given."""
 
-    def __init__(self, recording: rr.RecordingStream, arrow_length_m: float = 0.3) -> None:
+    def __init__(
+        self,
+        recording: rr.RecordingStream,
+        arrow_length_m: float = 0.3,
+        trail_every_frames: int = 10,
+        max_trail_points: int = 60,
+    ) -> None:
+        if trail_every_frames < 1 or max_trail_points < 2:
+            raise ValueError("trail_every_frames must be >= 1 and max_trail_points >= 2")
         self._recording = recording
         self._arrow_length_m = arrow_length_m
+        self._trail_every_frames = trail_every_frames
+        self._max_trail_points = max_trail_points
         self._colours = ZColourScale()
         self.frames_logged = 0
 
@@ -156,10 +176,9 @@ class SwarmRerunView:
             "swarm/robots",
             rr.Points2D(screen, colors=colours, radii=0.06, labels=list(frame.robot_ids)),
         )
-        rec.log(
-            "swarm/trails",
-            rr.LineStrips2D([to_screen(t) for t in frame.trails_m], colors=colours, radii=0.01),
-        )
+        if self.frames_logged % self._trail_every_frames == 0:
+            trails = [to_screen(decimate(t, self._max_trail_points)) for t in frame.trails_m]
+            rec.log("swarm/trails", rr.LineStrips2D(trails, colors=colours, radii=0.01))
         for name, vectors, colour in (
             ("n", frame.n_hat, (230, 60, 60)),
             ("q", frame.q_hat, (60, 120, 230)),

@@ -35,7 +35,7 @@ if TYPE_CHECKING:
 class StationSettings:
     swarm_id: str
     view_rate_hz: float = 4.0
-    rerun_rate_hz: float = 10.0
+    rerun_rate_hz: float = 5.0
     status_every_s: float = 5.0
     duration_s: float | None = None
     thresholds: AlarmThresholds = field(default_factory=AlarmThresholds)

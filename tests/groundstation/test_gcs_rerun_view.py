@@ -12,6 +12,7 @@ from groundstation.rerun_view import (
     SwarmFrame,
     SwarmRerunView,
     ZColourScale,
+    decimate,
     frame_from_statuses,
     rerun_recording,
     to_screen,
@@ -85,8 +86,19 @@ def test_frames_are_saved_to_an_rrd_file_without_a_viewer(tmp_path: Path) -> Non
         for k in range(3):
             view.log_frame(frame_from_statuses(float(k), robots()))
     rows = entity_rows(path)
-    for entity in ("/swarm/robots", "/swarm/trails", "/swarm/n", "/swarm/q", "/swarm/graph"):
+    for entity in ("/swarm/robots", "/swarm/n", "/swarm/q", "/swarm/graph"):
         assert rows.get(entity) == 3, entity
+    # Trails go out every 10th frame only (they are most of the bytes): frame 0 here.
+    assert rows.get("/swarm/trails") == 1
     # z is logged only where it is known: b1 has it, b2 does not.
     assert rows.get("/robots/b1/z") == 3
     assert "/robots/b2/z" not in rows
+
+
+def test_trails_are_decimated_keeping_both_ends() -> None:
+    path = np.column_stack((np.arange(300.0), np.zeros(300)))
+    short = decimate(path, 60)
+    assert short.shape == (60, 2)
+    assert short[0, 0] == 0.0
+    assert short[-1, 0] == 299.0
+    np.testing.assert_array_equal(decimate(path[:10], 60), path[:10])
