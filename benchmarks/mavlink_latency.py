@@ -1,6 +1,6 @@
 """Setpoint latency into the SITL vehicle, and the achieved setpoint stream (issue 3 point 11).
 
-    python benchmarks/mavlink_latency.py [--seconds S] [--rate-hz 50]
+    python benchmarks/mavlink_latency.py [--seconds S] [--rate-hz 50] [--physics-rate-hz 100]
 
 Prints, from one run on 127.0.0.1 (all clocks are this process's time.monotonic):
 
@@ -132,19 +132,18 @@ def paced(count: int, rate_hz: float, send: Callable[[int], None], dither_s: flo
         send(k)
 
 
-def copter_fleet() -> SitlFleet:
-    return SitlFleet(
-        SitlFleetConfig(
-            vehicles=(SitlVehicleConfig(profile="ardupilot_copter", initial_mode="GUIDED"),)
-        )
+def copter_fleet(physics_rate_hz: float) -> SitlFleet:
+    vehicle = SitlVehicleConfig(
+        profile="ardupilot_copter", initial_mode="GUIDED", physics_rate_hz=physics_rate_hz
     )
+    return SitlFleet(SitlFleetConfig(vehicles=(vehicle,)))
 
 
 def pymavlink_into_vehicle(
-    count: int, rate_hz: float, dither_s: float = 0.0
+    count: int, rate_hz: float, physics_rate_hz: float, dither_s: float = 0.0
 ) -> tuple[list[float], list[float], list[float]]:
     """A hand-paced pymavlink stream into an armed Copter in GUIDED."""
-    with copter_fleet() as fleet:
+    with copter_fleet(physics_rate_hz) as fleet:
         vehicle = fleet.vehicles[0]
         vehicle.rules.request_arm(arm=True, force=True, now_s=time.monotonic())
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -186,7 +185,7 @@ class StampingTransport:
 
 
 def driver_into_vehicle(
-    seconds: float, rate_hz: float
+    seconds: float, rate_hz: float, physics_rate_hz: float
 ) -> tuple[list[float], list[float], list[float]] | str:
     """The MAVLink driver's stream into the vehicle; a string says why it could not run."""
     try:
@@ -197,7 +196,7 @@ def driver_into_vehicle(
         return f"driver not importable: {exc}"
     departures: list[tuple[float, float]] = []
     calls: dict[float, float] = {}
-    with copter_fleet() as fleet:
+    with copter_fleet(physics_rate_hz) as fleet:
         vehicle = fleet.vehicles[0]
         config = MavlinkConfig(
             connection=f"udpout:127.0.0.1:{vehicle.port}",
@@ -265,7 +264,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=10.0)
     parser.add_argument("--rate-hz", type=float, default=50.0)
+    parser.add_argument("--physics-rate-hz", type=float, default=100.0)
     args = parser.parse_args()
+    step_s = 1.0 / args.physics_rate_hz
     count = int(args.seconds * args.rate_hz)
 
     print(
@@ -273,17 +274,19 @@ def main() -> None:
     )
     raw = raw_loopback(count, args.rate_hz)
     print(f"  raw pymavlink loopback (send -> parsed):     {percentiles_ms(raw)}")
-    received, acted, arrivals = pymavlink_into_vehicle(count, args.rate_hz)
+    received, acted, arrivals = pymavlink_into_vehicle(count, args.rate_hz, args.physics_rate_hz)
     print(f"  pymavlink -> vehicle decoded:                {percentiles_ms(received)}")
-    print(f"  pymavlink -> vehicle acted on (100 Hz step): {percentiles_ms(acted)}")
+    print(f"  pymavlink -> vehicle acted on (next step):   {percentiles_ms(acted)}")
     print(
         f"  pymavlink stream at the vehicle:             {stream_figures(arrivals, args.rate_hz)}"
     )
     # A sender locked to a multiple of the physics period waits the same part of a step
     # every time; dithering each send over one physics period samples every phase.
-    _, dithered, _ = pymavlink_into_vehicle(count, args.rate_hz, dither_s=0.01)
+    _, dithered, _ = pymavlink_into_vehicle(
+        count, args.rate_hz, args.physics_rate_hz, dither_s=step_s
+    )
     print(f"  same, send phase dithered over one step:     {percentiles_ms(dithered)}")
-    result = driver_into_vehicle(args.seconds, args.rate_hz)
+    result = driver_into_vehicle(args.seconds, args.rate_hz, args.physics_rate_hz)
     if isinstance(result, str):
         print(f"  driver: {result}")
         return
@@ -299,8 +302,9 @@ def main() -> None:
         )
     wait_ms = statistics.median(acted) * 1e3 - statistics.median(received) * 1e3
     print(
-        "  ('acted on' includes waiting for the next 100 Hz physics step, 0-10 ms by the"
-        f" sender's phase; undithered median wait {wait_ms:.2f} ms here)"
+        f"  ('acted on' includes waiting for the next {args.physics_rate_hz:.0f} Hz physics step,"
+        f" 0-{step_s * 1e3:.1f} ms by the sender's phase; undithered median wait"
+        f" {wait_ms:.2f} ms here)"
     )
 
 

@@ -25,6 +25,8 @@ vehicle's side, each with the firmware source it models:
   (inject one with ``fail_prearm``); force (param2 = 21196) skips pre-arm checks only.
 - RC override is accepted only from the GCS system id (MAV_GCS_SYSID / SYSID_MYGCS),
   GCS_Common.cpp handle_rc_channels_override, and flown as a velocity in VELOCITY mode.
+- GCS failsafe (ArduPilot, only with FS_GCS_ENABLE set, off by default): no HEARTBEAT from
+  the GCS system id for FS_GCS_TIMEOUT while armed -> Blimp disarms, Copter and Rover RTL.
 
 Outside its velocity mode, disarmed, or after a timeout the vehicle holds still: the SITL
 vehicle flies no missions and no position targets. It is always at its configured altitude
@@ -171,6 +173,8 @@ class AutopilotRules:
         self._rc_override_pwm: dict[int, int] = {}
         self._rc_override_s: float | None = None
         self.rc_override_rejected = 0
+        self._gcs_heartbeat_s: float | None = None
+        self._gcs_failsafe_active = False
         self.targets_dropped = 0
         self._now_s = now_s
 
@@ -368,6 +372,7 @@ class AutopilotRules:
         mode (PX4) and queue the firmware's STATUSTEXT.
         """
         self._now_s = now_s
+        self._check_gcs_failsafe(now_s)
         if self.profile.velocity_command is VelocityCommand.RC_CHANNELS_OVERRIDE:
             return self._blimp_velocity(now_s, yaw_rad)
         if self.is_px4 and self.in_velocity_mode and self.armed:
@@ -384,6 +389,33 @@ class AutopilotRules:
                     self._say(MAV_SEVERITY_WARNING, "target not received last 3secs, stopping")
             return 0.0, 0.0
         return self._target.north_mps, self._target.east_mps
+
+    # ---------------------------------------------------------------- GCS failsafe
+    def on_heartbeat(self, sender_system_id: int, now_s: float) -> None:
+        """A HEARTBEAT: only the GCS system id's keeps the GCS failsafe at bay."""
+        if sender_system_id == self.gcs_system_id():
+            self._gcs_heartbeat_s = now_s
+
+    def _check_gcs_failsafe(self, now_s: float) -> None:
+        # ArduPilot with FS_GCS_ENABLE set: no heartbeat from the GCS system id for
+        # FS_GCS_TIMEOUT while armed, having heard one. Blimp disarms; Copter and Rover
+        # return (RTL). PX4's data-link-loss action (NAV_DLL_ACT) is off by default and is
+        # not modelled.
+        if self.is_px4 or self._gcs_heartbeat_s is None:
+            return
+        if now_s - self._gcs_heartbeat_s <= self.params.get("FS_GCS_TIMEOUT", 5.0):
+            self._gcs_failsafe_active = False
+            return
+        enabled = self.params.get("FS_GCS_ENABLE", 0.0) != 0.0
+        if self._gcs_failsafe_active or not self.armed or not enabled:
+            return
+        self._gcs_failsafe_active = True
+        self._say(MAV_SEVERITY_CRITICAL, "GCS Failsafe")
+        if self.profile.name == "ardupilot_blimp":
+            self.armed = False
+            self._rc_override_pwm.clear()
+        elif "RTL" in self.profile.modes:
+            self._enter_mode("RTL")
 
     def _offboard_lost(self) -> None:
         action = int(self.params.get("COM_OBL_RC_ACT", 0.0))

@@ -89,6 +89,9 @@ def _ardupilot_common(system_id: int, gcs_system_id: int) -> list[ParameterSpec]
         ParameterSpec("SYSID_THISMAV", MAV_PARAM_TYPE_INT16, system_id, 1, 255),
         ParameterSpec("SYSID_MYGCS", MAV_PARAM_TYPE_INT16, gcs_system_id, 1, 255),
         _int("ARMING_CHECK", 1, MAV_PARAM_TYPE_INT32),
+        # GCS failsafe: off by default, as shipped; FS_GCS_TIMEOUT [s] (ArduCopter/Rover 4.x).
+        ParameterSpec("FS_GCS_ENABLE", MAV_PARAM_TYPE_INT8, 0, 0, 7),
+        _real("FS_GCS_TIMEOUT", 5.0, 2.0, 120.0),
     ]
 
 

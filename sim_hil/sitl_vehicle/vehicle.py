@@ -316,7 +316,10 @@ class SitlVehicle:
 
     def _handle(self, message: MavlinkMessage, now_s: float) -> None:
         kind = message.get_type()
-        if kind in ("HEARTBEAT", "RADIO_STATUS") or not self._for_us(message):
+        if kind == "HEARTBEAT":
+            self.rules.on_heartbeat(message.get_srcSystem(), now_s)
+            return
+        if kind == "RADIO_STATUS" or not self._for_us(message):
             return
         handler = self._handlers.get(kind)
         if handler is None and kind.startswith("PARAM_"):

@@ -139,3 +139,28 @@ def test_shared_frame_maps_offsets_the_ardupilot_way_and_back() -> None:
     assert position.altitude_amsl_m == 102.0
     back = frame.to_local(GeodeticPosition(position.latitude_deg, position.longitude_deg, 102.0))
     assert back == pytest.approx((100.0, 50.0, -2.0))
+
+
+def test_gcs_failsafe_only_when_enabled_and_only_the_gcs_heartbeat_counts() -> None:
+    quiet = rules_for("ardupilot_blimp")  # FS_GCS_ENABLE = 0, as shipped
+    quiet.request_arm(arm=True, force=False, now_s=0.0)
+    quiet.on_heartbeat(255, 0.0)
+    quiet.velocity_setpoint(60.0, 0.0)
+    assert quiet.armed
+
+    blimp = rules_for("ardupilot_blimp", FS_GCS_ENABLE=1, FS_GCS_TIMEOUT=5.0)
+    blimp.request_arm(arm=True, force=False, now_s=0.0)
+    blimp.on_heartbeat(255, 0.0)
+    blimp.on_heartbeat(42, 4.0)  # not the GCS system id: does not count
+    blimp.velocity_setpoint(5.0, 0.0)
+    assert blimp.armed
+    blimp.velocity_setpoint(5.01, 0.0)
+    assert not blimp.armed
+    assert (2, "GCS Failsafe") in blimp.statustexts
+
+    copter = rules_for("ardupilot_copter", FS_GCS_ENABLE=1)
+    copter.request_mode(copter.profile.custom_mode("GUIDED"), 0.0)
+    copter.request_arm(arm=True, force=False, now_s=0.0)
+    copter.on_heartbeat(255, 0.0)
+    copter.velocity_setpoint(5.5, 0.0)
+    assert (copter.mode_name, copter.armed) == ("RTL", True)
