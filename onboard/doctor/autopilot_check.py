@@ -21,10 +21,14 @@ from __future__ import annotations
 
 import contextlib
 import io
+import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import click
+
+from drivers.mavlink.blimp_bridge import bridge_from_vehicle
 from drivers.mavlink.cli import RATE_WINDOW_S
 from drivers.mavlink.cli import _report as fc_check_report
 from drivers.mavlink.driver import MavlinkDriver
@@ -37,9 +41,11 @@ from drivers.mavlink.errors import (
     ProfileMismatchError,
     SigningKeyError,
 )
+from drivers.mavlink.profiles import VelocityCommand
 from onboard.agent_config import AgentConfig
 from onboard.doctor.report import CheckResult, failed, passed, skipped, warned
 
+_LOG = logging.getLogger("onboard.doctor")
 CHECK_FC = "flight_control"
 CHECK_SETPOINT = "setpoint_path"
 MAV_SEVERITY_WARNING = 4
@@ -94,6 +100,11 @@ def _flight_control(driver: MavlinkDriver, config: AgentConfig) -> CheckResult:
     with contextlib.redirect_stdout(buffer):
         try:
             problems = fc_check_report(driver, config.autopilot)
+            if profile.velocity_command is VelocityCommand.RC_CHANNELS_OVERRIDE:
+                # As fc-check does: the Blimp ignores every override unless these agree.
+                bridge = bridge_from_vehicle(driver.read_parameter, config.autopilot.system_id,
+                                             config.autopilot.blimp, _LOG)
+                click.echo(f"blimp bridge: {bridge}")  # captured into the details
         except MavlinkError as exc:
             problems = [str(exc)]
     details = [line for line in buffer.getvalue().splitlines() if line.strip()]

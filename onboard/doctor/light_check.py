@@ -63,7 +63,9 @@ def _collect(read: Callable[[], LightSample], probe: LightProbe,
     while len(collected.fresh) < options.samples and probe.clock() < deadline:
         sample = read()
         if sample.status == "error":
-            collected.errors += 1
+            # Before the first conversion ends "error" means "nothing yet"; after it, the
+            # sensor returns its latest sample unless a bus step failed.
+            collected.errors += 1 if collected.fresh else 0
         elif sample.timestamp_s > last_timestamp:
             last_timestamp = sample.timestamp_s
             collected.fresh.append(sample)

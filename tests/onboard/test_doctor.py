@@ -1,0 +1,282 @@
+"""``swarm doctor`` against a healthy and a broken setup.
+
+Everything runs on 127.0.0.1 in this process: SITL vehicles (sim_hil.sitl_vehicle.SitlFleet,
+port 0), the register-level fake light chips (tests/drivers/fake_i2c*.py) handed in through
+the doctor's LightProbe hook, another robot (its Presence token and a PosePublisher, with a
+wall clock we can put off), and the real ground-station listener (groundstation.listener),
+each on its own Zenoh session of an embedded swarm at a free rendezvous port.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import socket
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+from click.testing import CliRunner
+from fake_i2c import FakeClock, FakeI2CBus
+from fake_i2c_bh1750 import FakeBh1750
+
+from drivers.zenoh_link.config import ZenohConfig
+from drivers.zenoh_link.publish import PosePublisher, Presence
+from drivers.zenoh_link.session import open_session
+from groundstation.ingest import SwarmIngest
+from groundstation.listener import SwarmListener
+from groundstation.swarm_state import SwarmState
+from onboard.doctor import DoctorOptions, Verdict, run_doctor
+from onboard.doctor.autopilot_check import AutopilotCheckOptions
+from onboard.doctor.cli import doctor_command
+from onboard.doctor.light_check import LightCheckOptions, LightProbe
+from onboard.doctor.network_check import NetworkCheckOptions
+from onboard.doctor.report import exit_code
+from onboard.interfaces import Pose2D
+from sim_hil.sitl_vehicle import SitlFleet, SitlFleetConfig, SitlVehicle, SitlVehicleConfig
+
+SWARM = "doc"
+
+
+def free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return int(probe.getsockname()[1])
+
+
+@pytest.fixture
+def sitl() -> Iterator[Callable[..., SitlVehicle]]:
+    fleets: list[SitlFleet] = []
+
+    def start(profile: str, **options: Any) -> SitlVehicle:
+        fleet = SitlFleet(SitlFleetConfig(vehicles=(
+            SitlVehicleConfig.model_validate({"profile": profile, **options}),)))
+        fleets.append(fleet.start())
+        return fleet.vehicles[0]
+
+    yield start
+    for fleet in fleets:
+        fleet.stop()
+
+
+@pytest.fixture
+def zenoh_port() -> int:
+    return free_port()
+
+
+def zenoh_config(port: int) -> ZenohConfig:
+    return ZenohConfig.model_validate(
+        {"swarm_id": SWARM, "session": {"kind": "embedded", "rendezvous_port": port}})
+
+
+@dataclass
+class OtherRobot:
+    """Another robot's agent as the network sees it: liveliness token and poses at 20 Hz."""
+
+    robot_id: str
+    clock_offset_s: float = 0.0
+    published: int = 0
+
+
+@contextlib.contextmanager
+def other_robot(port: int, robot: OtherRobot) -> Iterator[OtherRobot]:
+    stop = threading.Event()
+    with open_session(zenoh_config(port)) as session, Presence(
+        session, swarm_id=SWARM, robot_id=robot.robot_id
+    ), PosePublisher(session, swarm_id=SWARM, robot_id=robot.robot_id, frame_id="swarm",
+                     rate_hz=20.0, wall_clock=lambda: time.time() + robot.clock_offset_s
+                     ) as poses:
+
+        def publish() -> None:
+            while not stop.wait(0.05):
+                poses.publish(Pose2D(1.0, 2.0, 0.0, 0.0, time.monotonic()))
+                robot.published += 1
+
+        thread = threading.Thread(target=publish, daemon=True)
+        thread.start()
+        try:
+            yield robot
+        finally:
+            stop.set()
+            thread.join(timeout=2.0)
+
+
+@contextlib.contextmanager
+def ground_station(port: int) -> Iterator[SwarmIngest]:
+    """The real ground-station subscriptions (nothing recorded)."""
+    with open_session(zenoh_config(port)) as session, SwarmIngest(SwarmState(), None) as ingest, \
+            SwarmListener(session, SWARM, ingest):
+        yield ingest
+
+
+def robot_config(tmp_path: Path, vehicle_port: int, zenoh_port: int, profile: str,
+                 **extra: Any) -> Path:
+    document: dict[str, Any] = {
+        "robot_id": "b1",
+        "autopilot": {"kind": "mavlink", "connection": f"udpout:127.0.0.1:{vehicle_port}",
+                      "profile": profile, "timeouts": {"heartbeat_wait_s": 3.0,
+                                                       "command_ack_s": 0.5}},
+        "light_sensor": {"kind": "bh1750", "bus": 1, "address": 0x23},
+        "controller": {"filter": {"kind": "kalman", "relative_noise": 0.05}},
+        "zenoh": zenoh_config(zenoh_port).model_dump(mode="json"),
+        "blackbox": {"directory": str(tmp_path / "blackbox")},
+    }
+    for key, value in extra.items():
+        document[key] = value
+    path = tmp_path / "b1.yaml"
+    path.write_text(yaml.safe_dump(document))
+    return path
+
+
+def fake_light(lux: float, noise: float = 0.01) -> tuple[LightProbe, FakeBh1750]:
+    clock = FakeClock()
+    chip = FakeBh1750(clock, lux=lux, seed=3)
+    chip.relative_noise = noise
+    return LightProbe(bus=FakeI2CBus({0x23: chip}), clock=clock, sleep=clock.advance), chip
+
+
+def options(probe: LightProbe, **network: Any) -> DoctorOptions:
+    return DoctorOptions(
+        light_probe=probe,
+        light=LightCheckOptions(samples=5),
+        autopilot=AutopilotCheckOptions(stream_s=0.5),
+        network=NetworkCheckOptions(**{"timeout_s": 8.0, **network}),
+        min_free_mb=1.0,
+    )
+
+
+def verdicts(results: list[Any]) -> dict[str, Verdict]:
+    return {r.check: r.verdict for r in results}
+
+
+@pytest.mark.parametrize("profile", ["ardupilot_rover", "ardupilot_copter", "px4",
+                                     "ardupilot_blimp"])
+def test_healthy_robot_passes_every_check_and_the_vehicle_keeps_its_mode(
+        profile, sitl, zenoh_port, tmp_path, capsys):
+    vehicle = sitl(profile)
+    mode_before = vehicle.mode_name
+    probe, _chip = fake_light(300.0)
+    config = robot_config(tmp_path, vehicle.port, zenoh_port, profile)
+    with other_robot(zenoh_port, OtherRobot("b2")), ground_station(zenoh_port):
+        results = run_doctor(config, options(probe, expected_robots=("b2",)))
+    out = capsys.readouterr().out
+    assert all(v is Verdict.PASS for v in verdicts(results).values()), out
+    assert exit_code(results) == 0
+    assert vehicle.mode_name == mode_before  # the pilot's mode is restored
+    assert not vehicle.armed  # the doctor never arms
+    assert f"modes of {profile}" in out
+    assert "b2: d_min" in out
+
+
+def test_broken_setup_fails_each_check_with_its_fix(sitl, zenoh_port, tmp_path, capsys):
+    # No vehicle answers at the port; the sensor reads darkness; b2's clock is 0.5 s ahead;
+    # b3 is expected but absent; no ground station; the black-box path is a file.
+    silent_port = free_port()
+    probe, _chip = fake_light(0.0, noise=0.0)
+    (tmp_path / "not-a-dir").write_text("")
+    config = robot_config(tmp_path, silent_port, zenoh_port, "ardupilot_rover",
+                          blackbox={"directory": str(tmp_path / "not-a-dir" / "bb")})
+    with other_robot(zenoh_port, OtherRobot("b2", clock_offset_s=-0.5)):
+        results = run_doctor(config, options(probe, expected_robots=("b2", "b3"),
+                                             timeout_s=2.0))
+    out = capsys.readouterr().out
+    assert verdicts(results) == {
+        "config": Verdict.PASS, "light_sensor": Verdict.FAIL, "blackbox": Verdict.FAIL,
+        "flight_control": Verdict.FAIL, "setpoint_path": Verdict.SKIP,
+        "zenoh_robots": Verdict.FAIL, "ground_station": Verdict.FAIL, "clocks": Verdict.FAIL,
+    }, out
+    assert exit_code(results) == 1
+    assert "only dark readings" in out
+    assert "no vehicle heartbeat" in out
+    assert "missing b3" in out
+    assert "b2 +500 ms" in out
+    assert out.count("fix: ") == 6
+
+
+def test_wrong_profile_and_a_blimp_that_ignores_our_override_fail_flight_control(
+        sitl, zenoh_port, tmp_path, capsys):
+    copter = sitl("ardupilot_copter")
+    probe, _ = fake_light(300.0)
+    config = robot_config(tmp_path, copter.port, zenoh_port, "ardupilot_rover")
+    only_fc = frozenset({"light_sensor", "blackbox", "zenoh_robots", "ground_station", "clocks"})
+    results = run_doctor(config, DoctorOptions(light_probe=probe, skip=only_fc))
+    assert verdicts(results)["flight_control"] is Verdict.FAIL
+    assert "autopilot.profile" in capsys.readouterr().out
+
+    blimp = sitl("ardupilot_blimp", gcs_system_id=200)
+    config = robot_config(tmp_path, blimp.port, zenoh_port, "ardupilot_blimp")
+    results = run_doctor(config, DoctorOptions(light_probe=probe, skip=only_fc))
+    out = capsys.readouterr().out
+    assert verdicts(results)["flight_control"] is Verdict.FAIL, out
+    assert "MAV_GCS_SYSID is 200" in out
+    assert blimp.mode_name == "MANUAL"
+
+
+def test_an_armed_vehicle_is_not_commanded(sitl, zenoh_port, tmp_path, capsys):
+    vehicle = sitl("ardupilot_rover")
+    vehicle.rules.armed = True
+    probe, _ = fake_light(300.0)
+    config = robot_config(tmp_path, vehicle.port, zenoh_port, "ardupilot_rover")
+    skip = frozenset({"light_sensor", "blackbox", "zenoh_robots", "ground_station", "clocks"})
+    results = run_doctor(config, DoctorOptions(light_probe=probe, skip=skip))
+    assert verdicts(results)["setpoint_path"] is Verdict.WARN, capsys.readouterr().out
+    assert vehicle.mode_name == "MANUAL"
+
+
+@pytest.mark.parametrize(("lux", "noise", "fail_always", "verdict", "words"), [
+    (300.0, 0.01, False, Verdict.PASS, "noise"),
+    (0.0, 0.0, False, Verdict.FAIL, "only dark"),
+    (1e6, 0.0, False, Verdict.FAIL, "only saturated"),
+    (300.0, 0.0, True, Verdict.FAIL, "does not respond"),
+    (300.0, 0.4, False, Verdict.WARN, "noise"),
+])
+def test_light_sensor_plausibility(  # noqa: PLR0917 - parametrized
+        lux, noise, fail_always, verdict, words, tmp_path, capsys):
+    probe, chip = fake_light(lux, noise)
+    chip.fail_always(fail_always)
+    config = robot_config(tmp_path, 1, 1, "ardupilot_rover")
+    skip = frozenset({"blackbox", "flight_control", "setpoint_path", "zenoh_robots",
+                      "ground_station", "clocks"})
+    results = run_doctor(config, DoctorOptions(light_probe=probe, skip=skip))
+    out = capsys.readouterr().out
+    assert verdicts(results)["light_sensor"] is verdict, out
+    assert words in out
+
+
+def test_a_bad_config_names_the_key_and_exits_1(tmp_path):
+    # Inconsistent (start.mode not a Rover mode): named, and the other checks still run.
+    config = robot_config(tmp_path, 1, 1, "ardupilot_rover", start={"trigger": "mode",
+                                                                     "mode": "VELOCITY"})
+    skip = [f"--skip={name}" for name in ("light_sensor", "flight_control", "setpoint_path",
+                                          "zenoh_robots", "ground_station", "clocks")]
+    result = CliRunner().invoke(doctor_command, ["--config", str(config), *skip])
+    assert result.exit_code == 1
+    assert "FAIL  config" in result.output
+    assert "start.mode: 'VELOCITY' is not a ardupilot_rover mode" in result.output
+    assert "PASS  blackbox" in result.output
+    # Invalid: the schema names the key, and nothing else can run.
+    document = yaml.safe_load(config.read_text())
+    document["autopilot"]["max_speed_mps"] = -1
+    config.write_text(yaml.safe_dump(document))
+    result = CliRunner().invoke(doctor_command, ["--config", str(config)])
+    assert result.exit_code == 1
+    assert "autopilot.max_speed_mps" in result.output
+    assert "SKIP  flight_control   the config does not load" in result.output
+
+
+def test_clock_method_uses_the_smallest_delay(tmp_path):
+    from onboard.doctor.network_check import _clock_result
+
+    opts = NetworkCheckOptions(clock_tolerance_s=0.02)
+    # Delays of a robot 5 ms behind us, with 1-40 ms of queueing: d_min is 6 ms.
+    ok = _clock_result({"b2": [0.006, 0.045, 0.020]}, {"b2"}, opts)
+    assert ok.verdict is Verdict.PASS
+    assert "b2: d_min +6.0 ms over 3 poses" in ok.details
+    off = _clock_result({"b2": [0.031, 0.2]}, {"b2", "b3"}, opts)
+    assert off.verdict is Verdict.FAIL
+    assert "b3: alive but no pose heard" in off.details
+    assert _clock_result({}, {"b2"}, opts).verdict is Verdict.WARN
