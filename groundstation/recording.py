@@ -25,9 +25,10 @@ from drivers.zenoh_link.messages import MESSAGE_TYPES, WireMessage
 
 RECORDING_STEM = "gcs"
 DEFAULT_MAX_FILE_BYTES = 512 * 1024 * 1024
-# Half a second of chunk age plus the flusher's 0.1 s period keeps a SIGKILL's loss well
-# inside the one second the issue allows.
-DEFAULT_MAX_CHUNK_AGE_S = 0.5
+# 0.3 s of chunk age plus the flusher's 0.1 s period keeps a SIGKILL's loss inside the one
+# second the issue allows with room for a loaded CPU (the ingest queue and the flusher
+# thread run late when the machine is busy; 0.5 s lost messages at a load of 7 on 2 cores).
+DEFAULT_MAX_CHUNK_AGE_S = 0.3
 # 100 robots at 50 Hz fill 256 KiB in about 0.2 s; smaller chunks would only cost overhead.
 DEFAULT_CHUNK_SIZE_BYTES = 256 * 1024
 

@@ -66,7 +66,8 @@ def gcs_process(out_dir: Path, config_path: Path, *extra: str) -> Iterator[subpr
     ).start()
     process.output_lines = lines  # type: ignore[attr-defined]
     try:
-        deadline = time.monotonic() + 30
+        # Generous: importing zenoh, rerun and mcap takes seconds on a loaded machine.
+        deadline = time.monotonic() + 60
         while True:
             try:
                 line = lines.get(timeout=max(0.0, deadline - time.monotonic()))
