@@ -100,7 +100,7 @@ def summarise(
     gap_threshold_s: float = 1.0,
     mission_metrics: Mapping[str, object] | None = None,
 ) -> RunSummary:
-    """One pass over records in time order (as ``merged_records`` yields them)."""
+    """One pass over records in time order (as ``load_recordings`` merges them)."""
     streams: dict[tuple[str, str], _Stream] = {}
     gaps: list[tuple[str, str, int, int]] = []
     start_ns: int | None = None

@@ -314,3 +314,15 @@ def test_silence_between_events_is_not_a_gap() -> None:
     summary = summarise([event(0, 0.0), event(1, 30.0)])
     assert summary.gaps == ()
     assert summary.duration_s == 30.0
+
+
+def test_an_agent_restart_is_counted_not_taken_for_lost_messages() -> None:
+    from groundstation.replay.recording import ReplayRecord
+
+    records = []
+    for k, seq in enumerate([0, 1, 2, 3, 4, 0, 1, 2, 5]):
+        message = pose("b1", seq, k / 10, 0.0, 0.0)
+        records.append(ReplayRecord(T0_NS + k * 10**8, "b1", "pose", message, message.encode()))
+    (figures,) = summarise(records).topics
+    assert figures.restarts == 1
+    assert figures.lost_by_seq == 2  # 3 and 4 of the second run never came
