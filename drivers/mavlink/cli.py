@@ -112,7 +112,15 @@ def fc_check_command(config_path: str, overrides: tuple[str, ...], hold_s: float
                 bridge = bridge_from_vehicle(
                     driver.read_parameter, config.system_id, config.blimp, _LOG
                 )
-                click.echo(f"blimp bridge: {bridge}")
+                front = bridge.front
+                click.echo(
+                    f"blimp bridge: right ch{bridge.right_channel}, front ch{bridge.front_channel}"
+                    f", up ch{bridge.up_channel}, yaw ch{bridge.yaw_channel}; LOIT_MAX_VELX "
+                    f"{bridge.max_vel_x_mps:.2f}, LOIT_MAX_VELY {bridge.max_vel_y_mps:.2f} m/s; "
+                    f"{'earth' if bridge.simple_mode else 'body'}-frame sticks; front stick "
+                    f"{front.min_pwm}/{front.trim_pwm}/{front.max_pwm} us, dead zone "
+                    f"{front.dead_zone_pwm}{', reversed' if front.reversed else ''}"
+                )
             if hold_s is not None:
                 driver.take_control()
                 click.echo(f"in control ({config.autopilot_profile.velocity_mode}); holding")

@@ -211,6 +211,10 @@ class MavlinkDriver:
         vehicle's parameters. Raises CommandRefusedError with the vehicle's reason,
         CommandTimeoutError, ModeNotReachedError, BridgeMismatchError or LinkNotUpError;
         on failure streaming stops again.
+
+        It does not take off: ArduCopter in GUIDED does not fly velocity targets while
+        landed, so a Copter-firmware vehicle must already be airborne (taken off by the pilot
+        or a takeoff command) before the agent streams; Rover and Blimp move from rest.
         """
         self._require_connected()
         if self.profile.velocity_command is pf.VelocityCommand.RC_CHANNELS_OVERRIDE:

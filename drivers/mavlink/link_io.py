@@ -145,7 +145,11 @@ class LinkIO:
     def _tick(self, due_s: dict[str, float]) -> None:
         intervals_s = self._intervals_s
         now_s = self._monotonic()
-        self._poll(max(0.0, min(due_s["heartbeat"], due_s["stream"], now_s + MAX_WAIT_S) - now_s))
+        wake_s = min(due_s["heartbeat"], due_s["stream"], now_s + MAX_WAIT_S)
+        if self._new_command and self.streaming:
+            # A command held back by the rate cap goes out as soon as the cap allows.
+            wake_s = min(wake_s, self._last_stream_s + intervals_s["immediate"])
+        self._poll(max(0.0, wake_s - now_s))
         if self._pending_failure is not None:
             failure, self._pending_failure = self._pending_failure, None
             self._on_transport_failed(failure)

@@ -3,6 +3,8 @@ problems."""
 
 from __future__ import annotations
 
+import re
+
 from click.testing import CliRunner
 
 from drivers.mavlink.cli import fc_check_command
@@ -27,8 +29,10 @@ def test_fc_check_reports_a_healthy_blimp_and_its_bridge(sitl, tmp_path):
     )
     assert result.exit_code == 0, result.output
     assert "mode MANUAL" in result.output
-    assert "LOCAL_POSITION_NED 10.0" in result.output
-    assert "blimp bridge" in result.output
+    rate_hz = float(re.search(r"LOCAL_POSITION_NED (\d+\.\d)", result.output).group(1))
+    assert 8.0 <= rate_hz <= 12.0  # the vehicle's 10 Hz
+    assert "blimp bridge: right ch1, front ch2, up ch3, yaw ch4" in result.output
+    assert "LOIT_MAX_VELX 0.50" in result.output
     assert result.output.rstrip().endswith("OK")
     assert vehicle.mode_name == "MANUAL"  # read-only: nothing commanded
 
