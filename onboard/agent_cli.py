@@ -1,5 +1,11 @@
 """``swarm agent --config ROBOT.yaml``: run one robot's agent until stopped.
 
+With ``start.trigger: flag`` the agent takes control only when started with ``--go`` (the
+ground crew's explicit go on the command line); without it, or with --go under any other
+trigger, it exits 2 before opening anything. On SIGTERM, SIGINT, --duration or an exception in
+the loop it hands the vehicle back (Agent.shutdown: hold, then the profile's hold mode or the
+Blimp's RC override released) before exiting.
+
 Exit codes: 0 after a clean stop (SIGINT, SIGTERM or --duration), 2 for a bad config, 3 when
 the agent cannot start (no vehicle heartbeat, no sensor, Zenoh unreachable), with one
 message that says which part failed and why.
@@ -27,10 +33,12 @@ EXIT_BAD_CONFIG, EXIT_START_FAILED = 2, 3
 @click.option("--set", "overrides", multiple=True, metavar="KEY.PATH=VALUE",
               help="Override a config key; the value is parsed as YAML. Repeatable.")
 @click.option("--duration", type=float, default=None, help="Stop after this many seconds.")
+@click.option("--go", is_flag=True,
+              help="The crew's go for start.trigger: flag (required with it, refused without).")
 @click.option("--log-level", default="INFO", show_default=True,
               type=click.Choice(["DEBUG", "INFO", "WARNING", "ERROR"]))
 def agent_command(config_path: Path, overrides: tuple[str, ...], duration: float | None,
-                  log_level: str) -> None:
+                  go: bool, log_level: str) -> None:
     """Run the onboard agent of one robot."""
     logging.basicConfig(level=log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     from onboard.agent_config import load_agent_config
@@ -41,6 +49,13 @@ def agent_command(config_path: Path, overrides: tuple[str, ...], duration: float
         click.echo(f"error: bad agent config {exc.source}:", err=True)
         for problem in exc.problems:
             click.echo(f"  {problem}", err=True)
+        sys.exit(EXIT_BAD_CONFIG)
+    if go != (config.start.trigger == "flag"):
+        # The go and the trigger must agree: a --go that a config ignores, or a flag-trigger
+        # agent started without one (e.g. by a service), would hide whose go started it.
+        click.echo(f"error: --go {'given' if go else 'missing'}: it is the go of "
+                   f"start.trigger flag, and this config's trigger is {config.start.trigger}",
+                   err=True)
         sys.exit(EXIT_BAD_CONFIG)
 
     stop = threading.Event()

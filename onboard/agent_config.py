@@ -14,6 +14,7 @@
     zenoh: {swarm_id: lab, session: {kind: embedded}}           # drivers.zenoh_link.config
     blackbox: {directory: logs/blackbox, max_file_mb: 256}
     start: {trigger: immediate}              # or {trigger: armed} / {trigger: mode, mode: GUIDED}
+                                             # or {trigger: flag}: swarm agent --go
 
 A ``kind:`` key selects each implementation. Hardware kinds are validated by their driver's
 schema; ``light_sensor.kind: simulated`` is validated by sim_hil's, imported only when a
@@ -84,12 +85,14 @@ class BlackBoxConfig(StrictModel):
 
 
 class StartConfig(StrictModel):
-    """When the agent takes control: at once, once the pilot arms, or in a given mode.
+    """When the agent takes control: at once, once the pilot arms, in a given mode, or on
+    the ground crew's command-line go (``flag``: ``swarm agent --go``; without --go the
+    agent refuses to start, and --go is refused with any other trigger).
 
     Until then it runs the whole loop, logs and publishes, but sends nothing to the vehicle.
     """
 
-    trigger: Literal["immediate", "armed", "mode"] = "immediate"
+    trigger: Literal["immediate", "armed", "mode", "flag"] = "immediate"
     mode: str | None = None
 
     @model_validator(mode="after")

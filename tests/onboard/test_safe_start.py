@@ -1,0 +1,189 @@
+"""Safe start and stop: the agent takes control only on its configured go, and on SIGTERM, on
+a crash in the loop and on a normal stop it leaves the vehicle in the profile's defined state
+(Rover HOLD, PX4 AUTO_LOITER, Blimp LOITER with the RC override released).
+
+The SITL vehicle runs in this process (port 0 on 127.0.0.1) so its mode can be watched; the
+agent runs as a real process for the signal test, in-process (click's runner) for the others.
+Its light is the simulated sensor and its Zenoh an embedded session at a free port.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+from click.testing import CliRunner
+
+from drivers.mavlink.profiles import PROFILES
+from onboard.agent import Agent
+from onboard.agent_cli import agent_command
+from sim_hil.sitl_vehicle import SitlFleet, SitlFleetConfig, SitlVehicle, SitlVehicleConfig
+
+
+def free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return int(probe.getsockname()[1])
+
+
+def wait_for(condition: Callable[[], Any], timeout_s: float, what: str) -> Any:
+    deadline = time.monotonic() + timeout_s
+    while True:
+        value = condition()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}")
+        time.sleep(0.02)
+
+
+@pytest.fixture
+def sitl() -> Iterator[Callable[[str], SitlVehicle]]:
+    fleets: list[SitlFleet] = []
+
+    def start(profile: str) -> SitlVehicle:
+        fleet = SitlFleet(SitlFleetConfig(vehicles=(SitlVehicleConfig(profile=profile),)))
+        fleets.append(fleet.start())
+        return fleet.vehicles[0]
+
+    yield start
+    for fleet in fleets:
+        fleet.stop()
+
+
+class ModeWatch:
+    """Every mode the vehicle shows, polled on a thread (a mode lasts far longer than 10 ms)."""
+
+    def __init__(self, vehicle: SitlVehicle) -> None:
+        self.vehicle = vehicle
+        self.seen: list[str] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        while not self._stop.wait(0.01):
+            mode = self.vehicle.mode_name
+            if not self.seen or self.seen[-1] != mode:
+                self.seen.append(mode)
+
+    def __enter__(self) -> ModeWatch:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+
+
+def agent_config(tmp_path: Path, vehicle: SitlVehicle, trigger: str = "immediate") -> Path:
+    document = {
+        "robot_id": "r1",
+        "autopilot": {"kind": "mavlink", "connection": f"udpout:127.0.0.1:{vehicle.port}",
+                      "profile": vehicle.config.profile,
+                      "timeouts": {"heartbeat_wait_s": 5.0, "command_ack_s": 0.5}},
+        "light_sensor": {"kind": "simulated", "field": {"kind": "convex"}},
+        "zenoh": {"swarm_id": "safe", "session": {"kind": "embedded",
+                                                  "rendezvous_port": free_port()}},
+        "blackbox": {"directory": str(tmp_path / "blackbox")},
+        "start": {"trigger": trigger},
+    }
+    path = tmp_path / "r1.yaml"
+    path.write_text(yaml.safe_dump(document))
+    return path
+
+
+def handed_back(vehicle: SitlVehicle) -> bool:
+    """The profile's defined state after a stop: its hold mode; Blimp: no override held."""
+    profile = PROFILES[vehicle.config.profile]
+    released = not vehicle.rules._rc_override_pwm
+    return vehicle.mode_name == profile.hold_mode and released
+
+
+@contextlib.contextmanager
+def agent_process(config: Path, *extra: str) -> Iterator[subprocess.Popen[str]]:
+    argv = [sys.executable, "-c", "from onboard.cli import main; main()", "agent",
+            "--config", str(config), *extra]
+    process = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    try:
+        yield process
+    finally:
+        if process.poll() is None:
+            process.kill()
+        process.wait(timeout=10)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("profile", "trigger", "extra"), [
+    ("ardupilot_rover", "immediate", ()),
+    ("ardupilot_blimp", "flag", ("--go",)),
+])
+def test_sigterm_hands_the_vehicle_back(profile, trigger, extra, sitl, tmp_path):
+    vehicle = sitl(profile)
+    velocity_mode = PROFILES[profile].velocity_mode
+    with ModeWatch(vehicle) as watch, agent_process(agent_config(tmp_path, vehicle, trigger),
+                                                    *extra) as agent:
+        assert agent.stdout is not None
+        ready = agent.stdout.readline()  # blocks until AGENT-READY (or the process ends)
+        assert ready.startswith("AGENT-READY"), agent.stderr.read() if agent.stderr else ""
+        wait_for(lambda: vehicle.mode_name == velocity_mode, 30.0, f"{velocity_mode}")
+        agent.send_signal(signal.SIGTERM)
+        assert agent.wait(timeout=30) == 0
+    assert handed_back(vehicle), watch.seen
+    assert watch.seen[-2:] == [velocity_mode, PROFILES[profile].hold_mode]
+
+
+def test_normal_stop_hands_the_vehicle_back(sitl, tmp_path):
+    vehicle = sitl("px4")
+    with ModeWatch(vehicle) as watch:
+        result = CliRunner().invoke(agent_command, ["--config", str(agent_config(
+            tmp_path, vehicle)), "--duration", "4"])
+    assert result.exit_code == 0, result.output
+    assert "OFFBOARD" in watch.seen, watch.seen
+    assert handed_back(vehicle), watch.seen
+
+
+def test_a_crash_in_the_loop_hands_the_vehicle_back(sitl, tmp_path, monkeypatch):
+    vehicle = sitl("ardupilot_blimp")
+    tick = Agent.tick
+
+    def crashing_tick(self: Agent, now_s: float) -> Any:
+        record = tick(self, now_s)
+        if record.autopilot.in_control and self.stats.ticks > 10:
+            raise RuntimeError("injected fault in the loop")
+        return record
+
+    monkeypatch.setattr(Agent, "tick", crashing_tick)
+    with ModeWatch(vehicle) as watch:
+        result = CliRunner().invoke(agent_command, ["--config", str(agent_config(
+            tmp_path, vehicle)), "--duration", "30"])
+    assert result.exit_code == 3, result.output
+    assert "RuntimeError: injected fault in the loop" in result.output
+    assert "VELOCITY" in watch.seen, watch.seen
+    assert handed_back(vehicle), watch.seen
+
+
+def test_the_flag_trigger_needs_go_and_go_needs_the_flag_trigger(sitl, tmp_path):
+    vehicle = sitl("ardupilot_rover")
+    with ModeWatch(vehicle) as watch:
+        no_go = CliRunner().invoke(agent_command, ["--config", str(agent_config(
+            tmp_path, vehicle, "flag"))])
+        stray_go = CliRunner().invoke(agent_command, ["--config", str(agent_config(
+            tmp_path, vehicle, "armed")), "--go"])
+    assert no_go.exit_code == 2
+    assert "--go missing" in no_go.output
+    assert stray_go.exit_code == 2
+    assert "--go given" in stray_go.output
+    assert set(watch.seen) <= {"MANUAL"}  # nothing was commanded
+    assert vehicle.mode_name == "MANUAL"
