@@ -7,15 +7,21 @@ the table once; dynamic ones (k nearest, within a range) rebuild it every step f
 positions, as the paper's dynamic graph does ("the 3 closest agents at each instant").
 
 The k-nearest graph is directed, as in the paper: i choosing j does not make j choose i.
+It is exact: each agent gets its k closest other agents, nearest first, ties between equal
+distances going to the lower agent id (so a run never depends on search order). The search
+is a compiled uniform-grid (cell list) search, about O(N k) per step; a k-d tree built in
+Python every step cost more than the rest of the simulator step (scipy's cKDTree: about
+170 µs for 100 agents and 1.8 ms for 1000).
 """
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple, Protocol
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
-from scipy.spatial import cKDTree
 
 from sim_hil.scenario import (
     CompleteGraph,
@@ -60,21 +66,143 @@ class StaticGraph:
 
 
 class NearestNeighbours:
-    """Each agent's k closest other agents, recomputed from positions (a k-d tree)."""
+    """Each agent's k closest other agents, recomputed from positions (see the module doc)."""
 
     def __init__(self, count: int, k: int) -> None:
         if not 1 <= k < count:
             raise ValueError(f"k = {k} nearest needs 1 <= k < {count} agents")
         self.k = k
-        self._rows = np.arange(count)[:, None]
         self._valid = np.ones((count, k), dtype=bool)
 
     def neighbours(self, positions_m: FloatArray) -> NeighbourTable:
-        _, idx = cKDTree(positions_m).query(positions_m, k=self.k + 1)
-        keep = idx != self._rows
-        # Coincident agents can push an agent's own id out of its k+1 nearest: drop the farthest.
-        keep[keep.all(axis=1), -1] = False
-        return NeighbourTable(idx[keep].reshape(-1, self.k), self._valid)
+        index = np.empty((len(positions_m), self.k), dtype=np.intp)
+        if not _k_nearest_each_agent(np.asarray(positions_m, dtype=np.float64), index):
+            raise ValueError("k-nearest graph: agent positions must be finite")
+        return NeighbourTable(index, self._valid)
+
+
+# Grid cells are sized for about this many agents each: fewer means more empty cells to
+# visit, more means more distances to compute.
+_AGENTS_PER_CELL = 2.0
+
+
+@njit(cache=True, error_model="numpy")
+def _k_nearest_each_agent(positions_m: FloatArray, index: NDArray[np.intp]) -> bool:  # noqa: PLR0912
+    """Fill index (N, k): row i the k agents closest to agent i, nearest first, ties to the
+    lower id. False, index unfilled, if a position is not finite.
+
+    For each agent the grid's cells are visited in square rings around its own cell, until
+    every cell not yet visited is farther away than the k-th closest agent found, or none is
+    left. The loop nest is kept whole on purpose: numba does not inline helpers that take
+    arrays, and their calls (reference counting of every array argument) doubled its cost.
+    """
+    count, k = index.shape
+    for i in range(count):
+        if not (math.isfinite(positions_m[i, 0]) and math.isfinite(positions_m[i, 1])):
+            return False
+    x, y = positions_m[:, 0], positions_m[:, 1]
+    grid = _bin_agents(x, y)
+    x_min, y_min, cell, nx, ny = grid.x_min, grid.y_min, grid.cell, grid.nx, grid.ny
+    start, members, cell_x, cell_y = grid.start, grid.members, grid.cell_x, grid.cell_y
+    # Rounding in the binning is far below this, so the stopping test stays exact.
+    slack = 1e-6 * cell + 1e-15 * max(abs(x_min), abs(y_min), abs(x.max()), abs(y.max()))
+    best_sq = np.empty(k)  # the sorted list so far: best_j[s] at squared distance best_sq[s]
+    best_j = np.empty(k, dtype=np.intp)
+    for i in range(count):
+        cx, cy = cell_x[i], cell_y[i]
+        found, ring = 0, 0
+        while True:
+            for gy in range(max(cy - ring, 0), min(cy + ring, ny - 1) + 1):
+                for gx in range(max(cx - ring, 0), min(cx + ring, nx - 1) + 1):
+                    if max(abs(gx - cx), abs(gy - cy)) < ring:
+                        continue  # inside the square: visited in an earlier ring
+                    c = gy * nx + gx
+                    for m in range(start[c], start[c + 1]):
+                        j = members[m]
+                        dx, dy = x[j] - x[i], y[j] - y[i]
+                        d_sq = dx * dx + dy * dy
+                        if j == i or (
+                            found == k and not _precedes(d_sq, j, best_sq[k - 1], best_j[k - 1])
+                        ):
+                            continue  # once the list is full, most candidates stop here
+                        # Insertion into the sorted list; when full, the farthest drops out.
+                        slot = found if found < k else k - 1
+                        while slot > 0 and _precedes(d_sq, j, best_sq[slot - 1], best_j[slot - 1]):
+                            best_sq[slot], best_j[slot] = best_sq[slot - 1], best_j[slot - 1]
+                            slot -= 1
+                        best_sq[slot], best_j[slot] = d_sq, j
+                        found = min(found + 1, k)
+            # Distance from agent i to the nearest cell outside the visited square.
+            margin = math.inf
+            if cx - ring > 0:
+                margin = min(margin, x[i] - (x_min + (cx - ring) * cell))
+            if cx + ring < nx - 1:
+                margin = min(margin, x_min + (cx + ring + 1) * cell - x[i])
+            if cy - ring > 0:
+                margin = min(margin, y[i] - (y_min + (cy - ring) * cell))
+            if cy + ring < ny - 1:
+                margin = min(margin, y_min + (cy + ring + 1) * cell - y[i])
+            if margin == math.inf:
+                break  # every cell visited
+            margin -= slack
+            if found == k and margin > 0.0 and best_sq[k - 1] < margin * margin:
+                break
+            ring += 1
+        index[i, :] = best_j
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def _precedes(d_sq: float, j: int, other_d_sq: float, other_j: int) -> bool:
+    """The order of the neighbour list: nearer first, and the lower id on a tie."""
+    return d_sq < other_d_sq or (d_sq == other_d_sq and j < other_j)
+
+
+class _Grid(NamedTuple):
+    """Agents binned into square cells of side ``cell``: cell (cx, cy), numbered
+    c = cy·nx + cx, spans (x_min, y_min) + [cx, cx + 1)·cell × [cy, cy + 1)·cell and holds
+    the agents members[start[c]:start[c + 1]]; cell_x, cell_y are each agent's cell."""
+
+    x_min: float
+    y_min: float
+    cell: float
+    nx: int
+    ny: int
+    cell_x: NDArray[np.intp]
+    cell_y: NDArray[np.intp]
+    start: NDArray[np.intp]
+    members: NDArray[np.intp]
+
+
+@njit(cache=True, error_model="numpy")
+def _bin_agents(x: FloatArray, y: FloatArray) -> _Grid:
+    """A grid of about _AGENTS_PER_CELL agents per cell over the swarm's bounding box."""
+    count = x.shape[0]
+    x_min, x_max, y_min, y_max = x.min(), x.max(), y.min(), y.max()
+    width, height = x_max - x_min, y_max - y_min
+    cell = math.sqrt(width * height * _AGENTS_PER_CELL / count)
+    # A swarm along a line has no area: then size the cells along its length.
+    cell = max(cell, max(width, height) * _AGENTS_PER_CELL / count)
+    if cell == 0.0:  # every agent at one point
+        cell = 1.0
+    nx = min(int(width / cell) + 1, count)
+    ny = min(int(height / cell) + 1, count)
+    cell_x = np.empty(count, dtype=np.intp)
+    cell_y = np.empty(count, dtype=np.intp)
+    start = np.zeros(nx * ny + 1, dtype=np.intp)
+    for i in range(count):
+        cell_x[i] = min(int((x[i] - x_min) / cell), nx - 1)
+        cell_y[i] = min(int((y[i] - y_min) / cell), ny - 1)
+        start[cell_y[i] * nx + cell_x[i] + 1] += 1
+    for c in range(nx * ny):  # counting sort: cumulative counts are the cells' starts
+        start[c + 1] += start[c]
+    members = np.empty(count, dtype=np.intp)
+    filled = start[:-1].copy()
+    for i in range(count):  # in id order, so each cell lists its agents by id
+        c = cell_y[i] * nx + cell_x[i]
+        members[filled[c]] = i
+        filled[c] += 1
+    return _Grid(x_min, y_min, cell, nx, ny, cell_x, cell_y, start, members)
 
 
 class RangeLimited:

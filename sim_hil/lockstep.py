@@ -161,8 +161,8 @@ class LockstepSimulation:
         self.vehicles.step(out.setpoint, self.dt)
         self.step_index += 1
         after = self.vehicles.positions_m
-        bad = ~(np.abs(after) < DIVERGENCE_LIMIT_M).all(axis=1)
-        if bad.any():
+        if not np.abs(after).max() < DIVERGENCE_LIMIT_M:  # also catches NaN
+            bad = ~(np.abs(after) < DIVERGENCE_LIMIT_M).all(axis=1)
             raise DivergenceError(self.step_index, int(np.argmax(bad)))
         return positions, out.q_hat, out.n_hat, out.setpoint
 

@@ -8,11 +8,17 @@ order every step, so a seed gives the same run byte for byte.
   sample) with probability p_drop.
 - Relative positions: r_j − r_i + η, η ~ N(0, σ_pos² I), independently per agent and
   neighbour (each agent's own estimate of each neighbour).
+
+The random numbers are drawn with the Generator's array calls; applying them is one compiled
+loop (numba) per step, since the same few numpy operations cost about a microsecond each.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from sim_hil.graphs import NeighbourTable
@@ -28,19 +34,62 @@ class SimulatedSensing:
 
     def readings(self, true_reading: FloatArray) -> FloatArray:
         c = self.config
-        out = np.asarray(true_reading, dtype=np.float64)
-        if c.light_noise_relative > 0.0:
-            out = out * (1.0 + c.light_noise_relative * self.rng.standard_normal(out.shape))
-        if c.saturation is not None:
-            out = np.minimum(out, c.saturation)
-        if c.dropout_probability > 0.0:
-            out = np.where(self.rng.random(out.shape) < c.dropout_probability, np.nan, out)
-        return out
+        true_reading = np.asarray(true_reading, dtype=np.float64)
+        shape = true_reading.shape
+        # Drawn in this order, only when enabled, so a seed keeps meaning the same run.
+        noise = (
+            self.rng.standard_normal(shape) if c.light_noise_relative > 0.0 else _NO_DRAWS
+        )
+        uniform = self.rng.random(shape) if c.dropout_probability > 0.0 else _NO_DRAWS
+        return _sense_each_reading(
+            true_reading.reshape(-1), noise.reshape(-1), uniform.reshape(-1),
+            relative_noise=float(c.light_noise_relative),
+            saturation=math.inf if c.saturation is None else float(c.saturation),
+            dropout_probability=float(c.dropout_probability),
+        ).reshape(shape)
 
     def offsets(self, positions_m: FloatArray, table: NeighbourTable) -> FloatArray:
-        offsets = positions_m[table.index] - positions_m[:, None, :]
-        if self.config.position_noise_m > 0.0:
-            offsets = offsets + self.config.position_noise_m * self.rng.standard_normal(
-                offsets.shape
-            )
-        return offsets
+        sigma = self.config.position_noise_m
+        count, slots = table.index.shape
+        noise = self.rng.standard_normal((count, slots, 2)) if sigma > 0.0 else _NO_OFFSETS
+        return _sense_each_offset(
+            np.asarray(positions_m, dtype=np.float64), table.index, noise, float(sigma)
+        )
+
+
+# Stand-ins for draws that are switched off (the compiled loops then never read them).
+_NO_DRAWS = np.zeros(0)
+_NO_OFFSETS = np.zeros((0, 0, 2))
+
+
+@njit(cache=True, error_model="numpy")
+def _sense_each_reading(
+    true_reading: FloatArray, noise: FloatArray, uniform: FloatArray, *,
+    relative_noise: float, saturation: float, dropout_probability: float,
+) -> FloatArray:
+    """r (1 + σ_rel ξ), clipped at saturation (inf: none), NaN with probability p_drop."""
+    out = true_reading.copy()
+    for i in range(out.shape[0]):
+        if noise.shape[0]:
+            out[i] = out[i] * (1.0 + relative_noise * noise[i])
+        out[i] = min(out[i], saturation)
+        if uniform.shape[0] and uniform[i] < dropout_probability:
+            out[i] = math.nan
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def _sense_each_offset(
+    positions_m: FloatArray, index: NDArray[np.intp], noise: FloatArray, sigma_m: float
+) -> FloatArray:
+    """r_j − r_i (+ σ η) for every slot of the neighbour table."""
+    count, slots = index.shape
+    offsets = np.empty((count, slots, 2))
+    for i in range(count):
+        for s in range(slots):
+            j = index[i, s]
+            for axis in range(2):
+                offsets[i, s, axis] = positions_m[j, axis] - positions_m[i, axis]
+                if noise.shape[0]:
+                    offsets[i, s, axis] += sigma_m * noise[i, s, axis]
+    return offsets

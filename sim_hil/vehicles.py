@@ -17,6 +17,11 @@ actual velocity (``velocities_mps``). All are deterministic given their inputs.
 
   which makes ṗ = u exactly while neither limit is hit. v and ω are then saturated at the
   robot's limits and the pose integrated exactly along the arc over dt.
+
+Each step is a compiled loop over the vehicles (numba), as in onboard.core: with numpy a
+step was some twenty array operations of about a microsecond each, whatever N. A step
+returns new state arrays rather than writing into the old ones, so a caller holding
+``positions_m`` from before the step keeps the positions from before the step.
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ import math
 from typing import Protocol
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
@@ -87,10 +93,9 @@ class IntegratorVehicles:
         return self._yaw
 
     def step(self, setpoints_mps: FloatArray, dt: float) -> None:
-        self._v = np.array(setpoints_mps, dtype=np.float64)
-        self._p = self._p + dt * self._v
-        moving = np.hypot(self._v[:, 0], self._v[:, 1]) > 1e-9
-        self._yaw = np.where(moving, np.arctan2(self._v[:, 1], self._v[:, 0]), self._yaw)
+        self._p, self._v, self._yaw = _integrator_step(
+            self._p, self._yaw, np.asarray(setpoints_mps, dtype=np.float64), float(dt)
+        )
 
 
 class BlimpVehicles:
@@ -132,14 +137,11 @@ class BlimpVehicles:
         return self._yaw
 
     def step(self, setpoints_mps: FloatArray, dt: float) -> None:
-        target = _clamp_norm(np.asarray(setpoints_mps, dtype=np.float64), self.max_speed_mps)
-        dv = (target - self._v) * (1.0 - math.exp(-dt / self.time_constant_s))
-        dv = _clamp_norm(dv, self.max_accel_mps2 * dt)
-        v_new = self._v + dv
-        self._p = self._p + 0.5 * dt * (self._v + v_new)
-        self._v = v_new
-        moving = np.hypot(v_new[:, 0], v_new[:, 1]) > 1e-3
-        self._yaw = np.where(moving, np.arctan2(v_new[:, 1], v_new[:, 0]), self._yaw)
+        self._p, self._v, self._yaw = _blimp_step(
+            self._p, self._v, self._yaw, np.asarray(setpoints_mps, dtype=np.float64),
+            dt=float(dt), response=1.0 - math.exp(-dt / self.time_constant_s),
+            max_speed_mps=float(self.max_speed_mps), max_dv_mps=float(self.max_accel_mps2 * dt),
+        )
 
 
 class UnicycleVehicles:
@@ -168,12 +170,12 @@ class UnicycleVehicles:
         self._axle = sensed - projection_distance_m * np.stack(
             (np.cos(self._yaw), np.sin(self._yaw)), axis=-1
         )
+        self._sensed = sensed
         self._v_point = np.zeros_like(sensed)
 
     @property
     def positions_m(self) -> FloatArray:
-        heading = np.stack((np.cos(self._yaw), np.sin(self._yaw)), axis=-1)
-        return self._axle + self.projection_distance_m * heading
+        return self._sensed
 
     @property
     def velocities_mps(self) -> FloatArray:
@@ -184,28 +186,80 @@ class UnicycleVehicles:
         return self._yaw
 
     def step(self, setpoints_mps: FloatArray, dt: float) -> None:
-        u = np.asarray(setpoints_mps, dtype=np.float64)
-        before = self.positions_m
-        c, s = np.cos(self._yaw), np.sin(self._yaw)
-        v = np.clip(c * u[:, 0] + s * u[:, 1], -self.max_speed_mps, self.max_speed_mps)
-        w = np.clip(
-            (-s * u[:, 0] + c * u[:, 1]) / self.projection_distance_m,
-            -self.max_turn_rate_rps,
-            self.max_turn_rate_rps,
+        self._axle, self._yaw, self._sensed, self._v_point = _unicycle_step(
+            self._axle, self._yaw, self._sensed, np.asarray(setpoints_mps, dtype=np.float64),
+            dt=float(dt), projection_m=float(self.projection_distance_m),
+            max_speed_mps=float(self.max_speed_mps),
+            max_turn_rate_rps=float(self.max_turn_rate_rps),
         )
+
+
+@njit(cache=True, error_model="numpy")
+def _integrator_step(
+    p: FloatArray, yaw: FloatArray, u: FloatArray, dt: float
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """(positions, velocities, yaw) after dt of dr/dt = u; yaw follows the motion."""
+    p_new, v_new, yaw_new = np.empty_like(p), u.copy(), yaw.copy()
+    for i in range(p.shape[0]):
+        p_new[i, 0] = p[i, 0] + dt * u[i, 0]
+        p_new[i, 1] = p[i, 1] + dt * u[i, 1]
+        if math.hypot(u[i, 0], u[i, 1]) > 1e-9:
+            yaw_new[i] = math.atan2(u[i, 1], u[i, 0])
+    return p_new, v_new, yaw_new
+
+
+@njit(cache=True, error_model="numpy")
+def _blimp_step(
+    p: FloatArray, v: FloatArray, yaw: FloatArray, u: FloatArray, *, dt: float,
+    response: float, max_speed_mps: float, max_dv_mps: float,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """(positions, velocities, yaw) after dt; response = 1 − e^{−dt/T}, max_dv = a_max·dt."""
+    p_new, v_new, yaw_new = np.empty_like(p), np.empty_like(v), yaw.copy()
+    for i in range(p.shape[0]):
+        tx, ty = _clamp_norm(u[i, 0], u[i, 1], max_speed_mps)
+        dvx, dvy = _clamp_norm((tx - v[i, 0]) * response, (ty - v[i, 1]) * response, max_dv_mps)
+        vx, vy = v[i, 0] + dvx, v[i, 1] + dvy
+        p_new[i, 0] = p[i, 0] + 0.5 * dt * (v[i, 0] + vx)  # the step's mean velocity
+        p_new[i, 1] = p[i, 1] + 0.5 * dt * (v[i, 1] + vy)
+        v_new[i, 0], v_new[i, 1] = vx, vy
+        if math.hypot(vx, vy) > 1e-3:
+            yaw_new[i] = math.atan2(vy, vx)
+    return p_new, v_new, yaw_new
+
+
+@njit(cache=True, error_model="numpy")
+def _unicycle_step(
+    axle: FloatArray, yaw: FloatArray, sensed: FloatArray, u: FloatArray, *, dt: float,
+    projection_m: float, max_speed_mps: float, max_turn_rate_rps: float,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """(axle positions, yaw, sensed points, sensed-point velocities) after dt."""
+    axle_new, yaw_new = np.empty_like(axle), np.empty_like(yaw)
+    sensed_new, v_point = np.empty_like(sensed), np.empty_like(sensed)
+    for i in range(axle.shape[0]):
+        c, s = math.cos(yaw[i]), math.sin(yaw[i])
+        # The near-identity map, then the robot's limits.
+        v = min(max(c * u[i, 0] + s * u[i, 1], -max_speed_mps), max_speed_mps)
+        w = min(max((-s * u[i, 0] + c * u[i, 1]) / projection_m, -max_turn_rate_rps),
+                max_turn_rate_rps)
         # Exact arc: Δx = v/ω (sin(θ+ωdt) − sin θ), Δy = v/ω (cos θ − cos(θ+ωdt)).
-        yaw_new = self._yaw + w * dt
-        straight = np.abs(w * dt) < 1e-9
-        w_safe = np.where(straight, 1.0, w)
-        dx = np.where(straight, v * dt * c, v / w_safe * (np.sin(yaw_new) - s))
-        dy = np.where(straight, v * dt * s, v / w_safe * (c - np.cos(yaw_new)))
-        self._axle = self._axle + np.stack((dx, dy), axis=-1)
-        self._yaw = np.arctan2(np.sin(yaw_new), np.cos(yaw_new))
-        self._v_point = (self.positions_m - before) / dt
+        turned = yaw[i] + w * dt
+        if abs(w * dt) < 1e-9:
+            dx, dy = v * dt * c, v * dt * s
+        else:
+            dx, dy = v / w * (math.sin(turned) - s), v / w * (c - math.cos(turned))
+        axle_new[i, 0], axle_new[i, 1] = axle[i, 0] + dx, axle[i, 1] + dy
+        yaw_new[i] = math.atan2(math.sin(turned), math.cos(turned))
+        sensed_new[i, 0] = axle_new[i, 0] + projection_m * math.cos(yaw_new[i])
+        sensed_new[i, 1] = axle_new[i, 1] + projection_m * math.sin(yaw_new[i])
+        v_point[i, 0] = (sensed_new[i, 0] - sensed[i, 0]) / dt
+        v_point[i, 1] = (sensed_new[i, 1] - sensed[i, 1]) / dt
+    return axle_new, yaw_new, sensed_new, v_point
 
 
-def _clamp_norm(v: FloatArray, limit: float) -> FloatArray:
-    norm = np.hypot(v[:, 0], v[:, 1])
-    over = norm > limit
-    scale = np.where(over, limit / np.where(over, norm, 1.0), 1.0)
-    return v * scale[:, None]
+@njit(cache=True, error_model="numpy")
+def _clamp_norm(x: float, y: float, limit: float) -> tuple[float, float]:
+    """(x, y) shortened to length ``limit`` if longer, direction kept."""
+    norm = math.hypot(x, y)
+    if norm > limit:
+        return x * (limit / norm), y * (limit / norm)
+    return x, y

@@ -25,9 +25,11 @@ it has no frame to act on; the control layer holds it (see onboard.core.tick).
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
 from onboard.core.covariance import Covariance2D, FloatArray
 
@@ -50,17 +52,48 @@ class PrincipalAxes(NamedTuple):
 
 def principal_axes(cov: Covariance2D) -> PrincipalAxes:
     """Closed-form eigenvalues and principal eigenvector of each C_i."""
-    half_diff = 0.5 * (cov.xx - cov.yy)
-    half_trace = 0.5 * (cov.xx + cov.yy)
-    radius = np.hypot(half_diff, cov.xy)
-    angle = 0.5 * np.arctan2(cov.xy, half_diff)
-    principal = np.stack((np.cos(angle), np.sin(angle)), axis=-1)
-    return PrincipalAxes(principal, half_trace + radius, half_trace - radius)
+    f64 = np.float64
+    return PrincipalAxes(
+        *_axes_of_each_agent(
+            np.asarray(cov.xx, dtype=f64), np.asarray(cov.xy, dtype=f64),
+            np.asarray(cov.yy, dtype=f64),
+        )
+    )
+
+
+@njit(cache=True, error_model="numpy")
+def _axes_of_each_agent(
+    xx: FloatArray, xy: FloatArray, yy: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """(principal, λ^q, λ^n) per agent: λ = (xx + yy)/2 ± |((xx − yy)/2, xy)|, and q at
+    half the angle of ((xx − yy)/2, xy)."""
+    agents = xx.shape[0]
+    principal, lambda_q, lambda_n = np.empty((agents, 2)), np.empty(agents), np.empty(agents)
+    for i in range(agents):
+        half_diff = 0.5 * (xx[i] - yy[i])
+        half_trace = 0.5 * (xx[i] + yy[i])
+        radius = math.hypot(half_diff, xy[i])
+        angle = 0.5 * math.atan2(xy[i], half_diff)
+        principal[i, 0] = math.cos(angle)
+        principal[i, 1] = math.sin(angle)
+        lambda_q[i] = half_trace + radius
+        lambda_n[i] = half_trace - radius
+    return principal, lambda_q, lambda_n
 
 
 def rotate_plus_90(v: FloatArray) -> FloatArray:
-    """R v with R the +90° rotation of eq:PCAflow, so n̂ = R q̂."""
-    return np.stack((-v[..., 1], v[..., 0]), axis=-1)
+    """R v with R the +90° rotation of eq:PCAflow, so n̂ = R q̂. v: (..., 2)."""
+    v = np.asarray(v, dtype=np.float64)
+    return _rotate_each_vector(v.reshape(-1, 2)).reshape(v.shape)
+
+
+@njit(cache=True, error_model="numpy")
+def _rotate_each_vector(v: FloatArray) -> FloatArray:
+    out = np.empty_like(v)
+    for i in range(v.shape[0]):
+        out[i, 0] = -v[i, 1]
+        out[i, 1] = v[i, 0]
+    return out
 
 
 def oja_flow(q_hat: FloatArray, axes: PrincipalAxes, tau: float) -> FloatArray:
@@ -71,19 +104,34 @@ def oja_flow(q_hat: FloatArray, axes: PrincipalAxes, tau: float) -> FloatArray:
     tau: the fast-time horizon dt/ε (paper: 0.01/0.01 = 1).
     Returns (N, 2) unit vectors. See the module docstring for the closed form.
     """
-    q = axes.principal
-    gap = axes.lambda_q - axes.lambda_n
-    cos_a = q_hat[..., 0] * q[..., 0] + q_hat[..., 1] * q[..., 1]
-    sin_a = q[..., 0] * q_hat[..., 1] - q[..., 1] * q_hat[..., 0]  # component along n = R q
-    decayed = np.exp(-gap * tau) * sin_a
-    vx = cos_a * q[..., 0] - decayed * q[..., 1]
-    vy = cos_a * q[..., 1] + decayed * q[..., 0]
-    norm2 = vx * vx + vy * vy
-    keep = norm2 < _TINY
-    inv = 1.0 / np.sqrt(np.where(keep, 1.0, norm2))
-    out = np.stack((vx * inv, vy * inv), axis=-1)
-    if keep.any():
-        out[keep] = q_hat[keep]
+    f64 = np.float64
+    return _oja_flow_of_each_agent(
+        np.asarray(q_hat, dtype=f64), np.asarray(axes.principal, dtype=f64),
+        np.asarray(axes.lambda_q, dtype=f64), np.asarray(axes.lambda_n, dtype=f64), float(tau),
+    )
+
+
+@njit(cache=True, error_model="numpy")
+def _oja_flow_of_each_agent(
+    q_hat: FloatArray, principal: FloatArray, lambda_q: FloatArray, lambda_n: FloatArray,
+    tau: float,
+) -> FloatArray:
+    """q̂(τ) ∝ cos α0 q + e^{−Δτ} sin α0 n per agent, the loop behind ``oja_flow``."""
+    out = np.empty_like(q_hat)
+    for i in range(q_hat.shape[0]):
+        qx, qy = principal[i, 0], principal[i, 1]
+        hx, hy = q_hat[i, 0], q_hat[i, 1]
+        cos_a = hx * qx + hy * qy
+        sin_a = qx * hy - qy * hx  # component of q̂ along n = R q
+        decayed = math.exp(-(lambda_q[i] - lambda_n[i]) * tau) * sin_a
+        vx = cos_a * qx - decayed * qy
+        vy = cos_a * qy + decayed * qx
+        norm2 = vx * vx + vy * vy
+        if norm2 < _TINY:
+            out[i, 0], out[i, 1] = hx, hy
+        else:
+            inv = 1.0 / math.sqrt(norm2)
+            out[i, 0], out[i, 1] = vx * inv, vy * inv
     return out
 
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
@@ -55,17 +56,34 @@ def local_covariance(offsets_m: FloatArray, valid: BoolArray) -> Covariance2D:
     The sum runs over H_i, so the agent itself contributes the point 0. An agent with no
     valid neighbour gets C_i = 0 and count 1.
     """
-    w = valid.astype(np.float64)
-    ox = np.where(valid, offsets_m[..., 0], 0.0)
-    oy = np.where(valid, offsets_m[..., 1], 0.0)
-    count = 1.0 + w.sum(axis=-1)
-    mean_x = ox.sum(axis=-1) / count
-    mean_y = oy.sum(axis=-1) / count
-    # Centre on r_c,i before squaring: Σ (p − c)(p − c)^T over the neighbours, plus the
-    # agent's own point 0 contributing c c^T.
-    dx = (ox - mean_x[..., None]) * w
-    dy = (oy - mean_y[..., None]) * w
-    xx = (dx * dx).sum(axis=-1) + mean_x * mean_x
-    xy = (dx * dy).sum(axis=-1) + mean_x * mean_y
-    yy = (dy * dy).sum(axis=-1) + mean_y * mean_y
-    return Covariance2D(xx, xy, yy, count)
+    offsets = np.asarray(offsets_m, dtype=np.float64)
+    return Covariance2D(*_covariance_of_each_agent(offsets, np.asarray(valid, dtype=np.bool_)))
+
+
+@njit(cache=True, error_model="numpy")
+def _covariance_of_each_agent(
+    offsets_m: FloatArray, valid: BoolArray
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """(xx, xy, yy, count) per agent, the loop behind ``local_covariance``."""
+    agents, slots = valid.shape
+    xx, xy, yy, count = np.empty(agents), np.empty(agents), np.empty(agents), np.empty(agents)
+    for i in range(agents):
+        m, sum_x, sum_y = 1.0, 0.0, 0.0  # the agent's own point 0 is in H_i
+        for k in range(slots):
+            if valid[i, k]:
+                m += 1.0
+                sum_x += offsets_m[i, k, 0]
+                sum_y += offsets_m[i, k, 1]
+        cx, cy = sum_x / m, sum_y / m  # r_c,i relative to r_i
+        # Centre on r_c,i before squaring (two passes, no cancellation); the agent's own
+        # point 0 contributes c c^T.
+        sxx, sxy, syy = cx * cx, cx * cy, cy * cy
+        for k in range(slots):
+            if valid[i, k]:
+                dx = offsets_m[i, k, 0] - cx
+                dy = offsets_m[i, k, 1] - cy
+                sxx += dx * dx
+                sxy += dx * dy
+                syy += dy * dy
+        xx[i], xy[i], yy[i], count[i] = sxx, sxy, syy, m
+    return xx, xy, yy, count

@@ -31,18 +31,21 @@ finite number (the last estimate, or 0 before any), never NaN, and the caller mu
 on it (onboard.core.tick holds the agent).
 
 Why not one filterpy.KalmanFilter object per agent: the simulator runs a thousand agents per
-step, and a KalmanFilter call costs about 17 µs. The same equations are written once here on
-arrays of agents (N = 1 onboard); Q is filterpy's, and the test suite checks every step
-against filterpy.kalman.KalmanFilter.
+step, and a KalmanFilter call costs about 17 µs. The same equations are written once here as
+a compiled loop over agents (N = 1 onboard); Q is filterpy's, and the test suite checks every
+step against filterpy.kalman.KalmanFilter.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import numpy as np
 from filterpy.common import Q_discrete_white_noise
+from numba import njit, vectorize
+from numpy.typing import NDArray
 
 from onboard.core.covariance import BoolArray, FloatArray
 
@@ -59,15 +62,28 @@ def field_from_reading(
     the returned z are 0 (never NaN) and must be ignored through the mask.
     """
     reading = np.asarray(reading, dtype=np.float64)
-    usable = np.isfinite(reading)
-    if kind == "inverse_intensity":
-        usable &= reading > 0.0
-        if saturation is not None:
-            usable &= reading < saturation
-        with np.errstate(divide="ignore", invalid="ignore"):
-            z = np.where(usable, 1.0 / np.where(usable, reading, 1.0), 0.0)
-    else:
-        z = np.where(usable, reading, 0.0)
+    z, usable = _field_of_each_reading(
+        reading.reshape(-1),
+        kind == "inverse_intensity",
+        math.inf if saturation is None else float(saturation),
+    )
+    return z.reshape(reading.shape), usable.reshape(reading.shape)
+
+
+@njit(cache=True, error_model="numpy")
+def _field_of_each_reading(
+    reading: FloatArray, inverse_intensity: bool, saturation: float
+) -> tuple[FloatArray, BoolArray]:
+    z, usable = np.zeros(reading.shape[0]), np.zeros(reading.shape[0], dtype=np.bool_)
+    for i in range(reading.shape[0]):
+        value = reading[i]
+        if not math.isfinite(value):
+            continue
+        if inverse_intensity:
+            if 0.0 < value < saturation:  # no saturation level: +inf
+                z[i], usable[i] = 1.0 / value, True
+        else:
+            z[i], usable[i] = value, True
     return z, usable
 
 
@@ -106,7 +122,11 @@ class FilterStep:
 
 
 class FieldFilter:
-    """Kalman filters of z for N agents (N = 1 onboard). Pure: time enters only as dt."""
+    """Kalman filters of z for N agents (N = 1 onboard). Pure: time enters only as dt.
+
+    State, one row per agent, updated in place by ``step``: ``x`` (N, 2) is [z, ż], ``p``
+    (N, 3) the symmetric P as [P00, P01, P11].
+    """
 
     def __init__(self, count: int, params: FilterParams) -> None:
         self.params = params
@@ -115,71 +135,144 @@ class FieldFilter:
         self.initialized = np.zeros(count, dtype=bool)
         self.since_sample_s = np.zeros(count)
         self.rejections = np.zeros(count, dtype=np.int64)
-        self._q_dt: float | None = None
-        self._q = np.zeros(3)
+        self._constants_dt: float | None = None
+        self._constants: _FilterConstants | None = None
 
-    def _process_noise(self, dt: float) -> FloatArray:
-        if dt != self._q_dt:
-            q = Q_discrete_white_noise(dim=2, dt=dt, var=self.params.process_accel_std**2)
-            self._q = np.array([q[0, 0], q[0, 1], q[1, 1]])
-            self._q_dt = dt
-        return self._q
+    # The state's components by name, as views of x and p.
+    @property
+    def x0(self) -> FloatArray:
+        return self.x[:, 0]
+
+    @property
+    def x1(self) -> FloatArray:
+        return self.x[:, 1]
+
+    @property
+    def p00(self) -> FloatArray:
+        return self.p[:, 0]
+
+    @property
+    def p01(self) -> FloatArray:
+        return self.p[:, 1]
+
+    @property
+    def p11(self) -> FloatArray:
+        return self.p[:, 2]
+
+    def _constants_for(self, dt: float) -> _FilterConstants:
+        """The compiled step's constants; Q is filterpy's, recomputed only when dt changes."""
+        if self._constants is None or dt != self._constants_dt:
+            prm = self.params
+            q = Q_discrete_white_noise(dim=2, dt=dt, var=prm.process_accel_std**2)
+            self._constants = _FilterConstants(
+                q00=float(q[0, 0]), q01=float(q[0, 1]), q11=float(q[1, 1]),
+                noise_floor=float(prm.noise_floor), relative_noise=float(prm.relative_noise),
+                initial_rate_var=float(prm.initial_rate_std) ** 2,
+                gate_sigma_sq=math.inf if prm.gate_sigma is None else float(prm.gate_sigma) ** 2,
+                max_rejections=int(prm.max_consecutive_rejections),
+                max_prediction_s=float(prm.max_prediction_s),
+            )
+            self._constants_dt = dt
+        return self._constants
 
     def measurement_variance(self, z_predicted: FloatArray) -> FloatArray:
         """R = σ_0² + (ρ ẑ⁻)², with ẑ⁻ ≥ 0 (z is non-negative, Assumption fieldassumption)."""
-        rel = self.params.relative_noise * np.maximum(z_predicted, 0.0)
-        return self.params.noise_floor**2 + rel * rel
+        prm = self.params
+        return _measurement_variance(
+            np.asarray(z_predicted, dtype=np.float64), prm.noise_floor, prm.relative_noise
+        )
 
     def step(self, z_measured: FloatArray, usable: BoolArray, dt: float) -> FilterStep:
         """Predict over dt, then fuse the usable samples. Arrays are (N,)."""
-        prm = self.params
-        x0, x1 = self.x[:, 0], self.x[:, 1]
-        p00, p01, p11 = self.p[:, 0], self.p[:, 1], self.p[:, 2]
-        q = self._process_noise(dt)
-        # Predict: x = F x, P = F P F^T + Q.
-        x0 = x0 + dt * x1
-        p00 = p00 + dt * (2.0 * p01 + dt * p11) + q[0]
-        p01 = p01 + dt * p11 + q[1]
-        p11 = p11 + q[2]
-        # Update with H = [1, 0].
-        r = self.measurement_variance(x0)
-        s = p00 + r
-        innovation = z_measured - x0
-        fuse = usable & self.initialized
-        if prm.gate_sigma is not None:
-            outlier = fuse & (innovation * innovation > prm.gate_sigma**2 * s)
-            fuse &= ~outlier
-        else:
-            outlier = np.zeros_like(fuse)
-        k0, k1 = p00 / s, p01 / s
-        a, c = 1.0 - k0, -k1
-        x0 = np.where(fuse, x0 + k0 * innovation, x0)
-        x1 = np.where(fuse, x1 + k1 * innovation, x1)
-        # Joseph form: P = (I − K H) P (I − K H)^T + K R K^T.
-        n00 = a * a * p00 + k0 * k0 * r
-        n01 = a * (c * p00 + p01) + k0 * k1 * r
-        n11 = c * c * p00 + 2.0 * c * p01 + p11 + k1 * k1 * r
-        p00 = np.where(fuse, n00, p00)
-        p01 = np.where(fuse, n01, p01)
-        p11 = np.where(fuse, n11, p11)
-
-        self.rejections = np.where(outlier, self.rejections + 1, 0)
-        restart = (usable & ~self.initialized) | (
-            outlier & (self.rejections >= prm.max_consecutive_rejections)
+        z, z_rate, variance, valid, measured, rejected = _filter_each_agent(
+            self.x, self.p, self.initialized, self.since_sample_s, self.rejections,
+            z_measured=np.asarray(z_measured, dtype=np.float64),
+            usable=np.asarray(usable, dtype=np.bool_),
+            dt=float(dt), const=self._constants_for(float(dt)),
         )
-        if restart.any():
-            r0 = self.measurement_variance(z_measured)
-            x0 = np.where(restart, z_measured, x0)
-            x1 = np.where(restart, 0.0, x1)
-            p00 = np.where(restart, r0, p00)
-            p01 = np.where(restart, 0.0, p01)
-            p11 = np.where(restart, prm.initial_rate_std**2, p11)
-            self.initialized = self.initialized | restart
-            self.rejections = np.where(restart, 0, self.rejections)
-            outlier = outlier & ~restart
-        measured = fuse | restart
-        self.since_sample_s = np.where(measured, 0.0, self.since_sample_s + dt)
-        self.x = np.stack((x0, x1), axis=-1)
-        self.p = np.stack((p00, p01, p11), axis=-1)
-        valid = self.initialized & (self.since_sample_s <= prm.max_prediction_s)
-        return FilterStep(x0, x1, p00, valid, measured, outlier)
+        return FilterStep(z, z_rate, variance, valid, measured, rejected)
+
+
+@vectorize(["float64(float64, float64, float64)"], cache=True)
+def _measurement_variance(z_predicted: float, noise_floor: float, relative_noise: float) -> float:
+    """R of one reading (see FieldFilter.measurement_variance), a ufunc over agents."""
+    rel = relative_noise * max(z_predicted, 0.0)
+    return noise_floor * noise_floor + rel * rel
+
+
+class _FilterConstants(NamedTuple):
+    """What the compiled step needs of FilterParams and Q; gate_sigma_sq = inf: no gate."""
+
+    q00: float
+    q01: float
+    q11: float
+    noise_floor: float
+    relative_noise: float
+    initial_rate_var: float
+    gate_sigma_sq: float
+    max_rejections: int
+    max_prediction_s: float
+
+
+@njit(cache=True, error_model="numpy")
+def _filter_each_agent(
+    x: FloatArray, p: FloatArray, initialized: BoolArray, since_sample_s: FloatArray,
+    rejections: NDArray[np.int64], *, z_measured: FloatArray, usable: BoolArray, dt: float,
+    const: _FilterConstants,
+) -> tuple[FloatArray, FloatArray, FloatArray, BoolArray, BoolArray, BoolArray]:
+    """One predict/update per agent; the state arrays (x to rejections) change in place.
+
+    Returns the arrays of FilterStep.
+    """
+    agents = x.shape[0]
+    z, z_rate, variance = np.empty(agents), np.empty(agents), np.empty(agents)
+    valid = np.empty(agents, dtype=np.bool_)
+    measured = np.empty(agents, dtype=np.bool_)
+    rejected = np.empty(agents, dtype=np.bool_)
+    for i in range(agents):
+        # Predict: x = F x, P = F P F^T + Q.
+        x0 = x[i, 0] + dt * x[i, 1]
+        x1 = x[i, 1]
+        p00 = p[i, 0] + dt * (2.0 * p[i, 1] + dt * p[i, 2]) + const.q00
+        p01 = p[i, 1] + dt * p[i, 2] + const.q01
+        p11 = p[i, 2] + const.q11
+        # Update with H = [1, 0]: S = P00 + R, K = P H^T / S.
+        fuse = usable[i] and initialized[i]
+        outlier = False
+        if fuse:
+            r = _measurement_variance(x0, const.noise_floor, const.relative_noise)
+            s = p00 + r
+            innovation = z_measured[i] - x0
+            if innovation * innovation > const.gate_sigma_sq * s:
+                fuse, outlier = False, True
+        if fuse:
+            k0, k1 = p00 / s, p01 / s
+            a, c = 1.0 - k0, -k1
+            x0 += k0 * innovation
+            x1 += k1 * innovation
+            # Joseph form: P = (I − K H) P (I − K H)^T + K R K^T.
+            p00, p01, p11 = (
+                a * a * p00 + k0 * k0 * r,
+                a * (c * p00 + p01) + k0 * k1 * r,
+                c * c * p00 + 2.0 * c * p01 + p11 + k1 * k1 * r,
+            )
+        rejections[i] = rejections[i] + 1 if outlier else 0
+        # First sample, or persistent disagreement: it is the filter that is wrong.
+        restart = (usable[i] and not initialized[i]) or (
+            outlier and rejections[i] >= const.max_rejections
+        )
+        if restart:
+            x0, x1 = z_measured[i], 0.0
+            p00 = _measurement_variance(z_measured[i], const.noise_floor, const.relative_noise)
+            p01, p11 = 0.0, const.initial_rate_var
+            initialized[i] = True
+            rejections[i] = 0
+            outlier = False
+        measured[i] = fuse or restart
+        since_sample_s[i] = 0.0 if measured[i] else since_sample_s[i] + dt
+        x[i, 0], x[i, 1] = x0, x1
+        p[i, 0], p[i, 1], p[i, 2] = p00, p01, p11
+        z[i], z_rate[i], variance[i] = x0, x1, p00
+        valid[i] = initialized[i] and since_sample_s[i] <= const.max_prediction_s
+        rejected[i] = outlier
+    return z, z_rate, variance, valid, measured, rejected

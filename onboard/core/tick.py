@@ -22,10 +22,12 @@ paper's termination condition z_i < z̄). Every hold is flagged with its reason.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
+from numba import njit
 
 from onboard.core.body_frame import (
     initial_principal_direction,
@@ -134,14 +136,14 @@ class ActivePerception:
         offsets_m: (N, K, 2) neighbour offsets r_j − r_i; valid: (N, K) real slots.
         """
         prm = self.params
+        offsets_m = np.asarray(offsets_m, dtype=np.float64)
+        valid = np.asarray(valid, dtype=np.bool_)
         z_measured, usable = field_from_reading(reading, prm.measurement, prm.saturation)
-        flags = np.where(usable, 0, SAMPLE_MISSING).astype(np.uint8)
         if self.filter is not None:
             est = self.filter.step(z_measured, usable, dt)
-            z, z_valid = est.z, est.valid
-            flags |= np.where(est.rejected, SAMPLE_REJECTED, 0).astype(np.uint8)
+            z, z_valid, rejected = est.z, est.valid, est.rejected
         else:
-            z, z_valid = z_measured, usable
+            z, z_valid, rejected = z_measured, usable, np.zeros_like(usable)
 
         axes = principal_axes(local_covariance(offsets_m, valid))
         if self.q_hat is None:
@@ -151,8 +153,8 @@ class ActivePerception:
         q_hat = self.q_hat
         n_hat = rotate_plus_90(q_hat)
 
-        z_control = np.maximum(z, 0.0)
-        u = control_law(z_control, prm.z_desired, q_hat, prm.k1, prm.k2)
+        # z ≥ 0 by Assumption fieldassumption; a noisy estimate below 0 must not reverse n.
+        u = control_law(np.maximum(z, 0.0), prm.z_desired, q_hat, prm.k1, prm.k2)
         if prm.formation_gain != 0.0:
             for axis_name in prm.formation_axes:
                 axis = q_hat if axis_name == "q" else n_hat
@@ -161,17 +163,10 @@ class ActivePerception:
                 )
         u, limited = limit_speed(u, prm.max_speed_mps, prm.speed_limit_profile)
 
-        neighbours = valid.sum(axis=-1)
-        flags |= np.where(neighbours == 0, HOLD_NO_NEIGHBOURS, 0).astype(np.uint8)
-        flags |= np.where(z_valid, 0, HOLD_NO_ESTIMATE).astype(np.uint8)
-        if prm.stop_below_z is not None:
-            flags |= np.where(z_valid & (z < prm.stop_below_z), HOLD_GOAL_REACHED, 0).astype(
-                np.uint8
-            )
-        hold = (flags & HOLD_MASK) != 0
-        flags |= np.where(limited & ~hold, SPEED_LIMITED, 0).astype(np.uint8)
-        u = np.where(hold[:, None], 0.0, u)
-
+        neighbours, flags = _hold_and_flag_each_agent(
+            u, valid, usable=usable, z=z, z_valid=z_valid, rejected=rejected, limited=limited,
+            stop_below_z=-math.inf if prm.stop_below_z is None else float(prm.stop_below_z),
+        )
         return TickOutput(
             setpoint=u,
             z_measured=z_measured,
@@ -183,3 +178,40 @@ class ActivePerception:
             neighbour_count=neighbours,
             flags=flags,
         )
+
+
+@njit(cache=True, error_model="numpy")
+def _hold_and_flag_each_agent(
+    setpoint: FloatArray, valid: BoolArray, *, usable: BoolArray, z: FloatArray,
+    z_valid: BoolArray, rejected: BoolArray, limited: BoolArray, stop_below_z: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The documented safe behaviour: zero the setpoint of every holding agent, in place.
+
+    stop_below_z: the goal threshold z̄, −inf when the mission never stops. Returns each
+    agent's neighbour count and flags.
+    """
+    agents, slots = valid.shape
+    neighbours = np.empty(agents, dtype=np.int64)
+    flags = np.empty(agents, dtype=np.uint8)
+    for i in range(agents):
+        count = 0
+        for k in range(slots):
+            count += valid[i, k]
+        hold = 0
+        if count == 0:
+            hold |= HOLD_NO_NEIGHBOURS  # no body frame at all
+        if not z_valid[i]:
+            hold |= HOLD_NO_ESTIMATE
+        elif z[i] < stop_below_z:
+            hold |= HOLD_GOAL_REACHED  # the paper's termination z_i < z̄
+        bits = hold
+        if not usable[i]:
+            bits |= SAMPLE_MISSING
+        if rejected[i]:
+            bits |= SAMPLE_REJECTED
+        if hold:
+            setpoint[i, 0] = setpoint[i, 1] = 0.0
+        elif limited[i]:
+            bits |= SPEED_LIMITED
+        neighbours[i], flags[i] = count, bits
+    return neighbours, flags
