@@ -4,7 +4,9 @@ MAVProxy (PyPI, run headless) must detect the vehicle, show its mode (and a mode
 by another peer on the same port), and fetch every parameter, which it only does after the
 vehicle NAKs its MAVFTP request. MAVSDK 4.x (PyPI, the ctypes binding) must discover the
 vehicle, arm it and fly it in offboard velocity mode so that the position MAVSDK itself
-reports follows the commanded velocity.
+reports follows the commanded velocity, and must fail to take offboard control of a Blimp,
+as it does on the real one. MAVProxy's own MAVLink 2 signing must get through to a vehicle
+that requires signing, and a wrong passphrase must not.
 
 Everything runs on 127.0.0.1 on ports picked by the OS; MAVProxy is a child process killed
 by PID in a finally block.
@@ -12,6 +14,7 @@ by PID in a finally block.
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 import queue
@@ -79,6 +82,34 @@ class LineReader:
         raise AssertionError(f"no line matching {pattern!r} within {timeout_s} s:\n{output}")
 
 
+def start_mavproxy(port: int, state_dir: Path, env: dict[str, str]) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [
+            mavproxy_executable(),
+            f"--master=udpout:127.0.0.1:{port}",
+            "--non-interactive",
+            f"--state-basedir={state_dir}",
+            "--nowait",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        stdin=subprocess.DEVNULL,
+        text=True,
+        cwd=state_dir,
+        env={**os.environ, "PYTHONUNBUFFERED": "1", **env},
+    )
+
+
+def stop_mavproxy(process: subprocess.Popen[str]) -> None:
+    if process.poll() is None:
+        process.send_signal(signal.SIGINT)
+        try:
+            process.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait(timeout=10)
+
+
 def send_mode_change(port: int, profile_name: str, mode: str) -> None:
     """A second ground station on the same port asks for a mode change."""
     from drivers.mavlink.profiles import profile_by_name
@@ -107,23 +138,7 @@ def test_mavproxy_detects_vehicle_shows_mode_and_fetches_parameters(
     config = SitlFleetConfig(vehicles=(SitlVehicleConfig(profile=profile),))
     with SitlFleet(config) as fleet:
         vehicle = fleet.vehicles[0]
-        command = [
-            mavproxy_executable(),
-            f"--master=udpout:127.0.0.1:{vehicle.port}",
-            "--non-interactive",
-            f"--state-basedir={tmp_path}",
-            "--nowait",
-        ]
-        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-        process = subprocess.Popen(
-            command,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            stdin=subprocess.DEVNULL,
-            text=True,
-            cwd=tmp_path,
-            env=env,
-        )
+        process = start_mavproxy(vehicle.port, tmp_path, {})
         try:
             output = LineReader(process)
             output.wait_for(r"Detected vehicle 1:1", 20.0)
@@ -144,13 +159,41 @@ def test_mavproxy_detects_vehicle_shows_mode_and_fetches_parameters(
             for name in vehicle.params.names():
                 assert re.search(rf"^{name}\s", saved, re.MULTILINE), name
         finally:
-            if process.poll() is None:
-                process.send_signal(signal.SIGINT)
-                try:
-                    process.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    process.kill()
-                    process.wait(timeout=10)
+            stop_mavproxy(process)
+
+
+@pytest.mark.parametrize(("passphrase", "right"), [("swarm-bench", True), ("not-it", False)])
+def test_mavproxy_signing_key_is_required_by_a_signing_vehicle(
+    passphrase: str, right: bool, tmp_path: Path
+) -> None:
+    """MAVProxy's own signing (a passphrase in ~/.mavproxy/signing.keys, key = SHA-256 of
+    it) gets through to a vehicle that requires signing; the wrong passphrase does not."""
+    key = hashlib.sha256(b"swarm-bench").digest()
+    config = SitlFleetConfig(
+        vehicles=(SitlVehicleConfig(profile="ardupilot_rover", signing_key_hex=key.hex()),)
+    )
+    with SitlFleet(config) as fleet:
+        vehicle = fleet.vehicles[0]
+        (tmp_path / ".mavproxy").mkdir()
+        (tmp_path / ".mavproxy" / "signing.keys").write_text(
+            f"127.0.0.1:{vehicle.port} {passphrase}\n"
+        )
+        process = start_mavproxy(vehicle.port, tmp_path, {"HOME": str(tmp_path)})
+        try:
+            output = LineReader(process)
+            if right:
+                received = output.wait_for(r"Received (\d+) parameters", 30.0)
+                assert int(received.group(1)) == len(vehicle.params)
+                assert vehicle.rejected_signature_count == 0
+            else:
+                deadline = time.monotonic() + 20.0
+                while vehicle.rejected_signature_count < 5 and time.monotonic() < deadline:
+                    time.sleep(0.05)
+                assert vehicle.rejected_signature_count >= 5
+                assert vehicle.codec.counters.accepted == 0
+                assert not any("parameters" in line for line in output.lines)
+        finally:
+            stop_mavproxy(process)
 
 
 def free_udp_port() -> int:
