@@ -168,8 +168,6 @@ class BlimpBridgeConfig(StrictModel):
     max_vel_x_mps: float = Field(0.5, gt=0)
     max_vel_y_mps: float = Field(0.5, gt=0)
     simple_mode: bool = False
-    attitude_max_age_s: float = Field(0.5, gt=0)
-    """Body-frame sticks need the yaw: with no ATTITUDE this fresh, the sticks go to trim."""
 
     @model_validator(mode="after")
     def _bridge_is_consistent(self) -> BlimpBridgeConfig:
@@ -222,6 +220,9 @@ class MavlinkConfig(StrictModel):
     heartbeat_rate_hz: float = Field(1.0, gt=0, le=10)
     setpoint_rate_hz: float = Field(10.0, gt=0, le=100)
     max_speed_mps: float = Field(0.3, gt=0)
+    attitude_max_age_s: float = Field(0.5, gt=0)
+    """Yaw older than this is not steered by: Blimp body-frame sticks go to trim, and a
+    Rover stop is sent without a heading."""
     arm: bool = False
     hold_mode: str | None = None
     """Mode for release_control(); None uses the profile's hold mode."""

@@ -479,15 +479,8 @@ class MavlinkDriver:
                 )
             self._last_stream_reason = value.reason
         if self._bridge is not None:
-            attitude = self._vehicle.telemetry.attitude
-            fresh = attitude is not None and (
-                now_s - attitude.received_s <= self.config.blimp.attitude_max_age_s
-            )
             sticks = blimp_sticks_for(
-                value.vn_mps,
-                value.ve_mps,
-                attitude.yaw_rad if fresh and attitude else None,
-                self._bridge,
+                value.vn_mps, value.ve_mps, self._fresh_yaw_rad(now_s), self._bridge
             )
             self._send(
                 lambda c: send_rc_override(
@@ -500,6 +493,7 @@ class MavlinkDriver:
             )
         else:
             time_boot_ms = int((now_s - self._opened_s) * 1000.0)
+            yaw_rad = self._fresh_yaw_rad(now_s)
             self._send(
                 lambda c: send_velocity_target(
                     c,
@@ -509,6 +503,14 @@ class MavlinkDriver:
                     time_boot_ms=time_boot_ms,
                     vn_mps=value.vn_mps,
                     ve_mps=value.ve_mps,
+                    yaw_rad=yaw_rad,
                 )
             )
         self._sent_setpoints += 1
+
+    def _fresh_yaw_rad(self, now_s: float) -> float | None:
+        """The vehicle's yaw from ATTITUDE if recent enough to steer by, else None."""
+        attitude = self._vehicle.telemetry.attitude
+        if attitude is None or now_s - attitude.received_s > self.config.attitude_max_age_s:
+            return None
+        return attitude.yaw_rad

@@ -175,6 +175,9 @@ class AutopilotProfile:
     pre_stream: PreStream | None = None
     gcs_sysid_parameter: str | None = None
     """Parameter naming the only system id whose RC override is accepted (Blimp bridge)."""
+    stop_needs_heading: bool = False
+    """Velocity (0, 0) alone is read as 'heading north at speed 0' (atan2(0, 0) = 0), which
+    turns a skid-steer vehicle in place: a stop must carry the current yaw instead."""
     parameters: Mapping[str, float] = field(default_factory=lambda: MappingProxyType({}))
     """Default values of the parameters this profile's behaviour depends on."""
 
@@ -240,7 +243,10 @@ ARDUPILOT_ROVER = AutopilotProfile(
     velocity_command=VelocityCommand.POSITION_TARGET_LOCAL_NED,
     # Rover turns (vx, vy) into speed |v| and heading atan2(vy, vx); acceleration must be
     # masked or the message is dropped with a STATUSTEXT (Rover/GCS_MAVLink_Rover.cpp).
+    # With yaw not masked it takes the heading from the yaw field instead, which is how a
+    # stop keeps the current heading (set_desired_heading_and_speed(yaw, 0)).
     velocity_type_mask=VELOCITY_2D_TYPE_MASK,
+    stop_needs_heading=True,
     velocity_frame=MAV_FRAME_LOCAL_NED,
     # Rover/mode_guided.cpp: 'stop vehicle if target not updated within 3 seconds'.
     setpoint_timeout=SetpointTimeout(

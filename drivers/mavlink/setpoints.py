@@ -23,6 +23,7 @@ import math
 from dataclasses import dataclass
 
 from drivers.mavlink.profiles import (
+    IGNORE_YAW,
     AutopilotProfile,
     BlimpRcBridge,
     BlimpSticks,
@@ -91,6 +92,10 @@ class SetpointHold:
         return StreamValue(command.vn_mps, command.ve_mps, "command")
 
 
+STOP_SPEED_MPS = 0.005
+"""Below this a command is a stop (for profiles whose stop must carry the heading)."""
+
+
 def send_velocity_target(
     codec: Codec,
     *,
@@ -100,26 +105,40 @@ def send_velocity_target(
     time_boot_ms: int,
     vn_mps: float,
     ve_mps: float,
+    yaw_rad: float | None = None,
 ) -> None:
-    """SET_POSITION_TARGET_LOCAL_NED with the profile's velocity-only type_mask and frame."""
+    """SET_POSITION_TARGET_LOCAL_NED with the profile's velocity-only type_mask and frame.
+
+    For a profile whose stop needs a heading (Rover) a near-zero velocity is sent as zero
+    with the current yaw (yaw no longer masked), so the vehicle stops where it points
+    instead of turning north; without a yaw it is sent as it is.
+    """
     assert profile.velocity_type_mask is not None
+    type_mask, yaw_field = profile.velocity_type_mask, 0.0
+    if (
+        profile.stop_needs_heading
+        and yaw_rad is not None
+        and math.hypot(vn_mps, ve_mps) < STOP_SPEED_MPS
+    ):
+        type_mask &= ~IGNORE_YAW
+        vn_mps, ve_mps, yaw_field = 0.0, 0.0, yaw_rad
     codec.set_position_target_local_ned_send(
         time_boot_ms & 0xFFFFFFFF,
         target_system,
         target_component,
         profile.velocity_frame,
-        profile.velocity_type_mask,
+        type_mask,
+        0.0,  # x, y, z: ignored by the mask
         0.0,
         0.0,
-        0.0,  # position: ignored by the mask
-        vn_mps,
+        vn_mps,  # velocity; vz = 0 holds altitude (Copter, PX4) or is masked (Rover)
         ve_mps,
-        0.0,  # velocity, vz = 0: hold altitude
-        0.0,
         0.0,
         0.0,  # acceleration: ignored (Rover drops the message otherwise)
         0.0,
-        0.0,  # yaw, yaw rate: ignored
+        0.0,
+        yaw_field,  # yaw: masked unless a stop carries the heading
+        0.0,  # yaw rate: ignored
     )
 
 

@@ -9,7 +9,7 @@ import pytest
 from drivers.mavlink import profiles as pf
 from drivers.mavlink.errors import TelemetryRejectedError
 from drivers.mavlink.geodesy import GeodeticOrigin, geodetic_to_local_ne, local_ne_to_geodetic
-from drivers.mavlink.setpoints import SetpointHold, clamp_speed
+from drivers.mavlink.setpoints import SetpointHold, clamp_speed, send_velocity_target
 from drivers.mavlink.telemetry import (
     Attitude,
     GlobalPosition,
@@ -152,3 +152,40 @@ def test_link_down_zeroes_and_forgets_the_command():
 def test_non_finite_command_is_refused():
     with pytest.raises(ValueError, match="finite"):
         SetpointHold(0.5, 0.5).command(math.inf, 0.0, 0.0)
+
+
+def _sent_target(profile, vn, ve, yaw_rad):
+    codec, sink = new_codec(255, 191)
+    frames: list[bytes] = []
+    sink.write_frame = frames.append
+    send_velocity_target(
+        codec,
+        profile=profile,
+        target_system=1,
+        target_component=1,
+        time_boot_ms=5,
+        vn_mps=vn,
+        ve_mps=ve,
+        yaw_rad=yaw_rad,
+    )
+    return new_codec(1, 1)[0].parse_buffer(frames[0])[0]
+
+
+def test_velocity_target_carries_the_profiles_mask_and_frame():
+    moving = _sent_target(pf.ARDUPILOT_COPTER, 0.2, -0.1, yaw_rad=1.0)
+    assert (moving.type_mask, moving.coordinate_frame) == (0x0DC7, 1)
+    assert (moving.vx, moving.vy, moving.vz) == pytest.approx((0.2, -0.1, 0.0))
+    assert (moving.target_system, moving.target_component) == (1, 1)
+
+
+def test_rover_stop_keeps_the_current_heading_instead_of_turning_north():
+    # Rover reads (0, 0) as heading atan2(0, 0) = north: a skid-steer rover would pivot.
+    stop = _sent_target(pf.ARDUPILOT_ROVER, 0.001, 0.0, yaw_rad=2.0)
+    assert stop.type_mask == 0x0DE7 & ~pf.IGNORE_YAW
+    assert (stop.vx, stop.vy, stop.yaw) == pytest.approx((0.0, 0.0, 2.0))
+    moving = _sent_target(pf.ARDUPILOT_ROVER, 0.2, 0.0, yaw_rad=2.0)
+    assert moving.type_mask == 0x0DE7
+    unknown_yaw = _sent_target(pf.ARDUPILOT_ROVER, 0.0, 0.0, yaw_rad=None)
+    assert unknown_yaw.type_mask == 0x0DE7
+    copter_stop = _sent_target(pf.ARDUPILOT_COPTER, 0.0, 0.0, yaw_rad=2.0)
+    assert copter_stop.type_mask == 0x0DC7
