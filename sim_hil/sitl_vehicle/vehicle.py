@@ -130,6 +130,7 @@ class SitlVehicle:
         self.applied_setpoints: deque[AppliedSetpoint] = deque(maxlen=_APPLIED_SETPOINT_HISTORY)
         self.statustexts_sent: deque[str] = deque(maxlen=1000)
         self.handler_errors = 0
+        self.ftp_requests = 0  # MAVFTP requests answered (all NAKed: see microservices)
         self._handlers: dict[str, Callable[[MavlinkMessage, float], None]] = {
             "COMMAND_LONG": self._handle_command,
             "COMMAND_INT": self._handle_command,
@@ -140,7 +141,7 @@ class SitlVehicle:
             "MISSION_REQUEST_LIST": lambda m, _t: self._reply_with(mission_reply(m)),
             "MISSION_COUNT": lambda m, _t: self._reply_with(mission_reply(m)),
             "MISSION_CLEAR_ALL": lambda m, _t: self._reply_with(mission_reply(m)),
-            "FILE_TRANSFER_PROTOCOL": lambda m, _t: self._reply_with(ftp_reply(m)),
+            "FILE_TRANSFER_PROTOCOL": self._handle_ftp,
             "TIMESYNC": lambda m, _t: self._reply_with(timesync_reply(m, time.monotonic_ns())),
         }
 
@@ -356,6 +357,10 @@ class SitlVehicle:
         channels = [getattr(message, f"chan{i}_raw") for i in range(1, 9)]
         if self.rules.on_rc_override(message.get_srcSystem(), channels, now_s):
             self._pending_command = (now_s, None)  # recorded as the velocity it flies
+
+    def _handle_ftp(self, message: MavlinkMessage, _now_s: float) -> None:
+        self.ftp_requests += 1
+        self._reply_with(ftp_reply(message))
 
     def _handle_data_stream(self, message: MavlinkMessage, now_s: float) -> None:
         rate_hz = float(message.req_message_rate)

@@ -145,6 +145,7 @@ def test_mavproxy_detects_vehicle_shows_mode_and_fetches_parameters(
             output.wait_for(rf"Mode {MAVPROXY_INITIAL_MODE[profile]}\b", 10.0)
             received = output.wait_for(r"Received (\d+) parameters", 30.0)
             assert int(received.group(1)) == len(vehicle.params)
+            assert vehicle.ftp_requests >= 1  # it tried MAVFTP first and fell back
             if profile == "px4":
                 # PX4 refuses OFFBOARD without a setpoint stream: MAVProxy must show the
                 # refusal's STATUSTEXT, and the mode must not change.
