@@ -35,7 +35,7 @@ RATE_WINDOW_S = 2.5
 MIN_POSITION_RATE_HZ = 5.0
 
 
-def _report(driver: MavlinkDriver, config: MavlinkConfig) -> list[str]:
+def report_link(driver: MavlinkDriver, config: MavlinkConfig) -> list[str]:
     """Print what the link shows; return the problems that would stop the agent."""
     problems: list[str] = []
     telemetry = driver.telemetry
@@ -83,6 +83,9 @@ def _report(driver: MavlinkDriver, config: MavlinkConfig) -> list[str]:
     return problems
 
 
+_report = report_link  # the name onboard.doctor imported first; kept so it keeps working
+
+
 @click.command("fc-check")
 @click.argument("config_path", type=click.Path(exists=True, dir_okay=False))
 @click.option("--set", "overrides", multiple=True, help="key.path=value override (repeatable)")
@@ -107,7 +110,7 @@ def fc_check_command(config_path: str, overrides: tuple[str, ...], hold_s: float
     try:
         with MavlinkDriver(config) as driver:
             time.sleep(RATE_WINDOW_S)  # let the rate meter fill before reporting rates
-            problems += _report(driver, config)
+            problems += report_link(driver, config)
             if config.autopilot_profile.velocity_command is VelocityCommand.RC_CHANNELS_OVERRIDE:
                 bridge = bridge_from_vehicle(
                     driver.read_parameter, config.system_id, config.blimp, _LOG
