@@ -249,6 +249,9 @@ class AutopilotRules:
             return ACCEPTED
         if self.armed:
             return ACCEPTED
+        # ArduPilot answers a failed arming FAILED; PX4's commander TEMPORARILY_REJECTED
+        # (Commander.cpp: arming_res == TRANSITION_DENIED).
+        refused = MAV_RESULT_TEMPORARILY_REJECTED if self.is_px4 else MAV_RESULT_FAILED
         if self.mode_name in _NOT_ARMABLE_MODES[self.profile.name]:
             text = (
                 f"Arming denied: not armable in {self.mode_name}"
@@ -256,16 +259,16 @@ class AutopilotRules:
                 else f"Arm: {self.mode_name} mode not armable"
             )
             self._say(MAV_SEVERITY_CRITICAL, text)
-            return CommandOutcome(MAV_RESULT_FAILED, text)
+            return CommandOutcome(refused, text)
         if self.is_px4 and self.in_velocity_mode and self.offboard_stream_s(now_s) <= 0.0:
             text = "Arming denied: no offboard signal"
             self._say(MAV_SEVERITY_CRITICAL, text)
-            return CommandOutcome(MAV_RESULT_FAILED, text)
+            return CommandOutcome(refused, text)
         if self.prearm_failure is not None and not force:
             prefix = "Preflight Fail: " if self.is_px4 else "PreArm: "
             text = prefix + self.prearm_failure
             self._say(MAV_SEVERITY_CRITICAL, text)
-            return CommandOutcome(MAV_RESULT_FAILED, text)
+            return CommandOutcome(refused, text)
         self.armed = True
         return ACCEPTED
 
