@@ -153,7 +153,8 @@ def pymavlink_into_vehicle(
         paced(count, rate_hz, lambda k: _send(sock, mav, address, k, sent), dither_s)
         time.sleep(0.1)
         sock.close()
-        applied = [a for a in vehicle.applied_setpoints if as_float32(a.north_mps) in sent]
+    # Read once the fleet's thread has stopped appending.
+    applied = [a for a in vehicle.applied_setpoints if as_float32(a.north_mps) in sent]
     received = [a.received_s - sent[as_float32(a.north_mps)] for a in applied]
     acted = [a.applied_s - sent[as_float32(a.north_mps)] for a in applied]
     return received, acted, [a.received_s for a in applied]
@@ -217,7 +218,7 @@ def driver_into_vehicle(
                 calls[as_float32(vx)] = time.monotonic()
                 driver.send_velocity(vx, 0.0)
                 time.sleep(0.1)
-        applied = [a for a in vehicle.applied_setpoints if as_float32(a.north_mps) in calls]
+    applied = [a for a in vehicle.applied_setpoints if as_float32(a.north_mps) in calls]
     # Pair the i-th frame of each value leaving the driver with the i-th one flown.
     by_value: dict[float, list[float]] = {}
     for left_s, vx in departures:
