@@ -127,8 +127,8 @@ class SitlVehicle:
         self._yaw_rate_rps = 0.0
         self._pending_command: tuple[float, tuple[float, float] | None] | None = None
         self._next_step_s = now_s
-        self.applied_setpoints: deque[AppliedSetpoint] = deque(maxlen=_APPLIED_SETPOINT_HISTORY)
-        self.statustexts_sent: deque[str] = deque(maxlen=1000)
+        self._applied: deque[AppliedSetpoint] = deque(maxlen=_APPLIED_SETPOINT_HISTORY)
+        self._statustexts_sent: deque[str] = deque(maxlen=1000)
         self.handler_errors = 0
         self.ftp_requests = 0  # MAVFTP requests answered (all NAKed: see microservices)
         self._handlers: dict[str, Callable[[MavlinkMessage, float], None]] = {
@@ -199,6 +199,18 @@ class SitlVehicle:
         return float(self._model.headings_rad[0])
 
     @property
+    def applied_setpoints(self) -> list[AppliedSetpoint]:
+        """Every command that reached the physics (latest 20 000), oldest first."""
+        with self._lock:
+            return list(self._applied)
+
+    @property
+    def statustexts_sent(self) -> list[str]:
+        """The STATUSTEXTs the vehicle has sent (latest 1000), oldest first."""
+        with self._lock:
+            return list(self._statustexts_sent)
+
+    @property
     def rejected_signature_count(self) -> int:
         return self.codec.counters.rejected_signature
 
@@ -264,7 +276,7 @@ class SitlVehicle:
             received_s, commanded = self._pending_command
             self._pending_command = None
             flown = commanded if commanded is not None else (north, east)
-            self.applied_setpoints.append(AppliedSetpoint(received_s, now_s, *flown))
+            self._applied.append(AppliedSetpoint(received_s, now_s, *flown))
 
     def send_due(self, now_s: float) -> None:
         """Send every telemetry message whose interval has come round."""
@@ -302,7 +314,7 @@ class SitlVehicle:
     def _flush_statustexts(self) -> None:
         while self.rules.statustexts:
             severity, text = self.rules.statustexts.popleft()
-            self.statustexts_sent.append(text)
+            self._statustexts_sent.append(text)
             _LOG.info("vehicle %d: %s", self.system_id, text)
             self._send(mavlink2.MAVLink_statustext_message(severity, text.encode()))
 
