@@ -1,0 +1,180 @@
+"""``swarm deploy``: from a swarm inventory to agents running on every companion computer.
+
+    swarm deploy render   --inventory swarm.yaml --out build/configs   # one YAML per robot
+    swarm deploy unit     --inventory swarm.yaml                       # the systemd template
+    swarm deploy push     --inventory swarm.yaml --wheel dist/swarm_seek-0.2.0-py3-none-any.whl
+                          [--wheelhouse build/wheels] [--robot blimp1] [--restart] [--dry-run]
+    swarm deploy rollback --inventory swarm.yaml [--to 0.1.0] [--robot blimp1] [--restart]
+    swarm deploy install-steps --inventory swarm.yaml --robot blimp1 --wheel FILE
+                                                   # the same install, by hand, on the robot
+
+Every subcommand validates the inventory and every robot's generated config first (keys
+named ``robots[<id>].<key>``). ``--dry-run`` prints the exact ssh/rsync commands and runs
+nothing. Exit 1 if any robot failed (the others are still done, and listed).
+"""
+
+from __future__ import annotations
+
+import shlex
+import sys
+import tempfile
+from pathlib import Path
+
+import click
+
+from onboard.config import ConfigError
+from onboard.deploy.inventory import Inventory, load_inventory, render_all
+from onboard.deploy.push import (
+    DeployError,
+    PushReport,
+    RobotPlan,
+    execute,
+    plan_push,
+    plan_rollback,
+    version_of,
+)
+from onboard.deploy.release_script import SCRIPT_NAME
+from onboard.deploy.unit import render_unit, stop_timeout_s, unit_name
+
+_INVENTORY = click.option("--inventory", "inventory_path", required=True,
+                          type=click.Path(exists=True, dir_okay=False, path_type=Path),
+                          help="The swarm inventory (configs/inventory/example.yaml).")
+_ROBOTS = click.option("--robot", "robot_ids", multiple=True, metavar="ROBOT_ID",
+                       help="Only this robot (repeatable); default every robot.")
+
+
+def _load(path: Path) -> Inventory:
+    try:
+        return load_inventory(path)
+    except ConfigError as exc:
+        click.echo(f"error: bad inventory {exc.source}:", err=True)
+        for problem in exc.problems:
+            click.echo(f"  {problem}", err=True)
+        sys.exit(2)
+
+
+@click.group("deploy")
+def deploy_command() -> None:
+    """Render configs and the systemd unit; push releases to the robots; roll back."""
+
+
+@deploy_command.command("render")
+@_INVENTORY
+@click.option("--out", "out_dir", required=True, type=click.Path(path_type=Path))
+def render_command(inventory_path: Path, out_dir: Path) -> None:
+    """Write every robot's agent config, generated from the inventory."""
+    inventory = _load(inventory_path)
+    for path in render_all(inventory, out_dir, str(inventory_path)):
+        click.echo(f"wrote {path}")
+
+
+@deploy_command.command("unit")
+@_INVENTORY
+def unit_command(inventory_path: Path) -> None:
+    """Print the systemd unit template (swarm-agent@.service)."""
+    inventory = _load(inventory_path)
+    configs = [inventory.agent_config(e) for e in inventory.robots]
+    click.echo(render_unit(inventory.layout, stop_timeout_s(configs)), nl=False)
+
+
+def _report(plans: list[RobotPlan], report: PushReport, verb: str) -> None:
+    click.echo(f"{verb}: {len(report.done)} of {len(plans)} robots done"
+               + (f" ({', '.join(report.done)})" if report.done else ""))
+    for robot_id, why in report.failures.items():
+        click.echo(f"FAILED {robot_id}: {why}", err=True)
+    if report.failures:
+        sys.exit(1)
+
+
+def _dry_run(plans: list[RobotPlan]) -> None:
+    for plan in plans:
+        for step in plan.steps:
+            click.echo(f"[{plan.robot_id}] {step.shell()}")
+
+
+@deploy_command.command("push")
+@_INVENTORY
+@click.option("--wheel", required=True, type=click.Path(exists=True, dir_okay=False,
+                                                         path_type=Path),
+              help="The swarm_seek wheel (python -m build / pip wheel . --no-deps).")
+@click.option("--wheelhouse", type=click.Path(exists=True, file_okay=False, path_type=Path),
+              help="Wheels of every dependency for the robots' platform: offline install.")
+@click.option("--version", "version", default=None,
+              help="Release label (default: the wheel's version).")
+@_ROBOTS
+@click.option("--restart", is_flag=True, help="Restart each agent on its new release.")
+@click.option("--dry-run", is_flag=True, help="Print the exact commands; run nothing.")
+def push_command(*, inventory_path: Path, wheel: Path, wheelhouse: Path | None,
+                 version: str | None, robot_ids: tuple[str, ...], restart: bool,
+                 dry_run: bool) -> None:
+    """Push a release and every robot's config; install it side by side and make it current."""
+    inventory = _load(inventory_path)
+    with tempfile.TemporaryDirectory(prefix="swarm-deploy-") as staging:
+        try:
+            plans = plan_push(inventory, wheel, Path(staging), source=str(inventory_path),
+                              version=version, wheelhouse=wheelhouse, robot_ids=robot_ids,
+                              restart=restart)
+        except DeployError as exc:
+            raise click.ClickException(str(exc)) from exc
+        if dry_run:
+            _dry_run(plans)
+            return
+        report = execute(plans, click.echo)
+    _report(plans, report, "push")
+    if not restart and report.done:
+        click.echo("agents keep running their old release until restarted "
+                   f"(`systemctl restart {inventory.layout.service}@<robot>`, or --restart)")
+
+
+@deploy_command.command("rollback")
+@_INVENTORY
+@click.option("--to", "to_version", default=None, help="Release to flip to (default: previous).")
+@_ROBOTS
+@click.option("--restart", is_flag=True, help="Restart each agent on the release flipped to.")
+@click.option("--dry-run", is_flag=True, help="Print the exact commands; run nothing.")
+def rollback_command(inventory_path: Path, to_version: str | None,
+                     robot_ids: tuple[str, ...], restart: bool, dry_run: bool) -> None:
+    """Flip each robot's current release back (to previous, or --to VERSION)."""
+    inventory = _load(inventory_path)
+    try:
+        plans = plan_rollback(inventory, to_version=to_version, robot_ids=robot_ids,
+                              restart=restart)
+    except DeployError as exc:
+        raise click.ClickException(str(exc)) from exc
+    if dry_run:
+        _dry_run(plans)
+        return
+    _report(plans, execute(plans, click.echo), "rollback")
+
+
+@deploy_command.command("install-steps")
+@_INVENTORY
+@click.option("--robot", "robot_id", required=True)
+@click.option("--wheel", required=True, type=click.Path(path_type=Path))
+def install_steps_command(inventory_path: Path, robot_id: str, wheel: Path) -> None:
+    """Print the install as shell commands to type on a fresh companion computer."""
+    inventory = _load(inventory_path)
+    layout = inventory.layout
+    try:
+        inventory.robot(robot_id)
+        version = version_of(wheel)
+    except (KeyError, DeployError) as exc:
+        raise click.ClickException(str(exc)) from exc
+    release = layout.release_dir(version)
+    venv = release / "venv"
+    q = shlex.quote
+    lines = [
+        "# as root on the robot, with the wheel copied to it:",
+        f"apt-get install -y python3-venv && mkdir -p {release}/etc",
+        f"python3 -m venv {venv} && {venv}/bin/pip install {q(wheel.name + '[hardware]')}",
+        f"# copy {robot_id}.yaml (swarm deploy render) to {release}/etc/{robot_id}.yaml, then:",
+        f"ln -sfn releases/{version} {layout.root}/current",
+        f"mkdir -p {layout.config_dir} && ln -sfn {layout.root}/current/etc/{robot_id}.yaml "
+        f"{layout.config_dir}/{robot_id}.yaml",
+        f"{layout.root}/current/venv/bin/swarm doctor --config {layout.config_dir}/{robot_id}.yaml",
+        f"swarm deploy unit --inventory ... > {layout.unit_dir}/{unit_name(layout)}",
+        f"systemctl daemon-reload && systemctl enable --now {unit_name(layout, robot_id)}",
+        f"# or all of it from the workstation: swarm deploy push --robot {robot_id} "
+        f"(runs {SCRIPT_NAME})",
+    ]
+    click.echo("\n".join(lines))
