@@ -315,6 +315,12 @@ class MavlinkDriver:
         return self._vehicle.state
 
     @property
+    def heartbeat_age_s(self) -> float | None:
+        """Seconds since the vehicle's last HEARTBEAT (cheaper than health() per tick)."""
+        with self._lock:
+            return self._vehicle.monitor.heartbeat_age_s(self._clock.monotonic())
+
+    @property
     def in_control(self) -> bool:
         """Streaming, and the vehicle's HEARTBEAT shows the velocity mode (armed if arming)."""
         heartbeat = self._vehicle.telemetry.heartbeat

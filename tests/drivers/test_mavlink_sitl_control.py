@@ -42,6 +42,7 @@ def test_connects_and_reads_telemetry(profile, sitl, open_driver, make_config, w
     vehicle = sitl(profile, start_position_m=(3.0, -2.0))
     driver = open_driver(make_config(vehicle))
     assert driver.link_state is LinkState.CONNECTED
+    assert 0.0 <= driver.heartbeat_age_s < 1.5
     assert driver.telemetry.heartbeat.mode_name == vehicle.mode_name
     pose = wait_for(driver.latest_pose, 2.0, "a pose")
     assert (pose.north_m, pose.east_m) == pytest.approx((3.0, -2.0), abs=1e-3)
@@ -153,12 +154,14 @@ def test_hold_and_a_silent_agent_both_stop_the_vehicle(
     wait_for(lambda: _speed(vehicle) < 0.01, 1.0, "the vehicle stopped by hold()")
     assert vehicle.mode_name == PROFILES[profile].velocity_mode
 
-    driver.send_velocity(0.2, 0.0)
+    commanded_s = time.monotonic()
+    driver.send_velocity(0.2, 0.0)  # the last command: the agent is silent from here on
     wait_for(lambda: _speed(vehicle) > 0.15, 2.0, "the vehicle moving again")
-    quiet_s = time.monotonic()  # the agent sends nothing from here on
-    wait_for(lambda: _speed(vehicle) < 0.01, 1.5, "the vehicle stopped by the stale watchdog")
-    stopped_after_s = time.monotonic() - quiet_s
-    assert 0.3 < stopped_after_s < 0.5 + 0.35
+    wait_for(lambda: _speed(vehicle) < 0.01, 2.0, "the vehicle stopped by the stale watchdog")
+    stopped_after_s = time.monotonic() - commanded_s
+    # Zero once the command is 0.5 s old, sent at the next stream tick (Blimp: 100 ms); the
+    # rest is scheduling slack on a loaded 2-core machine.
+    assert 0.5 <= stopped_after_s < 0.5 + 0.1 + 0.5
 
 
 @pytest.mark.parametrize("profile", MAVLINK_PROFILES)

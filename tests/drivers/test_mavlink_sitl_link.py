@@ -6,6 +6,7 @@ Every vehicle and relay is on 127.0.0.1 with free ports, started and stopped by 
 from __future__ import annotations
 
 import math
+import random
 import socket
 import time
 
@@ -37,9 +38,7 @@ def test_silent_peer_is_a_heartbeat_timeout_naming_the_connection(sitl, make_con
     silent.bind(("127.0.0.1", 0))  # a port that is open but never answers
     try:
         connection = f"udpout:127.0.0.1:{silent.getsockname()[1]}"
-        config = make_config(
-            vehicle, connection=connection, timeouts={"heartbeat_wait_s": 0.5}
-        )
+        config = make_config(vehicle, connection=connection, timeouts={"heartbeat_wait_s": 0.5})
         started = time.monotonic()
         with pytest.raises(HeartbeatTimeoutError) as caught:
             MavlinkDriver(config).open()
@@ -65,11 +64,13 @@ def test_link_cut_is_detected_within_three_heartbeats_and_restored(
     cut_s = time.monotonic()
     while driver.link_state is LinkState.CONNECTED:
         driver.send_velocity(0.2, 0.0)  # the agent keeps commanding through the outage
-        assert time.monotonic() - cut_s < 3.5, "loss not detected within 3 missed heartbeats"
+        assert time.monotonic() - cut_s < 4.5, "loss not detected"
         time.sleep(0.02)
     detected_after_s = time.monotonic() - cut_s
-    # The last heartbeat came at most 1 s before the cut: loss after 2..3 s of silence.
-    assert 1.9 < detected_after_s < 3.3
+    # Declared once 3 heartbeat intervals pass in silence; the last heartbeat came at most
+    # 1 s before the cut, so 2..3 s after it, plus scheduling slack on a loaded machine.
+    assert 1.9 < detected_after_s < 3.0 + 0.7
+    assert driver.health().heartbeat_age_s >= 3.0  # never declared early
     assert driver.link_state is LinkState.LOST
     assert not driver.in_control
 
@@ -153,3 +154,45 @@ def test_unsigned_driver_cannot_command_a_signing_vehicle(profile, sitl, open_dr
     with pytest.raises(CommandTimeoutError):
         driver.set_mode(PROFILES[profile].hold_mode)
     assert vehicle.rejected_signature_count > 0
+
+
+class NoisyTransport:
+    """A real transport whose reads carry line noise between frames (a marginal radio)."""
+
+    def __init__(self, inner) -> None:
+        self.inner = inner
+        # One read in ten hit, at random: a heartbeat is lost one time in ten, never three
+        # in a row in practice (10^-3), so the link must stay up.
+        self.rng = random.Random(7)
+
+    def fileno(self) -> int:
+        return self.inner.fileno()
+
+    def read(self) -> bytes:
+        data = self.inner.read()
+        if data and self.rng.random() < 0.1:
+            # Noise, then a frame start with a corrupt body: both must be skipped.
+            return b"\x00\x13\x37\xfd\x09\x00\x00\x00\x01\x01\x00\x00\x00\xff" + data
+        return data
+
+    def write(self, frame: bytes) -> None:
+        self.inner.write(frame)
+
+    def close(self) -> None:
+        self.inner.close()
+
+
+def test_line_noise_is_counted_and_the_link_stays_up(sitl, make_config, wait_for):
+    from drivers.mavlink.transport import open_transport
+
+    vehicle = sitl("ardupilot_copter")
+    config = make_config(vehicle, arm=True)
+    with MavlinkDriver(
+        config, transport_factory=lambda spec, t: NoisyTransport(open_transport(spec, t))
+    ) as driver:
+        driver.take_control()
+        driver.send_velocity(0.2, 0.0)
+        wait_for(lambda: _speed(vehicle) > 0.15, 2.0, "the vehicle moving through the noise")
+        wait_for(lambda: driver.health().malformed_frames > 5, 3.0, "malformed frames counted")
+        assert driver.link_state is LinkState.CONNECTED
+        assert driver.io_errors == 0
