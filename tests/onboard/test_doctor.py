@@ -280,3 +280,11 @@ def test_clock_method_uses_the_smallest_delay(tmp_path):
     assert off.verdict is Verdict.FAIL
     assert "b3: alive but no pose heard" in off.details
     assert _clock_result({}, {"b2"}, opts).verdict is Verdict.WARN
+
+
+def test_the_inventory_gives_the_robots_to_expect():
+    from onboard.doctor.cli import _expected_robots
+
+    example = Path(__file__).resolve().parents[2] / "configs" / "inventory" / "example.yaml"
+    assert _expected_robots(("x9", "blimp1"), example) == (
+        "x9", "blimp1", "blimp2", "blimp3", "blimp4")
