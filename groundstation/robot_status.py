@@ -83,9 +83,14 @@ class RobotStatus:
             return None
         return self.autopilot_link_age_s + max(0.0, now_s - self.telemetry_heard_s)
 
-    def snapshot(self) -> RobotStatus:
-        """A copy the views can read while the ingest thread goes on updating this one."""
-        return replace(self, trail_m=deque(self.trail_m, maxlen=TRAIL_LENGTH))
+    def snapshot(self, trail: bool = True) -> RobotStatus:
+        """A copy the views can read while the ingest thread goes on updating this one.
+
+        ``trail=False`` leaves the copy's trail empty: copying 300 positions per robot is
+        most of a snapshot's cost, wasted on a view that does not draw trails.
+        """
+        copied = deque(self.trail_m if trail else (), maxlen=TRAIL_LENGTH)
+        return replace(self, trail_m=copied)
 
 
 def natural_sort_key(robot_id: str) -> tuple[object, ...]:

@@ -105,12 +105,12 @@ class SwarmState:
                 # A token is a sign of life too: a restarted robot is not silent meanwhile.
                 status.last_heard_s = max(status.last_heard_s, now_s)
 
-    def snapshot(self, now_s: float) -> list[RobotStatus]:
-        """Copies of every robot's status, with warnings as of ``now_s``."""
+    def snapshot(self, now_s: float, trails: bool = True) -> list[RobotStatus]:
+        """Copies of every robot's status, with warnings as of ``now_s`` (and trails if asked)."""
         with self._lock:
             copies = []
             for robot_id, status in self._robots.items():
-                copy = status.snapshot()
+                copy = status.snapshot(trail=trails)
                 events = self._events.get(robot_id, ())
                 recent = tuple(e.text for e in events if now_s - e.heard_s <= self._event_memory_s)
                 copy.warnings = tuple(status.flags) + recent

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import datetime as dt
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import click
@@ -23,7 +24,7 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
-from groundstation.replay.recording import Recordings, describe, load_recordings
+from groundstation.replay.recording import FileReport, RecordingSet, describe
 from groundstation.replay.summary import RunSummary, mission_metrics_beside, summarise
 
 EXIT_OK, EXIT_DAMAGED, EXIT_UNUSABLE = 0, 1, 2
@@ -88,10 +89,10 @@ def _figure(value: object) -> str:
     return f"{value:.4g}" if isinstance(value, float) else str(value)
 
 
-def report_files(recordings: Recordings) -> bool:
-    """Print one line per file on stderr; True if every file was read completely."""
+def report_files(reports: list[FileReport]) -> bool:
+    """Print one line per incomplete file on stderr; True if every file was read completely."""
     complete = True
-    for report in recordings.files:
+    for report in reports:
         if not report.complete:
             complete = False
             click.echo(f"warning: {describe(report)}", err=True)
@@ -154,44 +155,45 @@ def replay_command(
     """Summarise, plot, export or re-publish recorded MCAP files."""
     if not (plot_path or rrd_path or republish):
         show_summary = True
-    recordings = load_recordings(files)
-    complete = report_files(recordings)
-    if not recordings.records:
+    # Every action is one pass over the files (RecordingSet streams, so a long run never has
+    # to fit in memory); the summary pass comes first, because it also finds what is wrong
+    # with the files and whether anything in them is usable.
+    recordings = RecordingSet(files)
+    summary = summarise(recordings.records(), gap_threshold_s=gap_threshold_s)
+    beside = mission_metrics_beside(files)
+    summary = replace(
+        summary,
+        files=tuple(recordings.files),
+        metadata=recordings.metadata,
+        mission_metrics=beside[1] if beside else recordings.metadata.get("mission_metrics"),
+    )
+    complete = report_files(recordings.files)
+    if summary.start_ns is None:
         click.echo("error: no usable message in " + ", ".join(map(str, files)), err=True)
         sys.exit(EXIT_UNUSABLE)
     if show_summary:
-        beside = mission_metrics_beside(files)
         if beside is not None:
             click.echo(f"mission metrics from {beside[0]}")
-        summary = summarise(
-            recordings.records,
-            recordings.files,
-            recordings.metadata,
-            gap_threshold_s,
-            mission_metrics=beside[1] if beside is not None else None,
-        )
         render_summary(summary, Console(highlight=False))
     if plot_path is not None:
         _plot(plot_path, recordings, files)
     if rrd_path is not None:
         from groundstation.replay.rerun_export import export_rrd
 
-        frames = export_rrd(rrd_path, recordings.records)
+        frames = export_rrd(rrd_path, recordings.records())
         click.echo(f"wrote {rrd_path} ({frames} frames)")
     if republish:
-        _republish(recordings, speed, swarm_id, zenoh_config_path)
+        messages = sum(topic.messages for topic in summary.topics)
+        _republish(recordings, messages, speed, swarm_id, zenoh_config_path)
     sys.exit(EXIT_OK if complete else EXIT_DAMAGED)
 
 
-def _plot(plot_path: Path, recordings: Recordings, files: tuple[Path, ...]) -> None:
+def _plot(plot_path: Path, recordings: RecordingSet, files: tuple[Path, ...]) -> None:
     from groundstation.replay.plot import NothingToPlotError, plot_recording
 
     try:
         robots = plot_recording(
-            plot_path,
-            recordings.records,
-            recordings.metadata,
-            title=_title(files),
+            plot_path, recordings.records(), recordings.metadata, title=_title(files)
         )
     except NothingToPlotError as exc:
         click.echo(f"warning: no plot: {exc}", err=True)
@@ -209,7 +211,11 @@ def _title(files: tuple[Path, ...]) -> str:
 
 
 def _republish(
-    recordings: Recordings, speed: float, swarm_id: str | None, zenoh_config_path: Path | None
+    recordings: RecordingSet,
+    messages: int,
+    speed: float,
+    swarm_id: str | None,
+    zenoh_config_path: Path | None,
 ) -> None:
     from drivers.zenoh_link.errors import ZenohLinkError
     from drivers.zenoh_link.session import open_session
@@ -226,12 +232,11 @@ def _republish(
         with open_session(config) as session:
             republisher = Republisher(session, config.swarm_id, speed)
             click.echo(
-                f"republishing {len(recordings.records)} messages on swarm "
-                f"{config.swarm_id!r} at {speed:g}x",
+                f"republishing {messages} messages on swarm {config.swarm_id!r} at {speed:g}x",
                 err=True,
             )
             try:
-                result = republisher.run(recordings.records)
+                result = republisher.run(recordings.records())
             except KeyboardInterrupt:
                 republisher.stop()
                 raise

@@ -20,7 +20,7 @@ import numpy.typing as npt
 
 from groundstation.replay.recording import ReplayRecord
 from groundstation.replay.sampling import sample_swarm
-from groundstation.robot_status import RobotStatus, natural_sort_key
+from groundstation.robot_status import RobotStatus, Vector2, natural_sort_key
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -32,27 +32,35 @@ class NothingToPlotError(ValueError):
 def trajectory_arrays(
     records: Iterable[ReplayRecord], period_s: float = 0.1
 ) -> tuple[tuple[str, ...], FloatArray, FloatArray, list[tuple[int, int]]]:
-    """(robot ids, positions (T, N, 2), n̂ (T, N, 2), edges at the end) on a common grid."""
-    samples = list(sample_swarm(records, period_s))
+    """(robot ids, positions (T, N, 2), n̂ (T, N, 2), edges at the end) on a common grid.
+
+    One pass; per sample only the positions and n̂ are kept, so memory grows with the run's
+    length times the swarm's size, not with the number of messages.
+    """
+    per_sample: list[dict[str, tuple[Vector2 | None, Vector2 | None]]] = []
+    last: list[RobotStatus] = []
+    for _, statuses in sample_swarm(records, period_s, trails=False):
+        per_sample.append({s.robot_id: (s.position_m, s.n_hat) for s in statuses})
+        last = statuses
     ids = sorted(
-        {s.robot_id for _, statuses in samples for s in statuses if s.position_m is not None},
+        {r for sample in per_sample for r, (position, _) in sample.items() if position},
         key=natural_sort_key,
     )
     if not ids:
         raise NothingToPlotError("the recording holds no pose to plot")
     index = {robot_id: i for i, robot_id in enumerate(ids)}
-    positions = np.full((len(samples), len(ids), 2), math.nan)
+    positions = np.full((len(per_sample), len(ids), 2), math.nan)
     n_hat = np.full_like(positions, math.nan)
-    for k, (_, statuses) in enumerate(samples):
-        for status in statuses:
-            i = index.get(status.robot_id)
+    for k, sample in enumerate(per_sample):
+        for robot_id, (position, n) in sample.items():
+            i = index.get(robot_id)
             if i is None:
                 continue
-            if status.position_m is not None:
-                positions[k, i] = status.position_m
-            if status.n_hat is not None:
-                n_hat[k, i] = status.n_hat
-    return tuple(ids), _hold(positions), _hold(n_hat), _edges(samples[-1][1], index)
+            if position is not None:
+                positions[k, i] = position
+            if n is not None:
+                n_hat[k, i] = n
+    return tuple(ids), _hold(positions), _hold(n_hat), _edges(last, index)
 
 
 def _hold(values: FloatArray) -> FloatArray:

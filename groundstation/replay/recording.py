@@ -19,16 +19,23 @@ both hold the robot's telemetry) is kept once: same robot, topic and seq, in the
 
 Records are merged by log time (each recorder's wall clock), so several machines' files
 interleave correctly as far as their clocks agree (NTP on the field network).
+
+``RecordingSet`` streams: each pass reads the files again and holds one message per file,
+so replay's memory does not grow with the length of the run (200k messages: about 120 MB,
+most of it the interpreter). ``load_recordings`` keeps a whole run in memory, for tests
+and small runs.
 """
 
 from __future__ import annotations
 
 import heapq
-from collections.abc import Iterable
+from collections import deque
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from drivers.mcap_log.reader import LoggedMessage, RecoveredLog, read_log
+from drivers.mcap_log.errors import LogReadError
+from drivers.mcap_log.reader import LoggedMessage, McapLogReader
 from drivers.zenoh_link.errors import WireError
 from drivers.zenoh_link.keys import TOPICS, Topic
 from drivers.zenoh_link.messages import MESSAGE_TYPES, WireMessage
@@ -70,7 +77,7 @@ class FileReport:
 
 @dataclass
 class Recordings:
-    """The merged records of several files and a report per file."""
+    """The merged records of several files, all in memory, and a report per file."""
 
     records: list[ReplayRecord] = field(default_factory=list)
     files: list[FileReport] = field(default_factory=list)
@@ -109,73 +116,154 @@ def is_blackbox_channel(message: LoggedMessage) -> bool:
     )
 
 
-def _decode_log(
-    log: RecoveredLog,
-) -> tuple[list[ReplayRecord], list[LoggedMessage], FileReport]:
-    records: list[ReplayRecord] = []
-    blackbox: list[LoggedMessage] = []
-    foreign = undecodable = 0
-    first_bad: str | None = None
-    for logged in log.messages:
-        if is_blackbox_channel(logged):
-            blackbox.append(logged)
-            continue
-        outcome = decode_logged(logged)
-        if outcome is None:
-            foreign += 1
-        elif isinstance(outcome, str):
-            undecodable += 1
-            first_bad = first_bad or outcome
-        else:
-            records.append(outcome)
-    report = FileReport(
-        path=log.source,
-        mode=log.mode,
-        messages_read=len(log.messages),
-        messages_used=len(records) + len(blackbox),
-        foreign_messages=foreign,
-        undecodable_messages=undecodable,
-        problem=str(log.problem) if log.problem is not None else None,
-        first_undecodable=first_bad,
-    )
-    return records, blackbox, report
+class _FileTally:
+    """What one pass found in one file, turned into its FileReport at the end."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.read = self.used = self.foreign = self.undecodable = 0
+        self.first_bad: str | None = None
+        self.problem: str | None = None
+        self.mode: str | None = None
+
+    def report(self) -> FileReport:
+        return FileReport(
+            path=str(self.path),
+            mode=self.mode,
+            messages_read=self.read,
+            messages_used=self.used,
+            foreign_messages=self.foreign,
+            undecodable_messages=self.undecodable,
+            problem=self.problem,
+            first_undecodable=self.first_bad,
+        )
 
 
-def load_recordings(paths: Iterable[Path]) -> Recordings:
-    """Read, decode and merge every file; problems go into the file reports."""
-    result = Recordings()
-    per_file: list[list[ReplayRecord]] = []
-    for path in paths:
+Item = ReplayRecord | LoggedMessage
+
+
+class RecordingSet:
+    """Several recordings read on demand and merged by log time; each pass reads them again.
+
+    A pass holds one message per file and the identities of the last ``DEDUPE_WINDOW_S`` of
+    messages (to drop the copies two files share), never the whole run: an hour of a large
+    swarm replays in bounded memory. After a complete pass ``files`` holds a report per
+    file and ``metadata`` the files' metadata records.
+    """
+
+    def __init__(self, paths: Iterable[Path]) -> None:
+        self.paths = tuple(Path(p) for p in paths)
+        self.files: list[FileReport] = []
+        self.metadata: dict[str, dict[str, str]] = {}
+
+    def items(self) -> Iterator[Item]:
+        """Wire records and black-box messages of every file, in one log-time order."""
+        tallies = [_FileTally(path) for path in self.paths]
+        metadata: dict[str, dict[str, str]] = {}
+        streams = [self._read(tally, metadata) for tally in tallies]
+        yield from _without_duplicates(heapq.merge(*streams, key=_log_time))
+        self.files = [tally.report() for tally in tallies]
+        self.metadata = metadata
+
+    def records(self) -> Iterator[ReplayRecord]:
+        """The wire records (pose, telemetry, event) of every file, merged by log time."""
+        return (item for item in self.items() if isinstance(item, ReplayRecord))
+
+    def blackbox(self) -> Iterator[LoggedMessage]:
+        """The black-box channels (tick, config) of every file, merged by log time."""
+        return (item for item in self.items() if isinstance(item, LoggedMessage))
+
+    @staticmethod
+    def _read(tally: _FileTally, metadata: dict[str, dict[str, str]]) -> Iterator[Item]:
         try:
-            log = read_log(path)
+            stream = tally.path.open("rb")
         except OSError as exc:
-            result.files.append(
-                FileReport(str(path), None, 0, 0, 0, 0, f"cannot open: {exc.strerror or exc}")
-            )
-            continue
-        records, blackbox, report = _decode_log(log)
-        result.files.append(report)
-        result.blackbox.extend(blackbox)
-        for name, values in log.metadata.items():
-            # The same record name in several files (every part of a rotated recording
-            # repeats it) is shown once; differing contents are kept apart by file.
-            if result.metadata.setdefault(name, values) != values:
-                result.metadata[f"{name} [{Path(log.source).name}]"] = values
-        per_file.append(sorted(records, key=_log_time))
-    result.blackbox.sort(key=lambda m: m.log_time_ns)
-    seen: set[tuple[str, str, int, float]] = set()
-    for record in heapq.merge(*per_file, key=_log_time):
-        # seq restarts with the agent; its monotonic timestamp tells two runs apart.
-        identity = (record.robot_id, record.topic, record.message.seq, record.message.timestamp_s)
+            tally.problem = f"cannot open: {exc.strerror or exc}"
+            return
+        with stream:
+            reader = McapLogReader(stream, source=str(tally.path))
+            try:
+                for logged in reader.messages():
+                    tally.read += 1
+                    item = _classify(logged, tally)
+                    if item is not None:
+                        tally.used += 1
+                        yield item
+            except LogReadError as problem:
+                tally.problem = str(problem)
+            finally:
+                tally.mode = reader.mode
+                _merge_metadata(metadata, reader.metadata, tally.path)
+
+
+def _classify(logged: LoggedMessage, tally: _FileTally) -> Item | None:
+    if is_blackbox_channel(logged):
+        return logged
+    outcome = decode_logged(logged)
+    if outcome is None:
+        tally.foreign += 1
+        return None
+    if isinstance(outcome, str):
+        tally.undecodable += 1
+        tally.first_bad = tally.first_bad or outcome
+        return None
+    return outcome
+
+
+def _merge_metadata(
+    into: dict[str, dict[str, str]], found: dict[str, dict[str, str]], path: Path
+) -> None:
+    for name, values in found.items():
+        # The same record name in several files (every part of a rotated recording repeats
+        # it) is shown once; differing contents are kept apart by file.
+        if into.setdefault(name, values) != values:
+            into[f"{name} [{path.name}]"] = values
+
+
+# Two files hold the same message at log times that differ by the link's latency and the
+# machines' clock offset: seconds at most. Identities older than this are forgotten.
+DEDUPE_WINDOW_S = 60.0
+
+
+def _without_duplicates(items: Iterator[Item]) -> Iterator[Item]:
+    window_ns = int(DEDUPE_WINDOW_S * 1e9)
+    seen: set[tuple[object, ...]] = set()
+    order: deque[tuple[int, tuple[object, ...]]] = deque()
+    for item in items:
+        identity = _identity(item)
+        while order and item.log_time_ns - order[0][0] > window_ns:
+            seen.discard(order.popleft()[1])
         if identity in seen:
             continue
         seen.add(identity)
-        result.records.append(record)
+        order.append((item.log_time_ns, identity))
+        yield item
+
+
+def _identity(item: Item) -> tuple[object, ...]:
+    if isinstance(item, ReplayRecord):
+        # seq restarts with the agent; its monotonic timestamp tells two runs apart.
+        message = item.message
+        return (item.robot_id, item.topic, message.seq, message.timestamp_s)
+    return (item.robot_id, item.topic, item.log_time_ns, item.data)
+
+
+def load_recordings(paths: Iterable[Path]) -> Recordings:
+    """Everything in memory, in one pass (small runs, tests); RecordingSet streams."""
+    recording_set = RecordingSet(paths)
+    result = Recordings()
+    for item in recording_set.items():
+        if isinstance(item, ReplayRecord):
+            result.records.append(item)
+        else:
+            result.blackbox.append(item)
+    result.files = recording_set.files
+    result.metadata = recording_set.metadata
     return result
 
 
-def _log_time(record: ReplayRecord) -> int:
-    return record.log_time_ns
+def _log_time(item: Item) -> int:
+    return item.log_time_ns
 
 
 def describe(report: FileReport) -> str:

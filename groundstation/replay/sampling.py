@@ -19,11 +19,12 @@ NS_PER_S = 1e9
 
 
 def sample_swarm(
-    records: Iterable[ReplayRecord], period_s: float
+    records: Iterable[ReplayRecord], period_s: float, trails: bool = True
 ) -> Iterator[tuple[float, list[RobotStatus]]]:
     """(time from the first record [s], every robot's status then), every ``period_s``.
 
     The last sample is taken at the last record's time, so the end of the run is included.
+    ``trails=False`` leaves the statuses' trails empty (much cheaper, for the plot).
     """
     if period_s <= 0:
         raise ValueError("period_s must be > 0")
@@ -40,10 +41,10 @@ def sample_swarm(
         offset_ns = record.log_time_ns - origin_ns
         while offset_ns > samples * period_ns:
             sample_s = samples * period_ns / NS_PER_S
-            yield sample_s, state.snapshot(sample_s)
+            yield sample_s, state.snapshot(sample_s, trails)
             samples += 1
         state.apply(record.message, offset_ns / NS_PER_S)
     if origin_ns is not None:
         # The end of the run, unless the grid's last sample already was at that time.
         end_s = offset_ns / NS_PER_S
-        yield end_s, state.snapshot(end_s)
+        yield end_s, state.snapshot(end_s, trails)
