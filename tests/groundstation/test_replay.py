@@ -326,3 +326,18 @@ def test_an_agent_restart_is_counted_not_taken_for_lost_messages() -> None:
     (figures,) = summarise(records).topics
     assert figures.restarts == 1
     assert figures.lost_by_seq == 2  # 3 and 4 of the second run never came
+
+
+def test_a_recording_set_reads_again_on_every_pass(flight_file: Path, tmp_path: Path) -> None:
+    from groundstation.replay.recording import RecordingSet
+
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(flight_file.read_bytes()[:4000])
+    recordings = RecordingSet([flight_file, cut])
+    assert recordings.files == []  # nothing is read before a pass
+    first = [r.payload for r in recordings.records()]
+    assert [Path(f.path).name for f in recordings.files] == ["gcs_0000.mcap", "cut.mcap"]
+    assert recordings.files[1].problem is not None
+    second = [r.payload for r in recordings.records()]
+    assert first == second
+    assert len(first) == 278  # the cut file's messages are all copies of the intact one's
