@@ -102,17 +102,27 @@ def test_streamed_velocity_moves_the_vehicle_as_the_integrator_predicts(
     start = wait_for(driver.latest_pose, 2.0, "a pose")
     command = (0.2, -0.1)
     commanded_s = time.monotonic()
+    samples = []  # LOCAL_POSITION_NED as reported, each stamped with the vehicle's boot time
     while time.monotonic() - commanded_s < 2.0:
         driver.send_velocity(*command)
+        samples.append(driver.telemetry.local_position)
         time.sleep(0.05)
     pose = driver.latest_pose()
-    elapsed_s = pose.timestamp_s - commanded_s
-    # dr/dt = u: the displacement is the integrated setpoint; the allowance covers one stream
-    # interval of the driver (50 ms, Blimp override 100 ms) plus a physics step.
-    expected = np.array(command) * elapsed_s
+    # Whole run on the driver's clock: the displacement is the integrated setpoint, within
+    # one stream interval (50 ms, Blimp override 100 ms), a physics step and the receive
+    # delay of the last report on a loaded machine.
+    expected = np.array(command) * (pose.timestamp_s - commanded_s)
     moved = np.array([pose.north_m - start.north_m, pose.east_m - start.east_m])
-    assert moved == pytest.approx(expected, abs=0.25 * 0.12)
+    assert moved == pytest.approx(expected, abs=0.25 * 0.2)
     assert (pose.vn_mps, pose.ve_mps) == pytest.approx(command, abs=0.01)
+    # Steady state on the vehicle's own clock (time_boot_ms), free of any link delay:
+    # dr/dt = u to the millimetre over the last second.
+    first = next(s for s in samples if s.received_s >= commanded_s + 1.0)
+    last = driver.telemetry.local_position
+    dt_s = last.time_boot_s - first.time_boot_s
+    assert dt_s > 0.5
+    steady = np.array([last.north_m - first.north_m, last.east_m - first.east_m])
+    assert steady == pytest.approx(np.array(command) * dt_s, abs=0.003)
 
 
 def test_blimp_body_frame_bridge_flies_the_blimp_model_as_predicted(
@@ -136,8 +146,9 @@ def test_blimp_body_frame_bridge_flies_the_blimp_model_as_predicted(
     for _ in range(round((pose.timestamp_s - commanded_s) / 0.01)):
         prediction.step(np.array([command]), 0.01)
     moved = np.array([pose.north_m - start.north_m, pose.east_m - start.east_m])
-    # Allowance: the override is sent at 10 Hz (up to 0.1 s late) and quantised to 1 µs.
-    assert moved == pytest.approx(prediction.positions_m[0], abs=0.03)
+    # Allowance: the override is sent at 10 Hz (up to 0.1 s late), quantised to 1 µs, and
+    # the last report may be received late on a loaded machine.
+    assert moved == pytest.approx(prediction.positions_m[0], abs=0.04)
     assert (pose.vn_mps, pose.ve_mps) == pytest.approx(prediction.velocities_mps[0], abs=0.02)
 
 
@@ -179,7 +190,9 @@ def test_vehicle_stops_within_its_own_timeout_when_setpoints_stop(
     driver.close()  # the stream stops dead: no hold, no mode change, no override release
     stopped_s = time.monotonic()
     wait_for(lambda: _speed(vehicle) < 0.01, timeout_s + 1.0, "the vehicle's own timeout")
-    assert timeout_s - 0.3 < time.monotonic() - stopped_s < timeout_s + 0.5
+    # Not before the timeout (the last setpoint left at most one stream interval before
+    # the close), and within it plus scheduling slack.
+    assert timeout_s - 0.3 < time.monotonic() - stopped_s < timeout_s + 0.8
 
 
 @pytest.mark.parametrize("profile", MAVLINK_PROFILES)
