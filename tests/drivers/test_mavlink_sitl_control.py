@@ -7,6 +7,7 @@ commanded velocity, using the pose the driver reports.
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 
@@ -247,3 +248,66 @@ def test_close_hands_the_vehicle_back_in_its_hold_mode(
     driver.close()
     assert vehicle.mode_name == PROFILES[profile].hold_mode
     wait_for(lambda: _speed(vehicle) < 0.01, 1.0, "the vehicle holding")
+
+
+class RecordingTransport:
+    """A real transport that also keeps every frame the driver writes, with its time."""
+
+    def __init__(self, inner) -> None:
+        self.inner = inner
+        self.written: list[tuple[float, bytes]] = []
+
+    def fileno(self) -> int:
+        return self.inner.fileno()
+
+    def read(self) -> bytes:
+        return self.inner.read()
+
+    def write(self, frame: bytes) -> None:
+        self.written.append((time.monotonic(), frame))
+        self.inner.write(frame)
+
+    def close(self) -> None:
+        self.inner.close()
+
+
+def _sent(recording: RecordingTransport, message_type: str) -> list[tuple[float, object]]:
+    from drivers.mavlink.wire import new_codec
+
+    codec, _sink = new_codec(1, 1)
+    decoded = []
+    for sent_s, frame in recording.written:
+        for message in codec.parse_buffer(frame) or []:
+            if message.get_type() == message_type:
+                decoded.append((sent_s, message))
+    return decoded
+
+
+def test_blimp_override_is_rate_limited_and_released_on_hand_back(sitl, make_config, wait_for):
+    from drivers.mavlink.driver import MavlinkDriver
+    from drivers.mavlink.transport import open_transport
+
+    vehicle = sitl("ardupilot_blimp", **_model_options("ardupilot_blimp"))
+    recordings: list[RecordingTransport] = []
+
+    def recording_factory(spec, timeout_s):
+        recordings.append(RecordingTransport(open_transport(spec, timeout_s)))
+        return recordings[-1]
+
+    config = make_config(vehicle, arm=True, blimp={"override_rate_hz": 10.0})
+    with MavlinkDriver(config, transport_factory=recording_factory) as driver:
+        driver.take_control()
+        started_s = time.monotonic()
+        while time.monotonic() - started_s < 2.0:  # the agent at 50 Hz, faster than allowed
+            driver.send_velocity(0.2, 0.0)
+            time.sleep(0.02)
+        streamed = [s for s, _m in _sent(recordings[0], "RC_CHANNELS_OVERRIDE") if s >= started_s]
+        assert 17 <= len(streamed) <= 22  # 10 Hz over 2 s, not the agent's 50 Hz
+        assert min(b - a for a, b in itertools.pairwise(streamed)) >= 0.099
+        driver.release_control()
+        assert vehicle.mode_name == "LOITER"
+    last = _sent(recordings[0], "RC_CHANNELS_OVERRIDE")[-1][1]
+    sticks = [last.chan1_raw, last.chan2_raw, last.chan3_raw, last.chan4_raw]
+    assert sticks == [0, 0, 0, 0]  # released: back to the radio and the blimp's failsafe
+    assert [last.chan5_raw, last.chan8_raw] == [0xFFFF, 0xFFFF]
+    assert last.get_srcSystem() == 255  # sent as the blimp's GCS system id
