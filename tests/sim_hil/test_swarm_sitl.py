@@ -118,10 +118,10 @@ def test_ground_robot_scenario_succeeds(tmp_path: Path) -> None:
 
 
 def test_level_curve_scenario_keeps_its_error_under_threshold(tmp_path: Path) -> None:
-    code, err, pids = run_and_watch(sitl("configs/scenarios/lct7_left.yaml", "--out",
-                                         str(tmp_path), "--duration", "30"))
+    path = "configs/scenarios/ground_level_curve.yaml"
+    code, err, pids = run_and_watch(sitl(path, "--out", str(tmp_path), "--duration", "40"))
     metrics = json.loads((tmp_path / "metrics.json").read_text())
-    criteria = load_scenario("configs/scenarios/lct7_left.yaml").criteria
+    criteria = load_scenario(path).criteria
     threshold = criteria.max_level_curve_mae  # type: ignore[union-attr]
     assert metrics["level_curve_mae"] is not None
     assert metrics["level_curve_mae"] < threshold, metrics
