@@ -192,6 +192,8 @@ def run_station(
     from groundstation.rerun_view import SwarmRerunView, rerun_recording
 
     with contextlib.ExitStack() as stack:
+        # The session first: a start that fails on the network leaves no empty recording.
+        session = stack.enter_context(open_session(zenoh_config))
         recording = stack.enter_context(
             GcsRecording.open(out_dir, swarm_id=settings.swarm_id, max_file_bytes=max_file_bytes)
         )
@@ -199,7 +201,6 @@ def run_station(
         if rrd_path is not None or spawn_rerun:
             stream = stack.enter_context(rerun_recording("swarm-gcs", rrd_path, spawn_rerun))
             view = SwarmRerunView(stream)
-        session = stack.enter_context(open_session(zenoh_config))
         console = None
         if tui:
             from rich.console import Console

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import random
 from pathlib import Path
+from typing import Any
 
 import pytest
 from click.testing import CliRunner
 
 from drivers.mcap_log.reader import read_log
-from drivers.zenoh_link.config import ClientSession, EmbeddedSession
+from drivers.zenoh_link.config import ClientSession, EmbeddedSession, ZenohConfig
 from drivers.zenoh_link.messages import TelemetryMessage
 from groundstation.cli import gcs_command, load_zenoh_config
 from groundstation.recording import GcsRecording
@@ -84,11 +85,32 @@ def test_long_sessions_rotate_into_complete_files_that_replay_merges(tmp_path: P
     assert [r.message.seq for r in merged.records] == list(range(count))
 
 
-def test_an_unwritable_recording_directory_is_a_clear_error(tmp_path: Path) -> None:
+def test_an_unwritable_recording_directory_is_a_clear_error(tmp_path: Path, loopback: Any) -> None:
+    config = tmp_path / "z.yaml"
+    config.write_text(loopback.yaml(loopback.listener(loopback.free_port())))
     blocker = tmp_path / "file"
     blocker.write_text("not a directory")
     result = CliRunner().invoke(
-        gcs_command, ["--swarm-id", "t", "--out", str(blocker / "rec"), "--no-tui", "--no-rerun"]
+        gcs_command,
+        ["--zenoh-config", str(config), "--out", str(blocker / "rec"), "--no-tui", "--no-rerun"],
     )
     assert result.exit_code == 2
     assert "cannot record" in result.output
+
+
+def test_an_unreachable_router_is_a_clear_error_and_leaves_no_file(
+    tmp_path: Path, loopback: Any
+) -> None:
+    config = tmp_path / "client.yaml"
+    unreachable = ZenohConfig(
+        swarm_id="t",
+        session=ClientSession(connect=(f"tcp/127.0.0.1:{loopback.free_port()}",)),
+    )
+    config.write_text(loopback.yaml(unreachable))
+    out = tmp_path / "rec"
+    result = CliRunner().invoke(
+        gcs_command, ["--zenoh-config", str(config), "--out", str(out), "--no-tui", "--no-rerun"]
+    )
+    assert result.exit_code == 2
+    assert "swarm gcs:" in result.output
+    assert not out.exists()
