@@ -2,9 +2,9 @@
 
 One ``SwarmFrame`` of plain arrays is logged per view tick, all robots in one batched call
 per entity (rerun manages about 22k log calls/s, so one call per robot per message would
-not keep up with 100 robots at 50 Hz; sampling the swarm at ``view_rate_hz`` does). The
-live ground station builds frames from its robot statuses; replay builds them from a
-recording, so both views look the same.
+not keep up with 100 robots at 50 Hz; sampling the swarm at the station's
+``rerun_rate_hz`` does). The live ground station builds frames from its robot statuses;
+replay builds them from a recording, so both views look the same.
 
 Screen frame: rerun's 2-D views put +y down, so a robot at (north, east) is drawn at
 (east, -north): east to the right, north up, as on a map of the room.

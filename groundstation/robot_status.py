@@ -19,8 +19,8 @@ from dataclasses import dataclass, field, replace
 
 Vector2 = tuple[float, float]
 
-# Positions kept per robot for the rerun trails: 30 s at 10 Hz of view sampling is plenty
-# to see where a robot came from without the view growing without bound.
+# Positions kept per robot for the rerun trails, one per pose received: 15 s at the agents'
+# 20 Hz pose rate, enough to see where a robot came from without growing without bound.
 TRAIL_LENGTH = 300
 # Loop-rate reports whose median makes a "sustained" rate: 2 s of telemetry at 10 Hz.
 SUSTAINED_WINDOW = 20
