@@ -18,7 +18,8 @@ Prints, from one run on 127.0.0.1 (all clocks are this process's time.monotonic)
    the new value (which includes waiting for the driver's next stream tick).
 
 4. the cost of a fleet: CPU time (all threads) per wall second for 1 and 10 vehicles in one
-   process, each stepping at 100 Hz and streaming default telemetry to one ground station.
+   process, each stepping at the physics rate and streaming default telemetry to one ground
+   station.
 
 For each stream the rate and jitter (standard deviation and p99 of |interval − period|) are
 measured where the setpoints arrive, on the vehicle. Figures are wall-clock on a shared
@@ -238,10 +239,15 @@ def driver_into_vehicle(
     return from_driver, from_call, [a.received_s for a in applied]
 
 
-def fleet_cpu_share(count: int, seconds: float) -> float:
+def fleet_cpu_share(count: int, seconds: float, physics_rate_hz: float) -> float:
     """CPU seconds per wall second of a fleet of ``count`` vehicles with one peer each."""
     vehicles = tuple(
-        SitlVehicleConfig(profile="ardupilot_rover", system_id=i + 1, start_position_m=(0, i))
+        SitlVehicleConfig(
+            profile="ardupilot_rover",
+            system_id=i + 1,
+            start_position_m=(0, i),
+            physics_rate_hz=physics_rate_hz,
+        )
         for i in range(count)
     )
     with SitlFleet(SitlFleetConfig(vehicles=vehicles)) as fleet:
@@ -297,7 +303,7 @@ def main() -> None:
     driver_stream = stream_figures(driver_arrivals, args.rate_hz)
     print(f"  driver stream at the vehicle:                {driver_stream}")
     for count in (1, 10):
-        share = fleet_cpu_share(count, min(args.seconds, 5.0))
+        share = fleet_cpu_share(count, min(args.seconds, 5.0), args.physics_rate_hz)
         print(
             f"  fleet of {count:2d} vehicles in one process:     {share * 100:5.1f} % of one core"
         )
