@@ -2,7 +2,9 @@
 
 Each record's payload goes out unchanged (the original seq, timestamps and values) on the
 key of its robot and topic, at (log time − first log time) / speed after the start, so a
-ground station subscribed to that swarm id watches the old run as if it were live.
+ground station subscribed to that swarm id watches the old run as if it were live. Each
+replayed robot holds a liveliness token from its first message to the end of the replay,
+as its agent did.
 
 Safety: recorded *poses* published into a live swarm would be taken by real agents as
 neighbours and move them. The replay therefore goes to its own swarm id (``replay`` unless
@@ -19,7 +21,13 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from drivers.zenoh_link.errors import WireError, ZenohLinkError
-from drivers.zenoh_link.keys import Topic, all_liveliness_key, parse_liveliness_key, topic_key
+from drivers.zenoh_link.keys import (
+    Topic,
+    all_liveliness_key,
+    liveliness_key,
+    parse_liveliness_key,
+    topic_key,
+)
 from drivers.zenoh_link.publish import MONITORING_DELIVERY, declare_publisher
 from groundstation.replay.recording import ReplayRecord
 
@@ -80,6 +88,7 @@ class Republisher:
         self._monotonic = monotonic
         self._stop = threading.Event()
         self._publishers: dict[tuple[str, str], Any] = {}
+        self._tokens: dict[str, Any] = {}
 
     def stop(self) -> None:
         self._stop.set()
@@ -114,11 +123,18 @@ class Republisher:
             for publisher in self._publishers.values():
                 publisher.undeclare()
             self._publishers.clear()
+            for token in self._tokens.values():
+                token.undeclare()
+            self._tokens.clear()
         return RepublishResult(sent, self._monotonic() - started_s, max_late_s)
 
     def _publisher(self, robot_id: str, topic: Topic) -> Any:
         publisher = self._publishers.get((robot_id, topic))
         if publisher is None:
+            if robot_id not in self._tokens:
+                # As a live agent would: present from its first message to the end.
+                key = liveliness_key(self._swarm_id, robot_id)
+                self._tokens[robot_id] = self._session.liveliness().declare_token(key)
             key = topic_key(self._swarm_id, robot_id, topic)
             publisher = declare_publisher(self._session, key, MONITORING_DELIVERY)
             self._publishers[(robot_id, topic)] = publisher

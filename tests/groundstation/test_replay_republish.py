@@ -123,12 +123,17 @@ def test_ground_station_watches_a_republished_run_as_if_live(
             while station.ingest.counters.recorded < 80:
                 assert time.monotonic() < deadline, "the station did not get the whole run"
                 time.sleep(0.01)
+            # The replayed robots held tokens, dropped at the end as when agents stop.
+            while any(s.alive is not False for s in station.state.snapshot(0.0)):
+                assert time.monotonic() < deadline, "the replayed robots never went away"
+                time.sleep(0.01)
         finally:
             station.stop()
             thread.join(10)
     robots = {s.robot_id: s for s in station.state.snapshot(time.monotonic())}
     assert sorted(robots) == ["b1", "b2"]
     assert robots["b1"].position_m == (19.0, 0.0)
+    assert station.ingest.counters.liveliness_changes == 4  # two robots came and went
 
 
 def test_replay_command_republishes(loopback: Any, two_second_run: Path, tmp_path: Path) -> None:
