@@ -162,3 +162,17 @@ def test_bad_scenario_fails_with_a_clear_message(tmp_path: Path) -> None:
     assert result.returncode == 2
     assert "process.control_rate_hz" in result.stderr
     assert "Traceback" not in result.stderr
+
+
+@pytest.mark.parametrize("path", sorted(Path("configs/scenarios").glob("*.yaml")),
+                         ids=lambda p: p.stem)
+def test_every_scenario_runs_in_process_mode(tmp_path: Path, path: Path) -> None:
+    """Both modes read every scenario file; a short process-mode run records every robot."""
+    code, err, pids = run_and_watch(sitl(str(path), "--out", str(tmp_path), "--duration", "6",
+                                         "--no-stop-at-goal"))
+    assert code in (0, 1), err  # success is only required of the realistic ones (above)
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["steps"] > 10
+    count = load_scenario(path).swarm.count
+    assert len(list((tmp_path / "blackbox").glob("blackbox-r*_0000.mcap"))) == count
+    assert_nothing_left(pids)
