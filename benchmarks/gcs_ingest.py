@@ -5,9 +5,11 @@ Prints, from one run on this machine:
 1. the raw MCAP writer rate (drivers.mcap_log, pre-encoded telemetry payloads, to a file);
 2. the ingest pipeline's own rate (decode + validate + fold into the swarm state + record),
    fed directly, no network: the ceiling of the ground station;
-3. end to end over Zenoh on loopback, from a separate publisher process: 100 robots x 50 Hz
-   telemetry (5000 msg/s offered) for --duration seconds: received, recorded, lost (by seq,
-   read back from the MCAP file), the ingest queue's largest depth, the sustained rate;
+3. end to end over Zenoh on loopback, the whole GroundStation run loop, from a separate
+   publisher process: 100 robots x 50 Hz telemetry (5000 msg/s offered) for --duration
+   seconds: received, recorded, lost (by seq, read back from the MCAP file), the ingest
+   queue's largest depth, the sustained rate; once without views, once with the terminal
+   table (rendered into memory) and the rerun view (to an .rrd) running as in the field;
 4. the same publisher unpaced (as fast as it can): the sustained end-to-end rate.
 
     python benchmarks/gcs_ingest.py [--duration 10] [--robots 100] [--rate-hz 50]
@@ -24,6 +26,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from contextlib import ExitStack
 from pathlib import Path
 
 from drivers.mcap_log.reader import read_log
@@ -33,7 +36,6 @@ from drivers.zenoh_link.keys import telemetry_key
 from drivers.zenoh_link.messages import TelemetryMessage
 from drivers.zenoh_link.session import open_session
 from groundstation.ingest import SwarmIngest
-from groundstation.listener import SwarmListener
 from groundstation.recording import GcsRecording
 from groundstation.swarm_state import SwarmState
 
@@ -147,46 +149,72 @@ def publisher_main(port: int, robots: int, rate_hz: float, duration_s: float) ->
         print(f"sent {seq * robots}", flush=True)
 
 
-def end_to_end(directory: Path, robots: int, rate_hz: float, duration_s: float) -> dict[str, float]:
+def end_to_end(
+    directory: Path, robots: int, rate_hz: float, duration_s: float, views: bool
+) -> dict[str, float]:
+    """The whole GroundStation (with its terminal table and rerun view when ``views``)."""
+    import io
+    import threading
+
+    from rich.console import Console
+
+    from groundstation.rerun_view import SwarmRerunView, rerun_recording
+    from groundstation.station import GroundStation, StationSettings
+
     port = free_port()
     config = ZenohConfig(
         swarm_id=SWARM_ID,
         session=PeerSession(listen=(f"tcp/127.0.0.1:{port}",), gossip=False),
     )
-    out = directory / f"e2e-{rate_hz:g}"
-    with open_session(config) as session, GcsRecording.open(out) as recording:
-        state = SwarmState()
-        first_last = [0.0, 0.0]
-        ingest = SwarmIngest(state, recording)
-        with ingest, SwarmListener(session, SWARM_ID, ingest):
-            child = subprocess.Popen(
-                [
-                    sys.executable,
-                    __file__,
-                    "--publisher",
-                    str(port),
-                    str(robots),
-                    str(rate_hz),
-                    str(duration_s),
-                ],
-                stdout=subprocess.PIPE,
-                text=True,
-            )
-            try:
-                assert child.stdout is not None
-                assert child.stdout.readline().strip() == "publishing"
-                first_last[0] = time.monotonic()
-                sent = int(child.stdout.readline().split()[1])
-                child.wait(30)
-                deadline = time.monotonic() + 30
-                while ingest.counters.received < sent and time.monotonic() < deadline:
-                    time.sleep(0.005)
-                first_last[1] = time.monotonic()
-            finally:
-                if child.poll() is None:
-                    child.kill()
-                    child.wait()
-        counters = ingest.counters
+    out = directory / f"e2e-{rate_hz:g}-{views}"
+    with ExitStack() as stack:
+        session = stack.enter_context(open_session(config))
+        recording = stack.enter_context(GcsRecording.open(out))
+        console = view = None
+        if views:
+            console = Console(file=io.StringIO(), width=160, height=120, force_terminal=True)
+            stream = stack.enter_context(rerun_recording("bench", out / "view.rrd", False))
+            view = SwarmRerunView(stream)
+        station = GroundStation(
+            StationSettings(swarm_id=SWARM_ID),
+            session,
+            recording,
+            console=console,
+            rerun_view=view,
+        )
+        runner = threading.Thread(target=station.run, daemon=True)
+        runner.start()
+        station.ready.wait(30)
+        child = subprocess.Popen(
+            [
+                sys.executable,
+                __file__,
+                "--publisher",
+                str(port),
+                str(robots),
+                str(rate_hz),
+                str(duration_s),
+            ],
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        try:
+            assert child.stdout is not None
+            assert child.stdout.readline().strip() == "publishing"
+            started = time.monotonic()
+            sent = int(child.stdout.readline().split()[1])
+            child.wait(30)
+            deadline = time.monotonic() + 30
+            while station.ingest.counters.received < sent and time.monotonic() < deadline:
+                time.sleep(0.005)
+            elapsed = time.monotonic() - started
+        finally:
+            if child.poll() is None:
+                child.kill()
+                child.wait()
+            station.stop()
+            runner.join(30)
+        counters = station.ingest.counters
     seqs: dict[str, list[int]] = {}
     for path in sorted(out.glob("*.mcap")):
         for message in read_log(path).messages:
@@ -198,9 +226,9 @@ def end_to_end(directory: Path, robots: int, rate_hz: float, duration_s: float) 
         "sent": sent,
         "received": counters.received,
         "recorded": counters.recorded,
-        "lost": lost + missing_tail,
+        "lost": lost + missing_tail + robots - len(seqs),
         "max_queue_depth": counters.max_queue_depth,
-        "rate": counters.received / (first_last[1] - first_last[0]),
+        "rate": counters.received / elapsed,
     }
 
 
@@ -222,14 +250,17 @@ def main() -> None:
         pipe_hz = pipeline_rate(directory, 50_000)
         print(f"ingest pipeline (decode+validate+state+record):    {pipe_hz:10,.0f} msg/s")
         offered = args.robots * args.rate_hz
-        paced = end_to_end(directory, args.robots, args.rate_hz, args.duration)
-        print(
-            f"zenoh end to end, {args.robots} robots x {args.rate_hz:g} Hz = {offered:,.0f} msg/s "
-            f"offered for {args.duration:g} s: sent {paced['sent']:,}, received "
-            f"{paced['received']:,}, recorded {paced['recorded']:,}, lost {paced['lost']}, "
-            f"max queue {paced['max_queue_depth']}, sustained {paced['rate']:,.0f} msg/s"
-        )
-        flat_out = end_to_end(directory, args.robots, 0.0, min(args.duration, 5.0))
+        for views in (False, True):
+            paced = end_to_end(directory, args.robots, args.rate_hz, args.duration, views)
+            label = "with terminal table + rerun view" if views else "ingest + recording only"
+            print(
+                f"zenoh end to end ({label}), {args.robots} robots x {args.rate_hz:g} Hz = "
+                f"{offered:,.0f} msg/s offered for {args.duration:g} s: sent {paced['sent']:,}, "
+                f"received {paced['received']:,}, recorded {paced['recorded']:,}, lost "
+                f"{paced['lost']}, max queue {paced['max_queue_depth']}, sustained "
+                f"{paced['rate']:,.0f} msg/s"
+            )
+        flat_out = end_to_end(directory, args.robots, 0.0, min(args.duration, 5.0), False)
         print(
             f"zenoh end to end, unpaced publisher: sent {flat_out['sent']:,}, received "
             f"{flat_out['received']:,}, lost {flat_out['lost']}, max queue "
