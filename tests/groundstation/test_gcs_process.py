@@ -142,8 +142,9 @@ def robot_side(loopback: Any, tmp_path: Path) -> Iterator[tuple[Any, Path]]:
         yield session, config_path
 
 
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
 def test_sigterm_closes_the_file_cleanly_with_every_message(
-    robot_side: tuple[Any, Path], tmp_path: Path, loopback: Any
+    robot_side: tuple[Any, Path], tmp_path: Path, loopback: Any, signum: int
 ) -> None:
     session, config_path = robot_side
     out_dir = tmp_path / "rec"
@@ -155,7 +156,7 @@ def test_sigterm_closes_the_file_cleanly_with_every_message(
             robot.send()
         # The open file is readable by the streaming reader while it grows.
         wait_for(lambda: len(recorded_seqs(out_dir)) == 300, 15, "300 messages on disk")
-        gcs.send_signal(signal.SIGTERM)
+        gcs.send_signal(signum)
         assert gcs.wait(15) == 0, output_of(gcs)
     robot.close()
     (path,) = sorted(out_dir.glob("*.mcap"))
