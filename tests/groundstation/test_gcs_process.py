@@ -143,7 +143,7 @@ def robot_side(loopback: Any, tmp_path: Path) -> Iterator[tuple[Any, Path]]:
 
 
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
-def test_sigterm_closes_the_file_cleanly_with_every_message(
+def test_a_stop_signal_closes_the_file_cleanly_with_every_message(
     robot_side: tuple[Any, Path], tmp_path: Path, loopback: Any, signum: int
 ) -> None:
     session, config_path = robot_side
