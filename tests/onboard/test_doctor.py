@@ -216,6 +216,23 @@ def test_wrong_profile_and_a_blimp_that_ignores_our_override_fail_flight_control
     assert blimp.mode_name == "MANUAL"
 
 
+def test_a_vehicle_without_position_telemetry_fails_flight_control(sitl, zenoh_port, tmp_path,
+                                                                  capsys):
+    # No LOCAL_POSITION_NED streamed (no EKF origin, SRn_ rates off) and none requested.
+    vehicle = sitl("ardupilot_rover", telemetry={"local_position_ned_hz": 0.0})
+    probe, _ = fake_light(300.0)
+    config = robot_config(tmp_path, vehicle.port, zenoh_port, "ardupilot_rover")
+    document = yaml.safe_load(config.read_text())
+    document["autopilot"]["message_rates_hz"] = {}
+    config.write_text(yaml.safe_dump(document))
+    skip = frozenset({"light_sensor", "blackbox", "zenoh_robots", "ground_station", "clocks"})
+    results = run_doctor(config, DoctorOptions(light_probe=probe, skip=skip))
+    out = capsys.readouterr().out
+    assert verdicts(results)["flight_control"] is Verdict.FAIL, out
+    assert "pose source local_position_ned arrives at 0.0 Hz" in out
+    assert verdicts(results)["setpoint_path"] is Verdict.SKIP
+
+
 def test_an_armed_vehicle_is_not_commanded(sitl, zenoh_port, tmp_path, capsys):
     vehicle = sitl("ardupilot_rover")
     vehicle.rules.armed = True
