@@ -389,7 +389,9 @@ class MavlinkDriver:
             timeouts.command_attempts,
         )
 
-    def _command(self, name: str, command: int, *params: float) -> None:
+    def _command(
+        self, name: str, command: int, *params: float, attempts: int | None = None
+    ) -> None:
         self._require_connected()
         values = (list(params) + [0.0] * 7)[:7]
 
@@ -405,7 +407,7 @@ class MavlinkDriver:
             command,
             send,
             self.config.timeouts.command_ack_s,
-            self.config.timeouts.command_attempts,
+            self.config.timeouts.command_attempts if attempts is None else attempts,
         )
 
     def _wait_heartbeat(self, condition: Callable[[VehicleHeartbeat], bool], what: str) -> None:
@@ -423,7 +425,11 @@ class MavlinkDriver:
                 self._lock.wait(remaining_s)
 
     def _request_message_rates(self) -> None:
-        """Ask for the telemetry we use at useful rates (best effort: logged, not fatal)."""
+        """Ask for the telemetry we use at useful rates (best effort: logged, not fatal).
+
+        One attempt each: firmware that does not answer SET_MESSAGE_INTERVAL (streams set by
+        SRn_* parameters instead) costs one ack timeout per message, not three.
+        """
         for name, rate_hz in self.config.message_rates_hz.items():
             try:
                 self._command(
@@ -431,6 +437,7 @@ class MavlinkDriver:
                     MAV_CMD_SET_MESSAGE_INTERVAL,
                     float(message_id(name)),
                     1e6 / rate_hz,
+                    attempts=1,
                 )
             except MavlinkError as exc:
                 self._log.warning("could not set %s to %.1f Hz: %s", name, rate_hz, exc)
@@ -466,7 +473,7 @@ class MavlinkDriver:
             ):
                 now_s = self._clock.monotonic()
                 if now_s >= deadline_s:
-                    detail = vehicle.silence_detail(now_s)
+                    detail = vehicle.silence_detail()
                     raise HeartbeatTimeoutError(self._spec.text, timeout_s, detail)
                 self._lock.wait(deadline_s - now_s)
             if vehicle.profile_error is not None:

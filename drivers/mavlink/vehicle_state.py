@@ -81,7 +81,13 @@ class VehicleState:
         self.target_system = target_system
         self.target_component = target_component
         self.profile_error: ProfileMismatchError | None = None
-        self.counts = {"unsigned": 0, "bad_signature": 0, "telemetry": 0, "malformed": 0}
+        self.counts = {
+            "frames": 0,
+            "unsigned": 0,
+            "bad_signature": 0,
+            "telemetry": 0,
+            "malformed": 0,
+        }
         self._commands = commands
         self._log = log
         self._connection = connection
@@ -95,15 +101,19 @@ class VehicleState:
         with self.lock:
             return self.monitor.state
 
-    def silence_detail(self, now_s: float) -> str:
+    def silence_detail(self) -> str:
         """Why no vehicle heartbeat was accepted, for HeartbeatTimeoutError."""
         unsigned, bad = self.counts["unsigned"], self.counts["bad_signature"]
         if unsigned or bad:
             return f"{unsigned} unsigned and {bad} wrongly signed frames rejected: check the key"
-        with self.lock:
-            heard = self.rates.rates_hz(now_s)
-        if heard:
-            return f"frames heard, but no autopilot heartbeat from system {self.target_system}"
+        frames, malformed = self.counts["frames"], self.counts["malformed"]
+        if frames:
+            wanted = (
+                "an autopilot" if self.target_system is None else f"system {self.target_system}"
+            )
+            return f"{frames} frames heard, but no heartbeat from {wanted}"
+        if malformed:
+            return f"{malformed} malformed frames and nothing valid: check the baud rate"
         return "nothing received"
 
     # --- fed by the I/O thread -------------------------------------------------------------
@@ -133,6 +143,7 @@ class VehicleState:
         if message_type == "BAD_DATA":
             self._on_bad_data(message, now_s)
             return
+        self.counts["frames"] += 1
         if (
             message_type == "HEARTBEAT"
             and self.target_system is None

@@ -157,7 +157,8 @@ def test_unsigned_driver_cannot_command_a_signing_vehicle(profile, sitl, open_dr
 
 
 class NoisyTransport:
-    """A real transport whose reads carry line noise between frames (a marginal radio)."""
+    """A real transport whose reads suffer line noise (a marginal radio): stray bytes between
+    frames, and flipped bits inside frames."""
 
     def __init__(self, inner) -> None:
         self.inner = inner
@@ -171,8 +172,11 @@ class NoisyTransport:
     def read(self) -> bytes:
         data = self.inner.read()
         if data and self.rng.random() < 0.1:
-            # Noise, then a frame start with a corrupt body: both must be skipped.
-            return b"\x00\x13\x37\xfd\x09\x00\x00\x00\x01\x01\x00\x00\x00\xff" + data
+            if self.rng.random() < 0.5:
+                return b"\x00\x13\x37\x42" + data  # noise before the frame: skipped
+            corrupt = bytearray(data)
+            corrupt[len(corrupt) // 2] ^= 0x5A  # a flipped byte: the CRC rejects the frame
+            return bytes(corrupt)
         return data
 
     def write(self, frame: bytes) -> None:
