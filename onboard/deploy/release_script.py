@@ -8,7 +8,8 @@ tools of any Debian/Raspberry Pi OS image: python3-venv, ln, mv, systemctl.
     sh swarm-release.sh rollback [VERSION]
 
 install: a venv in releases/VERSION/venv with the wheel pushed beside it and its
-``hardware`` extra (offline from releases/VERSION/wheels when that wheelhouse was pushed);
+``hardware`` extra (offline from releases/VERSION/wheels when that wheelhouse was pushed),
+redone when the wheel's SHA-256 differs from the one installed (a re-pushed version);
 then, before anything becomes current, ``swarm --help`` must run and the robot's config
 must load with the NEW release's schema; then ``current`` flips atomically (a new symlink
 renamed over the old one) and ``previous`` keeps what it replaced; <config_dir>/ROBOT.yaml
@@ -64,14 +65,20 @@ install_release() {{
         echo "no $release/etc/$robot.yaml: push the release first" >&2; exit 1
     fi
     wheel="$(ls "$release"/*.whl | head -n 1)"
-    if [ ! -x "$release/venv/bin/swarm" ]; then
-        python3 -m venv "$release/venv"
-        spec="$wheel${{EXTRAS:+[$EXTRAS]}}"
-        if [ -d "$release/wheels" ]; then
-            "$release/venv/bin/pip" install --no-index --find-links "$release/wheels" "$spec"
+    sum="$(sha256sum "$wheel" | cut -d ' ' -f 1)"
+    # A version pushed again with another wheel is reinstalled, never silently kept.
+    if [ "$(cat "$release/venv/.wheel-sha256" 2> /dev/null || true)" != "$sum" ]; then
+        pip_from=""
+        if [ -d "$release/wheels" ]; then pip_from="--no-index --find-links $release/wheels"; fi
+        if [ -x "$release/venv/bin/pip" ]; then
+            # shellcheck disable=SC2086
+            "$release/venv/bin/pip" install $pip_from --force-reinstall --no-deps "$wheel"
         else
-            "$release/venv/bin/pip" install "$spec"
+            python3 -m venv "$release/venv"
         fi
+        # shellcheck disable=SC2086
+        "$release/venv/bin/pip" install $pip_from "$wheel${{EXTRAS:+[$EXTRAS]}}"
+        echo "$sum" > "$release/venv/.wheel-sha256"
     fi
     "$release/venv/bin/swarm" --help > /dev/null
     "$release/venv/bin/python" -c "$LOAD_CONFIG" "$release/etc/$robot.yaml"

@@ -32,6 +32,7 @@ import threading
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
+from typing import Any
 
 from drivers.zenoh_link.errors import WireError, ZenohLinkError
 from drivers.zenoh_link.keys import (
@@ -137,13 +138,16 @@ def check_network(config: AgentConfig, options: NetworkCheckOptions | None = Non
     ]
 
 
-def _listen(heard: _Heard, probe: object, expected: set[str], own_id: str,
+def _listen(heard: _Heard, probe: Any, expected: set[str], own_id: str,
             options: NetworkCheckOptions) -> bool:
-    """Wait until the robots, the ground station and enough poses are in, or the timeout."""
+    """Wait until the robots, the ground station and enough poses are in, or the timeout.
+
+    probe: the zenoh.Publisher on our event key, whose matching status reveals the station.
+    """
     deadline_s = time.monotonic() + options.timeout_s
     gcs_seen = False
     while time.monotonic() < deadline_s:
-        gcs_seen = gcs_seen or bool(probe.matching_status.matching)  # type: ignore[attr-defined]
+        gcs_seen = gcs_seen or bool(probe.matching_status.matching)
         with heard.lock:
             others = heard.alive - {own_id}
             enough_poses = all(len(heard.offsets_s.get(r, ())) >= MIN_POSES_FOR_CLOCK

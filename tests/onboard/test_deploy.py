@@ -6,6 +6,7 @@ The clean-venv install of the built wheel is in test_deploy_install.py (slow).
 
 from __future__ import annotations
 
+import hashlib
 import os
 import shutil
 import subprocess
@@ -27,6 +28,7 @@ from onboard.deploy.unit import render_unit, stop_timeout_s
 REPO = Path(__file__).resolve().parents[2]
 EXAMPLE = REPO / "configs" / "inventory" / "example.yaml"
 WHEEL_NAME = "swarm_seek-0.1.0-py3-none-any.whl"
+WHEEL_BYTES = b"wheel bytes"
 
 
 def example_document() -> dict[str, Any]:
@@ -145,13 +147,14 @@ def preinstall(root: Path, version: str) -> None:
     (bin_dir / "swarm").write_text("#!/bin/sh\nexit 0\n")
     (bin_dir / "swarm").chmod(0o755)
     os.symlink(sys.executable, bin_dir / "python")
+    (bin_dir.parent / ".wheel-sha256").write_text(hashlib.sha256(WHEEL_BYTES).hexdigest())
 
 
 @pytest.mark.skipif(shutil.which("rsync") is None, reason="rsync is not installed")
 def test_push_to_local_targets_and_roll_back(tmp_path):
     inventory = local_inventory(tmp_path)
     wheel = tmp_path / WHEEL_NAME
-    wheel.write_bytes(b"wheel bytes")
+    wheel.write_bytes(WHEEL_BYTES)
     for robot in ("r1", "r2"):
         preinstall(tmp_path / robot, "0.1.0")
         preinstall(tmp_path / robot, "0.2.0")
@@ -168,7 +171,7 @@ def test_push_to_local_targets_and_roll_back(tmp_path):
     assert os.readlink(config_link) == str(root / "current" / "etc" / "r1.yaml")
     assert load_agent_config(config_link).robot_id == "r1"
     release = root / "releases" / "0.2.0"
-    assert (release / WHEEL_NAME).read_bytes() == b"wheel bytes"
+    assert (release / WHEEL_NAME).read_bytes() == WHEEL_BYTES
     assert (release / "swarm-agent@.service").is_file()
     assert any("config" in line and "loads" in line for line in log)
 
