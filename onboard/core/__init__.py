@@ -4,16 +4,15 @@ Perception (covariance, body_frame), control (control), estimation (estimation) 
 per-step composition (tick). Imports only numpy, filterpy and numba; checked by
 import-linter.
 
-Every function is batched over agents (N = 1 onboard, all agents in the simulator), and the
-arithmetic behind each is a loop "for each agent" compiled by numba. With numpy the same
-equations were a few dozen array operations per step, each costing about a microsecond
+Every function is batched over agents (N = 1 onboard, all agents in the simulator). The
+arithmetic behind them is written once, per agent, in onboard.core.per_agent and compiled by
+numba: each public function is a loop "for each agent" over those per-agent functions, and
+ActivePerception.step runs all of them for every agent in one compiled loop. With numpy the
+same equations were a few dozen array operations per step, each costing about a microsecond
 whatever N, which made one agent's tick cost ~100 µs and dominated the simulator at N ≤ 1000.
 The compiled loops follow IEEE arithmetic (no fastmath) and run serially, so results are
-deterministic; they are compiled on first use and cached on disk (``cache=True``).
-
-One rule keeps that cache correct: a compiled function calls only compiled functions of its
-own module. numba checks a cached function against its own source file only, so a compiled
-call into another file would keep running that file's old code after an edit.
+deterministic; they are compiled on first use and cached on disk (``cache=True``). Why all
+compiled code sits in one module: see per_agent's docstring.
 """
 
 from onboard.core.body_frame import (

@@ -31,39 +31,25 @@ smooth profile is strictly increasing, so it keeps the ordering of speeds at any
 
 from __future__ import annotations
 
-import math
 from typing import Literal
 
 import numpy as np
-from numba import njit
 
+from onboard.core import per_agent
 from onboard.core.covariance import BoolArray, FloatArray
 
 SpeedLimitProfile = Literal["clamp", "tanh"]
+_PROFILE_CODES: dict[str, int] = {"clamp": per_agent.CLAMP, "tanh": per_agent.TANH}
 
 
 def control_law(
     z: FloatArray, z_desired: float, q_hat: FloatArray, k1: float, k2: float
 ) -> FloatArray:
     """u_i = k1 (z_i − z^d) n_i + k2 q_i (eq:controllaw). z: (N,), q_hat: (N, 2) → (N, 2)."""
-    return _control_law_of_each_agent(
+    return per_agent.control_law_each(
         np.asarray(z, dtype=np.float64), float(z_desired), np.asarray(q_hat, dtype=np.float64),
         float(k1), float(k2),
     )
-
-
-@njit(cache=True, error_model="numpy")
-def _control_law_of_each_agent(
-    z: FloatArray, z_desired: float, q_hat: FloatArray, k1: float, k2: float
-) -> FloatArray:
-    u = np.empty_like(q_hat)
-    for i in range(q_hat.shape[0]):
-        qx, qy = q_hat[i, 0], q_hat[i, 1]
-        nx, ny = -qy, qx  # n = R q (body_frame.rotate_plus_90)
-        along_n = k1 * (z[i] - z_desired)
-        u[i, 0] = along_n * nx + k2 * qx
-        u[i, 1] = along_n * ny + k2 * qy
-    return u
 
 
 def formation_term(
@@ -74,31 +60,15 @@ def formation_term(
     offsets_m: (N, K, 2) neighbour offsets r_j − r_i, valid: (N, K), axis: (N, 2) unit
     vectors (q_i for v_i,q or n_i for v_i,n). Returns (N, 2).
     """
-    return _formation_of_each_agent(
+    return per_agent.formation_each(
         np.asarray(offsets_m, dtype=np.float64), np.asarray(valid, dtype=np.bool_),
         np.asarray(axis, dtype=np.float64), float(spacing_m),
     )
 
 
-@njit(cache=True, error_model="numpy")
-def _formation_of_each_agent(
-    offsets_m: FloatArray, valid: BoolArray, axis: FloatArray, spacing_m: float
-) -> FloatArray:
-    agents, slots = valid.shape
-    v = np.empty((agents, 2))
-    for i in range(agents):
-        ax, ay = axis[i, 0], axis[i, 1]
-        gain = 0.0
-        for k in range(slots):
-            if valid[i, k]:
-                p = offsets_m[i, k, 0] * ax + offsets_m[i, k, 1] * ay  # ⟨r_j − r_i, axis⟩
-                gain += (abs(p) - spacing_m) * p
-        v[i, 0], v[i, 1] = gain * ax, gain * ay
-    return v
-
-
-# Profile codes for the compiled loop; None (no limit) never reaches it.
-_PROFILE_CODES: dict[str, int] = {"clamp": 0, "tanh": 1}
+def profile_code(max_speed_mps: float | None, profile: SpeedLimitProfile) -> int:
+    """The compiled code's name for a speed limit (per_agent.NO_LIMIT, CLAMP or TANH)."""
+    return per_agent.NO_LIMIT if max_speed_mps is None else _PROFILE_CODES[profile]
 
 
 def limit_speed(
@@ -111,24 +81,6 @@ def limit_speed(
     u = np.asarray(u, dtype=np.float64)
     if max_speed_mps is None:
         return u, np.zeros(u.shape[0], dtype=bool)
-    return _limit_speed_of_each_agent(u, float(max_speed_mps), _PROFILE_CODES[profile])
-
-
-@njit(cache=True, error_model="numpy")
-def _limit_speed_of_each_agent(
-    u: FloatArray, max_speed_mps: float, profile_code: int
-) -> tuple[FloatArray, BoolArray]:
-    out = np.empty_like(u)
-    limited = np.zeros(u.shape[0], dtype=np.bool_)
-    for i in range(u.shape[0]):
-        speed = math.hypot(u[i, 0], u[i, 1])
-        scale = 1.0
-        if profile_code == 0:  # clamp: |u| ≤ v_max
-            if speed > max_speed_mps:
-                scale = max_speed_mps / speed
-                limited[i] = True
-        elif speed > 0.0:  # tanh: |u| → v_max tanh(|u|/v_max), every moving agent
-            scale = max_speed_mps * math.tanh(speed / max_speed_mps) / speed
-            limited[i] = True
-        out[i, 0], out[i, 1] = u[i, 0] * scale, u[i, 1] * scale
-    return out, limited
+    return per_agent.limit_speed_each(
+        u, float(max_speed_mps), profile_code(max_speed_mps, profile)
+    )

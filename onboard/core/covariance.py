@@ -20,11 +20,9 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
-from numpy.typing import NDArray
 
-FloatArray = NDArray[np.float64]
-BoolArray = NDArray[np.bool_]
+from onboard.core import per_agent
+from onboard.core.per_agent import BoolArray, FloatArray
 
 
 class Covariance2D(NamedTuple):
@@ -54,36 +52,7 @@ def local_covariance(offsets_m: FloatArray, valid: BoolArray) -> Covariance2D:
     valid: (N, K) which neighbour slots are real.
 
     The sum runs over H_i, so the agent itself contributes the point 0. An agent with no
-    valid neighbour gets C_i = 0 and count 1.
+    valid neighbour gets C_i = 0 and count 1. (Per agent: per_agent.covariance_of.)
     """
     offsets = np.asarray(offsets_m, dtype=np.float64)
-    return Covariance2D(*_covariance_of_each_agent(offsets, np.asarray(valid, dtype=np.bool_)))
-
-
-@njit(cache=True, error_model="numpy")
-def _covariance_of_each_agent(
-    offsets_m: FloatArray, valid: BoolArray
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """(xx, xy, yy, count) per agent, the loop behind ``local_covariance``."""
-    agents, slots = valid.shape
-    xx, xy, yy, count = np.empty(agents), np.empty(agents), np.empty(agents), np.empty(agents)
-    for i in range(agents):
-        m, sum_x, sum_y = 1.0, 0.0, 0.0  # the agent's own point 0 is in H_i
-        for k in range(slots):
-            if valid[i, k]:
-                m += 1.0
-                sum_x += offsets_m[i, k, 0]
-                sum_y += offsets_m[i, k, 1]
-        cx, cy = sum_x / m, sum_y / m  # r_c,i relative to r_i
-        # Centre on r_c,i before squaring (two passes, no cancellation); the agent's own
-        # point 0 contributes c c^T.
-        sxx, sxy, syy = cx * cx, cx * cy, cy * cy
-        for k in range(slots):
-            if valid[i, k]:
-                dx = offsets_m[i, k, 0] - cx
-                dy = offsets_m[i, k, 1] - cy
-                sxx += dx * dx
-                sxy += dx * dy
-                syy += dy * dy
-        xx[i], xy[i], yy[i], count[i] = sxx, sxy, syy, m
-    return xx, xy, yy, count
+    return Covariance2D(*per_agent.covariance_each(offsets, np.asarray(valid, dtype=np.bool_)))

@@ -27,25 +27,20 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
-from numba import njit
 
-from onboard.core.body_frame import (
-    initial_principal_direction,
-    oja_flow,
-    principal_axes,
-    rotate_plus_90,
-)
-from onboard.core.control import SpeedLimitProfile, control_law, formation_term, limit_speed
-from onboard.core.covariance import BoolArray, FloatArray, local_covariance
-from onboard.core.estimation import FieldFilter, FilterParams, MeasurementKind, field_from_reading
+from onboard.core import per_agent
+from onboard.core.body_frame import unit_headings
+from onboard.core.control import SpeedLimitProfile, profile_code
+from onboard.core.covariance import BoolArray, FloatArray
+from onboard.core.estimation import FieldFilter, FilterParams, MeasurementKind
 
-# Reasons in TickOutput.flags (bit mask per agent).
-HOLD_NO_NEIGHBOURS = 1
-HOLD_NO_ESTIMATE = 2
-HOLD_GOAL_REACHED = 4
-SPEED_LIMITED = 8
-SAMPLE_MISSING = 16
-SAMPLE_REJECTED = 32
+# Reasons in TickOutput.flags (bit mask per agent); the values live with the compiled step.
+HOLD_NO_NEIGHBOURS = per_agent.HOLD_NO_NEIGHBOURS
+HOLD_NO_ESTIMATE = per_agent.HOLD_NO_ESTIMATE
+HOLD_GOAL_REACHED = per_agent.HOLD_GOAL_REACHED
+SPEED_LIMITED = per_agent.SPEED_LIMITED
+SAMPLE_MISSING = per_agent.SAMPLE_MISSING
+SAMPLE_REJECTED = per_agent.SAMPLE_REJECTED
 
 FLAG_NAMES = {
     HOLD_NO_NEIGHBOURS: "no_neighbours",
@@ -114,7 +109,12 @@ class TickOutput:
 
 
 class ActivePerception:
-    """The per-agent state of the strategy for N agents, advanced by ``step``."""
+    """The per-agent state of the strategy for N agents, advanced by ``step``.
+
+    The step runs every agent through per_agent.tick_each, one compiled loop built from the
+    same per-agent functions as local_covariance, oja_flow, control_law, formation_term,
+    limit_speed and FieldFilter.step, in the order of the module docstring.
+    """
 
     def __init__(self, count: int, params: CoreParams, initial_heading: FloatArray) -> None:
         if count < 1:
@@ -126,6 +126,24 @@ class ActivePerception:
         ).copy()
         self.q_hat: FloatArray | None = None  # set on the first step
         self.filter = FieldFilter(count, params.filter) if params.filter is not None else None
+        # Without a filter the compiled step still takes filter arguments; it ignores them.
+        self._filter = self.filter or FieldFilter(count, FilterParams())
+        axes = {"q": 0, "n": 1}
+        self._constants = per_agent.TickConstants(
+            k1=float(params.k1), k2=float(params.k2), z_desired=float(params.z_desired),
+            epsilon=float(params.epsilon), formation_gain=float(params.formation_gain),
+            formation_spacing_m=float(params.formation_spacing_m),
+            formation_axes=np.array([axes[a] for a in params.formation_axes], dtype=np.int64),
+            max_speed_mps=math.nan if params.max_speed_mps is None else float(
+                params.max_speed_mps),
+            profile=profile_code(params.max_speed_mps, params.speed_limit_profile),
+            stop_below_z=-math.inf if params.stop_below_z is None else float(
+                params.stop_below_z),
+            inverse_intensity=params.measurement == "inverse_intensity",
+            saturation=math.inf if params.saturation is None else float(params.saturation),
+            filtered=self.filter is not None,
+            min_gap=1e-12,  # initial_principal_direction's default
+        )
 
     def step(
         self, reading: FloatArray, offsets_m: FloatArray, valid: BoolArray, dt: float
@@ -135,83 +153,18 @@ class ActivePerception:
         reading: (N,) raw sensor value (I or z, see CoreParams.measurement); NaN = missing.
         offsets_m: (N, K, 2) neighbour offsets r_j − r_i; valid: (N, K) real slots.
         """
-        prm = self.params
-        offsets_m = np.asarray(offsets_m, dtype=np.float64)
-        valid = np.asarray(valid, dtype=np.bool_)
-        z_measured, usable = field_from_reading(reading, prm.measurement, prm.saturation)
-        if self.filter is not None:
-            est = self.filter.step(z_measured, usable, dt)
-            z, z_valid, rejected = est.z, est.valid, est.rejected
-        else:
-            z, z_valid, rejected = z_measured, usable, np.zeros_like(usable)
-
-        axes = principal_axes(local_covariance(offsets_m, valid))
-        if self.q_hat is None:
-            self.q_hat = initial_principal_direction(axes, self.initial_heading)
-        else:
-            self.q_hat = oja_flow(self.q_hat, axes, dt / prm.epsilon)
-        q_hat = self.q_hat
-        n_hat = rotate_plus_90(q_hat)
-
-        # z ≥ 0 by Assumption fieldassumption; a noisy estimate below 0 must not reverse n.
-        u = control_law(np.maximum(z, 0.0), prm.z_desired, q_hat, prm.k1, prm.k2)
-        if prm.formation_gain != 0.0:
-            for axis_name in prm.formation_axes:
-                axis = q_hat if axis_name == "q" else n_hat
-                u += prm.formation_gain * formation_term(
-                    offsets_m, valid, axis, prm.formation_spacing_m
-                )
-        u, limited = limit_speed(u, prm.max_speed_mps, prm.speed_limit_profile)
-
-        neighbours, flags = _hold_and_flag_each_agent(
-            u, valid, usable=usable, z=z, z_valid=z_valid, rejected=rejected, limited=limited,
-            stop_below_z=-math.inf if prm.stop_below_z is None else float(prm.stop_below_z),
+        first_step = self.q_hat is None
+        heading = unit_headings(self.initial_heading, self.count) if first_step else _NO_HEADING
+        arrays = per_agent.tick_each(
+            np.asarray(reading, dtype=np.float64).reshape(-1),
+            np.asarray(offsets_m, dtype=np.float64), np.asarray(valid, dtype=np.bool_),
+            _NO_HEADING if self.q_hat is None else self.q_hat, first_step, heading,
+            self._filter.state, self._filter.constants(float(dt)), self._constants,
         )
-        return TickOutput(
-            setpoint=u,
-            z_measured=z_measured,
-            z_estimate=z,
-            q_hat=q_hat,
-            n_hat=n_hat,
-            lambda_q=axes.lambda_q,
-            lambda_n=axes.lambda_n,
-            neighbour_count=neighbours,
-            flags=flags,
-        )
+        output = TickOutput(*arrays)
+        self.q_hat = output.q_hat
+        return output
 
 
-@njit(cache=True, error_model="numpy")
-def _hold_and_flag_each_agent(
-    setpoint: FloatArray, valid: BoolArray, *, usable: BoolArray, z: FloatArray,
-    z_valid: BoolArray, rejected: BoolArray, limited: BoolArray, stop_below_z: float,
-) -> tuple[np.ndarray, np.ndarray]:
-    """The documented safe behaviour: zero the setpoint of every holding agent, in place.
-
-    stop_below_z: the goal threshold z̄, −inf when the mission never stops. Returns each
-    agent's neighbour count and flags.
-    """
-    agents, slots = valid.shape
-    neighbours = np.empty(agents, dtype=np.int64)
-    flags = np.empty(agents, dtype=np.uint8)
-    for i in range(agents):
-        count = 0
-        for k in range(slots):
-            count += valid[i, k]
-        hold = 0
-        if count == 0:
-            hold |= HOLD_NO_NEIGHBOURS  # no body frame at all
-        if not z_valid[i]:
-            hold |= HOLD_NO_ESTIMATE
-        elif z[i] < stop_below_z:
-            hold |= HOLD_GOAL_REACHED  # the paper's termination z_i < z̄
-        bits = hold
-        if not usable[i]:
-            bits |= SAMPLE_MISSING
-        if rejected[i]:
-            bits |= SAMPLE_REJECTED
-        if hold:
-            setpoint[i, 0] = setpoint[i, 1] = 0.0
-        elif limited[i]:
-            bits |= SPEED_LIMITED
-        neighbours[i], flags[i] = count, bits
-    return neighbours, flags
+# Stand-in for an array argument that the compiled step does not read on this call.
+_NO_HEADING = np.zeros((0, 2))
