@@ -95,7 +95,7 @@ class GroundStation:
                 if now_s >= next_view_s:
                     self._update_rate(now_s)
                     if live is not None:
-                        live.update(self.render(now_s))
+                        live.update(self.render(now_s), refresh=True)
                     next_view_s = now_s + 1.0 / self.settings.view_rate_hz
                 if self._rerun_view is not None and now_s >= next_rerun_s:
                     self._log_rerun(now_s - started_s, now_s)
@@ -114,10 +114,12 @@ class GroundStation:
         from rich.live import Live
 
         return stack.enter_context(
+            # No auto refresh: rich's refresh thread would render again between updates,
+            # taking the GIL from the ingest for nothing; the loop refreshes on update.
             Live(
                 self.render(self._monotonic()),
                 console=self._console,
-                refresh_per_second=self.settings.view_rate_hz,
+                auto_refresh=False,
                 transient=False,
                 screen=False,
             )
@@ -155,8 +157,15 @@ class GroundStation:
     def render(self, now_s: float) -> Any:
         statuses = self.state.snapshot(now_s)
         alarms = swarm_alarms(statuses, now_s, self.settings.thresholds)
-        height = self._console.size.height if self._console is not None else None
-        return render_swarm(statuses, alarms, now_s, self.ingest_summary(), height)
+        size = self._console.size if self._console is not None else None
+        return render_swarm(
+            statuses,
+            alarms,
+            now_s,
+            self.ingest_summary(),
+            max_lines=size.height if size else None,
+            width=size.width if size else None,
+        )
 
     def status_text(self, now_s: float) -> str:
         statuses = self.state.snapshot(now_s)

@@ -16,9 +16,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
-from rich import box
-from rich.console import Group, RenderableType
-from rich.table import Table
+from rich.console import RenderableType
 from rich.text import Text
 
 from groundstation.alarms import Alarm, AlarmKind
@@ -69,69 +67,92 @@ def ordered_robots(
     )
 
 
+# (header, width, right-aligned). The data columns keep their width (a truncated mode or z
+# would mislead); only the free-text warnings at the end give way on a narrow terminal.
+COLUMNS = (
+    ("mode", 10, False),
+    ("armed", 8, False),
+    ("link s", 6, True),
+    ("loop Hz", 7, True),
+    ("overruns", 8, True),
+    ("z", 9, True),
+    ("nbrs", 4, True),
+    ("speed m/s", 9, True),
+)
+ID_WIDTH_MAX = 24
+
+
+def _cell(text: str, width: int, right: bool) -> str:
+    if len(text) > width:
+        text = text[: width - 1] + "…"
+    return text.rjust(width) if right else text.ljust(width)
+
+
 def render_swarm(
     statuses: Sequence[RobotStatus],
     alarms: Mapping[str, Sequence[Alarm]],
     now_s: float,
     summary: IngestSummary,
+    *,
     max_lines: int | None = None,
+    width: int | None = None,
 ) -> RenderableType:
-    """The whole view; ``max_lines`` is the terminal height (None: show every robot)."""
+    """The whole view for a terminal of ``max_lines`` x ``width`` (None: no limit).
+
+    Fixed-width lines, not a rich Table: a Table measures every cell on every render, about
+    0.2 s for 100 robots, time the ingest thread would lose to the GIL; lines cost ~1 ms.
+    """
     robots = ordered_robots(statuses, alarms)
     shown = robots
     if max_lines is not None:
         room = max(1, max_lines - FIXED_LINES)
         alarmed = sum(1 for s in robots if alarms.get(s.robot_id))
         shown = robots[: max(room, alarmed)]
-    table = Table(
-        box=box.SIMPLE_HEAD,
-        pad_edge=False,
-        padding=(0, 1, 0, 0),
-        show_edge=False,
-        title=None,
-        expand=False,
+    id_width = min(ID_WIDTH_MAX, max([5, *(len(s.robot_id) for s in shown)]))
+    header = _cell("robot", id_width, False) + "".join(
+        " " + _cell(name, width, right) for name, width, right in COLUMNS
     )
-    # The data columns keep their width (a truncated mode or z is misleading); only the
-    # free-text warnings column gives way on a narrow terminal.
-    for name, justify, width in (
-        ("robot", "left", 6),
-        ("mode", "left", 8),
-        ("armed", "left", 8),
-        ("link s", "right", 6),
-        ("loop Hz", "right", 7),
-        ("overruns", "right", 8),
-        ("z", "right", 7),
-        ("nbrs", "right", 4),
-        ("speed m/s", "right", 9),
-    ):
-        table.add_column(name, justify=justify, no_wrap=True, min_width=width)  # type: ignore[arg-type]
-    table.add_column("warnings", justify="left", no_wrap=True, overflow="ellipsis")
+    lines = [Text(header + "  warnings", style="bold"), Text("─" * (len(header) + 10))]
     for status in shown:
-        robot_alarms = alarms.get(status.robot_id, ())
-        notes = [f"{a.kind}: {a.detail}" for a in robot_alarms] + list(status.warnings)
-        table.add_row(
-            status.robot_id,
-            status.mode or MISSING,
-            _armed_text(status.armed),
-            _fmt(status.link_age_s(now_s), ".1f"),
-            _fmt(status.loop_rate_hz, ".1f"),
-            MISSING if status.overruns is None else str(status.overruns),
-            _fmt(status.z, ".4g"),
-            str(len(status.neighbour_ids)),
-            _fmt(status.speed_mps, ".2f"),
-            "; ".join(notes),
-            style=_row_style(robot_alarms),
-        )
-    parts: list[RenderableType] = [table]
+        lines.append(_row(status, alarms.get(status.robot_id, ()), now_s, id_width))
     hidden = len(robots) - len(shown)
     if hidden:
-        parts.append(Text(f"... and {hidden} more robots without alarms", style="dim"))
-    parts.append(summary_line(robots, alarms, summary))
+        lines.append(Text(f"... and {hidden} more robots without alarms", style="dim"))
+    lines.append(summary_line(robots, alarms, summary))
     if summary.last_bad:
-        parts.append(Text(f"last bad message: {summary.last_bad}", style="red", no_wrap=True))
+        lines.append(Text(f"last bad message: {summary.last_bad}", style="red"))
     if summary.last_record_failure:
-        parts.append(Text(f"NOT RECORDING: {summary.last_record_failure}", style="bold red"))
-    return Group(*parts)
+        lines.append(Text(f"NOT RECORDING: {summary.last_record_failure}", style="bold red"))
+    if width is not None:
+        # One terminal line per robot whatever the width: long warnings are cut, not wrapped.
+        for line in lines:
+            line.truncate(width, overflow="ellipsis")
+    return Text("\n").join(lines)
+
+
+def _row(status: RobotStatus, robot_alarms: Sequence[Alarm], now_s: float, id_width: int) -> Text:
+    notes = [f"{a.kind}: {a.detail}" for a in robot_alarms] + list(status.warnings)
+    values = (
+        status.mode or MISSING,
+        "",  # armed: appended with its own colour below
+        _fmt(status.link_age_s(now_s), ".1f"),
+        _fmt(status.loop_rate_hz, ".1f"),
+        MISSING if status.overruns is None else str(status.overruns),
+        _fmt(status.z, ".4g"),
+        str(len(status.neighbour_ids)),
+        _fmt(status.speed_mps, ".2f"),
+    )
+    row = Text(style=_row_style(robot_alarms))
+    row.append(_cell(status.robot_id, id_width, False))
+    for (name, width, right), value in zip(COLUMNS, values, strict=True):
+        row.append(" ")
+        if name == "armed":
+            armed = _armed_text(status.armed)
+            row.append(_cell(armed.plain, width, right), style=armed.style)
+        else:
+            row.append(_cell(value, width, right))
+    row.append("  " + "; ".join(notes))
+    return row
 
 
 def summary_line(

@@ -32,7 +32,8 @@ def swarm(count: int, silent: set[int] = frozenset()) -> list[RobotStatus]:  # t
 def render_text(robots: list[RobotStatus], height: int | None) -> str:
     alarms = swarm_alarms(robots, 100.0, AlarmThresholds())
     console = Console(width=140, record=True, force_terminal=False)
-    console.print(render_swarm(robots, alarms, 100.0, IngestSummary(message_rate_hz=2500), height))
+    summary = IngestSummary(message_rate_hz=2500)
+    console.print(render_swarm(robots, alarms, 100.0, summary, max_lines=height, width=140))
     return console.export_text()
 
 
