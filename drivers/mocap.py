@@ -10,10 +10,11 @@ gives r_i, every other body a candidate neighbour, and the configured neighbour 
 
     offset_j = r_j − r_i  (north, east) in the shared frame [m]
 
-Frames. Positions arrive in the system's world frame. ``frame: enu`` (Vicon, Qualisys, and
-OptiTrack with z up: x east, y north, z up) gives north = y, east = x; ``frame: ned`` (x north,
-y east, z down) gives north = x, east = y. The vertical axis is dropped (the strategy is 2-D).
-Orientation is not used.
+Frames. Positions arrive in the system's world frame, as its calibration set it up.
+``frame: enu`` (x east, y north, z up, the usual z-up mocap world) gives north = y, east = x;
+``frame: ned`` (x north, y east, z down) gives north = x, east = y. The vertical axis is
+dropped (the strategy is 2-D) and orientation is not used. A z-up world with x to the north
+has y to the west, which is neither: set the world's axes to one of the two when calibrating.
 
 Timing. A reader thread waits for each frame (``waitForNextFrame`` releases the GIL) and
 stamps every body in it with the receive time on the local monotonic clock, the one the agent

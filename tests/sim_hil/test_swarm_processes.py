@@ -57,6 +57,7 @@ CONTROL_HZ = 20.0
 PERIOD_S = 1.0 / CONTROL_HZ
 BEFORE_KILL_S = 10.0  # of flight with every robot moving, before the station is killed
 AFTER_KILL_S = 10.0
+KILL_EFFECT_S = 2.0  # after the kill, where its effect on the agents would show
 SETTLED_S = 1.0  # after every robot is seen moving, before the windows compared start
 READY_TIMEOUT_S = 60.0
 STOP_GRACE_S = 30.0
@@ -325,13 +326,20 @@ def test_killing_the_ground_station_does_not_disturb_the_control_loops(
         # No new hold: every tick after the kill commanded a velocity, as the ones before did.
         assert {t["sent"] for t in before} == {t["sent"] for t in after} == {"velocity"}
         assert all(len(t["neighbours"]) == len(flight.robot_ids) - 1 for t in after)
-        # The same rate without gaps: no tick a whole period late (what the agent counts as a
-        # deadline overrun), and indeed no new overrun.
+        # The same rate without gaps. A gap is a tick a whole period late, which the agent
+        # counts as a deadline overrun. Whatever a dead ground station could do to an agent
+        # (a link to time out, a BLOCK publication to wait up to block_timeout_s) would show
+        # within KILL_EFFECT_S: there, none at all. Over the rest one is tolerated, for load:
+        # on this 2-core machine, shared with other test runs (load 11-18), 5 runs gave one
+        # 0.11 s gap in 15 ten-second windows before the kill, none in the 15 after it.
         times = np.array([t["t_s"] for t in after])
         rate_hz = (len(times) - 1) / (times[-1] - times[0])
         assert abs(rate_hz - CONTROL_HZ) < 0.02 * CONTROL_HZ, (robot_id, rate_hz)
-        assert np.diff(times).max() < 2 * PERIOD_S, (robot_id, np.diff(times).max())
-        assert after[-1]["deadline_overruns"] == before[-1]["deadline_overruns"], robot_id
+        gaps = np.diff(times)  # gaps[i] ends at tick i + 1
+        early = times[1:] < times[0] + KILL_EFFECT_S
+        assert gaps[early].max() < 2 * PERIOD_S, (robot_id, gaps[early].max())
+        assert np.count_nonzero(gaps >= 2 * PERIOD_S) <= 1, (robot_id, gaps.max())
+        assert after[-1]["deadline_overruns"] - before[-1]["deadline_overruns"] <= 1, robot_id
         # And what it sent after the kill is still exactly what its logged inputs give.
         kill_index = next(i for i, m in enumerate(box.ticks)
                           if m.log_time_s >= flight.kill_wall_s)
