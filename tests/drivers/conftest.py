@@ -13,13 +13,16 @@ import socket
 import threading
 import time
 from collections.abc import Callable, Iterator
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import pytest
 
-from drivers.mavlink.config import MavlinkConfig
-from drivers.mavlink.driver import MavlinkDriver
-from sim_hil.sitl_vehicle import SitlFleet, SitlFleetConfig, SitlVehicle, SitlVehicleConfig
+if TYPE_CHECKING:
+    # Imported inside the fixtures at run time: the light and Zenoh tests in this directory
+    # share this conftest and must collect even where the simulator or pymavlink cannot load.
+    from drivers.mavlink.config import MavlinkConfig
+    from drivers.mavlink.driver import MavlinkDriver
+    from sim_hil.sitl_vehicle import SitlFleet, SitlVehicle
 
 
 def _wait_for(condition: Callable[[], Any], timeout_s: float, what: str) -> Any:
@@ -36,6 +39,8 @@ def _wait_for(condition: Callable[[], Any], timeout_s: float, what: str) -> Any:
 
 def _mavlink_config(vehicle: SitlVehicle, **overrides: Any) -> MavlinkConfig:
     """A driver config for a SITL vehicle, with test-friendly timeouts."""
+    from drivers.mavlink.config import MavlinkConfig
+
     document: dict[str, Any] = {
         "connection": f"udpout:127.0.0.1:{vehicle.port}",
         "profile": vehicle.config.profile,
@@ -64,6 +69,8 @@ def make_config() -> Callable[..., MavlinkConfig]:
 @pytest.fixture
 def sitl() -> Iterator[Callable[..., SitlVehicle]]:
     """Start one SITL vehicle: sitl("px4", model={"kind": "blimp"}, ...); stopped after."""
+    from sim_hil.sitl_vehicle import SitlFleet, SitlFleetConfig, SitlVehicleConfig
+
     fleets: list[SitlFleet] = []
 
     def start(profile: str, **vehicle_options: Any) -> SitlVehicle:
@@ -81,6 +88,8 @@ def sitl() -> Iterator[Callable[..., SitlVehicle]]:
 @pytest.fixture
 def open_driver() -> Iterator[Callable[[MavlinkConfig], MavlinkDriver]]:
     """Open a MavlinkDriver; every driver opened is closed at teardown (before vehicles)."""
+    from drivers.mavlink.driver import MavlinkDriver
+
     drivers: list[MavlinkDriver] = []
 
     def open_(config: MavlinkConfig) -> MavlinkDriver:
