@@ -26,7 +26,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import Field, ValidationError, field_validator, model_validator
+from pydantic import Field, field_validator, model_validator
 
 from drivers.light.config import parse_light_sensor_config
 from drivers.mavlink.config import MavlinkConfig
@@ -37,9 +37,8 @@ from onboard.config import (
     ConfigError,
     ControllerConfig,
     StrictModel,
-    apply_overrides,
-    format_validation_error,
-    load_yaml_mapping,
+    load_document,
+    validate_document,
 )
 
 Vector2 = tuple[float, float]
@@ -149,15 +148,9 @@ class AgentConfig(StrictModel):
 
 
 def parse_agent_config(document: dict[str, Any], source: str = "agent config") -> AgentConfig:
-    try:
-        return AgentConfig.model_validate(document)
-    except ValidationError as exc:
-        raise ConfigError(source, format_validation_error(exc)) from exc
+    return validate_document(AgentConfig, document, source)
 
 
 def load_agent_config(path: Path | str, overrides: list[str] | None = None) -> AgentConfig:
     """Load a robot's YAML config, apply ``key.path=value`` overrides, validate."""
-    document = load_yaml_mapping(path)
-    if overrides:
-        document = apply_overrides(document, overrides)
-    return parse_agent_config(document, str(path))
+    return load_document(AgentConfig, path, overrides)

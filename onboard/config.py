@@ -18,7 +18,7 @@ load time; errors name the key (see ``format_validation_error``).
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, TypeVar
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
@@ -214,3 +214,24 @@ def apply_overrides(document: dict[str, Any], overrides: list[str]) -> dict[str,
             node = child
         node[parts[-1]] = value
     return result
+
+
+ModelT = TypeVar("ModelT", bound=BaseModel)
+
+
+def validate_document(model: type[ModelT], document: dict[str, Any], source: str) -> ModelT:
+    """Validate a loaded document against a schema; ConfigError lists every bad key."""
+    try:
+        return model.model_validate(document)
+    except ValidationError as exc:
+        raise ConfigError(source, format_validation_error(exc)) from exc
+
+
+def load_document(
+    model: type[ModelT], path: Path | str, overrides: list[str] | None = None
+) -> ModelT:
+    """Load a YAML file, apply ``key.path=value`` overrides, validate against ``model``."""
+    document = load_yaml_mapping(path)
+    if overrides:
+        document = apply_overrides(document, overrides)
+    return validate_document(model, document, str(path))

@@ -27,16 +27,14 @@ import math
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import Field, ValidationError, model_validator
+from pydantic import Field, model_validator
 
 from onboard.config import (
-    ConfigError,
     ControllerConfig,
     LevelCurve,
     StrictModel,
-    apply_overrides,
-    format_validation_error,
-    load_yaml_mapping,
+    load_document,
+    validate_document,
 )
 
 Vector2 = tuple[float, float]
@@ -304,15 +302,9 @@ class Scenario(StrictModel):
 
 def parse_scenario(document: dict[str, Any], source: str = "scenario") -> Scenario:
     """Validate a loaded document; ConfigError lists every problem with its key."""
-    try:
-        return Scenario.model_validate(document)
-    except ValidationError as exc:
-        raise ConfigError(source, format_validation_error(exc)) from exc
+    return validate_document(Scenario, document, source)
 
 
 def load_scenario(path: Path | str, overrides: list[str] | None = None) -> Scenario:
     """Load, apply ``key.path=value`` overrides, validate."""
-    document = load_yaml_mapping(path)
-    if overrides:
-        document = apply_overrides(document, overrides)
-    return parse_scenario(document, str(path))
+    return load_document(Scenario, path, overrides)
