@@ -294,6 +294,8 @@ def test_frame_conversion_and_host_parsing_by_hand() -> None:
     assert split_host_port("10.0.0.2:802", 801) == ("10.0.0.2", 802)
 
 
+@pytest.mark.timeout(150)
 def test_importing_the_driver_does_not_load_the_sdk() -> None:
+    # A fresh interpreter imports the agent's config and core too: 5 s here, 22 s under load.
     code = "import sys, drivers.mocap; sys.exit('motioncapture' in sys.modules)"
-    assert subprocess.run([sys.executable, "-c", code], check=False, timeout=30).returncode == 0
+    assert subprocess.run([sys.executable, "-c", code], check=False, timeout=120).returncode == 0
