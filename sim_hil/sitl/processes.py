@@ -9,6 +9,7 @@ reported with its name, exit code and the tail of its log.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import signal
@@ -83,20 +84,25 @@ class Child:
                                        f"not ready after {timeout_s:.0f} s")
             time.sleep(0.05)
 
+    def terminate(self) -> None:
+        """Ask the child to stop (SIGTERM); ``stop`` waits for it."""
+        proc = self.process
+        if proc is not None and proc.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                proc.send_signal(signal.SIGTERM)
+
     def stop(self, grace_s: float) -> int | None:
         """SIGTERM, wait up to grace_s, then SIGKILL. Returns the exit code."""
         proc = self.process
         if proc is None:
             return None
         if proc.poll() is None:
+            self.terminate()
             try:
-                proc.send_signal(signal.SIGTERM)
                 proc.wait(timeout=grace_s)
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait(timeout=5.0)
-            except ProcessLookupError:
-                pass
         if self._log is not None:
             self._log.close()
             self._log = None
@@ -124,9 +130,18 @@ class Supervisor:
                 return ChildFailedError(child.name, code, child.tail(), "exited during the run")
         return None
 
-    def stop_all(self, grace_s: float = 5.0) -> dict[str, int | None]:
-        """Stop children in reverse start order (agents before vehicles): agents hand back."""
-        return {child.name: child.stop(grace_s) for child in reversed(self.children)}
+    def stop_all(self, grace_s: float = 20.0) -> dict[str, int | None]:
+        """Stop the agents together first (they hand their vehicles back), then the others in
+        reverse start order, so the ground station records the hand-back and the vehicles
+        outlive their agents. A child still running after grace_s is killed."""
+        agents = [c for c in self.children if c.name.startswith("agent-")]
+        for child in agents:  # all at once: one agent stopping must not strand the others
+            child.terminate()
+        codes = {child.name: child.stop(grace_s) for child in agents}
+        for child in reversed(self.children):
+            if child not in agents:
+                codes[child.name] = child.stop(grace_s)
+        return codes
 
     def pids(self) -> list[int]:
         return [c.pid for c in self.children if c.pid is not None]

@@ -4,6 +4,7 @@ Each test starts `swarm sitl` itself on 127.0.0.1, snapshots the process tree it
 checks that none of it outlives the run, however it stops.
 """
 
+import contextlib
 import json
 import signal
 import subprocess
@@ -26,10 +27,10 @@ def sitl(*args: str) -> list[str]:
 
 def run_and_watch(argv: list[str], *, timeout_s: float = 240.0,
                   stop_after_s: float | None = None, stop_signal: int = signal.SIGINT,
-                  kill_child: str | None = None) -> tuple[int, str, set[int]]:
+                  kill_child: str | None = None) -> tuple[int, str, set[psutil.Process]]:
     """Run to the end; returns exit code, stderr, and every descendant PID ever seen."""
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    seen: set[int] = set()
+    seen: dict[int, psutil.Process] = {}
     start = time.monotonic()
     try:
         while proc.poll() is None:
@@ -37,7 +38,7 @@ def run_and_watch(argv: list[str], *, timeout_s: float = 240.0,
                 children = psutil.Process(proc.pid).children(recursive=True)
             except psutil.NoSuchProcess:
                 break
-            seen.update(c.pid for c in children)
+            seen.update((c.pid, c) for c in children)
             elapsed = time.monotonic() - start
             if kill_child is not None and elapsed > 15:
                 victim = next((c for c in children
@@ -53,30 +54,41 @@ def run_and_watch(argv: list[str], *, timeout_s: float = 240.0,
             time.sleep(0.2)
         _, err = proc.communicate(timeout=60)
     finally:
-        if proc.poll() is None:
+        if proc.poll() is None:  # the test failed mid-run: end what it started, by identity
             proc.kill()
             proc.wait()
-    return proc.returncode, err, seen
+            for child in seen.values():
+                with contextlib.suppress(psutil.NoSuchProcess):
+                    child.kill()
+    return proc.returncode, err, set(seen.values())
 
 
-def assert_nothing_left(pids: set[int]) -> None:
+def running(process: psutil.Process) -> bool:
+    """Still alive: the same process (psutil checks its start time, so a recycled PID is not
+    mistaken for it) and not a zombie."""
+    try:
+        return process.is_running() and process.status() != psutil.STATUS_ZOMBIE
+    except psutil.NoSuchProcess:
+        return False
+
+
+def assert_nothing_left(processes: set[psutil.Process]) -> None:
     deadline = time.monotonic() + 10
-    alive = [p for p in pids if psutil.pid_exists(p)]
+    alive = [p for p in processes if running(p)]
     while alive and time.monotonic() < deadline:
         time.sleep(0.2)
-        alive = [p for p in pids if psutil.pid_exists(p) and
-                 psutil.Process(p).status() != psutil.STATUS_ZOMBIE]
-    assert not alive, f"processes left behind: {alive}"
+        alive = [p for p in processes if running(p)]
+    assert not alive, f"processes left behind: {[p.pid for p in alive]}"
 
 
 @pytest.fixture(scope="module")
-def demo(tmp_path_factory: pytest.TempPathFactory) -> tuple[int, str, set[int], Path]:
+def demo(tmp_path_factory: pytest.TempPathFactory) -> tuple[int, str, set[psutil.Process], Path]:
     out = tmp_path_factory.mktemp("demo")
     code, err, pids = run_and_watch(sitl("--out", str(out)))
     return code, err, pids, out
 
 
-def test_default_demo_succeeds_end_to_end(demo: tuple[int, str, set[int], Path]) -> None:
+def test_default_demo_succeeds_end_to_end(demo: tuple[int, str, set[psutil.Process], Path]) -> None:
     code, err, pids, out = demo
     assert code == 0, err
     metrics = json.loads((out / "metrics.json").read_text())
@@ -91,7 +103,7 @@ def test_default_demo_succeeds_end_to_end(demo: tuple[int, str, set[int], Path])
     assert_nothing_left(pids)
 
 
-def test_process_and_lockstep_modes_agree(demo: tuple[int, str, set[int], Path]) -> None:
+def test_process_and_lockstep_modes_agree(demo: tuple[int, str, set[psutil.Process], Path]) -> None:
     """Same scenario, seed and vehicle model: both succeed, times to goal within 30 %.
 
     Both run the core at dt = 0.05 s (20 Hz); process mode adds what lockstep leaves out: the
