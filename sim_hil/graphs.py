@@ -9,9 +9,9 @@ positions, as the paper's dynamic graph does ("the 3 closest agents at each inst
 The k-nearest graph is directed, as in the paper: i choosing j does not make j choose i.
 It is exact: each agent gets its k closest other agents, nearest first, ties between equal
 distances going to the lower agent id (so a run never depends on search order). The search
-is a compiled uniform-grid (cell list) search, about O(N k) per step; a k-d tree built in
-Python every step cost more than the rest of the simulator step (scipy's cKDTree: about
-170 µs for 100 agents and 1.8 ms for 1000).
+is a compiled uniform-grid (cell list) search, about O(N k) per step, two to three times
+faster here than building and querying scipy's cKDTree every step (which, at N = 100 and
+1000, cost more than the rest of the simulator step).
 """
 
 from __future__ import annotations
@@ -73,11 +73,15 @@ class NearestNeighbours:
             raise ValueError(f"k = {k} nearest needs 1 <= k < {count} agents")
         self.k = k
         self._valid = np.ones((count, k), dtype=bool)
+        # Last step's answer, the search's first guess (see _k_nearest_each_agent).
+        self._previous = np.empty((0, k), dtype=np.intp)
 
     def neighbours(self, positions_m: FloatArray) -> NeighbourTable:
+        positions_m = np.asarray(positions_m, dtype=np.float64)
         index = np.empty((len(positions_m), self.k), dtype=np.intp)
-        if not _k_nearest_each_agent(np.asarray(positions_m, dtype=np.float64), index):
+        if not _k_nearest_each_agent(positions_m, index, self._previous):
             raise ValueError("k-nearest graph: agent positions must be finite")
+        self._previous = index
         return NeighbourTable(index, self._valid)
 
 
@@ -87,14 +91,19 @@ _AGENTS_PER_CELL = 2.0
 
 
 @njit(cache=True, error_model="numpy")
-def _k_nearest_each_agent(positions_m: FloatArray, index: NDArray[np.intp]) -> bool:  # noqa: PLR0912
+def _k_nearest_each_agent(  # noqa: PLR0912
+    positions_m: FloatArray, index: NDArray[np.intp], guess: NDArray[np.intp]
+) -> bool:
     """Fill index (N, k): row i the k agents closest to agent i, nearest first, ties to the
     lower id. False, index unfilled, if a position is not finite.
 
-    For each agent the grid's cells are visited in square rings around its own cell, until
-    every cell not yet visited is farther away than the k-th closest agent found, or none is
-    left. The loop nest is kept whole on purpose: numba does not inline helpers that take
-    arrays, and their calls (reference counting of every array argument) doubled its cost.
+    guess: (N, k) k distinct other agents per row to start from (last step's answer), or
+    (0, k) for none. Neighbours change little from step to step, so the guess makes the
+    k-th distance nearly final from the start and most candidates fail one comparison; the
+    answer does not depend on it. Then, for each agent, the grid's cells are visited in
+    square rings around its own cell, until every cell not yet visited is farther away than
+    the k-th closest agent found, or none is left. The scan over candidates is kept whole
+    on purpose: split into helpers called per candidate, it ran at half the speed.
     """
     count, k = index.shape
     for i in range(count):
@@ -111,6 +120,10 @@ def _k_nearest_each_agent(positions_m: FloatArray, index: NDArray[np.intp]) -> b
     for i in range(count):
         cx, cy = cell_x[i], cell_y[i]
         found, ring = 0, 0
+        if guess.shape[0] == count:
+            for j in guess[i]:
+                dx, dy = x[j] - x[i], y[j] - y[i]
+                found = _insert(best_sq, best_j, found, dx * dx + dy * dy, j)
         while True:
             for gy in range(max(cy - ring, 0), min(cy + ring, ny - 1) + 1):
                 for gx in range(max(cx - ring, 0), min(cx + ring, nx - 1) + 1):
@@ -125,13 +138,11 @@ def _k_nearest_each_agent(positions_m: FloatArray, index: NDArray[np.intp]) -> b
                             found == k and not _precedes(d_sq, j, best_sq[k - 1], best_j[k - 1])
                         ):
                             continue  # once the list is full, most candidates stop here
-                        # Insertion into the sorted list; when full, the farthest drops out.
-                        slot = found if found < k else k - 1
-                        while slot > 0 and _precedes(d_sq, j, best_sq[slot - 1], best_j[slot - 1]):
-                            best_sq[slot], best_j[slot] = best_sq[slot - 1], best_j[slot - 1]
-                            slot -= 1
-                        best_sq[slot], best_j[slot] = d_sq, j
-                        found = min(found + 1, k)
+                        listed = False  # already there from the guess?
+                        for s in range(found):
+                            listed |= best_j[s] == j
+                        if not listed:
+                            found = _insert(best_sq, best_j, found, d_sq, j)
             # Distance from agent i to the nearest cell outside the visited square.
             margin = math.inf
             if cx - ring > 0:
@@ -150,6 +161,19 @@ def _k_nearest_each_agent(positions_m: FloatArray, index: NDArray[np.intp]) -> b
             ring += 1
         index[i, :] = best_j
     return True
+
+
+@njit(cache=True, error_model="numpy")
+def _insert(best_sq: FloatArray, best_j: NDArray[np.intp], found: int, d_sq: float, j: int) -> int:
+    """Insert (d_sq, j) into the sorted list of ``found`` entries; when it is full, the
+    farthest drops out. Returns the new number of entries."""
+    k = best_sq.shape[0]
+    slot = found if found < k else k - 1
+    while slot > 0 and _precedes(d_sq, j, best_sq[slot - 1], best_j[slot - 1]):
+        best_sq[slot], best_j[slot] = best_sq[slot - 1], best_j[slot - 1]
+        slot -= 1
+    best_sq[slot], best_j[slot] = d_sq, j
+    return min(found + 1, k)
 
 
 @njit(cache=True, error_model="numpy")
