@@ -118,7 +118,7 @@ def robot_config(tmp_path: Path, vehicle_port: int, zenoh_port: int, profile: st
     document: dict[str, Any] = {
         "robot_id": "b1",
         "autopilot": {"kind": "mavlink", "connection": f"udpout:127.0.0.1:{vehicle_port}",
-                      "profile": profile, "timeouts": {"heartbeat_wait_s": 3.0,
+                      "profile": profile, "timeouts": {"heartbeat_wait_s": 5.0,
                                                        "command_ack_s": 0.5}},
         "light_sensor": {"kind": "bh1750", "bus": 1, "address": 0x23},
         "controller": {"filter": {"kind": "kalman", "relative_noise": 0.05}},
@@ -144,7 +144,8 @@ def options(probe: LightProbe, **network: Any) -> DoctorOptions:
         light_probe=probe,
         light=LightCheckOptions(samples=5),
         autopilot=AutopilotCheckOptions(stream_s=0.5),
-        network=NetworkCheckOptions(**{"timeout_s": 8.0, **network}),
+        # Generous: the listen ends as soon as everything expected is in.
+        network=NetworkCheckOptions(**{"timeout_s": 20.0, **network}),
         min_free_mb=1.0,
     )
 
@@ -182,7 +183,7 @@ def test_broken_setup_fails_each_check_with_its_fix(sitl, zenoh_port, tmp_path, 
                           blackbox={"directory": str(tmp_path / "not-a-dir" / "bb")})
     with other_robot(zenoh_port, OtherRobot("b2", clock_offset_s=-0.5)):
         results = run_doctor(config, options(probe, expected_robots=("b2", "b3"),
-                                             timeout_s=2.0))
+                                             timeout_s=6.0))
     out = capsys.readouterr().out
     assert verdicts(results) == {
         "config": Verdict.PASS, "light_sensor": Verdict.FAIL, "blackbox": Verdict.FAIL,

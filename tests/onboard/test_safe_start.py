@@ -3,8 +3,11 @@ a crash in the loop and on a normal stop it leaves the vehicle in the profile's 
 (Rover HOLD, PX4 AUTO_LOITER, Blimp LOITER with the RC override released).
 
 The SITL vehicle runs in this process (port 0 on 127.0.0.1) so its mode can be watched; the
-agent runs as a real process for the signal test, in-process (click's runner) for the others.
-Its light is the simulated sensor and its Zenoh an embedded session at a free port.
+agent runs as a real process for the signal and the normal stop, in-process (click's runner)
+where it leaves through sys.exit (a crash: exit 3; a refused start: exit 2).
+Its light is the simulated sensor and its Zenoh an embedded session at a free port. The
+timeouts are generous upper bounds (waits end on the condition): on a loaded 2-core machine
+an agent process can take tens of seconds to import and take control.
 """
 
 from __future__ import annotations
@@ -125,6 +128,7 @@ def agent_process(config: Path, *extra: str) -> Iterator[subprocess.Popen[str]]:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(600)
 @pytest.mark.parametrize(("profile", "trigger", "extra"), [
     ("ardupilot_rover", "immediate", ()),
     ("ardupilot_blimp", "flag", ("--go",)),
@@ -137,19 +141,23 @@ def test_sigterm_hands_the_vehicle_back(profile, trigger, extra, sitl, tmp_path)
         assert agent.stdout is not None
         ready = agent.stdout.readline()  # blocks until AGENT-READY (or the process ends)
         assert ready.startswith("AGENT-READY"), agent.stderr.read() if agent.stderr else ""
-        wait_for(lambda: vehicle.mode_name == velocity_mode, 30.0, f"{velocity_mode}")
+        wait_for(lambda: vehicle.mode_name == velocity_mode, 120.0, f"{velocity_mode}")
         agent.send_signal(signal.SIGTERM)
-        assert agent.wait(timeout=30) == 0
+        assert agent.wait(timeout=120) == 0
     assert handed_back(vehicle), watch.seen
     assert watch.seen[-2:] == [velocity_mode, PROFILES[profile].hold_mode]
 
 
+@pytest.mark.timeout(600)
 def test_normal_stop_hands_the_vehicle_back(sitl, tmp_path):
+    # A process: after a clean stop `swarm agent` leaves with os._exit(0), which would end
+    # an in-process caller (this test run) too.
     vehicle = sitl("px4")
-    with ModeWatch(vehicle) as watch:
-        result = CliRunner().invoke(agent_command, ["--config", str(agent_config(
-            tmp_path, vehicle)), "--duration", "4"])
-    assert result.exit_code == 0, result.output
+    with ModeWatch(vehicle) as watch, agent_process(agent_config(tmp_path, vehicle),
+                                                    "--duration", "12") as agent:
+        stdout, stderr = agent.communicate(timeout=300)
+        assert agent.returncode == 0, stderr
+    assert "agent r1: " in stdout
     assert "OFFBOARD" in watch.seen, watch.seen
     assert handed_back(vehicle), watch.seen
 
@@ -167,7 +175,7 @@ def test_a_crash_in_the_loop_hands_the_vehicle_back(sitl, tmp_path, monkeypatch)
     monkeypatch.setattr(Agent, "tick", crashing_tick)
     with ModeWatch(vehicle) as watch:
         result = CliRunner().invoke(agent_command, ["--config", str(agent_config(
-            tmp_path, vehicle)), "--duration", "30"])
+            tmp_path, vehicle)), "--duration", "120"])
     assert result.exit_code == 3, result.output
     assert "RuntimeError: injected fault in the loop" in result.output
     assert "VELOCITY" in watch.seen, watch.seen
