@@ -9,7 +9,8 @@ named with what is wrong with them, and everything readable in them is still use
 
 Exit codes: 0 when every file was read completely; 1 when some file was damaged, foreign
 or partly undecodable (the outputs were still produced from what could be read); 2 when
-nothing usable was found or the options are wrong.
+nothing usable was found or the options are wrong; 3 when ``--reexecute`` found a robot
+whose logged setpoints the core does not reproduce exactly (or could not re-execute one).
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from groundstation.replay.recording import FileReport, RecordingSet, describe
 from groundstation.replay.summary import RunSummary, mission_metrics_beside, summarise
 
 EXIT_OK, EXIT_DAMAGED, EXIT_UNUSABLE = 0, 1, 2
+EXIT_DEVIATION = 3  # --reexecute: a robot's setpoints differ from the re-executed core's
 
 
 def render_summary(summary: RunSummary, console: Console) -> None:
@@ -134,6 +136,11 @@ def report_files(reports: list[FileReport]) -> bool:
     help="Zenoh settings for --republish (as for swarm gcs).",
 )
 @click.option(
+    "--reexecute",
+    is_flag=True,
+    help="Feed each robot's black-box inputs through the core and compare the setpoints.",
+)
+@click.option(
     "--gap-threshold-s",
     type=click.FloatRange(min=0, min_open=True),
     default=1.0,
@@ -150,10 +157,11 @@ def replay_command(
     speed: float,
     swarm_id: str | None,
     zenoh_config_path: Path | None,
+    reexecute: bool,
     gap_threshold_s: float,
 ) -> None:
-    """Summarise, plot, export or re-publish recorded MCAP files."""
-    if not (plot_path or rrd_path or republish):
+    """Summarise, plot, export, re-publish or re-execute recorded MCAP files."""
+    if not (plot_path or rrd_path or republish or reexecute):
         show_summary = True
     # Every action is one pass over the files (RecordingSet streams, so a long run never has
     # to fit in memory); the summary pass comes first, because it also finds what is wrong
@@ -168,7 +176,7 @@ def replay_command(
         mission_metrics=beside[1] if beside else recordings.metadata.get("mission_metrics"),
     )
     complete = report_files(recordings.files)
-    if summary.start_ns is None:
+    if summary.start_ns is None and not reexecute:  # a black box may hold only ticks
         click.echo("error: no usable message in " + ", ".join(map(str, files)), err=True)
         sys.exit(EXIT_UNUSABLE)
     if show_summary:
@@ -185,7 +193,37 @@ def replay_command(
     if republish:
         messages = sum(topic.messages for topic in summary.topics)
         _republish(recordings, messages, speed, swarm_id, zenoh_config_path)
+    if reexecute and not _reexecute(recordings):
+        sys.exit(EXIT_DEVIATION)
     sys.exit(EXIT_OK if complete else EXIT_DAMAGED)
+
+
+def _reexecute(recordings: RecordingSet) -> bool:
+    """Print each robot's largest setpoint deviation; True when every one is exactly zero."""
+    from groundstation.replay.reexecution import reexecute_blackboxes
+
+    results = reexecute_blackboxes(recordings.blackbox())
+    if not results:
+        click.echo("re-execution: no black-box ticks in these files (pass the robots' "
+                   "blackbox-*.mcap)", err=True)
+        return False
+    exact = True
+    worst = 0.0
+    for item in results:
+        if item.result is None:
+            exact = False
+            click.echo(f"re-execution {item.robot_id}: not possible: {item.problem}", err=True)
+            continue
+        r = item.result
+        worst = max(worst, r.max_setpoint_deviation_mps)
+        exact &= r.exact
+        where = ("" if r.first_deviation_t_s is None
+                 else f", first at t = {r.first_deviation_t_s:.3f} s")
+        click.echo(f"re-execution {r.robot_id}: {r.ticks} ticks, largest setpoint deviation "
+                   f"{r.max_setpoint_deviation_mps:.3g} m/s{where}")
+    click.echo(f"re-execution: largest deviation over all robots {worst:.3g} m/s"
+               + (" (exact)" if exact else ""))
+    return exact
 
 
 def _plot(plot_path: Path, recordings: RecordingSet, files: tuple[Path, ...]) -> None:

@@ -136,7 +136,9 @@ def run_sitl(scenario: Scenario, out: Path, *, duration_s: float | None = None,
             gcs = supervisor.start("gcs", swarm_argv(
                 "gcs", "--zenoh-config", str(out / "zenoh.yaml"), "--out", str(gcs_dir),
                 "--no-tui", "--no-rerun", "--rrd", str(out / "swarm.rrd")))
-            _wait_for_file(gcs_dir, "*.mcap", gcs, ready_timeout_s)
+            # Its first status line comes once it is subscribed (the file exists a moment
+            # before): from then on nothing the agents publish is missed.
+            gcs.wait_for(r"gcs: listening", ready_timeout_s)
             agents = []
             for i, document in enumerate(plan.agent_documents):
                 config = agent_config_for(document, None if ports is None else ports[i])
