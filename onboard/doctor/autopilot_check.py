@@ -30,7 +30,7 @@ import click
 
 from drivers.mavlink.blimp_bridge import bridge_from_vehicle
 from drivers.mavlink.cli import RATE_WINDOW_S
-from drivers.mavlink.cli import _report as fc_check_report
+from drivers.mavlink.cli import report_link as fc_check_report
 from drivers.mavlink.driver import MavlinkDriver
 from drivers.mavlink.errors import (
     BridgeMismatchError,
