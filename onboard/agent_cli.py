@@ -14,7 +14,6 @@ message that says which part failed and why.
 from __future__ import annotations
 
 import logging
-import os
 import signal
 import sys
 import threading
@@ -80,10 +79,4 @@ def agent_command(config_path: Path, overrides: tuple[str, ...], duration: float
         sys.exit(EXIT_START_FAILED)
     click.echo(f"agent {config.robot_id}: {stats.ticks} ticks, {stats.overruns} overruns, "
                f"holds {stats.holds}")
-    # Everything is closed (vehicle handed back, black box and Zenoh session closed): skip the
-    # interpreter's teardown of the native libraries' objects, which took 2-9 s under load
-    # and pushed supervisors into SIGKILL.
-    logging.shutdown()
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(0)
+    # The process leaves without the interpreter's slow teardown: see onboard.cli.run.

@@ -7,6 +7,9 @@ station or the simulator, and a missing optional dependency breaks only its own 
 
 from __future__ import annotations
 
+import logging
+import os
+import sys
 from importlib.metadata import entry_points
 
 import click
@@ -52,5 +55,29 @@ def main() -> None:
     """Communication-free source seeking and level curve tracking for robot swarms."""
 
 
+def run() -> None:
+    """The console entry point: run the command, then leave at once with its exit code.
+
+    Every command closes what it opened (the agent hands its vehicle back, recordings are
+    closed) before it returns; what remains is the interpreter's teardown of native
+    libraries' objects (Zenoh, numba), which took 2-9 s under load and pushed supervisors
+    into SIGKILL. In-process callers (tests with click's CliRunner) call ``main`` instead and
+    are not affected.
+    """
+    code: int = 0
+    try:
+        main()
+    except SystemExit as exc:
+        if isinstance(exc.code, int):
+            code = exc.code
+        elif exc.code is not None:
+            print(exc.code, file=sys.stderr)
+            code = 1
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    main()
+    run()
