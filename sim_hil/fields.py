@@ -20,6 +20,7 @@ import math
 from typing import Literal, Protocol
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 from scipy.optimize import minimize
 
@@ -119,8 +120,26 @@ class Light(_LightFieldBase):
         return self._source
 
     def reading(self, positions_m: FloatArray) -> FloatArray:
-        d = np.asarray(positions_m) - self._source
-        return self.power / (np.einsum("...i,...i->...", d, d) + self.height_sq) + self.ambient
+        positions_m = np.asarray(positions_m, dtype=np.float64)
+        flat = positions_m.reshape(-1, 2)
+        return _inverse_square_each(
+            flat, self._source, power=self.power, height_sq=self.height_sq,
+            ambient=self.ambient,
+        ).reshape(positions_m.shape[:-1])
+
+
+@njit(cache=True)
+def _inverse_square_each(
+    positions_m: FloatArray, source_m: FloatArray, *, power: float, height_sq: float,
+    ambient: float,
+) -> FloatArray:
+    """I = P/(‖r − s‖² + h²) + I_a at each (N, 2) position: the simulator reads the lamp
+    every step, and as numpy this was five array operations of about a microsecond each."""
+    out = np.empty(positions_m.shape[0])
+    for i in range(positions_m.shape[0]):
+        dx, dy = positions_m[i, 0] - source_m[0], positions_m[i, 1] - source_m[1]
+        out[i] = power / (dx * dx + dy * dy + height_sq) + ambient
+    return out
 
 
 class GaussianSources(_LightFieldBase):

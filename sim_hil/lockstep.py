@@ -15,6 +15,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from onboard.core import ActivePerception
@@ -84,6 +85,15 @@ def make_vehicles(scenario: Scenario, positions_m: FloatArray) -> VehicleModel:
 # Beyond this distance from the origin a run has escaped for good (z = |r|^2 escapes in finite
 # time once an agent's n points outward); stop before positions overflow.
 DIVERGENCE_LIMIT_M = 1e6
+
+
+@njit(cache=True)
+def _first_escaped(positions_m: FloatArray, limit_m: float) -> int:
+    """The first agent with a coordinate not within ±limit_m (NaN included), or −1."""
+    for i in range(positions_m.shape[0]):
+        if not (abs(positions_m[i, 0]) < limit_m and abs(positions_m[i, 1]) < limit_m):
+            return i
+    return -1
 
 
 class DivergenceError(Exception):
@@ -161,9 +171,9 @@ class LockstepSimulation:
         self.vehicles.step(out.setpoint, self.dt)
         self.step_index += 1
         after = self.vehicles.positions_m
-        if not np.abs(after).max() < DIVERGENCE_LIMIT_M:  # also catches NaN
-            bad = ~(np.abs(after) < DIVERGENCE_LIMIT_M).all(axis=1)
-            raise DivergenceError(self.step_index, int(np.argmax(bad)))
+        escaped = _first_escaped(after, DIVERGENCE_LIMIT_M)
+        if escaped >= 0:
+            raise DivergenceError(self.step_index, escaped)
         return positions, out.q_hat, out.n_hat, out.setpoint
 
     def edges(self) -> list[tuple[int, int]]:

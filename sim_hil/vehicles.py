@@ -203,7 +203,7 @@ def _integrator_step(
     for i in range(p.shape[0]):
         p_new[i, 0] = p[i, 0] + dt * u[i, 0]
         p_new[i, 1] = p[i, 1] + dt * u[i, 1]
-        if math.hypot(u[i, 0], u[i, 1]) > 1e-9:
+        if u[i, 0] * u[i, 0] + u[i, 1] * u[i, 1] > 1e-18:  # |u| > 1e-9
             yaw_new[i] = math.atan2(u[i, 1], u[i, 0])
     return p_new, v_new, yaw_new
 
@@ -222,7 +222,7 @@ def _blimp_step(
         p_new[i, 0] = p[i, 0] + 0.5 * dt * (v[i, 0] + vx)  # the step's mean velocity
         p_new[i, 1] = p[i, 1] + 0.5 * dt * (v[i, 1] + vy)
         v_new[i, 0], v_new[i, 1] = vx, vy
-        if math.hypot(vx, vy) > 1e-3:
+        if vx * vx + vy * vy > 1e-6:  # |v| > 1e-3
             yaw_new[i] = math.atan2(vy, vx)
     return p_new, v_new, yaw_new
 
@@ -259,7 +259,7 @@ def _unicycle_step(
 @njit(cache=True, error_model="numpy")
 def _clamp_norm(x: float, y: float, limit: float) -> tuple[float, float]:
     """(x, y) shortened to length ``limit`` if longer, direction kept."""
-    norm = math.hypot(x, y)
-    if norm > limit:
+    if x * x + y * y > limit * limit:  # the square first: most calls end here
+        norm = math.hypot(x, y)
         return x * (limit / norm), y * (limit / norm)
     return x, y
