@@ -188,3 +188,46 @@ def test_every_scenario_runs_in_process_mode(tmp_path: Path, path: Path) -> None
     count = load_scenario(path).swarm.count
     assert len(list((tmp_path / "blackbox").glob("blackbox-r*_0000.mcap"))) == count
     assert_nothing_left(pids)
+
+
+def test_external_vehicles_only_the_light_sensors_are_simulated(tmp_path: Path) -> None:
+    """Vehicles started elsewhere (here: our own SITL fleet, as a stand-in for an ArduPilot
+    SITL or a HIL rig): `swarm sitl` starts none, connects the agents to the named endpoints
+    and simulates only the light sensors from the positions those vehicles report."""
+    import re
+
+    import yaml
+
+    from sim_hil.sitl.plan import plan_swarm
+
+    scenario = load_scenario("configs/scenarios/blimp_room.yaml")
+    fleet = plan_swarm(scenario, swarm_id="x", rendezvous_port=1, blackbox_dir="x").fleet
+    assert fleet is not None
+    fleet_path = tmp_path / "fleet.yaml"
+    fleet_path.write_text(yaml.safe_dump(fleet.model_dump(mode="json")))
+    log_path = tmp_path / "external.log"
+    with log_path.open("wb") as log:
+        vehicles = subprocess.Popen(
+            [sys.executable, "-m", "onboard.cli", "sitl-vehicle", "--config", str(fleet_path)],
+            stdout=log, stderr=subprocess.STDOUT)
+    try:
+        deadline = time.monotonic() + 60
+        ports: list[str] = []
+        while len(ports) < scenario.swarm.count:
+            assert time.monotonic() < deadline, log_path.read_text()
+            assert vehicles.poll() is None, log_path.read_text()
+            ports = re.findall(r"SITL-READY system_id=\d+ port=(\d+)", log_path.read_text())
+            time.sleep(0.1)
+        endpoints = "[" + ",".join(f"udpout:127.0.0.1:{p}" for p in ports) + "]"
+        out = tmp_path / "run"
+        code, err, pids = run_and_watch(sitl("configs/scenarios/blimp_room.yaml", "--out",
+                                             str(out), "--set",
+                                             f"process.external_vehicles={endpoints}"))
+        assert code == 0, err
+        assert not (out / "configs" / "fleet.yaml").exists()  # no vehicle of its own
+        assert json.loads((out / "metrics.json").read_text())["success"]
+        assert_nothing_left(pids)
+        assert vehicles.poll() is None  # the external vehicles are not the runner's to stop
+    finally:
+        vehicles.terminate()
+        vehicles.wait(timeout=20)
