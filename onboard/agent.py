@@ -154,6 +154,7 @@ class Agent:
         self._last_sent: str | None = None
         self._filtered = params.filter is not None
         self._last_sample_s: float | None = None
+        self._restart_schedule = False
 
     def run(self, stop: threading.Event, duration_s: float | None = None) -> LoopStats:
         """Tick at the control rate until ``stop`` is set (or ``duration_s`` has passed)."""
@@ -174,6 +175,12 @@ class Agent:
                 deadline += late_periods * self.period_s
             self.tick(now)
             deadline += self.period_s
+            if self._restart_schedule:
+                # Taking control blocks while the autopilot changes mode (about 1-2 s). No
+                # setpoint was due then (the agent was not in control yet), so that is not a
+                # missed deadline: the schedule starts again from now.
+                self._restart_schedule = False
+                deadline = self.clock.monotonic() + self.period_s
         return self.stats
 
     def tick(self, now_s: float) -> TickRecord:
@@ -235,6 +242,7 @@ class Agent:
         return "velocity", (float(out.setpoint[0, 0]), float(out.setpoint[0, 1]))
 
     def _take_control(self, now_s: float) -> None:
+        self._restart_schedule = True
         try:
             self.autopilot.take_control()
             self.outputs.event("info", "control_taken", f"{self.robot_id} took control", now_s)

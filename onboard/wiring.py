@@ -18,8 +18,10 @@ from pathlib import Path
 from typing import Any
 
 from drivers.mavlink.driver import MavlinkDriver, SystemClock
+from drivers.mcap_log.errors import McapLogError
 from drivers.mcap_log.rotation import RotatingMcapLog
 from drivers.mcap_log.writer import ChannelSchema
+from drivers.zenoh_link.errors import WireError, ZenohLinkError
 from drivers.zenoh_link.neighbours import NeighbourTracker
 from drivers.zenoh_link.publish import MonitoringPublisher, PosePublisher, Presence
 from drivers.zenoh_link.session import open_session
@@ -82,7 +84,11 @@ def start_trigger(start: StartConfig) -> Any:
 
 
 class AgentRecorder:
-    """The agent's outputs: pose exchange, monitoring at telemetry_hz, and the black box."""
+    """The agent's outputs: pose exchange, monitoring at telemetry_hz, and the black box.
+
+    A failure here (a value the wire refuses, a full disk) is counted in ``failures`` and
+    logged, never raised into the control loop: monitoring must not stop the robot.
+    """
 
     def __init__(self, robot_id: str, poses: PosePublisher, monitoring: MonitoringPublisher,
                  blackbox: RotatingMcapLog, telemetry_hz: float) -> None:
@@ -92,6 +98,13 @@ class AgentRecorder:
         self.blackbox = blackbox
         self.telemetry_period_s = 1.0 / telemetry_hz
         self._next_telemetry_s: float | None = None
+        self.failures: dict[str, int] = {}
+
+    def _failed(self, what: str, exc: Exception) -> None:
+        count = self.failures.get(what, 0) + 1
+        self.failures[what] = count
+        if count == 1 or count % 100 == 0:  # say it, but do not flood the journal
+            log.error("%s failed (%d so far): %s: %s", what, count, type(exc).__name__, exc)
 
     def log_config(self, record: dict[str, Any]) -> None:
         now = time.time()
@@ -100,19 +113,32 @@ class AgentRecorder:
                             publish_time_ns=round(now * 1e9))
 
     def pose(self, pose: Pose2D, now_s: float) -> None:
-        message = self.poses.publish_if_due(pose, now_s)
-        if message is not None:
-            self.blackbox.write_message(message, log_time_s=message.wall_time_s)
+        try:
+            message = self.poses.publish_if_due(pose, now_s)
+            if message is not None:
+                self.blackbox.write_message(message, log_time_s=message.wall_time_s)
+        except (WireError, ZenohLinkError, McapLogError) as exc:
+            self._failed("pose", exc)
 
     def tick(self, record: TickRecord) -> None:
         now = time.time()
-        payload = json.dumps(tick_record(self.robot_id, record)).encode()
-        self.blackbox.write(self.robot_id, TICK_TOPIC, _TICK_SCHEMA, payload,
-                            log_time_ns=round(now * 1e9), publish_time_ns=round(now * 1e9))
+        try:
+            payload = json.dumps(tick_record(self.robot_id, record)).encode()
+            self.blackbox.write(self.robot_id, TICK_TOPIC, _TICK_SCHEMA, payload,
+                                log_time_ns=round(now * 1e9), publish_time_ns=round(now * 1e9))
+        except (McapLogError, ValueError) as exc:
+            self._failed("black box", exc)
         if self._next_telemetry_s is not None and record.t_s < self._next_telemetry_s:
             return
         self._next_telemetry_s = record.t_s + self.telemetry_period_s
+        try:
+            self._telemetry(record)
+        except (WireError, ZenohLinkError, McapLogError) as exc:
+            self._failed("telemetry", exc)
+
+    def _telemetry(self, record: TickRecord) -> None:
         out, ap = record.output, record.autopilot
+        link_age = None if ap.link_age_s is None else max(0.0, ap.link_age_s)
         message = self.monitoring.telemetry(
             timestamp_s=record.t_s,
             z_measured=_finite(out.z_measured[0]) if record.reading.usable else None,
@@ -125,14 +151,18 @@ class AgentRecorder:
             flags=_telemetry_flags(record),
             loop_rate_hz=record.loop_rate_hz, deadline_overruns=record.deadline_overruns,
             autopilot_mode=ap.mode, armed=ap.armed,
-            autopilot_link_state=_link_state(ap.link_state), autopilot_link_age_s=ap.link_age_s,
+            autopilot_link_state=_link_state(ap.link_state), autopilot_link_age_s=link_age,
         )
         self.blackbox.write_message(message, log_time_s=message.wall_time_s)
 
     def event(self, severity: str, code: str, text: str, now_s: float) -> None:
-        message = self.monitoring.event(timestamp_s=now_s, severity=severity,  # type: ignore[arg-type]
-                                        code=code, text=text[:500])
-        self.blackbox.write_message(message, log_time_s=message.wall_time_s)
+        try:
+            message = self.monitoring.event(
+                timestamp_s=now_s, severity=severity,  # type: ignore[arg-type]
+                code=code, text=text[:500])
+            self.blackbox.write_message(message, log_time_s=message.wall_time_s)
+        except (WireError, ZenohLinkError, McapLogError) as exc:
+            self._failed("event", exc)
 
 
 def _telemetry_flags(record: TickRecord) -> tuple[str, ...]:

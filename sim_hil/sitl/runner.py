@@ -34,6 +34,8 @@ from sim_hil.sitl.plan import SwarmPlan, agent_config_for, plan_swarm
 from sim_hil.sitl.processes import ChildFailedError, Supervisor, swarm_argv
 from sim_hil.sitl.recorded import metrics_from_recording, sample_recording
 
+GOAL_GRACE_S = 2.0
+
 
 def free_tcp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
@@ -211,6 +213,7 @@ def _follow(*, scenario: Scenario, live: LiveSwarm, field_model: object, duratio
     source = field_model.source_m  # type: ignore[attr-defined]
     metrics = MetricsAccumulator(scenario.criteria, source, scenario.controller.z_desired)
     start = time.monotonic()
+    goal_seen_s: float | None = None
     while True:
         now = time.monotonic() - start
         if stop_event.is_set():
@@ -235,7 +238,11 @@ def _follow(*, scenario: Scenario, live: LiveSwarm, field_model: object, duratio
         if stop_at_goal and not isinstance(scenario.criteria, LevelCurveCriteria) and (
             metrics.success_now()
         ):
-            return "criteria"
+            # The verdict is the recording's (a different sampling of the same poses): run on
+            # a little, so what was seen live is surely in the file too.
+            goal_seen_s = now if goal_seen_s is None else goal_seen_s
+            if now - goal_seen_s >= GOAL_GRACE_S:
+                return "criteria"
         if now >= duration_s:
             return "duration"
         time.sleep(0.1)

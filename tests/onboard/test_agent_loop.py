@@ -186,3 +186,17 @@ def test_black_box_records_reexecute_exactly() -> None:
     assert result.exact, result
     ticks[7]["reading"]["lux"] = 5.0  # a doctored log is caught
     assert not reexecute("a", config, ticks).exact
+
+
+def test_taking_control_is_not_counted_as_missed_deadlines() -> None:
+    clock = StepClock()
+
+    class SlowTakeover(Autopilot):
+        def take_control(self) -> None:
+            clock.now += 1.5  # the mode change and its ACK take 1.5 s
+            self.controlled = True
+
+    agent, _ = make_agent(clock=clock, autopilot=SlowTakeover())
+    stats = agent.run(threading.Event(), duration_s=3.0)
+    assert stats.overruns == 0
+    assert 14 <= stats.ticks <= 17  # 1.5 s of the 3 s at 10 Hz, after the take-over
