@@ -102,7 +102,7 @@ def config_record(robot_id: str, params: CoreParams, heading: tuple[float, float
 
 
 def tick_record(robot_id: str, record: TickRecord) -> dict[str, Any]:
-    out = record.output
+    out, ap = record.output, record.autopilot
     pose = record.own_pose
     return {
         "version": BLACKBOX_VERSION,
@@ -111,8 +111,12 @@ def tick_record(robot_id: str, record: TickRecord) -> dict[str, Any]:
         "dt_s": record.dt_s,
         "reading": {"lux": _num(record.reading.lux), "status": record.reading.status,
                     "timestamp_s": record.reading.timestamp_s},
-        "own_pose": None if pose is None else asdict(pose),
-        "neighbours": [asdict(n) for n in record.neighbours],
+        # Explicit dicts, not dataclasses.asdict (a deep copy): this runs every control tick.
+        "own_pose": None if pose is None else {
+            "north_m": pose.north_m, "east_m": pose.east_m, "vn_mps": pose.vn_mps,
+            "ve_mps": pose.ve_mps, "timestamp_s": pose.timestamp_s},
+        "neighbours": [{"robot_id": n.robot_id, "north_m": n.north_m, "east_m": n.east_m,
+                        "age_s": n.age_s} for n in record.neighbours],
         "core": {
             "setpoint": [float(out.setpoint[0, 0]), float(out.setpoint[0, 1])],
             "z_measured": _num(float(out.z_measured[0])),
@@ -125,7 +129,8 @@ def tick_record(robot_id: str, record: TickRecord) -> dict[str, Any]:
         },
         "sent": record.sent,
         "setpoint_sent": list(record.setpoint_sent),
-        "autopilot": asdict(record.autopilot),
+        "autopilot": {"link_state": ap.link_state, "link_age_s": ap.link_age_s,
+                      "mode": ap.mode, "armed": ap.armed, "in_control": ap.in_control},
         "loop_rate_hz": record.loop_rate_hz,
         "deadline_overruns": record.deadline_overruns,
     }
