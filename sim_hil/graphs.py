@@ -37,7 +37,8 @@ FloatArray = NDArray[np.float64]
 
 
 class NeighbourTable(NamedTuple):
-    index: NDArray[np.intp]  # (N, K) neighbour ids; padding slots hold the agent's own id
+    # Not ``index``: a NamedTuple field must not shadow tuple.index.
+    ids: NDArray[np.intp]  # (N, K) neighbour ids; padding slots hold the agent's own id
     valid: NDArray[np.bool_]  # (N, K)
 
 
@@ -235,7 +236,7 @@ class RangeLimited:
     def __init__(self, count: int, radius_m: float) -> None:
         self.radius_sq = radius_m**2
         others = [[j for j in range(count) if j != i] for i in range(count)]
-        self._index = table_from_lists(others).index if count > 1 else np.zeros((1, 1), np.intp)
+        self._index = table_from_lists(others).ids if count > 1 else np.zeros((1, 1), np.intp)
         self._real = count > 1
 
     def neighbours(self, positions_m: FloatArray) -> NeighbourTable:

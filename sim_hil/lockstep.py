@@ -181,7 +181,7 @@ class LockstepSimulation:
         pairs = {
             (min(i, int(j)), max(i, int(j)))
             for i in range(self.count)
-            for j, ok in zip(table.index[i], table.valid[i], strict=True)
+            for j, ok in zip(table.ids[i], table.valid[i], strict=True)
             if ok
         }
         return sorted(pairs)

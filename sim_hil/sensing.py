@@ -50,10 +50,10 @@ class SimulatedSensing:
 
     def offsets(self, positions_m: FloatArray, table: NeighbourTable) -> FloatArray:
         sigma = self.config.position_noise_m
-        count, slots = table.index.shape
+        count, slots = table.ids.shape
         noise = self.rng.standard_normal((count, slots, 2)) if sigma > 0.0 else _NO_OFFSETS
         return _sense_each_offset(
-            np.asarray(positions_m, dtype=np.float64), table.index, noise, float(sigma)
+            np.asarray(positions_m, dtype=np.float64), table.ids, noise, float(sigma)
         )
 
 

@@ -28,13 +28,14 @@ from onboard.core.per_agent import BoolArray, FloatArray
 class Covariance2D(NamedTuple):
     """Symmetric 2×2 matrices [[xx, xy], [xy, yy]] for N agents, each component shape (N,).
 
-    ``count`` is M_i = |H_i|, the number of points in the shape (the agent itself included).
+    ``points`` is M_i = |H_i|, the number of points in the shape (the agent itself included).
+    (Not ``count``: a NamedTuple field must not shadow tuple.count.)
     """
 
     xx: FloatArray
     xy: FloatArray
     yy: FloatArray
-    count: FloatArray
+    points: FloatArray
 
     def matrix(self) -> FloatArray:
         """The covariances as an (N, 2, 2) array."""

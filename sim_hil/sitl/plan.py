@@ -46,7 +46,7 @@ def neighbour_policy(scenario: Scenario, index: int, ids: list[str]) -> dict[str
     static = make_graph(graph, len(ids))
     assert isinstance(static, StaticGraph)
     table = static.neighbours(np.zeros((len(ids), 2)))
-    neighbours = [ids[j] for j, ok in zip(table.index[index], table.valid[index], strict=True)
+    neighbours = [ids[j] for j, ok in zip(table.ids[index], table.valid[index], strict=True)
                   if ok]
     return {"kind": "explicit", "robot_ids": neighbours} if neighbours else {"kind": "all"}
 

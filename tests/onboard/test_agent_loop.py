@@ -184,8 +184,11 @@ def test_black_box_records_reexecute_exactly() -> None:
     result = reexecute("a", config, ticks)
     assert result.ticks == 20
     assert result.exact, result
-    ticks[7]["reading"]["lux"] = 5.0  # a doctored log is caught
-    assert not reexecute("a", config, ticks).exact
+    # A doctored log is caught: a neighbour moved by 0.3 m turns the frame and the setpoint.
+    ticks[7]["neighbours"][0]["north_m"] += 0.3
+    doctored = reexecute("a", config, ticks)
+    assert doctored.max_setpoint_deviation_mps > 1e-3
+    assert doctored.first_deviation_t_s == ticks[7]["t_s"]
 
 
 def test_taking_control_is_not_counted_as_missed_deadlines() -> None:

@@ -39,7 +39,7 @@ def test_covariance_matches_hand_worked_square() -> None:
     # (±1, ±1) outer products: C = [[4, 0], [0, 4]].
     cov = covariance_of(np.array([[0.0, 0.0], [2.0, 0.0], [0.0, 2.0], [2.0, 2.0]]))
     np.testing.assert_allclose(cov.matrix()[0], [[4.0, 0.0], [0.0, 4.0]])
-    assert cov.count[0] == 4
+    assert cov.points[0] == 4
 
 
 def test_covariance_ignores_masked_slots_even_nan() -> None:

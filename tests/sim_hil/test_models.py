@@ -64,7 +64,7 @@ def test_gaussian_sources_brightest_point() -> None:
 def neighbour_sets(graph_config: object, positions: np.ndarray) -> list[set[int]]:
     table = make_graph(graph_config, len(positions)).neighbours(positions)  # type: ignore[arg-type]
     return [{int(j) for j, ok in zip(row, valid, strict=True) if ok}
-            for row, valid in zip(table.index, table.valid, strict=True)]
+            for row, valid in zip(table.ids, table.valid, strict=True)]
 
 
 POINTS = np.array([[0.0, 0.0], [1.0, 0.0], [3.0, 0.0], [3.5, 0.0], [10.0, 0.0]])
