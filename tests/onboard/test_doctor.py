@@ -10,6 +10,7 @@ each on its own Zenoh session of an embedded swarm at a free rendezvous port.
 from __future__ import annotations
 
 import contextlib
+import re
 import socket
 import threading
 import time
@@ -194,7 +195,11 @@ def test_broken_setup_fails_each_check_with_its_fix(sitl, zenoh_port, tmp_path, 
     assert "only dark readings" in out
     assert "no vehicle heartbeat" in out
     assert "missing b3" in out
-    assert "b2 +500 ms" in out
+    # The offset is measured as receipt time minus send time: 500 ms plus the transport's
+    # latency, a few ms on a loaded loopback.
+    offset = re.search(r"b2 \+(\d+) ms", out)
+    assert offset is not None, out
+    assert 500 <= int(offset.group(1)) <= 550
     assert out.count("fix: ") == 6
 
 
