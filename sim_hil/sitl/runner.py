@@ -32,7 +32,7 @@ from sim_hil.plot import plot_trajectories
 from sim_hil.scenario import LevelCurveCriteria, Scenario
 from sim_hil.sitl.plan import SwarmPlan, agent_config_for, plan_swarm
 from sim_hil.sitl.processes import ChildFailedError, Supervisor, swarm_argv
-from sim_hil.sitl.recorded import metrics_from_recording, sample_recording
+from sim_hil.sitl.recorded import RecordedSwarm, metrics_from_recording, sample_recording
 
 GOAL_GRACE_S = 2.0
 
@@ -95,10 +95,10 @@ class LiveSwarm:
                 self.alive.discard(robot_id)
 
 
-def write_outputs(out: Path, scenario: Scenario, plan: SwarmPlan, metrics: MissionMetrics,
-                  gcs_files: list[Path]) -> list[str]:
+def write_outputs(out: Path, scenario: Scenario, swarm: RecordedSwarm,
+                  metrics: MissionMetrics) -> None:
+    """metrics.json and plot.png of a run, from the swarm as the recording holds it."""
     field_model = make_field(scenario.field)
-    swarm = sample_recording(gcs_files, plan.robot_ids, period_s=0.1)
     if len(swarm.times_s) >= 2:
         level = isinstance(scenario.criteria, LevelCurveCriteria)
         plot_trajectories(out / "plot.png", swarm.positions_m, n_hat=swarm.n_hat,
@@ -106,7 +106,6 @@ def write_outputs(out: Path, scenario: Scenario, plan: SwarmPlan, metrics: Missi
                           title=f"{scenario.name} (process mode): {scenario.description}"[:90],
                           z_desired=scenario.controller.z_desired if level else None)
     (out / "metrics.json").write_text(json.dumps(metrics.to_json(), indent=2) + "\n")
-    return swarm.problems
 
 
 def run_sitl(scenario: Scenario, out: Path, *, duration_s: float | None = None,
@@ -166,7 +165,8 @@ def run_sitl(scenario: Scenario, out: Path, *, duration_s: float | None = None,
     if gcs_files and result.failure is None:
         swarm = sample_recording(gcs_files, plan.robot_ids, period_s=0.1)
         result.metrics = metrics_from_recording(scenario, swarm, field_model)
-        result.problems = write_outputs(out, scenario, plan, result.metrics, gcs_files)
+        result.problems = swarm.problems
+        write_outputs(out, scenario, swarm, result.metrics)
     return result
 
 
