@@ -118,6 +118,11 @@ class FieldFilter:
         self.since_sample_s = np.zeros(count)
         self.rejections = np.zeros(count, dtype=np.int64)
         self._constants: per_agent.FilterConstants | None = None
+        # filterpy's Q at dt = 1 s. Every entry of the piecewise-white-noise Q is a monomial
+        # in dt (Q00 ∝ dt⁴, Q01 ∝ dt³, Q11 ∝ dt²), so Q(dt) is these scaled: onboard, dt is
+        # measured and differs every tick, and a filterpy call (scipy block_diag) would then
+        # be most of the core's time.
+        self._q_unit = Q_discrete_white_noise(dim=2, dt=1.0, var=params.process_accel_std**2)
 
     # The state's components by name, as views of x and p.
     @property
@@ -141,12 +146,13 @@ class FieldFilter:
         return self.p[:, 2]
 
     def constants(self, dt: float) -> per_agent.FilterConstants:
-        """What the compiled step takes; Q is filterpy's, recomputed only when dt changes."""
+        """What the compiled step takes, rebuilt only when dt changes; Q is filterpy's."""
         if self._constants is None or dt != self._constants.dt:
-            prm = self.params
-            q = Q_discrete_white_noise(dim=2, dt=dt, var=prm.process_accel_std**2)
+            prm, q = self.params, self._q_unit
+            dt = float(dt)
             self._constants = per_agent.FilterConstants(
-                dt=float(dt), q00=float(q[0, 0]), q01=float(q[0, 1]), q11=float(q[1, 1]),
+                dt=dt, q00=float(q[0, 0]) * dt**4, q01=float(q[0, 1]) * dt**3,
+                q11=float(q[1, 1]) * dt**2,
                 noise_floor=float(prm.noise_floor), relative_noise=float(prm.relative_noise),
                 initial_rate_var=float(prm.initial_rate_std) ** 2,
                 gate_sigma_sq=math.inf if prm.gate_sigma is None else float(prm.gate_sigma) ** 2,

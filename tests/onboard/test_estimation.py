@@ -42,6 +42,18 @@ def test_matches_filterpy_kalman_filter_step_by_step() -> None:
         assert out.measured[0] == usable
 
 
+def test_process_noise_is_filterpys_at_every_measured_dt() -> None:
+    # Onboard, dt is measured and differs every tick: Q must still be filterpy's.
+    params = FilterParams(process_accel_std=0.07)
+    ours = FieldFilter(1, params)
+    for dt in (1e-4, 0.0137, 0.05, 0.0502, 0.5, 3.0):
+        ref = Q_discrete_white_noise(dim=2, dt=dt, var=params.process_accel_std**2)
+        c = ours.constants(dt)
+        np.testing.assert_allclose([c.q00, c.q01, c.q11], [ref[0, 0], ref[0, 1], ref[1, 1]],
+                                   rtol=1e-12, atol=0)
+        assert c.dt == dt
+
+
 def test_filter_lowers_error_under_noise() -> None:
     dt, n = 0.05, 400
     rng = np.random.default_rng(4)
