@@ -2,6 +2,7 @@
 
     python benchmarks/sitl_capacity.py [--counts 4,8,12,16,20,24] [--steady-s 35]
                                        [--warmup-s 8] [--graph knn|complete] [--out DIR]
+                                       [--pose-hz 20] [--zenoh-mode peer|router]
 
 Issue 5 point 9. For each swarm size N it runs the real process-mode runner
 (sim_hil.sitl.runner.run_sitl: one SITL fleet process, one ``swarm gcs``, one ``swarm agent``
@@ -61,7 +62,8 @@ MISSED_LIMIT = 0.01
 TARGET_ROBOTS = 20
 
 
-def capacity_scenario(count: int, graph: str) -> Scenario:
+def capacity_scenario(count: int, graph: str, pose_hz: float = CONTROL_HZ,
+                      zenoh_mode: str = "peer") -> Scenario:
     """N blimps seeking a lamp 6 m away: seeking throughout, never stopping at the goal."""
     return parse_scenario({
         "name": f"capacity_{count}",
@@ -89,7 +91,8 @@ def capacity_scenario(count: int, graph: str) -> Scenario:
                     "position_noise_m": 0.02},
         "run": {"dt_s": 1.0 / CONTROL_HZ, "duration_s": 600.0},
         "criteria": {"kind": "source_seeking", "goal_radius_m": 0.4},
-        "process": {"control_rate_hz": CONTROL_HZ, "autopilot_profile": "ardupilot_copter"},
+        "process": {"control_rate_hz": CONTROL_HZ, "pose_rate_hz": pose_hz,
+                    "zenoh_mode": zenoh_mode, "autopilot_profile": "ardupilot_copter"},
     })
 
 
@@ -271,8 +274,9 @@ class Row:
     threads: dict[str, str] = field(default_factory=dict)
 
 
-def measure(count: int, graph: str, warmup_s: float, steady_s: float, out: Path) -> Row:
-    scenario = capacity_scenario(count, graph)
+def measure(count: int, graph: str, warmup_s: float, steady_s: float, out: Path, *,
+            pose_hz: float = CONTROL_HZ, zenoh_mode: str = "peer") -> Row:
+    scenario = capacity_scenario(count, graph, pose_hz, zenoh_mode)
     sampler = Sampler(warmup_s, steady_s)
     result = run_sitl(scenario, out, duration_s=warmup_s + steady_s + 1.0, stop_at_goal=False,
                       on_progress=sampler, ready_timeout_s=240.0)
@@ -457,6 +461,12 @@ def main() -> None:
                         help="after every agent is ready, before the window [s]")
     parser.add_argument("--steady-s", type=float, default=35.0, help="measured window [s]")
     parser.add_argument("--graph", choices=["knn", "complete"], default="knn")
+    parser.add_argument("--pose-hz", type=float, default=CONTROL_HZ,
+                        help="rate each robot publishes its pose to the others (the N² "
+                        "traffic; the own pose is read every control tick regardless)")
+    parser.add_argument("--zenoh-mode", choices=["peer", "router"], default="peer",
+                        help="process.zenoh_mode: the embedded peer mesh, or a router in the "
+                        "runner with every process its client")
     parser.add_argument("--out", type=Path, default=None,
                         help="keep each run's directory here (default: a temporary one)")
     parser.add_argument("--json", type=Path, default=None, help="also write the rows here")
@@ -466,7 +476,9 @@ def main() -> None:
     args = parser.parse_args()
     counts = [int(c) for c in args.counts.split(",")]
     graph = "4-nearest" if args.graph == "knn" else "complete"
-    print(f"SITL capacity at {CONTROL_HZ:.0f} Hz control, {graph} graph, blimps on "
+    print(f"SITL capacity at {CONTROL_HZ:.0f} Hz control, poses exchanged at "
+          f"{min(args.pose_hz, CONTROL_HZ):g} Hz over Zenoh {args.zenoh_mode}, {graph} graph, "
+          "blimps on "
           f"ardupilot_copter SITL, light field; window {args.steady_s:.0f} s after "
           f"{args.warmup_s:.0f} s warm-up; {psutil.cpu_count()} CPUs, load average at start "
           f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}; code {code_version()}")
@@ -480,7 +492,8 @@ def main() -> None:
                                                                           base)
         for count in counts:
             row = measure(count, args.graph, args.warmup_s, args.steady_s,
-                          base / f"n{count:02d}-{args.graph}")
+                          base / f"n{count:02d}-{args.graph}", pose_hz=args.pose_hz,
+                          zenoh_mode=args.zenoh_mode)
             rows.append(row)
             print(format_row(row), flush=True)
         print("busiest threads over the window, % of one core (main = the agent's control "

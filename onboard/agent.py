@@ -18,6 +18,10 @@ Safety, documented and logged:
 - no own pose (no position from the autopilot) → hold: there are no offsets to act on;
 - the core's holds (no neighbours, no valid z, goal reached) → hold;
 - the speed limit is the core's; the MAVLink driver clamps again at its own limit.
+The mission starts at the first go (start trigger): the agent takes control, holds for that
+step (its inputs predate the blocking mode change) and runs a fresh core from the initial
+heading from the next step on, as the simulator starts at t = 0; the black box marks that
+step (``core_started``) so re-execution restarts there too.
 Deadline overruns are counted and reported, never absorbed: a late tick runs at once and
 the schedule skips the periods it missed.
 """
@@ -96,6 +100,7 @@ class TickRecord:
     autopilot: AutopilotStatus
     loop_rate_hz: float
     deadline_overruns: int
+    core_started: bool = False  # the mission's fresh core began with this step (see Agent)
 
 
 @dataclass
@@ -142,7 +147,9 @@ class Agent:
     ) -> None:
         self.robot_id = robot_id
         self.period_s = 1.0 / control_hz
-        self.core = ActivePerception(1, params, np.array(initial_heading))
+        self.params = params
+        self.initial_heading = np.array(initial_heading, dtype=np.float64)
+        self.core = ActivePerception(1, params, self.initial_heading)
         self.light = light
         self.own_pose = own_pose
         self.neighbours = neighbours
@@ -155,6 +162,8 @@ class Agent:
         self._filtered = params.filter is not None
         self._last_sample_s: float | None = None
         self._restart_schedule = False
+        self._mission_started = False
+        self._start_core_next_tick = False
 
     def run(self, stop: threading.Event, duration_s: float | None = None) -> LoopStats:
         """Tick at the control rate until ``stop`` is set (or ``duration_s`` has passed)."""
@@ -193,6 +202,16 @@ class Agent:
             stats.rate_hz = instant if stats.ticks < 2 else 0.9 * stats.rate_hz + 0.1 * instant
         stats.last_tick_s = now_s
         stats.ticks += 1
+        core_started = self._start_core_next_tick
+        if core_started:
+            # The mission starts at the first go, as the simulator's does at t = 0: a fresh
+            # core from the initial heading. Before the go the loop ran (estimates in the
+            # telemetry), but the body frame would have turned towards the axis of the
+            # swarm standing still, a start no operator chose and no robot shares.
+            self._start_core_next_tick = False
+            self.core = ActivePerception(1, self.params, self.initial_heading)
+            self._last_sample_s = None
+            dt = self.period_s
 
         reading = self.light.read()
         repeated = self._filtered and reading.timestamp_s == self._last_sample_s
@@ -202,12 +221,19 @@ class Agent:
         out = self.core.step(*core_inputs(reading, neighbours, repeated=repeated), dt)
         status = self.autopilot.status()
 
+        starting = False
         if not status.in_control and status.link_state == "connected" and self.take_control_when(
             status
         ):
             self._take_control(now_s)
             status = self.autopilot.status()
+            if status.in_control and not self._mission_started:
+                # This step's inputs are from before the (blocking) mode change and its
+                # output from the pre-mission core: hold once, start fresh next step.
+                self._mission_started = starting = self._start_core_next_tick = True
         sent, setpoint = self._decide(out, pose, status)
+        if starting and sent == "velocity":
+            sent, setpoint = "hold:starting", (0.0, 0.0)
         if sent == "velocity":
             self.autopilot.send_velocity(*setpoint)
         elif status.link_state == "connected" and status.in_control:
@@ -223,6 +249,7 @@ class Agent:
             t_s=now_s, dt_s=dt, reading=reading, own_pose=pose, neighbours=tuple(neighbours),
             output=out, sent=sent, setpoint_sent=setpoint, autopilot=status,
             loop_rate_hz=stats.rate_hz, deadline_overruns=stats.overruns,
+            core_started=core_started,
         )
         self.outputs.tick(record)
         return record

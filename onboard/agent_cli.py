@@ -2,9 +2,11 @@
 
 With ``start.trigger: flag`` the agent takes control only when started with ``--go`` (the
 ground crew's explicit go on the command line); without it, or with --go under any other
-trigger, it exits 2 before opening anything. On SIGTERM, SIGINT, --duration or an exception in
-the loop it hands the vehicle back (Agent.shutdown: hold, then the profile's hold mode or the
-Blimp's RC override released) before exiting.
+trigger, it exits 2 before opening anything. With ``start.trigger: signal`` it runs and
+waits for SIGUSR1, the crew's go sent to the running agent (every robot's at once). On
+SIGTERM, SIGINT, --duration or an exception in the loop it hands the vehicle back
+(Agent.shutdown: hold, then the profile's hold mode or the Blimp's RC override released)
+before exiting.
 
 Exit codes: 0 after a clean stop (SIGINT, SIGTERM or --duration), 2 for a bad config, 3 when
 the agent cannot start (no vehicle heartbeat, no sensor, Zenoh unreachable), with one
@@ -64,12 +66,24 @@ def agent_command(config_path: Path, overrides: tuple[str, ...], duration: float
         logging.getLogger("onboard.agent").info("signal %d: stopping", signum)
         stop.set()
 
+    crew_go = threading.Event()
+
+    def on_go(_signum: int, _frame: FrameType | None) -> None:
+        if config.start.trigger != "signal":
+            logging.getLogger("onboard.agent").warning(
+                "SIGUSR1 ignored: it is the go of start.trigger signal, and this config's "
+                "trigger is %s", config.start.trigger)
+            return
+        logging.getLogger("onboard.agent").info("SIGUSR1: the crew's go")
+        crew_go.set()
+
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGUSR1, on_go)
     from onboard.wiring import open_agent
 
     try:
-        with open_agent(config) as running:
+        with open_agent(config, crew_go) as running:
             click.echo(f"AGENT-READY robot_id={config.robot_id}", err=False)
             sys.stdout.flush()
             stats = running.agent.run(stop, duration)

@@ -84,14 +84,18 @@ class BlackBoxConfig(StrictModel):
 
 
 class StartConfig(StrictModel):
-    """When the agent takes control: at once, once the pilot arms, in a given mode, or on
+    """When the agent takes control: at once, once the pilot arms, in a given mode, on
     the ground crew's command-line go (``flag``: ``swarm agent --go``; without --go the
-    agent refuses to start, and --go is refused with any other trigger).
+    agent refuses to start, and --go is refused with any other trigger), or on the crew's
+    go sent to a running agent (``signal``: SIGUSR1, e.g. ``systemctl kill -s USR1
+    swarm-agent@<robot>`` on every robot at once, or ``swarm sitl`` once every agent is up).
 
-    Until then it runs the whole loop, logs and publishes, but sends nothing to the vehicle.
+    Until then it runs the whole loop, logs and publishes, but sends nothing to the vehicle:
+    with ``signal``, a swarm whose agents start one after another still starts moving
+    together, as the lockstep simulator's does.
     """
 
-    trigger: Literal["immediate", "armed", "mode", "flag"] = "immediate"
+    trigger: Literal["immediate", "armed", "mode", "flag", "signal"] = "immediate"
     mode: str | None = None
 
     @model_validator(mode="after")

@@ -67,6 +67,8 @@ TICK_SCHEMA: Final[dict[str, Any]] = {
         "autopilot": {"type": "object"},
         "loop_rate_hz": {"type": "number"},
         "deadline_overruns": {"type": "integer"},
+        "core_started": {"type": "boolean",
+                         "description": "the mission's fresh core began with this step"},
     },
 }
 
@@ -133,6 +135,7 @@ def tick_record(robot_id: str, record: TickRecord) -> dict[str, Any]:
                       "mode": ap.mode, "armed": ap.armed, "in_control": ap.in_control},
         "loop_rate_hz": record.loop_rate_hz,
         "deadline_overruns": record.deadline_overruns,
+        "core_started": record.core_started,
     }
 
 

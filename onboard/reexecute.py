@@ -2,7 +2,8 @@
 
 The core is deterministic and the black box (onboard.blackbox) holds its exact inputs, so a
 fresh ActivePerception with the logged parameters, fed the logged reading, neighbour offsets
-and dt of each step, must return the logged setpoints bit for bit. A deviation means the
+and dt of each step (and started afresh at the step the agent started its mission core,
+``core_started``), must return the logged setpoints bit for bit. A deviation means the
 code, the parameters or the log differ from what flew: this is how a team debugs a flight.
 """
 
@@ -60,6 +61,9 @@ def reexecute(
             dt = float(tick["dt_s"])
         except (KeyError, TypeError, ValueError) as exc:
             raise ReexecutionError(f"{robot_id}: tick {count} malformed: {exc}") from exc
+        if tick.get("core_started"):  # the agent's mission start (onboard.agent.Agent.tick)
+            core = ActivePerception(1, params, heading)
+            last_sample_s = None
         # The agent's rule (onboard.agent.core_inputs): a repeated sample is not fused twice.
         repeated = params.filter is not None and reading.timestamp_s == last_sample_s
         last_sample_s = reading.timestamp_s

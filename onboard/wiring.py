@@ -11,6 +11,7 @@ import contextlib
 import json
 import logging
 import math
+import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -74,8 +75,15 @@ class MavlinkAutopilot:
         self.driver.hold()
 
 
-def start_trigger(start: StartConfig) -> Any:
-    """When to take control (issue: the pilot's or the crew's explicit go)."""
+def start_trigger(start: StartConfig, go: threading.Event | None = None) -> Any:
+    """When to take control (issue: the pilot's or the crew's explicit go).
+
+    ``go`` is the crew's go for trigger ``signal`` (set by the SIGUSR1 handler of
+    ``swarm agent``); with that trigger and no event, the agent never takes control.
+    """
+    if start.trigger == "signal":
+        event = go if go is not None else threading.Event()
+        return lambda _status: event.is_set()
     if start.trigger == "armed":
         return lambda status: bool(status.armed)
     if start.trigger == "mode":
@@ -217,8 +225,12 @@ def open_relative_positions(config: AgentConfig, session: Any,
 
 
 @contextlib.contextmanager
-def open_agent(config: AgentConfig) -> Iterator[RunningAgent]:
-    """Open every part of one robot's agent; yields it ready to ``run``; closes all on exit."""
+def open_agent(config: AgentConfig, go: threading.Event | None = None
+               ) -> Iterator[RunningAgent]:
+    """Open every part of one robot's agent; yields it ready to ``run``; closes all on exit.
+
+    ``go``: the crew's go for ``start.trigger: signal`` (see start_trigger).
+    """
     clock = SystemClock()
     with contextlib.ExitStack() as stack:
         config.blackbox.directory.mkdir(parents=True, exist_ok=True)
@@ -250,7 +262,7 @@ def open_agent(config: AgentConfig) -> Iterator[RunningAgent]:
             robot_id=config.robot_id, params=params, initial_heading=config.initial_heading,
             control_hz=config.rates.control_hz, light=light, own_pose=driver,
             neighbours=neighbours, autopilot=MavlinkAutopilot(driver), clock=clock,
-            outputs=recorder, take_control_when=start_trigger(config.start),
+            outputs=recorder, take_control_when=start_trigger(config.start, go),
         )
         try:
             yield RunningAgent(agent, recorder, blackbox.paths)

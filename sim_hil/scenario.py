@@ -234,12 +234,26 @@ class ProcessConfig(StrictModel):
     """What only ``swarm sitl`` (process mode) needs; ignored by the lockstep simulator."""
 
     control_rate_hz: float = Field(20.0, gt=0)
-    pose_rate_hz: float = Field(20.0, gt=0)
+    pose_rate_hz: float = Field(
+        20.0, gt=0,
+        description="rate each robot publishes its pose to the others (at most once per "
+        "control tick); the own pose is read from the autopilot every tick regardless",
+    )
     autopilot_profile: Literal["ardupilot_rover", "ardupilot_copter", "ardupilot_blimp", "px4"] = (
         "ardupilot_copter"
     )
-    zenoh_mode: Literal["peer", "router"] = "peer"
-    base_port: int = Field(0, ge=0, le=65535, description="0: pick free ports")
+    zenoh_mode: Literal["peer", "router"] = Field(
+        "peer",
+        description="peer: the embedded default, every process a peer on loopback, no router; "
+        "router: the runner hosts a Zenoh router and every agent and the ground station is its "
+        "client (a deployment with a router, rehearsed)",
+    )
+    base_port: int = Field(
+        0, ge=0, le=65535,
+        description="0: free ports; else Zenoh on base_port and vehicle i (0-based) on "
+        "base_port + 1 + i, all on 127.0.0.1 (fixed ports, e.g. for a firewall or a second "
+        "tool that attaches to the vehicles)",
+    )
     pose_timeout_s: float = Field(1.0, gt=0)
     external_vehicles: tuple[str, ...] | None = Field(
         None,
@@ -293,6 +307,10 @@ class Scenario(StrictModel):
         if external is not None and len(external) != count:
             raise ValueError(
                 f"process.external_vehicles: {len(external)} endpoints for {count} robots"
+            )
+        if self.process.base_port and self.process.base_port + count > 65535:
+            raise ValueError(
+                f"process.base_port: {self.process.base_port} + {count} vehicles passes 65535"
             )
         level = isinstance(self.controller.mission, LevelCurve)
         if level != (self.criteria.kind == "level_curve"):

@@ -60,7 +60,26 @@ class SwarmPlan:
     agent_documents: list[dict[str, Any]]  # one per robot, connection filled in by the runner
 
 
-def plan_swarm(scenario: Scenario, *, swarm_id: str, rendezvous_port: int,
+def zenoh_sessions(scenario: Scenario, port: int) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(the runner's session, everyone else's) for process.zenoh_mode, on 127.0.0.1:port.
+
+    peer: the embedded default (the runner, first up, holds the rendezvous; see
+    drivers.zenoh_link.config). router: the runner is the router, the others its clients.
+    """
+    if scenario.process.zenoh_mode == "router":
+        endpoint = f"tcp/127.0.0.1:{port}"
+        return {"kind": "router", "listen": [endpoint]}, {"kind": "client", "connect": [endpoint]}
+    embedded = {"kind": "embedded", "rendezvous_port": port}
+    return embedded, embedded
+
+
+def vehicle_port(scenario: Scenario, index: int) -> int:
+    """Robot ``index``'s SITL vehicle port: fixed from process.base_port, else 0 (free)."""
+    base = scenario.process.base_port
+    return base + 1 + index if base else 0
+
+
+def plan_swarm(scenario: Scenario, *, swarm_id: str, zenoh_port: int,
                blackbox_dir: str) -> SwarmPlan:
     """Everything the runner starts, except the ports only known once vehicles are up."""
     rng = np.random.default_rng(scenario.seed)
@@ -68,16 +87,22 @@ def plan_swarm(scenario: Scenario, *, swarm_id: str, rendezvous_port: int,
     ids = robot_ids(len(positions))
     proc = scenario.process
     control_hz = proc.control_rate_hz
-    pose_rate_hz = max(proc.pose_rate_hz, control_hz)
+    # The own pose (LOCAL_POSITION_NED) must be fresh every control tick: the light sensor
+    # and the offsets are computed from it. The pose *published* to the neighbours goes out
+    # at most once per tick, at process.pose_rate_hz: that is the swarm's N² traffic, the
+    # rate that sets how many robots share a machine (or a radio channel).
+    own_pose_hz = max(proc.pose_rate_hz, control_hz)
+    published_pose_hz = min(proc.pose_rate_hz, control_hz)
     fleet = None
     if proc.external_vehicles is None:
         yaw = initial_yaw_rad(scenario)
         fleet = SitlFleetConfig(vehicles=tuple(
             SitlVehicleConfig(
                 profile=proc.autopilot_profile, system_id=i + 1,
+                port=vehicle_port(scenario, i),
                 start_position_m=(float(p[0]), float(p[1])), start_yaw_rad=yaw,
                 model=scenario.vehicle,
-                telemetry=TelemetryRatesConfig(local_position_ned_hz=pose_rate_hz),
+                telemetry=TelemetryRatesConfig(local_position_ned_hz=own_pose_hz),
             )
             for i, p in enumerate(positions)
         ))
@@ -92,7 +117,7 @@ def plan_swarm(scenario: Scenario, *, swarm_id: str, rendezvous_port: int,
             "arm": True,  # every autopilot drives only when armed; SITL has no pilot to do it
             "max_speed_mps": speed_limit if speed_limit is not None else 1e3,
             "setpoint_rate_hz": control_hz,
-            "message_rates_hz": {"LOCAL_POSITION_NED": pose_rate_hz, "SYS_STATUS": 1.0,
+            "message_rates_hz": {"LOCAL_POSITION_NED": own_pose_hz, "SYS_STATUS": 1.0,
                                  "ATTITUDE": 2.0, "GLOBAL_POSITION_INT": 1.0},
             "target_system": i + 1 if proc.external_vehicles is None else None,
         }
@@ -115,11 +140,13 @@ def plan_swarm(scenario: Scenario, *, swarm_id: str, rendezvous_port: int,
                 "neighbours": neighbour_policy(scenario, i, ids),
             },
             "controller": scenario.controller.model_dump(mode="json"),
-            "rates": {"control_hz": control_hz, "pose_hz": pose_rate_hz,
+            "rates": {"control_hz": control_hz, "pose_hz": published_pose_hz,
                       "telemetry_hz": min(10.0, control_hz)},
-            "zenoh": {"swarm_id": swarm_id,
-                      "session": {"kind": "embedded", "rendezvous_port": rendezvous_port}},
+            "zenoh": {"swarm_id": swarm_id, "session": zenoh_sessions(scenario, zenoh_port)[1]},
             "blackbox": {"directory": blackbox_dir},
+            # Agents start one after another; they all wait for the runner's go (SIGUSR1),
+            # sent once every robot is up, so the swarm starts together as in lockstep mode.
+            "start": {"trigger": "signal"},
         })
     return SwarmPlan(scenario, ids, positions, fleet, documents)
 

@@ -84,6 +84,13 @@ class Child:
                                        f"not ready after {timeout_s:.0f} s")
             time.sleep(0.05)
 
+    def send_go(self) -> None:
+        """The crew's go to a waiting agent (SIGUSR1; its start.trigger is signal)."""
+        proc = self.process
+        if proc is not None and proc.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                proc.send_signal(signal.SIGUSR1)
+
     def terminate(self) -> None:
         """Ask the child to stop (SIGTERM); ``stop`` waits for it."""
         proc = self.process

@@ -1,37 +1,44 @@
 """Runs a SITL swarm: vehicles, ground station and agents as processes, watched to the end.
 
-Order: the runner joins the Zenoh network first (it holds the embedded rendezvous port, so
-the network exists before anyone else), starts the SITL fleet (one process, every vehicle on
-its own UDP port, one shared frame) and waits for each vehicle's SITL-READY line, starts the
-ground station recording and waits for its recording file, then one ``swarm agent`` per
-robot and waits for each AGENT-READY. While the mission runs it follows the swarm from the
+Order: the runner joins the Zenoh network first (it holds the embedded rendezvous port, or
+is the router with process.zenoh_mode router, so the network exists before anyone else),
+starts the SITL fleet (one process, every vehicle on its own UDP port, one shared frame) and
+waits for each vehicle's SITL-READY line, starts the ground station recording and waits
+until it listens, then one ``swarm agent`` per robot and waits for each AGENT-READY. The
+agents run their loop but hold (start.trigger signal) until every robot is alive with a pose
+on Zenoh; then the runner gives the go (SIGUSR1) to all at once, so the swarm starts
+together, as in the lockstep simulator, however long each process took to start. The
+mission clock starts at the go. While the mission runs the runner follows the swarm from the
 poses on Zenoh (as any monitor would) to show progress and to stop at the criteria. Then it
 stops the agents (they hand their vehicles back), the ground station (which closes its MCAP)
-and the vehicles, and computes the metrics from the recording.
+and the vehicles, computes the metrics from the recording, and exports the .rrd from it.
 """
 
 from __future__ import annotations
 
 import json
 import socket
+import subprocess
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import yaml
 
 from drivers.zenoh_link.config import ZenohConfig
+from drivers.zenoh_link.errors import WireError, ZenohLinkError
 from drivers.zenoh_link.keys import all_liveliness_key, all_poses_key, parse_topic_key
 from drivers.zenoh_link.session import open_session
 from sim_hil.fields import make_field
 from sim_hil.metrics import MetricsAccumulator, MissionMetrics
 from sim_hil.plot import plot_trajectories
 from sim_hil.scenario import LevelCurveCriteria, Scenario
-from sim_hil.sitl.plan import SwarmPlan, agent_config_for, plan_swarm
-from sim_hil.sitl.processes import ChildFailedError, Supervisor, swarm_argv
+from sim_hil.sitl.plan import SwarmPlan, agent_config_for, plan_swarm, zenoh_sessions
+from sim_hil.sitl.processes import Child, ChildFailedError, Supervisor, swarm_argv
 from sim_hil.sitl.recorded import RecordedSwarm, metrics_from_recording, sample_recording
 
 GOAL_GRACE_S = 2.0
@@ -64,7 +71,15 @@ class SitlResult:
 
 
 class LiveSwarm:
-    """The swarm as seen on Zenoh: latest pose per robot and who is alive. Monitor only."""
+    """The swarm as seen on Zenoh: latest pose per robot and who is alive. Monitor only.
+
+    Poses arrive into a ring channel (in Zenoh, no Python per message) and are folded in by
+    ``drain``, called at the monitor's own rate: with 20 robots at 20 Hz that is 400
+    messages a second the runner would otherwise wake up for, on a machine the agents need.
+    The ring keeps the newest ``RING_CAPACITY`` samples; older ones are superseded anyway.
+    """
+
+    RING_CAPACITY = 4096
 
     def __init__(self, robot_ids: list[str]) -> None:
         self.index = {rid: i for i, rid in enumerate(robot_ids)}
@@ -72,6 +87,23 @@ class LiveSwarm:
         self.speeds = np.zeros(len(robot_ids))
         self.alive: set[str] = set()
         self.lock = threading.Lock()
+        self._poses: Any = None
+
+    def subscribe(self, session: Any, swarm_id: str) -> list[Any]:
+        """Declare the pose and liveliness subscribers; the caller undeclares them."""
+        import zenoh
+
+        self._poses = session.declare_subscriber(
+            all_poses_key(swarm_id), zenoh.handlers.RingChannel(self.RING_CAPACITY))
+        return [self._poses, session.liveliness().declare_subscriber(
+            all_liveliness_key(swarm_id), self.on_liveliness, history=True)]
+
+    def drain(self) -> None:
+        """Fold every pose received since the last call into positions and speeds."""
+        if self._poses is None:
+            return
+        while (sample := self._poses.try_recv()) is not None:
+            self.on_pose(sample)
 
     def on_pose(self, sample: object) -> None:
         try:
@@ -81,7 +113,7 @@ class LiveSwarm:
             with self.lock:
                 self.positions[i] = (float(doc["north_m"]), float(doc["east_m"]))
                 self.speeds[i] = float(np.hypot(doc["vn_mps"], doc["ve_mps"]))
-        except (KeyError, ValueError, TypeError):
+        except (KeyError, ValueError, TypeError, WireError):
             return  # the recording counts bad messages; the monitor just skips them
 
     def on_liveliness(self, sample: object) -> None:
@@ -93,6 +125,34 @@ class LiveSwarm:
                 self.alive.add(robot_id)
             else:
                 self.alive.discard(robot_id)
+
+    def everyone_seen(self) -> bool:
+        """Every robot alive and its pose received: the swarm is up."""
+        self.drain()
+        with self.lock:
+            return set(self.index) <= self.alive and not np.isnan(self.positions).any()
+
+
+def give_go(agents: list[Child], live: LiveSwarm, timeout_s: float) -> None:
+    """The crew's go (SIGUSR1, start.trigger signal) to every agent at once, once all are up.
+
+    Waits until every robot is alive with a pose on Zenoh (each agent then sees the others
+    too); a swarm that is not complete by ``timeout_s`` is a failed start.
+    """
+    deadline = time.monotonic() + timeout_s
+    while not live.everyone_seen():
+        for child in agents:
+            if child.returncode() is not None:
+                raise ChildFailedError(child.name, child.returncode(), child.tail(),
+                                       "exited before the go")
+        if time.monotonic() > deadline:
+            with live.lock:
+                missing = sorted(set(live.index) - live.alive)
+            raise ChildFailedError("agents", None, "", f"not every robot on Zenoh after "
+                                   f"{timeout_s:.0f} s (not alive: {', '.join(missing)})")
+        time.sleep(0.05)
+    for child in agents:
+        child.send_go()
 
 
 def write_outputs(out: Path, scenario: Scenario, swarm: RecordedSwarm,
@@ -116,40 +176,39 @@ def run_sitl(scenario: Scenario, out: Path, *, duration_s: float | None = None,
     out.mkdir(parents=True, exist_ok=True)
     stop_event = stop_event or threading.Event()
     duration = duration_s if duration_s is not None else scenario.run.duration_s
-    rendezvous = free_tcp_port()
+    zenoh_port = scenario.process.base_port or free_tcp_port()
     swarm_id = "sitl"
-    plan = plan_swarm(scenario, swarm_id=swarm_id, rendezvous_port=rendezvous,
+    plan = plan_swarm(scenario, swarm_id=swarm_id, zenoh_port=zenoh_port,
                       blackbox_dir=str(out / "blackbox"))
     field_model = make_field(scenario.field)
     (out / "scenario.yaml").write_text(yaml.safe_dump(scenario.model_dump(mode="json")))
-    zenoh_cfg = ZenohConfig.model_validate(
-        {"swarm_id": swarm_id, "session": {"kind": "embedded", "rendezvous_port": rendezvous}})
-    (out / "zenoh.yaml").write_text(yaml.safe_dump({"zenoh": zenoh_cfg.model_dump(mode="json")}))
+    own_session, their_session = zenoh_sessions(scenario, zenoh_port)
+    zenoh_cfg = ZenohConfig.model_validate({"swarm_id": swarm_id, "session": own_session})
+    gcs_zenoh = ZenohConfig.model_validate({"swarm_id": swarm_id, "session": their_session})
+    (out / "zenoh.yaml").write_text(yaml.safe_dump({"zenoh": gcs_zenoh.model_dump(mode="json")}))
     live = LiveSwarm(plan.robot_ids)
     result = SitlResult(None, "", out)
-    with open_session(zenoh_cfg) as session, Supervisor(out / "logs") as supervisor:
-        subs = [session.declare_subscriber(all_poses_key(swarm_id), live.on_pose),
-                session.liveliness().declare_subscriber(all_liveliness_key(swarm_id),
-                                                        live.on_liveliness, history=True)]
+    try:
+        session_cm = open_session(zenoh_cfg)
+    except ZenohLinkError as exc:  # e.g. process.base_port already taken
+        result.failure = ChildFailedError("zenoh", None, "", str(exc))
+        result.stopped_because = "child_failed"
+        return result
+    with session_cm as session, Supervisor(out / "logs") as supervisor:
+        subs = live.subscribe(session, swarm_id)
         try:
             ports = _start_vehicles(plan, out, supervisor, ready_timeout_s)
             gcs_dir = out / "gcs"
             gcs = supervisor.start("gcs", swarm_argv(
                 "gcs", "--zenoh-config", str(out / "zenoh.yaml"), "--out", str(gcs_dir),
-                "--no-tui", "--no-rerun", "--rrd", str(out / "swarm.rrd")))
+                "--no-tui", "--no-rerun"))
             # Its first status line comes once it is subscribed (the file exists a moment
             # before): from then on nothing the agents publish is missed.
             gcs.wait_for(r"gcs: listening", ready_timeout_s)
-            agents = []
-            for i, document in enumerate(plan.agent_documents):
-                config = agent_config_for(document, None if ports is None else ports[i])
-                path = out / "configs" / f"{config.robot_id}.yaml"
-                path.parent.mkdir(parents=True, exist_ok=True)
-                path.write_text(yaml.safe_dump(config.model_dump(mode="json")))
-                agents.append(supervisor.start(f"agent-{config.robot_id}",
-                                               swarm_argv("agent", "--config", str(path))))
+            agents = _start_agents(plan, ports, out, supervisor)
             for child in agents:
                 child.wait_for(r"AGENT-READY", ready_timeout_s)
+            give_go(agents, live, ready_timeout_s)
             result.stopped_because = _follow(
                 scenario=scenario, live=live, field_model=field_model, duration_s=duration,
                 stop_at_goal=stop_at_goal, supervisor=supervisor, stop_event=stop_event,
@@ -167,7 +226,47 @@ def run_sitl(scenario: Scenario, out: Path, *, duration_s: float | None = None,
         result.metrics = metrics_from_recording(scenario, swarm, field_model)
         result.problems = swarm.problems
         write_outputs(out, scenario, swarm, result.metrics)
+        problem = export_rrd(gcs_files, out / "swarm.rrd", out / "logs" / "rrd-export.log")
+        if problem is not None:
+            result.problems.append(problem)
     return result
+
+
+RRD_EXPORT_TIMEOUT_S = 600.0
+
+
+def export_rrd(recordings: list[Path], rrd: Path, log: Path) -> str | None:
+    """The .rrd of the run, drawn from the ground station's MCAP by ``swarm replay --rrd``.
+
+    After the run, not live in the ground station: drawing the rerun view at 10 Hz was a
+    third of the station's CPU while the swarm needs the machine, and the recording already
+    holds everything the view shows. Returns a problem to report, or None.
+    """
+    log.parent.mkdir(parents=True, exist_ok=True)
+    with log.open("wb") as output:
+        try:
+            code = subprocess.run(  # noqa: S603 - argv built by swarm_argv
+                swarm_argv("replay", *map(str, recordings), "--rrd", str(rrd)),
+                stdout=output, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                timeout=RRD_EXPORT_TIMEOUT_S, check=False).returncode
+        except subprocess.TimeoutExpired:  # run() has killed it
+            return f"no swarm.rrd: the export took over {RRD_EXPORT_TIMEOUT_S:.0f} s (see {log})"
+    if code != 0 or not rrd.is_file():
+        return f"no swarm.rrd: swarm replay --rrd exited {code} (see {log})"
+    return None
+
+
+def _start_agents(plan: SwarmPlan, ports: list[int] | None, out: Path,
+                  supervisor: Supervisor) -> list[Child]:
+    agents = []
+    for i, document in enumerate(plan.agent_documents):
+        config = agent_config_for(document, None if ports is None else ports[i])
+        path = out / "configs" / f"{config.robot_id}.yaml"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(yaml.safe_dump(config.model_dump(mode="json")))
+        agents.append(supervisor.start(f"agent-{config.robot_id}",
+                                       swarm_argv("agent", "--config", str(path))))
+    return agents
 
 
 def _start_vehicles(plan: SwarmPlan, out: Path, supervisor: Supervisor,
@@ -222,6 +321,7 @@ def _follow(*, scenario: Scenario, live: LiveSwarm, field_model: object, duratio
         if failure is not None:
             result.failure = failure
             return "child_failed"
+        live.drain()
         with live.lock:
             positions = live.positions.copy()
             speeds = live.speeds.copy()

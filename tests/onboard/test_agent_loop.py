@@ -112,7 +112,8 @@ def make_agent(params: CoreParams = PARAMS, **parts: object) -> tuple[Agent, dic
 
 def test_streams_the_core_setpoint_when_all_is_well() -> None:
     agent, p = make_agent()
-    record = agent.tick(0.0)
+    assert agent.tick(0.0).sent == "hold:starting"  # takes control, starts the mission
+    record = agent.tick(0.1)
     assert record.sent == "velocity"
     ap = p["autopilot"]
     assert ap.sent[-1][0] == "v"  # type: ignore[attr-defined]
@@ -141,8 +142,37 @@ def test_waits_for_the_start_trigger_before_taking_control() -> None:
     agent.take_control_when = lambda _status: armed.is_set()
     assert agent.tick(0.0).sent == "hold:autopilot_not_in_control"
     armed.set()
-    assert agent.tick(0.1).sent == "velocity"
+    assert agent.tick(0.1).sent == "hold:starting"  # inputs from before the mode change
     assert "control_taken" in p["outputs"].events  # type: ignore[attr-defined]
+    record = agent.tick(0.2)
+    assert record.sent == "velocity"
+    assert record.core_started
+
+
+def test_the_mission_core_starts_at_the_go_from_the_initial_heading() -> None:
+    # Before the go the loop runs, and the body frame follows the swarm's axis: here the
+    # standing swarm's line turns by half a turn while the robots wait, so the warm-started
+    # q̂ ends up the other way round. The mission must start from the operator's initial
+    # heading all the same (n̂ along it), as the simulator does at t = 0, and only once.
+    class Turning(Neighbours):
+        def neighbour_offsets(self, now_s: float) -> list[NeighbourOffset]:
+            angle = math.pi * min(now_s / 10.0, 1.0)
+            c, s = math.cos(angle), math.sin(angle)
+            return [NeighbourOffset("b", c, s, 0.0), NeighbourOffset("c", -c, -s, 0.0)]
+
+    go = threading.Event()
+    agent, _ = make_agent(light=Lamp([2.0]), neighbours=Turning())
+    agent.take_control_when = lambda _status: go.is_set()
+    before = agent.tick(0.0).output.n_hat[0]
+    waited = [agent.tick(0.05 * k) for k in range(1, 220)][-1].output.n_hat[0]
+    assert before @ (0.0, 1.0) > 0.9
+    assert waited @ (0.0, 1.0) < -0.9  # the warm start followed the turn
+    go.set()
+    assert agent.tick(11.0).sent == "hold:starting"
+    first = agent.tick(11.05)
+    assert first.core_started
+    assert first.output.n_hat[0] @ (0.0, 1.0) > 0.9  # fresh: n̂ along the initial heading
+    assert [agent.tick(11.1 + 0.05 * k).core_started for k in range(3)] == [False] * 3
 
 
 def test_run_keeps_the_rate_and_counts_overruns() -> None:

@@ -195,3 +195,25 @@ def test_the_flag_trigger_needs_go_and_go_needs_the_flag_trigger(sitl, tmp_path)
     assert "--go given" in stray_go.output
     assert set(watch.seen) <= {"MANUAL"}  # nothing was commanded
     assert vehicle.mode_name == "MANUAL"
+
+
+@pytest.mark.timeout(600)
+def test_the_signal_trigger_waits_for_sigusr1_then_takes_control(sitl, tmp_path):
+    # The swarm-wide go: agents started one by one all wait, running their loop, until the
+    # crew's SIGUSR1 (swarm sitl sends it once every agent is up).
+    vehicle = sitl("ardupilot_rover")
+    velocity_mode = PROFILES["ardupilot_rover"].velocity_mode
+    with ModeWatch(vehicle) as watch, agent_process(agent_config(tmp_path, vehicle, "signal"),
+                                                    "--duration", "300") as agent:
+        assert agent.stdout is not None
+        ready = agent.stdout.readline()
+        assert ready.startswith("AGENT-READY"), agent.stderr.read() if agent.stderr else ""
+        time.sleep(3.0)  # a running loop at 20 Hz: 60 ticks without the go
+        assert vehicle.mode_name == "MANUAL", watch.seen
+        assert agent.poll() is None
+        agent.send_signal(signal.SIGUSR1)
+        wait_for(lambda: vehicle.mode_name == velocity_mode, 120.0, velocity_mode)
+        agent.send_signal(signal.SIGTERM)
+        assert agent.wait(timeout=120) == 0
+    assert set(watch.seen[:1]) == {"MANUAL"}
+    assert handed_back(vehicle), watch.seen

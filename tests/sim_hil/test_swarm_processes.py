@@ -41,14 +41,19 @@ import yaml
 from drivers.mcap_log.errors import TruncatedLogError
 from drivers.mcap_log.reader import LoggedMessage, RecoveredLog, read_log
 from drivers.zenoh_link.config import ZenohConfig
-from drivers.zenoh_link.keys import all_liveliness_key, all_poses_key
 from drivers.zenoh_link.session import open_session
 from onboard.blackbox import CONFIG_TOPIC, TICK_TOPIC
 from onboard.reexecute import reexecute
 from sim_hil.scenario import Scenario, parse_scenario
 from sim_hil.sitl.plan import agent_config_for, plan_swarm
 from sim_hil.sitl.processes import Child, Supervisor, swarm_argv
-from sim_hil.sitl.runner import LiveSwarm, _start_vehicles, _wait_for_file, free_tcp_port
+from sim_hil.sitl.runner import (
+    LiveSwarm,
+    _start_vehicles,
+    _wait_for_file,
+    free_tcp_port,
+    give_go,
+)
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
 
@@ -129,6 +134,7 @@ def wait_until_all_move(live: LiveSwarm, agents: list[Child], timeout_s: float) 
     """Readiness: every robot is alive on Zenoh and moving at more than 5 cm/s."""
     deadline = time.monotonic() + timeout_s
     while True:
+        live.drain()
         with live.lock:
             moving = bool(np.all(live.speeds > 0.05)) and len(live.alive) == len(live.index)
         if moving:
@@ -152,7 +158,7 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> Flight:
     out = tmp_path_factory.mktemp("swarm_processes")
     scenario: Scenario = parse_scenario(SCENARIO)
     rendezvous = free_tcp_port()
-    plan = plan_swarm(scenario, swarm_id=SWARM_ID, rendezvous_port=rendezvous,
+    plan = plan_swarm(scenario, swarm_id=SWARM_ID, zenoh_port=rendezvous,
                       blackbox_dir=str(out / "blackbox"))
     zenoh_config = ZenohConfig.model_validate(
         {"swarm_id": SWARM_ID, "session": {"kind": "embedded", "rendezvous_port": rendezvous}})
@@ -160,11 +166,7 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> Flight:
     live = LiveSwarm(plan.robot_ids)
     processes: list[psutil.Process] = []
     with open_session(zenoh_config) as session, Supervisor(out / "logs") as supervisor:
-        subscribers = [
-            session.declare_subscriber(all_poses_key(SWARM_ID), live.on_pose),
-            session.liveliness().declare_subscriber(all_liveliness_key(SWARM_ID),
-                                                    live.on_liveliness, history=True),
-        ]
+        subscribers = live.subscribe(session, SWARM_ID)
         try:
             ports = _start_vehicles(plan, out, supervisor, READY_TIMEOUT_S)
             assert ports is not None
@@ -182,6 +184,7 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> Flight:
                                                swarm_argv("agent", "--config", str(path))))
             for child in agents:
                 child.wait_for(r"AGENT-READY", READY_TIMEOUT_S)
+            give_go(agents, live, READY_TIMEOUT_S)
             wait_until_all_move(live, agents, READY_TIMEOUT_S)
             for pid in supervisor.pids():
                 started = psutil.Process(pid)

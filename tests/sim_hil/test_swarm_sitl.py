@@ -201,7 +201,7 @@ def test_external_vehicles_only_the_light_sensors_are_simulated(tmp_path: Path) 
     from sim_hil.sitl.plan import plan_swarm
 
     scenario = load_scenario("configs/scenarios/blimp_room.yaml")
-    fleet = plan_swarm(scenario, swarm_id="x", rendezvous_port=1, blackbox_dir="x").fleet
+    fleet = plan_swarm(scenario, swarm_id="x", zenoh_port=1, blackbox_dir="x").fleet
     assert fleet is not None
     fleet_path = tmp_path / "fleet.yaml"
     fleet_path.write_text(yaml.safe_dump(fleet.model_dump(mode="json")))
