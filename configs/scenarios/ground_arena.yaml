@@ -2,14 +2,19 @@
 # 3 m x 2 m arena with a virtual convex field projected on the floor, complete graph with the
 # q-formation term (the paper's 4-robot experiment). Positions from overhead tracking (1 cm).
 # k1 is chosen so that speeds stay below the 0.2 m/s limit over most of the arena: where every
-# robot is saturated their speeds are equal and the shape cannot turn (with profile: clamp this
-# scenario drives straight out of the arena; tests/sim_hil/test_saturation.py shows it).
+# robot is saturated their speeds are equal and the shape cannot turn (with profile: clamp, from
+# a cluster start, this swarm drives straight out of the arena; tests/sim_hil/test_saturation.py).
+# The robots start in a loose line across the heading, as one would set them down: the body
+# frame needs a distinct principal axis (λq > λn). From a near-isotropic start (a 0.4 m x
+# 0.5 m cluster, this scenario's first version) each robot's q̂ is decided by its own noise
+# and latency: in process mode 3 of 14 runs had one robot's q̂ the other way round and the
+# swarm spun on the spot, while lockstep (no latency) always succeeded.
 name: ground_arena
 description: 4 unicycle robots, 0.2 m/s, 3 m x 2 m arena, virtual convex field
 seed: 12
 field: {kind: convex, source_m: [0.9, 0.4]}
 swarm:
-  positions_m: [[-1.2, -0.3], [-1.0, -0.6], [-0.8, -0.4], [-1.1, -0.8]]
+  positions_m: [[-1.2, -0.2], [-1.05, -0.45], [-1.2, -0.7], [-1.05, -0.95]]
   initial_heading: [1.0, 0.2]
 graph: {kind: complete}
 vehicle: {kind: unicycle, projection_distance_m: 0.05, max_speed_mps: 0.2, max_turn_rate_rps: 3.6}

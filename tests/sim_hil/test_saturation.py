@@ -9,11 +9,15 @@ from sim_hil.lockstep import run_lockstep
 from sim_hil.scenario import load_scenario
 
 ARENA = "configs/scenarios/ground_arena.yaml"
+# The arena's robots set down as a cluster rather than a line: the shape must turn a long
+# way towards the source, which is where saturation matters.
+CLUSTER = "swarm.positions_m=[[-1.2, -0.3], [-1.0, -0.6], [-0.8, -0.4], [-1.1, -0.8]]"
 
 
 def test_saturated_clamp_loses_the_source_where_tanh_finds_it() -> None:
-    tanh = run_lockstep(load_scenario(ARENA)).metrics
-    clamp = run_lockstep(load_scenario(ARENA, ["controller.speed_limit.profile=clamp"])).metrics
+    tanh = run_lockstep(load_scenario(ARENA, [CLUSTER])).metrics
+    clamp = run_lockstep(load_scenario(ARENA, [CLUSTER, "controller.speed_limit.profile=clamp"]
+                                       )).metrics
     assert tanh.success
     assert not clamp.success
     assert clamp.final_center_distance > 3.0  # it left the 3 m x 2 m arena
