@@ -14,10 +14,11 @@ tick spends taking control of the vehicle (about 40 periods per agent), so a few
 floor of a one-minute run, not a loaded machine.
 
 Process mode measures time from the recording, from the first instant every robot has been
-heard (sim_hil.sitl.recorded). The agents start one after another, so the first ones may
-already be flying by then: "spread" is how long before that instant the first robot sent its
-first velocity setpoint (from the black boxes), and "ttg+spread" the time to goal counted
-from that first setpoint instead, to show how much of any disagreement is the start.
+heard (sim_hil.sitl.recorded). The agents start one after another but hold until the
+runner's go, given to all at once when every robot is on Zenoh (start.trigger signal), so
+that instant is about the go: "spread" is how long before it the first robot sent its first
+velocity setpoint (from the black boxes; negative: after it, i.e. the time the autopilots
+took to change mode), and "ttg+spread" the time to goal counted from that first setpoint.
 
 Process-mode runs share one seed, so their light-sensor noise is drawn from the same
 streams; run to run they differ only in timing (scheduling, MAVLink and Zenoh latency). For
