@@ -34,6 +34,11 @@ not what a real swarm senses. Either way every agent receives every other robot'
 Zenoh (the tracker subscribes to all poses and then selects), so the graph changes only the
 core's neighbour count, not the traffic; ``--graph complete`` measures that worst case.
 
+``--pose-hz`` sets process.pose_rate_hz, the rate each robot sends its pose to the others:
+every agent receives every other robot's pose, so that traffic grows as N², and it is most of
+what a robot costs here beyond its control loop (the own pose is read from the autopilot at
+the control rate whatever this is). ``--zenoh-mode router`` runs the same through a router.
+
 The machine is shared (2 cores, other engineers' tests): the load average is printed with
 every row, and the figures to trust are ratios within one run. Exit code 0 when the target
 (20 robots or more under 1 % missed) is met.
