@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 import random
+import re
 import socket
 import time
 
@@ -140,7 +141,10 @@ def test_unsigned_vehicle_is_rejected_when_signing_is_required(profile, sitl, ma
     config = make_config(vehicle, signing={"key_hex": KEY_HEX}, timeouts={"heartbeat_wait_s": 1.5})
     with pytest.raises(HeartbeatTimeoutError, match="unsigned") as caught:
         MavlinkDriver(config).open()
-    assert "0 unsigned" not in str(caught.value)
+    # The count itself, not the text "0 unsigned" (which "50 unsigned" also contains).
+    rejected = re.search(r"(\d+) unsigned", str(caught.value))
+    assert rejected is not None, str(caught.value)
+    assert int(rejected.group(1)) > 0
 
 
 @pytest.mark.parametrize("profile", MAVLINK_PROFILES)
