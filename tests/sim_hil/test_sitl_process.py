@@ -108,11 +108,13 @@ def test_process_serves_several_vehicles_and_stops_cleanly_on_sigterm() -> None:
 
 
 def test_process_link_fault_flag_silences_the_vehicle_for_a_while() -> None:
-    process, _ = start("--profile", "px4", "--silent-after", "0", "--silent-for", "1.5")
+    # The silence starts with the vehicle, before its READY line reaches this test: on a
+    # loaded machine that gap can be a second, so the window is 5 s and we listen for 1 s.
+    process, _ = start("--profile", "px4", "--silent-after", "0", "--silent-for", "5")
     try:
         ((_, port, _),) = wait_ready(process, 1)
-        assert heartbeats(port, 1.1) == []
-        assert heartbeats(port, 2.0)  # back after the fault
+        assert heartbeats(port, 1.0) == []
+        assert heartbeats(port, 7.0)  # back after the fault
     finally:
         stop(process)
 
