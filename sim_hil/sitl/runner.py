@@ -103,9 +103,9 @@ class LiveSwarm:
         if self._poses is None:
             return
         while (sample := self._poses.try_recv()) is not None:
-            self.on_pose(sample)
+            self._fold_pose(sample)
 
-    def on_pose(self, sample: object) -> None:
+    def _fold_pose(self, sample: object) -> None:
         try:
             key = parse_topic_key(str(sample.key_expr))  # type: ignore[attr-defined]
             doc = json.loads(bytes(sample.payload))  # type: ignore[attr-defined]
