@@ -14,6 +14,11 @@ session has counted every flood message sent so far: the flood really arrived.
 
 The control run floods a pose key instead (a spoofed robot with a liveliness token): its
 setpoints differ, which shows that the comparison sees an input when one leaks in.
+
+Poses go out with congestion control DROP (a pose is a latest value: a late one is useless),
+so on a loaded machine Zenoh may drop one. The test then resends the same pose (a new seq, the
+same position and timestamp), as the live 20 Hz stream would replace it; what it waits for is
+the pose of that tick, not a particular message.
 """
 
 from __future__ import annotations
@@ -75,11 +80,33 @@ def free_port() -> int:
 
 
 def wait_until(condition: Callable[[], bool], what: str, timeout_s: float = 10.0) -> None:
+    if not arrives_within(condition, timeout_s):
+        pytest.fail(f"not within {timeout_s} s: {what}")
+
+
+def arrives_within(condition: Callable[[], bool], timeout_s: float) -> bool:
     deadline = time.monotonic() + timeout_s
     while not condition():
         if time.monotonic() > deadline:
-            pytest.fail(f"not within {timeout_s} s: {what}")
+            return False
         time.sleep(0.001)
+    return True
+
+
+RESEND_AFTER_S = 0.5
+RESENDS_AT_MOST = 20
+
+
+def deliver(publish: Callable[[], object], arrived: Callable[[], bool], what: str) -> int:
+    """Publish until ``arrived`` holds, resending a pose the congested link dropped.
+
+    Returns how many resends it took (0 almost always).
+    """
+    for resends in range(RESENDS_AT_MOST + 1):
+        publish()
+        if arrives_within(arrived, RESEND_AFTER_S):
+            return resends
+    pytest.fail(f"not after {RESENDS_AT_MOST} resends: {what}")
 
 
 def tick_time_s(k: int) -> float:
@@ -162,11 +189,19 @@ class Witness:
 
     def __init__(self) -> None:
         self.count = 0
+        self.spoof_timestamps: set[float] = set()
         self._lock = threading.Lock()
 
     def on_sample(self, sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
-        if not key.endswith("/pose") or f"/{SPOOF_ID}/" in key:
+        if f"/{SPOOF_ID}/" in key:
+            # A resent spoof is the same pose again: count each tick's pose once.
+            pose = PoseMessage.decode(sample.payload.to_bytes(), key)
+            with self._lock:
+                if pose.timestamp_s not in self.spoof_timestamps:
+                    self.spoof_timestamps.add(pose.timestamp_s)
+                    self.count += 1
+        elif not key.endswith("/pose"):
             with self._lock:
                 self.count += 1
 
@@ -174,12 +209,16 @@ class Witness:
         with self._lock:
             return self.count >= count
 
+    def has_seen_spoof(self, timestamp_s: float) -> bool:
+        with self._lock:
+            return timestamp_s in self.spoof_timestamps
+
 
 class PoseLog:
     """The tracker's observer: which (robot, seq) it has decoded and kept."""
 
     def __init__(self) -> None:
-        self.kept: set[tuple[str, int]] = set()
+        self.kept: set[tuple[str, float]] = set()
         self.decoded = 0
         self._lock = threading.Lock()
 
@@ -187,11 +226,11 @@ class PoseLog:
         with self._lock:
             self.decoded += 1
             if kept:
-                self.kept.add((message.robot_id, message.seq))
+                self.kept.add((message.robot_id, message.timestamp_s))
 
-    def holds_seq(self, seq: int) -> bool:
+    def holds(self, robot_id: str, timestamp_s: float) -> bool:
         with self._lock:
-            return all((rid, seq) in self.kept for rid in NEIGHBOUR_IDS)
+            return (robot_id, timestamp_s) in self.kept
 
 
 @dataclass
@@ -202,6 +241,7 @@ class Mission:
     flood_seen: int
     poses_decoded: int
     refusals: dict[str, int]
+    pose_resends: int
 
 
 @pytest.fixture(scope="module")
@@ -242,6 +282,7 @@ def fly(peers: tuple[zenoh.Session, zenoh.Session], flood: Flood, seed: int = 4)
     records = KeptRecords()
     rng = np.random.default_rng(seed)
     flood_sent = 0
+    pose_resends = 0
     with ExitStack() as stack:
         tracker = stack.enter_context(NeighbourTracker(
             agent_session, swarm_id=SWARM, own_robot_id=OWN_ID, own_pose=world, frame_id=FRAME,
@@ -275,8 +316,6 @@ def fly(peers: tuple[zenoh.Session, zenoh.Session], flood: Flood, seed: int = 4)
                       autopilot=autopilot, clock=world, outputs=records)
         for k in range(TICKS):
             world.k = k
-            for rid in NEIGHBOUR_IDS:
-                publishers[rid].publish(neighbour_pose_at(rid, k))
             if flood == "monitoring":
                 for rid in NEIGHBOUR_IDS:
                     for _ in range(FLOOD_TELEMETRY_PER_TICK):
@@ -290,15 +329,21 @@ def fly(peers: tuple[zenoh.Session, zenoh.Session], flood: Flood, seed: int = 4)
                                    + FLOOD_GARBAGE_PER_TICK)
             elif spoof is not None:
                 north_m, east_m = (float(v) for v in rng.normal(0.0, 2.0, 2))
-                spoof.publish(Pose2D(north_m, east_m, 0.0, 0.0, world.now_s))
+                pose_resends += deliver(
+                    partial(spoof.publish, Pose2D(north_m, east_m, 0.0, 0.0, world.now_s)),
+                    partial(witness.has_seen_spoof, world.now_s), f"tick {k}: the spoof")
                 flood_sent += 1
-            wait_until(partial(poses.holds_seq, k), f"tick {k}: the tracker holds its poses")
+            for rid in NEIGHBOUR_IDS:
+                pose = neighbour_pose_at(rid, k)
+                pose_resends += deliver(partial(publishers[rid].publish, pose),
+                                        partial(poses.holds, rid, pose.timestamp_s),
+                                        f"tick {k}: the tracker holds {rid}'s pose")
             wait_until(partial(witness.has_seen, flood_sent), f"tick {k}: the flood arrived")
             agent.tick(world.now_s)
         flood_seen = witness.count
         refusals = dict(tracker.book.refusals)
     return Mission(autopilot.commands, records.ticks, flood_sent, flood_seen, poses.decoded,
-                   refusals)
+                   refusals, pose_resends)
 
 
 @pytest.fixture(scope="module")
@@ -327,8 +372,11 @@ def test_flood_of_telemetry_with_random_field_values_leaves_setpoints_identical(
     assert [t.neighbours for t in flooded.ticks] == [t.neighbours for t in quiet.ticks]
     assert [t.output.z_estimate.tolist() for t in flooded.ticks] == [
         t.output.z_estimate.tolist() for t in quiet.ticks]
-    # Nothing but the neighbours' poses reached the tracker: no refusal, no extra decode.
-    assert flooded.poses_decoded == quiet.poses_decoded == TICKS * len(NEIGHBOUR_IDS)
+    # Nothing but the neighbours' poses reached the tracker: no refusal, no extra decode
+    # (a resent pose may be decoded twice when the first copy was late rather than lost).
+    for mission in (quiet, flooded):
+        sent = TICKS * len(NEIGHBOUR_IDS) + mission.pose_resends
+        assert TICKS * len(NEIGHBOUR_IDS) <= mission.poses_decoded <= sent
     assert flooded.refusals == quiet.refusals == {}
 
 
