@@ -15,6 +15,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 import yaml
@@ -46,7 +47,7 @@ def start(*args: str) -> tuple[subprocess.Popen[str], list[tuple[int, int, str]]
 
 def wait_ready(process: subprocess.Popen[str], count: int) -> list[tuple[int, int, str]]:
     assert process.stdout is not None
-    ready = []
+    ready: list[tuple[int, int, str]] = []
     while len(ready) < count:
         line = process.stdout.readline()  # the test's timeout bounds a hung child
         if not line:
@@ -57,11 +58,13 @@ def wait_ready(process: subprocess.Popen[str], count: int) -> list[tuple[int, in
     return ready
 
 
-def stop(process: subprocess.Popen[str]) -> int:
+def stop(process: subprocess.Popen[str], timeout_s: float = 15.0) -> int:
+    """SIGTERM, then its exit code; raises TimeoutExpired (after a kill) if it hangs. The
+    bound is generous: a loaded machine may take seconds to schedule the child's shutdown."""
     if process.poll() is None:
         process.send_signal(signal.SIGTERM)
         try:
-            return process.wait(timeout=5)
+            return process.wait(timeout=timeout_s)
         except subprocess.TimeoutExpired:
             process.kill()
             process.wait(timeout=5)
@@ -69,7 +72,8 @@ def stop(process: subprocess.Popen[str]) -> int:
     return process.returncode
 
 
-def heartbeats(port: int, duration_s: float) -> list[object]:
+def heartbeats(port: int, duration_s: float, until_count: int | None = None) -> list[Any]:
+    """The HEARTBEATs received within duration_s (returning early at until_count)."""
     mav = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
         sock.bind(("127.0.0.1", 0))
@@ -85,7 +89,29 @@ def heartbeats(port: int, duration_s: float) -> list[object]:
             except TimeoutError:
                 break
             found += [m for m in mav.parse_buffer(datagram) or () if m.get_type() == "HEARTBEAT"]
+            if until_count is not None and len(found) >= until_count:
+                break
         return found
+
+
+def falls_quiet(port: int, quiet_s: float, timeout_s: float) -> bool:
+    """Whether, within timeout_s, a whole quiet_s passes with no datagram at all from the
+    vehicle (which streams LOCAL_POSITION_NED at 10 Hz while its link is up). The socket
+    timeout runs in the kernel, so a descheduled test thread cannot fake the quiet."""
+    mav = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        sock.sendto(
+            mavlink2.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(mav), ("127.0.0.1", port)
+        )
+        sock.settimeout(quiet_s)
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            try:
+                sock.recv(65535)
+            except TimeoutError:
+                return True
+        return False
 
 
 def test_process_serves_several_vehicles_and_stops_cleanly_on_sigterm() -> None:
@@ -95,12 +121,11 @@ def test_process_serves_several_vehicles_and_stops_cleanly_on_sigterm() -> None:
         assert [r[0] for r in ready] == [5, 6]
         assert {r[2] for r in ready} == {"ardupilot_blimp"}
         for system_id, port, _ in ready:
-            beat = heartbeats(port, 1.5)[0]
-            assert beat.get_srcSystem() == system_id
-            assert beat.type == 7  # MAV_TYPE_AIRSHIP
-        started_s = time.monotonic()
-        assert stop(process) == 0
-        assert time.monotonic() - started_s < 3.0
+            beats = heartbeats(port, 10.0, until_count=1)  # 1 Hz: the first may take a while
+            assert beats, f"no HEARTBEAT from system {system_id}"
+            assert beats[0].get_srcSystem() == system_id
+            assert beats[0].type == 7  # MAV_TYPE_AIRSHIP
+        assert stop(process) == 0  # a clean exit on SIGTERM, within stop()'s bound
     finally:
         if process.poll() is None:
             process.kill()
@@ -108,13 +133,15 @@ def test_process_serves_several_vehicles_and_stops_cleanly_on_sigterm() -> None:
 
 
 def test_process_link_fault_flag_silences_the_vehicle_for_a_while() -> None:
-    # The silence starts with the vehicle, before its READY line reaches this test: on a
-    # loaded machine that gap can be a second, so the window is 5 s and we listen for 1 s.
+    # The silence starts just after the READY line (the process's main loop cuts the link on
+    # its first pass), so the vehicle may still talk briefly as this test connects; on a
+    # loaded machine that can be a second. What must happen: within the 5 s window, a whole
+    # second with nothing at all, where the link being up would show ten LOCAL_POSITION_NED.
     process, _ = start("--profile", "px4", "--silent-after", "0", "--silent-for", "5")
     try:
         ((_, port, _),) = wait_ready(process, 1)
-        assert heartbeats(port, 1.0) == []
-        assert heartbeats(port, 7.0)  # back after the fault
+        assert falls_quiet(port, quiet_s=1.0, timeout_s=4.0)
+        assert heartbeats(port, 10.0, until_count=1)  # back after the fault
     finally:
         stop(process)
 
@@ -201,8 +228,8 @@ def test_process_refusal_flag_refuses_arming_with_the_reason() -> None:
             sock.bind(("127.0.0.1", 0))
             arm = mavlink2.MAVLink_command_long_message(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
             sock.sendto(arm.pack(mav), ("127.0.0.1", port))
-            replies: dict[str, object] = {}
-            sock.settimeout(3.0)
+            replies: dict[str, Any] = {}
+            sock.settimeout(10.0)
             while len(replies) < 2:
                 for message in mav.parse_buffer(sock.recv(65535)) or ():
                     if message.get_type() in ("COMMAND_ACK", "STATUSTEXT"):

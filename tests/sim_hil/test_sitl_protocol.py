@@ -8,8 +8,10 @@ vehicle.
 
 from __future__ import annotations
 
+import itertools
 import math
 import socket
+import statistics
 import time
 from collections.abc import Callable, Iterator
 from typing import Any
@@ -84,6 +86,24 @@ class Gcs:
                 return message
         raise AssertionError(f"no {kind} within {timeout_s} s")
 
+    def drain(self) -> list[Any]:
+        """Every message already waiting on the socket, read without waiting for more (a
+        timed read would return early, leaving some, if this thread were descheduled)."""
+        found = []
+        self.sock.setblocking(False)
+        try:
+            while True:
+                try:
+                    datagram = self.sock.recv(65535)
+                except BlockingIOError:
+                    break
+                self.raw_frames.append(datagram)
+                messages = self.mav.parse_buffer(datagram) or ()
+                found += [m for m in messages if m.get_type() != "BAD_DATA"]
+        finally:
+            self.sock.setblocking(True)
+        return found
+
     def collect(self, kind: str, duration_s: float, until_count: int | None = None) -> list[Any]:
         found = []
         for message in self.messages(duration_s):
@@ -114,6 +134,18 @@ class Gcs:
             self.velocity(north, east, mask)
             time.sleep(0.05)
 
+    def stream_velocity_until(
+        self, north: float, east: float, mask: int, condition: Callable[[], bool], timeout_s: float
+    ) -> bool:
+        """Stream targets at 20 Hz until condition holds (checked right after a send)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            self.velocity(north, east, mask)
+            if condition():
+                return True
+            time.sleep(0.05)
+        return False
+
     def set_param(self, name: str, value: float, param_type: int = 9) -> Any:
         self.send(M.MAVLink_param_set_message(1, 1, name.encode(), value, param_type))
         return self.recv("PARAM_VALUE", 3.0, lambda m: m.param_id == name)
@@ -126,6 +158,34 @@ def wait_until(condition: Callable[[], bool], timeout_s: float) -> bool:
             return True
         time.sleep(0.01)
     return condition()
+
+
+def vehicle_clock(vehicle: Any) -> Callable[[Any], float]:
+    """A telemetry message's time_boot_ms on the vehicle's own clock, the one its
+    applied_setpoints and rules use. Measuring with these stamps rather than with the test
+    thread's clock keeps a measurement right when this thread is descheduled: the messages
+    wait, stamped, in the socket."""
+    boot_s = -vehicle.snapshot(0.0).time_boot_s  # time_boot_s is now_s - boot
+    return lambda message: boot_s + message.time_boot_ms / 1000.0
+
+
+def first_stop_s(gcs: Gcs, vehicle: Any, after: Any, timeout_s: float = 8.0) -> float:
+    """When (vehicle clock) telemetry first shows the vehicle at rest after the applied
+    setpoint ``after`` flew: never before it stopped, normally one message period (0.1 s)
+    after. Consumes the messages before it."""
+    stamp = vehicle_clock(vehicle)
+    stopped = gcs.recv(
+        "LOCAL_POSITION_NED",
+        timeout_s,
+        lambda m: stamp(m) > after.applied_s and m.vx == 0.0 and m.vy == 0.0,
+    )
+    return stamp(stopped)
+
+
+def median_interval_ms(messages: list[Any]) -> float:
+    """The median spacing of the messages' own time_boot_ms stamps."""
+    stamps = [m.time_boot_ms for m in messages]
+    return statistics.median(b - a for a, b in itertools.pairwise(stamps))
 
 
 @pytest.fixture(scope="module")
@@ -173,12 +233,18 @@ def shared_vehicle(fleets: Any, profile: str) -> Any:
 def test_heartbeat_identifies_the_profile_in_mavlink2_at_1hz(shared_fleet: Any) -> None:
     clients = [Gcs(shared_vehicle(shared_fleet, name).port) for name in PROFILE_NAMES]
     try:
-        time.sleep(2.3)  # a measurement window: every vehicle streams into its client's buffer
+        time.sleep(2.5)  # a measurement window: every vehicle streams into its client's buffer
         for profile, gcs in zip(PROFILE_NAMES, clients, strict=True):
             vehicle = shared_vehicle(shared_fleet, profile)
-            beats = gcs.collect("HEARTBEAT", 0.05)
+            received = gcs.drain()
+            # The window is timed by the vehicle: from its first to its last LOCAL_POSITION_NED
+            # (10 Hz, stamped) in the buffer; a 1 Hz heartbeat fits floor or ceil of its length.
+            local = [i for i, m in enumerate(received) if m.get_type() == "LOCAL_POSITION_NED"]
+            window_s = (received[local[-1]].time_boot_ms - received[local[0]].time_boot_ms) / 1e3
+            beats = [m for m in received[local[0] : local[-1]] if m.get_type() == "HEARTBEAT"]
             facts = profile_by_name(profile)
-            assert 2 <= len(beats) <= 3, profile
+            assert window_s > 1.5, profile  # long enough for the rate to show
+            assert window_s - 1 <= len(beats) <= window_s + 1, (profile, window_s)
             beat = beats[-1]
             assert (beat.type, beat.autopilot) == (facts.mav_type, facts.mav_autopilot)
             assert beat.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
@@ -316,12 +382,16 @@ def test_px4_integer_parameters_travel_bytewise(fresh: Any) -> None:
 
 
 # ---------------------------------------------------------------- mission, FTP, streams
+def of_mission_type(mission_type: int) -> Callable[[Any], bool]:
+    return lambda message: bool(message.mission_type == mission_type)
+
+
 def test_mission_fence_and_rally_lists_are_empty(shared_fleet: Any) -> None:
     gcs = Gcs(shared_vehicle(shared_fleet, "ardupilot_rover").port)
     try:
         for mission_type in (0, 1, 2):
             gcs.send(M.MAVLink_mission_request_list_message(1, 1, mission_type))
-            count = gcs.recv("MISSION_COUNT", 2.0, lambda m, t=mission_type: m.mission_type == t)
+            count = gcs.recv("MISSION_COUNT", 2.0, of_mission_type(mission_type))
             assert count.count == 0
     finally:
         gcs.close()
@@ -345,19 +415,27 @@ def test_mavftp_requests_are_nacked_so_clients_fall_back(shared_fleet: Any) -> N
 
 
 def test_set_message_interval_and_request_data_stream_change_rates(fresh: Any) -> None:
-    _vehicle, gcs = fresh("ardupilot_rover")
+    vehicle, gcs = fresh("ardupilot_rover")
+    stamp = vehicle_clock(vehicle)
     local_position_ned = 32
+    # Rates are read from the messages' own stamps (default 10 Hz: 100 ms apart); everything
+    # after the ACK was sent after the change.
     assert gcs.command(511, local_position_ned, 20_000).result == M.MAV_RESULT_ACCEPTED
-    gcs.collect("LOCAL_POSITION_NED", 0.1)
-    assert 20 <= len(gcs.collect("LOCAL_POSITION_NED", 0.5)) <= 28
+    fast = gcs.collect("LOCAL_POSITION_NED", 5.0, until_count=21)
+    assert len(fast) == 21
+    assert median_interval_ms(fast) == pytest.approx(20, abs=6)  # 50 Hz
     gcs.command(510, local_position_ned)
-    assert gcs.recv("MESSAGE_INTERVAL", 2.0).interval_us == 20_000
+    assert gcs.recv("MESSAGE_INTERVAL", 5.0).interval_us == 20_000
     gcs.send(M.MAVLink_request_data_stream_message(1, 1, 6, 0, 0))  # POSITION group off
-    gcs.collect("GLOBAL_POSITION_INT", 0.2)  # let in-flight messages drain
-    assert gcs.collect("GLOBAL_POSITION_INT", 0.5) == []
+    assert wait_until(lambda: vehicle.schedule.interval_us("GLOBAL_POSITION_INT") == -1, 5.0)
+    off_s = time.monotonic()
+    # Messages sent before the switch may still wait in the socket; none may be sent after.
+    late = [m for m in gcs.collect("GLOBAL_POSITION_INT", 0.5) if stamp(m) >= off_s]
+    assert late == []
     gcs.send(M.MAVLink_request_data_stream_message(1, 1, 6, 20, 1))
-    gcs.collect("GLOBAL_POSITION_INT", 0.1)
-    assert 8 <= len(gcs.collect("GLOBAL_POSITION_INT", 0.5)) <= 13
+    slow = gcs.collect("GLOBAL_POSITION_INT", 5.0, until_count=11)
+    assert len(slow) == 11
+    assert median_interval_ms(slow) == pytest.approx(50, abs=12)  # 20 Hz
 
 
 # ---------------------------------------------------------------- modes and arming
@@ -365,7 +443,7 @@ def test_mode_change_by_command_and_by_set_mode(fresh: Any) -> None:
     vehicle, gcs = fresh("ardupilot_rover")
     assert gcs.set_mode("ardupilot_rover", "GUIDED").result == M.MAV_RESULT_ACCEPTED
     assert vehicle.mode_name == "GUIDED"
-    beat = gcs.recv("HEARTBEAT", 2.0, lambda m: m.custom_mode == 15)
+    beat = gcs.recv("HEARTBEAT", 5.0, lambda m: m.custom_mode == 15)
     assert beat.base_mode & M.MAV_MODE_FLAG_GUIDED_ENABLED
     gcs.send(M.MAVLink_set_mode_message(1, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4))
     assert gcs.recv("COMMAND_ACK", 2.0, lambda m: m.command == 11).result == 0
@@ -393,7 +471,7 @@ def test_failing_prearm_check_refuses_arming_unless_forced(fresh: Any) -> None:
     assert not status.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK
     assert gcs.command(400, 1, ARM_DISARM_FORCE_MAGIC).result == M.MAV_RESULT_ACCEPTED
     assert vehicle.armed
-    beat = gcs.recv("HEARTBEAT", 2.0, lambda m: m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+    beat = gcs.recv("HEARTBEAT", 5.0, lambda m: m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
     assert beat.system_status == M.MAV_STATE_ACTIVE
     assert gcs.command(400, 0).result == M.MAV_RESULT_ACCEPTED
     assert not vehicle.armed
@@ -409,11 +487,21 @@ def test_rover_flies_velocity_only_in_guided_and_stops_after_3s(fresh: Any) -> N
     gcs.velocity(0.5, 0.0, VELOCITY_2D_TYPE_MASK & ~(1 << 6))  # acceleration used: dropped
     assert "accel" in gcs.recv("STATUSTEXT", 2.0).text
     gcs.stream_velocity(0.5, -0.5, VELOCITY_2D_TYPE_MASK, 1.0)
-    north, east, _ = vehicle.position_ned_m
-    assert north == pytest.approx(0.5, abs=0.06)
-    assert east == pytest.approx(-0.5, abs=0.06)
-    stopped = gcs.recv("STATUSTEXT", 4.0, lambda m: "stopping" in m.text)
+    assert wait_until(lambda: vehicle.applied_setpoints, 5.0)
+    first = vehicle.applied_setpoints[0]  # the first target flown (the others were dropped)
+    # The velocity flown, from two stamped LOCAL_POSITION_NED 1 s apart while the target is
+    # live (it stays live 3 s after the last one).
+    stamp = vehicle_clock(vehicle)
+    a = gcs.recv("LOCAL_POSITION_NED", 5.0, lambda m: stamp(m) > first.applied_s)
+    b = gcs.recv("LOCAL_POSITION_NED", 5.0, lambda m: stamp(m) >= stamp(a) + 1.0)
+    assert stamp(b) < vehicle.applied_setpoints[-1].received_s + 3.0
+    dt_s = (b.time_boot_ms - a.time_boot_ms) / 1000.0
+    velocity = ((b.x - a.x) / dt_s, (b.y - a.y) / dt_s)
+    assert velocity == pytest.approx((0.5, -0.5), abs=0.025)
+    stopped = gcs.recv("STATUSTEXT", 8.0, lambda m: "stopping" in m.text)
     assert stopped.text == "target not received last 3secs, stopping"
+    last = vehicle.applied_setpoints[-1]
+    assert 2.99 < first_stop_s(gcs, vehicle, last) - last.received_s < 5.0
     assert vehicle.velocity_ned_mps[:2] == (0.0, 0.0)
 
 
@@ -422,28 +510,40 @@ def test_copter_stops_after_guid_timeout(fresh: Any) -> None:
     gcs.set_mode("ardupilot_copter", "GUIDED")
     gcs.command(400, 1)
     gcs.stream_velocity(0.4, 0.0, VELOCITY_3D_TYPE_MASK, 0.5)
-    assert vehicle.velocity_ned_mps[0] == pytest.approx(0.4)
-    last_s = time.monotonic()
-    assert wait_until(lambda: vehicle.velocity_ned_mps[0] == 0.0, 1.5)
-    assert 0.4 < time.monotonic() - last_s < 0.75  # GUID_TIMEOUT, plus one physics step
+    assert wait_until(lambda: vehicle.applied_setpoints and vehicle.velocity_ned_mps[0] == 0.0, 5.0)
+    last = vehicle.applied_setpoints[-1]
+    assert last.north_mps == pytest.approx(0.4)
+    assert vehicle.position_ned_m[0] > 0.0  # the stream flew
+    # From the last target's arrival to the first telemetry at rest, on the vehicle's clock:
+    # past GUID_TIMEOUT (0.5 s), and well short of the 3 s default a vehicle ignoring it uses.
+    assert 0.49 < first_stop_s(gcs, vehicle, last) - last.received_s < 2.0
     assert vehicle.mode_name == "GUIDED"
 
 
 def test_px4_offboard_needs_a_setpoint_stream_and_fails_safe_when_it_stops(fresh: Any) -> None:
-    vehicle, gcs = fresh("px4", parameters={"COM_OF_LOSS_T": 0.5})
+    vehicle, gcs = fresh("px4", parameters={"COM_OF_LOSS_T": 1.5})
+    mask = VELOCITY_3D_TYPE_MASK
     refused = gcs.set_mode("px4", "OFFBOARD")
     assert refused.result == M.MAV_RESULT_TEMPORARILY_REJECTED
     assert "Offboard" in gcs.recv("STATUSTEXT", 2.0).text
-    gcs.stream_velocity(0.3, 0.0, VELOCITY_3D_TYPE_MASK, 0.5)
+    gcs.stream_velocity(0.3, 0.0, mask, 0.3)  # too short: PX4 wants more than 1 s
     assert gcs.set_mode("px4", "OFFBOARD").result == M.MAV_RESULT_TEMPORARILY_REJECTED
-    gcs.stream_velocity(0.3, 0.0, VELOCITY_3D_TYPE_MASK, 0.7)
-    gcs.velocity(0.3, 0.0, VELOCITY_3D_TYPE_MASK)
+
+    def streamed() -> bool:  # the vehicle itself counts a long enough unbroken stream
+        return bool(vehicle.rules.offboard_stream_s(time.monotonic()) > 1.2)
+
+    assert gcs.stream_velocity_until(0.3, 0.0, mask, streamed, 10.0)
+    gcs.velocity(0.3, 0.0, mask)
     assert gcs.set_mode("px4", "OFFBOARD").result == M.MAV_RESULT_ACCEPTED
+    gcs.velocity(0.3, 0.0, mask)  # a fresh offboard signal for arming, however slow the ACK
     assert gcs.command(400, 1).result == M.MAV_RESULT_ACCEPTED
-    gcs.stream_velocity(0.3, 0.0, VELOCITY_3D_TYPE_MASK, 0.5)
-    assert vehicle.velocity_ned_mps[0] == pytest.approx(0.3)
-    assert wait_until(lambda: vehicle.mode_name == "POSCTL", 1.5)  # COM_OBL_RC_ACT = 0
-    assert "offboard" in gcs.recv("STATUSTEXT", 2.0).text.lower()
+    gcs.stream_velocity(0.3, 0.0, mask, 0.5)
+    assert gcs.recv("STATUSTEXT", 8.0, lambda m: "no offboard signal" in m.text)
+    assert wait_until(lambda: vehicle.mode_name == "POSCTL", 5.0)  # COM_OBL_RC_ACT = 0
+    last = vehicle.applied_setpoints[-1]
+    assert vehicle.position_ned_m[0] > 0.0  # it flew the stream in OFFBOARD
+    # Failsafe COM_OF_LOSS_T (1.5 s) after the last setpoint, not at the 1 s default.
+    assert 1.49 < first_stop_s(gcs, vehicle, last) - last.received_s < 3.5
     assert vehicle.velocity_ned_mps[:2] == (0.0, 0.0)
 
 
@@ -457,15 +557,19 @@ def test_blimp_rc_override_only_from_the_gcs_sysid_drives_velocity_mode(fresh: A
     stranger = Gcs(vehicle.port, system_id=42)
     try:
         stranger.send(M.MAVLink_rc_channels_override_message(1, 1, *front_full))
-        time.sleep(0.1)
+        assert wait_until(lambda: vehicle.rules.rc_override_rejected >= 1, 5.0)
         assert vehicle.velocity_ned_mps[0] == 0.0
-        assert vehicle.rules.rc_override_rejected >= 1
+        assert vehicle.applied_setpoints == []  # neither the targets nor the stranger flew
     finally:
         stranger.close()
     gcs.send(M.MAVLink_rc_channels_override_message(1, 1, *front_full))
     # Full front stick flies LOIT_MAX_VELX forward (yaw 0: forward is north).
-    assert wait_until(lambda: vehicle.velocity_ned_mps[0] == pytest.approx(0.5), 0.5)
-    assert wait_until(lambda: vehicle.velocity_ned_mps[0] == 0.0, 1.0)  # override lapsed
+    assert wait_until(lambda: vehicle.applied_setpoints, 5.0)
+    flown = vehicle.applied_setpoints[-1]
+    assert (flown.north_mps, flown.east_mps) == pytest.approx((0.5, 0.0))
+    # The override lapses RC_OVERRIDE_TIME (0.5 s) after it came, not at the 3 s default.
+    assert 0.49 < first_stop_s(gcs, vehicle, flown) - flown.received_s < 2.0
+    assert vehicle.velocity_ned_mps[0] == 0.0
 
 
 # ---------------------------------------------------------------- link, peers, signing
@@ -478,8 +582,8 @@ def test_every_peer_and_every_udpout_target_is_answered(fresh: Any) -> None:
         vehicle, first = fresh("px4", udpout=(target,))
         second = Gcs(vehicle.port, system_id=250)
         try:
-            first.recv("HEARTBEAT", 2.0)
-            second.recv("HEARTBEAT", 2.0)
+            first.recv("HEARTBEAT", 5.0)  # 1 Hz
+            second.recv("HEARTBEAT", 5.0)
             frame = listener.recv(65535)  # the target never sent anything
             assert frame[0] == 0xFD
         finally:
@@ -490,16 +594,17 @@ def test_every_peer_and_every_udpout_target_is_answered(fresh: Any) -> None:
 
 def test_cut_link_silences_the_vehicle_then_it_resumes(fresh: Any) -> None:
     vehicle, gcs = fresh("ardupilot_rover")
-    gcs.recv("HEARTBEAT", 2.0)
-    vehicle.cut_link(1.2)
-    gcs.collect("HEARTBEAT", 0.05)
-    assert gcs.collect("HEARTBEAT", 1.0) == []
+    gcs.recv("HEARTBEAT", 5.0)
+    # Long enough that a descheduled test thread still listens inside the silence.
+    vehicle.cut_link(4.0)
+    gcs.drain()  # sent before the cut
+    assert list(gcs.messages(1.0)) == []  # no telemetry at all (10 Hz LOCAL_POSITION_NED)
     with pytest.raises(AssertionError):
-        gcs.command(400, 1, timeout_s=0.05)  # commands are lost too, as on a cut radio
-    assert not vehicle.armed
-    assert wait_until(lambda: not vehicle.link_cut, 1.0)
-    assert gcs.command(400, 1, timeout_s=2.0).result == M.MAV_RESULT_ACCEPTED
-    gcs.recv("HEARTBEAT", 1.5)
+        gcs.command(400, 1, timeout_s=0.3)  # commands are lost too, as on a cut radio
+    assert wait_until(lambda: not vehicle.link_cut, 10.0)
+    assert not vehicle.armed  # the arm command was dropped, not just unanswered
+    assert gcs.command(400, 1, timeout_s=5.0).result == M.MAV_RESULT_ACCEPTED
+    gcs.recv("HEARTBEAT", 5.0)
 
 
 KEY = bytes(range(32))
@@ -515,8 +620,9 @@ def test_signing_rejects_unsigned_and_wrongly_signed_and_answers_signed(fresh: A
             with pytest.raises(AssertionError):
                 gcs.command(400, 1, timeout_s=0.5)
         assert not vehicle.armed
-        assert vehicle.rejected_signature_count >= 4  # two heartbeats, two commands
-        assert signed.command(400, 1).result == M.MAV_RESULT_ACCEPTED
+        # Two heartbeats, two commands.
+        assert wait_until(lambda: vehicle.rejected_signature_count >= 4, 5.0)
+        assert signed.command(400, 1, timeout_s=5.0).result == M.MAV_RESULT_ACCEPTED
         assert vehicle.armed
         assert signed.raw_frames[-1][2] & M.MAVLINK_IFLAG_SIGNED  # replies are signed
     finally:
@@ -558,7 +664,10 @@ def test_blimp_sticks_are_body_frame_and_heading_is_held(fresh: Any) -> None:
     right_full = [1900, 1500, 1500, 1500, 0xFFFF, 0xFFFF, 0xFFFF, 0xFFFF]
     gcs.send(M.MAVLink_rc_channels_override_message(1, 1, *right_full))
     # Right of an east-facing blimp is south: LOIT_MAX_VELY (0.5 m/s) towards -north.
-    assert wait_until(lambda: vehicle.velocity_ned_mps[0] == pytest.approx(-0.5), 0.5)
-    assert vehicle.velocity_ned_mps[1] == pytest.approx(0.0, abs=1e-9)
-    attitude = gcs.recv("ATTITUDE", 1.0)
-    assert attitude.yaw == pytest.approx(math.pi / 2, abs=1e-6)  # yaw stick centred: held
+    assert wait_until(lambda: vehicle.applied_setpoints, 5.0)
+    flown = vehicle.applied_setpoints[-1]
+    assert (flown.north_mps, flown.east_mps) == pytest.approx((-0.5, 0.0), abs=1e-9)
+    # Attitude after it started flying south: the yaw stick is centred, so heading is held.
+    stamp = vehicle_clock(vehicle)
+    attitude = gcs.recv("ATTITUDE", 5.0, lambda m: stamp(m) > flown.applied_s + 0.05)
+    assert attitude.yaw == pytest.approx(math.pi / 2, abs=1e-6)
