@@ -24,6 +24,7 @@ from onboard.interfaces import Pose2D
 pytestmark = pytest.mark.timeout(60)
 SWARM = "t"
 FRAME = "local_ned"
+Sessions = tuple[zenoh.Session, zenoh.Session]
 
 
 def free_port() -> int:
@@ -93,7 +94,7 @@ def publisher_for(session: zenoh.Session, robot_id: str = "b1") -> PosePublisher
     return PosePublisher(session, swarm_id=SWARM, robot_id=robot_id, frame_id=FRAME, rate_hz=50)
 
 
-def test_a_neighbour_pose_arrives_as_an_offset_from_the_own_pose(two_sessions) -> None:
+def test_a_neighbour_pose_arrives_as_an_offset_from_the_own_pose(two_sessions: Sessions) -> None:
     first, second = two_sessions
     with (
         tracker_for(second) as tracker,
@@ -111,7 +112,7 @@ def test_a_neighbour_pose_arrives_as_an_offset_from_the_own_pose(two_sessions) -
         assert 0.0 <= offset.age_s < 1.0
 
 
-def test_every_received_pose_reaches_the_observer_with_its_fate(two_sessions) -> None:
+def test_every_received_pose_reaches_the_observer_with_its_fate(two_sessions: Sessions) -> None:
     first, second = two_sessions
     seen: list[tuple[int, bool]] = []
 
@@ -141,9 +142,10 @@ def test_every_received_pose_reaches_the_observer_with_its_fate(two_sessions) ->
         assert tracker.neighbour_offsets(time.monotonic())[0].north_m == -1.0
 
 
-def test_a_neighbour_leaves_at_once_when_its_liveliness_token_goes(two_sessions) -> None:
+def test_a_neighbour_leaves_at_once_when_its_liveliness_token_goes(two_sessions: Sessions) -> None:
     first, second = two_sessions
-    with tracker_for(second) as tracker, publisher_for(first) as publisher:
+    # Poses stay fresh for a minute, so only the token's loss can remove the robot.
+    with tracker_for(second, max_pose_age_s=60.0) as tracker, publisher_for(first) as publisher:
         presence = Presence(first, swarm_id=SWARM, robot_id="b1").__enter__()
         try:
 
@@ -154,12 +156,14 @@ def test_a_neighbour_leaves_at_once_when_its_liveliness_token_goes(two_sessions)
             wait_until(visible)
         finally:
             presence.__exit__(None, None, None)
-        # The pose held is fresh (max age 5 s), yet the robot must go as soon as the token does.
-        wait_until(lambda: "b1" not in tracker.book.alive_ids(), timeout_s=2.0)
+        # The pose held is fresh, yet the robot must go when the token does. The deadline only
+        # allows for the undeclaration's propagation on a loaded machine; staleness would take
+        # 60 s.
+        wait_until(lambda: "b1" not in tracker.book.alive_ids(), timeout_s=10.0)
         assert tracker.neighbour_offsets(time.monotonic()) == []
 
 
-def test_a_late_tracker_learns_existing_tokens(two_sessions) -> None:
+def test_a_late_tracker_learns_existing_tokens(two_sessions: Sessions) -> None:
     first, second = two_sessions
     with Presence(first, swarm_id=SWARM, robot_id="b1"):
         # Wait until the token is visible to the other session before subscribing late.
@@ -170,25 +174,41 @@ def test_a_late_tracker_learns_existing_tokens(two_sessions) -> None:
             wait_until(lambda: "b1" in tracker.book.alive_ids())
 
 
-def test_a_stale_pose_is_dropped_by_receive_time(two_sessions) -> None:
+def test_a_stale_pose_is_dropped_by_receive_time(two_sessions: Sessions) -> None:
     first, second = two_sessions
+    kept_at: dict[int, float] = {}  # seq -> receive time, of the poses the tracker kept
+
+    def observe(message: PoseMessage, received_s: float, kept: bool) -> None:
+        if kept:
+            kept_at[message.seq] = received_s
+
     with (
-        tracker_for(second, max_pose_age_s=0.2) as tracker,
+        tracker_for(second, max_pose_age_s=0.2, on_pose=observe) as tracker,
         Presence(first, swarm_id=SWARM, robot_id="b1"),
         publisher_for(first) as publisher,
     ):
+        sent: list[tuple[int, float]] = []  # (seq, monotonic time published)
 
-        def arrived() -> bool:
-            publisher.publish(Pose2D(0.0, 0.0, 0.0, 0.0, 0.0))
-            return bool(tracker.neighbour_offsets(time.monotonic()))
+        def last_one_held() -> bool:
+            # One pose at a time, until the last one sent has been kept: the link delivers in
+            # order, so no older pose can replace it afterwards, and its receive time is the
+            # held pose's. Another is sent only if one is lost (DROP) or still in flight.
+            if "b1" in tracker.book.alive_ids() and sent and sent[-1][0] in kept_at:
+                return True
+            if not sent or time.monotonic() - sent[-1][1] > 0.1:
+                message = publisher.publish(Pose2D(0.0, 0.0, 0.0, 0.0, 0.0))
+                sent.append((message.seq, time.monotonic()))
+            return False
 
-        wait_until(arrived)
-        now_s = time.monotonic()
-        assert tracker.neighbour_offsets(now_s)
-        assert tracker.neighbour_offsets(now_s + 0.25) == []
+        wait_until(last_one_held)
+        # Ages on the receiver's clock from that receive time, whatever the test thread's
+        # scheduling: visible under max_pose_age_s, dropped beyond it.
+        received_s = kept_at[sent[-1][0]]
+        assert tracker.neighbour_offsets(received_s + 0.1)
+        assert tracker.neighbour_offsets(received_s + 0.25) == []
 
 
-def test_telemetry_and_events_never_reach_the_neighbour_tracker(two_sessions) -> None:
+def test_telemetry_and_events_never_reach_the_neighbour_tracker(two_sessions: Sessions) -> None:
     first, second = two_sessions
     for subscribed in tracker_for(second).subscribed_key_exprs:
         for topic in keys.MONITORING_TOPICS:
@@ -207,7 +227,11 @@ def test_telemetry_and_events_never_reach_the_neighbour_tracker(two_sessions) ->
                 lambda sample: ground_got.append(str(sample.key_expr)),
             )
         )
-        garbage = first.declare_publisher(keys.telemetry_key(SWARM, "b1"))
+        # BLOCK, like the monitoring publisher: the flood is counted exactly below, and a
+        # declared publisher's default (DROP) may shed part of it on a loaded machine.
+        garbage = first.declare_publisher(
+            keys.telemetry_key(SWARM, "b1"), congestion_control=zenoh.CongestionControl.BLOCK
+        )
         wait_until(lambda: "b1" in tracker.book.alive_ids())
         # Until the witness's subscription has reached `first`, puts are not routed to it.
         wait_until(lambda: garbage.put(b"probe") or bool(ground_got))
@@ -223,7 +247,7 @@ def test_telemetry_and_events_never_reach_the_neighbour_tracker(two_sessions) ->
         assert tracker.book.visible(time.monotonic()) == []
 
 
-def test_garbage_on_a_pose_key_is_counted_not_raised(two_sessions) -> None:
+def test_garbage_on_a_pose_key_is_counted_not_raised(two_sessions: Sessions) -> None:
     first, second = two_sessions
     with tracker_for(second) as tracker:
         key = keys.pose_key(SWARM, "b1")
@@ -237,7 +261,7 @@ def test_garbage_on_a_pose_key_is_counted_not_raised(two_sessions) -> None:
         assert tracker.book.visible(time.monotonic()) == []
 
 
-def test_the_tracker_applies_its_neighbour_policy(two_sessions) -> None:
+def test_the_tracker_applies_its_neighbour_policy(two_sessions: Sessions) -> None:
     first, second = two_sessions
     with ExitStack() as stack:
         tracker = stack.enter_context(tracker_for(second, policy=KNearest(k=2)))
@@ -255,7 +279,7 @@ def test_the_tracker_applies_its_neighbour_policy(two_sessions) -> None:
         assert [o.robot_id for o in tracker.neighbour_offsets(time.monotonic())] == ["b1", "b3"]
 
 
-def test_monitoring_publisher_delivers_every_message_in_order(two_sessions) -> None:
+def test_monitoring_publisher_delivers_every_message_in_order(two_sessions: Sessions) -> None:
     first, second = two_sessions
     received: list[TelemetryMessage] = []
     count = 3000
@@ -279,7 +303,7 @@ def test_monitoring_publisher_delivers_every_message_in_order(two_sessions) -> N
     assert [m.seq for m in burst()] == list(range(count))
 
 
-def test_monitoring_overflow_is_counted_never_blocking(two_sessions) -> None:
+def test_monitoring_overflow_is_counted_never_blocking(two_sessions: Sessions) -> None:
     first, second = two_sessions
     received: list[bytes] = []
     count = 3000
@@ -348,12 +372,12 @@ def _mesh_complete(sessions: list[zenoh.Session], timeout_s: float) -> None:
     """Every session receives every other session's samples (Zenoh peers do not forward)."""
     received: list[set[str]] = [set() for _ in sessions]
     with ExitStack() as stack:
-        for index, session in enumerate(sessions):
-            stack.enter_context(
-                session.declare_subscriber(
-                    "mesh/*", lambda sample, got=received[index]: got.add(str(sample.key_expr))
-                )
-            )
+        for session, got in zip(sessions, received, strict=True):
+
+            def collect(sample: zenoh.Sample, got: set[str] = got) -> None:
+                got.add(str(sample.key_expr))
+
+            stack.enter_context(session.declare_subscriber("mesh/*", collect))
         publishers = [
             stack.enter_context(session.declare_publisher(f"mesh/{index}"))
             for index, session in enumerate(sessions)

@@ -139,8 +139,13 @@ def recorded(tmp_path_factory: pytest.TempPathFactory, loopback: Any) -> dict[st
             loopback.wait_for_subscriber(robot_session, "swarm/test/b1/pose")
             sent = publish_swarm(robot_session, STEPS)
             # A malformed payload and a robot speaking for another: counted, never fatal.
-            robot_session.put("swarm/test/b1/pose", b"{not json")
-            robot_session.put("swarm/test/b2/telemetry", b'{"schema_version": 1}')
+            # BLOCK, as publish_swarm's: a session put defaults to DROP, which may shed these
+            # two right after the burst, and the test counts them exactly.
+            block = zenoh.CongestionControl.BLOCK
+            robot_session.put("swarm/test/b1/pose", b"{not json", congestion_control=block)
+            robot_session.put(
+                "swarm/test/b2/telemetry", b'{"schema_version": 1}', congestion_control=block
+            )
             wait_for(
                 lambda: station.ingest.counters.received >= sent + 2,
                 20,

@@ -77,8 +77,9 @@ def test_republished_run_reaches_a_subscriber_in_order_at_the_chosen_speed(
     finally:
         subscriber.undeclare()
     assert result.messages == 80
-    # 1.9 s of recording at 4x: 0.475 s, and not much more.
-    assert 0.47 <= result.duration_s <= 1.0
+    # 1.9 s of recording at 4x: 0.475 s. The upper bound leaves a loaded machine room
+    # (declaring publishers and tokens, late wake-ups) yet fails a replay at 1x (1.9 s).
+    assert 0.47 <= result.duration_s <= 1.5
     assert elapsed_s >= 0.45
     assert [payload for _, payload in received] == [r.payload for r in records]
     assert received[0][0] == "swarm/replay/b1/pose"

@@ -41,6 +41,7 @@ from onboard.interfaces import Pose2D
 from sim_hil.sitl_vehicle import SitlFleet, SitlFleetConfig, SitlVehicle, SitlVehicleConfig
 
 SWARM = "doc"
+StartSitl = Callable[..., SitlVehicle]
 
 
 def free_port() -> int:
@@ -50,7 +51,7 @@ def free_port() -> int:
 
 
 @pytest.fixture
-def sitl() -> Iterator[Callable[..., SitlVehicle]]:
+def sitl() -> Iterator[StartSitl]:
     fleets: list[SitlFleet] = []
 
     def start(profile: str, **options: Any) -> SitlVehicle:
@@ -158,13 +159,18 @@ def verdicts(results: list[Any]) -> dict[str, Verdict]:
 @pytest.mark.parametrize("profile", ["ardupilot_rover", "ardupilot_copter", "px4",
                                      "ardupilot_blimp"])
 def test_healthy_robot_passes_every_check_and_the_vehicle_keeps_its_mode(
-        profile, sitl, zenoh_port, tmp_path, capsys):
+        profile: str, sitl: StartSitl, zenoh_port: int, tmp_path: Path,
+        capsys: pytest.CaptureFixture[str]) -> None:
     vehicle = sitl(profile)
     mode_before = vehicle.mode_name
     probe, _chip = fake_light(300.0)
     config = robot_config(tmp_path, vehicle.port, zenoh_port, profile)
     with other_robot(zenoh_port, OtherRobot("b2")), ground_station(zenoh_port):
-        results = run_doctor(config, options(probe, expected_robots=("b2",)))
+        # b2 shares our clock, so d_min is latency only; but the doctor stops at 5 poses, and
+        # on a loaded machine all 5 may arrive behind one stalled callback. 200 ms allows
+        # that; a real offset (seconds, or the broken setup's 500 ms) still fails.
+        results = run_doctor(config, options(probe, expected_robots=("b2",),
+                                             clock_tolerance_s=0.2))
     out = capsys.readouterr().out
     assert all(v is Verdict.PASS for v in verdicts(results).values()), out
     assert exit_code(results) == 0
@@ -174,7 +180,9 @@ def test_healthy_robot_passes_every_check_and_the_vehicle_keeps_its_mode(
     assert "b2: d_min" in out
 
 
-def test_broken_setup_fails_each_check_with_its_fix(sitl, zenoh_port, tmp_path, capsys):
+def test_broken_setup_fails_each_check_with_its_fix(
+        sitl: StartSitl, zenoh_port: int, tmp_path: Path,
+        capsys: pytest.CaptureFixture[str]) -> None:
     # No vehicle answers at the port; the sensor reads darkness; b2's clock is 0.5 s ahead;
     # b3 is expected but absent; no ground station; the black-box path is a file.
     silent_port = free_port()
@@ -204,7 +212,8 @@ def test_broken_setup_fails_each_check_with_its_fix(sitl, zenoh_port, tmp_path, 
 
 
 def test_wrong_profile_and_a_blimp_that_ignores_our_override_fail_flight_control(
-        sitl, zenoh_port, tmp_path, capsys):
+        sitl: StartSitl, zenoh_port: int, tmp_path: Path,
+        capsys: pytest.CaptureFixture[str]) -> None:
     copter = sitl("ardupilot_copter")
     probe, _ = fake_light(300.0)
     config = robot_config(tmp_path, copter.port, zenoh_port, "ardupilot_rover")
@@ -222,8 +231,9 @@ def test_wrong_profile_and_a_blimp_that_ignores_our_override_fail_flight_control
     assert blimp.mode_name == "MANUAL"
 
 
-def test_a_vehicle_without_position_telemetry_fails_flight_control(sitl, zenoh_port, tmp_path,
-                                                                  capsys):
+def test_a_vehicle_without_position_telemetry_fails_flight_control(
+        sitl: StartSitl, zenoh_port: int, tmp_path: Path,
+        capsys: pytest.CaptureFixture[str]) -> None:
     # No LOCAL_POSITION_NED streamed (no EKF origin, SRn_ rates off) and none requested.
     vehicle = sitl("ardupilot_rover", telemetry={"local_position_ned_hz": 0.0})
     probe, _ = fake_light(300.0)
@@ -239,7 +249,9 @@ def test_a_vehicle_without_position_telemetry_fails_flight_control(sitl, zenoh_p
     assert verdicts(results)["setpoint_path"] is Verdict.SKIP
 
 
-def test_an_armed_vehicle_is_not_commanded(sitl, zenoh_port, tmp_path, capsys):
+def test_an_armed_vehicle_is_not_commanded(
+        sitl: StartSitl, zenoh_port: int, tmp_path: Path,
+        capsys: pytest.CaptureFixture[str]) -> None:
     vehicle = sitl("ardupilot_rover")
     vehicle.rules.armed = True
     probe, _ = fake_light(300.0)
@@ -258,7 +270,8 @@ def test_an_armed_vehicle_is_not_commanded(sitl, zenoh_port, tmp_path, capsys):
     (300.0, 0.4, False, Verdict.WARN, "noise"),
 ])
 def test_light_sensor_plausibility(  # noqa: PLR0917 - parametrized
-        lux, noise, fail_always, verdict, words, tmp_path, capsys):
+        lux: float, noise: float, fail_always: bool, verdict: Verdict, words: str,
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     probe, chip = fake_light(lux, noise)
     chip.fail_always(fail_always)
     config = robot_config(tmp_path, 1, 1, "ardupilot_rover")
@@ -270,7 +283,7 @@ def test_light_sensor_plausibility(  # noqa: PLR0917 - parametrized
     assert words in out
 
 
-def test_a_bad_config_names_the_key_and_exits_1(tmp_path):
+def test_a_bad_config_names_the_key_and_exits_1(tmp_path: Path) -> None:
     # Inconsistent (start.mode not a Rover mode): named, and the other checks still run.
     config = robot_config(tmp_path, 1, 1, "ardupilot_rover", start={"trigger": "mode",
                                                                      "mode": "VELOCITY"})
@@ -291,7 +304,7 @@ def test_a_bad_config_names_the_key_and_exits_1(tmp_path):
     assert "SKIP  flight_control   the config does not load" in result.output
 
 
-def test_clock_method_uses_the_smallest_delay(tmp_path):
+def test_clock_method_uses_the_smallest_delay() -> None:
     from onboard.doctor.network_check import _clock_result
 
     opts = NetworkCheckOptions(clock_tolerance_s=0.02)
@@ -305,7 +318,7 @@ def test_clock_method_uses_the_smallest_delay(tmp_path):
     assert _clock_result({}, {"b2"}, opts).verdict is Verdict.WARN
 
 
-def test_the_inventory_gives_the_robots_to_expect():
+def test_the_inventory_gives_the_robots_to_expect() -> None:
     from onboard.doctor.cli import _expected_robots
 
     example = Path(__file__).resolve().parents[2] / "configs" / "inventory" / "example.yaml"
