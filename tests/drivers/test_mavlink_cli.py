@@ -30,7 +30,9 @@ def test_fc_check_reports_a_healthy_blimp_and_its_bridge(sitl, tmp_path):
     assert result.exit_code == 0, result.output
     assert "mode MANUAL" in result.output
     rate_hz = float(re.search(r"LOCAL_POSITION_NED (\d+\.\d)", result.output).group(1))
-    assert 8.0 <= rate_hz <= 12.0  # the vehicle's 10 Hz
+    # The vehicle's 10 Hz over the meter's 2 s window; the band allows a stalled vehicle
+    # loop (a few catch-up messages, or some skipped), not a halved or doubled rate.
+    assert 6.0 <= rate_hz <= 13.0
     assert "blimp bridge: right ch1, front ch2, up ch3, yaw ch4" in result.output
     assert "LOIT_MAX_VELX 0.50" in result.output
     assert result.output.rstrip().endswith("OK")

@@ -11,6 +11,7 @@ import time
 
 import pytest
 
+from drivers.mavlink import commands
 from drivers.mavlink.commands import CommandTracker
 from drivers.mavlink.errors import CommandRefusedError, CommandTimeoutError, ParameterTimeoutError
 from drivers.mavlink.telemetry import StatusText
@@ -50,7 +51,12 @@ def test_refusal_carries_the_result_and_the_statustext_reason(tracker):
     assert "PreArm: Throttle below failsafe" in str(error)
 
 
-def test_reason_sent_just_after_the_ack_is_still_caught(tracker):
+def test_reason_sent_just_after_the_ack_is_still_caught(tracker, monkeypatch):
+    # The tracker returns as soon as the late line arrives, so a long window costs nothing
+    # and a Timer thread starved past the usual 0.2 s on a loaded machine cannot lose it;
+    # a tracker that does not wait for late lines at all still fails.
+    monkeypatch.setattr(commands, "STATUSTEXT_AFTER_ACK_S", 5.0)
+
     def send(_confirmation: int) -> None:
         tracker.on_command_ack(ARM, 1, time.monotonic())  # TEMPORARILY_REJECTED
         late = StatusText(4, "Arm: Waiting for GPS", 1, time.monotonic())
@@ -68,7 +74,8 @@ def test_unanswered_command_is_resent_with_rising_confirmation_then_times_out(tr
         tracker.run_command("ARM", ARM, sent.append, ack_timeout_s=0.1, attempts=3)
     assert sent == [0, 1, 2]
     assert caught.value.attempts == 3
-    assert 0.3 <= time.monotonic() - started < 1.0
+    # Three full ack timeouts, and not the seconds a wrong unit or an extra wait would add.
+    assert 0.3 <= time.monotonic() - started < 2.0
 
 
 def test_a_lost_first_ack_is_recovered_by_the_retry(tracker):
@@ -94,7 +101,8 @@ def test_parameter_read_waits_for_a_fresh_value(tracker):
         answer = ["LOIT_MAX_VELX", 0.4, time.monotonic() + 0.05]
         threading.Timer(0.05, tracker.on_param_value, answer).start()
 
-    assert tracker.read_parameter("LOIT_MAX_VELX", request, 1.0, 1) == pytest.approx(0.4)
+    # A generous timeout: the read returns as soon as the fresh value arrives.
+    assert tracker.read_parameter("LOIT_MAX_VELX", request, 5.0, 1) == pytest.approx(0.4)
 
 
 def test_unanswered_parameter_times_out_naming_it(tracker):

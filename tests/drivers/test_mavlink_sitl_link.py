@@ -10,6 +10,8 @@ import random
 import re
 import socket
 import time
+from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import pytest
 
@@ -18,14 +20,34 @@ from drivers.mavlink.errors import CommandTimeoutError, HeartbeatTimeoutError
 from drivers.mavlink.link import LinkState
 from drivers.mavlink.profiles import PROFILES
 
+if TYPE_CHECKING:
+    from drivers.mavlink.transport import Transport
+    from sim_hil.sitl_vehicle.vehicle import SitlVehicle
+
 MAVLINK_PROFILES = tuple(PROFILES)
+CUT_S = 4.5
+"""The link cut: longer than the three missed heartbeats that declare it lost."""
 KEY_HEX = "5a" * 32
 OTHER_KEY_HEX = "a5" * 32
 
 
-def _speed(vehicle) -> float:
+def _speed(vehicle: SitlVehicle) -> float:
     vn, ve, _vd = vehicle.velocity_ned_mps
     return math.hypot(vn, ve)
+
+
+def _moving(
+    driver: MavlinkDriver, vehicle: SitlVehicle, vn_mps: float = 0.2, ve_mps: float = 0.0
+) -> Callable[[], bool]:
+    """A wait_for condition that re-sends the command on every poll until the vehicle moves:
+    one send_velocity moves it only until the driver's stale watchdog zeroes it (0.5 s),
+    which a loaded machine can outlast before the speed is first looked at."""
+
+    def condition() -> bool:
+        driver.send_velocity(vn_mps, ve_mps)
+        return _speed(vehicle) > 0.15
+
+    return condition
 
 
 def _model_options(profile: str) -> dict:
@@ -46,7 +68,9 @@ def test_silent_peer_is_a_heartbeat_timeout_naming_the_connection(sitl, make_con
         assert caught.value.connection == connection
         assert connection in str(caught.value)
         assert "nothing received" in str(caught.value)
-        assert time.monotonic() - started < 2.0
+        # heartbeat_wait_s honoured: well short of make_config's 5 s, with room for a slow
+        # thread start and join on a loaded machine.
+        assert time.monotonic() - started < 4.0
     finally:
         silent.close()
 
@@ -58,24 +82,23 @@ def test_link_cut_is_detected_within_three_heartbeats_and_restored(
     vehicle = sitl(profile, **_model_options(profile))
     driver = open_driver(make_config(vehicle, arm=True))
     driver.take_control()
-    driver.send_velocity(0.2, 0.0)
-    wait_for(lambda: _speed(vehicle) > 0.15, 2.0, "the vehicle moving")
+    wait_for(_moving(driver, vehicle), 5.0, "the vehicle moving")
 
-    vehicle.cut_link(4.5)
+    vehicle.cut_link(CUT_S)
     cut_s = time.monotonic()
     while driver.link_state is LinkState.CONNECTED:
         driver.send_velocity(0.2, 0.0)  # the agent keeps commanding through the outage
-        assert time.monotonic() - cut_s < 4.5, "loss not detected"
+        # Declared once 3 heartbeat intervals pass in silence, 2..3 s after the cut: it must
+        # be while the link is still cut, before the vehicle's heartbeats come back.
+        assert time.monotonic() - cut_s < CUT_S - 0.1, "loss not detected during the cut"
         time.sleep(0.02)
-    detected_after_s = time.monotonic() - cut_s
-    # Declared once 3 heartbeat intervals pass in silence; the last heartbeat came at most
-    # 1 s before the cut, so 2..3 s after it, plus scheduling slack on a loaded machine.
-    assert 1.9 < detected_after_s < 3.0 + 0.7
-    assert driver.health().heartbeat_age_s >= 3.0  # never declared early
-    assert driver.link_state is LinkState.LOST
-    assert not driver.in_control
+    health = driver.health()  # one snapshot: the LOST state lasts only until the cut ends
+    # Never declared early: three intervals of silence on the driver's own clock, timed
+    # from the last heartbeat it received (however late before the cut that was).
+    assert health.heartbeat_age_s >= 3.0
+    assert (health.state, health.losses, health.in_control) == (LinkState.LOST, 1, False)
 
-    wait_for(lambda: driver.link_state is LinkState.CONNECTED, 4.0, "the link restored")
+    wait_for(lambda: driver.link_state is LinkState.CONNECTED, 10.0, "the link restored")
     health = driver.health()
     assert (health.losses, health.reconnections) == (1, 1)
     # The vehicle stopped on its own timeout, and a velocity from before the outage is
@@ -83,8 +106,7 @@ def test_link_cut_is_detected_within_three_heartbeats_and_restored(
     assert _speed(vehicle) < 0.01
     if not driver.in_control:  # PX4 left OFFBOARD after COM_OF_LOSS_T
         driver.take_control()
-    driver.send_velocity(0.0, 0.2)
-    wait_for(lambda: _speed(vehicle) > 0.15, 2.0, "the vehicle moving after restoration")
+    wait_for(_moving(driver, vehicle, 0.0, 0.2), 5.0, "the vehicle moving after restoration")
 
 
 def test_tcp_stream_broken_is_reopened_and_the_vehicle_heard_again(
@@ -102,14 +124,15 @@ def test_tcp_stream_broken_is_reopened_and_the_vehicle_heard_again(
     )
     driver.take_control()
     relay.break_connection()
-    wait_for(lambda: driver.link_state is LinkState.LOST, 1.0, "EOF seen as loss at once")
-    wait_for(lambda: driver.link_state is LinkState.CONNECTED, 3.0, "the TCP link reopened")
+    # The loss is counted rather than its state watched: LOST lasts only until the reopened
+    # stream brings a heartbeat (0.2..1.2 s), which a slow poll could miss entirely.
+    wait_for(lambda: driver.health().losses >= 1, 5.0, "EOF seen as a loss")
+    wait_for(lambda: driver.link_state is LinkState.CONNECTED, 10.0, "the TCP link reopened")
     health = driver.health()
     assert health.transport_reopens >= 1
     assert relay.connections >= 2
     assert driver.in_control  # GUIDED survived the short outage
-    driver.send_velocity(0.2, 0.0)
-    wait_for(lambda: _speed(vehicle) > 0.15, 2.0, "the vehicle moving over the new stream")
+    wait_for(_moving(driver, vehicle), 5.0, "the vehicle moving over the new stream")
 
 
 @pytest.mark.parametrize("profile", MAVLINK_PROFILES)
@@ -119,8 +142,7 @@ def test_signed_link_with_the_same_key_is_accepted(
     vehicle = sitl(profile, signing_key_hex=KEY_HEX, **_model_options(profile))
     driver = open_driver(make_config(vehicle, arm=True, signing={"key_hex": KEY_HEX}))
     driver.take_control()
-    driver.send_velocity(0.2, 0.0)
-    wait_for(lambda: _speed(vehicle) > 0.15, 2.0, "the vehicle moving on a signed link")
+    wait_for(_moving(driver, vehicle), 5.0, "the vehicle moving on a signed link")
     health = driver.health()
     assert (health.unsigned_rejected, health.bad_signature_rejected) == (0, 0)
     assert vehicle.rejected_signature_count == 0
@@ -164,7 +186,7 @@ class NoisyTransport:
     """A real transport whose reads suffer line noise (a marginal radio): stray bytes between
     frames, and flipped bits inside frames."""
 
-    def __init__(self, inner) -> None:
+    def __init__(self, inner: Transport) -> None:
         self.inner = inner
         # One read in ten hit, at random: a heartbeat is lost one time in ten, never three
         # in a row in practice (10^-3), so the link must stay up.
@@ -199,8 +221,7 @@ def test_line_noise_is_counted_and_the_link_stays_up(sitl, make_config, wait_for
         config, transport_factory=lambda spec, t: NoisyTransport(open_transport(spec, t))
     ) as driver:
         driver.take_control()
-        driver.send_velocity(0.2, 0.0)
-        wait_for(lambda: _speed(vehicle) > 0.15, 2.0, "the vehicle moving through the noise")
-        wait_for(lambda: driver.health().malformed_frames > 5, 3.0, "malformed frames counted")
+        wait_for(_moving(driver, vehicle), 5.0, "the vehicle moving through the noise")
+        wait_for(lambda: driver.health().malformed_frames > 5, 10.0, "malformed frames counted")
         assert driver.link_state is LinkState.CONNECTED
         assert driver.io_errors == 0

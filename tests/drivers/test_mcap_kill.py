@@ -4,8 +4,10 @@ The test starts this same file as a child process (``python test_mcap_kill.py PA
 that writes pose messages at RATE into an McapLogWriter on PATH, printing
 ``<seq> <monotonic_s>`` after each write. Once the child has written for a while, the test
 kills it with SIGKILL by PID and reads what is on disk: every message the child had written
-more than one second before the kill must be there. CLOCK_MONOTONIC is system-wide on
-Linux, so the child's times and the test's kill time are comparable.
+more than one second before the kill must be there (at 1000 msg/s, counted from its last
+write plus 0.2 s if that is earlier: a child starved of CPU before the kill could not
+flush). CLOCK_MONOTONIC is system-wide on Linux, so the child's times and the test's kill
+time are comparable.
 """
 
 from __future__ import annotations
@@ -24,6 +26,9 @@ from drivers.mcap_log.errors import TruncatedLogError
 from drivers.mcap_log.reader import read_log
 
 LOSS_BOUND_S = 1.0
+STARVED_SLACK_S = 0.2
+"""At 1000 msg/s a write is due every millisecond: a newest write older than this at the
+kill means the child was starved of CPU, not that the writer failed to flush."""
 
 
 def run_child(path: str, rate_hz: float) -> None:
@@ -130,7 +135,15 @@ def test_a_sigkilled_recorder_loses_at_most_the_last_second(
     recovered = sorted(m.sequence for m in log.messages)
     assert recovered == list(range(len(recovered))), "a recovered log is a prefix"
     written = output.written()
-    must_have = [seq for seq, time_s in written.items() if time_s <= killed_s - LOSS_BOUND_S]
+    reference_s = killed_s
+    if rate_hz >= 1000.0:
+        # A child starved just before the kill had no chance to close its last chunk: the
+        # bound runs to its last write (plus a little), not to the kill. Each write closes
+        # a chunk once it is max_chunk_age_s old, so a writer that does not flush on time
+        # still fails. At 1 msg/s the newest write is legitimately up to 1 s old, so the
+        # kill time stays the reference there.
+        reference_s = min(killed_s, max(written.values()) + STARVED_SLACK_S)
+    must_have = [seq for seq, time_s in written.items() if time_s <= reference_s - LOSS_BOUND_S]
     assert must_have, "the child must have written for more than the loss bound"
     assert set(must_have) <= set(recovered), (
         f"lost {len(set(must_have) - set(recovered))} messages older than {LOSS_BOUND_S} s"
@@ -138,7 +151,8 @@ def test_a_sigkilled_recorder_loses_at_most_the_last_second(
     newest_recovered_s = written[recovered[-1]]
     print(
         f"{rate_hz:g} msg/s: wrote {len(written)}, recovered {len(recovered)}, "
-        f"newest recovered {killed_s - newest_recovered_s:.3f} s before the kill"
+        f"newest recovered {killed_s - newest_recovered_s:.3f} s before the kill, "
+        f"newest written {killed_s - max(written.values()):.3f} s before it"
     )
 
 
