@@ -179,10 +179,15 @@ class LinkIO:
             self._stream(now_s)
             due_s["stream"] = now_s + intervals_s["stream"]
         elif now_s >= due_s["stream"]:
-            if self.streaming:
-                self._stream(now_s)
-            # Keep the phase (a steady rate), but never try to catch up a backlog.
-            due_s["stream"] = max(due_s["stream"] + intervals_s["stream"], now_s)
+            if self.streaming and now_s - self._last_stream_s < intervals_s["immediate"]:
+                # A late tick soon after a send: keeping the phase would send twice within the
+                # cap (the Blimp's override rate is a cap, not only an average). Wait for it.
+                due_s["stream"] = self._last_stream_s + intervals_s["immediate"]
+            else:
+                if self.streaming:
+                    self._stream(now_s)
+                # Keep the phase (a steady rate), but never try to catch up a backlog.
+                due_s["stream"] = max(due_s["stream"] + intervals_s["stream"], now_s)
         if now_s >= due_s["reopen"] and self._needs_reopen():
             self._reopen()
             due_s["reopen"] = now_s + self._reconnect_interval_s
