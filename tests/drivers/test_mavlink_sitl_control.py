@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pytest
+from sitl_motion import model_options, moving, speed
 
 from drivers.mavlink.driver import SystemClock
 from drivers.mavlink.errors import (
@@ -28,51 +29,15 @@ from drivers.mavlink.profiles import PROFILES
 from sim_hil.vehicles import BlimpVehicles
 
 if TYPE_CHECKING:
-    from drivers.mavlink.driver import MavlinkDriver
     from drivers.mavlink.telemetry import LocalPositionNed
     from drivers.mavlink.transport import Transport
-    from sim_hil.sitl_vehicle.vehicle import AppliedSetpoint, SitlVehicle
+    from sim_hil.sitl_vehicle.vehicle import AppliedSetpoint
 
 MAVLINK_PROFILES = tuple(PROFILES)
 
 
-def _speed(vehicle: SitlVehicle) -> float:
-    vn, ve, _vd = vehicle.velocity_ned_mps
-    return math.hypot(vn, ve)
-
-
-def _moving(
-    driver: MavlinkDriver,
-    vehicle: SitlVehicle,
-    vn_mps: float = 0.2,
-    ve_mps: float = 0.0,
-    sent_s: list[float] | None = None,
-) -> Callable[[], bool]:
-    """A wait_for condition that re-sends the command on every poll until the vehicle moves.
-
-    One send_velocity moves the vehicle only until the driver's stale watchdog zeroes it
-    (setpoint_stale_s, 0.5 s by default), which a loaded machine can outlast before the
-    vehicle's speed is first looked at. sent_s, if given, collects each send's time.
-    """
-
-    def condition() -> bool:
-        if sent_s is not None:
-            sent_s.append(time.monotonic())
-        driver.send_velocity(vn_mps, ve_mps)
-        return _speed(vehicle) > 0.15
-
-    return condition
-
-
 def _flown_speed(applied: AppliedSetpoint) -> float:
     return math.hypot(applied.north_mps, applied.east_mps)
-
-
-def _model_options(profile: str) -> dict:
-    # The Blimp's sticks are body-frame unless SIMPLE is set; the integrator model turns its
-    # heading to the velocity at once, which a body-frame bridge would chase. SIMPLE = 1 keeps
-    # the integrator's perfect tracking meaningful; the blimp model is tested body-frame below.
-    return {"parameters": {"SIMPLE": 1}} if profile == "ardupilot_blimp" else {}
 
 
 @pytest.mark.parametrize("profile", MAVLINK_PROFILES)
@@ -136,7 +101,7 @@ def test_take_control_sets_the_velocity_mode_and_arms_only_when_asked(
 def test_streamed_velocity_moves_the_vehicle_as_the_integrator_predicts(
     profile, sitl, open_driver, make_config, wait_for
 ):
-    vehicle = sitl(profile, **_model_options(profile))
+    vehicle = sitl(profile, **model_options(profile))
     # The stale watchdog (tested below) off: a test-thread stall between two sends must not
     # zero the stream in the middle of the measurement.
     driver = open_driver(make_config(vehicle, arm=True, timeouts={"setpoint_stale_s": 30.0}))
@@ -209,18 +174,18 @@ def test_hold_and_a_silent_agent_both_stop_the_vehicle(
     profile, sitl, open_driver, make_config, wait_for
 ):
     velocity_mode = PROFILES[profile].velocity_mode
-    vehicle = sitl(profile, **_model_options(profile))
+    vehicle = sitl(profile, **model_options(profile))
     driver = open_driver(make_config(vehicle, arm=True, timeouts={"setpoint_stale_s": 0.5}))
     driver.take_control()
-    wait_for(_moving(driver, vehicle), 5.0, "the vehicle moving")
+    wait_for(moving(driver, vehicle), 5.0, "the vehicle moving")
     driver.hold()
-    wait_for(lambda: _speed(vehicle) < 0.01, 5.0, "the vehicle stopped by hold()")
+    wait_for(lambda: speed(vehicle) < 0.01, 5.0, "the vehicle stopped by hold()")
     assert vehicle.mode_name == velocity_mode
 
     sent_s: list[float] = []
-    wait_for(_moving(driver, vehicle, sent_s=sent_s), 5.0, "the vehicle moving again")
+    wait_for(moving(driver, vehicle, sent_s=sent_s), 5.0, "the vehicle moving again")
     last_command_s = sent_s[-1]  # the agent is silent from here on
-    wait_for(lambda: _speed(vehicle) < 0.01, 5.0, "the vehicle stopped by the stale watchdog")
+    wait_for(lambda: speed(vehicle) < 0.01, 5.0, "the vehicle stopped by the stale watchdog")
     # The stop is the driver's zero setpoint, timed by the vehicle's receipt of it: the first
     # zero after the last moving setpoint. Not before the command is 0.5 s old; well within
     # the vehicles' own 3 s timeouts. PX4's 1 s offboard loss would stop it too, but by
@@ -238,14 +203,14 @@ def test_vehicle_stops_within_its_own_timeout_when_setpoints_stop(
     profile, sitl, open_driver, make_config, wait_for
 ):
     timeout_s = PROFILES[profile].setpoint_timeout.default_s
-    vehicle = sitl(profile, **_model_options(profile))
+    vehicle = sitl(profile, **model_options(profile))
     driver = open_driver(
         make_config(vehicle, arm=True, hold_on_close=False, timeouts={"setpoint_stale_s": 30.0})
     )
     driver.take_control()
-    wait_for(_moving(driver, vehicle), 5.0, "the vehicle moving")
+    wait_for(moving(driver, vehicle), 5.0, "the vehicle moving")
     driver.close()  # the stream stops dead: no hold, no mode change, no override release
-    wait_for(lambda: _speed(vehicle) < 0.01, timeout_s + 5.0, "the vehicle's own timeout")
+    wait_for(lambda: speed(vehicle) < 0.01, timeout_s + 5.0, "the vehicle's own timeout")
     stopped_after_s = time.monotonic() - vehicle.applied_setpoints[-1].received_s
     # Timed from the last setpoint the vehicle received (its own stamp, so a slow close()
     # does not count): not before its timeout (less a 10 ms physics step), and within it
@@ -297,13 +262,13 @@ def test_blimp_bridge_refuses_a_blimp_whose_gcs_is_someone_else(sitl, open_drive
 def test_close_hands_the_vehicle_back_in_its_hold_mode(
     profile, sitl, open_driver, make_config, wait_for
 ):
-    vehicle = sitl(profile, **_model_options(profile))
+    vehicle = sitl(profile, **model_options(profile))
     driver = open_driver(make_config(vehicle, arm=True))
     driver.take_control()
-    wait_for(_moving(driver, vehicle), 5.0, "the vehicle moving")
+    wait_for(moving(driver, vehicle), 5.0, "the vehicle moving")
     driver.close()
     assert vehicle.mode_name == PROFILES[profile].hold_mode
-    wait_for(lambda: _speed(vehicle) < 0.01, 5.0, "the vehicle holding")
+    wait_for(lambda: speed(vehicle) < 0.01, 5.0, "the vehicle holding")
 
 
 class StampingClock(SystemClock):
@@ -363,7 +328,7 @@ def test_blimp_override_is_rate_limited_and_released_on_hand_back(sitl, make_con
     from drivers.mavlink.driver import MavlinkDriver
     from drivers.mavlink.transport import open_transport
 
-    vehicle = sitl("ardupilot_blimp", **_model_options("ardupilot_blimp"))
+    vehicle = sitl("ardupilot_blimp", **model_options("ardupilot_blimp"))
     clock = StampingClock()
     recordings: list[RecordingTransport] = []
 

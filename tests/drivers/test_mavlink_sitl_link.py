@@ -5,15 +5,14 @@ Every vehicle and relay is on 127.0.0.1 with free ports, started and stopped by 
 
 from __future__ import annotations
 
-import math
 import random
 import re
 import socket
 import time
-from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 import pytest
+from sitl_motion import model_options, moving, speed
 
 from drivers.mavlink.driver import MavlinkDriver
 from drivers.mavlink.errors import CommandTimeoutError, HeartbeatTimeoutError
@@ -22,37 +21,12 @@ from drivers.mavlink.profiles import PROFILES
 
 if TYPE_CHECKING:
     from drivers.mavlink.transport import Transport
-    from sim_hil.sitl_vehicle.vehicle import SitlVehicle
 
 MAVLINK_PROFILES = tuple(PROFILES)
 CUT_S = 4.5
 """The link cut: longer than the three missed heartbeats that declare it lost."""
 KEY_HEX = "5a" * 32
 OTHER_KEY_HEX = "a5" * 32
-
-
-def _speed(vehicle: SitlVehicle) -> float:
-    vn, ve, _vd = vehicle.velocity_ned_mps
-    return math.hypot(vn, ve)
-
-
-def _moving(
-    driver: MavlinkDriver, vehicle: SitlVehicle, vn_mps: float = 0.2, ve_mps: float = 0.0
-) -> Callable[[], bool]:
-    """A wait_for condition that re-sends the command on every poll until the vehicle moves:
-    one send_velocity moves it only until the driver's stale watchdog zeroes it (0.5 s),
-    which a loaded machine can outlast before the speed is first looked at."""
-
-    def condition() -> bool:
-        driver.send_velocity(vn_mps, ve_mps)
-        return _speed(vehicle) > 0.15
-
-    return condition
-
-
-def _model_options(profile: str) -> dict:
-    # Earth-frame Blimp sticks with the integrator model (see test_mavlink_sitl_control).
-    return {"parameters": {"SIMPLE": 1}} if profile == "ardupilot_blimp" else {}
 
 
 def test_silent_peer_is_a_heartbeat_timeout_naming_the_connection(sitl, make_config):
@@ -79,10 +53,10 @@ def test_silent_peer_is_a_heartbeat_timeout_naming_the_connection(sitl, make_con
 def test_link_cut_is_detected_within_three_heartbeats_and_restored(
     profile, sitl, open_driver, make_config, wait_for
 ):
-    vehicle = sitl(profile, **_model_options(profile))
+    vehicle = sitl(profile, **model_options(profile))
     driver = open_driver(make_config(vehicle, arm=True))
     driver.take_control()
-    wait_for(_moving(driver, vehicle), 5.0, "the vehicle moving")
+    wait_for(moving(driver, vehicle), 5.0, "the vehicle moving")
 
     vehicle.cut_link(CUT_S)
     cut_s = time.monotonic()
@@ -103,10 +77,10 @@ def test_link_cut_is_detected_within_three_heartbeats_and_restored(
     assert (health.losses, health.reconnections) == (1, 1)
     # The vehicle stopped on its own timeout, and a velocity from before the outage is
     # not resumed: only a new command moves it.
-    assert _speed(vehicle) < 0.01
+    assert speed(vehicle) < 0.01
     if not driver.in_control:  # PX4 left OFFBOARD after COM_OF_LOSS_T
         driver.take_control()
-    wait_for(_moving(driver, vehicle, 0.0, 0.2), 5.0, "the vehicle moving after restoration")
+    wait_for(moving(driver, vehicle, 0.0, 0.2), 5.0, "the vehicle moving after restoration")
 
 
 def test_tcp_stream_broken_is_reopened_and_the_vehicle_heard_again(
@@ -132,17 +106,17 @@ def test_tcp_stream_broken_is_reopened_and_the_vehicle_heard_again(
     assert health.transport_reopens >= 1
     assert relay.connections >= 2
     assert driver.in_control  # GUIDED survived the short outage
-    wait_for(_moving(driver, vehicle), 5.0, "the vehicle moving over the new stream")
+    wait_for(moving(driver, vehicle), 5.0, "the vehicle moving over the new stream")
 
 
 @pytest.mark.parametrize("profile", MAVLINK_PROFILES)
 def test_signed_link_with_the_same_key_is_accepted(
     profile, sitl, open_driver, make_config, wait_for
 ):
-    vehicle = sitl(profile, signing_key_hex=KEY_HEX, **_model_options(profile))
+    vehicle = sitl(profile, signing_key_hex=KEY_HEX, **model_options(profile))
     driver = open_driver(make_config(vehicle, arm=True, signing={"key_hex": KEY_HEX}))
     driver.take_control()
-    wait_for(_moving(driver, vehicle), 5.0, "the vehicle moving on a signed link")
+    wait_for(moving(driver, vehicle), 5.0, "the vehicle moving on a signed link")
     health = driver.health()
     assert (health.unsigned_rejected, health.bad_signature_rejected) == (0, 0)
     assert vehicle.rejected_signature_count == 0
@@ -221,7 +195,7 @@ def test_line_noise_is_counted_and_the_link_stays_up(sitl, make_config, wait_for
         config, transport_factory=lambda spec, t: NoisyTransport(open_transport(spec, t))
     ) as driver:
         driver.take_control()
-        wait_for(_moving(driver, vehicle), 5.0, "the vehicle moving through the noise")
+        wait_for(moving(driver, vehicle), 5.0, "the vehicle moving through the noise")
         wait_for(lambda: driver.health().malformed_frames > 5, 10.0, "malformed frames counted")
         assert driver.link_state is LinkState.CONNECTED
         assert driver.io_errors == 0

@@ -73,10 +73,11 @@ class Gcs:
                 datagram = self.sock.recv(65535)
             except TimeoutError:
                 return
-            self.raw_frames.append(datagram)
-            for message in self.mav.parse_buffer(datagram) or ():
-                if message.get_type() != "BAD_DATA":
-                    yield message
+            yield from self._parse(datagram)
+
+    def _parse(self, datagram: bytes) -> list[Any]:
+        self.raw_frames.append(datagram)
+        return [m for m in self.mav.parse_buffer(datagram) or () if m.get_type() != "BAD_DATA"]
 
     def recv(
         self, kind: str, timeout_s: float = 3.0, where: Callable[[Any], bool] | None = None
@@ -97,9 +98,7 @@ class Gcs:
                     datagram = self.sock.recv(65535)
                 except BlockingIOError:
                     break
-                self.raw_frames.append(datagram)
-                messages = self.mav.parse_buffer(datagram) or ()
-                found += [m for m in messages if m.get_type() != "BAD_DATA"]
+                found += self._parse(datagram)
         finally:
             self.sock.setblocking(True)
         return found
@@ -129,10 +128,7 @@ class Gcs:
         )
 
     def stream_velocity(self, north: float, east: float, mask: int, duration_s: float) -> None:
-        end = time.monotonic() + duration_s
-        while time.monotonic() < end:
-            self.velocity(north, east, mask)
-            time.sleep(0.05)
+        self.stream_velocity_until(north, east, mask, lambda: False, duration_s)
 
     def stream_velocity_until(
         self, north: float, east: float, mask: int, condition: Callable[[], bool], timeout_s: float

@@ -280,7 +280,6 @@ class LoopTiming:
     rate_hz: float
     late_per_s: float  # ticks at least two periods after the previous one (a skipped period)
     overruns_per_s: float
-    max_gap_s: float
 
     @classmethod
     def of(cls, window: list[dict[str, Any]]) -> LoopTiming:
@@ -290,7 +289,7 @@ class LoopTiming:
         overruns = window[-1]["deadline_overruns"] - window[0]["deadline_overruns"]
         return cls(rate_hz=(len(times) - 1) / span_s,
                    late_per_s=int(np.count_nonzero(gaps >= 2 * PERIOD_S)) / span_s,
-                   overruns_per_s=overruns / span_s, max_gap_s=float(gaps.max()))
+                   overruns_per_s=overruns / span_s)
 
 
 def test_every_process_stopped_cleanly_and_nothing_is_left(flight: Flight) -> None:
