@@ -255,6 +255,13 @@ class ProcessConfig(StrictModel):
         "tool that attaches to the vehicles)",
     )
     pose_timeout_s: float = Field(1.0, gt=0)
+    ready_timeout_s: float | None = Field(
+        None, gt=0,
+        description="how long each start phase (vehicles, ground station, each agent, the "
+        "whole swarm on Zenoh) may take before the start counts as failed; default 60 s plus "
+        "5 s per robot, since every agent is a fresh interpreter importing and loading "
+        "compiled code, all at once, on what may be a small or busy machine",
+    )
     external_vehicles: tuple[str, ...] | None = Field(
         None,
         description="MAVLink connection strings of vehicles started elsewhere (ArduPilot/PX4 "

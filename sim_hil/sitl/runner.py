@@ -168,12 +168,29 @@ def write_outputs(out: Path, scenario: Scenario, swarm: RecordedSwarm,
     (out / "metrics.json").write_text(json.dumps(metrics.to_json(), indent=2) + "\n")
 
 
+READY_TIMEOUT_S = 60.0
+READY_TIMEOUT_PER_ROBOT_S = 5.0
+
+
+def default_ready_timeout_s(robots: int) -> float:
+    """Each start phase's bound: agents start in parallel and each imports and loads the
+    compiled core (seconds of CPU), so a large swarm on two cores needs longer."""
+    return READY_TIMEOUT_S + READY_TIMEOUT_PER_ROBOT_S * robots
+
+
 def run_sitl(scenario: Scenario, out: Path, *, duration_s: float | None = None,
              stop_at_goal: bool = True, on_progress: Callable[[Progress], None] | None = None,
-             stop_event: threading.Event | None = None, ready_timeout_s: float = 60.0,
+             stop_event: threading.Event | None = None, ready_timeout_s: float | None = None,
              ) -> SitlResult:
-    """Run the scenario as processes; always leaves nothing running behind."""
+    """Run the scenario as processes; always leaves nothing running behind.
+
+    ``ready_timeout_s`` (else the scenario's ``process.ready_timeout_s``, else
+    :func:`default_ready_timeout_s`) bounds each start phase.
+    """
     out.mkdir(parents=True, exist_ok=True)
+    if ready_timeout_s is None:
+        ready_timeout_s = scenario.process.ready_timeout_s or default_ready_timeout_s(
+            scenario.swarm.count)
     stop_event = stop_event or threading.Event()
     duration = duration_s if duration_s is not None else scenario.run.duration_s
     zenoh_port = scenario.process.base_port or free_tcp_port()

@@ -11,11 +11,11 @@ import contextlib
 import select
 import socket
 import threading
-import time
 from collections.abc import Callable, Iterator
 from typing import TYPE_CHECKING, Any
 
 import pytest
+import waiting
 
 if TYPE_CHECKING:
     # Imported inside the fixtures at run time: the light and Zenoh tests in this directory
@@ -23,18 +23,6 @@ if TYPE_CHECKING:
     from drivers.mavlink.config import MavlinkConfig
     from drivers.mavlink.driver import MavlinkDriver
     from sim_hil.sitl_vehicle import SitlFleet, SitlVehicle
-
-
-def _wait_for(condition: Callable[[], Any], timeout_s: float, what: str) -> Any:
-    """Poll condition until it returns something truthy; fail naming what was awaited."""
-    deadline = time.monotonic() + timeout_s
-    while True:
-        value = condition()
-        if value:
-            return value
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout_s:.1f} s waiting for {what}")
-        time.sleep(0.01)
 
 
 def _mavlink_config(vehicle: SitlVehicle, **overrides: Any) -> MavlinkConfig:
@@ -46,7 +34,8 @@ def _mavlink_config(vehicle: SitlVehicle, **overrides: Any) -> MavlinkConfig:
         "profile": vehicle.config.profile,
         "setpoint_rate_hz": 20.0,
         "max_speed_mps": 0.5,
-        "timeouts": {"heartbeat_wait_s": 5.0, "command_ack_s": 0.5},
+        "timeouts": {"heartbeat_wait_s": waiting.scaled(5.0),
+                     "command_ack_s": waiting.scaled(0.5)},
     }
     timeouts = overrides.pop("timeouts", {})
     document.update(overrides)
@@ -56,8 +45,9 @@ def _mavlink_config(vehicle: SitlVehicle, **overrides: Any) -> MavlinkConfig:
 
 @pytest.fixture
 def wait_for() -> Callable[..., Any]:
-    """wait_for(condition, timeout_s, what): poll until truthy, else fail naming what."""
-    return _wait_for
+    """wait_for(condition, timeout_s, what): poll until truthy, else fail naming what (the
+    deadline scaled for a slow machine: tests/waiting.py)."""
+    return waiting.wait_for
 
 
 @pytest.fixture

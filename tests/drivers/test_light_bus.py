@@ -7,6 +7,7 @@ import sys
 
 import pytest
 from fake_i2c import FakeClock
+from waiting import scaled
 
 from drivers.light.bus import SMBus2Bus, open_i2c_bus
 from drivers.light.config import parse_light_sensor_config
@@ -86,6 +87,7 @@ def test_importing_the_drivers_does_not_import_smbus2() -> None:
     # A fresh interpreter: this process may already hold smbus2 from another test.
     probe = "import sys, drivers.light, drivers.light.cli; print('smbus2' in sys.modules)"
     result = subprocess.run(
-        [sys.executable, "-c", probe], capture_output=True, text=True, check=True, timeout=60
+        [sys.executable, "-c", probe], capture_output=True, text=True, check=True,
+        timeout=scaled(60.0),
     )
     assert result.stdout.strip() == "False"

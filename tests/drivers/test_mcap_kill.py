@@ -81,9 +81,12 @@ class ChildOutput:
                 self._changed.notify_all()
 
     def wait_for(self, predicate: object, timeout_s: float) -> None:
+        from waiting import scaled  # here: the child runs this file as a script, without it
+
+        timeout_s = scaled(timeout_s)
         with self._changed:
             if not self._changed.wait_for(lambda: predicate(self.lines), timeout_s):  # type: ignore[operator]
-                pytest.fail(f"child did not get there within {timeout_s} s: {self.lines[-3:]}")
+                pytest.fail(f"child did not get there within {timeout_s:.1f} s: {self.lines[-3:]}")
 
     def join(self) -> None:
         self._thread.join(timeout=10)

@@ -20,6 +20,7 @@ from types import SimpleNamespace
 from typing import Any
 
 import pytest
+from waiting import scaled, wait_for
 
 from drivers.mocap import (
     VELOCITY_BASELINE_S,
@@ -39,12 +40,7 @@ MOCK_BODIES = "r1(1,2,0.5,1,0,0,0);r2(3,5,0.5,1,0,0,0);r3(-1,0.5,0.5,1,0,0,0)"
 
 
 def wait_until(condition: Callable[[], Any], timeout_s: float = 5.0) -> Any:
-    deadline = time.monotonic() + timeout_s
-    while not (value := condition()):
-        if time.monotonic() > deadline:
-            pytest.fail(f"condition not met within {timeout_s} s")
-        time.sleep(0.005)
-    return value
+    return wait_for(condition, timeout_s, "the condition", poll_s=0.005)
 
 
 def mock_config(**fields: Any) -> MotionCapture:
@@ -298,4 +294,5 @@ def test_frame_conversion_and_host_parsing_by_hand() -> None:
 def test_importing_the_driver_does_not_load_the_sdk() -> None:
     # A fresh interpreter imports the agent's config and core too: 5 s here, 22 s under load.
     code = "import sys, drivers.mocap; sys.exit('motioncapture' in sys.modules)"
-    assert subprocess.run([sys.executable, "-c", code], check=False, timeout=120).returncode == 0
+    done = subprocess.run([sys.executable, "-c", code], check=False, timeout=scaled(120.0))
+    assert done.returncode == 0

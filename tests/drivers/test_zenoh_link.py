@@ -11,6 +11,7 @@ from contextlib import ExitStack
 
 import pytest
 import zenoh
+from waiting import wait_for
 
 from drivers.zenoh_link import keys
 from drivers.zenoh_link.config import EmbeddedSession, PeerSession, ZenohConfig
@@ -34,12 +35,8 @@ def free_port() -> int:
 
 
 def wait_until(condition: Callable[[], bool], timeout_s: float = 10.0) -> None:
-    """Poll until ``condition`` holds; fail the test after ``timeout_s``."""
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        if time.monotonic() > deadline:
-            pytest.fail(f"condition not met within {timeout_s} s")
-        time.sleep(0.01)
+    """Poll until ``condition`` holds; fail the test after the scaled ``timeout_s``."""
+    wait_for(condition, timeout_s, "the condition")
 
 
 class FixedPose:

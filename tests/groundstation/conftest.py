@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from waiting import scaled, wait_for
 
 from drivers.zenoh_link.config import PeerSession, ZenohConfig
 from drivers.zenoh_link.session import open_session
@@ -57,15 +58,10 @@ class Loopback:
         Publishing before the subscriber's declaration has reached the publisher would
         drop messages by design; this is the readiness signal Zenoh offers for it.
         """
-        import time
-
         publisher = session.declare_publisher(key_expr)
         try:
-            deadline = time.monotonic() + timeout_s
-            while not publisher.matching_status.matching:
-                if time.monotonic() > deadline:
-                    raise AssertionError(f"no subscriber matched {key_expr} in {timeout_s} s")
-                time.sleep(0.01)
+            wait_for(lambda: publisher.matching_status.matching, timeout_s,
+                     f"a subscriber to match {key_expr}")
         finally:
             publisher.undeclare()
 
@@ -121,7 +117,7 @@ def ts_mcap_reader(tmp_path_factory: pytest.TempPathFactory) -> Any:
         ],
         cwd=directory,
         check=True,
-        timeout=240,
+        timeout=scaled(240.0),
     )
     modules = directory / "node_modules"
 
@@ -131,7 +127,7 @@ def ts_mcap_reader(tmp_path_factory: pytest.TempPathFactory) -> Any:
             capture_output=True,
             text=True,
             check=True,
-            timeout=60,
+            timeout=scaled(60.0),
         )
         return dict(json.loads(done.stdout))
 

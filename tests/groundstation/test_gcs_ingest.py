@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-import time
 from typing import Any
+
+from waiting import wait_for
 
 from drivers.mcap_log.errors import LogWriteError
 from drivers.zenoh_link.keys import liveliness_key, telemetry_key
@@ -84,10 +85,8 @@ def test_robots_already_alive_when_the_station_starts_are_seen(
         state = SwarmState()
         ingest = SwarmIngest(state, None)
         with ingest, SwarmListener(gcs_session, "test", ingest):
-            deadline = time.monotonic() + 10
-            while not [s for s in state.snapshot(0.0) if s.alive]:
-                assert time.monotonic() < deadline, "the early robot's token was never seen"
-                time.sleep(0.01)
+            wait_for(lambda: [s for s in state.snapshot(0.0) if s.alive], 10.0,
+                     "the early robot's token")
     finally:
         token.undeclare()
     assert [s.robot_id for s in state.snapshot(0.0)] == ["early"]

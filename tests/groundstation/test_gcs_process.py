@@ -12,12 +12,13 @@ import sys
 import threading
 import time
 import warnings
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any
 
 import pytest
+from waiting import scaled, wait_for
 
 from drivers.mcap_log.reader import read_log
 from drivers.zenoh_link.config import PeerSession, ZenohConfig
@@ -26,14 +27,6 @@ from drivers.zenoh_link.messages import TelemetryMessage
 from drivers.zenoh_link.publish import MONITORING_DELIVERY, declare_publisher
 
 SWARM_ID = "test"
-
-
-def wait_for(condition: Callable[[], bool], timeout_s: float, what: str) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
-        time.sleep(0.02)
 
 
 @contextmanager
@@ -70,7 +63,7 @@ def gcs_process(out_dir: Path, config_path: Path, *extra: str) -> Iterator[subpr
     process.output_lines = lines  # type: ignore[attr-defined]
     try:
         # Generous: importing zenoh, rerun and mcap takes seconds on a loaded machine.
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + scaled(60.0)
         while True:
             try:
                 line = lines.get(timeout=max(0.0, deadline - time.monotonic()))
@@ -82,7 +75,7 @@ def gcs_process(out_dir: Path, config_path: Path, *extra: str) -> Iterator[subpr
     finally:
         if process.poll() is None:
             process.kill()
-        process.wait(10)
+        process.wait(scaled(10.0))
 
 
 def output_of(process: subprocess.Popen[str]) -> str:
@@ -160,7 +153,7 @@ def test_a_stop_signal_closes_the_file_cleanly_with_every_message(
         # The open file is readable by the streaming reader while it grows.
         wait_for(lambda: len(recorded_seqs(out_dir)) == 300, 15, "300 messages on disk")
         gcs.send_signal(signum)
-        assert gcs.wait(15) == 0, output_of(gcs)
+        assert gcs.wait(scaled(15.0)) == 0, output_of(gcs)
     robot.close()
     (path,) = sorted(out_dir.glob("*.mcap"))
     log = read_log(path)
@@ -193,7 +186,7 @@ def test_sigkill_loses_at_most_the_last_second(
             time.sleep(max(0.0, next_due - time.monotonic()))
         killed_wall_s = time.time()
         gcs.kill()
-        gcs.wait(10)
+        gcs.wait(scaled(10.0))
     robot.close()
     (path,) = sorted(out_dir.glob("*.mcap"))
     log = read_log(path)
@@ -238,7 +231,7 @@ def test_restarted_gcs_records_into_the_next_file_and_robots_carry_on(
 
                 wait_for(this_run_recorded, 15, "the messages of this run")
                 gcs.send_signal(signal.SIGTERM)
-                assert gcs.wait(15) == 0, output_of(gcs)
+                assert gcs.wait(scaled(15.0)) == 0, output_of(gcs)
             # The robot keeps publishing while no ground station listens.
             for _ in range(10):
                 monitor.telemetry(timestamp_s=time.monotonic(), loop_rate_hz=50.0)

@@ -15,6 +15,7 @@ from typing import Any
 import pytest
 import zenoh
 from mcap.reader import NonSeekingReader, SeekingReader
+from waiting import scaled, wait_for
 
 from drivers.zenoh_link.keys import pose_key
 from drivers.zenoh_link.messages import PoseMessage
@@ -32,14 +33,6 @@ ROBOTS = ("b1", "b2", "b3")
 STEPS = 40
 
 
-def wait_for(condition: Callable[[], bool], timeout_s: float, what: str) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
-        time.sleep(0.01)
-
-
 @contextmanager
 def running_station(session: Any, out_dir: Path) -> Iterator[GroundStation]:
     """A ground station recording into ``out_dir`` on its own thread; stopped on exit."""
@@ -53,7 +46,7 @@ def running_station(session: Any, out_dir: Path) -> Iterator[GroundStation]:
         thread = threading.Thread(target=station.run, daemon=True)
         thread.start()
         try:
-            assert station.ready.wait(10), "the ground station never became ready"
+            assert station.ready.wait(scaled(10.0)), "the ground station never became ready"
             yield station
         finally:
             station.stop()

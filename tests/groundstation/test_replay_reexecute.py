@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from waiting import scaled
 
 from drivers.mcap_log.writer import ChannelSchema, McapLogWriter
 from onboard.agent import Agent, AutopilotStatus, TickRecord
@@ -77,7 +78,7 @@ def write_blackbox(path: Path, *, doctor: bool = False) -> None:
 
 def replay(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "onboard.cli", "replay", *args],
-                          capture_output=True, text=True, timeout=120, check=False)
+                          capture_output=True, text=True, timeout=scaled(120.0), check=False)
 
 
 def test_reexecution_is_exact_and_a_doctored_log_is_caught(tmp_path: Path) -> None:

@@ -10,6 +10,7 @@ from typing import Any
 
 import pytest
 from click.testing import CliRunner
+from waiting import scaled, wait_for
 
 from drivers.zenoh_link.keys import liveliness_key
 from drivers.zenoh_link.messages import PoseMessage, TelemetryMessage
@@ -73,7 +74,7 @@ def test_republished_run_reaches_a_subscriber_in_order_at_the_chosen_speed(
         started = time.monotonic()
         result = Republisher(replayer, "replay", speed=4.0).run(records)
         elapsed_s = time.monotonic() - started
-        assert done.wait(10), f"only {len(received)} of 80 arrived"
+        assert done.wait(scaled(10.0)), f"only {len(received)} of 80 arrived"
     finally:
         subscriber.undeclare()
     assert result.messages == 80
@@ -91,9 +92,8 @@ def test_republish_refuses_a_swarm_with_live_robots(
     live_side, replayer = peer_pair
     token = live_side.liveliness().declare_token(liveliness_key("field", "b7"))
     try:
-        deadline = time.monotonic() + 10
-        while live_robots(replayer, "field") != ["b7"]:
-            assert time.monotonic() < deadline, "the live robot was never seen"
+        wait_for(lambda: live_robots(replayer, "field") == ["b7"], 10.0, "the live robot b7",
+                 last_seen=lambda: live_robots(replayer, "field"))
         republisher = Republisher(replayer, "field")
         with pytest.raises(LiveSwarmError, match="refusing"):
             republisher.run(load_recordings([two_second_run]).records)
@@ -115,19 +115,18 @@ def test_ground_station_watches_a_republished_run_as_if_live(
         thread = threading.Thread(target=station.run, daemon=True)
         thread.start()
         try:
-            assert station.ready.wait(10)
+            assert station.ready.wait(scaled(10.0))
             loopback.wait_for_subscriber(replayer, "swarm/replay/b1/pose")
             Republisher(replayer, "replay", speed=8.0).run(
                 load_recordings([two_second_run]).records
             )
-            deadline = time.monotonic() + 10
-            while station.ingest.counters.recorded < 80:
-                assert time.monotonic() < deadline, "the station did not get the whole run"
-                time.sleep(0.01)
+            wait_for(lambda: station.ingest.counters.recorded >= 80, 10.0,
+                     "the station to record the whole run (80 messages)",
+                     last_seen=lambda: station.ingest.counters.recorded)
             # The replayed robots held tokens, dropped at the end as when agents stop.
-            while any(s.alive is not False for s in station.state.snapshot(0.0)):
-                assert time.monotonic() < deadline, "the replayed robots never went away"
-                time.sleep(0.01)
+            wait_for(lambda: all(s.alive is False for s in station.state.snapshot(0.0)), 10.0,
+                     "the replayed robots to go away",
+                     last_seen=lambda: station.state.snapshot(0.0))
         finally:
             station.stop()
             thread.join(10)
@@ -162,9 +161,7 @@ def test_replay_command_republishes(loopback: Any, two_second_run: Path, tmp_pat
             )
             assert result.exit_code == 0, result.output
             assert "republished 80 messages" in result.output
-            deadline = time.monotonic() + 10
-            while len(received) < 80:
-                assert time.monotonic() < deadline, f"{len(received)} of 80 arrived"
-                time.sleep(0.01)
+            wait_for(lambda: len(received) >= 80, 10.0, "80 republished messages",
+                     last_seen=lambda: len(received))
         finally:
             subscriber.undeclare()

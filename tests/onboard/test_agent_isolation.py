@@ -26,7 +26,6 @@ from __future__ import annotations
 import math
 import socket
 import threading
-import time
 from collections.abc import Callable, Iterator
 from contextlib import ExitStack
 from dataclasses import dataclass, field
@@ -36,6 +35,7 @@ from typing import Literal
 import numpy as np
 import pytest
 import zenoh
+from waiting import holds_within, wait_for
 
 from drivers.zenoh_link import keys
 from drivers.zenoh_link.config import PeerSession, ZenohConfig
@@ -80,17 +80,7 @@ def free_port() -> int:
 
 
 def wait_until(condition: Callable[[], bool], what: str, timeout_s: float = 10.0) -> None:
-    if not arrives_within(condition, timeout_s):
-        pytest.fail(f"not within {timeout_s} s: {what}")
-
-
-def arrives_within(condition: Callable[[], bool], timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.001)
-    return True
+    wait_for(condition, timeout_s, what, poll_s=0.001)
 
 
 RESEND_AFTER_S = 0.5
@@ -104,7 +94,7 @@ def deliver(publish: Callable[[], object], arrived: Callable[[], bool], what: st
     """
     for resends in range(RESENDS_AT_MOST + 1):
         publish()
-        if arrives_within(arrived, RESEND_AFTER_S):
+        if holds_within(arrived, RESEND_AFTER_S, poll_s=0.001):
             return resends
     pytest.fail(f"not after {RESENDS_AT_MOST} resends: {what}")
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import shlex
 import shutil
 import subprocess
 import sys
@@ -17,6 +18,7 @@ from typing import Any
 import pytest
 import yaml
 from click.testing import CliRunner
+from waiting import scaled
 
 from onboard.agent_config import load_agent_config
 from onboard.config import ConfigError
@@ -96,7 +98,7 @@ def test_the_unit_restarts_on_failure_and_stops_with_time_to_hand_back(tmp_path)
     path = tmp_path / "swarm-agent@blimp1.service"
     path.write_text(render_unit(layout, 11))
     verify = subprocess.run(["systemd-analyze", "verify", str(path)], capture_output=True,
-                            text=True, timeout=60, check=False)
+                            text=True, timeout=scaled(60.0), check=False)
     assert verify.returncode == 0, verify.stderr
 
 
@@ -146,7 +148,11 @@ def preinstall(root: Path, version: str) -> None:
     bin_dir.mkdir(parents=True)
     (bin_dir / "swarm").write_text("#!/bin/sh\nexit 0\n")
     (bin_dir / "swarm").chmod(0o755)
-    os.symlink(sys.executable, bin_dir / "python")
+    # The test's own interpreter, by a script rather than a symlink: a symlinked venv python
+    # outside its venv finds no pyvenv.cfg and runs as the bare base interpreter, without the
+    # project's dependencies (it passed only where those were installed system-wide).
+    (bin_dir / "python").write_text(f'#!/bin/sh\nexec {shlex.quote(sys.executable)} "$@"\n')
+    (bin_dir / "python").chmod(0o755)
     (bin_dir.parent / ".wheel-sha256").write_text(hashlib.sha256(WHEEL_BYTES).hexdigest())
 
 

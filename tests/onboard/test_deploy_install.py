@@ -16,6 +16,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from waiting import scaled
 
 from onboard.deploy.inventory import parse_inventory
 from onboard.deploy.push import execute, plan_push
@@ -48,7 +49,7 @@ def test_clean_venv_install_of_the_wheel_runs_help_and_doctor(tmp_path):
         "benchmarks", ".mypy_cache", ".ruff_cache", ".pytest_cache"))
     dist = tmp_path / "dist"
     subprocess.run([sys.executable, "-m", "pip", "wheel", str(source), "--no-deps",
-                    "-w", str(dist), "-q"], check=True, timeout=600, cwd=tmp_path)
+                    "-w", str(dist), "-q"], check=True, timeout=scaled(600.0), cwd=tmp_path)
     (wheel,) = dist.glob("swarm_seek-*.whl")
     robot_root = tmp_path / "robot"
     fleet = SitlFleet(SitlFleetConfig(vehicles=(SitlVehicleConfig(profile="ardupilot_rover"),)))
@@ -75,12 +76,12 @@ def test_clean_venv_install_of_the_wheel_runs_help_and_doctor(tmp_path):
         where = subprocess.run(
             [str(current / "venv" / "bin" / "python"), "-c",
              "import onboard, smbus2, serial, motioncapture; print(onboard.__file__)"],
-            capture_output=True, text=True, check=True, timeout=120, cwd=tmp_path,
+            capture_output=True, text=True, check=True, timeout=scaled(120.0), cwd=tmp_path,
             env=clean_env())
         assert where.stdout.strip().startswith(str(robot_root)), where.stdout  # not the repo
 
         helped = subprocess.run([str(swarm), "--help"], capture_output=True, text=True,
-                                timeout=300, cwd=tmp_path, env=clean_env(), check=False)
+                                timeout=scaled(300.0), cwd=tmp_path, env=clean_env(), check=False)
         assert helped.returncode == 0, helped.stderr
         for command in ("agent", "doctor", "deploy", "fc-check", "calibrate"):
             assert f"  {command} " in helped.stdout
@@ -91,7 +92,7 @@ def test_clean_venv_install_of_the_wheel_runs_help_and_doctor(tmp_path):
         doctor = subprocess.run(
             [str(swarm), "doctor", "--config", str(config), "--skip", "light_sensor",
              "--skip", "zenoh_robots", "--skip", "ground_station", "--skip", "clocks"],
-            capture_output=True, text=True, timeout=300, cwd=tmp_path, env=clean_env(),
+            capture_output=True, text=True, timeout=scaled(300.0), cwd=tmp_path, env=clean_env(),
             check=False)
         assert doctor.returncode == 0, doctor.stdout + doctor.stderr
         for check in ("config", "blackbox", "flight_control", "setpoint_path"):

@@ -24,6 +24,7 @@ import yaml
 from click.testing import CliRunner
 from fake_i2c import FakeClock, FakeI2CBus
 from fake_i2c_bh1750 import FakeBh1750
+from waiting import scaled
 
 from drivers.zenoh_link.config import ZenohConfig
 from drivers.zenoh_link.publish import PosePublisher, Presence
@@ -120,8 +121,8 @@ def robot_config(tmp_path: Path, vehicle_port: int, zenoh_port: int, profile: st
     document: dict[str, Any] = {
         "robot_id": "b1",
         "autopilot": {"kind": "mavlink", "connection": f"udpout:127.0.0.1:{vehicle_port}",
-                      "profile": profile, "timeouts": {"heartbeat_wait_s": 5.0,
-                                                       "command_ack_s": 0.5}},
+                      "profile": profile, "timeouts": {"heartbeat_wait_s": scaled(5.0),
+                                                       "command_ack_s": scaled(0.5)}},
         "light_sensor": {"kind": "bh1750", "bus": 1, "address": 0x23},
         "controller": {"filter": {"kind": "kalman", "relative_noise": 0.05}},
         "zenoh": zenoh_config(zenoh_port).model_dump(mode="json"),
@@ -147,7 +148,7 @@ def options(probe: LightProbe, **network: Any) -> DoctorOptions:
         light=LightCheckOptions(samples=5),
         autopilot=AutopilotCheckOptions(stream_s=0.5),
         # Generous: the listen ends as soon as everything expected is in.
-        network=NetworkCheckOptions(**{"timeout_s": 20.0, **network}),
+        network=NetworkCheckOptions(**{"timeout_s": scaled(20.0), **network}),
         min_free_mb=1.0,
     )
 

@@ -27,6 +27,7 @@ from typing import Any
 import pytest
 import yaml
 from click.testing import CliRunner
+from waiting import scaled, wait_for
 
 from drivers.mavlink.profiles import PROFILES
 from onboard.agent import Agent
@@ -38,17 +39,6 @@ def free_port() -> int:
     with socket.socket() as probe:
         probe.bind(("127.0.0.1", 0))
         return int(probe.getsockname()[1])
-
-
-def wait_for(condition: Callable[[], Any], timeout_s: float, what: str) -> Any:
-    deadline = time.monotonic() + timeout_s
-    while True:
-        value = condition()
-        if value:
-            return value
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}")
-        time.sleep(0.02)
 
 
 @pytest.fixture
@@ -143,7 +133,7 @@ def test_sigterm_hands_the_vehicle_back(profile, trigger, extra, sitl, tmp_path)
         assert ready.startswith("AGENT-READY"), agent.stderr.read() if agent.stderr else ""
         wait_for(lambda: vehicle.mode_name == velocity_mode, 120.0, f"{velocity_mode}")
         agent.send_signal(signal.SIGTERM)
-        assert agent.wait(timeout=120) == 0
+        assert agent.wait(timeout=scaled(120.0)) == 0
     assert handed_back(vehicle), watch.seen
     assert watch.seen[-2:] == [velocity_mode, PROFILES[profile].hold_mode]
 
@@ -155,7 +145,7 @@ def test_normal_stop_hands_the_vehicle_back(sitl, tmp_path):
     vehicle = sitl("px4")
     with ModeWatch(vehicle) as watch, agent_process(agent_config(tmp_path, vehicle),
                                                     "--duration", "12") as agent:
-        stdout, stderr = agent.communicate(timeout=300)
+        stdout, stderr = agent.communicate(timeout=scaled(300.0))
         assert agent.returncode == 0, stderr
     assert "agent r1: " in stdout
     assert "OFFBOARD" in watch.seen, watch.seen
@@ -214,6 +204,6 @@ def test_the_signal_trigger_waits_for_sigusr1_then_takes_control(sitl, tmp_path)
         agent.send_signal(signal.SIGUSR1)
         wait_for(lambda: vehicle.mode_name == velocity_mode, 120.0, velocity_mode)
         agent.send_signal(signal.SIGTERM)
-        assert agent.wait(timeout=120) == 0
+        assert agent.wait(timeout=scaled(120.0)) == 0
     assert set(watch.seen[:1]) == {"MANUAL"}
     assert handed_back(vehicle), watch.seen

@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from waiting import scaled
 
 from onboard.config import ConfigError
 from sim_hil.lockstep import run_lockstep
@@ -19,7 +20,7 @@ PAPER = {"Sim1 (left)", "Sim1 (right)", "Sim2 (left)", "Sim2 (right)", "Sim3 (le
 
 def swarm(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "onboard.cli", *args], capture_output=True,
-                          text=True, timeout=120, check=False)
+                          text=True, timeout=scaled(120.0), check=False)
 
 
 def test_every_paper_figure_has_a_scenario() -> None:

@@ -20,6 +20,7 @@ from typing import Any
 import pytest
 import yaml
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+from waiting import scaled
 
 from onboard.config import ConfigError
 from sim_hil.sitl_vehicle import SitlFleet, SitlFleetConfig, SitlVehicleConfig, load_fleet_config
@@ -60,11 +61,12 @@ def wait_ready(process: subprocess.Popen[str], count: int) -> list[tuple[int, in
 
 def stop(process: subprocess.Popen[str], timeout_s: float = 15.0) -> int:
     """SIGTERM, then its exit code; raises TimeoutExpired (after a kill) if it hangs. The
-    bound is generous: a loaded machine may take seconds to schedule the child's shutdown."""
+    bound is generous (and scaled): a loaded machine may take seconds to schedule the
+    child's shutdown."""
     if process.poll() is None:
         process.send_signal(signal.SIGTERM)
         try:
-            return process.wait(timeout=timeout_s)
+            return process.wait(timeout=scaled(timeout_s))
         except subprocess.TimeoutExpired:
             process.kill()
             process.wait(timeout=5)
@@ -73,7 +75,10 @@ def stop(process: subprocess.Popen[str], timeout_s: float = 15.0) -> int:
 
 
 def heartbeats(port: int, duration_s: float, until_count: int | None = None) -> list[Any]:
-    """The HEARTBEATs received within duration_s (returning early at until_count)."""
+    """The HEARTBEATs received within duration_s (returning early at until_count, and then
+    duration_s is a deadline, scaled for a slow machine)."""
+    if until_count is not None:
+        duration_s = scaled(duration_s)
     mav = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
         sock.bind(("127.0.0.1", 0))
@@ -137,10 +142,11 @@ def test_process_link_fault_flag_silences_the_vehicle_for_a_while() -> None:
     # its first pass), so the vehicle may still talk briefly as this test connects; on a
     # loaded machine that can be a second. What must happen: within the 5 s window, a whole
     # second with nothing at all, where the link being up would show ten LOCAL_POSITION_NED.
-    process, _ = start("--profile", "px4", "--silent-after", "0", "--silent-for", "5")
+    silence_s = scaled(5.0)
+    process, _ = start("--profile", "px4", "--silent-after", "0", "--silent-for", str(silence_s))
     try:
         ((_, port, _),) = wait_ready(process, 1)
-        assert falls_quiet(port, quiet_s=1.0, timeout_s=4.0)
+        assert falls_quiet(port, quiet_s=1.0, timeout_s=silence_s - 1.0)
         assert heartbeats(port, 10.0, until_count=1)  # back after the fault
     finally:
         stop(process)
@@ -153,7 +159,7 @@ def test_process_reports_a_bad_config_naming_the_key(tmp_path: Path) -> None:
         [swarm_executable(), "sitl-vehicle", "--config", str(path)],
         capture_output=True,
         text=True,
-        timeout=30,
+        timeout=scaled(30.0),
         check=False,
     )
     assert result.returncode != 0

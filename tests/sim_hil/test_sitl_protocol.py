@@ -18,6 +18,7 @@ from typing import Any
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+from waiting import holds_within, scaled
 
 from drivers.mavlink.profiles import (
     ARM_DISARM_FORCE_MAGIC,
@@ -82,10 +83,11 @@ class Gcs:
     def recv(
         self, kind: str, timeout_s: float = 3.0, where: Callable[[Any], bool] | None = None
     ) -> Any:
+        timeout_s = scaled(timeout_s)
         for message in self.messages(timeout_s):
             if message.get_type() == kind and (where is None or where(message)):
                 return message
-        raise AssertionError(f"no {kind} within {timeout_s} s")
+        raise AssertionError(f"no {kind} within {timeout_s:.1f} s")
 
     def drain(self) -> list[Any]:
         """Every message already waiting on the socket, read without waiting for more (a
@@ -104,6 +106,10 @@ class Gcs:
         return found
 
     def collect(self, kind: str, duration_s: float, until_count: int | None = None) -> list[Any]:
+        """Every ``kind`` within ``duration_s`` (a window), or the first ``until_count`` of
+        them (then ``duration_s`` is a deadline, scaled for a slow machine)."""
+        if until_count is not None:
+            duration_s = scaled(duration_s)
         found = []
         for message in self.messages(duration_s):
             if message.get_type() == kind:
@@ -128,13 +134,20 @@ class Gcs:
         )
 
     def stream_velocity(self, north: float, east: float, mask: int, duration_s: float) -> None:
-        self.stream_velocity_until(north, east, mask, lambda: False, duration_s)
+        """Stream targets at 20 Hz for ``duration_s`` (a window, not scaled)."""
+        self._stream_velocity(north, east, mask, lambda: False, duration_s)
 
     def stream_velocity_until(
         self, north: float, east: float, mask: int, condition: Callable[[], bool], timeout_s: float
     ) -> bool:
-        """Stream targets at 20 Hz until condition holds (checked right after a send)."""
-        deadline = time.monotonic() + timeout_s
+        """Stream targets at 20 Hz until condition holds (checked right after a send), for
+        at most the scaled ``timeout_s``."""
+        return self._stream_velocity(north, east, mask, condition, scaled(timeout_s))
+
+    def _stream_velocity(
+        self, north: float, east: float, mask: int, condition: Callable[[], bool], window_s: float
+    ) -> bool:
+        deadline = time.monotonic() + window_s
         while time.monotonic() < deadline:
             self.velocity(north, east, mask)
             if condition():
@@ -147,13 +160,7 @@ class Gcs:
         return self.recv("PARAM_VALUE", 3.0, lambda m: m.param_id == name)
 
 
-def wait_until(condition: Callable[[], bool], timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if condition():
-            return True
-        time.sleep(0.01)
-    return condition()
+wait_until = holds_within
 
 
 def vehicle_clock(vehicle: Any) -> Callable[[Any], float]:
@@ -414,14 +421,15 @@ def test_set_message_interval_and_request_data_stream_change_rates(fresh: Any) -
     vehicle, gcs = fresh("ardupilot_rover")
     stamp = vehicle_clock(vehicle)
     local_position_ned = 32
-    # Rates are read from the messages' own stamps (default 10 Hz: 100 ms apart); everything
-    # after the ACK was sent after the change.
+    # The rate applied is the one the vehicle reports (MESSAGE_INTERVAL); the rate streamed is
+    # read from the messages' own stamps (default 10 Hz: 100 ms apart) over a long window.
+    # Everything after the ACK was sent after the change.
     assert gcs.command(511, local_position_ned, 20_000).result == M.MAV_RESULT_ACCEPTED
-    fast = gcs.collect("LOCAL_POSITION_NED", 5.0, until_count=21)
-    assert len(fast) == 21
-    assert median_interval_ms(fast) == pytest.approx(20, abs=6)  # 50 Hz
     gcs.command(510, local_position_ned)
     assert gcs.recv("MESSAGE_INTERVAL", 5.0).interval_us == 20_000
+    fast = gcs.collect("LOCAL_POSITION_NED", 10.0, until_count=101)  # 2 s at 50 Hz
+    assert len(fast) == 101
+    assert_streamed_at(fast, interval_ms=20.0, slower_than_ms=100.0)
     gcs.send(M.MAVLink_request_data_stream_message(1, 1, 6, 0, 0))  # POSITION group off
     assert wait_until(lambda: vehicle.schedule.interval_us("GLOBAL_POSITION_INT") == -1, 5.0)
     off_s = time.monotonic()
@@ -429,9 +437,26 @@ def test_set_message_interval_and_request_data_stream_change_rates(fresh: Any) -
     late = [m for m in gcs.collect("GLOBAL_POSITION_INT", 0.5) if stamp(m) >= off_s]
     assert late == []
     gcs.send(M.MAVLink_request_data_stream_message(1, 1, 6, 20, 1))
-    slow = gcs.collect("GLOBAL_POSITION_INT", 5.0, until_count=11)
-    assert len(slow) == 11
-    assert median_interval_ms(slow) == pytest.approx(50, abs=12)  # 20 Hz
+    assert wait_until(lambda: vehicle.schedule.interval_us("GLOBAL_POSITION_INT") == 50_000, 5.0)
+    slow = gcs.collect("GLOBAL_POSITION_INT", 15.0, until_count=41)  # 2 s at 20 Hz
+    assert len(slow) == 41
+    assert_streamed_at(slow, interval_ms=50.0, slower_than_ms=1000.0 / 3.0)
+
+
+def assert_streamed_at(messages: list[Any], interval_ms: float, slower_than_ms: float) -> None:
+    """The messages' mean spacing on the vehicle's own clock is the interval asked for.
+
+    A vehicle starved of CPU sends late, never early, and over a 2 s window one late pass
+    cannot move the mean much: so the mean may not be shorter than the interval (a halved
+    interval or a doubled rate fails), and a sustained starvation may stretch it by up to
+    half before the test fails; the rate it had before (``slower_than_ms``) stays far out.
+    """
+    stamps = [m.time_boot_ms for m in messages]
+    mean_ms = (stamps[-1] - stamps[0]) / (len(stamps) - 1)
+    assert interval_ms * 0.95 <= mean_ms <= min(interval_ms * 1.5, slower_than_ms * 0.6), (
+        mean_ms,
+        median_interval_ms(messages),
+    )
 
 
 # ---------------------------------------------------------------- modes and arming

@@ -26,13 +26,17 @@ import sys
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+from waiting import holds_within, scaled, wait_for
 
 from sim_hil.sitl_vehicle import SitlFleet, SitlFleetConfig, SitlVehicleConfig
 
-pytestmark = pytest.mark.timeout(120)
+# MAVProxy loads dozens of modules before it opens its link: on a loaded machine that alone
+# has taken over 20 s, so the waits below are sized for a machine several times slower.
+pytestmark = pytest.mark.timeout(300)
 
 MAVPROXY_INITIAL_MODE = {
     "ardupilot_rover": "MANUAL",
@@ -63,10 +67,13 @@ class LineReader:
         self._queue.put(None)
 
     def wait_for(self, pattern: str, timeout_s: float) -> re.Match[str]:
+        """The first line matching ``pattern``; fails after the scaled ``timeout_s`` with
+        every line seen so far."""
         regex = re.compile(pattern)
         for seen in self.lines:
             if match := regex.search(seen):
                 return match
+        timeout_s = scaled(timeout_s)
         deadline = time.monotonic() + timeout_s
         while (remaining := deadline - time.monotonic()) > 0:
             try:
@@ -79,7 +86,9 @@ class LineReader:
             if match := regex.search(line):
                 return match
         output = "\n".join(self.lines)
-        raise AssertionError(f"no line matching {pattern!r} within {timeout_s} s:\n{output}")
+        raise AssertionError(
+            f"no line matching {pattern!r} within {timeout_s:.1f} s; seen:\n{output}"
+        )
 
 
 def start_mavproxy(port: int, state_dir: Path, env: dict[str, str]) -> subprocess.Popen[str]:
@@ -141,20 +150,20 @@ def test_mavproxy_detects_vehicle_shows_mode_and_fetches_parameters(
         process = start_mavproxy(vehicle.port, tmp_path, {})
         try:
             output = LineReader(process)
-            output.wait_for(r"Detected vehicle 1:1", 20.0)
-            output.wait_for(rf"Mode {MAVPROXY_INITIAL_MODE[profile]}\b", 10.0)
-            received = output.wait_for(r"Received (\d+) parameters", 30.0)
+            output.wait_for(r"Detected vehicle 1:1", 90.0)
+            output.wait_for(rf"Mode {MAVPROXY_INITIAL_MODE[profile]}\b", 30.0)
+            received = output.wait_for(r"Received (\d+) parameters", 90.0)
             assert int(received.group(1)) == len(vehicle.params)
             assert vehicle.ftp_requests >= 1  # it tried MAVFTP first and fell back
             if profile == "px4":
                 # PX4 refuses OFFBOARD without a setpoint stream: MAVProxy must show the
                 # refusal's STATUSTEXT, and the mode must not change.
                 send_mode_change(vehicle.port, profile, other_mode)
-                output.wait_for(r"Switching to Offboard is currently not available", 10.0)
+                output.wait_for(r"Switching to Offboard is currently not available", 30.0)
                 assert vehicle.mode_name == "POSCTL"
             else:
                 send_mode_change(vehicle.port, profile, other_mode)
-                output.wait_for(rf"Mode {other_mode}\b", 10.0)
+                output.wait_for(rf"Mode {other_mode}\b", 30.0)
             assert not any("fence breach" in line for line in output.lines)
             saved = (tmp_path / "mav.parm").read_text()
             for name in vehicle.params.names():
@@ -183,14 +192,13 @@ def test_mavproxy_signing_key_is_required_by_a_signing_vehicle(
         try:
             output = LineReader(process)
             if right:
-                received = output.wait_for(r"Received (\d+) parameters", 30.0)
+                received = output.wait_for(r"Received (\d+) parameters", 120.0)
                 assert int(received.group(1)) == len(vehicle.params)
                 assert vehicle.rejected_signature_count == 0
             else:
-                deadline = time.monotonic() + 20.0
-                while vehicle.rejected_signature_count < 5 and time.monotonic() < deadline:
-                    time.sleep(0.05)
-                assert vehicle.rejected_signature_count >= 5
+                wait_for(lambda: vehicle.rejected_signature_count >= 5, 90.0,
+                         "five frames with a wrong signature rejected",
+                         last_seen=lambda: (vehicle.rejected_signature_count, output.lines))
                 assert vehicle.codec.counters.accepted == 0
                 assert not any("parameters" in line for line in output.lines)
         finally:
@@ -228,7 +236,7 @@ def test_mavsdk_discovers_arms_and_flies_offboard_velocity(profile: str, connect
                 else f"udpout://127.0.0.1:{vehicle.port}"
             )
             sdk.add_any_connection(url)
-            system = sdk.first_autopilot(15.0)
+            system = sdk.first_autopilot(scaled(60.0))
             assert system is not None, "MAVSDK did not discover the vehicle"
             action, offboard, telemetry = Action(system), Offboard(system), Telemetry(system)
             telemetry.set_rate_position_velocity_ned(20.0)
@@ -240,27 +248,34 @@ def test_mavsdk_discovers_arms_and_flies_offboard_velocity(profile: str, connect
             if pre_stream is not None:
                 # PX4 needs more than 1 s of setpoints before it accepts OFFBOARD: wait until
                 # the vehicle itself has counted that long a stream from MAVSDK.
-                deadline = time.monotonic() + 15.0
-                while time.monotonic() < deadline and not (
-                    vehicle.rules.offboard_stream_s(time.monotonic())
-                    > pre_stream.min_duration_s + 0.2
-                ):
-                    time.sleep(0.02)
+                wait_for(lambda: vehicle.rules.offboard_stream_s(time.monotonic())
+                         > pre_stream.min_duration_s + 0.2, 60.0,
+                         "the vehicle to count a long enough setpoint stream from MAVSDK",
+                         last_seen=lambda: vehicle.rules.offboard_stream_s(time.monotonic()))
             offboard.start()
             assert vehicle.mode_name == vehicle.profile.velocity_mode
+            # MAVSDK's own telemetry follows the command: the velocity it reports is the one
+            # commanded (scale and axes), and the position it reports moves along it. Judged
+            # by MAVSDK's values only, never by this thread's clock, so a descheduled test
+            # thread cannot move the figures: a swapped, mirrored or mis-scaled axis fails.
             start = telemetry.position_velocity_ned().position
-            started_s = time.monotonic()
-            time.sleep(2.0)
+            def reported_velocity() -> Any:
+                v = telemetry.position_velocity_ned().velocity
+                return v if (v.north_m_s, v.east_m_s) == pytest.approx(velocity, abs=0.02) else None
+
+            reported = wait_for(reported_velocity, 30.0,
+                                f"MAVSDK to report the commanded velocity {velocity}",
+                                last_seen=lambda: telemetry.position_velocity_ned().velocity)
+            assert reported.down_m_s == pytest.approx(0.0, abs=0.02)
+
+            def displacement() -> tuple[float, float]:
+                end = telemetry.position_velocity_ned().position
+                return (end.north_m - start.north_m, end.east_m - start.east_m)
+
+            moved = wait_for(lambda: (d := displacement())[0] >= 0.5 and d, 60.0,
+                             "MAVSDK's position to move 0.5 m north", last_seen=displacement)
+            assert moved[1] / moved[0] == pytest.approx(velocity[1] / velocity[0], abs=0.08)
             end = telemetry.position_velocity_ned().position
-            elapsed_s = time.monotonic() - started_s
-            moved = (end.north_m - start.north_m, end.east_m - start.east_m)
-            # MAVSDK's own telemetry follows the command: displacement = v · t. The window is
-            # timed by this thread and the positions are MAVSDK's latest (20 Hz), so a loaded
-            # machine skews both ends: 30 % slack, still failing a swapped, mirrored or
-            # mis-scaled axis.
-            for axis in range(2):
-                expected_m = velocity[axis] * elapsed_s
-                assert moved[axis] == pytest.approx(expected_m, abs=0.3 * expected_m + 0.02)
             assert end.north_m > 2.0  # positions are in the shared frame, from the start pose
             assert end.east_m > -1.0
             offboard.stop()
@@ -291,26 +306,24 @@ def test_mavsdk_discovers_and_arms_a_blimp_but_cannot_fly_it_offboard() -> None:
         sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
         try:
             sdk.add_any_connection(f"udpout://127.0.0.1:{vehicle.port}")
-            system = sdk.first_autopilot(15.0)
+            system = sdk.first_autopilot(scaled(60.0))
             assert system is not None, "MAVSDK did not discover the vehicle"
             action, offboard, telemetry = Action(system), Offboard(system), Telemetry(system)
             action.arm()
             assert vehicle.armed
-            deadline = time.monotonic() + 5.0
-            position = telemetry.position_velocity_ned().position
-            while math.isnan(position.north_m) and time.monotonic() < deadline:
-                time.sleep(0.05)  # MAVSDK reports NaN until its first LOCAL_POSITION_NED
+            # MAVSDK reports NaN until its first LOCAL_POSITION_NED.
+            def first_position() -> Any:
                 position = telemetry.position_velocity_ned().position
+                return None if math.isnan(position.north_m) else position
+
+            position = wait_for(first_position, 30.0, "MAVSDK's first position")
             assert (position.north_m, position.east_m) == pytest.approx((1.0, 2.0))
             offboard.set_velocity_ned(VelocityNedYaw(0.5, 0.0, 0.0, 0.0))
             with pytest.raises(OffboardError):
                 offboard.start()
             assert vehicle.mode_name == "VELOCITY"
             # MAVSDK streams the setpoint anyway; the Blimp drops every one of them.
-            deadline = time.monotonic() + 3.0
-            while vehicle.rules.targets_dropped == 0 and time.monotonic() < deadline:
-                time.sleep(0.02)
-            assert vehicle.rules.targets_dropped > 0
+            assert holds_within(lambda: vehicle.rules.targets_dropped > 0, 30.0)
             assert vehicle.velocity_ned_mps[:2] == (0.0, 0.0)
         finally:
             sdk.destroy()

@@ -41,6 +41,7 @@ import numpy as np
 import psutil
 import pytest
 import yaml
+from waiting import scaled, wait_for
 
 from drivers.mcap_log.errors import TruncatedLogError
 from drivers.mcap_log.reader import LoggedMessage, RecoveredLog, read_log
@@ -59,7 +60,7 @@ from sim_hil.sitl.runner import (
     give_go,
 )
 
-pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(400)]
 
 SWARM_ID = "proc"
 CONTROL_HZ = 20.0
@@ -71,8 +72,8 @@ SETTLED_S = 1.0  # after every robot is seen moving, before the windows compared
 # A BLOCK put waiting on the dead station would stall the loop for block_timeout_s (0.5 s,
 # drivers.zenoh_link.config) before Zenoh closes the link: a gap this long is that stall.
 STALL_S = 0.4
-READY_TIMEOUT_S = 60.0
-STOP_GRACE_S = 30.0
+READY_TIMEOUT_S = scaled(120.0)  # three agents importing and compiling on a loaded machine
+STOP_GRACE_S = scaled(30.0)
 LAMP_M = (3.0, 2.5)
 # blimp_room's first three blimps and its lamp moved 5.6 m away from them: at 0.3 m/s they
 # are still on their way at the end, and without stop_below_z nothing makes them hold.
@@ -204,7 +205,7 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> Flight:
             os.kill(gcs.pid, signal.SIGKILL)  # by PID: the station this test started
             kill_wall_s = time.time()
             assert gcs.process is not None
-            gcs_exit_code = gcs.process.wait(timeout=10)
+            gcs_exit_code = gcs.process.wait(timeout=scaled(10.0))
 
             fly_until(agents, vehicles, time.monotonic() + AFTER_KILL_S)
             # All agents at once, so none flies on without the others while they stop; then
@@ -307,11 +308,8 @@ def test_every_process_stopped_cleanly_and_nothing_is_left(flight: Flight) -> No
     def left() -> list[int]:
         return [p.pid for p in flight.processes if alive(p)]
 
-    deadline = time.monotonic() + 10.0
-    while left():
-        if time.monotonic() > deadline:
-            pytest.fail(f"processes left behind: {left()}")
-        time.sleep(0.1)
+    wait_for(lambda: not left(), 20.0, "every process started to have exited",
+             last_seen=left, poll_s=0.1)
 
 
 def test_agents_exchange_poses_and_move_towards_the_lamp(
@@ -414,7 +412,7 @@ def test_replay_summarises_the_killed_recording_and_the_black_boxes(flight: Flig
     files = [*sorted((flight.out / "gcs").glob("*.mcap")),
              *sorted((flight.out / "blackbox").glob("*.mcap"))]
     result = subprocess.run(swarm_argv("replay", *map(str, files), "--summary"),
-                            capture_output=True, text=True, timeout=120, check=False)
+                            capture_output=True, text=True, timeout=scaled(120.0), check=False)
     assert result.returncode == 1, result.stderr  # 1: a damaged file, the rest still used
     summary = result.stdout + result.stderr
     assert all(robot_id in summary for robot_id in flight.robot_ids), summary

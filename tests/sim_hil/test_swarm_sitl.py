@@ -10,10 +10,12 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import psutil
 import pytest
+from waiting import scaled, wait_for
 
 from sim_hil.lockstep import run_lockstep
 from sim_hil.scenario import load_scenario
@@ -25,13 +27,33 @@ def sitl(*args: str) -> list[str]:
     return [sys.executable, "-m", "onboard.cli", "sitl", "--headless", *args]
 
 
-def run_and_watch(argv: list[str], *, timeout_s: float = 240.0,
-                  stop_after_s: float | None = None, stop_signal: int = signal.SIGINT,
-                  kill_child: str | None = None) -> tuple[int, str, set[psutil.Process]]:
-    """Run to the end; returns exit code, stderr, and every descendant PID ever seen."""
+# A whole swarm's start is import- and compile-bound (every agent a fresh interpreter): on a
+# loaded 2-core machine it has taken minutes for 20 robots, so deadlines grow with the swarm.
+RUN_TIMEOUT_S = 240.0
+RUN_TIMEOUT_PER_ROBOT_S = 12.0
+
+
+def flying(out: Path, robots: int) -> Callable[[], bool]:
+    """True once every robot's agent has opened its black box: the swarm is up and flying."""
+    return lambda: len(list((out / "blackbox").glob("blackbox-r*_0000.mcap"))) >= robots
+
+
+def run_and_watch(argv: list[str], *, timeout_s: float = RUN_TIMEOUT_S,
+                  stop_when: Callable[[], bool] | None = None, stop_after_s: float = 0.0,
+                  stop_signal: int = signal.SIGINT, kill_child: str | None = None,
+                  kill_when: Callable[[], bool] = lambda: True,
+                  ) -> tuple[int, str, set[psutil.Process]]:
+    """Run to the end; returns exit code, stderr, and every descendant PID ever seen.
+
+    ``stop_when``: send ``stop_signal`` ``stop_after_s`` after the condition first holds.
+    ``kill_child``: SIGKILL the first child whose command line names it, once ``kill_when``.
+    ``timeout_s`` is scaled for a slow machine (tests/waiting.py).
+    """
+    timeout_s = scaled(timeout_s)
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     seen: dict[int, psutil.Process] = {}
     start = time.monotonic()
+    stop_at_s: float | None = None
     try:
         while proc.poll() is None:
             try:
@@ -39,20 +61,23 @@ def run_and_watch(argv: list[str], *, timeout_s: float = 240.0,
             except psutil.NoSuchProcess:
                 break
             seen.update((c.pid, c) for c in children)
-            elapsed = time.monotonic() - start
-            if kill_child is not None and elapsed > 15:
+            now_s = time.monotonic()
+            if kill_child is not None and kill_when():
                 victim = next((c for c in children
-                               if any(kill_child in part for part in c.cmdline())), None)
+                               if any(kill_child in part for part in _cmdline(c))), None)
                 if victim is not None:
                     victim.kill()
                     kill_child = None
-            if stop_after_s is not None and elapsed > stop_after_s:
+            if stop_when is not None and stop_when():
+                stop_at_s, stop_when = now_s + stop_after_s, None
+            if stop_at_s is not None and now_s >= stop_at_s:
                 proc.send_signal(stop_signal)
-                stop_after_s = None
-            if elapsed > timeout_s:
-                raise AssertionError("swarm sitl did not finish in time")
+                stop_at_s = None
+            if now_s - start > timeout_s:
+                raise AssertionError(f"swarm sitl did not finish within {timeout_s:.0f} s; "
+                                     f"children then: {[_cmdline(c)[-3:] for c in children]}")
             time.sleep(0.2)
-        _, err = proc.communicate(timeout=60)
+        _, err = proc.communicate(timeout=scaled(60.0))
     finally:
         if proc.poll() is None:  # the test failed mid-run: end what it started, by identity
             proc.kill()
@@ -61,6 +86,13 @@ def run_and_watch(argv: list[str], *, timeout_s: float = 240.0,
                 with contextlib.suppress(psutil.NoSuchProcess):
                     child.kill()
     return proc.returncode, err, set(seen.values())
+
+
+def _cmdline(process: psutil.Process) -> list[str]:
+    try:
+        return process.cmdline()
+    except (psutil.NoSuchProcess, psutil.ZombieProcess, psutil.AccessDenied):
+        return []
 
 
 def running(process: psutil.Process) -> bool:
@@ -73,12 +105,11 @@ def running(process: psutil.Process) -> bool:
 
 
 def assert_nothing_left(processes: set[psutil.Process]) -> None:
-    deadline = time.monotonic() + 10
-    alive = [p for p in processes if running(p)]
-    while alive and time.monotonic() < deadline:
-        time.sleep(0.2)
-        alive = [p for p in processes if running(p)]
-    assert not alive, f"processes left behind: {[p.pid for p in alive]}"
+    def alive() -> list[int]:
+        return [p.pid for p in processes if running(p)]
+
+    wait_for(lambda: not alive(), 20.0, "every process of the run to have exited",
+             last_seen=alive, poll_s=0.2)
 
 
 @pytest.fixture(scope="module")
@@ -143,8 +174,9 @@ def test_level_curve_scenario_keeps_its_error_under_threshold(tmp_path: Path) ->
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["sigint", "sigterm"])
 def test_teardown_on_signal_leaves_nothing(tmp_path: Path, sig: int) -> None:
-    code, err, pids = run_and_watch(sitl("--out", str(tmp_path)), stop_after_s=12,
-                                    stop_signal=sig)
+    # Stopped 4 s into the flight: after every agent is up, before the goal (about 25 s).
+    code, err, pids = run_and_watch(sitl("--out", str(tmp_path)), stop_when=flying(tmp_path, 4),
+                                    stop_after_s=4.0, stop_signal=sig)
     assert code in (0, 1), err  # metrics of the part that ran; interrupted before the goal
     assert (tmp_path / "metrics.json").exists()
     assert len(pids) >= 6
@@ -159,7 +191,8 @@ def test_timeout_fails_the_criteria_and_leaves_nothing(tmp_path: Path) -> None:
 
 
 def test_crashed_child_is_reported_with_its_log_and_everything_stops(tmp_path: Path) -> None:
-    code, err, pids = run_and_watch(sitl("--out", str(tmp_path)), kill_child="r2.yaml")
+    code, err, pids = run_and_watch(sitl("--out", str(tmp_path)), kill_child="r2.yaml",
+                                    kill_when=flying(tmp_path, 4))
     assert code == 2
     assert "agent-r2" in err, err
     assert "exit code -9" in err, err
@@ -170,7 +203,7 @@ def test_crashed_child_is_reported_with_its_log_and_everything_stops(tmp_path: P
 def test_bad_scenario_fails_with_a_clear_message(tmp_path: Path) -> None:
     result = subprocess.run(sitl("configs/scenarios/blimp_room.yaml", "--out", str(tmp_path),
                                  "--set", "process.control_rate_hz=-5"),
-                            capture_output=True, text=True, timeout=60, check=False)
+                            capture_output=True, text=True, timeout=scaled(60.0), check=False)
     assert result.returncode == 2
     assert "process.control_rate_hz" in result.stderr
     assert "Traceback" not in result.stderr
@@ -217,22 +250,24 @@ def test_router_mode_and_fixed_ports(tmp_path: Path) -> None:
 
 def test_a_base_port_too_high_for_the_swarm_is_a_bad_scenario(tmp_path: Path) -> None:
     result = subprocess.run(sitl("--out", str(tmp_path), "--set", "process.base_port=65533"),
-                            capture_output=True, text=True, timeout=60, check=False)
+                            capture_output=True, text=True, timeout=scaled(60.0), check=False)
     assert result.returncode == 2
     assert "process.base_port" in result.stderr
     assert "Traceback" not in result.stderr
 
 
+@pytest.mark.timeout(900)
 @pytest.mark.parametrize("path", sorted(Path("configs/scenarios").glob("*.yaml")),
                          ids=lambda p: p.stem)
 def test_every_scenario_runs_in_process_mode(tmp_path: Path, path: Path) -> None:
     """Both modes read every scenario file; a short process-mode run records every robot."""
+    count = load_scenario(path).swarm.count
     code, err, pids = run_and_watch(sitl(str(path), "--out", str(tmp_path), "--duration", "6",
-                                         "--no-stop-at-goal"))
+                                         "--no-stop-at-goal"),
+                                    timeout_s=RUN_TIMEOUT_S + RUN_TIMEOUT_PER_ROBOT_S * count)
     assert code in (0, 1), err  # success is only required of the realistic ones (above)
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert metrics["steps"] > 10
-    count = load_scenario(path).swarm.count
     assert len(list((tmp_path / "blackbox").glob("blackbox-r*_0000.mcap"))) == count
     assert_nothing_left(pids)
 
@@ -258,13 +293,13 @@ def test_external_vehicles_only_the_light_sensors_are_simulated(tmp_path: Path) 
             [sys.executable, "-m", "onboard.cli", "sitl-vehicle", "--config", str(fleet_path)],
             stdout=log, stderr=subprocess.STDOUT)
     try:
-        deadline = time.monotonic() + 60
-        ports: list[str] = []
-        while len(ports) < scenario.swarm.count:
-            assert time.monotonic() < deadline, log_path.read_text()
+        def ready_ports() -> list[str]:
             assert vehicles.poll() is None, log_path.read_text()
-            ports = re.findall(r"SITL-READY system_id=\d+ port=(\d+)", log_path.read_text())
-            time.sleep(0.1)
+            return re.findall(r"SITL-READY system_id=\d+ port=(\d+)", log_path.read_text())
+
+        ports = wait_for(lambda: len(p := ready_ports()) >= scenario.swarm.count and p, 60.0,
+                         "every external vehicle's READY line",
+                         last_seen=log_path.read_text, poll_s=0.1)
         endpoints = "[" + ",".join(f"udpout:127.0.0.1:{p}" for p in ports) + "]"
         out = tmp_path / "run"
         code, err, pids = run_and_watch(sitl("configs/scenarios/blimp_room.yaml", "--out",
@@ -277,4 +312,4 @@ def test_external_vehicles_only_the_light_sensors_are_simulated(tmp_path: Path) 
         assert vehicles.poll() is None  # the external vehicles are not the runner's to stop
     finally:
         vehicles.terminate()
-        vehicles.wait(timeout=20)
+        vehicles.wait(timeout=scaled(20.0))
