@@ -11,7 +11,8 @@
                      or {kind: motion_capture, system: vicon, hostname: ..., ...}
     controller: {...}                        # onboard.config.ControllerConfig, as in scenarios
     rates: {control_hz: 20, pose_hz: 20, telemetry_hz: 10}
-    zenoh: {swarm_id: lab, session: {kind: embedded}}           # drivers.zenoh_link.config
+    zenoh: {swarm_id: lab, session: {kind: embedded},           # drivers.zenoh_link.config
+            security: {kind: mtls, ...}}       # required: mtls, or {kind: none} said out loud
     blackbox: {directory: logs/blackbox, max_file_mb: 256}
     start: {trigger: immediate}              # or {trigger: armed} / {trigger: mode, mode: GUIDED}
                                              # or {trigger: flag}: swarm agent --go
@@ -127,6 +128,16 @@ class AgentConfig(StrictModel):
             return validate_id(value)
         except Exception as exc:
             raise ValueError(str(exc)) from None
+
+    @field_validator("zenoh")
+    @classmethod
+    def _security_said(cls, zenoh: ZenohConfig) -> ZenohConfig:
+        if zenoh.security is None:
+            raise ValueError(
+                "security: say how the swarm network is secured: {kind: mtls, ca_certificate, "
+                "certificate, private_key, roster} (swarm deploy issues them; "
+                "drivers/zenoh_link/security.py), or {kind: none} for an open network")
+        return zenoh
 
     @field_validator("initial_heading")
     @classmethod

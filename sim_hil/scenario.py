@@ -255,6 +255,12 @@ class ProcessConfig(StrictModel):
         "tool that attaches to the vehicles)",
     )
     pose_timeout_s: float = Field(1.0, gt=0)
+    security: Literal["mtls", "none"] = Field(
+        "mtls",
+        description="mtls: a CA made for the run (<out>/pki), one certificate per process, "
+        "mutual TLS and per-robot access control, as a deployed swarm; none: an open network "
+        "that any local process can join and steer (swarm sitl --insecure)",
+    )
     ready_timeout_s: float | None = Field(
         None, gt=0,
         description="how long each start phase (vehicles, ground station, each agent, the "

@@ -9,7 +9,12 @@ from waiting import scaled
 # time windows, or a real rsync push, share one pytest-xdist worker: at most one of them
 # runs at a time, so none starves another's windows; the light tests (and the clean-venv
 # install, which is long but has no time window) spread over the other worker.
-HEAVY_MODULES = ("test_swarm_sitl.py", "test_swarm_processes.py", "test_sitl_real_clients.py")
+HEAVY_MODULES = (
+    "test_swarm_sitl.py",
+    "test_swarm_processes.py",
+    "test_swarm_security.py",
+    "test_sitl_real_clients.py",
+)
 HEAVY_TESTS = ("test_push_to_local_targets_and_roll_back",)
 
 

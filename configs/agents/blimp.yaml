@@ -31,6 +31,17 @@ controller:
 rates: {control_hz: 20.0, pose_hz: 20.0, telemetry_hz: 10.0}
 zenoh:
   swarm_id: lab
-  session: {kind: client, connect: ["tcp/192.168.1.10:7447"]}
+  session: {kind: client, connect: ["tls/192.168.1.10:7447"]}
+  # Mutual TLS with the swarm CA's certificates and per-robot access control (issued by
+  # `swarm deploy render`; drivers/zenoh_link/security.py).
+  security:
+    kind: mtls
+    ca_certificate: /etc/swarm/pki/ca.pem
+    certificate: /etc/swarm/pki/robot.blimp1.g1.pem
+    private_key: /etc/swarm/pki/robot.blimp1.g1.key
+    revoked: /etc/swarm/pki/revoked.json
+    roster:
+      robots: {blimp1: robot.blimp1.g1, blimp2: robot.blimp2.g1, blimp3: robot.blimp3.g1}
+      observers: [gcs.gcs.g1]
 blackbox: {directory: /var/log/swarm/blackbox, max_file_mb: 256}
 start: {trigger: armed}

@@ -28,5 +28,8 @@ controller:
 zenoh:
   swarm_id: arena
   session: {kind: peer, listen: ["tcp/0.0.0.0:7447"], connect: ["tcp/10.0.0.11:7447"], gossip: true}
+  # An open network, said out loud: any machine on the arena's network can steer this robot.
+  # The agent warns at every start. Use {kind: mtls, ...} (configs/agents/blimp.yaml) to fly.
+  security: {kind: none}
 blackbox: {directory: logs/blackbox}
 start: {trigger: mode, mode: GUIDED}

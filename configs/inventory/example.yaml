@@ -23,9 +23,13 @@ defaults:
     formation: {gain: 0.3, spacing_m: 0.6, axes: [q, n]}
   rates: {control_hz: 20.0, pose_hz: 20.0, telemetry_hz: 10.0}
   zenoh:
-    session: {kind: client, connect: ["tcp/192.168.1.10:7447"]}
+    session: {kind: client, connect: ["tls/192.168.1.10:7447"]}
   blackbox: {directory: /var/log/swarm/blackbox, max_file_mb: 256}
   start: {trigger: armed}
+# Secure by default (this is the default, written out): mutual TLS with the swarm CA kept in
+# pki/ next to this file (created by the first render or push; keep pki/ca.key private),
+# per-robot access control; the ground station's config from `swarm deploy gcs-config`.
+security: {kind: mtls, pki_dir: pki, ground_stations: [gcs]}
 ssh: {user: swarm}
 layout: {root: /opt/swarm, config_dir: /etc/swarm, service: swarm-agent}
 robots:

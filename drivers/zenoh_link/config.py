@@ -39,6 +39,12 @@ from pydantic import Field, field_validator, model_validator
 
 from drivers.zenoh_link.errors import KeyExprError
 from drivers.zenoh_link.keys import validate_id
+from drivers.zenoh_link.security import (
+    MutualTls,
+    SecurityConfig,
+    access_control_json,
+    tls_link_json,
+)
 from onboard.config import StrictModel
 
 LOOPBACK_HOST: Final = "127.0.0.1"
@@ -54,8 +60,8 @@ def _check_endpoints(endpoints: tuple[str, ...]) -> tuple[str, ...]:
     return endpoints
 
 
-def loopback_endpoint(port: int) -> str:
-    return f"tcp/{LOOPBACK_HOST}:{port}"
+def loopback_endpoint(port: int, protocol: Literal["tcp", "tls"] = "tcp") -> str:
+    return f"{protocol}/{LOOPBACK_HOST}:{port}"
 
 
 class EmbeddedSession(StrictModel):
@@ -131,6 +137,26 @@ class ZenohConfig(StrictModel):
     swarm_id: str = "default"
     session: SessionConfig = Field(default_factory=EmbeddedSession)
     block_timeout_s: float = Field(0.5, gt=0, le=60)
+    security: SecurityConfig | None = None
+    """mtls or none (security.py); an agent's config must say which (agent_config.py)."""
+
+    @model_validator(mode="after")
+    def _tls_endpoints(self) -> ZenohConfig:
+        if not isinstance(self.security, MutualTls):
+            return self
+        if isinstance(self.session, FileSession):
+            raise ValueError("security: mtls cannot be combined with a raw Zenoh file "
+                             "session (configure TLS in that file, or use another session kind)")
+        endpoints = [*getattr(self.session, "listen", ()), *getattr(self.session, "connect", ())]
+        plain = [e for e in endpoints if not e.startswith("tls/")]
+        if plain:
+            raise ValueError(f"session: with security mtls every endpoint is tls/..., not "
+                             f"{', '.join(plain)}")
+        return self
+
+    @property
+    def secured(self) -> bool:
+        return isinstance(self.security, MutualTls)
 
     @field_validator("swarm_id")
     @classmethod
@@ -146,12 +172,17 @@ def zenoh_json(
     *,
     block_timeout_s: float,
     listen_override: tuple[str, ...] | None = None,
+    security: SecurityConfig | None = None,
+    swarm_id: str = "default",
 ) -> dict[str, Any]:
     """The Zenoh configuration (as JSON) for a non-file session.
 
     ``listen_override`` replaces the listen endpoints: the embedded session's fallback to an
-    ephemeral port when another process holds the rendezvous.
+    ephemeral port when another process holds the rendezvous. With ``security`` mtls, the
+    embedded session's loopback endpoints are TLS, and the TLS link settings and the swarm's
+    access control (security.py) are added.
     """
+    secure = isinstance(security, MutualTls)
     if isinstance(session, FileSession):
         raise TypeError("a file session is read by Zenoh itself")
     mode: str
@@ -160,8 +191,9 @@ def zenoh_json(
     gossip, multicast, interface = True, False, None
     if isinstance(session, EmbeddedSession):
         mode = "peer"
-        listen = (loopback_endpoint(session.rendezvous_port),)
-        connect = tuple(loopback_endpoint(port) for port in session.connect_ports)
+        protocol: Literal["tcp", "tls"] = "tls" if secure else "tcp"
+        listen = (loopback_endpoint(session.rendezvous_port, protocol),)
+        connect = tuple(loopback_endpoint(port, protocol) for port in session.connect_ports)
     elif isinstance(session, PeerSession):
         mode, listen, connect = "peer", session.listen, session.connect
         gossip, multicast = session.gossip, session.multicast
@@ -175,20 +207,21 @@ def zenoh_json(
     multicast_json: dict[str, Any] = {"enabled": multicast}
     if interface is not None:
         multicast_json["interface"] = interface
-    return {
+    link: dict[str, Any] = {
+        "tx": {
+            "queue": {
+                "congestion_control": {"block": {"wait_before_close": int(block_timeout_s * 1e6)}}
+            }
+        }
+    }
+    document: dict[str, Any] = {
         "mode": mode,
         "listen": {"endpoints": list(listen)},
         "connect": {"endpoints": list(connect)},
         "scouting": {"multicast": multicast_json, "gossip": {"enabled": gossip}},
-        "transport": {
-            "link": {
-                "tx": {
-                    "queue": {
-                        "congestion_control": {
-                            "block": {"wait_before_close": int(block_timeout_s * 1e6)}
-                        }
-                    }
-                }
-            }
-        },
+        "transport": {"link": link},
     }
+    if isinstance(security, MutualTls):
+        link["tls"] = tls_link_json(security)
+        document["access_control"] = access_control_json(swarm_id, security.roster)
+    return document

@@ -7,6 +7,13 @@
     swarm deploy rollback --inventory swarm.yaml [--to 0.1.0] [--robot blimp1] [--restart]
     swarm deploy install-steps --inventory swarm.yaml --robot blimp1 --wheel FILE
                                                    # the same install, by hand, on the robot
+    swarm deploy pki status|rotate|revoke --inventory swarm.yaml [--robot blimp1]
+    swarm deploy gcs-config --inventory swarm.yaml --out gcs/ [--name gcs]
+                                                   # the ground station's Zenoh config
+
+Secure by default: the inventory's ``security`` (onboard/deploy/credentials.py) is mutual
+TLS with a swarm CA kept next to the inventory (created on the first render or push); each
+robot gets its certificate and key (0600) and the swarm's roster in its config.
 
 Every subcommand validates the inventory and every robot's generated config first (keys
 named ``robots[<id>].<key>``). ``--dry-run`` prints the exact ssh/rsync commands and runs
@@ -21,8 +28,10 @@ import tempfile
 from pathlib import Path
 
 import click
+import yaml
 
 from onboard.config import ConfigError
+from onboard.deploy.credentials import MtlsDeployment, SwarmCredentials
 from onboard.deploy.inventory import Inventory, load_inventory, render_all
 from onboard.deploy.push import (
     DeployError,
@@ -64,7 +73,7 @@ def deploy_command() -> None:
 def render_command(inventory_path: Path, out_dir: Path) -> None:
     """Write every robot's agent config, generated from the inventory."""
     inventory = _load(inventory_path)
-    for path in render_all(inventory, out_dir, str(inventory_path)):
+    for path in render_all(inventory, out_dir, str(inventory_path), click.echo):
         click.echo(f"wrote {path}")
 
 
@@ -113,7 +122,7 @@ def push_command(*, inventory_path: Path, wheel: Path, wheelhouse: Path | None,
         try:
             plans = plan_push(inventory, wheel, Path(staging), source=str(inventory_path),
                               version=version, wheelhouse=wheelhouse, robot_ids=robot_ids,
-                              restart=restart)
+                              restart=restart, echo=click.echo)
         except DeployError as exc:
             raise click.ClickException(str(exc)) from exc
         if dry_run:
@@ -178,3 +187,96 @@ def install_steps_command(inventory_path: Path, robot_id: str, wheel: Path) -> N
         f"(runs {SCRIPT_NAME})",
     ]
     click.echo("\n".join(lines))
+
+
+def _credentials(inventory: Inventory) -> SwarmCredentials:
+    credentials = inventory.credentials(click.echo)
+    if credentials is None or credentials.ca is None:
+        raise click.ClickException("the inventory runs an open network (security: none): "
+                                   "there are no credentials")
+    return credentials
+
+
+@deploy_command.group("pki")
+def pki_command() -> None:
+    """The swarm CA next to the inventory: status, rotation and revocation of credentials."""
+
+
+@pki_command.command("status")
+@_INVENTORY
+def pki_status_command(inventory_path: Path) -> None:
+    """Every current credential and every revoked one (issuing what is missing)."""
+    credentials = _credentials(_load(inventory_path))
+    assert credentials.ca is not None
+    for name, cn in sorted(credentials.ca.current_common_names().items()):
+        click.echo(f"current  {name:24s} {cn}")
+    for cn in sorted(credentials.ca.revoked_common_names()):
+        click.echo(f"revoked  {cn}")
+
+
+def _change(inventory_path: Path, robot_ids: tuple[str, ...], revoke: bool) -> None:
+    inventory = _load(inventory_path)
+    ca = _credentials(inventory).ca
+    assert ca is not None
+    for robot_id in robot_ids or [r.robot_id for r in inventory.robots]:
+        entry = next((r for r in inventory.robots if r.robot_id == robot_id), None)
+        if entry is None:
+            raise click.ClickException(f"no robot {robot_id!r} in the inventory")
+        if revoke:
+            click.echo(f"revoked {ca.revoke('robot', robot_id)}")
+        else:
+            hosts = () if entry.local_root is not None else (entry.host,)
+            click.echo(f"issued {ca.rotate('robot', robot_id, hosts=hosts).common_name}")
+    click.echo("push to every robot now: each carries the roster (who may speak) in its config")
+
+
+@pki_command.command("rotate")
+@_INVENTORY
+@_ROBOTS
+def pki_rotate_command(inventory_path: Path, robot_ids: tuple[str, ...]) -> None:
+    """Issue the next generation of each robot's credential; the old one is revoked."""
+    _change(inventory_path, robot_ids, revoke=False)
+
+
+@pki_command.command("revoke")
+@_INVENTORY
+@click.option("--robot", "robot_ids", multiple=True, required=True, metavar="ROBOT_ID",
+              help="The robot whose credential is revoked (repeatable).")
+def pki_revoke_command(inventory_path: Path, robot_ids: tuple[str, ...]) -> None:
+    """Revoke a robot's credential (a lost or compromised robot): it leaves the roster."""
+    _change(inventory_path, robot_ids, revoke=True)
+
+
+@deploy_command.command("gcs-config")
+@_INVENTORY
+@click.option("--out", "out_dir", required=True, type=click.Path(path_type=Path),
+              help="Folder for zenoh.yaml and the ground station's credentials.")
+@click.option("--name", default="gcs", show_default=True,
+              help="One of the inventory's security.ground_stations.")
+def gcs_config_command(inventory_path: Path, out_dir: Path, name: str) -> None:
+    """The ground station's Zenoh config (`swarm gcs --zenoh-config DIR/zenoh.yaml`)."""
+    inventory = _load(inventory_path)
+    credentials = _credentials(inventory)
+    security = inventory.security
+    assert credentials.ca is not None
+    assert isinstance(security, MtlsDeployment)
+    if name not in security.ground_stations:
+        raise click.ClickException(f"{name!r} is not one of security.ground_stations "
+                                   f"({', '.join(security.ground_stations)})")
+    credential = credentials.ca.issue("gcs", name)
+    pki = out_dir / "pki"
+    pki.mkdir(parents=True, exist_ok=True)
+    pki.chmod(0o700)
+    for source in (credential.ca_certificate, credential.certificate, credential.private_key,
+                   credentials.ca.directory / "revoked.json"):
+        (pki / source.name).write_bytes(source.read_bytes())
+    (pki / credential.private_key.name).chmod(0o600)
+    session = inventory.defaults.get("zenoh", {}).get("session", {"kind": "embedded"})
+    document = {"zenoh": {"swarm_id": inventory.swarm_id, "session": session, "security": {
+        "kind": "mtls", "ca_certificate": str((pki / "ca.pem").resolve()),
+        "certificate": str((pki / credential.certificate.name).resolve()),
+        "private_key": str((pki / credential.private_key.name).resolve()),
+        "revoked": str((pki / "revoked.json").resolve()),
+        "roster": credentials.roster.model_dump(mode="json")}}}
+    (out_dir / "zenoh.yaml").write_text(yaml.safe_dump(document, sort_keys=False))
+    click.echo(f"wrote {out_dir / 'zenoh.yaml'}: swarm gcs --zenoh-config {out_dir / 'zenoh.yaml'}")

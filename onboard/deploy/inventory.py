@@ -36,6 +36,13 @@ from pydantic import Field, ValidationError, field_validator, model_validator
 from drivers.zenoh_link.keys import validate_id
 from onboard.agent_config import AgentConfig, parse_agent_config
 from onboard.config import ConfigError, StrictModel, format_validation_error, load_yaml_mapping
+from onboard.deploy.credentials import (
+    DeploymentSecurity,
+    MtlsDeployment,
+    SwarmCredentials,
+    issue_credentials,
+    provisional_roster,
+)
 
 LOCAL_PREFIX = "local:"
 
@@ -129,6 +136,8 @@ class Inventory(StrictModel):
     defaults: dict[str, Any] = Field(default_factory=dict)
     ssh: SshConfig = Field(default_factory=SshConfig)
     layout: Layout = Field(default_factory=Layout)
+    security: DeploymentSecurity = Field(default_factory=MtlsDeployment)
+    """Secure by default: mutual TLS with the swarm CA's certificates (credentials.py)."""
     robots: tuple[RobotEntry, ...] = Field(min_length=1)
 
     _swarm_id = field_validator("swarm_id")(lambda v: _id(v, "swarm_id"))
@@ -149,14 +158,39 @@ class Inventory(StrictModel):
         raise KeyError(f"no robot {robot_id!r} in the inventory "
                        f"({', '.join(r.robot_id for r in self.robots)})")
 
-    def agent_document(self, entry: RobotEntry) -> dict[str, Any]:
-        """The robot's agent config as a plain mapping (what is written to its YAML)."""
+    def agent_document(self, entry: RobotEntry,
+                       credentials: SwarmCredentials | None = None) -> dict[str, Any]:
+        """The robot's agent config as a plain mapping (what is written to its YAML).
+
+        ``zenoh.security`` comes from the inventory's ``security``: the robot's credentials
+        as they lie on the robot (``credentials``; without them, generation-1 names, enough
+        to validate), or the explicit open network.
+        """
         own = {"robot_id": entry.robot_id, "autopilot": entry.autopilot,
                "light_sensor": entry.light_sensor}
         document = deep_merge(deep_merge(self.defaults, own), entry.config)
-        document.setdefault("zenoh", {})["swarm_id"] = self.swarm_id
+        zenoh = document.setdefault("zenoh", {})
+        zenoh["swarm_id"] = self.swarm_id
         document.setdefault("autopilot", {}).setdefault("kind", "mavlink")
+        if not isinstance(self.security, MtlsDeployment):
+            zenoh["security"] = {"kind": "none"}
+            return document
+        if credentials is None:
+            credentials = SwarmCredentials.provisional(
+                [r.robot_id for r in self.robots],
+                provisional_roster([r.robot_id for r in self.robots], self.security))
+        zenoh["security"] = credentials.security_document(
+            entry.robot_id, self.layout.root / "current" / "etc")
         return document
+
+    def credentials(self, echo: Any = None) -> SwarmCredentials | None:
+        """Every robot's credentials from the swarm CA (issued on first use); None when the
+        inventory runs an open network."""
+        if not isinstance(self.security, MtlsDeployment):
+            return None
+        hosts = {r.robot_id: (() if r.local_root is not None else (r.host,))
+                 for r in self.robots}
+        return issue_credentials(self.security, self.swarm_id, hosts, echo)
 
     def agent_config(self, entry: RobotEntry, source: str = "inventory") -> AgentConfig:
         """Validated; ConfigError lines are named robots[<id>].<key>."""
@@ -172,12 +206,22 @@ class Inventory(StrictModel):
         return config
 
 
-def parse_inventory(document: dict[str, Any], source: str = "inventory") -> Inventory:
-    """Validate the inventory and every robot's generated config; all problems at once."""
+def parse_inventory(document: dict[str, Any], source: str = "inventory",
+                    base_dir: Path | None = None) -> Inventory:
+    """Validate the inventory and every robot's generated config; all problems at once.
+
+    ``base_dir``: what a relative ``security.pki_dir`` is relative to (the inventory's
+    folder; default the working folder).
+    """
     try:
         inventory = Inventory.model_validate(document)
     except ValidationError as exc:
         raise ConfigError(source, format_validation_error(exc)) from None
+    security = inventory.security
+    if isinstance(security, MtlsDeployment) and base_dir is not None \
+            and not security.pki_dir.is_absolute():
+        inventory = inventory.model_copy(update={"security": security.model_copy(
+            update={"pki_dir": base_dir / security.pki_dir})})
     problems: list[str] = []
     for entry in inventory.robots:
         try:
@@ -190,22 +234,27 @@ def parse_inventory(document: dict[str, Any], source: str = "inventory") -> Inve
 
 
 def load_inventory(path: Path | str) -> Inventory:
-    return parse_inventory(load_yaml_mapping(path), str(path))
+    return parse_inventory(load_yaml_mapping(path), str(path), Path(path).parent)
 
 
-def render_agent_config(inventory: Inventory, entry: RobotEntry, source: str) -> str:
+def render_agent_config(inventory: Inventory, entry: RobotEntry, source: str,
+                        credentials: SwarmCredentials | None = None) -> str:
     """The YAML written to <config_dir>/<robot>.yaml, with a header saying where it came from."""
     header = (f"# {entry.robot_id}: generated by `swarm deploy render` from {source}.\n"
               "# Edit the inventory and push again; changes made here are overwritten.\n")
-    return header + yaml.safe_dump(inventory.agent_document(entry), sort_keys=False)
+    return header + yaml.safe_dump(inventory.agent_document(entry, credentials),
+                                   sort_keys=False)
 
 
-def render_all(inventory: Inventory, out_dir: Path, source: str) -> list[Path]:
-    """Write every robot's config to out_dir/<robot>.yaml; returns the paths."""
+def render_all(inventory: Inventory, out_dir: Path, source: str,
+               echo: Any = None) -> list[Path]:
+    """Write every robot's config to out_dir/<robot>.yaml (issuing credentials the swarm CA
+    has not issued yet); returns the paths."""
     out_dir.mkdir(parents=True, exist_ok=True)
+    credentials = inventory.credentials(echo)
     paths = []
     for entry in inventory.robots:
         path = out_dir / f"{entry.robot_id}.yaml"
-        path.write_text(render_agent_config(inventory, entry, source))
+        path.write_text(render_agent_config(inventory, entry, source, credentials))
         paths.append(path)
     return paths

@@ -2,11 +2,12 @@
 ssh and rsync: the commands are built here as argv lists, printed by ``--dry-run`` exactly
 as they would run, and run one robot after another.
 
-Per robot, a push is four steps (ssh options and user from the inventory):
+Per robot, a push is five steps (ssh options and user from the inventory):
 
     ssh  HOST mkdir -p ROOT/releases/V                      # the release directory
     rsync -rlpt --chmod=... STAGING/ HOST:ROOT/releases/V/  # wheel(s), etc/ROBOT.yaml,
                                                             # swarm-release.sh, the unit
+    rsync -rlpt --chmod=D700,F600 PKI/ HOST:ROOT/releases/V/etc/pki/   # its credentials
     ssh  HOST sudo -n sh ROOT/releases/V/swarm-release.sh install V ROBOT
     ssh  HOST sudo -n systemctl restart SERVICE@ROBOT       # only with --restart
 
@@ -31,6 +32,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 
+from onboard.deploy.credentials import PKI_SUBDIR, SwarmCredentials
 from onboard.deploy.inventory import Inventory, RobotEntry, render_agent_config
 from onboard.deploy.release_script import SCRIPT_NAME, render_release_script
 from onboard.deploy.unit import render_unit, stop_timeout_s, unit_name
@@ -39,6 +41,9 @@ _WHEEL_VERSION = re.compile(r"^swarm_seek-(?P<version>[^-]+)-")
 _VERSION = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._+-]{0,63}$")
 RSYNC_OPTIONS = ("-rlpt", "--chmod=D755,F644", "--omit-dir-times")
 """Recursive, symlinks, permissions and times; no owner/group: the robot's root owns them."""
+RSYNC_PRIVATE_OPTIONS = ("-rlpt", "--chmod=D700,F600", "--omit-dir-times")
+"""The credentials: private from the first byte written (the release script then hands them
+to the service user)."""
 
 
 class DeployError(Exception):
@@ -104,13 +109,14 @@ class Target:
         line = shlex.join((("sudo", "-n") if sudo else ()) + tuple(command))
         return Step(what, ("ssh", "-p", str(ssh.port), *ssh.options, self.destination, line))
 
-    def rsync(self, what: str, source_dir: Path, dest: PurePosixPath) -> Step:
+    def rsync(self, what: str, source_dir: Path, dest: PurePosixPath,
+              options: tuple[str, ...] = RSYNC_OPTIONS) -> Step:
         source = str(source_dir).rstrip("/") + "/"
         if self.local_root is not None:
-            return Step(what, ("rsync", *RSYNC_OPTIONS, source, self.path(dest) + "/"))
+            return Step(what, ("rsync", *options, source, self.path(dest) + "/"))
         ssh = self.inventory.ssh
         shell = shlex.join(("ssh", "-p", str(ssh.port), *ssh.options))
-        return Step(what, ("rsync", *RSYNC_OPTIONS, "-e", shell, "--rsync-path", "sudo -n rsync",
+        return Step(what, ("rsync", *options, "-e", shell, "--rsync-path", "sudo -n rsync",
                            source, f"{self.destination}:{dest}/"))
 
 
@@ -122,15 +128,19 @@ def _selected(inventory: Inventory, robot_ids: Sequence[str]) -> list[RobotEntry
 
 
 def stage_release(inventory: Inventory, entry: RobotEntry, wheel: Path, *,
-                  wheelhouse: Path | None, staging: Path, source: str) -> Path:
-    """Lay out what releases/<V>/ must contain for this robot in a local directory."""
+                  wheelhouse: Path | None, staging: Path, source: str,
+                  credentials: SwarmCredentials | None = None) -> Path:
+    """Lay out what releases/<V>/ must contain for this robot in a local directory (and,
+    with ``credentials``, what its etc/pki/ must contain, beside it: <robot>-pki/)."""
     robot_dir = staging / entry.robot_id
     (robot_dir / "etc").mkdir(parents=True, exist_ok=True)
     shutil.copy2(wheel, robot_dir / wheel.name)
     if wheelhouse is not None:
         shutil.copytree(wheelhouse, robot_dir / "wheels", dirs_exist_ok=True)
     (robot_dir / "etc" / f"{entry.robot_id}.yaml").write_text(
-        render_agent_config(inventory, entry, source))
+        render_agent_config(inventory, entry, source, credentials))
+    if credentials is not None:
+        credentials.stage(entry.robot_id, pki_staging(staging, entry.robot_id))
     layout = inventory.layout
     script = robot_dir / SCRIPT_NAME
     script.write_text(render_release_script(layout))
@@ -140,26 +150,36 @@ def stage_release(inventory: Inventory, entry: RobotEntry, wheel: Path, *,
     return robot_dir
 
 
+def pki_staging(staging: Path, robot_id: str) -> Path:
+    return staging / f"{robot_id}-pki"
+
+
 def plan_push(inventory: Inventory, wheel: Path, staging: Path, *, source: str,
               version: str | None = None, wheelhouse: Path | None = None,
-              robot_ids: Sequence[str] = (), restart: bool = False) -> list[RobotPlan]:
+              robot_ids: Sequence[str] = (), restart: bool = False,
+              echo: Callable[[str], None] | None = None) -> list[RobotPlan]:
     """Stage every selected robot's release and build its steps (nothing is run here)."""
     version = checked_version(version or version_of(wheel))
     layout = inventory.layout
     release = layout.release_dir(version)
     plans = []
+    credentials = inventory.credentials(echo)
     for entry in _selected(inventory, robot_ids):
         target = Target(inventory, entry)
         robot_dir = stage_release(inventory, entry, wheel, wheelhouse=wheelhouse,
-                                  staging=staging, source=source)
+                                  staging=staging, source=source, credentials=credentials)
         install = ["sh", target.path(release / SCRIPT_NAME), "install", version, entry.robot_id]
         if target.local_root is not None:
             install.append("--no-systemd")
         steps = [
             target.remote("make the release directory", ["mkdir", "-p", target.path(release)]),
             target.rsync("copy the release (wheel, config, script, unit)", robot_dir, release),
-            target.remote("install and make current", install),
         ]
+        if credentials is not None:
+            steps.append(target.rsync("copy its credentials (0600)",
+                                      pki_staging(staging, entry.robot_id),
+                                      release / "etc" / PKI_SUBDIR, RSYNC_PRIVATE_OPTIONS))
+        steps.append(target.remote("install and make current", install))
         if restart and target.local_root is None:
             steps.append(target.remote("restart the agent", [
                 "systemctl", "restart", unit_name(layout, entry.robot_id)]))

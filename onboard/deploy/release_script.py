@@ -80,6 +80,10 @@ install_release() {{
         "$release/venv/bin/pip" install $pip_from "$wheel${{EXTRAS:+[$EXTRAS]}}"
         echo "$sum" > "$release/venv/.wheel-sha256"
     fi
+    if [ -d "$release/etc/pki" ] && id -u {layout.service_user} > /dev/null 2>&1; then
+        # The agent runs as the service user: its key is its own, 0600, nobody else's.
+        chown -R {layout.service_user} "$release/etc/pki"
+    fi
     "$release/venv/bin/swarm" --help > /dev/null
     "$release/venv/bin/python" -c "$LOAD_CONFIG" "$release/etc/$robot.yaml"
     flip "$version"

@@ -8,6 +8,10 @@ Writes to DIR (default logs/<UTC time>-<scenario>/): the ground station's MCAP (
 robot's black box (blackbox/), per-process logs (logs/), metrics.json with the keys of
 ``swarm sim`` computed from the recording, plot.png and swarm.rrd.
 
+Secure by default: the run makes its own swarm CA (DIR/pki), every process joins the Zenoh
+network with mutual TLS and per-robot access control; ``--insecure`` (or the scenario key
+``process.security: none``) runs an open network instead, and says so.
+
 Exit codes: 0 success, 1 criteria failed, 2 bad scenario or a failed start (a child that
 could not start or died is named with its exit code and the tail of its log).
 """
@@ -58,10 +62,16 @@ def describe(progress: Progress) -> Text:
 @click.option("--set", "overrides", multiple=True, metavar="KEY.PATH=VALUE",
               help="Override a scenario key; the value is parsed as YAML. Repeatable.")
 @click.option("--no-stop-at-goal", is_flag=True, help="Run the full duration even on success.")
+@click.option("--insecure", is_flag=True,
+              help="An open Zenoh network (no TLS, no access control): any local process can "
+              "join and steer the swarm. Default: a CA for the run, mutual TLS, access rules.")
 def sitl_command(*, scenario_path: Path | None, out: Path | None, duration: float | None,
-                 headless: bool, overrides: tuple[str, ...], no_stop_at_goal: bool) -> None:
+                 headless: bool, overrides: tuple[str, ...], no_stop_at_goal: bool,
+                 insecure: bool) -> None:
     """Run a scenario with real agent processes, SITL vehicles and the ground station."""
     path = scenario_path or default_scenario_path()
+    if insecure:
+        overrides = (*overrides, "process.security=none")
     scenario = load_or_exit(path, list(overrides))
     if out is None:
         stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%SZ")
@@ -75,6 +85,12 @@ def sitl_command(*, scenario_path: Path | None, out: Path | None, duration: floa
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     console.print(f"swarm sitl: {scenario.name} ({scenario.swarm.count} robots) -> {out}")
+    if scenario.process.security == "none":
+        console.print("[yellow]warning:[/yellow] security none: the swarm's Zenoh network is "
+                      "OPEN; any process on this machine can join it and steer the robots")
+    else:
+        console.print(f"security: mutual TLS with a CA made for this run ({out / 'pki'}), "
+                      "per-robot access control")
     last_line = [0.0]
 
     if headless or not console.is_terminal:

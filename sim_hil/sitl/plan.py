@@ -28,6 +28,7 @@ from sim_hil.scenario import (
     RangeGraph,
     Scenario,
 )
+from sim_hil.sitl.credentials import RunSecurity
 from sim_hil.sitl_vehicle.config import SitlFleetConfig, SitlVehicleConfig, TelemetryRatesConfig
 
 
@@ -67,7 +68,8 @@ def zenoh_sessions(scenario: Scenario, port: int) -> tuple[dict[str, Any], dict[
     drivers.zenoh_link.config). router: the runner is the router, the others its clients.
     """
     if scenario.process.zenoh_mode == "router":
-        endpoint = f"tcp/127.0.0.1:{port}"
+        protocol = "tls" if scenario.process.security == "mtls" else "tcp"
+        endpoint = f"{protocol}/127.0.0.1:{port}"
         return {"kind": "router", "listen": [endpoint]}, {"kind": "client", "connect": [endpoint]}
     embedded = {"kind": "embedded", "rendezvous_port": port}
     return embedded, embedded
@@ -80,11 +82,16 @@ def vehicle_port(scenario: Scenario, index: int) -> int:
 
 
 def plan_swarm(scenario: Scenario, *, swarm_id: str, zenoh_port: int,
-               blackbox_dir: str) -> SwarmPlan:
-    """Everything the runner starts, except the ports only known once vehicles are up."""
+               blackbox_dir: str, security: RunSecurity | None = None) -> SwarmPlan:
+    """Everything the runner starts, except the ports only known once vehicles are up.
+
+    ``security``: every agent's ``zenoh.security`` (credentials.py); None plans an open
+    network (for plans whose Zenoh part is not used).
+    """
     rng = np.random.default_rng(scenario.seed)
     positions = initial_positions(scenario, rng)  # same draw as the lockstep simulator
     ids = robot_ids(len(positions))
+    security = security or RunSecurity.open_network(ids)
     proc = scenario.process
     control_hz = proc.control_rate_hz
     # The own pose (LOCAL_POSITION_NED) must be fresh every control tick: the light sensor
@@ -142,7 +149,8 @@ def plan_swarm(scenario: Scenario, *, swarm_id: str, zenoh_port: int,
             "controller": scenario.controller.model_dump(mode="json"),
             "rates": {"control_hz": control_hz, "pose_hz": published_pose_hz,
                       "telemetry_hz": min(10.0, control_hz)},
-            "zenoh": {"swarm_id": swarm_id, "session": zenoh_sessions(scenario, zenoh_port)[1]},
+            "zenoh": {"swarm_id": swarm_id, "session": zenoh_sessions(scenario, zenoh_port)[1],
+                      "security": security.robots[robot_id]},
             "blackbox": {"directory": blackbox_dir},
             # Agents start one after another; they all wait for the runner's go (SIGUSR1),
             # sent once every robot is up, so the swarm starts together as in lockstep mode.

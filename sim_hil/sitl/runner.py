@@ -17,6 +17,7 @@ and the vehicles, computes the metrics from the recording, and exports the .rrd 
 from __future__ import annotations
 
 import json
+import shutil
 import socket
 import subprocess
 import threading
@@ -32,12 +33,20 @@ import yaml
 from drivers.zenoh_link.config import ZenohConfig
 from drivers.zenoh_link.errors import WireError, ZenohLinkError
 from drivers.zenoh_link.keys import all_liveliness_key, all_poses_key, parse_topic_key
+from drivers.zenoh_link.messages import PoseMessage
 from drivers.zenoh_link.session import open_session
 from sim_hil.fields import make_field
 from sim_hil.metrics import MetricsAccumulator, MissionMetrics
 from sim_hil.plot import plot_trajectories
 from sim_hil.scenario import LevelCurveCriteria, Scenario
-from sim_hil.sitl.plan import SwarmPlan, agent_config_for, plan_swarm, zenoh_sessions
+from sim_hil.sitl.credentials import RunSecurity
+from sim_hil.sitl.plan import (
+    SwarmPlan,
+    agent_config_for,
+    plan_swarm,
+    robot_ids,
+    zenoh_sessions,
+)
 from sim_hil.sitl.processes import Child, ChildFailedError, Supervisor, swarm_argv
 from sim_hil.sitl.recorded import RecordedSwarm, metrics_from_recording, sample_recording
 
@@ -108,11 +117,12 @@ class LiveSwarm:
     def _fold_pose(self, sample: object) -> None:
         try:
             key = parse_topic_key(str(sample.key_expr))  # type: ignore[attr-defined]
-            doc = json.loads(bytes(sample.payload))  # type: ignore[attr-defined]
+            # The one bounded, validated decoder every receiver uses (size, depth, finite).
+            pose = PoseMessage.decode(bytes(sample.payload), str(sample.key_expr))  # type: ignore[attr-defined]
             i = self.index[key.robot_id]
             with self.lock:
-                self.positions[i] = (float(doc["north_m"]), float(doc["east_m"]))
-                self.speeds[i] = float(np.hypot(doc["vn_mps"], doc["ve_mps"]))
+                self.positions[i] = (pose.north_m, pose.east_m)
+                self.speeds[i] = float(np.hypot(pose.vn_mps, pose.ve_mps))
         except (KeyError, ValueError, TypeError, WireError):
             return  # the recording counts bad messages; the monitor just skips them
 
@@ -168,6 +178,18 @@ def write_outputs(out: Path, scenario: Scenario, swarm: RecordedSwarm,
     (out / "metrics.json").write_text(json.dumps(metrics.to_json(), indent=2) + "\n")
 
 
+def run_security(scenario: Scenario, out: Path, swarm_id: str) -> RunSecurity:
+    """The run's credentials: a fresh CA under ``out/pki`` unless process.security is none."""
+    ids = robot_ids(scenario.swarm.count)
+    if scenario.process.security == "none":
+        return RunSecurity.open_network(ids)
+    directory = out / "pki"
+    if directory.exists():
+        shutil.rmtree(directory)  # a re-used output folder: never a previous run's CA
+    return RunSecurity.provision(directory, swarm_id, ids,
+                                 runner_routes=scenario.process.zenoh_mode == "router")
+
+
 READY_TIMEOUT_S = 60.0
 READY_TIMEOUT_PER_ROBOT_S = 5.0
 
@@ -195,13 +217,16 @@ def run_sitl(scenario: Scenario, out: Path, *, duration_s: float | None = None,
     duration = duration_s if duration_s is not None else scenario.run.duration_s
     zenoh_port = scenario.process.base_port or free_tcp_port()
     swarm_id = "sitl"
+    security = run_security(scenario, out, swarm_id)
     plan = plan_swarm(scenario, swarm_id=swarm_id, zenoh_port=zenoh_port,
-                      blackbox_dir=str(out / "blackbox"))
+                      blackbox_dir=str(out / "blackbox"), security=security)
     field_model = make_field(scenario.field)
     (out / "scenario.yaml").write_text(yaml.safe_dump(scenario.model_dump(mode="json")))
     own_session, their_session = zenoh_sessions(scenario, zenoh_port)
-    zenoh_cfg = ZenohConfig.model_validate({"swarm_id": swarm_id, "session": own_session})
-    gcs_zenoh = ZenohConfig.model_validate({"swarm_id": swarm_id, "session": their_session})
+    zenoh_cfg = ZenohConfig.model_validate(
+        {"swarm_id": swarm_id, "session": own_session, "security": security.monitor})
+    gcs_zenoh = ZenohConfig.model_validate(
+        {"swarm_id": swarm_id, "session": their_session, "security": security.gcs})
     (out / "zenoh.yaml").write_text(yaml.safe_dump({"zenoh": gcs_zenoh.model_dump(mode="json")}))
     live = LiveSwarm(plan.robot_ids)
     result = SitlResult(None, "", out)

@@ -28,9 +28,17 @@ def minimal(**changes: object) -> dict[str, object]:
         "autopilot": {"kind": "mavlink", "connection": "udpout:127.0.0.1:14550",
                       "profile": "ardupilot_rover"},
         "light_sensor": {"kind": "simulated", "field": {"kind": "convex"}},
+        "zenoh": {"security": {"kind": "none"}},
     }
     doc.update(changes)
     return doc
+
+
+def test_a_robot_config_must_say_how_its_network_is_secured() -> None:
+    with pytest.raises(ConfigError, match=r"zenoh: .*security: say how the swarm network is "
+                                          r"secured.*\{kind: none\} for an open network"):
+        parse_agent_config(minimal(zenoh={"swarm_id": "lab"}))
+    assert parse_agent_config(minimal()).zenoh.security.kind == "none"
 
 
 def test_simulated_sensor_kind_is_validated_by_the_simulator_schema() -> None:

@@ -57,6 +57,7 @@ def test_clean_venv_install_of_the_wheel_runs_help_and_doctor(tmp_path):
         vehicle = fleet.vehicles[0]
         inventory = parse_inventory({
             "swarm_id": "inst",
+            "security": {"kind": "mtls", "pki_dir": str(tmp_path / "pki")},
             "defaults": {"zenoh": {"session": {"kind": "embedded",
                                                "rendezvous_port": free_port()}},
                          "blackbox": {"directory": str(tmp_path / "blackbox")},

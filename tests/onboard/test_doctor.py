@@ -73,7 +73,8 @@ def zenoh_port() -> int:
 
 def zenoh_config(port: int) -> ZenohConfig:
     return ZenohConfig.model_validate(
-        {"swarm_id": SWARM, "session": {"kind": "embedded", "rendezvous_port": port}})
+        {"swarm_id": SWARM, "session": {"kind": "embedded", "rendezvous_port": port},
+         "security": {"kind": "none"}})
 
 
 @dataclass

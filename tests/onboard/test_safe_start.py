@@ -87,7 +87,8 @@ def agent_config(tmp_path: Path, vehicle: SitlVehicle, trigger: str = "immediate
                       "timeouts": {"heartbeat_wait_s": 5.0, "command_ack_s": 0.5}},
         "light_sensor": {"kind": "simulated", "field": {"kind": "convex"}},
         "zenoh": {"swarm_id": "safe", "session": {"kind": "embedded",
-                                                  "rendezvous_port": free_port()}},
+                                                  "rendezvous_port": free_port()},
+                  "security": {"kind": "none"}},
         "blackbox": {"directory": str(tmp_path / "blackbox")},
         "start": {"trigger": trigger},
     }

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import psutil
 import pytest
+import yaml
 from waiting import scaled, wait_for
 
 from sim_hil.lockstep import run_lockstep
@@ -132,6 +133,14 @@ def test_default_demo_succeeds_end_to_end(demo: tuple[int, str, set[psutil.Proce
         assert (out / name).stat().st_size > 0, name
     assert len(pids) >= 6  # fleet, gcs and four agents really were separate processes
     assert_nothing_left(pids)
+    # Secure by default: a CA made for the run, every agent on mutual TLS with the roster.
+    assert (out / "pki" / "ca.pem").is_file()
+    assert (out / "pki" / "ca.key").stat().st_mode & 0o777 == 0o600
+    agent = yaml.safe_load((out / "configs" / "r1.yaml").read_text())
+    assert agent["zenoh"]["security"]["kind"] == "mtls"
+    assert sorted(agent["zenoh"]["security"]["roster"]["robots"]) == ["r1", "r2", "r3", "r4"]
+    assert "mutual TLS as robot.r1.g1" in (out / "logs" / "agent-r1.log").read_text()
+    assert "security: mutual TLS" in err
 
 
 def test_process_and_lockstep_modes_agree(demo: tuple[int, str, set[psutil.Process], Path]) -> None:
@@ -242,7 +251,7 @@ def test_router_mode_and_fixed_ports(tmp_path: Path) -> None:
         assert f"SITL-READY system_id={i + 1} port={base + 1 + i}" in vehicles
     agent = yaml.safe_load((tmp_path / "configs" / "r1.yaml").read_text())
     assert agent["zenoh"]["session"] == {"kind": "client",
-                                         "connect": [f"tcp/127.0.0.1:{base}"]}
+                                         "connect": [f"tls/127.0.0.1:{base}"]}
     gcs = yaml.safe_load((tmp_path / "zenoh.yaml").read_text())
     assert gcs["zenoh"]["session"]["kind"] == "client"
     assert_nothing_left(pids)
