@@ -155,6 +155,7 @@ def gcs_command(
     settings = StationSettings(
         swarm_id=zenoh_config.swarm_id,
         duration_s=duration_s,
+        open_network=not zenoh_config.secured,
         thresholds=AlarmThresholds(
             silent_after_s=silent_after_s, min_loop_rate_hz=min_loop_rate_hz
         ),

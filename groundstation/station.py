@@ -39,6 +39,8 @@ class StationSettings:
     status_every_s: float = 5.0
     duration_s: float | None = None
     thresholds: AlarmThresholds = field(default_factory=AlarmThresholds)
+    open_network: bool = False
+    """Shown on every status line: the swarm network is not authenticated."""
 
 
 class GroundStation:
@@ -152,6 +154,7 @@ class GroundStation:
             recording=self._recording_name,
             last_bad=counters.last_bad[-1] if counters.last_bad else None,
             last_record_failure=counters.last_record_failure,
+            open_network=self.settings.open_network,
         )
 
     def render(self, now_s: float) -> Any:

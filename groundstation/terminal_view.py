@@ -39,6 +39,8 @@ class IngestSummary:
     recording: str | None = None
     last_bad: str | None = None
     last_record_failure: str | None = None
+    open_network: bool = False
+    """The station's own network has no authentication (zenoh.security none or unset)."""
 
 
 def _fmt(value: float | None, spec: str) -> str:
@@ -174,6 +176,8 @@ def summary_line(
     if summary.queue_depth:
         line.append(f", {summary.queue_depth} queued")
     line.append(f" | recording {summary.recording}" if summary.recording else " | not recording")
+    if summary.open_network:
+        line.append(" | OPEN NETWORK: anyone on it can pose as a robot", style="bold red")
     return line
 
 

@@ -71,3 +71,10 @@ def test_short_terminal_folds_healthy_robots_never_alarmed_ones() -> None:
     assert len(robot_lines) == 10
     assert {line.split()[0] for line in robot_lines[:2]} == {"blimp40", "blimp45"}
     assert "... and 40 more robots without alarms" in text
+
+
+def test_an_open_network_is_shown_on_every_status_line() -> None:
+    from groundstation.terminal_view import IngestSummary, summary_line
+
+    assert "OPEN NETWORK" in summary_line([], {}, IngestSummary(open_network=True)).plain
+    assert "OPEN NETWORK" not in summary_line([], {}, IngestSummary()).plain

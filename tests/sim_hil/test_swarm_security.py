@@ -133,10 +133,13 @@ def test_outsiders_and_an_insider_cannot_steer_the_default_mission(tmp_path: Pat
             runner.wait()
     seen = neighbour_sets(out)
     foreign = [s for s in seen if s[1] not in ROBOTS or max(abs(s[2]), abs(s[3])) > FAR_M / 2]
+    gcs_log = (out / "logs" / "gcs.log").read_text()
     if mode == "insecure":
         assert links[0] > 0  # the open network let the outsider in ...
         assert foreign, "the attack on the open network did not reach any agent"
+        assert "OPEN NETWORK" in gcs_log  # ... and the ground station says so
         return
+    assert "OPEN NETWORK" not in gcs_log
     assert runner.returncode == 0, stderr
     assert json.loads((out / "metrics.json").read_text())["success"] is True
     assert links[:2] == [0, 0], "an outsider without a swarm certificate got a link"
