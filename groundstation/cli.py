@@ -35,6 +35,7 @@ from groundstation.alarms import AlarmThresholds
 from groundstation.recording import DEFAULT_MAX_FILE_BYTES, GcsRecording
 from groundstation.station import GroundStation, StationSettings
 from onboard.config import ConfigError, format_validation_error, load_yaml_mapping
+from onboard.output import OutputDirError, writable_directory
 
 
 def load_zenoh_config(path: Path | None, swarm_id: str | None) -> ZenohConfig:
@@ -160,11 +161,17 @@ def gcs_command(
             silent_after_s=silent_after_s, min_loop_rate_hz=min_loop_rate_hz
         ),
     )
+    out_dir = out_dir or default_out_dir()
+    try:
+        writable_directory(out_dir)
+    except OutputDirError as exc:
+        click.echo(f"swarm gcs: {exc}", err=True)
+        sys.exit(2)
     try:
         run_station(
             zenoh_config,
             settings,
-            out_dir=out_dir or default_out_dir(),
+            out_dir=out_dir,
             rrd_path=rrd_path,
             tui=not no_tui,
             spawn_rerun=spawn_rerun,

@@ -16,6 +16,7 @@ from pathlib import Path
 import click
 
 from onboard.config import ConfigError
+from onboard.output import OutputDirError, writable_directory
 from sim_hil.scenario import LevelCurveCriteria, Scenario, load_scenario
 
 EXIT_SUCCESS, EXIT_CRITERIA_FAILED, EXIT_BAD_INPUT = 0, 1, 2
@@ -69,6 +70,11 @@ def sim_command(scenario_path: Path, out: Path, overrides: tuple[str, ...],
     from sim_hil.lockstep import run_lockstep
 
     scenario = load_or_exit(scenario_path, list(overrides))
+    try:
+        writable_directory(out)
+    except OutputDirError as exc:
+        click.echo(f"error: {exc}", err=True)
+        sys.exit(EXIT_BAD_INPUT)
     try:
         result = run_lockstep(scenario, record_every=record_every)
     except ValueError as exc:  # e.g. an impossible random placement

@@ -30,6 +30,7 @@ from rich.console import Console
 from rich.live import Live
 from rich.text import Text
 
+from onboard.output import OutputDirError, writable_directory
 from sim_hil.cli import EXIT_BAD_INPUT, EXIT_CRITERIA_FAILED, EXIT_SUCCESS, load_or_exit
 from sim_hil.sitl.runner import Progress, run_sitl
 
@@ -77,6 +78,11 @@ def sitl_command(*, scenario_path: Path | None, out: Path | None, duration: floa
         stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%SZ")
         out = Path("logs") / f"{stamp}-{scenario.name}"
     console = Console(stderr=True)
+    try:
+        writable_directory(out)
+    except OutputDirError as exc:
+        console.print(f"[red]error:[/red] {exc}", soft_wrap=True)  # a path stays one line
+        sys.exit(EXIT_BAD_INPUT)
     stop = threading.Event()
 
     def on_signal(signum: int, _frame: FrameType | None) -> None:
