@@ -6,7 +6,8 @@ else: telemetry and events cannot reach it, by construction of the key space.
 
 For each other robot it keeps the latest valid pose, stamped with its receive time on the
 local monotonic clock (the sender's clock is another machine's and cannot be compared).
-A pose is refused when it does not decode (WireError), is in another frame, or is not newer
+A pose is refused when it does not decode (WireError), comes from an id outside the swarm's
+roster (when the network is secured and the roster known), is in another frame, or is not newer
 than the one held (sequence number not greater: reordered or duplicated); a lower sequence
 number is accepted once the held pose is stale, since that is a restarted sender. A robot is
 visible while its pose is younger than ``max_pose_age_s`` and its liveliness token is
@@ -64,7 +65,8 @@ class PoseBook:
     """
 
     def __init__(
-        self, *, own_robot_id: str, frame_id: str, max_pose_age_s: float, require_liveliness: bool
+        self, *, own_robot_id: str, frame_id: str, max_pose_age_s: float,
+        require_liveliness: bool, roster: tuple[str, ...] | None = None,
     ) -> None:
         if not max_pose_age_s > 0:
             raise ValueError(f"max_pose_age_s must be > 0, got {max_pose_age_s}")
@@ -72,6 +74,8 @@ class PoseBook:
         self.frame_id = validate_id(frame_id, "frame_id")
         self.max_pose_age_s = max_pose_age_s
         self.require_liveliness = require_liveliness
+        self.roster = frozenset(roster) if roster is not None else None
+        """The swarm's robot ids (security roster); None: any id may be a neighbour."""
         self.refusals: Counter[str] = Counter()
         self.last_refusal: str | None = None
         self._poses: dict[str, ReceivedPose] = {}
@@ -82,6 +86,9 @@ class PoseBook:
         """Keep ``message`` if it is usable and newer; False (and counted) if refused."""
         if message.robot_id == self.own_robot_id:
             return False  # our own pose echoes back through the wildcard: not a neighbour
+        if self.roster is not None and message.robot_id not in self.roster:
+            self._refuse("unknown_robot", f"{message.robot_id}: not in the swarm's roster")
+            return False
         if message.frame_id != self.frame_id:
             self._refuse("frame", f"{message.robot_id}: frame {message.frame_id!r}")
             return False
@@ -102,6 +109,9 @@ class PoseBook:
         self._refuse(type(error).__name__, str(error))
 
     def appeared(self, robot_id: str) -> None:
+        if self.roster is not None and robot_id not in self.roster:
+            self._refuse("unknown_robot", f"{robot_id}: liveliness token, not in the roster")
+            return
         with self._lock:
             self._alive.add(robot_id)
 
@@ -170,6 +180,7 @@ class NeighbourTracker:
         max_pose_age_s: float,
         policy: NeighbourPolicy | None = None,
         require_liveliness: bool = True,
+        roster: tuple[str, ...] | None = None,
         monotonic: MonotonicClock = time.monotonic,
         on_pose: PoseObserver | None = None,
     ) -> None:
@@ -185,6 +196,7 @@ class NeighbourTracker:
             frame_id=frame_id,
             max_pose_age_s=max_pose_age_s,
             require_liveliness=require_liveliness,
+            roster=roster,
         )
         self._subscribers: list[Any] = []
 

@@ -58,6 +58,17 @@ def book(require_liveliness: bool = False) -> PoseBook:
 
 
 # -- PoseBook ------------------------------------------------------------------------------
+def test_ids_outside_the_roster_are_refused_and_counted() -> None:
+    b = PoseBook(own_robot_id="me", frame_id="ned", max_pose_age_s=1.0,
+                 require_liveliness=True, roster=("me", "r1"))
+    b.appeared("r1")
+    b.appeared("r9")  # an outsider's token
+    assert b.offer(pose("r1", 1), 0.0)
+    assert not b.offer(pose("r9", 1), 0.0)
+    assert b.refusals["unknown_robot"] == 2
+    assert b.alive_ids() == frozenset({"r1"})
+    assert [held.message.robot_id for held in b.visible(0.1)] == ["r1"]
+
 
 
 def test_a_pose_older_than_the_max_age_is_dropped() -> None:
