@@ -5,12 +5,16 @@ per robot, one for the ground station and one for the runner's own monitor sessi
 is also the router in ``process.zenoh_mode: router``); every process then joins with mutual
 TLS and carries the same access rules (drivers/zenoh_link/security.py), exactly as a
 deployed swarm does. ``process.security: none`` (``swarm sitl --insecure``) runs the open
-network instead, and says so.
+network instead, and says so. A secured run also signs MAVLink 2 between each agent and its
+SITL vehicle with a key of that robot's own (``<out>/pki/mavlink-<robot>.key``, 0600), as a
+deployed robot does with its flight controller.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import os
+import secrets
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +33,8 @@ class RunSecurity:
     gcs: dict[str, Any]
     monitor: dict[str, Any]
     pki_dir: Path | None = None
+    mavlink_keys: dict[str, Path] = field(default_factory=dict)
+    """robot id -> its MAVLink 2 signing key (32 bytes, hex) for agent and vehicle."""
 
     @property
     def secured(self) -> bool:
@@ -57,8 +63,14 @@ class RunSecurity:
                         observers=observers,
                         routers=(monitor.common_name,) if runner_routes else (),
                         ).model_dump(mode="json")
+        keys = {}
+        for robot_id in robot_ids:
+            keys[robot_id] = directory / f"mavlink-{robot_id}.key"
+            descriptor = os.open(keys[robot_id], os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+            with os.fdopen(descriptor, "w") as key_file:
+                key_file.write(secrets.token_hex(32) + "\n")
         return cls({r: _document(c, roster) for r, c in robots.items()},
-                   _document(gcs, roster), _document(monitor, roster), directory)
+                   _document(gcs, roster), _document(monitor, roster), directory, keys)
 
 
 def _document(credential: Credential, roster: dict[str, Any]) -> dict[str, Any]:

@@ -103,10 +103,12 @@ def plan_swarm(scenario: Scenario, *, swarm_id: str, zenoh_port: int,
     fleet = None
     if proc.external_vehicles is None:
         yaw = initial_yaw_rad(scenario)
+        keys = security.mavlink_keys
         fleet = SitlFleetConfig(vehicles=tuple(
             SitlVehicleConfig(
                 profile=proc.autopilot_profile, system_id=i + 1,
                 port=vehicle_port(scenario, i),
+                signing_key_hex=keys[ids[i]].read_text().strip() if ids[i] in keys else None,
                 start_position_m=(float(p[0]), float(p[1])), start_yaw_rad=yaw,
                 model=scenario.vehicle,
                 telemetry=TelemetryRatesConfig(local_position_ned_hz=own_pose_hz),
@@ -130,6 +132,8 @@ def plan_swarm(scenario: Scenario, *, swarm_id: str, zenoh_port: int,
         }
         if proc.external_vehicles is not None:
             autopilot["connection"] = proc.external_vehicles[i]
+        elif robot_id in security.mavlink_keys:
+            autopilot["signing"] = {"key_file": str(security.mavlink_keys[robot_id])}
         documents.append({
             "robot_id": robot_id,
             "vehicle_kind": "ground_robot" if scenario.vehicle.kind == "unicycle" else "blimp",

@@ -17,6 +17,7 @@ and the vehicles, computes the metrics from the recording, and exports the .rrd 
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import socket
 import subprocess
@@ -317,7 +318,10 @@ def _start_vehicles(plan: SwarmPlan, out: Path, supervisor: Supervisor,
         return None
     path = out / "configs" / "fleet.yaml"
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(yaml.safe_dump(plan.fleet.model_dump(mode="json")))
+    # 0600 from the first byte: it holds the vehicles' MAVLink signing keys on a secured run.
+    descriptor = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(descriptor, "w") as fleet_file:
+        fleet_file.write(yaml.safe_dump(plan.fleet.model_dump(mode="json")))
     fleet = supervisor.start("vehicles", swarm_argv("sitl-vehicle", "--config", str(path)))
     ports: dict[int, int] = {}
     deadline = time.monotonic() + timeout_s

@@ -140,6 +140,14 @@ def test_default_demo_succeeds_end_to_end(demo: tuple[int, str, set[psutil.Proce
     assert agent["zenoh"]["security"]["kind"] == "mtls"
     assert sorted(agent["zenoh"]["security"]["roster"]["robots"]) == ["r1", "r2", "r3", "r4"]
     assert "mutual TLS as robot.r1.g1" in (out / "logs" / "agent-r1.log").read_text()
+    # ... and MAVLink 2 signed between each agent and its vehicle, a key per robot (a vehicle
+    # that requires signing drops every unsigned frame: the mission flew, so they signed).
+    fleet = yaml.safe_load((out / "configs" / "fleet.yaml").read_text())
+    keys = [v["signing_key_hex"] for v in fleet["vehicles"]]
+    assert all(keys)
+    assert len(set(keys)) == 4
+    assert agent["autopilot"]["signing"]["key_file"] == str(out / "pki" / "mavlink-r1.key")
+    assert (out / "configs" / "fleet.yaml").stat().st_mode & 0o777 == 0o600
     assert "security: mutual TLS" in err
 
 
