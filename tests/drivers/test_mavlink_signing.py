@@ -7,6 +7,7 @@ import select
 import time
 
 import pytest
+from waiting import scaled
 
 from drivers.mavlink import wire
 from drivers.mavlink.transport import open_transport, parse_connection
@@ -26,7 +27,7 @@ class Endpoint:
             wire.enable_signing(self.codec, key, link_id=1, allow_unsigned_ids=allow)
 
     def receive(self, timeout_s: float = 2.0) -> list:
-        deadline = time.monotonic() + timeout_s
+        deadline = time.monotonic() + scaled(timeout_s)
         while time.monotonic() < deadline:
             select.select([self.transport.fileno()], [], [], 0.05)
             data = self.transport.read()

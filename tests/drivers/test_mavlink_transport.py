@@ -7,6 +7,7 @@ import socket
 import time
 
 import pytest
+from waiting import scaled
 
 from drivers.mavlink.errors import ConnectionOpenError, ConnectionSpecError
 from drivers.mavlink.transport import (
@@ -58,7 +59,7 @@ def test_bad_connection_strings_say_why(text, reason):
 
 
 def _read_within(transport, timeout_s=2.0) -> bytes:
-    deadline = time.monotonic() + timeout_s
+    deadline = time.monotonic() + scaled(timeout_s)
     while time.monotonic() < deadline:
         select.select([transport.fileno()], [], [], 0.05)
         data = transport.read()
