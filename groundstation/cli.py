@@ -162,6 +162,7 @@ def gcs_command(
         ),
     )
     out_dir = out_dir or default_out_dir()
+    created = not out_dir.exists()
     try:
         writable_directory(out_dir)
     except OutputDirError as exc:
@@ -178,6 +179,8 @@ def gcs_command(
             max_file_bytes=max_file_mb * 1024 * 1024,
         )
     except ZenohLinkError as exc:
+        if created and out_dir.is_dir() and not any(out_dir.iterdir()):
+            out_dir.rmdir()  # a start that fails on the network leaves nothing behind
         click.echo(f"swarm gcs: {exc}", err=True)
         sys.exit(2)
     except (McapLogError, OSError) as exc:

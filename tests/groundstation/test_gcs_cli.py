@@ -95,7 +95,7 @@ def test_an_unwritable_recording_directory_is_a_clear_error(tmp_path: Path, loop
         ["--zenoh-config", str(config), "--out", str(blocker / "rec"), "--no-tui", "--no-rerun"],
     )
     assert result.exit_code == 2
-    assert "cannot record" in result.output
+    assert f"cannot write {blocker / 'rec'}: Not a directory" in result.output
 
 
 def test_an_unreachable_router_is_a_clear_error_and_leaves_no_file(
