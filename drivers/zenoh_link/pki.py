@@ -87,7 +87,7 @@ def _now() -> dt.datetime:
     return dt.datetime.now(dt.UTC)
 
 
-def _write_private(path: Path, data: bytes) -> None:
+def write_private(path: Path, data: bytes) -> None:
     """Create ``path`` 0600 from the start (never world-readable, not even for a moment)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     descriptor = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, _PRIVATE)
@@ -155,7 +155,7 @@ class CertificateAuthority:
         )
         directory.mkdir(parents=True, exist_ok=True)
         os.chmod(directory, 0o700)
-        _write_private(directory / "ca.key", _key_bytes(key))
+        write_private(directory / "ca.key", _key_bytes(key))
         (directory / "ca.pem").write_bytes(certificate.public_bytes(serialization.Encoding.PEM))
         (directory / "index.json").write_text(json.dumps({"swarm_id": swarm_id, "issued": {}}))
         (directory / "revoked.json").write_text(json.dumps({"revoked": []}))
@@ -245,7 +245,7 @@ class CertificateAuthority:
             .sign(self._key, hashes.SHA256())
         )
         issued = self.directory / "issued"
-        _write_private(issued / f"{cn}.key", _key_bytes(key))
+        write_private(issued / f"{cn}.key", _key_bytes(key))
         (issued / f"{cn}.pem").write_bytes(certificate.public_bytes(serialization.Encoding.PEM))
         index = self._index()
         index["issued"][f"{role}.{name}"] = {

@@ -31,7 +31,7 @@ import click
 import yaml
 
 from onboard.config import ConfigError
-from onboard.deploy.credentials import MtlsDeployment, SwarmCredentials
+from onboard.deploy.credentials import MtlsDeployment, SwarmCredentials, copy_credential
 from onboard.deploy.inventory import Inventory, load_inventory, render_all
 from onboard.deploy.push import (
     DeployError,
@@ -265,12 +265,7 @@ def gcs_config_command(inventory_path: Path, out_dir: Path, name: str) -> None:
                                    f"({', '.join(security.ground_stations)})")
     credential = credentials.ca.issue("gcs", name)
     pki = out_dir / "pki"
-    pki.mkdir(parents=True, exist_ok=True)
-    pki.chmod(0o700)
-    for source in (credential.ca_certificate, credential.certificate, credential.private_key,
-                   credentials.ca.directory / "revoked.json"):
-        (pki / source.name).write_bytes(source.read_bytes())
-    (pki / credential.private_key.name).chmod(0o600)
+    copy_credential(credential, credentials.ca.directory / "revoked.json", pki)
     session = inventory.defaults.get("zenoh", {}).get("session", {"kind": "embedded"})
     document = {"zenoh": {"swarm_id": inventory.swarm_id, "session": session, "security": {
         "kind": "mtls", "ca_certificate": str((pki / "ca.pem").resolve()),

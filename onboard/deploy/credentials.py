@@ -25,7 +25,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import Field
 
-from drivers.zenoh_link.pki import CertificateAuthority, Credential, common_name
+from drivers.zenoh_link.pki import CertificateAuthority, Credential, common_name, write_private
 from drivers.zenoh_link.security import Roster
 from onboard.config import StrictModel
 
@@ -80,12 +80,17 @@ class SwarmCredentials:
         """What ``<release>/etc/pki/`` holds for this robot (pushed with 0700/0600)."""
         if self.ca is None or self.issued is None:
             raise RuntimeError("provisional credentials cannot be staged")
-        directory.mkdir(parents=True, exist_ok=True)
-        credential = self.issued[robot_id]
-        for source in (credential.ca_certificate, credential.certificate,
-                       credential.private_key, self.ca.directory / "revoked.json"):
-            (directory / source.name).write_bytes(source.read_bytes())
-        (directory / credential.private_key.name).chmod(0o600)
+        copy_credential(self.issued[robot_id], self.ca.directory / "revoked.json", directory)
+
+
+def copy_credential(credential: Credential, revoked: Path, directory: Path) -> None:
+    """The CA certificate, the revocation list and one certificate with its key into
+    ``directory`` (0700), the key 0600 from its first byte."""
+    directory.mkdir(parents=True, exist_ok=True)
+    directory.chmod(0o700)
+    for source in (credential.ca_certificate, credential.certificate, revoked):
+        (directory / source.name).write_bytes(source.read_bytes())
+    write_private(directory / credential.private_key.name, credential.private_key.read_bytes())
 
 
 def issue_credentials(security: MtlsDeployment, swarm_id: str,
