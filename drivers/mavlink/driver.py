@@ -109,6 +109,7 @@ class MavlinkDriver:
         self._bridge: pf.BlimpRcBridge | None = None
         self._last_stream_reason = "no_command"
         self._opened_s = 0.0
+        self._interval_failures: list[str] = []
         self._origin = (
             GeodeticOrigin(config.pose.origin.latitude_deg, config.pose.origin.longitude_deg)
             if config.pose.origin is not None
@@ -354,6 +355,10 @@ class MavlinkDriver:
                 malformed_frames=counts["malformed"],
                 sent_setpoints=self._sent_setpoints,
                 in_control=self.in_control,
+                foreign_address_rejected=counts["foreign_address"],
+                foreign_system_rejected=counts["foreign_system"],
+                vehicle_signs=vehicle.frames_signed,
+                message_interval_failures=tuple(self._interval_failures),
             )
 
     # --- commands --------------------------------------------------------------------------
@@ -424,22 +429,33 @@ class MavlinkDriver:
                     raise ModeNotReachedError(what, heard, timeout_s)
                 self._lock.wait(remaining_s)
 
+    def set_message_interval(self, name: str, rate_hz: float, attempts: int | None = None) -> None:
+        """Ask the vehicle to stream ``name`` at ``rate_hz`` (MAV_CMD_SET_MESSAGE_INTERVAL).
+
+        Raises CommandRefusedError or CommandTimeoutError: a vehicle that requires signing
+        drops an unsigned command without a word, so a timeout is also how a missing or
+        wrong key shows up on an otherwise healthy link.
+        """
+        self._command(
+            f"SET_MESSAGE_INTERVAL {name}",
+            MAV_CMD_SET_MESSAGE_INTERVAL,
+            float(message_id(name)),
+            1e6 / rate_hz,
+            attempts=attempts,
+        )
+
     def _request_message_rates(self) -> None:
-        """Ask for the telemetry we use at useful rates (best effort: logged, not fatal).
+        """Ask for the telemetry we use at useful rates (best effort: logged and kept in
+        health().message_interval_failures, not fatal here; fc-check makes it a problem).
 
         One attempt each: firmware that does not answer SET_MESSAGE_INTERVAL (streams set by
         SRn_* parameters instead) costs one ack timeout per message, not three.
         """
         for name, rate_hz in self.config.message_rates_hz.items():
             try:
-                self._command(
-                    f"SET_MESSAGE_INTERVAL {name}",
-                    MAV_CMD_SET_MESSAGE_INTERVAL,
-                    float(message_id(name)),
-                    1e6 / rate_hz,
-                    attempts=1,
-                )
+                self.set_message_interval(name, rate_hz, attempts=1)
             except MavlinkError as exc:
+                self._interval_failures.append(str(exc))
                 self._log.warning("could not set %s to %.1f Hz: %s", name, rate_hz, exc)
 
     # --- link plumbing ---------------------------------------------------------------------

@@ -54,6 +54,14 @@ class LinkHealth:
     sent_setpoints: int
     in_control: bool = False
     """The vehicle's HEARTBEAT shows the profile's velocity mode (and armed, if arming)."""
+    foreign_address_rejected: int = 0
+    """UDP datagrams dropped unparsed for coming from another address than the vehicle's."""
+    foreign_system_rejected: int = 0
+    """Frames from other system ids than the vehicle's, once it is known."""
+    vehicle_signs: bool = False
+    """The vehicle's frames carry MAVLink 2 signatures (checked only with our key set)."""
+    message_interval_failures: tuple[str, ...] = ()
+    """SET_MESSAGE_INTERVAL requests at open() that the vehicle did not accept, with why."""
 
 
 class RateMeter:

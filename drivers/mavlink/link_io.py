@@ -8,6 +8,12 @@ stream transport, while the link is lost. Other threads send through ``send`` un
 lock; a transport failure they hit is handed to this thread, which alone replaces the
 transport.
 
+On UDP the first vehicle HEARTBEAT pins the vehicle's address (udpout: the address sent to,
+from the start): datagrams from any other address are dropped unparsed and counted in the
+vehicle state (transport.PeerPinning). The pin holds for the life of the transport, so a
+vehicle that comes back from another port needs the driver reopened; letting a LOST link
+re-pin would hand the link to whoever speaks first while the vehicle is silent.
+
 An unexpected exception in one iteration is logged with its traceback and counted
 (``io_errors``); the loop carries on, so one malformed frame cannot silence the heartbeat.
 """
@@ -24,9 +30,14 @@ from collections.abc import Callable
 from drivers.mavlink import profiles as pf
 from drivers.mavlink.errors import MavlinkError
 from drivers.mavlink.link import LinkState
-from drivers.mavlink.transport import ConnectionSpec, Transport, TransportClosedError
+from drivers.mavlink.transport import (
+    ConnectionSpec,
+    PeerPinning,
+    Transport,
+    TransportClosedError,
+)
 from drivers.mavlink.vehicle_state import VehicleState
-from drivers.mavlink.wire import Codec, FrameSink
+from drivers.mavlink.wire import Codec, FrameSink, Message
 
 MAV_STATE_ACTIVE = 4
 MAX_READS_PER_WAKE = 64
@@ -36,6 +47,33 @@ STREAM_TRANSPORTS = ("tcp", "serial")
 """Transports reopened while the link is lost (a UDP socket needs no reopening)."""
 
 TransportFactory = Callable[[ConnectionSpec, float], Transport]
+
+
+def fold_datagram(
+    parse: Callable[[bytes], list[Message] | None],
+    vehicle: VehicleState,
+    data: bytes,
+    now_s: float,
+    log: logging.Logger,
+) -> bool:
+    """Parse one read's bytes and fold every message into the vehicle state.
+
+    The one path from the wire to what the agent reads (the fuzz tests drive it directly).
+    Returns True if the vehicle's HEARTBEAT was among the messages. The parser is pymavlink's,
+    in robust mode; should it raise all the same, the bytes count as malformed and are dropped,
+    so no input can stop the I/O loop.
+    """
+    try:
+        messages = parse(data) or []
+    except Exception as exc:  # pymavlink's decoders are not ours to trust with arbitrary bytes
+        with vehicle.lock:
+            vehicle.counts["malformed"] += 1
+        log.debug("MAVLink parser raised on %d bytes: %r", len(data), exc)
+        return False
+    heard_vehicle = False
+    for message in messages:
+        heard_vehicle = vehicle.handle(message, now_s) or heard_vehicle
+    return heard_vehicle
 
 
 class LinkIO:
@@ -79,6 +117,7 @@ class LinkIO:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._transport: Transport | None = None
+        self._foreign_seen = 0
         self._pending_failure: BaseException | None = None
         self._wake_reader: socket.socket | None = None
         self._wake_writer: socket.socket | None = None
@@ -214,17 +253,46 @@ class LinkIO:
                 return
             for _ in range(MAX_READS_PER_WAKE):
                 data = transport.read()
+                self._note_foreign(transport)
                 if not data:
                     break
-                with self._codec_lock:
-                    messages = self.codec.parse_buffer(data) or []
                 now_s = self._monotonic()
-                for message in messages:
-                    self._vehicle.handle(message, now_s)
+                if fold_datagram(self._parse, self._vehicle, data, now_s, self._log):
+                    self._pin_vehicle(transport)
         except (TransportClosedError, OSError, ValueError) as exc:
             self._on_transport_failed(exc)
 
+    def _parse(self, data: bytes) -> list[Message] | None:
+        with self._codec_lock:
+            return self.codec.parse_buffer(data)
+
+    def _note_foreign(self, transport: Transport) -> None:
+        if not isinstance(transport, PeerPinning):
+            return
+        dropped = transport.foreign_datagrams - self._foreign_seen
+        if dropped > 0:
+            self._foreign_seen = transport.foreign_datagrams
+            self._vehicle.on_foreign_datagrams(
+                dropped, transport.last_foreign_source, self._monotonic()
+            )
+
+    def _pin_vehicle(self, transport: Transport) -> None:
+        """The vehicle's heartbeat came in this datagram: from now on, only its address."""
+        if not isinstance(transport, PeerPinning) or transport.pinned_peer is not None:
+            return
+        source = transport.last_source
+        if source is None:
+            return
+        transport.pin_peer(source)
+        self._log.info(
+            "MAVLink %s: vehicle at %s:%d; datagrams from any other address are dropped",
+            self.spec.text,
+            source[0],
+            source[1],
+        )
+
     def _attach(self, transport: Transport) -> None:
+        self._foreign_seen = 0
         self._transport = transport
         self._sink.write_frame = transport.write
 

@@ -13,6 +13,13 @@ classes do. The strings are the ones pymavlink and MAVProxy users already write:
 
 Nothing here opens anything until ``open_transport`` is called; pyserial is imported there,
 so a machine without it can still use UDP and TCP.
+
+A UDP socket takes datagrams from anyone who can reach its port, so both UDP transports
+answer to one vehicle address only once it is known (``PeerPinning``): udpout from the start
+(the address it sends to), udpin from the first vehicle heartbeat (the link pins it). A
+datagram from any other address is dropped before it is parsed and counted
+(``foreign_datagrams``); replies then go to the vehicle only, never to the latest sender.
+Serial and TCP need nothing of the kind: the cable or the connection is the peer.
 """
 
 from __future__ import annotations
@@ -21,13 +28,16 @@ import contextlib
 import errno
 import socket
 from dataclasses import dataclass
-from typing import Literal, Protocol
+from typing import Literal, Protocol, runtime_checkable
 
 from drivers.mavlink.errors import ConnectionOpenError, ConnectionSpecError
 
 ConnectionKind = Literal["serial", "udpin", "udpout", "tcp"]
 
 UDP_MAX_DATAGRAM_BYTES = 65535
+MAX_FOREIGN_DROPS_PER_READ = 256
+"""A flood from a foreign address cannot keep one read() busy for ever."""
+Address = tuple[str, int]
 TCP_READ_BYTES = 4096
 SERIAL_READ_BYTES = 4096
 
@@ -108,30 +118,66 @@ class Transport(Protocol):
     def close(self) -> None: ...
 
 
-class UdpInTransport:
-    """Listen on host:port; answer the peer that sent the latest datagram."""
+@runtime_checkable
+class PeerPinning(Protocol):
+    """A datagram transport that can be pinned to the vehicle's address."""
 
-    def __init__(self, sock: socket.socket) -> None:
+    pinned_peer: Address | None
+    """Datagrams from any other address are dropped; None: not pinned yet."""
+    last_source: Address | None
+    """Where the datagram the last read() returned came from."""
+    foreign_datagrams: int
+    last_foreign_source: Address | None
+
+    def pin_peer(self, address: Address) -> None: ...
+
+
+class _DatagramFilter:
+    """Receiving side of both UDP transports: one datagram per read, foreign ones dropped."""
+
+    def __init__(self, sock: socket.socket, pinned_peer: Address | None) -> None:
         self._sock = sock
-        self._peer: tuple[str, int] | None = None
+        self.pinned_peer = pinned_peer
+        self.last_source: Address | None = None
+        self.foreign_datagrams = 0
+        self.last_foreign_source: Address | None = None
 
-    @property
-    def local_port(self) -> int:
-        return int(self._sock.getsockname()[1])
+    def pin_peer(self, address: Address) -> None:
+        self.pinned_peer = (str(address[0]), int(address[1]))
 
     def fileno(self) -> int:
         return self._sock.fileno()
 
     def read(self) -> bytes:
-        try:
-            data, peer = self._sock.recvfrom(UDP_MAX_DATAGRAM_BYTES)
-        except (BlockingIOError, InterruptedError):
-            return b""
-        except ConnectionRefusedError:
-            # An ICMP port-unreachable from a vanished peer: not fatal for a listener.
-            return b""
-        self._peer = peer
-        return data
+        for _ in range(MAX_FOREIGN_DROPS_PER_READ):
+            try:
+                data, sender = self._sock.recvfrom(UDP_MAX_DATAGRAM_BYTES)
+            except (BlockingIOError, InterruptedError, ConnectionRefusedError):
+                # ConnectionRefused: the ICMP answer to an earlier datagram nobody took.
+                return b""
+            source = (str(sender[0]), int(sender[1]))
+            if self.pinned_peer is not None and source != self.pinned_peer:
+                self.foreign_datagrams += 1
+                self.last_foreign_source = source
+                continue
+            self.last_source = source
+            return bytes(data)
+        return b""
+
+
+class UdpInTransport(_DatagramFilter):
+    """Listen on host:port; answer the vehicle once pinned, before that the latest sender."""
+
+    def __init__(self, sock: socket.socket) -> None:
+        super().__init__(sock, None)
+
+    @property
+    def local_port(self) -> int:
+        return int(self._sock.getsockname()[1])
+
+    @property
+    def _peer(self) -> Address | None:
+        return self.pinned_peer if self.pinned_peer is not None else self.last_source
 
     def write(self, frame: bytes) -> None:
         if self._peer is None:
@@ -143,23 +189,12 @@ class UdpInTransport:
         self._sock.close()
 
 
-class UdpOutTransport:
-    """Send to host:port from an ephemeral port and read what comes back to it."""
+class UdpOutTransport(_DatagramFilter):
+    """Send to host:port from an ephemeral port; read only what that address sends back."""
 
-    def __init__(self, sock: socket.socket, remote: tuple[str, int]) -> None:
-        self._sock = sock
+    def __init__(self, sock: socket.socket, remote: Address) -> None:
+        super().__init__(sock, remote)
         self._remote = remote
-
-    def fileno(self) -> int:
-        return self._sock.fileno()
-
-    def read(self) -> bytes:
-        try:
-            data, _peer = self._sock.recvfrom(UDP_MAX_DATAGRAM_BYTES)
-        except (BlockingIOError, InterruptedError, ConnectionRefusedError):
-            # ConnectionRefused is the ICMP answer to a datagram sent while nobody listened.
-            return b""
-        return data
 
     def write(self, frame: bytes) -> None:
         with contextlib.suppress(BlockingIOError, ConnectionRefusedError, InterruptedError):

@@ -1,13 +1,16 @@
 """What the driver knows of its vehicle: who it is, its latest telemetry, how well it is heard.
 
 Every frame the I/O thread decodes comes here. Frames that failed the signature check are
-counted (unsigned apart from wrongly signed) and logged at most every few seconds; frames from
-other systems on the link (a ground station, another robot behind the same radio) are
-ignored; the first autopilot HEARTBEAT fixes the target system unless the config names one,
-and is checked against the profile (MAV_AUTOPILOT and MAV_TYPE), so a driver configured for
-ArduPilot Rover refuses to command a Copter. Telemetry from the target is validated into
-typed values (drivers.mavlink.telemetry); COMMAND_ACK, PARAM_VALUE and STATUSTEXT go to the
-CommandTracker that callers wait on.
+counted (unsigned apart from wrongly signed) and logged at most every few seconds; once the
+vehicle is known, frames from other systems on the link (a ground station, another robot
+behind the same radio, someone pretending) are refused and counted (``foreign_system``), as
+are datagrams the transport dropped for coming from another address (``foreign_address``),
+both logged at most every few seconds; the first autopilot HEARTBEAT fixes the target
+system unless the config names one, and is checked against the profile (MAV_AUTOPILOT and
+MAV_TYPE), so a driver configured for ArduPilot Rover refuses to command a Copter. Telemetry
+from the target is validated into typed values (drivers.mavlink.telemetry; a non-finite
+number refuses the message and counts it); COMMAND_ACK, PARAM_VALUE and STATUSTEXT go to
+the CommandTracker that callers wait on.
 
 State is read by other threads (the agent, the ground-station reporter) and waited on by the
 driver's commands, all under one condition variable, ``lock``.
@@ -33,7 +36,12 @@ from drivers.mavlink.telemetry import (
     TelemetrySnapshot,
     VehicleHeartbeat,
 )
-from drivers.mavlink.wire import Message, frame_was_signed, is_signature_rejection
+from drivers.mavlink.wire import (
+    MAVLINK_IFLAG_SIGNED,
+    Message,
+    frame_was_signed,
+    is_signature_rejection,
+)
 
 VEHICLE_HEARTBEAT_INTERVAL_S = 1.0
 """ArduPilot and PX4 both send HEARTBEAT at 1 Hz; loss is counted in these intervals."""
@@ -56,6 +64,12 @@ def is_autopilot_heartbeat(message: Message) -> bool:
         message.autopilot != pf.MAV_AUTOPILOT_INVALID
         and message.type not in (pf.MAV_TYPE_GCS, pf.MAV_TYPE_ONBOARD_CONTROLLER)
     )
+
+
+def _carries_signature(message: Message) -> bool:
+    header = getattr(message, "_header", None)
+    flags = getattr(header, "incompat_flags", 0)
+    return bool(isinstance(flags, int) and flags & MAVLINK_IFLAG_SIGNED)
 
 
 class VehicleState:
@@ -87,12 +101,18 @@ class VehicleState:
             "bad_signature": 0,
             "telemetry": 0,
             "malformed": 0,
+            "foreign_address": 0,
+            "foreign_system": 0,
         }
+        self.frames_signed = False
+        """Some frame of the link carried a signature (whether or not we check them)."""
+        self.last_foreign_source: tuple[str, int] | None = None
         self._commands = commands
         self._log = log
         self._connection = connection
         self._check_vehicle_type = check_vehicle_type
         self._rejections_logged_s = -math.inf
+        self._refusals_logged_s = -math.inf
 
     # --- read by other threads -------------------------------------------------------------
 
@@ -106,6 +126,9 @@ class VehicleState:
         unsigned, bad = self.counts["unsigned"], self.counts["bad_signature"]
         if unsigned or bad:
             return f"{unsigned} unsigned and {bad} wrongly signed frames rejected: check the key"
+        foreign = self.counts["foreign_address"]
+        if foreign and not self.counts["frames"]:
+            return f"{foreign} datagrams from addresses other than the vehicle's dropped"
         frames, malformed = self.counts["frames"], self.counts["malformed"]
         if frames:
             wanted = (
@@ -137,13 +160,16 @@ class VehicleState:
             self.monitor.close()
             self.lock.notify_all()
 
-    def handle(self, message: Message, now_s: float) -> None:
-        """One decoded frame (or BAD_DATA) from the link."""
+    def handle(self, message: Message, now_s: float) -> bool:
+        """One decoded frame (or BAD_DATA) from the link; True if it was the vehicle's
+        HEARTBEAT and was accepted (the link then pins the vehicle's address)."""
         message_type = message.get_type()
         if message_type == "BAD_DATA":
             self._on_bad_data(message, now_s)
-            return
+            return False
         self.counts["frames"] += 1
+        if not self.frames_signed and _carries_signature(message):
+            self.frames_signed = True
         if (
             message_type == "HEARTBEAT"
             and self.target_system is None
@@ -151,11 +177,16 @@ class VehicleState:
         ):
             self.target_system = message.get_srcSystem()
             self._log.info("vehicle on %s is system %d", self._connection, self.target_system)
-        if (
-            message.get_srcSystem() != self.target_system
-            or message.get_srcComponent() != self.target_component
-        ):
-            return
+        if self.target_system is None:
+            return False  # nothing is the vehicle's until its heartbeat says who it is
+        if message.get_srcSystem() != self.target_system:
+            # Another system on our link: a GCS sharing a router, or someone pretending to
+            # be the vehicle. Neither may move our pose or our link state.
+            self.counts["foreign_system"] += 1
+            self._log_refusals(now_s)
+            return False
+        if message.get_srcComponent() != self.target_component:
+            return False
         with self.lock:
             self.rates.record(message_type, now_s)
         try:
@@ -163,6 +194,31 @@ class VehicleState:
         except TelemetryRejectedError as exc:
             self.counts["telemetry"] += 1
             self._log.debug("%s", exc)
+            return False
+        return message_type == "HEARTBEAT"
+
+    def on_foreign_datagrams(self, dropped: int, source: tuple[str, int] | None,
+                             now_s: float) -> None:
+        """The transport dropped datagrams from an address other than the vehicle's."""
+        self.counts["foreign_address"] += dropped
+        self.last_foreign_source = source
+        self._log_refusals(now_s)
+
+    def _log_refusals(self, now_s: float) -> None:
+        # Bounded: a flood must not turn into a flood of log lines.
+        if now_s - self._refusals_logged_s < REJECTION_LOG_INTERVAL_S:
+            return
+        self._refusals_logged_s = now_s
+        source = self.last_foreign_source
+        self._log.warning(
+            "MAVLink %s: refused %d datagrams from other addresses (last %s) and %d frames "
+            "from other systems than vehicle %s so far",
+            self._connection,
+            self.counts["foreign_address"],
+            "none" if source is None else f"{source[0]}:{source[1]}",
+            self.counts["foreign_system"],
+            self.target_system,
+        )
 
     def _dispatch(self, message_type: str, message: Message, now_s: float) -> None:
         if message_type == "HEARTBEAT":
@@ -186,9 +242,10 @@ class VehicleState:
             name = message.param_id
             if isinstance(name, bytes):
                 name = name.decode("ascii", errors="replace")
-            self._commands.on_param_value(
-                str(name).rstrip("\x00"), float(message.param_value), now_s
-            )
+            value = float(message.param_value)
+            if not math.isfinite(value):
+                raise TelemetryRejectedError("PARAM_VALUE", f"{name} is {value}")
+            self._commands.on_param_value(str(name).rstrip("\x00"), value, now_s)
 
     def _store(self, **latest: object) -> None:
         with self.lock:

@@ -113,3 +113,42 @@ def test_refused_tcp_names_the_connection():
 def test_missing_serial_device_names_it():
     with pytest.raises(ConnectionOpenError, match="/dev/ttyNOPE"):
         open_transport(parse_connection("/dev/ttyNOPE,57600"))
+
+
+def test_pinned_udpin_drops_other_senders_and_answers_only_the_vehicle():
+    listener = open_transport(parse_connection("udpin:127.0.0.1:0"))
+    assert isinstance(listener, UdpInTransport)
+    target = f"udpout:127.0.0.1:{listener.local_port}"
+    vehicle = open_transport(parse_connection(target))
+    stranger = open_transport(parse_connection(target))
+    try:
+        vehicle.write(b"heartbeat")
+        assert _read_within(listener) == b"heartbeat"
+        listener.pin_peer(listener.last_source)
+        stranger.write(b"forged")
+        vehicle.write(b"position")
+        assert _read_within(listener) == b"position"  # the forged datagram never surfaces
+        assert listener.foreign_datagrams == 1
+        listener.write(b"reply")  # to the vehicle, although the stranger spoke later
+        assert _read_within(vehicle) == b"reply"
+    finally:
+        for transport in (stranger, vehicle, listener):
+            transport.close()
+
+
+def test_udpout_reads_only_what_its_remote_sends():
+    remote = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    remote.bind(("127.0.0.1", 0))
+    stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    link = open_transport(parse_connection(f"udpout:127.0.0.1:{remote.getsockname()[1]}"))
+    try:
+        link.write(b"hello")
+        _data, our_address = remote.recvfrom(100)
+        stranger.sendto(b"forged", our_address)
+        remote.sendto(b"answer", our_address)
+        assert _read_within(link) == b"answer"
+        assert link.foreign_datagrams == 1
+    finally:
+        link.close()
+        stranger.close()
+        remote.close()
