@@ -25,7 +25,7 @@ import click
 from drivers.mavlink.blimp_bridge import bridge_from_vehicle
 from drivers.mavlink.config import MavlinkConfig, load_mavlink_config
 from drivers.mavlink.driver import MavlinkDriver
-from drivers.mavlink.errors import MavlinkError
+from drivers.mavlink.errors import CommandTimeoutError, MavlinkError
 from drivers.mavlink.profiles import VelocityCommand
 from onboard.config import ConfigError
 
@@ -75,11 +75,35 @@ def report_link(driver: MavlinkDriver, config: MavlinkConfig) -> list[str]:
         else f"pose: north {pose.north_m:.2f} m, east {pose.east_m:.2f} m, "
         f"v ({pose.vn_mps:.2f}, {pose.ve_mps:.2f}) m/s"
     )
+    problems += command_path_problems(driver, config)
     status = telemetry.system_status
     if status is not None and status.unhealthy_sensors:
         problems.append(f"SYS_STATUS: unhealthy sensors, bits 0x{status.unhealthy_sensors:x}")
     for text in driver.status_texts()[-5:]:
         click.echo(f"  {text.log_line()}")
+    return problems
+
+
+def command_path_problems(driver: MavlinkDriver, config: MavlinkConfig) -> list[str]:
+    """The SET_MESSAGE_INTERVAL requests that went unanswered or were refused, with the
+    likeliest cause: telemetry may flow while every command we send is dropped, which is
+    what a vehicle requiring signing does to a driver without the key."""
+    problems = []
+    for failure in driver.message_interval_failures:
+        if not isinstance(failure, CommandTimeoutError):
+            problems.append(str(failure))
+            continue
+        if config.signing is None:
+            signs = driver.health().vehicle_signs
+            cause = (
+                "the vehicle signs its frames: it requires MAVLink 2 signing and drops our "
+                "unsigned commands; set autopilot.signing to its key"
+                if signs
+                else "the vehicle may require MAVLink 2 signing (autopilot.signing)"
+            )
+        else:
+            cause = "check that autopilot.signing holds the key set on the flight controller"
+        problems.append(f"no COMMAND_ACK for {failure.command}: {cause}")
     return problems
 
 

@@ -109,7 +109,7 @@ class MavlinkDriver:
         self._bridge: pf.BlimpRcBridge | None = None
         self._last_stream_reason = "no_command"
         self._opened_s = 0.0
-        self._interval_failures: list[str] = []
+        self._interval_failures: list[MavlinkError] = []
         self._origin = (
             GeodeticOrigin(config.pose.origin.latitude_deg, config.pose.origin.longitude_deg)
             if config.pose.origin is not None
@@ -333,6 +333,11 @@ class MavlinkDriver:
             and (heartbeat.armed or not self.config.arm)
         )
 
+    @property
+    def message_interval_failures(self) -> tuple[MavlinkError, ...]:
+        """The SET_MESSAGE_INTERVAL requests of open() the vehicle refused or never ACKed."""
+        return tuple(self._interval_failures)
+
     def status_texts(self) -> list[StatusText]:
         return self._commands.recent_statustexts()
 
@@ -358,7 +363,7 @@ class MavlinkDriver:
                 foreign_address_rejected=counts["foreign_address"],
                 foreign_system_rejected=counts["foreign_system"],
                 vehicle_signs=vehicle.frames_signed,
-                message_interval_failures=tuple(self._interval_failures),
+                message_interval_failures=tuple(str(e) for e in self._interval_failures),
             )
 
     # --- commands --------------------------------------------------------------------------
@@ -455,7 +460,7 @@ class MavlinkDriver:
             try:
                 self.set_message_interval(name, rate_hz, attempts=1)
             except MavlinkError as exc:
-                self._interval_failures.append(str(exc))
+                self._interval_failures.append(exc)
                 self._log.warning("could not set %s to %.1f Hz: %s", name, rate_hz, exc)
 
     # --- link plumbing ---------------------------------------------------------------------

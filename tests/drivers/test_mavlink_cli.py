@@ -17,7 +17,8 @@ def _config_file(tmp_path, vehicle, profile: str, extra: str = "") -> str:
         "  kind: mavlink\n"
         f"  connection: udpout:127.0.0.1:{vehicle.port}\n"
         f"  profile: {profile}\n"
-        "  timeouts: {heartbeat_wait_s: 3.0}\n" + extra
+        + ("" if "timeouts:" in extra else "  timeouts: {heartbeat_wait_s: 3.0}\n")
+        + extra
     )
     return str(path)
 
@@ -55,3 +56,22 @@ def test_fc_check_fails_when_the_blimp_would_ignore_our_override(sitl, tmp_path)
     )
     assert result.exit_code == 1
     assert "PROBLEM: MAV_GCS_SYSID is 200 on the vehicle" in result.output
+
+
+def test_fc_check_without_the_key_fails_against_a_vehicle_that_requires_signing(
+    sitl, tmp_path
+):
+    vehicle = sitl("ardupilot_rover", signing_key_hex="ab" * 32)
+    config = _config_file(
+        tmp_path, vehicle, "ardupilot_rover",
+        "  message_rates_hz: {LOCAL_POSITION_NED: 10.0}\n"
+        "  timeouts: {heartbeat_wait_s: 3.0, command_ack_s: 0.3}\n",
+    )
+    result = CliRunner().invoke(fc_check_command, [config])
+    assert result.exit_code == 1, result.output
+    assert not result.output.rstrip().endswith("OK")
+    assert (
+        "PROBLEM: no COMMAND_ACK for SET_MESSAGE_INTERVAL LOCAL_POSITION_NED: the vehicle "
+        "signs its frames: it requires MAVLink 2 signing" in result.output
+    )
+    assert vehicle.rejected_signature_count > 0

@@ -326,3 +326,22 @@ def test_the_inventory_gives_the_robots_to_expect() -> None:
     example = Path(__file__).resolve().parents[2] / "configs" / "inventory" / "example.yaml"
     assert _expected_robots(("x9", "blimp1"), example) == (
         "x9", "blimp1", "blimp2", "blimp3", "blimp4")
+
+
+def test_a_vehicle_that_requires_signing_fails_flight_control_without_the_key(
+        sitl: StartSitl, zenoh_port: int, tmp_path: Path,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    # Telemetry flows (signed frames parse without a key), but every command is dropped.
+    vehicle = sitl("ardupilot_rover", signing_key_hex="cd" * 32)
+    probe, _ = fake_light(300.0)
+    config = robot_config(tmp_path, vehicle.port, zenoh_port, "ardupilot_rover")
+    document = yaml.safe_load(config.read_text())
+    document["autopilot"]["message_rates_hz"] = {"SYS_STATUS": 1.0}
+    config.write_text(yaml.safe_dump(document))
+    skip = frozenset({"light_sensor", "blackbox", "zenoh_robots", "ground_station", "clocks"})
+    results = run_doctor(config, DoctorOptions(light_probe=probe, skip=skip))
+    out = capsys.readouterr().out
+    assert verdicts(results)["flight_control"] is Verdict.FAIL, out
+    assert "no COMMAND_ACK for SET_MESSAGE_INTERVAL SYS_STATUS" in out
+    assert "requires MAVLink 2 signing" in out
+    assert exit_code(results) == 1
