@@ -43,6 +43,12 @@ from onboard.deploy.credentials import (
     issue_credentials,
     provisional_roster,
 )
+from onboard.deploy.signing_keys import (
+    AutopilotSigning,
+    PerRobotSigning,
+    ensure_robot_keys,
+    with_key_file,
+)
 
 LOCAL_PREFIX = "local:"
 
@@ -138,6 +144,8 @@ class Inventory(StrictModel):
     layout: Layout = Field(default_factory=Layout)
     security: DeploymentSecurity = Field(default_factory=MtlsDeployment)
     """Secure by default: mutual TLS with the swarm CA's certificates (credentials.py)."""
+    autopilot_signing: AutopilotSigning = Field(default_factory=PerRobotSigning)
+    """Secure by default: MAVLink 2 signing with a key per robot (signing_keys.py)."""
     robots: tuple[RobotEntry, ...] = Field(min_length=1)
 
     _swarm_id = field_validator("swarm_id")(lambda v: _id(v, "swarm_id"))
@@ -172,6 +180,9 @@ class Inventory(StrictModel):
         zenoh = document.setdefault("zenoh", {})
         zenoh["swarm_id"] = self.swarm_id
         document.setdefault("autopilot", {}).setdefault("kind", "mavlink")
+        release_etc = self.layout.root / "current" / "etc"
+        if isinstance(self.autopilot_signing, PerRobotSigning):
+            document["autopilot"] = with_key_file(document["autopilot"], release_etc)
         if not isinstance(self.security, MtlsDeployment):
             zenoh["security"] = {"kind": "none"}
             return document
@@ -179,9 +190,27 @@ class Inventory(StrictModel):
             credentials = SwarmCredentials.provisional(
                 [r.robot_id for r in self.robots],
                 provisional_roster([r.robot_id for r in self.robots], self.security))
-        zenoh["security"] = credentials.security_document(
-            entry.robot_id, self.layout.root / "current" / "etc")
+        zenoh["security"] = credentials.security_document(entry.robot_id, release_etc)
         return document
+
+    @property
+    def signing_key_dir(self) -> Path | None:
+        """Where the robots' MAVLink signing keys live; None when signing is off."""
+        signing = self.autopilot_signing
+        if not isinstance(signing, PerRobotSigning):
+            return None
+        if signing.key_dir is not None:
+            return signing.key_dir
+        pki = self.security.pki_dir if isinstance(self.security, MtlsDeployment) else Path("pki")
+        return pki / "mavlink"
+
+    def signing_keys(self, echo: Any = None) -> dict[str, Path] | None:
+        """Every robot's MAVLink signing key file (made on first use); None when the
+        inventory runs unsigned MAVLink (autopilot_signing: none)."""
+        key_dir = self.signing_key_dir
+        if key_dir is None:
+            return None
+        return ensure_robot_keys(key_dir, [r.robot_id for r in self.robots], echo)
 
     def credentials(self, echo: Any = None) -> SwarmCredentials | None:
         """Every robot's credentials from the swarm CA (issued on first use); None when the
@@ -222,6 +251,14 @@ def parse_inventory(document: dict[str, Any], source: str = "inventory",
             and not security.pki_dir.is_absolute():
         inventory = inventory.model_copy(update={"security": security.model_copy(
             update={"pki_dir": base_dir / security.pki_dir})})
+    signing = inventory.autopilot_signing
+    if isinstance(signing, PerRobotSigning) and base_dir is not None:
+        key_dir = inventory.signing_key_dir
+        assert key_dir is not None
+        if not key_dir.is_absolute():
+            key_dir = base_dir / key_dir
+        inventory = inventory.model_copy(update={"autopilot_signing": signing.model_copy(
+            update={"key_dir": key_dir})})
     problems: list[str] = []
     for entry in inventory.robots:
         try:
@@ -252,6 +289,7 @@ def render_all(inventory: Inventory, out_dir: Path, source: str,
     has not issued yet); returns the paths."""
     out_dir.mkdir(parents=True, exist_ok=True)
     credentials = inventory.credentials(echo)
+    inventory.signing_keys(echo)
     paths = []
     for entry in inventory.robots:
         path = out_dir / f"{entry.robot_id}.yaml"

@@ -8,6 +8,7 @@ Per robot, a push is five steps (ssh options and user from the inventory):
     rsync -rlpt --chmod=... STAGING/ HOST:ROOT/releases/V/  # wheel(s), etc/ROBOT.yaml,
                                                             # swarm-release.sh, the unit
     rsync -rlpt --chmod=D700,F600 PKI/ HOST:ROOT/releases/V/etc/pki/   # its credentials
+                                                            # (Zenoh; MAVLink signing key)
     ssh  HOST sudo -n sh ROOT/releases/V/swarm-release.sh install V ROBOT
     ssh  HOST sudo -n systemctl restart SERVICE@ROBOT       # only with --restart
 
@@ -35,6 +36,7 @@ from pathlib import Path, PurePosixPath
 from onboard.deploy.credentials import PKI_SUBDIR, SwarmCredentials
 from onboard.deploy.inventory import Inventory, RobotEntry, render_agent_config
 from onboard.deploy.release_script import SCRIPT_NAME, render_release_script
+from onboard.deploy.signing_keys import stage_robot_key
 from onboard.deploy.unit import render_unit, stop_timeout_s, unit_name
 
 _WHEEL_VERSION = re.compile(r"^swarm_seek-(?P<version>[^-]+)-")
@@ -129,9 +131,11 @@ def _selected(inventory: Inventory, robot_ids: Sequence[str]) -> list[RobotEntry
 
 def stage_release(inventory: Inventory, entry: RobotEntry, wheel: Path, *,
                   wheelhouse: Path | None, staging: Path, source: str,
-                  credentials: SwarmCredentials | None = None) -> Path:
+                  credentials: SwarmCredentials | None = None,
+                  signing_key: Path | None = None) -> Path:
     """Lay out what releases/<V>/ must contain for this robot in a local directory (and,
-    with ``credentials``, what its etc/pki/ must contain, beside it: <robot>-pki/)."""
+    with ``credentials`` or a MAVLink ``signing_key``, what its etc/pki/ must contain,
+    beside it: <robot>-pki/)."""
     robot_dir = staging / entry.robot_id
     (robot_dir / "etc").mkdir(parents=True, exist_ok=True)
     shutil.copy2(wheel, robot_dir / wheel.name)
@@ -141,6 +145,8 @@ def stage_release(inventory: Inventory, entry: RobotEntry, wheel: Path, *,
         render_agent_config(inventory, entry, source, credentials))
     if credentials is not None:
         credentials.stage(entry.robot_id, pki_staging(staging, entry.robot_id))
+    if signing_key is not None:
+        stage_robot_key(signing_key, pki_staging(staging, entry.robot_id))
     layout = inventory.layout
     script = robot_dir / SCRIPT_NAME
     script.write_text(render_release_script(layout))
@@ -164,10 +170,13 @@ def plan_push(inventory: Inventory, wheel: Path, staging: Path, *, source: str,
     release = layout.release_dir(version)
     plans = []
     credentials = inventory.credentials(echo)
+    signing_keys = inventory.signing_keys(echo)
     for entry in _selected(inventory, robot_ids):
         target = Target(inventory, entry)
+        signing_key = None if signing_keys is None else signing_keys[entry.robot_id]
         robot_dir = stage_release(inventory, entry, wheel, wheelhouse=wheelhouse,
-                                  staging=staging, source=source, credentials=credentials)
+                                  staging=staging, source=source, credentials=credentials,
+                                  signing_key=signing_key)
         install = ["sh", target.path(release / SCRIPT_NAME), "install", version, entry.robot_id]
         if target.local_root is not None:
             install.append("--no-systemd")
@@ -175,7 +184,7 @@ def plan_push(inventory: Inventory, wheel: Path, staging: Path, *, source: str,
             target.remote("make the release directory", ["mkdir", "-p", target.path(release)]),
             target.rsync("copy the release (wheel, config, script, unit)", robot_dir, release),
         ]
-        if credentials is not None:
+        if credentials is not None or signing_key is not None:
             steps.append(target.rsync("copy its credentials (0600)",
                                       pki_staging(staging, entry.robot_id),
                                       release / "etc" / PKI_SUBDIR, RSYNC_PRIVATE_OPTIONS))
