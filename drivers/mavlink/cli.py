@@ -11,8 +11,12 @@ finds and exits non-zero if anything would stop the agent flying.
     swarm fc-check robot.yaml --take-control 3     # also: velocity mode (arming if the
                                                    # config says arm), hold zero velocity
                                                    # for 3 s, then hand back
+    swarm fc-check robot.yaml --install-signing-key   # put autopilot.signing's key into
+                                                   # the (disarmed) flight controller and
+                                                   # check a signed command is ACKed
 
 Read-only by default: nothing is commanded unless --take-control is given.
+--install-signing-key does only the installation (drivers.mavlink.signing_install).
 """
 
 from __future__ import annotations
@@ -120,12 +124,25 @@ _report = report_link  # the name onboard.doctor imported first; kept so it keep
     default=None,
     help="Also take control and hold zero velocity for this many seconds, then hand back.",
 )
-def fc_check_command(config_path: str, overrides: tuple[str, ...], hold_s: float | None) -> None:
+@click.option(
+    "--install-signing-key",
+    is_flag=True,
+    help="Send autopilot.signing's key to the disarmed flight controller (SETUP_SIGNING), "
+    "then check that a signed command is ACKed.",
+)
+def fc_check_command(
+    config_path: str, overrides: tuple[str, ...], hold_s: float | None, install_signing_key: bool
+) -> None:
     """Check the flight-controller link described by a robot config."""
     try:
         config = load_mavlink_config(config_path, list(overrides))
     except ConfigError as exc:
         raise click.ClickException(str(exc)) from exc
+    if install_signing_key:
+        from drivers.mavlink.signing_install import install_signing_key as install
+
+        _finish(install(config, click.echo))
+        return
     click.echo(
         f"connecting to {config.connection} as {config.system_id}/{config.component_id}, "
         f"profile {config.profile}"
@@ -159,6 +176,10 @@ def fc_check_command(config_path: str, overrides: tuple[str, ...], hold_s: float
                 click.echo(f"handed back in {config.effective_hold_mode}")
     except MavlinkError as exc:
         problems.append(str(exc))
+    _finish(problems)
+
+
+def _finish(problems: list[str]) -> None:
     for problem in problems:
         click.echo(f"PROBLEM: {problem}", err=True)
     if problems:

@@ -449,6 +449,21 @@ class MavlinkDriver:
             attempts=attempts,
         )
 
+    def send_setup_signing(self, key: bytes, initial_timestamp: int) -> None:
+        """Send SETUP_SIGNING: the vehicle's new MAVLink 2 signing key and timestamp.
+
+        There is no answer: ArduPilot refuses it only with a STATUSTEXT (while armed) and
+        activates the key at once; whether it took is seen by the next signed command being
+        ACKed (``swarm fc-check --install-signing-key`` does both). The key crosses the
+        link in clear, so send it over the robot's own cable, never a radio.
+        """
+        self._require_connected()
+        self._send(
+            lambda c: c.setup_signing_send(
+                self._target(), self.config.target_component, list(key), initial_timestamp
+            )
+        )
+
     def _request_message_rates(self) -> None:
         """Ask for the telemetry we use at useful rates (best effort: logged and kept in
         health().message_interval_failures, not fatal here; fc-check makes it a problem).

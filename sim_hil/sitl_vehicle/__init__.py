@@ -42,7 +42,8 @@ Once every socket is open it prints one line per vehicle to stdout and flushes i
 
 Wait for that line (it is the readiness signal), then connect to 127.0.0.1:<port>. SIGTERM or
 SIGINT stops it cleanly (exit status 0). ``--udpout HOST:PORT`` also streams to a listening
-client (MAVSDK's ``udpin://``); ``--signing-key HEX`` requires MAVLink 2 signing;
+client (MAVSDK's ``udpin://``); ``--signing-key HEX`` requires MAVLink 2 signing (and
+SETUP_SIGNING sets or clears the key at run time, refused while armed, as on ArduPilot);
 ``--silent-after S --silent-for D`` cuts the link once, for link-loss tests;
 ``--fail-prearm REASON`` refuses arming with that reason (the refusal path).
 

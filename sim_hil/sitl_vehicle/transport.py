@@ -81,6 +81,19 @@ class MavlinkCodec:
             # No allow_unsigned_callback: an unsigned frame decodes as BAD_DATA.
         return mav
 
+    def set_signing_key(self, key: bytes | None, initial_timestamp: int) -> None:
+        """Sign with ``key`` from now on (None: stop signing and accept unsigned frames).
+
+        Decoders made before keep the old key: the vehicle makes new ones (new_decoder).
+        The encoder keeps its sequence numbers; its timestamp starts at the one given,
+        caught up with the clock by encode() as before.
+        """
+        self.signing_key = key
+        signing = self._encoder.signing
+        signing.secret_key = key
+        signing.sign_outgoing = key is not None
+        signing.timestamp = max(0, int(initial_timestamp))
+
     def encode(self, message: MavlinkMessage) -> bytes:
         """Frame one message as this vehicle (next sequence number, signed if keyed)."""
         if self.signing_key is not None:

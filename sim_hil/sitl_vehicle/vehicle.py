@@ -52,6 +52,8 @@ _LOG = logging.getLogger(__name__)
 
 _SET_MODE_COMMAND_ID = 11  # ArduPilot ACKs SET_MODE as COMMAND_ACK(command = 11)
 _APPLIED_SETPOINT_HISTORY = 20_000
+_MAV_SEVERITY_WARNING = 4
+_SIGNING_ARMED_TEXT = "ERROR: Won't setup signing when armed"  # newer ArduPilot's words
 
 
 def build_model(
@@ -131,6 +133,7 @@ class SitlVehicle:
         self._statustexts_sent: deque[str] = deque(maxlen=1000)
         self.handler_errors = 0
         self.ftp_requests = 0  # MAVFTP requests answered (all NAKed: see microservices)
+        self.signing_setups = 0  # SETUP_SIGNING messages taken (a key set or signing off)
         self._handlers: dict[str, Callable[[MavlinkMessage, float], None]] = {
             "COMMAND_LONG": self._handle_command,
             "COMMAND_INT": self._handle_command,
@@ -142,6 +145,7 @@ class SitlVehicle:
             "MISSION_COUNT": lambda m, _t: self._reply_with(mission_reply(m)),
             "MISSION_CLEAR_ALL": lambda m, _t: self._reply_with(mission_reply(m)),
             "FILE_TRANSFER_PROTOCOL": self._handle_ftp,
+            "SETUP_SIGNING": self._handle_setup_signing,
             "TIMESYNC": lambda m, _t: self._reply_with(timesync_reply(m, time.monotonic_ns())),
         }
 
@@ -369,6 +373,24 @@ class SitlVehicle:
         channels = [getattr(message, f"chan{i}_raw") for i in range(1, 9)]
         if self.rules.on_rc_override(message.get_srcSystem(), channels, now_s):
             self._pending_command = (now_s, None)  # recorded as the velocity it flies
+
+    def _handle_setup_signing(self, message: MavlinkMessage, _now_s: float) -> None:
+        """A new signing key, as ArduPilot takes it (GCS_Signing.cpp): refused while armed,
+        otherwise active at once on the whole link; an all-zero key with timestamp 0 turns
+        signing off. No ACK exists for SETUP_SIGNING; a refusal is a STATUSTEXT. Once keyed,
+        an unsigned SETUP_SIGNING never gets here (the decoder drops it), so changing the
+        key needs the current one; ArduPilot also takes it unsigned on its USB port
+        (channel 0), which this UDP vehicle does not have."""
+        if self.rules.armed:
+            self.rules.statustexts.append((_MAV_SEVERITY_WARNING, _SIGNING_ARMED_TEXT))
+            return
+        key = bytes(message.secret_key)
+        timestamp = int(message.initial_timestamp)
+        disable = timestamp == 0 and not any(key)
+        self.codec.set_signing_key(None if disable else key, timestamp)
+        self._decoders.clear()  # every peer's next datagram is checked with the new key
+        self.signing_setups += 1
+        _LOG.info("vehicle %d: signing %s", self.system_id, "off" if disable else "key set")
 
     def _handle_ftp(self, message: MavlinkMessage, _now_s: float) -> None:
         self.ftp_requests += 1
