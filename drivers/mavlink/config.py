@@ -313,10 +313,13 @@ class MavlinkConfig(StrictModel):
 
 
 def load_mavlink_config(path: Path | str, overrides: list[str] | None = None) -> MavlinkConfig:
-    """Read a MavlinkConfig from YAML (the whole file, or its flight_controller section)."""
+    """Read a MavlinkConfig from YAML: the whole file, its flight_controller section, or the
+    autopilot section of a robot's agent config (what `swarm deploy` writes to the robot)."""
     document = load_yaml_mapping(path)
-    if "flight_controller" in document and isinstance(document["flight_controller"], dict):
-        document = document["flight_controller"]
+    for section in ("flight_controller", "autopilot"):
+        if isinstance(document.get(section), dict):
+            document = document[section]
+            break
     document = apply_overrides(document, overrides or [])
     try:
         return MavlinkConfig.model_validate(document)

@@ -19,6 +19,7 @@ On the robot::
     /etc/swarm/<robot>.yaml -> /opt/swarm/current/etc/<robot>.yaml
     /etc/systemd/system/swarm-agent@.service       journalctl -u swarm-agent@<robot>
 
-Modules: ``inventory`` (the schema and config generation), ``unit`` (the systemd
-template), ``release_script`` (what runs on the robot), ``push`` (the commands), ``cli``.
+Modules: ``inventory`` (the schema and config generation), ``credentials`` (Zenoh mTLS),
+``signing_keys`` (MAVLink 2 signing keys), ``unit`` (the systemd template),
+``release_script`` (what runs on the robot), ``push`` (the commands), ``cli``.
 """

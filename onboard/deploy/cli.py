@@ -13,7 +13,11 @@
 
 Secure by default: the inventory's ``security`` (onboard/deploy/credentials.py) is mutual
 TLS with a swarm CA kept next to the inventory (created on the first render or push); each
-robot gets its certificate and key (0600) and the swarm's roster in its config.
+robot gets its certificate and key (0600) and the swarm's roster in its config. MAVLink 2
+signing too (``autopilot_signing``, onboard/deploy/signing_keys.py): a key per robot next
+to the CA (``<pki_dir>/mavlink/``), shipped as ``etc/pki/mavlink.key`` and named in its
+config; ``swarm fc-check --install-signing-key`` on the robot puts it into the flight
+controller.
 
 Every subcommand validates the inventory and every robot's generated config first (keys
 named ``robots[<id>].<key>``). ``--dry-run`` prints the exact ssh/rsync commands and runs
@@ -180,6 +184,9 @@ def install_steps_command(inventory_path: Path, robot_id: str, wheel: Path) -> N
         f"ln -sfn releases/{version} {layout.root}/current",
         f"mkdir -p {layout.config_dir} && ln -sfn {layout.root}/current/etc/{robot_id}.yaml "
         f"{layout.config_dir}/{robot_id}.yaml",
+        *(["# once per flight controller (disarmed, agent stopped), its MAVLink signing key:",
+           f"{layout.root}/current/venv/bin/swarm fc-check {layout.config_dir}/{robot_id}.yaml "
+           "--install-signing-key"] if inventory.signing_key_dir is not None else []),
         f"{layout.root}/current/venv/bin/swarm doctor --config {layout.config_dir}/{robot_id}.yaml",
         f"swarm deploy unit --inventory ... > {layout.unit_dir}/{unit_name(layout)}",
         f"systemctl daemon-reload && systemctl enable --now {unit_name(layout, robot_id)}",

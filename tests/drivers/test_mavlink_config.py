@@ -132,3 +132,21 @@ def test_key_file_problems_name_the_file(tmp_path):
 def test_signing_key_is_not_printed():
     config = _config(signing={"key_hex": KEY_HEX})
     assert KEY_HEX not in repr(config)
+
+
+def test_a_robots_agent_config_is_read_by_its_autopilot_section(tmp_path):
+    path = tmp_path / "blimp1.yaml"
+    path.write_text(
+        "robot_id: blimp1\n"
+        "autopilot:\n"
+        "  kind: mavlink\n"
+        "  connection: /dev/ttyAMA0\n"
+        "  profile: ardupilot_rover\n"
+        "  signing: {key_file: /opt/swarm/current/etc/pki/mavlink.key}\n"
+        "zenoh: {swarm_id: lab}\n"
+    )
+    config = load_mavlink_config(path, ["baud_rate=921600"])
+    assert config.connection == "/dev/ttyAMA0"
+    assert config.baud_rate == 921600
+    assert config.signing is not None
+    assert str(config.signing.key_file) == "/opt/swarm/current/etc/pki/mavlink.key"
