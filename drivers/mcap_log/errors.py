@@ -2,6 +2,8 @@
 
     McapLogError
     ├── LogWriteError       the writer was misused or its stream failed (closed, bad channel)
+    │   └── StreamFailedError  the stream refused a write (disk full, EFBIG, EIO): the log
+    │                          stopped there, and every later write is refused with this
     └── LogReadError        a file could not be read completely; ``recovered`` messages were
         ├── NotMcapError    not an MCAP file at all (foreign file, wrong magic)
         ├── TruncatedLogError  the file ends mid-record (a killed writer, a partial copy)
@@ -20,6 +22,22 @@ class McapLogError(Exception):
 
 class LogWriteError(McapLogError):
     """The writer cannot take this message: closed, unknown channel, or the stream failed."""
+
+
+class StreamFailedError(LogWriteError):
+    """The log's stream refused a write: the log ends at the failure and takes nothing more.
+
+    ``durable_messages`` are in chunks that reached the stream before it failed (a reader
+    recovers them); ``lost_messages`` were accepted since and never reached it, and every
+    write after the failure is refused, so the file stays a readable prefix of the session.
+    """
+
+    def __init__(self, reason: str, *, durable_messages: int, lost_messages: int) -> None:
+        self.reason = reason
+        self.durable_messages = durable_messages
+        self.lost_messages = lost_messages
+        super().__init__(f"the log stopped: {reason} ({durable_messages} messages kept, "
+                         f"{lost_messages} lost with the chunk in progress)")
 
 
 class LogReadError(McapLogError):

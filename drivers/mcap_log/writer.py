@@ -23,12 +23,22 @@ chunks cost some ratio, not rate (benchmarks/mcap_write.py).
 kill), at the cost of a disk sync per chunk.
 
 A clean ``close()`` (or leaving the ``with``) writes the summary and index, so the file is
-then readable by the indexed reader as well. The writer takes any binary stream (tests
-hand it a BytesIO); opening files is rotation.py's job.
+then readable by the indexed reader as well.
+
+A failing stream (disk full, the file size limit's EFBIG, an I/O error) stops the log where
+it failed. The mcap writer's state after a failed write is undefined (its record buffer is
+already consumed, its chunk not yet reset), so writing on would append duplicates or a
+summary that points into a torn chunk; instead the first failure is kept as a
+StreamFailedError (``failure``: what, how many messages reached the file, how many were
+lost with the chunk in progress), every later write raises it, and ``close()`` leaves the
+file as it is: a prefix of the session that the streaming reader recovers up to the tear.
+The writer takes any binary stream (tests hand it a BytesIO); opening files is rotation.py's
+job.
 """
 
 from __future__ import annotations
 
+import logging
 import os
 import re
 import threading
@@ -40,7 +50,7 @@ from typing import IO, TYPE_CHECKING, Final, Literal, Self
 
 from mcap.writer import CompressionType, Writer
 
-from drivers.mcap_log.errors import LogWriteError
+from drivers.mcap_log.errors import LogWriteError, StreamFailedError
 
 if TYPE_CHECKING:
     from drivers.zenoh_link.messages import WireMessage
@@ -54,6 +64,7 @@ _NS_PER_S: Final = 1_000_000_000
 # The same token rule as the Zenoh ids (drivers.zenoh_link.keys), so "/<robot>/<topic>" parses.
 _NAME_RE: Final = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$")
 _UINT32: Final = 2**32
+_LOG = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -115,6 +126,8 @@ class McapLogWriter:
         self._channel_ids: dict[tuple[str, str], int] = {}
         self._chunk_opened_s: float | None = None
         self._message_count = 0
+        self._durable_count = 0  # messages in chunks the stream has taken
+        self._failure: StreamFailedError | None = None
         self._stop_flusher = threading.Event()
         self._flusher: threading.Thread | None = None
         self._closed = False
@@ -161,13 +174,18 @@ class McapLogWriter:
             self._flusher.start()
 
     def close(self) -> None:
-        """Finish the file: last chunk, summary, index, footer. Idempotent."""
+        """Finish the file: last chunk, summary, index, footer. Idempotent.
+
+        A log whose stream already failed is left as it is (see ``failure``): the failure
+        was raised to the write that met it, and finishing would write into the tear.
+        StreamFailedError if finishing itself fails.
+        """
         self._stop_flusher.set()
         if self._flusher is not None:
             self._flusher.join()
             self._flusher = None
         with self._lock:
-            if self._writer is None or self._closed:
+            if self._writer is None or self._closed or self._failure is not None:
                 self._closed = True
                 return
             self._closed = True
@@ -176,11 +194,18 @@ class McapLogWriter:
                 self._stream.flush()
                 self._sync_locked()
             except (OSError, ValueError) as exc:
-                raise LogWriteError(f"could not finish the MCAP file: {exc}") from exc
+                raise self._fail_locked("could not finish the MCAP file", exc) from exc
+            self._durable_count = self._message_count
 
     @property
     def message_count(self) -> int:
+        """Messages accepted (some may be lost if the stream fails: see ``failure``)."""
         return self._message_count
+
+    @property
+    def failure(self) -> StreamFailedError | None:
+        """Why the log stopped early, or None while (and if) the stream took everything."""
+        return self._failure
 
     def bytes_written(self) -> int:
         """Bytes handed to the stream so far (the file size, for rotation)."""
@@ -207,10 +232,10 @@ class McapLogWriter:
         """
         with self._lock:
             writer = self._require_open_locked()
-            channel_id = self._channel_ids.get((robot_id, topic))
-            if channel_id is None:
-                channel_id = self._register_locked(writer, robot_id, topic, schema)
             try:
+                channel_id = self._channel_ids.get((robot_id, topic))
+                if channel_id is None:
+                    channel_id = self._register_locked(writer, robot_id, topic, schema)
                 writer.add_message(
                     channel_id=channel_id,
                     log_time=log_time_ns,
@@ -219,7 +244,7 @@ class McapLogWriter:
                     sequence=sequence % _UINT32,
                 )
             except (OSError, ValueError) as exc:
-                raise LogWriteError(f"could not write to the MCAP stream: {exc}") from exc
+                raise self._fail_locked("could not write to the MCAP stream", exc) from exc
             self._message_count += 1
             now_s = self._monotonic()
             if self._chunk_opened_s is None:
@@ -253,7 +278,7 @@ class McapLogWriter:
             try:
                 writer.add_metadata(name, dict(values))
             except (OSError, ValueError) as exc:
-                raise LogWriteError(f"could not write metadata {name!r}: {exc}") from exc
+                raise self._fail_locked(f"could not write metadata {name!r}", exc) from exc
 
     def flush(self) -> None:
         """Close the chunk in progress and push everything to the stream (and disk if fsync)."""
@@ -264,7 +289,8 @@ class McapLogWriter:
     def flush_if_due(self) -> bool:
         """Close the open chunk if its oldest message is max_chunk_age_s old; True if it did."""
         with self._lock:
-            if self._writer is None or self._closed or self._chunk_opened_s is None:
+            if (self._writer is None or self._closed or self._failure is not None
+                    or self._chunk_opened_s is None):
                 return False
             if self._monotonic() - self._chunk_opened_s < self._max_chunk_age_s:
                 return False
@@ -274,6 +300,8 @@ class McapLogWriter:
     # -- internals -------------------------------------------------------------------------
 
     def _require_open_locked(self) -> Writer:
+        if self._failure is not None:
+            raise self._failure
         if self._writer is None or self._closed:
             raise LogWriteError("the MCAP log is not open (use it inside its `with`)")
         return self._writer
@@ -300,14 +328,27 @@ class McapLogWriter:
         return channel_id
 
     def _flush_locked(self) -> None:
-        if self._writer is None:
+        if self._writer is None or self._failure is not None:
             return
         try:
             self._writer.flush()
             self._sync_locked()
         except (OSError, ValueError) as exc:
-            raise LogWriteError(f"could not flush the MCAP stream: {exc}") from exc
+            raise self._fail_locked("could not flush the MCAP stream", exc) from exc
         self._chunk_opened_s = None
+        self._durable_count = self._message_count
+
+    def _fail_locked(self, what: str, exc: Exception) -> StreamFailedError:
+        """Keep the first stream failure; the log takes nothing more after it."""
+        if self._failure is None:
+            self._failure = StreamFailedError(
+                f"{what}: {type(exc).__name__}: {exc}",
+                durable_messages=self._durable_count,
+                lost_messages=self._message_count - self._durable_count,
+            )
+            _LOG.error("MCAP log %s: %s", getattr(self._stream, "name", "<stream>"),
+                       self._failure)
+        return self._failure
 
     def _sync_locked(self) -> None:
         if not self._fsync:
