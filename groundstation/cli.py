@@ -11,7 +11,9 @@ cleanly: the queue is drained and the MCAP file closed with its index. A SIGKILL
 most the last second (the recording closes chunks on time as well as on size).
 
 Exit codes: 0 after a clean stop, 2 for a bad configuration, a Zenoh session that cannot
-be opened or a recording that cannot be created.
+be opened or a recording that cannot be created, 3 when the recording lost data (a write
+failed: disk full, a file size limit); what was written before the failure stays readable and
+DIR/recording.json says what was lost.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ from types import FrameType
 import click
 from pydantic import ValidationError
 
-from drivers.mcap_log.errors import McapLogError
+from drivers.mcap_log.errors import McapLogError, StreamFailedError
 from drivers.zenoh_link.config import ZenohConfig
 from drivers.zenoh_link.errors import ZenohLinkError
 from groundstation.alarms import AlarmThresholds
@@ -36,6 +38,9 @@ from groundstation.recording import DEFAULT_MAX_FILE_BYTES, GcsRecording
 from groundstation.station import GroundStation, StationSettings
 from onboard.config import ConfigError, format_validation_error, load_yaml_mapping
 from onboard.output import OutputDirError, writable_directory
+
+EXIT_BAD_START = 2
+EXIT_RECORDING_INCOMPLETE = 3
 
 
 def load_zenoh_config(path: Path | None, swarm_id: str | None) -> ZenohConfig:
@@ -150,7 +155,7 @@ def gcs_command(
         zenoh_config = load_zenoh_config(zenoh_config_path, swarm_id)
     except ConfigError as exc:
         click.echo(f"swarm gcs: bad configuration: {exc}", err=True)
-        sys.exit(2)
+        sys.exit(EXIT_BAD_START)
     if spawn_rerun is None:
         spawn_rerun = has_display()
     settings = StationSettings(
@@ -167,9 +172,9 @@ def gcs_command(
         writable_directory(out_dir)
     except OutputDirError as exc:
         click.echo(f"swarm gcs: {exc}", err=True)
-        sys.exit(2)
+        sys.exit(EXIT_BAD_START)
     try:
-        run_station(
+        recording = run_station(
             zenoh_config,
             settings,
             out_dir=out_dir,
@@ -182,10 +187,22 @@ def gcs_command(
         if created and out_dir.is_dir() and not any(out_dir.iterdir()):
             out_dir.rmdir()  # a start that fails on the network leaves nothing behind
         click.echo(f"swarm gcs: {exc}", err=True)
-        sys.exit(2)
+        sys.exit(EXIT_BAD_START)
     except (McapLogError, OSError) as exc:
         click.echo(f"swarm gcs: cannot record: {exc}", err=True)
-        sys.exit(2)
+        sys.exit(EXIT_BAD_START)
+    if recording.failure is not None:
+        report_incomplete(recording.failure, recording)
+        sys.exit(EXIT_RECORDING_INCOMPLETE)
+
+
+def report_incomplete(failure: StreamFailedError, recording: GcsRecording) -> None:
+    """The last word of a recording that lost data, on stdout (the status log) and stderr."""
+    summary = recording.summary_path or "not written (the disk refused it too)"
+    text = (f"swarm gcs: RECORDING INCOMPLETE: {failure}; what was written before the failure "
+            f"is readable; summary: {summary}")
+    click.echo(text)
+    click.echo(text, err=True)
 
 
 def run_station(
@@ -197,8 +214,10 @@ def run_station(
     tui: bool,
     spawn_rerun: bool,
     max_file_bytes: int = DEFAULT_MAX_FILE_BYTES,
-) -> None:
-    """Open the session, the recording and the views, run until stopped, close in order."""
+) -> GcsRecording:
+    """Open the session, the recording and the views, run until stopped, close in order.
+
+    Returns the (closed) recording: its ``failure`` says whether it lost data."""
     from drivers.zenoh_link.session import open_session
     from groundstation.rerun_view import SwarmRerunView, rerun_recording
 
@@ -228,3 +247,4 @@ def run_station(
         )
         stack.enter_context(stop_on_signals(station))
         station.run()
+    return recording

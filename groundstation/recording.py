@@ -9,21 +9,33 @@ the numbering in the same directory instead of overwriting.
 
 Bounded loss is the writer's: chunks close on size and on age (``max_chunk_age_s``, checked
 by its flusher thread too), so a SIGKILL loses at most about that much, at any message rate.
+
+A recording that lost data says so. When a write fails (disk full, a file size limit, an I/O
+error) the log stops at that point (drivers.mcap_log: what reached the file stays readable)
+and ``failure`` says why; on the way out the recording writes its own summary,
+``<out>/recording.json`` (complete or not, the files, the messages accepted, the failure),
+which ``swarm sitl`` reads for its verdict. A disk too full even for that summary still
+leaves the truncated MCAP file and the ground station's exit code and log to tell.
 """
 
 from __future__ import annotations
 
 import datetime as dt
+import json
+import logging
 import socket
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from drivers.mcap_log.errors import StreamFailedError
 from drivers.mcap_log.rotation import RotatingMcapLog
 from drivers.mcap_log.writer import ChannelSchema, seconds_to_ns
 from drivers.zenoh_link.messages import MESSAGE_TYPES, WireMessage
 
 RECORDING_STEM = "gcs"
+SUMMARY_NAME = "recording.json"
+_LOG = logging.getLogger(__name__)
 DEFAULT_MAX_FILE_BYTES = 512 * 1024 * 1024
 # 0.3 s of chunk age plus the flusher's 0.1 s period keeps a SIGKILL's loss inside the one
 # second the issue allows with room for a loaded CPU (the ingest queue and the flusher
@@ -38,6 +50,8 @@ class GcsRecording:
 
     def __init__(self, log: RotatingMcapLog) -> None:
         self._log = log
+        self.summary_path: Path | None = None
+        """Where the summary was written on exit (None before, or if it could not be)."""
         # One schema object per message type: re-serialising the schema per message would
         # cost as much as the message itself.
         self._schemas = {
@@ -71,8 +85,42 @@ class GcsRecording:
             chunk_size_bytes=chunk_size_bytes,
             metadata=metadata,
         )
-        with log:
-            yield cls(log)
+        recording = cls(log)
+        try:
+            with log:
+                yield recording
+        except StreamFailedError:
+            pass  # finishing the last file failed: kept as ``failure``, reported below
+        finally:
+            recording.summary_path = recording._write_summary(out_dir / SUMMARY_NAME)
+
+    @property
+    def failure(self) -> StreamFailedError | None:
+        """Why the recording stopped early (it is incomplete), or None."""
+        return self._log.failure
+
+    def summary(self) -> dict[str, object]:
+        """The recording's own account: complete or not, its files, what was lost and why."""
+        failure, failed_path = self._log.failure, self._log.failed_path
+        return {
+            "complete": failure is None,
+            "files": [path.name for path in self._log.paths],
+            "messages_accepted": self._log.message_count,
+            "failure": None if failure is None else {
+                "file": None if failed_path is None else failed_path.name,
+                "reason": failure.reason,
+                "messages_kept_at_least": failure.kept_at_least,
+                "messages_lost_at_most": failure.lost_at_most,
+            },
+        }
+
+    def _write_summary(self, path: Path) -> Path | None:
+        try:
+            path.write_text(json.dumps(self.summary(), indent=2) + "\n")
+        except OSError as exc:  # the disk that stopped the recording may refuse this too
+            _LOG.error("cannot write the recording summary %s: %s", path, exc)
+            return None
+        return path
 
     @property
     def path(self) -> Path | None:

@@ -88,8 +88,14 @@ class GroundStation:
             self.ready.set()
             live = self._start_live(stack)
             next_view_s = next_rerun_s = next_status_s = started_s
+            loss_reported = False
             while not self._stop.is_set():
                 now_s = self._monotonic()
+                if not loss_reported and self.ingest.counters.record_failures:
+                    # At once, not at the next status line: the operator may free the disk.
+                    loss_reported = True
+                    self._say("gcs: RECORDING STOPPED, messages are no longer recorded: "
+                              f"{self.ingest.counters.last_record_failure} (monitoring goes on)")
                 if self.settings.duration_s is not None and (
                     now_s - started_s >= self.settings.duration_s
                 ):

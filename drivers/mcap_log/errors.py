@@ -27,17 +27,18 @@ class LogWriteError(McapLogError):
 class StreamFailedError(LogWriteError):
     """The log's stream refused a write: the log ends at the failure and takes nothing more.
 
-    ``durable_messages`` are in chunks that reached the stream before it failed (a reader
-    recovers them); ``lost_messages`` were accepted since and never reached it, and every
-    write after the failure is refused, so the file stays a readable prefix of the session.
+    ``kept_at_least`` messages are in chunks the stream had taken before the failing write (a
+    reader recovers them); ``lost_at_most`` were accepted since, in the chunk being written
+    when the stream failed (part or all of it may still have reached the file). Every write
+    after the failure is refused, so the file stays a readable prefix of the session.
     """
 
-    def __init__(self, reason: str, *, durable_messages: int, lost_messages: int) -> None:
+    def __init__(self, reason: str, *, kept_at_least: int, lost_at_most: int) -> None:
         self.reason = reason
-        self.durable_messages = durable_messages
-        self.lost_messages = lost_messages
-        super().__init__(f"the log stopped: {reason} ({durable_messages} messages kept, "
-                         f"{lost_messages} lost with the chunk in progress)")
+        self.kept_at_least = kept_at_least
+        self.lost_at_most = lost_at_most
+        super().__init__(f"the log stopped: {reason} (at least {kept_at_least} messages kept, "
+                         f"at most {lost_at_most} lost with the chunk being written)")
 
 
 class LogReadError(McapLogError):

@@ -182,9 +182,22 @@ class McapLogReader:
             raise TruncatedLogError(
                 self.source, "the file ends inside a record (writer killed?)", recovered
             ) from exc
-        except Exception as exc:  # any other failure is a damaged record
+        except Exception as exc:  # any other failure is a damaged record...
+            if self._at_end():  # ...unless it was a short read: a record cut by the end
+                raise TruncatedLogError(
+                    self.source, f"the file ends inside a record ({exc})", recovered
+                ) from exc
             raise CorruptLogError(self.source, f"damaged record: {exc}", recovered) from exc
         # A file that ends cleanly after its records but has no summary is complete.
+
+
+    def _at_end(self) -> bool:
+        """True when reading has consumed the whole stream (a failure there is a cut)."""
+        try:
+            position = self._stream.tell()
+            return position >= self._stream.seek(0, io.SEEK_END)
+        except (OSError, ValueError):
+            return False
 
 
 def read_log(source: Path | str | IO[bytes]) -> RecoveredLog:

@@ -244,7 +244,9 @@ class McapLogWriter:
                     sequence=sequence % _UINT32,
                 )
             except (OSError, ValueError) as exc:
-                raise self._fail_locked("could not write to the MCAP stream", exc) from exc
+                # The message went into the chunk before the chunk (full) failed to go out.
+                raise self._fail_locked("could not write to the MCAP stream", exc,
+                                        in_flight=1) from exc
             self._message_count += 1
             now_s = self._monotonic()
             if self._chunk_opened_s is None:
@@ -338,13 +340,17 @@ class McapLogWriter:
         self._chunk_opened_s = None
         self._durable_count = self._message_count
 
-    def _fail_locked(self, what: str, exc: Exception) -> StreamFailedError:
-        """Keep the first stream failure; the log takes nothing more after it."""
+    def _fail_locked(self, what: str, exc: Exception, in_flight: int = 0) -> StreamFailedError:
+        """Keep the first stream failure; the log takes nothing more after it.
+
+        ``in_flight``: messages of the failing call, not counted as accepted, that may be in
+        the torn chunk all the same.
+        """
         if self._failure is None:
             self._failure = StreamFailedError(
                 f"{what}: {type(exc).__name__}: {exc}",
-                durable_messages=self._durable_count,
-                lost_messages=self._message_count - self._durable_count,
+                kept_at_least=self._durable_count,
+                lost_at_most=self._message_count - self._durable_count + in_flight,
             )
             _LOG.error("MCAP log %s: %s", getattr(self._stream, "name", "<stream>"),
                        self._failure)

@@ -66,7 +66,7 @@ def test_a_full_stream_stops_the_log_and_keeps_a_readable_prefix() -> None:
 
     assert "File too large" in failure.reason
     assert writer.failure is failure
-    assert failure.durable_messages > 0
+    assert failure.kept_at_least > 0
     with pytest.raises(StreamFailedError) as later:
         writer.write_message(pose(999), log_time_s=1.8e9 + 99.9)
     assert later.value is failure  # the same error, the stream untouched
@@ -76,7 +76,7 @@ def test_a_full_stream_stops_the_log_and_keeps_a_readable_prefix() -> None:
 
     log = read_log(io.BytesIO(stream.getvalue()))
     assert isinstance(log.problem, TruncatedLogError)
-    assert [m.json()["seq"] for m in log.messages] == list(range(failure.durable_messages))
+    assert [m.json()["seq"] for m in log.messages] == list(range(failure.kept_at_least))
 
 
 def test_a_stream_failing_at_close_is_a_stream_failure_too() -> None:
@@ -89,8 +89,8 @@ def test_a_stream_failing_at_close_is_a_stream_failure_too() -> None:
     writer.write_message(pose(1), log_time_s=1.8e9 + 0.1)
     with pytest.raises(StreamFailedError) as failed:
         writer.close()
-    assert failed.value.durable_messages == 1
-    assert failed.value.lost_messages == 1
+    assert failed.value.kept_at_least == 1
+    assert failed.value.lost_at_most == 1
     assert writer.failure is failed.value
     writer.close()  # idempotent
 

@@ -1,18 +1,22 @@
 """``swarm gcs`` as a real process on loopback: a clean stop on SIGTERM leaves a complete,
 indexed file; a SIGKILL loses at most the last second, at low and high message rates; a
-restarted ground station records into the next file and the robots do not notice."""
+restarted ground station records into the next file and the robots do not notice; a
+recording that hits the file size limit (as a full disk would fail it) is reported as
+incomplete by the station, its summary and its exit code, and keeps what it wrote."""
 
 from __future__ import annotations
 
+import json
 import os
 import queue
+import resource
 import signal
 import subprocess
 import sys
 import threading
 import time
 import warnings
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any
@@ -20,6 +24,7 @@ from typing import IO, Any
 import pytest
 from waiting import scaled, wait_for
 
+from drivers.mcap_log.errors import TruncatedLogError
 from drivers.mcap_log.reader import read_log
 from drivers.zenoh_link.config import PeerSession, ZenohConfig
 from drivers.zenoh_link.keys import telemetry_key
@@ -30,7 +35,9 @@ SWARM_ID = "test"
 
 
 @contextmanager
-def gcs_process(out_dir: Path, config_path: Path, *extra: str) -> Iterator[subprocess.Popen[str]]:
+def gcs_process(
+    out_dir: Path, config_path: Path, *extra: str, preexec_fn: Callable[[], None] | None = None
+) -> Iterator[subprocess.Popen[str]]:
     """``swarm gcs --no-tui`` connecting to the test's session; killed by PID on exit."""
     command = [
         sys.executable,
@@ -51,6 +58,7 @@ def gcs_process(out_dir: Path, config_path: Path, *extra: str) -> Iterator[subpr
         stderr=subprocess.STDOUT,
         text=True,
         env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        preexec_fn=preexec_fn,  # noqa: PLW1509 - only setrlimit and signal, no threads yet
     )
     lines: queue.Queue[str] = queue.Queue()
 
@@ -241,3 +249,65 @@ def test_restarted_gcs_records_into_the_next_file_and_robots_carry_on(
     seqs = recorded_seqs(out_dir)
     assert seqs[:50] == list(range(50))
     assert seqs[50:] == list(range(60, 110))
+
+
+FILE_SIZE_LIMIT_BYTES = 16 * 1024
+
+
+def limit_file_size() -> None:
+    """In the child: files may not grow past the limit, and a write past it fails with EFBIG
+    (SIGXFSZ ignored, else it would kill the process), as on a disk that is full."""
+    resource.setrlimit(resource.RLIMIT_FSIZE, (FILE_SIZE_LIMIT_BYTES, FILE_SIZE_LIMIT_BYTES))
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+
+
+def test_a_recording_past_the_file_size_limit_is_reported_incomplete_and_stays_readable(
+    robot_side: tuple[Any, Path], tmp_path: Path, loopback: Any
+) -> None:
+    session, config_path = robot_side
+    out_dir = tmp_path / "rec"
+    robot = Robot(session)
+    seen: list[str] = []
+
+    def said(text: str) -> bool:
+        seen.append(output_of(gcs))
+        return text in "".join(seen)
+
+    with gcs_process(out_dir, config_path, preexec_fn=limit_file_size) as gcs:
+        loopback.wait_for_subscriber(session, telemetry_key(SWARM_ID, "b1"))
+
+        def stopped_after_a_burst() -> bool:
+            for _ in range(200):
+                robot.send()
+            return said("RECORDING STOPPED")
+
+        wait_for(stopped_after_a_burst, 30, "the station to report the failed recording",
+                 poll_s=0.05)
+        assert gcs.poll() is None  # monitoring goes on
+        # The status line comes every 5 s.
+        wait_for(lambda: said("NOT RECORDED"), 12, "a status line counting the loss")
+        gcs.send_signal(signal.SIGTERM)
+        code = gcs.wait(scaled(15.0))
+        seen.append(output_of(gcs))
+    robot.close()
+    output = "".join(seen)
+    assert code == 3, output
+    assert "RECORDING INCOMPLETE" in output
+    assert "File too large" in output
+
+    summary = json.loads((out_dir / "recording.json").read_text())
+    assert summary["complete"] is False
+    assert summary["files"] == ["gcs_0000.mcap"]
+    assert summary["failure"]["file"] == "gcs_0000.mcap"
+    assert "File too large" in summary["failure"]["reason"]
+
+    path = out_dir / "gcs_0000.mcap"
+    assert path.stat().st_size <= FILE_SIZE_LIMIT_BYTES
+    log = read_log(path)
+    assert isinstance(log.problem, TruncatedLogError)
+    kept = sorted(int(m.json()["seq"]) for m in log.messages)
+    assert kept, "nothing written before the failure survived"
+    assert kept == list(range(len(kept)))  # a readable prefix, no holes
+    failure = summary["failure"]
+    at_least, at_most = failure["messages_kept_at_least"], failure["messages_lost_at_most"]
+    assert at_least <= len(kept) <= at_least + at_most
