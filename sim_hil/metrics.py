@@ -12,13 +12,19 @@ way:
   (level curve tracking only, else None), with z the true field value at the agent;
 - max_speed: the largest agent speed seen [m/s];
 - steps: how many states were fed;
-- diverged_at_s: when an agent escaped to infinity (the run then fails), else None.
+- diverged_at_s: when an agent escaped to infinity (the run then fails), else None;
+- recording_complete, recording_problems: whether the recording the metrics were computed
+  from (``swarm sitl``: the ground station's MCAP) holds the whole run, and if not why; a
+  run whose recording lost data cannot be judged a success, whatever its criteria say
+  (None for ``swarm sim``, which records nothing);
+- verdict: "success", "criteria_failed" or "recording_incomplete", in metrics.json.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from collections.abc import Iterable
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -40,10 +46,27 @@ class MissionMetrics:
     steps: int
     duration_s: float
     diverged_at_s: float | None = None
+    recording_complete: bool | None = None
+    recording_problems: tuple[str, ...] = ()
+
+    @property
+    def verdict(self) -> str:
+        if self.recording_complete is False:
+            return "recording_incomplete"
+        return "success" if self.success else "criteria_failed"
+
+    def with_recording(self, problems: Iterable[str]) -> MissionMetrics:
+        """These metrics judged with their recording: any problem means no success."""
+        problems = tuple(problems)
+        return replace(self, success=self.success and not problems,
+                       recording_complete=not problems, recording_problems=problems)
 
     def to_json(self) -> dict[str, Any]:
-        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
-                for k, v in asdict(self).items()}
+        document = {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                    for k, v in asdict(self).items()}
+        document["recording_problems"] = list(self.recording_problems)
+        document["verdict"] = self.verdict
+        return document
 
 
 class MetricsAccumulator:

@@ -9,7 +9,8 @@ been heard; the metrics are sim_hil.metrics' with the same keys as ``swarm sim``
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import json
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -31,12 +32,15 @@ class RecordedSwarm:
     speeds_mps: FloatArray  # (T, N)
     n_hat: FloatArray  # (T, N, 2), from telemetry (zero where none yet)
     problems: list[str]
+    unreadable: list[str] = field(default_factory=list)
+    """Files that could not be read to their end (truncated, corrupt): data is missing."""
 
 
 def sample_recording(paths: list[Path], robot_ids: list[str], period_s: float) -> RecordedSwarm:
     """Poses and n̂ of every robot on a grid of ``period_s``, from MCAP files merged by time."""
     logs = [read_log(p) for p in paths]
     problems = [f"{log.source}: {log.problem}" for log in logs if log.problem is not None]
+    unreadable = list(problems)
     index = {rid: i for i, rid in enumerate(robot_ids)}
     count = len(robot_ids)
     pos = np.full((count, 2), np.nan)
@@ -74,10 +78,46 @@ def sample_recording(paths: list[Path], robot_ids: list[str], period_s: float) -
     if not times:
         return RecordedSwarm(robot_ids, np.zeros(0), np.zeros((0, count, 2)),
                              np.zeros((0, count)), np.zeros((0, count, 2)),
-                             [*problems, "no complete swarm state was recorded"])
+                             [*problems, "no complete swarm state was recorded"], unreadable)
     t0 = times[0]
     return RecordedSwarm(robot_ids, np.array(times) - t0, np.array(rows_p), np.array(rows_v),
-                         np.array(rows_n), problems)
+                         np.array(rows_n), problems, unreadable)
+
+
+RECORDING_SUMMARY = "recording.json"  # groundstation.recording.SUMMARY_NAME
+GCS_EXIT_RECORDING_INCOMPLETE = 3  # groundstation.cli.EXIT_RECORDING_INCOMPLETE
+
+
+def recording_incomplete(gcs_dir: Path, gcs_exit_code: int | None,
+                         swarm: RecordedSwarm) -> list[str]:
+    """Why the ground station's recording does not hold the whole run, or [] if it does.
+
+    Three witnesses, any one enough, so a disk too full for one of them is still caught: the
+    station's own summary (``recording.json``: what failed, and where), its exit code (3
+    after a failed write; anything but 0 means it did not close the recording cleanly),
+    and the MCAP files themselves (a file that cannot be read to its end is missing data).
+    """
+    problems: list[str] = []
+    summary_path = gcs_dir / RECORDING_SUMMARY
+    try:
+        summary = json.loads(summary_path.read_text())
+    except (OSError, ValueError) as exc:
+        problems.append(f"no recording summary from the ground station ({summary_path}: "
+                        f"{type(exc).__name__})")
+    else:
+        if not isinstance(summary, dict) or summary.get("complete") is not True:
+            failure = summary.get("failure") if isinstance(summary, dict) else None
+            reason = failure.get("reason") if isinstance(failure, dict) else None
+            where = failure.get("file") if isinstance(failure, dict) else None
+            problems.append(f"the ground station's recording stopped early"
+                            f"{f' in {where}' if where else ''}: {reason or 'no reason given'}")
+    if gcs_exit_code == GCS_EXIT_RECORDING_INCOMPLETE:
+        problems.append("the ground station exited 3: its recording is incomplete")
+    elif gcs_exit_code != 0:
+        problems.append(f"the ground station exited {gcs_exit_code}: it did not close its "
+                        "recording cleanly")
+    problems.extend(f"unreadable to its end: {problem}" for problem in swarm.unreadable)
+    return problems
 
 
 def metrics_from_recording(scenario: Scenario, swarm: RecordedSwarm,

@@ -49,7 +49,12 @@ from sim_hil.sitl.plan import (
     zenoh_sessions,
 )
 from sim_hil.sitl.processes import Child, ChildFailedError, Supervisor, swarm_argv
-from sim_hil.sitl.recorded import RecordedSwarm, metrics_from_recording, sample_recording
+from sim_hil.sitl.recorded import (
+    RecordedSwarm,
+    metrics_from_recording,
+    recording_incomplete,
+    sample_recording,
+)
 
 GOAL_GRACE_S = 2.0
 
@@ -263,16 +268,32 @@ def run_sitl(scenario: Scenario, out: Path, *, duration_s: float | None = None,
             for sub in subs:
                 sub.undeclare()
             result.exit_codes = supervisor.stop_all()
-    gcs_files = sorted((out / "gcs").glob("*.mcap"))
-    if gcs_files and result.failure is None:
-        swarm = sample_recording(gcs_files, plan.robot_ids, period_s=0.1)
-        result.metrics = metrics_from_recording(scenario, swarm, field_model)
-        result.problems = swarm.problems
-        write_outputs(out, scenario, swarm, result.metrics)
-        problem = export_rrd(gcs_files, out / "swarm.rrd", out / "logs" / "rrd-export.log")
-        if problem is not None:
-            result.problems.append(problem)
+    if result.failure is None:
+        judge_recording(scenario, plan.robot_ids, field_model, result)
     return result
+
+
+def judge_recording(scenario: Scenario, robot_ids: list[str], field_model: Any,
+                    result: SitlResult) -> None:
+    """The run's metrics, outputs and .rrd from the ground station's recording, if any.
+
+    The verdict is only as good as the recording: one that lost data is no success."""
+    out = result.out_dir
+    gcs_files = sorted((out / "gcs").glob("*.mcap"))
+    if not gcs_files:
+        return
+    swarm = sample_recording(gcs_files, robot_ids, period_s=0.1)
+    incomplete = recording_incomplete(out / "gcs", result.exit_codes.get("gcs"), swarm)
+    result.metrics = metrics_from_recording(scenario, swarm, field_model).with_recording(
+        incomplete)
+    result.problems = swarm.problems
+    if incomplete:
+        result.problems.insert(0, "recording INCOMPLETE, so the run cannot count as a "
+                               "success: " + "; ".join(incomplete))
+    write_outputs(out, scenario, swarm, result.metrics)
+    problem = export_rrd(gcs_files, out / "swarm.rrd", out / "logs" / "rrd-export.log")
+    if problem is not None:
+        result.problems.append(problem)
 
 
 RRD_EXPORT_TIMEOUT_S = 600.0
