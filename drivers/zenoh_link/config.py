@@ -48,6 +48,10 @@ from drivers.zenoh_link.security import (
 from onboard.config import StrictModel
 
 LOOPBACK_HOST: Final = "127.0.0.1"
+# How long opening a session waits for a connect endpoint to answer as Zenoh before the
+# endpoint is probed (session.py): a loopback or LAN handshake takes milliseconds, and the
+# issue's bound for reporting a port held by another program is 5 s.
+ANSWER_TIMEOUT_S: Final = 3.0
 _ENDPOINT_RE: Final = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream)/[^\s]+$")
 
 
@@ -214,10 +218,14 @@ def zenoh_json(
             }
         }
     }
+    connect_json: dict[str, Any] = {"endpoints": list(connect)}
+    if mode == "client":
+        # Zenoh's own bound is the 10 s handshake timeout; fail in time to say why.
+        connect_json["timeout_ms"] = int(ANSWER_TIMEOUT_S * 1000)
     document: dict[str, Any] = {
         "mode": mode,
         "listen": {"endpoints": list(listen)},
-        "connect": {"endpoints": list(connect)},
+        "connect": connect_json,
         "scouting": {"multicast": multicast_json, "gossip": {"enabled": gossip}},
         "transport": {"link": link},
     }
