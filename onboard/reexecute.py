@@ -57,10 +57,13 @@ def reexecute(
             reading = LightReading(lux, raw["status"], float(raw["timestamp_s"]))
             neighbours = [NeighbourOffset(n["robot_id"], float(n["north_m"]), float(n["east_m"]),
                                           float(n["age_s"])) for n in tick["neighbours"]]
-            logged = tick["core"]["setpoint"]
+            logged = [float(tick["core"]["setpoint"][0]), float(tick["core"]["setpoint"][1])]
             dt = float(tick["dt_s"])
-        except (KeyError, TypeError, ValueError) as exc:
+        except (KeyError, TypeError, ValueError, IndexError) as exc:
             raise ReexecutionError(f"{robot_id}: tick {count} malformed: {exc}") from exc
+        # A NaN deviation would vanish in max() and pass as exact: refuse it instead.
+        if not all(math.isfinite(v) for v in (*logged, dt)):
+            raise ReexecutionError(f"{robot_id}: tick {count} has a non-finite setpoint or dt")
         if tick.get("core_started"):  # the agent's mission start (onboard.agent.Agent.tick)
             core = ActivePerception(1, params, heading)
             last_sample_s = None

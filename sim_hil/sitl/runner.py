@@ -129,8 +129,10 @@ class LiveSwarm:
             with self.lock:
                 self.positions[i] = (pose.north_m, pose.east_m)
                 self.speeds[i] = float(np.hypot(pose.vn_mps, pose.ve_mps))
-        except (KeyError, ValueError, TypeError, WireError):
+        except (KeyError, ValueError, TypeError, AttributeError, WireError):
             return  # the recording counts bad messages; the monitor just skips them
+        except Exception:  # any other failure on one sample must not end the run's monitor
+            return
 
     def on_liveliness(self, sample: object) -> None:
         import zenoh
