@@ -2,6 +2,8 @@
 
     McapLogError
     ├── LogWriteError       the writer was misused or its stream failed (closed, bad channel)
+    │   └── StreamFailedError  the stream refused a write (disk full, EFBIG, EIO): the log
+    │                          stopped there, and every later write is refused with this
     └── LogReadError        a file could not be read completely; ``recovered`` messages were
         ├── NotMcapError    not an MCAP file at all (foreign file, wrong magic)
         ├── TruncatedLogError  the file ends mid-record (a killed writer, a partial copy)
@@ -20,6 +22,23 @@ class McapLogError(Exception):
 
 class LogWriteError(McapLogError):
     """The writer cannot take this message: closed, unknown channel, or the stream failed."""
+
+
+class StreamFailedError(LogWriteError):
+    """The log's stream refused a write: the log ends at the failure and takes nothing more.
+
+    ``kept_at_least`` messages are in chunks the stream had taken before the failing write (a
+    reader recovers them); ``lost_at_most`` were accepted since, in the chunk being written
+    when the stream failed (part or all of it may still have reached the file). Every write
+    after the failure is refused, so the file stays a readable prefix of the session.
+    """
+
+    def __init__(self, reason: str, *, kept_at_least: int, lost_at_most: int) -> None:
+        self.reason = reason
+        self.kept_at_least = kept_at_least
+        self.lost_at_most = lost_at_most
+        super().__init__(f"the log stopped: {reason} (at least {kept_at_least} messages kept, "
+                         f"at most {lost_at_most} lost with the chunk being written)")
 
 
 class LogReadError(McapLogError):
