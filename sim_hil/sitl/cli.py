@@ -13,7 +13,8 @@ network with mutual TLS and per-robot access control; ``--insecure`` (or the sce
 ``process.security: none``) runs an open network instead, and says so.
 
 Exit codes: 0 success, 1 criteria failed, 2 bad scenario or a failed start (a child that
-could not start or died is named with its exit code and the tail of its log).
+could not start or died is named with its exit code and the tail of its log), 3 the
+recording lost data (disk full, a write error): no verdict can be given from it.
 """
 
 from __future__ import annotations
@@ -123,8 +124,13 @@ def sitl_command(*, scenario_path: Path | None, out: Path | None, duration: floa
     m = result.metrics
     ttg = "n/a" if m.time_to_goal_s is None else f"{m.time_to_goal_s:.1f} s"
     mae = "" if m.level_curve_mae is None else f", level-curve MAE {m.level_curve_mae:.3f}"
-    verdict = "success" if m.success else "criteria FAILED"
+    verdict = {"success": "success", "criteria_failed": "criteria FAILED",
+               "recording_incomplete": "NO VERDICT: the recording is incomplete"}[m.verdict]
     console.print(f"{scenario.name}: {verdict} (stopped: {result.stopped_because}): time to "
                   f"goal {ttg}, final centre distance {m.final_center_distance:.2f} m{mae} "
                   f"-> {out}")
-    sys.exit(EXIT_SUCCESS if m.success else EXIT_CRITERIA_FAILED)
+    sys.exit({"success": EXIT_SUCCESS, "criteria_failed": EXIT_CRITERIA_FAILED,
+              "recording_incomplete": EXIT_RECORDING_INCOMPLETE}[m.verdict])
+
+
+EXIT_RECORDING_INCOMPLETE = 3
