@@ -190,6 +190,15 @@ class MotionCaptureNeighbours:
             return None
         return Pose2D(own.north_m, own.east_m, own.vn_mps, own.ve_mps, own.received_s)
 
+    def refusal_counts(self) -> dict[str, int]:
+        """Bodies refused so far, by reason (for the agent's telemetry)."""
+        with self._lock:
+            return dict(self.refusals)
+
+    def duplicate_ids(self, now_s: float) -> frozenset[str]:
+        """Always empty: the motion-capture system names each body once."""
+        return frozenset()
+
     def visible_ids(self, now_s: float) -> list[str]:
         """Every body with a fresh fix, this robot's own included, by id."""
         return sorted(self._fresh(now_s))

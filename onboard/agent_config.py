@@ -10,6 +10,7 @@
     relative_positions: {kind: zenoh_poses, max_pose_age_s: 0.5, neighbours: {kind: all}}
                      or {kind: motion_capture, system: vicon, hostname: ..., ...}
     controller: {...}                        # onboard.config.ControllerConfig, as in scenarios
+    arena: {polygon: [[-2, -2], [2, -2], [2, 2], [-2, 2]], margin_m: 1.0}   # the room
     rates: {control_hz: 20, pose_hz: 20, telemetry_hz: 10}
     zenoh: {swarm_id: lab, session: {kind: embedded},           # drivers.zenoh_link.config
             security: {kind: mtls, ...}}       # required: mtls, or {kind: none} said out loud
@@ -35,6 +36,7 @@ from drivers.zenoh_link.config import ZenohConfig
 from drivers.zenoh_link.keys import validate_id
 from drivers.zenoh_link.policy import AllVisible, NeighbourPolicy
 from onboard.config import (
+    ArenaConfig,
     ConfigError,
     ControllerConfig,
     StrictModel,
@@ -45,6 +47,19 @@ from onboard.config import (
 Vector2 = tuple[float, float]
 
 
+class PosePlausibility(StrictModel):
+    """How far a neighbour can honestly move between two of its poses.
+
+    A pose that moved more than ``max_speed_mps`` x (time since the held pose +
+    ``latency_allowance_s``) + ``position_jitter_m`` is refused (drivers/zenoh_link/neighbours.py).
+    The speed is the fastest robot of the swarm with room to spare, not this robot's own.
+    """
+
+    max_speed_mps: float = Field(3.0, gt=0, le=100)
+    position_jitter_m: float = Field(0.5, ge=0, le=100)
+    latency_allowance_s: float = Field(0.25, ge=0, le=10)
+
+
 class ZenohPoses(StrictModel):
     """Neighbours from the poses other agents publish over Zenoh (shared frame)."""
 
@@ -53,6 +68,7 @@ class ZenohPoses(StrictModel):
     neighbours: NeighbourPolicy = Field(default_factory=AllVisible)
     frame_id: str = "swarm"
     require_liveliness: bool = True
+    plausibility: PosePlausibility = Field(default_factory=PosePlausibility)
 
 
 class MotionCapture(StrictModel):
@@ -116,6 +132,9 @@ class AgentConfig(StrictModel):
         default_factory=ZenohPoses, discriminator="kind"
     )
     controller: ControllerConfig = Field(default_factory=ControllerConfig)
+    arena: ArenaConfig | None = Field(
+        None, description="the room, in the shared frame: neighbour poses outside it (plus "
+        "its margin) are refused; without one the agent warns at every start")
     rates: Rates = Field(default_factory=Rates)
     zenoh: ZenohConfig = Field(default_factory=ZenohConfig)
     blackbox: BlackBoxConfig = Field(default_factory=BlackBoxConfig)

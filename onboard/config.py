@@ -23,6 +23,7 @@ from typing import Annotated, Any, Literal, TypeVar
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from onboard.arena import Arena
 from onboard.core import CoreParams, FilterParams
 
 
@@ -153,6 +154,25 @@ class ControllerConfig(StrictModel):
             saturation=getattr(self.measurement, "saturation", None),
             filter=self.filter.params() if isinstance(self.filter, KalmanFilterConfig) else None,
         )
+
+
+class ArenaConfig(StrictModel):
+    """The room or field, a polygon in the shared frame: ``polygon: [[north, east], ...]``.
+
+    Neighbour poses farther than ``margin_m`` outside it are refused as implausible
+    (onboard/arena.py); the margin covers position noise and a robot that drifts past a wall.
+    """
+
+    polygon: tuple[tuple[float, float], ...] = Field(min_length=3, max_length=256)
+    margin_m: float = Field(1.0, ge=0, le=1000)
+
+    @model_validator(mode="after")
+    def _polygon(self) -> ArenaConfig:
+        self.arena()  # raises ValueError naming what is wrong (too few, non-finite, no area)
+        return self
+
+    def arena(self) -> Arena:
+        return Arena(tuple((float(n), float(e)) for n, e in self.polygon), self.margin_m)
 
 
 class ConfigError(Exception):

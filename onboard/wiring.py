@@ -16,14 +16,14 @@ import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from drivers.mavlink.driver import MavlinkDriver, SystemClock
 from drivers.mcap_log.errors import McapLogError
 from drivers.mcap_log.rotation import RotatingMcapLog
 from drivers.mcap_log.writer import ChannelSchema
 from drivers.zenoh_link.errors import WireError, ZenohLinkError
-from drivers.zenoh_link.neighbours import NeighbourTracker
+from drivers.zenoh_link.neighbours import NeighbourTracker, Plausibility
 from drivers.zenoh_link.publish import MonitoringPublisher, PosePublisher, Presence
 from drivers.zenoh_link.security import MutualTls
 from drivers.zenoh_link.session import open_session
@@ -92,11 +92,24 @@ def start_trigger(start: StartConfig, go: threading.Event | None = None) -> Any:
     return lambda _status: True
 
 
+class NeighbourHealth(Protocol):
+    """What a neighbour source says of the poses it refused (NeighbourTracker, mocap)."""
+
+    def refusal_counts(self) -> dict[str, int]: ...
+
+    def duplicate_ids(self, now_s: float) -> frozenset[str]: ...
+
+
+DUPLICATE_FLAG = "duplicate_robot_id"
+
+
 class AgentRecorder:
     """The agent's outputs: pose exchange, monitoring at telemetry_hz, and the black box.
 
     A failure here (a value the wire refuses, a full disk) is counted in ``failures`` and
     logged, never raised into the control loop: monitoring must not stop the robot.
+    ``neighbour_health``, once set, puts the refused-pose counters into the telemetry and
+    raises an error event when two senders claim one robot id.
     """
 
     def __init__(self, robot_id: str, poses: PosePublisher, monitoring: MonitoringPublisher,
@@ -108,6 +121,8 @@ class AgentRecorder:
         self.telemetry_period_s = 1.0 / telemetry_hz
         self._next_telemetry_s: float | None = None
         self.failures: dict[str, int] = {}
+        self.neighbour_health: NeighbourHealth | None = None
+        self._duplicates_said: frozenset[str] = frozenset()
 
     def _failed(self, what: str, exc: Exception) -> None:
         count = self.failures.get(what, 0) + 1
@@ -145,9 +160,22 @@ class AgentRecorder:
         except (WireError, ZenohLinkError, McapLogError) as exc:
             self._failed("telemetry", exc)
 
+    def _neighbour_health(self, now_s: float) -> tuple[dict[str, int] | None, frozenset[str]]:
+        """Refusal counters, and the ids two senders claim (an event when one is new)."""
+        if self.neighbour_health is None:
+            return None, frozenset()
+        duplicates = self.neighbour_health.duplicate_ids(now_s)
+        for robot_id in sorted(duplicates - self._duplicates_said):
+            self.event("error", DUPLICATE_FLAG, f"{self.robot_id}: two senders claim robot id "
+                       f"{robot_id}; only the first one's poses are used", now_s)
+        self._duplicates_said = duplicates
+        return self.neighbour_health.refusal_counts(), duplicates
+
     def _telemetry(self, record: TickRecord) -> None:
         out, ap = record.output, record.autopilot
         link_age = None if ap.link_age_s is None else max(0.0, ap.link_age_s)
+        refusals, duplicates = self._neighbour_health(record.t_s)
+        flags = _telemetry_flags(record) + ((DUPLICATE_FLAG,) if duplicates else ())
         message = self.monitoring.telemetry(
             timestamp_s=record.t_s,
             z_measured=_finite(out.z_measured[0]) if record.reading.usable else None,
@@ -157,10 +185,11 @@ class AgentRecorder:
             lambda_q=_finite(out.lambda_q[0]), lambda_n=_finite(out.lambda_n[0]),
             setpoint_vn_mps=record.setpoint_sent[0], setpoint_ve_mps=record.setpoint_sent[1],
             neighbour_ids=tuple(n.robot_id for n in record.neighbours),
-            flags=_telemetry_flags(record),
+            flags=flags,
             loop_rate_hz=record.loop_rate_hz, deadline_overruns=record.deadline_overruns,
             autopilot_mode=ap.mode, armed=ap.armed,
             autopilot_link_state=_link_state(ap.link_state), autopilot_link_age_s=link_age,
+            pose_refusals=refusals,
         )
         self.blackbox.write_message(message, log_time_s=message.wall_time_s)
 
@@ -222,11 +251,19 @@ def open_relative_positions(config: AgentConfig, session: Any,
     # On a secured network the roster says who the robots are: any other id is refused and
     # counted (the access rules already keep it off the network; this is the second layer).
     roster = tuple(security.roster.robots) if isinstance(security, MutualTls) else None
+    checks = source.plausibility
+    if config.arena is None:
+        log.warning("no arena in the config: neighbour poses are not checked against the "
+                    "room's bounds (give arena: {polygon: [[n, e], ...], margin_m: ...})")
+    plausibility = Plausibility(
+        arena=config.arena.arena() if config.arena is not None else None,
+        max_speed_mps=checks.max_speed_mps, position_jitter_m=checks.position_jitter_m,
+        latency_allowance_s=checks.latency_allowance_s)
     return NeighbourTracker(
         session, swarm_id=config.zenoh.swarm_id, own_robot_id=config.robot_id,
         own_pose=own_pose, frame_id=source.frame_id, max_pose_age_s=source.max_pose_age_s,
         policy=source.neighbours, require_liveliness=source.require_liveliness,
-        roster=roster,
+        roster=roster, plausibility=plausibility,
     )
 
 
@@ -259,8 +296,9 @@ def open_agent(config: AgentConfig, go: threading.Event | None = None
                                  config.rates.telemetry_hz)
         driver = stack.enter_context(MavlinkDriver(config.autopilot, clock))
         light: LightSensor = stack.enter_context(open_light_sensor_for(config, driver, clock))
-        neighbours: RelativePositionSource = stack.enter_context(
-            open_relative_positions(config, session, driver))
+        source = stack.enter_context(open_relative_positions(config, session, driver))
+        neighbours: RelativePositionSource = source
+        recorder.neighbour_health = source  # both kinds count what they refuse
         params = config.controller.core_params()
         recorder.log_config(config_record(config.robot_id, params, config.initial_heading,
                                           config.rates.control_hz))

@@ -30,6 +30,7 @@ from typing import Annotated, Any, Literal
 from pydantic import Field, model_validator
 
 from onboard.config import (
+    ArenaConfig,
     ControllerConfig,
     LevelCurve,
     StrictModel,
@@ -290,6 +291,11 @@ class Scenario(StrictModel):
     sensing: SensingConfig = Field(default_factory=SensingConfig)
     run: RunConfig
     criteria: CriteriaConfig
+    arena: ArenaConfig | None = Field(
+        None, description="the room or field (polygon in the swarm frame); process mode refuses "
+        "neighbour poses outside it plus its margin. Default: a box 20 times the size of the "
+        "start and the source around them (default_arena), for the paper's open plane",
+    )
     process: ProcessConfig = Field(default_factory=ProcessConfig)
 
     @model_validator(mode="after")
@@ -329,6 +335,24 @@ class Scenario(StrictModel):
         if level != (self.criteria.kind == "level_curve"):
             raise ValueError("criteria.kind: must match controller.mission.kind")
         return self
+
+
+DEFAULT_ARENA_GROWTH = 20.0
+DEFAULT_ARENA_MIN_GROWTH_M = 20.0
+
+
+def default_arena(start_m: Any, source_m: Any) -> ArenaConfig:
+    """A box around the start positions and the source, grown on every side by 20 times
+    their extent (at least 20 m): the paper's scenarios fly in an open plane, and their
+    swarms roam up to 16 times that extent (sim3_left, non-convex field) but never 1 km."""
+    import numpy as np
+
+    points = np.vstack([np.asarray(start_m, dtype=float).reshape(-1, 2),
+                        np.asarray(source_m, dtype=float).reshape(1, 2)])
+    low, high = points.min(axis=0), points.max(axis=0)
+    grow = max(DEFAULT_ARENA_MIN_GROWTH_M, DEFAULT_ARENA_GROWTH * float((high - low).max()))
+    (n0, e0), (n1, e1) = low - grow, high + grow
+    return ArenaConfig(polygon=((n0, e0), (n1, e0), (n1, e1), (n0, e1)), margin_m=1.0)
 
 
 def parse_scenario(document: dict[str, Any], source: str = "scenario") -> Scenario:

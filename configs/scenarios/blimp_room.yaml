@@ -21,6 +21,7 @@ controller:
   speed_limit: {max_speed_mps: 0.3, profile: tanh}
   formation: {gain: 0.3, spacing_m: 0.6, axes: [q, n]}
 sensing: {light_noise_relative: 0.05, dropout_probability: 0.2, position_noise_m: 0.02}
+arena: {polygon: [[-2.0, -2.0], [2.0, -2.0], [2.0, 2.0], [-2.0, 2.0]], margin_m: 1.0}  # the 4 m x 4 m room, walls at +-2 m
 run: {dt_s: 0.05, duration_s: 90.0}
 criteria: {kind: source_seeking, goal_radius_m: 0.4, max_time_to_goal_s: 60.0, max_final_distance_m: 0.8}
 process: {control_rate_hz: 20.0, autopilot_profile: ardupilot_copter}

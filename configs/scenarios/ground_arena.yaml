@@ -24,6 +24,7 @@ controller:
   speed_limit: {max_speed_mps: 0.2, profile: tanh}
   formation: {gain: 0.5, spacing_m: 0.3, axes: [q]}
 sensing: {position_noise_m: 0.01}
+arena: {polygon: [[-1.5, -1.0], [1.5, -1.0], [1.5, 1.0], [-1.5, 1.0]], margin_m: 0.5}  # the 3 m x 2 m arena
 run: {dt_s: 0.033, duration_s: 60.0}
 criteria: {kind: source_seeking, goal_radius_m: 0.2, max_time_to_goal_s: 45.0, max_final_distance_m: 0.4}
 process: {control_rate_hz: 20.0, autopilot_profile: ardupilot_rover}

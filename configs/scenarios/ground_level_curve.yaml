@@ -17,6 +17,7 @@ controller:
   speed_limit: {max_speed_mps: 0.2, profile: tanh}
   formation: {gain: 0.5, spacing_m: 0.25, axes: [q]}
 sensing: {position_noise_m: 0.01}
+arena: {polygon: [[-1.6, -1.2], [1.6, -1.2], [1.6, 1.2], [-1.6, 1.2]], margin_m: 0.5}  # a 3.2 m x 2.4 m arena
 run: {dt_s: 0.05, duration_s: 60.0}
 criteria: {kind: level_curve, max_level_curve_mae: 0.1}
 process: {control_rate_hz: 20.0, autopilot_profile: ardupilot_rover}

@@ -17,7 +17,7 @@ from typing import Any, Final, Literal
 from drivers.zenoh_link.errors import FieldError
 from drivers.zenoh_link.keys import ID_PATTERN
 
-Kind = Literal["int", "float", "str", "id", "bool", "vec2", "id_list", "enum"]
+Kind = Literal["int", "float", "str", "id", "bool", "vec2", "id_list", "enum", "counts"]
 _ID_RE: Final = re.compile(ID_PATTERN)
 
 
@@ -115,6 +115,23 @@ def _check_id_list(spec: FieldSpec, value: Any) -> tuple[str, ...]:
     return tuple(_check_id(spec, item) for item in value)
 
 
+def _check_counts(spec: FieldSpec, value: Any) -> dict[str, int]:
+    """A map of id -> non-negative integer (e.g. refusals per reason), in key order."""
+    if not isinstance(value, dict):
+        raise FieldError(spec.name, value, "must be an object of counts")
+    if spec.max_length is not None and len(value) > spec.max_length:
+        raise FieldError(spec.name, value, f"must hold at most {spec.max_length} counts")
+    counts = {}
+    for key in sorted(value, key=str):
+        _check_id(spec, key)
+        count = value[key]
+        if type(count) is not int or count < 0:
+            raise FieldError(spec.name, value, f"{key}: must be an integer >= 0")
+        _check_range(spec, count)
+        counts[key] = count
+    return counts
+
+
 def _check_enum(spec: FieldSpec, value: Any) -> str:
     if value not in spec.choices:
         raise FieldError(spec.name, value, f"must be one of {', '.join(spec.choices)}")
@@ -130,6 +147,7 @@ _CHECKERS: Final = {
     "vec2": _check_vec2,
     "id_list": _check_id_list,
     "enum": _check_enum,
+    "counts": _check_counts,
 }
 
 
@@ -158,5 +176,11 @@ def _schema_of_kind(spec: FieldSpec) -> dict[str, Any]:
             **({"maxItems": spec.max_length} if spec.max_length else {}),
         },
         "enum": {"type": "string", "enum": list(spec.choices)},
+        "counts": {
+            "type": "object",
+            "propertyNames": {"pattern": ID_PATTERN},
+            "additionalProperties": {"type": "integer", "minimum": 0, **_bounds(spec)},
+            **({"maxProperties": spec.max_length} if spec.max_length else {}),
+        },
     }
     return dict(by_kind[spec.kind])

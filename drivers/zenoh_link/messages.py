@@ -251,6 +251,13 @@ class PoseMessage(WireMessage):
             minimum=-_SPEED_LIMIT_MPS,
             maximum=_SPEED_LIMIT_MPS,
         ),
+        FieldSpec(
+            "session_id",
+            "id",
+            "Random id of the sending agent's run, new at every start: a restarted robot's seq "
+            "starts over under a new one, and two at once for one robot id are two senders.",
+            nullable=True,
+        ),
     )
 
     frame_id: str
@@ -258,6 +265,7 @@ class PoseMessage(WireMessage):
     east_m: float
     vn_mps: float
     ve_mps: float
+    session_id: str | None = None
 
     def to_pose2d(self) -> Pose2D:
         """The pose as the agent's interfaces see it (timestamp on the sender's clock)."""
@@ -265,7 +273,8 @@ class PoseMessage(WireMessage):
 
     @classmethod
     def from_pose2d(
-        cls, pose: Pose2D, *, robot_id: str, seq: int, wall_time_s: float, frame_id: str
+        cls, pose: Pose2D, *, robot_id: str, seq: int, wall_time_s: float, frame_id: str,
+        session_id: str | None = None,
     ) -> PoseMessage:
         return cls(
             robot_id=robot_id,
@@ -277,6 +286,7 @@ class PoseMessage(WireMessage):
             east_m=pose.east_m,
             vn_mps=pose.vn_mps,
             ve_mps=pose.ve_mps,
+            session_id=session_id,
         )
 
 
@@ -372,6 +382,15 @@ class TelemetryMessage(WireMessage):
             minimum=0.0,
             maximum=100.0,
         ),
+        FieldSpec(
+            "pose_refusals",
+            "counts",
+            "Neighbour poses refused, cumulative, by reason (outside_arena, implausible_speed, "
+            "out_of_order, other_source, duplicate_source, unknown_robot, undecodable ...).",
+            nullable=True,
+            max_length=32,
+            maximum=_UINT63_MAX,
+        ),
     )
 
     z_measured: float | None = None
@@ -393,6 +412,7 @@ class TelemetryMessage(WireMessage):
     autopilot_link_age_s: float | None = None
     battery_voltage_v: float | None = None
     battery_remaining_pct: float | None = None
+    pose_refusals: dict[str, int] | None = None
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -7,21 +7,34 @@ else: telemetry and events cannot reach it, by construction of the key space.
 For each other robot it keeps the latest valid pose, stamped with its receive time on the
 local monotonic clock (the sender's clock is another machine's and cannot be compared).
 A pose is refused when it does not decode (WireError), comes from an id outside the swarm's
-roster (when the network is secured and the roster known), is in another frame, or is not newer
-than the one held (sequence number not greater: reordered or duplicated); a lower sequence
-number is accepted once the held pose is stale, since that is a restarted sender. A robot is
-visible while its pose is younger than ``max_pose_age_s`` and its liveliness token is
-present (``require_liveliness``); when the token disappears, the robot leaves at once.
+roster (when the network is secured and the roster known), is in another frame, or is
+implausible (docs/security.md, "Plausibility"):
+
+- outside the arena by more than its margin (``outside_arena``);
+- a move from the held pose no robot could make: |Δr| > v_max (Δt + allowance) + jitter,
+  Δt between the two arrivals (``implausible_speed``);
+- not newer than the held one from the same sender: sequence number not greater, i.e.
+  reordered, duplicated or poisoned (``out_of_order``);
+- from another sender (``session_id``) while the held one is live (``other_source``): a
+  restarted robot's new session takes over once the old one's pose is stale
+  (``max_pose_age_s``), or at once when its liveliness token went, and starts its sequence
+  afresh; two senders for longer than twice that are two processes claiming one id
+  (``duplicate_source``, an alarm: ``duplicate_ids``).
+
+A robot is visible while its pose is younger than ``max_pose_age_s`` and its liveliness token
+is present (``require_liveliness``); when the token disappears, the robot leaves at once.
 
     offset_j = r_j − r_i  (north, east) in the shared frame, from the own pose r_i.
 
-Refusals are counted per reason, with the last one kept, so the agent can report them.
+Refusals are counted per reason, with the last one kept, so the agent can report them in its
+telemetry; the log says each reason once and then sums it at most every 10 s.
 Zenoh calls the callbacks on its own threads, hence the lock.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from collections import Counter
@@ -39,6 +52,7 @@ from drivers.zenoh_link.keys import (
 )
 from drivers.zenoh_link.messages import PoseMessage
 from drivers.zenoh_link.policy import AllVisible, NeighbourPolicy, select_neighbours
+from onboard.arena import Arena
 from onboard.interfaces import NeighbourOffset, OwnPoseSource, Pose2D
 
 if TYPE_CHECKING:
@@ -58,6 +72,38 @@ class ReceivedPose:
     received_s: float
 
 
+@dataclass(frozen=True)
+class Plausibility:
+    """What a neighbour's pose must satisfy beyond decoding (agent_config.PosePlausibility).
+
+    arena: poses outside it by more than its margin are refused; None: no bounds check.
+    A move from the held pose longer than max_speed_mps x (dt + latency_allowance_s) +
+    position_jitter_m is refused; dt is the time between the two arrivals on our clock.
+    """
+
+    arena: Arena | None = None
+    max_speed_mps: float = 3.0
+    position_jitter_m: float = 0.5
+    latency_allowance_s: float = 0.25
+
+    def reachable_m(self, dt_s: float) -> float:
+        return self.max_speed_mps * (max(0.0, dt_s) + self.latency_allowance_s) + (
+            self.position_jitter_m)
+
+
+@dataclass
+class _Contender:
+    """Poses for a robot id from another sender than the one held, while that one is live."""
+
+    session_id: str | None
+    first_s: float
+    last_s: float
+
+
+REFUSAL_LOG_PERIOD_S = 10.0
+"""A reason's refusals are logged once when first seen, then summed at most this often."""
+
+
 class PoseBook:
     """The latest pose per robot and who is alive: the tracker's state, without Zenoh.
 
@@ -67,6 +113,7 @@ class PoseBook:
     def __init__(
         self, *, own_robot_id: str, frame_id: str, max_pose_age_s: float,
         require_liveliness: bool, roster: tuple[str, ...] | None = None,
+        plausibility: Plausibility | None = None,
     ) -> None:
         if not max_pose_age_s > 0:
             raise ValueError(f"max_pose_age_s must be > 0, got {max_pose_age_s}")
@@ -76,41 +123,80 @@ class PoseBook:
         self.require_liveliness = require_liveliness
         self.roster = frozenset(roster) if roster is not None else None
         """The swarm's robot ids (security roster); None: any id may be a neighbour."""
+        self.plausibility = plausibility if plausibility is not None else Plausibility()
+        self.duplicate_after_s = 2.0 * max_pose_age_s
+        """Two senders for one id for this long is not a restart (that takes max_pose_age_s)."""
         self.refusals: Counter[str] = Counter()
         self.last_refusal: str | None = None
         self._poses: dict[str, ReceivedPose] = {}
         self._alive: set[str] = set()
+        self._contenders: dict[str, _Contender] = {}
+        self._duplicates: dict[str, float] = {}  # robot id -> when the second sender was last seen
+        self._logged: dict[str, tuple[float, int]] = {}  # reason -> (last log time, count then)
         self._lock = threading.Lock()
 
     def offer(self, message: PoseMessage, received_s: float) -> bool:
         """Keep ``message`` if it is usable and newer; False (and counted) if refused."""
-        if message.robot_id == self.own_robot_id:
+        robot_id = message.robot_id
+        if robot_id == self.own_robot_id:
             return False  # our own pose echoes back through the wildcard: not a neighbour
-        if self.roster is not None and message.robot_id not in self.roster:
-            self._refuse("unknown_robot", f"{message.robot_id}: not in the swarm's roster")
+        if self.roster is not None and robot_id not in self.roster:
+            self._refuse("unknown_robot", f"{robot_id}: not in the swarm's roster", received_s)
             return False
         if message.frame_id != self.frame_id:
-            self._refuse("frame", f"{message.robot_id}: frame {message.frame_id!r}")
+            self._refuse("frame", f"{robot_id}: frame {message.frame_id!r}", received_s)
+            return False
+        arena = self.plausibility.arena
+        if arena is not None and not arena.contains(message.north_m, message.east_m):
+            self._refuse("outside_arena", f"{robot_id}: at ({message.north_m:.1f}, "
+                         f"{message.east_m:.1f}) m, outside the arena", received_s)
             return False
         with self._lock:
-            held = self._poses.get(message.robot_id)
-            if held is not None and message.seq <= held.message.seq:
-                held_stale = received_s - held.received_s > self.max_pose_age_s
-                if not held_stale:
-                    self._refuse_locked(
-                        "out_of_order",
-                        f"{message.robot_id}: seq {message.seq} after {held.message.seq}",
-                    )
+            held = self._poses.get(robot_id)
+            if held is not None and received_s - held.received_s <= self.max_pose_age_s:
+                refusal = self._judge_against_held(message, held, received_s)
+                if refusal is not None:
+                    self._refuse_locked(*refusal, received_s)
                     return False
-            self._poses[message.robot_id] = ReceivedPose(message, received_s)
+            elif held is not None and held.message.session_id != message.session_id:
+                # The held sender went quiet and another took over: a restart, a new seq.
+                self._contenders.pop(robot_id, None)
+            self._poses[robot_id] = ReceivedPose(message, received_s)
         return True
 
-    def refuse_undecodable(self, error: WireError) -> None:
-        self._refuse(type(error).__name__, str(error))
+    def _judge_against_held(self, message: PoseMessage, held: ReceivedPose,
+                            received_s: float) -> tuple[str, str] | None:
+        """Why ``message`` cannot follow the live ``held`` pose, or None if it can."""
+        robot_id = message.robot_id
+        if message.session_id != held.message.session_id:
+            contender = self._contenders.get(robot_id)
+            if (contender is None or contender.session_id != message.session_id
+                    or received_s - contender.last_s > self.max_pose_age_s):
+                contender = _Contender(message.session_id, received_s, received_s)
+                self._contenders[robot_id] = contender
+            contender.last_s = received_s
+            if contender.last_s - contender.first_s >= self.duplicate_after_s:
+                self._duplicates[robot_id] = received_s
+                return ("duplicate_source", f"{robot_id}: two senders at once (sessions "
+                        f"{held.message.session_id} and {message.session_id})")
+            return ("other_source", f"{robot_id}: session {message.session_id} while "
+                    f"{held.message.session_id} is live")
+        if message.seq <= held.message.seq:
+            return ("out_of_order", f"{robot_id}: seq {message.seq} after {held.message.seq}")
+        moved_m = math.hypot(message.north_m - held.message.north_m,
+                             message.east_m - held.message.east_m)
+        dt_s = received_s - held.received_s
+        if moved_m > self.plausibility.reachable_m(dt_s):
+            return ("implausible_speed", f"{robot_id}: moved {moved_m:.2f} m in {dt_s:.2f} s")
+        return None
 
-    def appeared(self, robot_id: str) -> None:
+    def refuse_undecodable(self, error: WireError, received_s: float | None = None) -> None:
+        self._refuse(type(error).__name__, str(error), received_s)
+
+    def appeared(self, robot_id: str, now_s: float | None = None) -> None:
         if self.roster is not None and robot_id not in self.roster:
-            self._refuse("unknown_robot", f"{robot_id}: liveliness token, not in the roster")
+            self._refuse("unknown_robot", f"{robot_id}: liveliness token, not in the roster",
+                         now_s)
             return
         with self._lock:
             self._alive.add(robot_id)
@@ -118,11 +204,24 @@ class PoseBook:
     def disappeared(self, robot_id: str) -> None:
         with self._lock:
             self._alive.discard(robot_id)
-            self._poses.pop(robot_id, None)
+            self._poses.pop(robot_id, None)  # its next session starts its seq afresh
+            self._contenders.pop(robot_id, None)
 
     def alive_ids(self) -> frozenset[str]:
         with self._lock:
             return frozenset(self._alive)
+
+    def duplicate_ids(self, now_s: float) -> frozenset[str]:
+        """Robot ids that two senders claimed within the last ``duplicate_after_s``."""
+        with self._lock:
+            for robot_id, seen_s in list(self._duplicates.items()):
+                if now_s - seen_s > self.duplicate_after_s:
+                    del self._duplicates[robot_id]
+            return frozenset(self._duplicates)
+
+    def refusal_counts(self) -> dict[str, int]:
+        with self._lock:
+            return dict(self.refusals)
 
     def visible(self, now_s: float) -> list[ReceivedPose]:
         """Poses younger than max_pose_age_s of robots that are alive; stale ones are dropped."""
@@ -152,13 +251,23 @@ class PoseBook:
             for held in self.visible(now_s)
         ]
 
-    def _refuse(self, reason: str, detail: str) -> None:
+    def _refuse(self, reason: str, detail: str, now_s: float | None) -> None:
         with self._lock:
-            self._refuse_locked(reason, detail)
+            self._refuse_locked(reason, detail, now_s)
 
-    def _refuse_locked(self, reason: str, detail: str) -> None:
+    def _refuse_locked(self, reason: str, detail: str, now_s: float | None) -> None:
         self.refusals[reason] += 1
         self.last_refusal = detail
+        count = self.refusals[reason]
+        logged = self._logged.get(reason)
+        if logged is None:
+            self._logged[reason] = (now_s if now_s is not None else 0.0, count)
+            _LOG.warning("neighbour pose refused (%s): %s", reason, detail)
+        elif now_s is not None and now_s - logged[0] >= REFUSAL_LOG_PERIOD_S:
+            # Bounded: a flood of bad poses is one line per reason per period, not one each.
+            self._logged[reason] = (now_s, count)
+            _LOG.warning("%d neighbour poses refused (%s) in the last %.0f s, %d in all; "
+                         "last: %s", count - logged[1], reason, now_s - logged[0], count, detail)
 
 
 class NeighbourTracker:
@@ -181,6 +290,7 @@ class NeighbourTracker:
         policy: NeighbourPolicy | None = None,
         require_liveliness: bool = True,
         roster: tuple[str, ...] | None = None,
+        plausibility: Plausibility | None = None,
         monotonic: MonotonicClock = time.monotonic,
         on_pose: PoseObserver | None = None,
     ) -> None:
@@ -197,6 +307,7 @@ class NeighbourTracker:
             max_pose_age_s=max_pose_age_s,
             require_liveliness=require_liveliness,
             roster=roster,
+            plausibility=plausibility,
         )
         self._subscribers: list[Any] = []
 
@@ -239,6 +350,14 @@ class NeighbourTracker:
             return []
         return select_neighbours(self.book.offsets_from(own, now_s), self._policy)
 
+    def refusal_counts(self) -> dict[str, int]:
+        """Poses refused so far, by reason (for the agent's telemetry)."""
+        return self.book.refusal_counts()
+
+    def duplicate_ids(self, now_s: float) -> frozenset[str]:
+        """Robot ids two senders claim right now (an alarm; see PoseBook)."""
+        return self.book.duplicate_ids(now_s)
+
     def _on_pose(self, sample: zenoh.Sample) -> None:
         import zenoh
 
@@ -248,7 +367,7 @@ class NeighbourTracker:
         try:
             message = PoseMessage.decode(sample.payload.to_bytes(), str(sample.key_expr))
         except WireError as error:
-            self.book.refuse_undecodable(error)
+            self.book.refuse_undecodable(error, received_s)
             return
         kept = self.book.offer(message, received_s)
         if self._pose_observer is not None:
@@ -260,13 +379,14 @@ class NeighbourTracker:
     def _on_liveliness(self, sample: zenoh.Sample) -> None:
         import zenoh
 
+        now_s = self._monotonic()
         try:
             robot_id = parse_liveliness_key(str(sample.key_expr)).robot_id
         except WireError as error:
-            self.book.refuse_undecodable(error)
+            self.book.refuse_undecodable(error, now_s)
             return
         if sample.kind == zenoh.SampleKind.PUT:
-            self.book.appeared(robot_id)
+            self.book.appeared(robot_id, now_s)
         else:
             _LOG.info("neighbour %s left (liveliness token gone)", robot_id)
             self.book.disappeared(robot_id)

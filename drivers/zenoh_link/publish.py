@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import logging
 import queue
+import secrets
 import threading
 import time
 from collections.abc import Callable
@@ -97,6 +98,9 @@ class PosePublisher:
         self._publisher: zenoh.Publisher | None = None
         self._next_seq = 0
         self._next_due_s: float | None = None
+        # New at every start: receivers reset this robot's sequence numbers on a new one and
+        # see a second process that claims the same robot id (neighbours.py).
+        self.session_id = secrets.token_hex(8)
 
     @property
     def key_expr(self) -> str:
@@ -130,6 +134,7 @@ class PosePublisher:
             seq=self._next_seq,
             wall_time_s=self._wall_clock(),
             frame_id=self._frame_id,
+            session_id=self.session_id,
         )
         self._publisher.put(message.encode())
         self._next_seq += 1

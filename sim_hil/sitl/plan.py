@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from onboard.agent_config import AgentConfig, parse_agent_config
+from sim_hil.fields import make_field
 from sim_hil.graphs import StaticGraph, make_graph
 from sim_hil.lockstep import initial_positions, initial_yaw_rad
 from sim_hil.scenario import (
@@ -27,6 +28,7 @@ from sim_hil.scenario import (
     NearestGraph,
     RangeGraph,
     Scenario,
+    default_arena,
 )
 from sim_hil.sitl.credentials import RunSecurity
 from sim_hil.sitl_vehicle.config import SitlFleetConfig, SitlVehicleConfig, TelemetryRatesConfig
@@ -116,6 +118,7 @@ def plan_swarm(scenario: Scenario, *, swarm_id: str, zenoh_port: int,
             for i, p in enumerate(positions)
         ))
     speed_limit = scenario.controller.speed_limit.max_speed_mps
+    arena = scenario.arena or default_arena(positions, make_field(scenario.field).source_m)
     documents: list[dict[str, Any]] = []
     for i, robot_id in enumerate(ids):
         autopilot: dict[str, Any] = {
@@ -149,7 +152,9 @@ def plan_swarm(scenario: Scenario, *, swarm_id: str, zenoh_port: int,
                 "kind": "zenoh_poses",
                 "max_pose_age_s": proc.pose_timeout_s,
                 "neighbours": neighbour_policy(scenario, i, ids),
+                "plausibility": {"max_speed_mps": plausible_speed_mps(scenario)},
             },
+            "arena": arena.model_dump(mode="json"),
             "controller": scenario.controller.model_dump(mode="json"),
             "rates": {"control_hz": control_hz, "pose_hz": published_pose_hz,
                       "telemetry_hz": min(10.0, control_hz)},
@@ -169,6 +174,18 @@ def agent_config_for(document: dict[str, Any], vehicle_port: int | None) -> Agen
     if vehicle_port is not None:
         doc["autopilot"] = dict(doc["autopilot"], connection=f"udpout:127.0.0.1:{vehicle_port}")
     return parse_agent_config(doc, f"agent {doc['robot_id']}")
+
+
+def plausible_speed_mps(scenario: Scenario) -> float:
+    """The fastest a neighbour's pose may honestly move: three times the swarm's speed limit
+    (a vehicle's transient overshoot, pose noise), or the schema's ceiling without one (the
+    paper's integrators have no top speed)."""
+    limit = scenario.controller.speed_limit.max_speed_mps
+    return PLAUSIBLE_SPEED_CEILING_MPS if limit is None else min(
+        PLAUSIBLE_SPEED_CEILING_MPS, max(1.0, 3.0 * limit))
+
+
+PLAUSIBLE_SPEED_CEILING_MPS = 100.0
 
 
 def expected_speed_limit(scenario: Scenario) -> float:
