@@ -1,6 +1,6 @@
 """Alarms the ground station raises for an operator: pure functions of a robot's status.
 
-Three conditions matter on a flight day, each a watchdog on one link:
+Five conditions matter on a flight day; the first three are each a watchdog on one link:
 
 - a silent robot: nothing heard from it for ``silent_after_s``, or its liveliness token was
   dropped (the Zenoh session closed or the process died). Liveliness is the faster signal;
@@ -11,6 +11,10 @@ Three conditions matter on a flight day, each a watchdog on one link:
   stale setpoints and a filter fed irregularly.
 - a lost autopilot link: the agent reports its autopilot link down, or the heartbeat age it
   reported, plus the age of that report, exceeds ``autopilot_link_timeout_s``.
+- a duplicate robot id: poses for one id from two senders (session ids) at once, a second
+  process started with a robot's config or credentials;
+- poses refused: the robot's agent refused neighbour poses (outside the arena, impossible
+  speed, poisoned sequence, unknown id) within the last ``refusals_memory_s``.
 
 They are functions of (status, now, thresholds) and nothing else, so they are tested by
 hand-worked cases, and the terminal view, the rerun view and a recorded replay all agree.
@@ -29,6 +33,8 @@ class AlarmKind(StrEnum):
     SILENT = "silent"
     LOW_LOOP_RATE = "low loop rate"
     AUTOPILOT_LINK_LOST = "autopilot link lost"
+    DUPLICATE_ID = "duplicate robot id"
+    POSES_REFUSED = "poses refused"
 
 
 @dataclass(frozen=True)
@@ -48,6 +54,7 @@ class AlarmThresholds:
     min_loop_rate_fraction: float = 0.8
     min_loop_rate_hz: float | None = None
     autopilot_link_timeout_s: float = 2.0
+    refusals_memory_s: float = 10.0
 
     def __post_init__(self) -> None:
         if self.silent_after_s <= 0 or self.autopilot_link_timeout_s <= 0:
@@ -107,6 +114,25 @@ def autopilot_link_lost(
     return None
 
 
+def duplicate_id(status: RobotStatus, now_s: float) -> Alarm | None:
+    """Raised while two senders (session ids) publish poses for this one robot id."""
+    senders = status.duplicate_senders(now_s)
+    if not senders:
+        return None
+    return Alarm(AlarmKind.DUPLICATE_ID, status.robot_id,
+                 f"{len(senders)} processes publish as {status.robot_id}")
+
+
+def poses_refused(status: RobotStatus, now_s: float, thresholds: AlarmThresholds) -> Alarm | None:
+    """Raised for refusals_memory_s after this robot's agent last refused a neighbour pose."""
+    rose_s = status.pose_refusals_rose_s
+    if rose_s is None or now_s - rose_s > thresholds.refusals_memory_s:
+        return None
+    worst = max(status.pose_refusals, key=status.pose_refusals.__getitem__)
+    return Alarm(AlarmKind.POSES_REFUSED, status.robot_id,
+                 f"{sum(status.pose_refusals.values())} refused, most {worst}")
+
+
 def robot_alarms(
     status: RobotStatus, now_s: float, thresholds: AlarmThresholds
 ) -> tuple[Alarm, ...]:
@@ -114,7 +140,8 @@ def robot_alarms(
     silent = silent_robot(status, now_s, thresholds)
     if silent is not None:
         return (silent,)
-    found = (low_loop_rate(status, thresholds), autopilot_link_lost(status, now_s, thresholds))
+    found = (low_loop_rate(status, thresholds), autopilot_link_lost(status, now_s, thresholds),
+             duplicate_id(status, now_s), poses_refused(status, now_s, thresholds))
     return tuple(alarm for alarm in found if alarm is not None)
 
 

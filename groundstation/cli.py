@@ -157,6 +157,7 @@ def gcs_command(
         swarm_id=zenoh_config.swarm_id,
         duration_s=duration_s,
         open_network=not zenoh_config.secured,
+        roster=zenoh_config.robot_roster(),
         thresholds=AlarmThresholds(
             silent_after_s=silent_after_s, min_loop_rate_hz=min_loop_rate_hz
         ),

@@ -24,6 +24,11 @@ Vector2 = tuple[float, float]
 TRAIL_LENGTH = 300
 # Loop-rate reports whose median makes a "sustained" rate: 2 s of telemetry at 10 Hz.
 SUSTAINED_WINDOW = 20
+# A restarted agent's first pose comes seconds after its last one (a new interpreter, a new
+# session); two senders whose poses interleave within this window are two at once.
+DUPLICATE_WINDOW_S = 1.0
+# Sessions remembered per robot id: enough to see a duplicate, bounded against a flood.
+MAX_SESSIONS_KEPT = 4
 
 
 @dataclass
@@ -64,6 +69,13 @@ class RobotStatus:
     # Conditions the agent reports in force (no_neighbours, holding, ...).
     flags: tuple[str, ...] = ()
     telemetry_heard_s: float | None = None
+    # Neighbour poses this robot's agent refused, by reason (cumulative, from its telemetry),
+    # and when the total last rose: an agent refusing poses is being fed implausible ones.
+    pose_refusals: dict[str, int] = field(default_factory=dict)
+    pose_refusals_rose_s: float | None = None
+    # Pose senders (session ids) heard for this robot id, with when each was last heard:
+    # two within DUPLICATE_WINDOW_S of each other are two processes claiming one id.
+    pose_sessions: dict[str, float] = field(default_factory=dict)
     warnings: tuple[str, ...] = ()
     trail_m: deque[Vector2] = field(default_factory=lambda: deque(maxlen=TRAIL_LENGTH))
 
@@ -83,6 +95,12 @@ class RobotStatus:
             return None
         return self.autopilot_link_age_s + max(0.0, now_s - self.telemetry_heard_s)
 
+    def duplicate_senders(self, now_s: float) -> tuple[str, ...]:
+        """Session ids heard for this id within the last DUPLICATE_WINDOW_S, when two or more."""
+        recent = tuple(sorted(sid for sid, heard_s in self.pose_sessions.items()
+                              if now_s - heard_s <= DUPLICATE_WINDOW_S))
+        return recent if len(recent) > 1 else ()
+
     def snapshot(self, trail: bool = True) -> RobotStatus:
         """A copy the views can read while the ingest thread goes on updating this one.
 
@@ -90,7 +108,8 @@ class RobotStatus:
         most of a snapshot's cost, wasted on a view that does not draw trails.
         """
         copied = deque(self.trail_m if trail else (), maxlen=TRAIL_LENGTH)
-        return replace(self, trail_m=copied)
+        return replace(self, trail_m=copied, pose_refusals=dict(self.pose_refusals),
+                       pose_sessions=dict(self.pose_sessions))
 
 
 def natural_sort_key(robot_id: str) -> tuple[object, ...]:

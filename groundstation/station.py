@@ -41,6 +41,8 @@ class StationSettings:
     thresholds: AlarmThresholds = field(default_factory=AlarmThresholds)
     open_network: bool = False
     """Shown on every status line: the swarm network is not authenticated."""
+    roster: tuple[str, ...] | None = None
+    """The swarm's robot ids (a secured network's): any other id is ignored and counted."""
 
 
 class GroundStation:
@@ -59,7 +61,7 @@ class GroundStation:
         monotonic: Callable[[], float] = time.monotonic,
     ) -> None:
         self.settings = settings
-        self.state = SwarmState()
+        self.state = SwarmState(roster=settings.roster)
         self.ingest = SwarmIngest(self.state, recorder, monotonic=monotonic)
         self._session = session
         self._recording_name = recording_name
@@ -180,6 +182,8 @@ class GroundStation:
             line += f" | last bad: {counters.last_bad[-1]}"
         if counters.record_failures:
             line += f" | {counters.record_failures} NOT RECORDED: {counters.last_record_failure}"
+        if self.state.ignored_ids:
+            line += f" | {self.state.ignored_ids} messages of unknown robot ids ignored"
         return line + (" | alarms: " + ", ".join(raised) if raised else "")
 
     def _say(self, text: str) -> None:

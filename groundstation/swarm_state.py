@@ -17,7 +17,7 @@ from collections import deque
 from dataclasses import dataclass
 
 from drivers.zenoh_link.messages import EventMessage, PoseMessage, TelemetryMessage, WireMessage
-from groundstation.robot_status import SUSTAINED_WINDOW, RobotStatus
+from groundstation.robot_status import MAX_SESSIONS_KEPT, SUSTAINED_WINDOW, RobotStatus
 
 SERIOUS_SEVERITIES = frozenset({"warning", "error", "critical"})
 
@@ -28,19 +28,37 @@ class RecentEvent:
     text: str
 
 
-class SwarmState:
-    """Robot statuses keyed by robot id, safe to update and read from different threads."""
+MAX_ROBOTS = 256
+"""Robots the ground station keeps at most without a roster: a flood of invented ids must
+not grow it without bound or bury the real robots (those heard first are kept)."""
 
-    def __init__(self, event_memory_s: float = 10.0) -> None:
+
+class SwarmState:
+    """Robot statuses keyed by robot id, safe to update and read from different threads.
+
+    ``roster``: the swarm's robot ids (a secured network's); any other id is ignored and
+    counted in ``ignored_ids``. Without one, at most ``max_robots`` ids are kept.
+    """
+
+    def __init__(self, event_memory_s: float = 10.0, *, roster: tuple[str, ...] | None = None,
+                 max_robots: int = MAX_ROBOTS) -> None:
         self._lock = threading.Lock()
         self._robots: dict[str, RobotStatus] = {}
         self._events: dict[str, deque[RecentEvent]] = {}
         self._loop_rates: dict[str, deque[float]] = {}
         self._event_memory_s = event_memory_s
+        self._roster = frozenset(roster) if roster is not None else None
+        self._max_robots = max_robots
+        self.ignored_ids = 0
+        """Messages and tokens for ids outside the roster, or past max_robots: not kept."""
 
-    def _robot(self, robot_id: str, now_s: float) -> RobotStatus:
+    def _robot(self, robot_id: str, now_s: float) -> RobotStatus | None:
         status = self._robots.get(robot_id)
         if status is None:
+            if (self._roster is not None and robot_id not in self._roster) or (
+                    len(self._robots) >= self._max_robots):
+                self.ignored_ids += 1
+                return None
             status = RobotStatus(robot_id=robot_id, first_heard_s=now_s, last_heard_s=now_s)
             self._robots[robot_id] = status
         return status
@@ -49,6 +67,8 @@ class SwarmState:
         """Fold one validated message in; ``received_s`` is the ground station's clock."""
         with self._lock:
             status = self._robot(message.robot_id, received_s)
+            if status is None:
+                return
             status.last_heard_s = max(status.last_heard_s, received_s)
             status.messages_received += 1
             if isinstance(message, PoseMessage):
@@ -56,10 +76,20 @@ class SwarmState:
                 status.velocity_mps = (message.vn_mps, message.ve_mps)
                 status.pose_heard_s = received_s
                 status.trail_m.append(status.position_m)
+                self._note_session(status, message.session_id, received_s)
             elif isinstance(message, TelemetryMessage):
                 self._apply_telemetry(status, message, received_s)
             elif isinstance(message, EventMessage):
                 self._apply_event(status, message, received_s)
+
+    @staticmethod
+    def _note_session(status: RobotStatus, session_id: str | None, received_s: float) -> None:
+        if session_id is None:
+            return
+        sessions = status.pose_sessions
+        sessions[session_id] = received_s
+        while len(sessions) > MAX_SESSIONS_KEPT:
+            del sessions[min(sessions, key=sessions.__getitem__)]
 
     def _track_sustained_rate(self, status: RobotStatus, rate_hz: float) -> None:
         recent = self._loop_rates.setdefault(status.robot_id, deque(maxlen=SUSTAINED_WINDOW))
@@ -88,6 +118,10 @@ class SwarmState:
         status.q_hat = message.q
         status.neighbour_ids = message.neighbour_ids
         status.flags = message.flags
+        if message.pose_refusals is not None:
+            if sum(message.pose_refusals.values()) > sum(status.pose_refusals.values()):
+                status.pose_refusals_rose_s = received_s
+            status.pose_refusals = dict(message.pose_refusals)
 
     def _apply_event(self, status: RobotStatus, message: EventMessage, received_s: float) -> None:
         if message.severity not in SERIOUS_SEVERITIES:
@@ -99,6 +133,8 @@ class SwarmState:
         """A liveliness token appeared (True) or was dropped (False)."""
         with self._lock:
             status = self._robot(robot_id, now_s)
+            if status is None:
+                return
             status.alive = alive
             status.liveliness_changed_s = now_s
             if alive:

@@ -25,7 +25,6 @@ from drivers.mcap_log.writer import ChannelSchema
 from drivers.zenoh_link.errors import WireError, ZenohLinkError
 from drivers.zenoh_link.neighbours import NeighbourTracker, Plausibility
 from drivers.zenoh_link.publish import MonitoringPublisher, PosePublisher, Presence
-from drivers.zenoh_link.security import MutualTls
 from drivers.zenoh_link.session import open_session
 from onboard.agent import Agent, AutopilotStatus, TickRecord
 from onboard.agent_config import AgentConfig, MotionCapture, StartConfig
@@ -247,10 +246,9 @@ def open_relative_positions(config: AgentConfig, session: Any,
         from drivers.mocap import MotionCaptureNeighbours
 
         return MotionCaptureNeighbours(source, own_robot_id=config.robot_id)
-    security = config.zenoh.security
     # On a secured network the roster says who the robots are: any other id is refused and
     # counted (the access rules already keep it off the network; this is the second layer).
-    roster = tuple(security.roster.robots) if isinstance(security, MutualTls) else None
+    roster = config.zenoh.robot_roster()
     checks = source.plausibility
     if config.arena is None:
         log.warning("no arena in the config: neighbour poses are not checked against the "

@@ -158,6 +158,12 @@ class ZenohConfig(StrictModel):
     def secured(self) -> bool:
         return isinstance(self.security, MutualTls)
 
+    def robot_roster(self) -> tuple[str, ...] | None:
+        """The robot ids a secured network admits; None on an open network."""
+        if isinstance(self.security, MutualTls):
+            return tuple(self.security.roster.robots)
+        return None
+
     @field_validator("swarm_id")
     @classmethod
     def _valid_swarm_id(cls, swarm_id: str) -> str:

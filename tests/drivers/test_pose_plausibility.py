@@ -48,7 +48,8 @@ def test_a_pose_outside_the_arena_plus_its_margin_is_refused() -> None:
 
 def test_an_l_shaped_arena_refuses_the_missing_corner() -> None:
     arena = Arena(((0.0, 0.0), (4.0, 0.0), (4.0, 2.0), (2.0, 2.0), (2.0, 4.0), (0.0, 4.0)))
-    assert arena.contains(1.0, 3.0) and arena.contains(3.0, 1.0)
+    assert arena.contains(1.0, 3.0)
+    assert arena.contains(3.0, 1.0)
     assert not arena.contains(3.0, 3.0)
     assert not arena.contains(math.nan, 1.0)
     assert Arena(arena.vertices, margin_m=1.5).contains(3.0, 3.0)  # 1 m from both edges
