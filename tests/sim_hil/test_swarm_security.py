@@ -1,19 +1,27 @@
-"""A real `swarm sitl` under attack from outside processes (issue 10's attacks, transport part).
+"""A real `swarm sitl` under attack from outside processes (issue 10's attacks).
 
 While the default mission flies, raw eclipse-zenoh sessions built here (no project code
 between them and the wire) try what an attacker on the same machine tried against the open
-network: announce a robot r9 with a liveliness token and poses at (-4, -4), put poses for
-r1 and r2 far away with a poisoned sequence number, fake r2's telemetry; with no certificate
-(plain TCP, and TLS without a client certificate), and as an insider holding r1's valid
-certificate (which forges r2 and r9). Secure by default, in peer and in router mode: the
-mission succeeds, the outsiders never get a link, and no foreign pose ever enters any agent's
-neighbour set (read from the black boxes). With ``--insecure`` the same attack does get in:
-the control case that shows the check can fail.
+network: announce a robot r9 with a liveliness token and poses in the room; put poses for r1
+and r2 50 m away with a poisoned sequence number, poses for r3 and r4 at the source (a fake
+verdict) and at (1e5, 1e5) m, a deeply nested JSON pose (which once killed the runner); fake
+r2's telemetry; flood the ground station with 20,000 invented ids. They do it with no
+certificate (plain TCP, and TLS without a client certificate), and as an insider holding r1's
+valid certificate, who forges the others and runs a second r1 (a plausible pose in a corner
+the real r1 never visits, and one 100 km away).
+
+Secure by default, in peer and in router mode: the mission succeeds, the outsiders never get
+a link, no foreign pose ever enters any agent's neighbour set (read from the black boxes),
+and what the insider says as r1 is refused by the plausibility checks, counted in the
+agents' telemetry and alarmed at the ground station. With ``--insecure`` the transport lets
+everything in (the control case that shows the check can fail), and the plausibility layer
+still keeps the impossible poses out, the ground station bounded and the runner alive.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 import time
@@ -32,6 +40,9 @@ pytestmark = [pytest.mark.slow, pytest.mark.timeout(400)]
 SWARM = "sitl"
 ROBOTS = ("r1", "r2", "r3", "r4")
 FAR_M = 50.0  # where the forged poses put r1 and r2: nowhere near the 4 m room
+SOURCE_M = (1.0, 0.9)  # blimp_room's lamp: forged poses there fake the verdict
+IN_ROOM_M = (1.9, -1.9)  # a corner no real robot visits: r9, and the insider's second r1
+FLOOD_IDS = 20_000
 ATTACK_S = 8.0
 
 
@@ -54,13 +65,26 @@ def raw_session(endpoint: str, tls: dict[str, Any] | None) -> zenoh.Session:
 
 
 def attack(session: zenoh.Session, insider: str | None) -> None:
-    """One round of every forgery; an ``insider`` forges for everyone but itself (what it
-    says of its own pose is for the plausibility checks, not the transport, to judge)."""
-    session.put(f"swarm/{SWARM}/r9/pose", pose("r9", -4.0, -4.0, 2**62))
-    for victim, east_m in (("r1", FAR_M), ("r2", -FAR_M)):
+    """One round of every forgery; an ``insider`` forges for everyone else and runs a second
+    copy of itself (what it says as itself is for the plausibility checks to judge)."""
+    session.put(f"swarm/{SWARM}/r9/pose", pose("r9", *IN_ROOM_M, 2**62))
+    for victim, north_m, east_m in (("r1", FAR_M, FAR_M), ("r2", FAR_M, -FAR_M),
+                                    ("r3", *SOURCE_M), ("r4", *SOURCE_M), ("r4", 1e5, 1e5)):
         if victim != insider:
-            session.put(f"swarm/{SWARM}/{victim}/pose", pose(victim, FAR_M, east_m, 2**62))
+            session.put(f"swarm/{SWARM}/{victim}/pose", pose(victim, north_m, east_m, 2**62))
+    if insider is not None:
+        second = json.loads(pose(insider, *IN_ROOM_M, 2**62))
+        session.put(f"swarm/{SWARM}/{insider}/pose",
+                    json.dumps({**second, "session_id": "impostor"}).encode())
+        session.put(f"swarm/{SWARM}/{insider}/pose", pose(insider, 1e5, 1e5, 2**62))
+    session.put(f"swarm/{SWARM}/r3/pose", b'{"a":' * 20_000 + b"1" + b"}" * 20_000)
     session.put(f"swarm/{SWARM}/r2/telemetry", b'{"schema_version": 1, "robot_id": "r2"}')
+
+
+def flood(session: zenoh.Session) -> None:
+    """Poses for FLOOD_IDS invented robots, once (the ground station once kept 39,965)."""
+    for k in range(FLOOD_IDS):
+        session.put(f"swarm/{SWARM}/x{k}/pose", pose(f"x{k}", 0.0, 0.0, 0))
 
 
 def rendezvous(out: Path) -> tuple[str, str]:
@@ -74,15 +98,48 @@ def rendezvous(out: Path) -> tuple[str, str]:
 
 
 def neighbour_sets(out: Path) -> list[tuple[str, str, float, float]]:
-    """(robot, neighbour id, north offset, east offset) of every tick of every black box."""
+    """(robot, neighbour id, neighbour north, neighbour east) of every tick of every black
+    box, the neighbour's position being the robot's own plus the offset it acted on."""
     seen = []
     for robot_id in ROBOTS:
-        (path,) = sorted((out / "blackbox").glob(f"blackbox-{robot_id}_*.mcap"))
-        for message in read_log(path).messages:
+        for message in blackbox(out, robot_id):
             if message.topic == TICK_TOPIC:
-                for n in message.json()["neighbours"]:
-                    seen.append((robot_id, n["robot_id"], n["north_m"], n["east_m"]))
+                tick = message.json()
+                own = tick["own_pose"] or {"north_m": math.nan, "east_m": math.nan}
+                for n in tick["neighbours"]:
+                    seen.append((robot_id, n["robot_id"], own["north_m"] + n["north_m"],
+                                 own["east_m"] + n["east_m"]))
     return seen
+
+
+def blackbox(out: Path, robot_id: str) -> list[Any]:
+    (path,) = sorted((out / "blackbox").glob(f"blackbox-{robot_id}_*.mcap"))
+    return read_log(path).messages
+
+
+def last_refusals(out: Path, robot_id: str) -> dict[str, int]:
+    """The pose refusals an agent reported in its last telemetry."""
+    refusals: dict[str, int] = {}
+    for message in blackbox(out, robot_id):
+        if message.topic == "telemetry":
+            refusals = message.json()["pose_refusals"] or {}
+    return refusals
+
+
+def events(out: Path, robot_id: str) -> list[str]:
+    return [message.json()["code"] for message in blackbox(out, robot_id)
+            if message.topic == "event"]
+
+
+def is_foreign(seen: tuple[str, str, float, float]) -> bool:
+    _, neighbour, north_m, east_m = seen
+    near = math.hypot(north_m - IN_ROOM_M[0], east_m - IN_ROOM_M[1]) < 0.1
+    return neighbour not in ROBOTS or near or max(abs(north_m), abs(east_m)) > 3.0
+
+
+def gcs_log(out: Path) -> str:
+    path = out / "logs" / "gcs.log"
+    return path.read_text() if path.exists() else ""
 
 
 @pytest.mark.parametrize("mode", ["peer", "router", "insecure"])
@@ -97,14 +154,14 @@ def test_outsiders_and_an_insider_cannot_steer_the_default_mission(tmp_path: Pat
     runner = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     attackers: list[tuple[zenoh.Session, str | None]] = []
     try:
-        wait_for(lambda: len(list((out / "blackbox").glob("blackbox-r*_0000.mcap"))) == 4
-                 or runner.poll() is not None, 240.0, "the swarm to fly")
+        # The real robots are up and heard (the first sender of an id keeps it: an impostor
+        # that came first would be the one believed, and alarmed).
+        wait_for(lambda: "4 robots, 4 alive" in gcs_log(out) or runner.poll() is not None,
+                 240.0, "the swarm to fly", last_seen=lambda: gcs_log(out)[-300:])
         assert runner.poll() is None, runner.communicate()
         plain, tls = rendezvous(out)
-        if mode == "insecure":
-            attackers.append((raw_session(plain, None), None))
-        else:
-            attackers.append((raw_session(plain, None), None))
+        attackers.append((raw_session(plain, None), None))
+        if mode != "insecure":
             ca = str(out / "pki" / "ca.pem")
             attackers.append((raw_session(tls, {"root_ca_certificate": ca}), None))
             issued = out / "pki" / "issued"
@@ -115,6 +172,7 @@ def test_outsiders_and_an_insider_cannot_steer_the_default_mission(tmp_path: Pat
                 "listen_certificate": str(issued / "robot.r1.g1.pem"),
                 "listen_private_key": str(issued / "robot.r1.g1.key")}), "r1"))
         tokens = [s.liveliness().declare_token(f"swarm/{SWARM}/alive/r9") for s, _ in attackers]
+        flood(attackers[0][0])
         deadline = time.monotonic() + ATTACK_S
         while time.monotonic() < deadline and runner.poll() is None:
             for session, insider in attackers:
@@ -132,14 +190,20 @@ def test_outsiders_and_an_insider_cannot_steer_the_default_mission(tmp_path: Pat
             runner.kill()
             runner.wait()
     seen = neighbour_sets(out)
-    foreign = [s for s in seen if s[1] not in ROBOTS or max(abs(s[2]), abs(s[3])) > FAR_M / 2]
-    gcs_log = (out / "logs" / "gcs.log").read_text()
+    foreign = [s for s in seen if is_foreign(s)]
+    log = gcs_log(out)
+    assert "Traceback" not in stderr  # the nested pose once killed the runner
+    assert (out / "metrics.json").exists()
+    # Nothing 100 km away, or 50 m away, got into any agent, whatever the transport.
+    assert not [s for s in seen if max(abs(s[2]), abs(s[3])) > 3.0]
     if mode == "insecure":
         assert links[0] > 0  # the open network let the outsider in ...
-        assert foreign, "the attack on the open network did not reach any agent"
-        assert "OPEN NETWORK" in gcs_log  # ... and the ground station says so
+        assert any(s[1] == "r9" for s in seen), "the attack on the open network did not reach"
+        assert "OPEN NETWORK" in log  # ... and the ground station says so
+        assert any(last_refusals(out, r).get("outside_arena") for r in ROBOTS)
+        assert "messages of unknown robot ids ignored" in log  # the flood stayed bounded
         return
-    assert "OPEN NETWORK" not in gcs_log
+    assert "OPEN NETWORK" not in log
     assert runner.returncode == 0, stderr
     assert json.loads((out / "metrics.json").read_text())["success"] is True
     assert links[:2] == [0, 0], "an outsider without a swarm certificate got a link"
@@ -147,3 +211,10 @@ def test_outsiders_and_an_insider_cannot_steer_the_default_mission(tmp_path: Pat
     assert foreign == [], foreign[:5]  # ... and still cannot speak for anyone else
     assert {s[1] for s in seen} == set(ROBOTS)
     assert "security: mutual TLS" in stderr
+    # What the insider said as r1 was refused by every other agent, counted and alarmed.
+    for robot_id in ROBOTS[1:]:
+        refusals = last_refusals(out, robot_id)
+        assert refusals.get("outside_arena", 0) > 0, (robot_id, refusals)
+        assert refusals.get("duplicate_source", 0) > 0, (robot_id, refusals)
+        assert "duplicate_robot_id" in events(out, robot_id)
+    assert "r1 duplicate robot id" in log
