@@ -53,10 +53,14 @@ def pose(robot_id: str, north_m: float, east_m: float, seq: int) -> bytes:
                        "vn_mps": 0.0, "ve_mps": 0.0}).encode()
 
 
-def raw_session(endpoint: str, tls: dict[str, Any] | None) -> zenoh.Session:
+def raw_session(endpoint: str, tls: dict[str, Any] | None,
+                listen: tuple[str, ...] = ()) -> zenoh.Session:
+    """A peer that connects to ``endpoint``; an insider also listens on TLS, as the members
+    do, so that the links the others open to it are TLS links that carry its certificate."""
     document: dict[str, Any] = {
         "mode": "peer",
         "connect": {"endpoints": [endpoint]},
+        "listen": {"endpoints": list(listen)},
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": True}},
     }
     if tls is not None:
@@ -170,7 +174,8 @@ def test_outsiders_and_an_insider_cannot_steer_the_default_mission(tmp_path: Pat
                 "connect_certificate": str(issued / "robot.r1.g1.pem"),
                 "connect_private_key": str(issued / "robot.r1.g1.key"),
                 "listen_certificate": str(issued / "robot.r1.g1.pem"),
-                "listen_private_key": str(issued / "robot.r1.g1.key")}), "r1"))
+                "listen_private_key": str(issued / "robot.r1.g1.key")},
+                listen=("tls/127.0.0.1:0",)), "r1"))
         tokens = [s.liveliness().declare_token(f"swarm/{SWARM}/alive/r9") for s, _ in attackers]
         flood(attackers[0][0])
         deadline = time.monotonic() + ATTACK_S
