@@ -32,7 +32,8 @@ from pydantic import ValidationError
 
 from drivers.mcap_log.errors import McapLogError, StreamFailedError
 from drivers.zenoh_link.config import ZenohConfig
-from drivers.zenoh_link.errors import ZenohLinkError
+from drivers.zenoh_link.errors import WireError, ZenohLinkError
+from drivers.zenoh_link.keys import validate_id
 from groundstation.alarms import AlarmThresholds
 from groundstation.recording import DEFAULT_MAX_FILE_BYTES, GcsRecording
 from groundstation.station import GroundStation, StationSettings
@@ -104,6 +105,12 @@ def stop_on_signals(station: GroundStation) -> Iterator[None]:
     type=click.Path(path_type=Path, dir_okay=False),
     help="Also save the rerun view to this .rrd file (works without a display).",
 )
+@click.option(
+    "--robots",
+    help="The swarm's robot ids, comma-separated: any other id is ignored, counted and not "
+    "recorded [default: the secured network's roster; on an open network at most "
+    "256 ids, first heard first kept].",
+)
 @click.option("--no-tui", is_flag=True, help="No live table: print a status line instead.")
 @click.option(
     "--rerun/--no-rerun",
@@ -143,6 +150,7 @@ def gcs_command(
     swarm_id: str | None,
     out_dir: Path | None,
     rrd_path: Path | None,
+    robots: str | None,
     no_tui: bool,
     spawn_rerun: bool | None,
     max_file_mb: int,
@@ -156,13 +164,20 @@ def gcs_command(
     except ConfigError as exc:
         click.echo(f"swarm gcs: bad configuration: {exc}", err=True)
         sys.exit(EXIT_BAD_START)
+    roster = zenoh_config.robot_roster()
+    if robots is not None:
+        try:
+            roster = tuple(validate_id(r.strip()) for r in robots.split(",") if r.strip())
+        except WireError as exc:
+            click.echo(f"swarm gcs: --robots: {exc}", err=True)
+            sys.exit(EXIT_BAD_START)
     if spawn_rerun is None:
         spawn_rerun = has_display()
     settings = StationSettings(
         swarm_id=zenoh_config.swarm_id,
         duration_s=duration_s,
         open_network=not zenoh_config.secured,
-        roster=zenoh_config.robot_roster(),
+        roster=roster or None,
         thresholds=AlarmThresholds(
             silent_after_s=silent_after_s, min_loop_rate_hz=min_loop_rate_hz
         ),

@@ -64,6 +64,8 @@ class IngestCounters:
     last_record_failure: str | None = None
     liveliness_changes: int = 0
     max_queue_depth: int = 0
+    ignored: int = 0
+    """Valid messages of robot ids the station does not keep (swarm_state.SwarmState)."""
 
 
 # A queued item: (kind, receipt monotonic s, receipt wall ns, key expression, payload).
@@ -163,7 +165,9 @@ class SwarmIngest:
         except WireError as exc:
             self._count_bad(type(exc).__name__, str(exc))
             return
-        self.state.apply(message, received_s)
+        if not self.state.apply(message, received_s):
+            self.counters.ignored += 1  # an id outside the roster or past the cap: not kept
+            return
         if self._recorder is None:
             return
         try:

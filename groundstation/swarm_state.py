@@ -63,12 +63,15 @@ class SwarmState:
             self._robots[robot_id] = status
         return status
 
-    def apply(self, message: WireMessage, received_s: float) -> None:
-        """Fold one validated message in; ``received_s`` is the ground station's clock."""
+    def apply(self, message: WireMessage, received_s: float) -> bool:
+        """Fold one validated message in; ``received_s`` is the ground station's clock.
+
+        False when its robot id is not kept (outside the roster, or past max_robots).
+        """
         with self._lock:
             status = self._robot(message.robot_id, received_s)
             if status is None:
-                return
+                return False
             status.last_heard_s = max(status.last_heard_s, received_s)
             status.messages_received += 1
             if isinstance(message, PoseMessage):
@@ -81,6 +84,7 @@ class SwarmState:
                 self._apply_telemetry(status, message, received_s)
             elif isinstance(message, EventMessage):
                 self._apply_event(status, message, received_s)
+            return True
 
     @staticmethod
     def _note_session(status: RobotStatus, session_id: str | None, received_s: float) -> None:

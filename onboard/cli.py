@@ -55,6 +55,26 @@ def main() -> None:
     """Communication-free source seeking and level curve tracking for robot swarms."""
 
 
+DIE_WITH_PARENT_ENV = "SWARM_DIE_WITH_PARENT"
+"""Set by a supervisor (swarm sitl) to its own pid: the child asks the kernel for SIGTERM
+when that parent dies, even by SIGKILL, so that no vehicle or agent outlives its run."""
+
+
+def die_with_parent() -> None:
+    """PR_SET_PDEATHSIG (Linux prctl(2)) when DIE_WITH_PARENT_ENV names our parent."""
+    expected = os.environ.get(DIE_WITH_PARENT_ENV)
+    if not expected or not sys.platform.startswith("linux"):
+        return
+    import ctypes
+    import signal
+
+    pr_set_pdeathsig = 1
+    libc = ctypes.CDLL(None, use_errno=True)
+    libc.prctl(pr_set_pdeathsig, int(signal.SIGTERM), 0, 0, 0)
+    if str(os.getppid()) != expected:  # it died before the prctl took effect
+        os._exit(1)
+
+
 def run() -> None:
     """The console entry point: run the command, then leave at once with its exit code.
 
@@ -65,6 +85,7 @@ def run() -> None:
     are not affected.
     """
     code: int = 0
+    die_with_parent()
     try:
         main()
     except SystemExit as exc:

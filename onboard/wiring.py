@@ -100,6 +100,7 @@ class NeighbourHealth(Protocol):
 
 
 DUPLICATE_FLAG = "duplicate_robot_id"
+BLACKBOX_FLAG = "blackbox_lost"
 
 
 class AgentRecorder:
@@ -121,6 +122,8 @@ class AgentRecorder:
         self._next_telemetry_s: float | None = None
         self.failures: dict[str, int] = {}
         self.neighbour_health: NeighbourHealth | None = None
+        self.blackbox_lost: str | None = None
+        """Why the black box stopped, once a write failed; None while it records."""
         self._duplicates_said: frozenset[str] = frozenset()
 
     def _failed(self, what: str, exc: Exception) -> None:
@@ -128,6 +131,13 @@ class AgentRecorder:
         self.failures[what] = count
         if count == 1 or count % 100 == 0:  # say it, but do not flood the journal
             log.error("%s failed (%d so far): %s: %s", what, count, type(exc).__name__, exc)
+        if isinstance(exc, McapLogError) and self.blackbox_lost is None:
+            # The black box stopped (disk full, write error): from now on this robot flies
+            # without its record. Said once as an event (it still reaches the ground station)
+            # and as a telemetry flag for as long as the agent runs.
+            self.blackbox_lost = f"{type(exc).__name__}: {exc}"
+            self.event("error", BLACKBOX_FLAG, f"{self.robot_id}: black box stopped, "
+                       f"nothing more is logged onboard: {self.blackbox_lost}", time.monotonic())
 
     def log_config(self, record: dict[str, Any]) -> None:
         now = time.time()
@@ -174,7 +184,8 @@ class AgentRecorder:
         out, ap = record.output, record.autopilot
         link_age = None if ap.link_age_s is None else max(0.0, ap.link_age_s)
         refusals, duplicates = self._neighbour_health(record.t_s)
-        flags = _telemetry_flags(record) + ((DUPLICATE_FLAG,) if duplicates else ())
+        flags = (_telemetry_flags(record) + ((DUPLICATE_FLAG,) if duplicates else ())
+                 + ((BLACKBOX_FLAG,) if self.blackbox_lost is not None else ()))
         message = self.monitoring.telemetry(
             timestamp_s=record.t_s,
             z_measured=_finite(out.z_measured[0]) if record.reading.usable else None,

@@ -21,6 +21,8 @@ from pathlib import Path
 from types import TracebackType
 from typing import IO, Self
 
+from onboard.cli import DIE_WITH_PARENT_ENV
+
 
 class ChildFailedError(Exception):
     """A child process exited (or never became ready); carries what a user needs to see."""
@@ -125,7 +127,7 @@ class Supervisor:
 
     def start(self, name: str, argv: list[str]) -> Child:
         child = Child(name, argv, self.log_dir / f"{name}.log")
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        env = dict(os.environ, PYTHONUNBUFFERED="1", **{DIE_WITH_PARENT_ENV: str(os.getpid())})
         child.start(env)
         self.children.append(child)
         return child

@@ -251,7 +251,7 @@ def run_sitl(scenario: Scenario, out: Path, *, duration_s: float | None = None,
             gcs_dir = out / "gcs"
             gcs = supervisor.start("gcs", swarm_argv(
                 "gcs", "--zenoh-config", str(out / "zenoh.yaml"), "--out", str(gcs_dir),
-                "--no-tui", "--no-rerun"))
+                "--robots", ",".join(plan.robot_ids), "--no-tui", "--no-rerun"))
             # Its first status line comes once it is subscribed (the file exists a moment
             # before): from then on nothing the agents publish is missed.
             gcs.wait_for(r"gcs: listening", ready_timeout_s)

@@ -260,7 +260,9 @@ def test_embedded_session_default_is_the_zenoh_section_default() -> None:
     assert ZenohConfig().session == EmbeddedSession()
 
 
-def test_a_rendezvous_held_by_something_else_is_reported(caplog: pytest.LogCaptureFixture) -> None:
+def test_a_rendezvous_held_by_something_else_is_a_clear_error() -> None:
+    """A listener that accepts and never speaks Zenoh: the open fails naming the port
+    (tests/drivers/test_zenoh_not_zenoh.py times it), never a process alone for good."""
     import socket
 
     squatter = socket.socket()
@@ -269,10 +271,8 @@ def test_a_rendezvous_held_by_something_else_is_reported(caplog: pytest.LogCaptu
         squatter.listen()
         port = int(squatter.getsockname()[1])
         config = ZenohConfig(session=EmbeddedSession(rendezvous_port=port))
-        with caplog.at_level("WARNING"):
-            session = open_session(config)
+        with pytest.raises(ZenohLinkError, match=f"127.0.0.1:{port} accepts connections but "
+                           "does not answer as Zenoh"):
+            open_session(config)
     finally:
-        # Closed before the session, whose close would otherwise wait out the handshake.
         squatter.close()
-    session.close()
-    assert any("nothing answered at the rendezvous" in r.getMessage() for r in caplog.records)

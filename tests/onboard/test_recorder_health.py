@@ -1,0 +1,114 @@
+"""What an agent reports about the poses it refused and about its own black box.
+
+The recorder (onboard/wiring.py) puts the neighbour source's refusal counters in every
+telemetry message, raises an error event when two senders claim a robot id, and, when the
+black box stops (disk full), says so once as an event and as a telemetry flag from then on,
+without ever raising into the control loop.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from drivers.mcap_log.errors import McapLogError
+from onboard.agent import AutopilotStatus, TickRecord
+from onboard.core.tick import TickOutput
+from onboard.interfaces import LightReading
+from onboard.wiring import BLACKBOX_FLAG, DUPLICATE_FLAG, AgentRecorder
+
+
+class FakeMonitoring:
+    def __init__(self) -> None:
+        self.telemetry_sent: list[dict[str, Any]] = []
+        self.events_sent: list[tuple[str, str]] = []
+
+    def telemetry(self, *, timestamp_s: float, **fields: Any) -> Any:
+        self.telemetry_sent.append(fields)
+        return Message()
+
+    def event(self, *, timestamp_s: float, severity: str, code: str, text: str) -> Any:
+        self.events_sent.append((severity, code))
+        return Message()
+
+
+class Message:
+    wall_time_s = 0.0
+
+
+class FakeBlackBox:
+    def __init__(self) -> None:
+        self.full = False
+        self.written = 0
+
+    def write(self, *args: Any, **kwargs: Any) -> None:
+        if self.full:
+            raise McapLogError("No space left on device")
+        self.written += 1
+
+    def write_message(self, *args: Any, **kwargs: Any) -> None:
+        self.write()
+
+
+class FakeNeighbours:
+    def __init__(self) -> None:
+        self.duplicates: frozenset[str] = frozenset()
+        self.refusals: dict[str, int] = {}
+
+    def refusal_counts(self) -> dict[str, int]:
+        return dict(self.refusals)
+
+    def duplicate_ids(self, now_s: float) -> frozenset[str]:
+        return self.duplicates
+
+
+def tick(t_s: float) -> TickRecord:
+    output = TickOutput(setpoint=np.zeros((1, 2)), z_measured=np.ones(1), z_estimate=np.ones(1),
+                        q_hat=np.array([[1.0, 0.0]]), n_hat=np.array([[0.0, 1.0]]),
+                        lambda_q=np.ones(1), lambda_n=np.ones(1),
+                        neighbour_count=np.zeros(1, dtype=np.int64),
+                        flags=np.zeros(1, dtype=np.uint8))
+    return TickRecord(t_s=t_s, dt_s=0.05, reading=LightReading(100.0, "ok", t_s),
+                      own_pose=None, neighbours=(), output=output, sent="velocity",
+                      setpoint_sent=(0.0, 0.0),
+                      autopilot=AutopilotStatus("connected", 0.1, "GUIDED", True, True),
+                      loop_rate_hz=20.0, deadline_overruns=0)
+
+
+def recorder() -> tuple[AgentRecorder, FakeMonitoring, FakeBlackBox, FakeNeighbours]:
+    monitoring, blackbox, neighbours = FakeMonitoring(), FakeBlackBox(), FakeNeighbours()
+    rec = AgentRecorder("r1", poses=None, monitoring=monitoring,  # type: ignore[arg-type]
+                        blackbox=blackbox, telemetry_hz=1000.0)  # type: ignore[arg-type]
+    rec.neighbour_health = neighbours
+    return rec, monitoring, blackbox, neighbours
+
+
+def test_refusals_travel_in_telemetry_and_a_duplicate_id_is_an_event_once() -> None:
+    rec, monitoring, _, neighbours = recorder()
+    rec.tick(tick(0.0))
+    assert monitoring.telemetry_sent[-1]["pose_refusals"] == {}
+    neighbours.refusals = {"outside_arena": 7}
+    neighbours.duplicates = frozenset({"r3"})
+    for k in range(1, 4):
+        rec.tick(tick(k * 0.01))
+    assert monitoring.telemetry_sent[-1]["pose_refusals"] == {"outside_arena": 7}
+    assert DUPLICATE_FLAG in monitoring.telemetry_sent[-1]["flags"]
+    assert monitoring.events_sent == [("error", DUPLICATE_FLAG)]  # once, not every tick
+    neighbours.duplicates = frozenset()
+    rec.tick(tick(0.1))
+    assert DUPLICATE_FLAG not in monitoring.telemetry_sent[-1]["flags"]
+
+
+def test_a_full_disk_is_an_event_and_a_flag_and_never_stops_the_loop() -> None:
+    rec, monitoring, blackbox, _ = recorder()
+    rec.tick(tick(0.0))
+    assert BLACKBOX_FLAG not in monitoring.telemetry_sent[-1]["flags"]
+    blackbox.full = True
+    for k in range(1, 50):
+        rec.tick(tick(k * 0.01))  # raises nothing
+    assert monitoring.events_sent == [("error", BLACKBOX_FLAG)]
+    assert BLACKBOX_FLAG in monitoring.telemetry_sent[-1]["flags"]
+    assert rec.blackbox_lost is not None
+    assert "No space left on device" in rec.blackbox_lost
+    assert rec.failures["black box"] == 49
