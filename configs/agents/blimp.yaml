@@ -22,6 +22,8 @@ relative_positions:
   kind: zenoh_poses
   max_pose_age_s: 0.5
   neighbours: {kind: all}
+  plausibility: {max_speed_mps: 1.0}   # the fastest robot of the swarm, with room to spare
+arena: {polygon: [[-2.0, -2.0], [2.0, -2.0], [2.0, 2.0], [-2.0, 2.0]], margin_m: 1.0}   # the room; poses outside refused
 controller:
   mission: {kind: source_seeking, k1: 12.0, stop_below_z: 0.0056}
   measurement: {kind: inverse_intensity, saturation: 54000.0}

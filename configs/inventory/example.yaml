@@ -14,7 +14,11 @@ defaults:
     setpoint_rate_hz: 10.0
     arm: false                # the pilot arms; the agent takes over once armed
     pose: {source: local_position_ned, max_age_s: 0.5}
-  relative_positions: {kind: zenoh_poses, max_pose_age_s: 0.5, neighbours: {kind: all}}
+  relative_positions: {kind: zenoh_poses, max_pose_age_s: 0.5, neighbours: {kind: all},
+                       plausibility: {max_speed_mps: 1.0}}   # no blimp here goes faster
+  # The 4 m x 4 m room in the motion-capture frame (north, east): a neighbour's pose more
+  # than margin_m outside it is refused as implausible (docs/security.md).
+  arena: {polygon: [[-2.0, -2.0], [2.0, -2.0], [2.0, 2.0], [-2.0, 2.0]], margin_m: 1.0}
   controller:
     mission: {kind: source_seeking, k1: 12.0, stop_below_z: 0.0056}
     measurement: {kind: inverse_intensity, saturation: 54000.0}
