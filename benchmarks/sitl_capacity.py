@@ -3,6 +3,7 @@
     python benchmarks/sitl_capacity.py [--counts 4,8,12,16,20,24] [--steady-s 35]
                                        [--warmup-s 8] [--graph knn|complete] [--out DIR]
                                        [--pose-hz 20] [--zenoh-mode peer|router]
+                                       [--security mtls|none]
 
 Issue 5 point 9. For each swarm size N it runs the real process-mode runner
 (sim_hil.sitl.runner.run_sitl: one SITL fleet process, one ``swarm gcs``, one ``swarm agent``
@@ -68,7 +69,7 @@ TARGET_ROBOTS = 20
 
 
 def capacity_scenario(count: int, graph: str, pose_hz: float = CONTROL_HZ,
-                      zenoh_mode: str = "peer") -> Scenario:
+                      zenoh_mode: str = "peer", security: str = "mtls") -> Scenario:
     """N blimps seeking a lamp 6 m away: seeking throughout, never stopping at the goal."""
     return parse_scenario({
         "name": f"capacity_{count}",
@@ -97,7 +98,8 @@ def capacity_scenario(count: int, graph: str, pose_hz: float = CONTROL_HZ,
         "run": {"dt_s": 1.0 / CONTROL_HZ, "duration_s": 600.0},
         "criteria": {"kind": "source_seeking", "goal_radius_m": 0.4},
         "process": {"control_rate_hz": CONTROL_HZ, "pose_rate_hz": pose_hz,
-                    "zenoh_mode": zenoh_mode, "autopilot_profile": "ardupilot_copter"},
+                    "zenoh_mode": zenoh_mode, "autopilot_profile": "ardupilot_copter",
+                    "security": security},
     })
 
 
@@ -280,8 +282,8 @@ class Row:
 
 
 def measure(count: int, graph: str, warmup_s: float, steady_s: float, out: Path, *,
-            pose_hz: float = CONTROL_HZ, zenoh_mode: str = "peer") -> Row:
-    scenario = capacity_scenario(count, graph, pose_hz, zenoh_mode)
+            pose_hz: float = CONTROL_HZ, zenoh_mode: str = "peer", security: str = "mtls") -> Row:
+    scenario = capacity_scenario(count, graph, pose_hz, zenoh_mode, security)
     sampler = Sampler(warmup_s, steady_s)
     result = run_sitl(scenario, out, duration_s=warmup_s + steady_s + 1.0, stop_at_goal=False,
                       on_progress=sampler, ready_timeout_s=240.0)
@@ -472,6 +474,9 @@ def main() -> None:
     parser.add_argument("--zenoh-mode", choices=["peer", "router"], default="peer",
                         help="process.zenoh_mode: the embedded peer mesh, or a router in the "
                         "runner with every process its client")
+    parser.add_argument("--security", choices=["mtls", "none"], default="mtls",
+                        help="process.security: mutual TLS and access control (the default, "
+                        "as deployed), or the open network, to see what security costs")
     parser.add_argument("--out", type=Path, default=None,
                         help="keep each run's directory here (default: a temporary one)")
     parser.add_argument("--json", type=Path, default=None, help="also write the rows here")
@@ -482,7 +487,8 @@ def main() -> None:
     counts = [int(c) for c in args.counts.split(",")]
     graph = "4-nearest" if args.graph == "knn" else "complete"
     print(f"SITL capacity at {CONTROL_HZ:.0f} Hz control, poses exchanged at "
-          f"{min(args.pose_hz, CONTROL_HZ):g} Hz over Zenoh {args.zenoh_mode}, {graph} graph, "
+          f"{min(args.pose_hz, CONTROL_HZ):g} Hz over Zenoh {args.zenoh_mode} "
+          f"({'mutual TLS' if args.security == 'mtls' else 'OPEN network'}), {graph} graph, "
           "blimps on "
           f"ardupilot_copter SITL, light field; window {args.steady_s:.0f} s after "
           f"{args.warmup_s:.0f} s warm-up; {psutil.cpu_count()} CPUs, load average at start "
@@ -498,7 +504,7 @@ def main() -> None:
         for count in counts:
             row = measure(count, args.graph, args.warmup_s, args.steady_s,
                           base / f"n{count:02d}-{args.graph}", pose_hz=args.pose_hz,
-                          zenoh_mode=args.zenoh_mode)
+                          zenoh_mode=args.zenoh_mode, security=args.security)
             rows.append(row)
             print(format_row(row), flush=True)
         print("busiest threads over the window, % of one core (main = the agent's control "

@@ -155,14 +155,17 @@ def test_outsiders_and_an_insider_cannot_steer_the_default_mission(tmp_path: Pat
         argv += ["--set", "process.zenoh_mode=router"]
     if mode == "insecure":
         argv += ["--insecure"]
-    runner = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    progress = tmp_path / "runner.out"
+    with progress.open("w") as stdout:
+        runner = subprocess.Popen(argv, stdout=stdout, stderr=subprocess.STDOUT)
     attackers: list[tuple[zenoh.Session, str | None]] = []
     try:
-        # The real robots are up and heard (the first sender of an id keeps it: an impostor
-        # that came first would be the one believed, and alarmed).
-        wait_for(lambda: "4 robots, 4 alive" in gcs_log(out) or runner.poll() is not None,
-                 240.0, "the swarm to fly", last_seen=lambda: gcs_log(out)[-300:])
-        assert runner.poll() is None, runner.communicate()
+        # The mission is flying, every robot publishing its pose (the first sender of an id
+        # keeps it: an impostor that came before the real robot would be believed, and
+        # alarmed). The runner prints its progress lines once it has given the go.
+        wait_for(lambda: "robots alive 4/4" in progress.read_text() or runner.poll() is not None,
+                 240.0, "the swarm to fly", last_seen=lambda: progress.read_text()[-300:])
+        assert runner.poll() is None, progress.read_text()
         plain, tls = rendezvous(out)
         attackers.append((raw_session(plain, None), None))
         if mode != "insecure":
@@ -187,17 +190,18 @@ def test_outsiders_and_an_insider_cannot_steer_the_default_mission(tmp_path: Pat
                  for s, _ in attackers]
         for token in tokens:
             token.undeclare()
-        _, stderr = runner.communicate(timeout=scaled(240.0))
+        runner.wait(timeout=scaled(240.0))
     finally:
         for session, _ in attackers:
             session.close()
         if runner.poll() is None:
             runner.kill()
             runner.wait()
+    console = progress.read_text()
     seen = neighbour_sets(out)
     foreign = [s for s in seen if is_foreign(s)]
     log = gcs_log(out)
-    assert "Traceback" not in stderr  # the nested pose once killed the runner
+    assert "Traceback" not in console  # the nested pose once killed the runner
     assert (out / "metrics.json").exists()
     # Nothing 100 km away, or 50 m away, got into any agent, whatever the transport.
     assert not [s for s in seen if max(abs(s[2]), abs(s[3])) > 3.0]
@@ -209,13 +213,13 @@ def test_outsiders_and_an_insider_cannot_steer_the_default_mission(tmp_path: Pat
         assert "messages of unknown robot ids ignored" in log  # the flood stayed bounded
         return
     assert "OPEN NETWORK" not in log
-    assert runner.returncode == 0, stderr
+    assert runner.returncode == 0, console
     assert json.loads((out / "metrics.json").read_text())["success"] is True
     assert links[:2] == [0, 0], "an outsider without a swarm certificate got a link"
     assert links[2] > 0  # the insider is a member ...
     assert foreign == [], foreign[:5]  # ... and still cannot speak for anyone else
     assert {s[1] for s in seen} == set(ROBOTS)
-    assert "security: mutual TLS" in stderr
+    assert "security: mutual TLS" in console
     # What the insider said as r1 was refused by every other agent, counted and alarmed.
     for robot_id in ROBOTS[1:]:
         refusals = last_refusals(out, robot_id)
