@@ -54,10 +54,17 @@ if TYPE_CHECKING:
 _LOG = logging.getLogger(__name__)
 
 
+ZENOH_LOG_DEFAULT = "warn,zenoh::net::runtime::orchestrator=error"
+"""Zenoh's own log (to stderr) unless RUST_LOG says otherwise: its warnings include every
+TLS handshake it refuses (an outsider knocking), which the logs should show and sitl counts
+(sim_hil/sitl/security_report.py); the scouting-delay notice of every peer start is not."""
+
+
 def open_session(config: ZenohConfig) -> zenoh.Session:
     """Open the session ``config`` describes; ZenohLinkError if Zenoh refuses."""
     import zenoh
 
+    zenoh.init_log_from_env_or(ZENOH_LOG_DEFAULT)  # idempotent; RUST_LOG wins
     session = config.session
     _check_security(config)
     if isinstance(session, FileSession):

@@ -121,6 +121,8 @@ def sitl_command(*, scenario_path: Path | None, out: Path | None, duration: floa
         sys.exit(EXIT_BAD_INPUT)
     for problem in result.problems:
         console.print(f"[yellow]warning:[/yellow] {problem}")
+    if result.security is not None:
+        console.print(f"security: {result.security.summary()} (security.json)")
     m = result.metrics
     ttg = "n/a" if m.time_to_goal_s is None else f"{m.time_to_goal_s:.1f} s"
     mae = "" if m.level_curve_mae is None else f", level-curve MAE {m.level_curve_mae:.3f}"

@@ -55,6 +55,11 @@ from sim_hil.sitl.recorded import (
     recording_incomplete,
     sample_recording,
 )
+from sim_hil.sitl.security_report import (
+    SecurityReport,
+    security_report,
+    write_security_report,
+)
 
 GOAL_GRACE_S = 2.0
 
@@ -83,6 +88,7 @@ class SitlResult:
     failure: ChildFailedError | None = None
     exit_codes: dict[str, int | None] = field(default_factory=dict)
     problems: list[str] = field(default_factory=list)
+    security: SecurityReport | None = None
 
 
 class LiveSwarm:
@@ -272,6 +278,8 @@ def run_sitl(scenario: Scenario, out: Path, *, duration_s: float | None = None,
             result.exit_codes = supervisor.stop_all()
     if result.failure is None:
         judge_recording(scenario, plan.robot_ids, field_model, result)
+    result.security = security_report(out, scenario.process.security, plan.robot_ids)
+    write_security_report(out, result.security)
     return result
 
 

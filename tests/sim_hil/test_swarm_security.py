@@ -5,7 +5,9 @@ between them and the wire) try what an attacker on the same machine tried agains
 network: announce a robot r9 with a liveliness token and poses in the room; put poses for r1
 and r2 50 m away with a poisoned sequence number, poses for r3 and r4 at the source (a fake
 verdict) and at (1e5, 1e5) m, a deeply nested JSON pose (which once killed the runner); fake
-r2's telemetry; flood the ground station with 20,000 invented ids. They do it with no
+r2's telemetry; flood the ground station with 20,000 invented ids; and, with raw pymavlink
+from a port of its own, send r1's agent LOCAL_POSITION_NED as if from r1's vehicle. They do
+it with no
 certificate (plain TCP, and TLS without a client certificate), and as an insider holding r1's
 valid certificate, who forges the others and runs a second r1 (a plausible pose in a corner
 the real r1 never visits, and one 100 km away).
@@ -22,15 +24,18 @@ from __future__ import annotations
 
 import json
 import math
+import socket
 import subprocess
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
+import psutil
 import pytest
 import yaml
 import zenoh
+from pymavlink.dialects.v20 import common as mavlink2
 from waiting import scaled, wait_for
 
 from drivers.mcap_log.reader import read_log
@@ -91,6 +96,44 @@ def flood(session: zenoh.Session) -> None:
         session.put(f"swarm/{SWARM}/x{k}/pose", pose(f"x{k}", 0.0, 0.0, 0))
 
 
+class MavlinkForger:
+    """Raw pymavlink from a port of its own: LOCAL_POSITION_NED as r1's vehicle (system 1)
+    to r1's agent's UDP socket, putting r1 50 m away (the driver once took it as its pose)."""
+
+    def __init__(self, agent_port: int) -> None:
+        self.socket = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.socket.bind(("127.0.0.1", 0))
+        self.target = ("127.0.0.1", agent_port)
+        self.mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+        self.boot_ms = 0
+        self.sent = 0
+
+    def send(self) -> None:
+        self.boot_ms += 50
+        for message in (
+            self.mav.heartbeat_encode(
+                mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                mavlink2.MAV_MODE_FLAG_SAFETY_ARMED, 4, mavlink2.MAV_STATE_ACTIVE),
+            self.mav.local_position_ned_encode(self.boot_ms, FAR_M, FAR_M, 0.0, 0.0, 0.0, 0.0),
+        ):
+            self.socket.sendto(message.pack(self.mav), self.target)
+            self.sent += 1
+
+    def close(self) -> None:
+        self.socket.close()
+
+
+def agent_udp_port(runner: subprocess.Popen[bytes], robot_id: str) -> int:
+    """The local UDP port of robot_id's agent process (its MAVLink link to the vehicle)."""
+    for child in psutil.Process(runner.pid).children(recursive=True):
+        if f"{robot_id}.yaml" in " ".join(child.cmdline()):
+            ports = [c.laddr.port for c in child.net_connections(kind="udp")
+                     if c.laddr and c.laddr.ip == "127.0.0.1"]
+            if ports:
+                return int(ports[0])
+    raise AssertionError(f"no UDP socket found for {robot_id}'s agent")
+
+
 def rendezvous(out: Path) -> tuple[str, str]:
     """(plain, tls) endpoints of the run's Zenoh rendezvous or router, from its zenoh.yaml."""
     session = yaml.safe_load((out / "zenoh.yaml").read_text())["zenoh"]["session"]
@@ -114,6 +157,10 @@ def neighbour_sets(out: Path) -> list[tuple[str, str, float, float]]:
                     seen.append((robot_id, n["robot_id"], own["north_m"] + n["north_m"],
                                  own["east_m"] + n["east_m"]))
     return seen
+
+
+def ticks(out: Path, robot_id: str) -> list[dict[str, Any]]:
+    return [message.json() for message in blackbox(out, robot_id) if message.topic == TICK_TOPIC]
 
 
 def blackbox(out: Path, robot_id: str) -> list[Any]:
@@ -180,12 +227,15 @@ def test_outsiders_and_an_insider_cannot_steer_the_default_mission(tmp_path: Pat
                 "listen_private_key": str(issued / "robot.r1.g1.key")},
                 listen=("tls/127.0.0.1:0",)), "r1"))
         tokens = [s.liveliness().declare_token(f"swarm/{SWARM}/alive/r9") for s, _ in attackers]
+        forger = MavlinkForger(agent_udp_port(runner, "r1"))
         flood(attackers[0][0])
         deadline = time.monotonic() + ATTACK_S
         while time.monotonic() < deadline and runner.poll() is None:
             for session, insider in attackers:
                 attack(session, insider)
+            forger.send()
             time.sleep(0.05)
+        forger.close()
         links = [len(list(s.info.peers_zid())) + len(list(s.info.routers_zid()))
                  for s, _ in attackers]
         for token in tokens:
@@ -203,8 +253,14 @@ def test_outsiders_and_an_insider_cannot_steer_the_default_mission(tmp_path: Pat
     log = gcs_log(out)
     assert "Traceback" not in console  # the nested pose once killed the runner
     assert (out / "metrics.json").exists()
-    # Nothing 100 km away, or 50 m away, got into any agent, whatever the transport.
+    # Nothing 100 km away, or 50 m away, got into any agent, whatever the transport; nor did
+    # the forged LOCAL_POSITION_NED become r1's own pose (signed or not, it came from a
+    # port that is not its vehicle's).
     assert not [s for s in seen if max(abs(s[2]), abs(s[3])) > 3.0]
+    assert forger.sent > 100
+    own = [t["own_pose"] for t in ticks(out, "r1") if t["own_pose"] is not None]
+    assert own
+    assert max(max(abs(p["north_m"]), abs(p["east_m"])) for p in own) < 3.0
     if mode == "insecure":
         assert links[0] > 0  # the open network let the outsider in ...
         assert any(s[1] == "r9" for s in seen), "the attack on the open network did not reach"
@@ -220,6 +276,10 @@ def test_outsiders_and_an_insider_cannot_steer_the_default_mission(tmp_path: Pat
     assert foreign == [], foreign[:5]  # ... and still cannot speak for anyone else
     assert {s[1] for s in seen} == set(ROBOTS)
     assert "security: mutual TLS" in console
+    # The outsiders were refused at the transport, and counted there.
+    report = json.loads((out / "security.json").read_text())
+    assert report["transport_refusals_total"] > 0, report
+    assert report["pose_refusals_total"].get("outside_arena", 0) > 0, report
     # What the insider said as r1 was refused by every other agent, counted and alarmed.
     for robot_id in ROBOTS[1:]:
         refusals = last_refusals(out, robot_id)

@@ -1,0 +1,92 @@
+"""What a run refused, for ``<out>/security.json`` and the console: the attack surface, counted.
+
+Two layers, counted where they act:
+
+- the transport: every TLS handshake a process of the run refused (a peer without a
+  certificate, with one from another CA, expired, revoked ...). Zenoh reports each as a
+  WARN line of its ``zenoh_link_tls`` module on the process's stderr (drivers/zenoh_link/
+  session.py turns Zenoh's log on), which the supervisor keeps in ``logs/<process>.log``;
+- the plausibility checks: every neighbour pose an agent refused, by reason, as its last
+  telemetry message in the ground station's recording says (``pose_refusals``).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from drivers.mcap_log.reader import read_log
+
+_ANSI = re.compile(r"\x1b\[[0-9;]*m")
+_TLS_REFUSAL = re.compile(r"\bWARN\b.*\bzenoh_link_tls\b")
+
+
+@dataclass
+class SecurityReport:
+    security: str  # "mtls" or "none"
+    transport_refusals: dict[str, int] = field(default_factory=dict)  # process -> handshakes
+    pose_refusals: dict[str, dict[str, int]] = field(default_factory=dict)  # robot -> reason
+
+    @property
+    def transport_total(self) -> int:
+        return sum(self.transport_refusals.values())
+
+    def pose_totals(self) -> Counter[str]:
+        totals: Counter[str] = Counter()
+        for counts in self.pose_refusals.values():
+            totals.update(counts)
+        return totals
+
+    def to_json(self) -> dict[str, Any]:
+        return {"security": self.security, "transport_refusals": self.transport_refusals,
+                "transport_refusals_total": self.transport_total,
+                "pose_refusals": self.pose_refusals,
+                "pose_refusals_total": dict(sorted(self.pose_totals().items()))}
+
+    def summary(self) -> str:
+        poses = self.pose_totals()
+        by_reason = ", ".join(f"{reason} {count}" for reason, count in poses.most_common())
+        return (f"{self.transport_total} connections refused at the transport (TLS); "
+                f"{sum(poses.values())} neighbour poses refused"
+                + (f" ({by_reason})" if by_reason else ""))
+
+
+def tls_refusals(log: Path) -> int:
+    """Handshakes this process's Zenoh refused, from its log (a missing log counts 0)."""
+    try:
+        text = log.read_text(errors="replace")
+    except OSError:
+        return 0
+    return sum(1 for line in text.splitlines() if _TLS_REFUSAL.search(_ANSI.sub("", line)))
+
+
+def last_pose_refusals(recordings: list[Path], robot_ids: list[str]) -> dict[str, dict[str, int]]:
+    """Each robot's cumulative pose refusals, from its last telemetry in the recording."""
+    kept = set(robot_ids)
+    last: dict[str, dict[str, int]] = {}
+    for path in recordings:
+        for message in read_log(path).messages:
+            if message.topic != "telemetry" or message.robot_id not in kept:
+                continue
+            try:
+                counts = message.json().get("pose_refusals")
+            except ValueError:
+                continue
+            if isinstance(counts, dict):
+                last[str(message.robot_id)] = {str(k): int(v) for k, v in counts.items()}
+    return dict(sorted(last.items()))
+
+
+def security_report(out: Path, security: str, robot_ids: list[str]) -> SecurityReport:
+    logs = sorted((out / "logs").glob("*.log"))
+    transport = {log.stem: n for log in logs if (n := tls_refusals(log))}
+    poses = last_pose_refusals(sorted((out / "gcs").glob("*.mcap")), robot_ids)
+    return SecurityReport(security, transport, poses)
+
+
+def write_security_report(out: Path, report: SecurityReport) -> None:
+    (out / "security.json").write_text(json.dumps(report.to_json(), indent=2) + "\n")
