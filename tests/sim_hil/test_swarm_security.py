@@ -127,8 +127,8 @@ def agent_udp_port(runner: subprocess.Popen[bytes], robot_id: str) -> int:
     """The local UDP port of robot_id's agent process (its MAVLink link to the vehicle)."""
     for child in psutil.Process(runner.pid).children(recursive=True):
         if f"{robot_id}.yaml" in " ".join(child.cmdline()):
-            ports = [c.laddr.port for c in child.net_connections(kind="udp")
-                     if c.laddr and c.laddr.ip == "127.0.0.1"]
+            # pymavlink's udpout socket is bound by its first sendto: 0.0.0.0, any port.
+            ports = [c.laddr.port for c in child.net_connections(kind="udp") if c.laddr]
             if ports:
                 return int(ports[0])
     raise AssertionError(f"no UDP socket found for {robot_id}'s agent")
