@@ -57,6 +57,7 @@ from sim_hil.sitl.recorded import (
 )
 from sim_hil.sitl.security_report import (
     SecurityReport,
+    StderrTap,
     security_report,
     write_security_report,
 )
@@ -244,41 +245,45 @@ def run_sitl(scenario: Scenario, out: Path, *, duration_s: float | None = None,
     (out / "zenoh.yaml").write_text(yaml.safe_dump({"zenoh": gcs_zenoh.model_dump(mode="json")}))
     live = LiveSwarm(plan.robot_ids)
     result = SitlResult(None, "", out)
-    try:
-        session_cm = open_session(zenoh_cfg)
-    except ZenohLinkError as exc:  # e.g. process.base_port already taken
-        result.failure = ChildFailedError("zenoh", None, "", str(exc))
-        result.stopped_because = "child_failed"
-        return result
-    with session_cm as session, Supervisor(out / "logs") as supervisor:
-        subs = live.subscribe(session, swarm_id)
+    # The outsiders' TLS handshakes fail at this process first (rendezvous or router):
+    # Zenoh says so on fd 2, which the tap counts on its way to the console.
+    with StderrTap() as tap:
         try:
-            ports = _start_vehicles(plan, out, supervisor, ready_timeout_s)
-            gcs_dir = out / "gcs"
-            gcs = supervisor.start("gcs", swarm_argv(
-                "gcs", "--zenoh-config", str(out / "zenoh.yaml"), "--out", str(gcs_dir),
-                "--robots", ",".join(plan.robot_ids), "--no-tui", "--no-rerun"))
-            # Its first status line comes once it is subscribed (the file exists a moment
-            # before): from then on nothing the agents publish is missed.
-            gcs.wait_for(r"gcs: listening", ready_timeout_s)
-            agents = _start_agents(plan, ports, out, supervisor)
-            for child in agents:
-                child.wait_for(r"AGENT-READY", ready_timeout_s)
-            give_go(agents, live, ready_timeout_s)
-            result.stopped_because = _follow(
-                scenario=scenario, live=live, field_model=field_model, duration_s=duration,
-                stop_at_goal=stop_at_goal, supervisor=supervisor, stop_event=stop_event,
-                on_progress=on_progress, result=result)
-        except ChildFailedError as exc:
-            result.failure = exc
+            session_cm = open_session(zenoh_cfg)
+        except ZenohLinkError as exc:  # e.g. process.base_port already taken
+            result.failure = ChildFailedError("zenoh", None, "", str(exc))
             result.stopped_because = "child_failed"
-        finally:
-            for sub in subs:
-                sub.undeclare()
-            result.exit_codes = supervisor.stop_all()
+            return result
+        with session_cm as session, Supervisor(out / "logs") as supervisor:
+            subs = live.subscribe(session, swarm_id)
+            try:
+                ports = _start_vehicles(plan, out, supervisor, ready_timeout_s)
+                gcs_dir = out / "gcs"
+                gcs = supervisor.start("gcs", swarm_argv(
+                    "gcs", "--zenoh-config", str(out / "zenoh.yaml"), "--out", str(gcs_dir),
+                    "--robots", ",".join(plan.robot_ids), "--no-tui", "--no-rerun"))
+                # Its first status line comes once it is subscribed (the file exists a moment
+                # before): from then on nothing the agents publish is missed.
+                gcs.wait_for(r"gcs: listening", ready_timeout_s)
+                agents = _start_agents(plan, ports, out, supervisor)
+                for child in agents:
+                    child.wait_for(r"AGENT-READY", ready_timeout_s)
+                give_go(agents, live, ready_timeout_s)
+                result.stopped_because = _follow(
+                    scenario=scenario, live=live, field_model=field_model, duration_s=duration,
+                    stop_at_goal=stop_at_goal, supervisor=supervisor, stop_event=stop_event,
+                    on_progress=on_progress, result=result)
+            except ChildFailedError as exc:
+                result.failure = exc
+                result.stopped_because = "child_failed"
+            finally:
+                for sub in subs:
+                    sub.undeclare()
+                result.exit_codes = supervisor.stop_all()
     if result.failure is None:
         judge_recording(scenario, plan.robot_ids, field_model, result)
-    result.security = security_report(out, scenario.process.security, plan.robot_ids)
+    result.security = security_report(out, scenario.process.security, plan.robot_ids,
+                                      runner_refusals=tap.tls_refusals)
     write_security_report(out, result.security)
     return result
 

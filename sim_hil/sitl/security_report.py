@@ -13,7 +13,10 @@ Two layers, counted where they act:
 from __future__ import annotations
 
 import json
+import os
 import re
+import sys
+import threading
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -81,12 +84,66 @@ def last_pose_refusals(recordings: list[Path], robot_ids: list[str]) -> dict[str
     return dict(sorted(last.items()))
 
 
-def security_report(out: Path, security: str, robot_ids: list[str]) -> SecurityReport:
+def security_report(out: Path, security: str, robot_ids: list[str],
+                    runner_refusals: int = 0) -> SecurityReport:
     logs = sorted((out / "logs").glob("*.log"))
     transport = {log.stem: n for log in logs if (n := tls_refusals(log))}
+    if runner_refusals:
+        transport["runner"] = runner_refusals
     poses = last_pose_refusals(sorted((out / "gcs").glob("*.mcap")), robot_ids)
     return SecurityReport(security, transport, poses)
 
 
 def write_security_report(out: Path, report: SecurityReport) -> None:
     (out / "security.json").write_text(json.dumps(report.to_json(), indent=2) + "\n")
+
+
+class StderrTap:
+    """This process's stderr (fd 2), teed through a pipe so that the TLS refusals Zenoh's
+    native code writes there are counted (the runner holds the rendezvous or is the
+    router: outsiders knock at its door first). Everything still reaches the real stderr.
+
+    Children started inside get fd 2 of their own (the supervisor's log files), so the
+    pipe ends with the ``with``.
+    """
+
+    def __init__(self) -> None:
+        self.tls_refusals = 0
+        self._saved: int | None = None
+        self._read_end: int | None = None
+        self._thread: threading.Thread | None = None
+
+    def __enter__(self) -> StderrTap:
+        sys.stderr.flush()
+        self._saved = os.dup(2)
+        read_end, write_end = os.pipe()
+        os.dup2(write_end, 2)
+        os.close(write_end)
+        self._read_end = read_end
+        self._thread = threading.Thread(target=self._pump, name="stderr-tap", daemon=True)
+        self._thread.start()
+        return self
+
+    def _pump(self) -> None:
+        assert self._read_end is not None
+        assert self._saved is not None
+        pending = b""
+        while chunk := os.read(self._read_end, 65536):
+            view = memoryview(chunk)
+            while view:
+                view = view[os.write(self._saved, view):]
+            pending += chunk
+            *lines, pending = pending.split(b"\n")
+            self.tls_refusals += sum(
+                1 for line in lines
+                if _TLS_REFUSAL.search(_ANSI.sub("", line.decode("utf-8", "replace"))))
+
+    def __exit__(self, *exc: object) -> None:
+        sys.stderr.flush()
+        if self._saved is not None:
+            os.dup2(self._saved, 2)  # the pipe's last write end closes: the pump sees EOF
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+        for fd in (self._read_end, self._saved):
+            if fd is not None:
+                os.close(fd)
