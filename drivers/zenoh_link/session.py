@@ -55,7 +55,7 @@ _LOG = logging.getLogger(__name__)
 
 
 ZENOH_LOG_DEFAULT = "warn,zenoh::net::runtime::orchestrator=error"
-"""Zenoh's own log (to stderr) unless RUST_LOG says otherwise: its warnings include every
+"""Zenoh's own log (to stdout) unless RUST_LOG says otherwise: its warnings include every
 TLS handshake it refuses (an outsider knocking), which the logs should show and sitl counts
 (sim_hil/sitl/security_report.py); the scouting-delay notice of every peer start is not."""
 

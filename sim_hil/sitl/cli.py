@@ -78,9 +78,7 @@ def sitl_command(*, scenario_path: Path | None, out: Path | None, duration: floa
     if out is None:
         stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%SZ")
         out = Path("logs") / f"{stamp}-{scenario.name}"
-    # Whether stderr is a terminal, decided now: during the run fd 2 goes through a pipe
-    # (runner.StderrTap counts what Zenoh refuses), and the live view must not fall back.
-    console = Console(stderr=True, force_terminal=sys.stderr.isatty() or None)
+    console = Console(stderr=True)
     try:
         writable_directory(out)
     except OutputDirError as exc:

@@ -56,8 +56,8 @@ from sim_hil.sitl.recorded import (
     sample_recording,
 )
 from sim_hil.sitl.security_report import (
+    OutputTap,
     SecurityReport,
-    StderrTap,
     security_report,
     write_security_report,
 )
@@ -246,8 +246,8 @@ def run_sitl(scenario: Scenario, out: Path, *, duration_s: float | None = None,
     live = LiveSwarm(plan.robot_ids)
     result = SitlResult(None, "", out)
     # The outsiders' TLS handshakes fail at this process first (rendezvous or router):
-    # Zenoh says so on fd 2, which the tap counts on its way to the console.
-    with StderrTap() as tap:
+    # Zenoh says so on stdout, which the tap counts on its way through.
+    with OutputTap() as tap:
         try:
             session_cm = open_session(zenoh_cfg)
         except ZenohLinkError as exc:  # e.g. process.base_port already taken

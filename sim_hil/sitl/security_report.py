@@ -4,14 +4,16 @@ Two layers, counted where they act:
 
 - the transport: every TLS handshake a process of the run refused (a peer without a
   certificate, with one from another CA, expired, revoked ...). Zenoh reports each as a
-  WARN line of its ``zenoh_link_tls`` module on the process's stderr (drivers/zenoh_link/
-  session.py turns Zenoh's log on), which the supervisor keeps in ``logs/<process>.log``;
+  WARN line of its ``zenoh_link_tls`` module on the process's stdout (drivers/zenoh_link/
+  session.py turns Zenoh's log on), which the supervisor keeps in ``logs/<process>.log``
+  and the runner counts for itself (OutputTap);
 - the plausibility checks: every neighbour pose an agent refused, by reason, as its last
   telemetry message in the ground station's recording says (``pose_refusals``).
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -98,29 +100,31 @@ def write_security_report(out: Path, report: SecurityReport) -> None:
     (out / "security.json").write_text(json.dumps(report.to_json(), indent=2) + "\n")
 
 
-class StderrTap:
-    """This process's stderr (fd 2), teed through a pipe so that the TLS refusals Zenoh's
-    native code writes there are counted (the runner holds the rendezvous or is the
-    router: outsiders knock at its door first). Everything still reaches the real stderr.
+class OutputTap:
+    """One of this process's standard streams (a file descriptor), teed through a pipe, so
+    that the TLS refusals Zenoh's native code writes there are counted: its log goes to
+    stdout (tracing's default writer). The runner holds the rendezvous or is the router, so
+    outsiders knock at its door first. Everything still reaches the real stream.
 
-    Children started inside get fd 2 of their own (the supervisor's log files), so the
+    Children started inside get their own streams (the supervisor's log files), so the
     pipe ends with the ``with``.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, fd: int = 1) -> None:
+        self.fd = fd
         self.tls_refusals = 0
         self._saved: int | None = None
         self._read_end: int | None = None
         self._thread: threading.Thread | None = None
 
-    def __enter__(self) -> StderrTap:
-        sys.stderr.flush()
-        self._saved = os.dup(2)
+    def __enter__(self) -> OutputTap:
+        _flush_python_streams()
+        self._saved = os.dup(self.fd)
         read_end, write_end = os.pipe()
-        os.dup2(write_end, 2)
+        os.dup2(write_end, self.fd)
         os.close(write_end)
         self._read_end = read_end
-        self._thread = threading.Thread(target=self._pump, name="stderr-tap", daemon=True)
+        self._thread = threading.Thread(target=self._pump, name="output-tap", daemon=True)
         self._thread.start()
         return self
 
@@ -139,11 +143,17 @@ class StderrTap:
                 if _TLS_REFUSAL.search(_ANSI.sub("", line.decode("utf-8", "replace"))))
 
     def __exit__(self, *exc: object) -> None:
-        sys.stderr.flush()
+        _flush_python_streams()
         if self._saved is not None:
-            os.dup2(self._saved, 2)  # the pipe's last write end closes: the pump sees EOF
+            os.dup2(self._saved, self.fd)  # the pipe's last write end closes: EOF
         if self._thread is not None:
             self._thread.join(timeout=5.0)
         for fd in (self._read_end, self._saved):
             if fd is not None:
                 os.close(fd)
+
+
+def _flush_python_streams() -> None:
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()

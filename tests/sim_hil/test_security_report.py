@@ -3,19 +3,18 @@
 from __future__ import annotations
 
 import os
-import sys
 from pathlib import Path
 
 import pytest
 
 from sim_hil.sitl.security_report import (
+    OutputTap,
     SecurityReport,
-    StderrTap,
     security_report,
     tls_refusals,
 )
 
-# What eclipse-zenoh 1.10.2 writes to stderr when it refuses a handshake (ANSI as it prints).
+# What eclipse-zenoh 1.10.2 writes to stdout when it refuses a handshake (ANSI as it prints).
 REFUSED = ("\x1b[2m2026-12-17T09:09:01.045902Z\x1b[0m \x1b[33m WARN\x1b[0m acc-0 ThreadId(06) "
            "\x1b[2mzenoh_link_tls::unicast\x1b[0m\x1b[2m:\x1b[0m peer sent no certificates.")
 OTHER = ("2026-12-17T09:09:01Z  WARN ThreadId(01) zenoh::net::runtime::orchestrator: Scouting "
@@ -42,15 +41,15 @@ def test_the_summary_names_the_reasons() -> None:
                                 "poses refused (outside_arena 6, duplicate_source 2)")
 
 
-def test_the_stderr_tap_counts_native_writes_and_passes_everything_on(
+def test_the_output_tap_counts_native_writes_and_passes_everything_on(
         capfd: pytest.CaptureFixture[str]) -> None:
-    with StderrTap() as tap:
-        os.write(2, (REFUSED + "\n" + OTHER + "\n").encode())  # as Zenoh's native code does
-        print("a Python line", file=sys.stderr)
-        os.write(2, (REFUSED + "\n").encode())
+    with OutputTap() as tap:
+        os.write(1, (REFUSED + "\n" + OTHER + "\n").encode())  # as Zenoh's native code does
+        print("a Python line", flush=True)
+        os.write(1, (REFUSED + "\n").encode())
     assert tap.tls_refusals == 2
-    err = capfd.readouterr().err
-    assert err.count("peer sent no certificates") == 2
-    assert "a Python line" in err
-    os.write(2, b"after the tap\n")
-    assert "after the tap" in capfd.readouterr().err
+    out = capfd.readouterr().out
+    assert out.count("peer sent no certificates") == 2
+    assert "a Python line" in out
+    os.write(1, b"after the tap\n")
+    assert "after the tap" in capfd.readouterr().out
