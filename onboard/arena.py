@@ -12,6 +12,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+from numpy.typing import NDArray
+
 Point = tuple[float, float]
 
 
@@ -48,6 +51,20 @@ class Arena:
         return self.margin_m > 0 and boundary_distance((north_m, east_m), self.vertices) <= (
             self.margin_m
         )
+
+    def inside_polygon(self, points_m: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """(N,) whether each of the (N, 2) points is inside the polygon itself (no margin):
+        the even-odd rule of point_in_polygon, for many points at once; NaN is outside."""
+        points = np.asarray(points_m, dtype=np.float64).reshape(-1, 2)
+        x, y = points[:, 0], points[:, 1]
+        inside = np.zeros(len(points), dtype=bool)
+        for (x0, y0), (x1, y1) in zip(self.vertices, self.vertices[1:] + self.vertices[:1],
+                                      strict=True):
+            straddles = (x0 > x) != (x1 > x)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                y_cross = y0 + (x - x0) * (y1 - y0) / (x1 - x0)
+            inside ^= straddles & (y < y_cross)
+        return inside & np.isfinite(points).all(axis=1)
 
     def bounds(self) -> tuple[float, float, float, float]:
         """(north_min, north_max, east_min, east_max) of the vertices."""

@@ -35,6 +35,7 @@ def load_or_exit(path: Path, overrides: list[str]) -> Scenario:
 
 def write_outputs(result: object, out: Path) -> None:
     from sim_hil.lockstep import SimulationResult
+    from sim_hil.metrics import closest_approach
     from sim_hil.plot import plot_trajectories
 
     assert isinstance(result, SimulationResult)
@@ -53,6 +54,8 @@ def write_outputs(result: object, out: Path) -> None:
         edges=result.final_edges,
         title=f"{scenario.name}: {scenario.description}"[:90],
         z_desired=scenario.controller.z_desired if level else None,
+        fence=scenario.arena.arena() if scenario.arena is not None else None,
+        closest_approach=closest_approach(result.trajectory.positions_m),
     )
 
 

@@ -205,9 +205,7 @@ def run_lockstep(
     q_rec = np.zeros((rows, n, 2))
     n_rec = np.zeros((rows, n, 2))
     u_rec = np.zeros((rows, n, 2))
-    metrics = MetricsAccumulator(
-        scenario.criteria, sim.field.source_m, scenario.controller.z_desired
-    )
+    metrics = MetricsAccumulator.for_scenario(scenario, sim.field.source_m)
     start = sim.vehicles.positions_m
     metrics.add(0.0, start, sim.field.z(start), np.zeros(n))
     row = 0

@@ -17,7 +17,13 @@ way:
   from (``swarm sitl``: the ground station's MCAP) holds the whole run, and if not why; a
   run whose recording lost data cannot be judged a success, whatever its criteria say
   (None for ``swarm sim``, which records nothing);
-- verdict: "success", "criteria_failed" or "recording_incomplete", in metrics.json.
+- verdict: "success", "criteria_failed" or "recording_incomplete", in metrics.json;
+- min_separation_m: the smallest distance between two robots' centres over all pairs and all
+  states (None with one robot); separation_violations: states x pairs closer than the
+  scenario's safety.min_separation_m (0 when none is set);
+- fence_violations: states x robots outside the arena polygon (its margin is for pose
+  plausibility, not the fence); time_outside_fence_s: how long any robot was outside.
+  Criteria may bound both (max_separation_violations, max_fence_violations).
 """
 
 from __future__ import annotations
@@ -30,7 +36,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from sim_hil.scenario import CriteriaConfig, LevelCurveCriteria, SourceSeekingCriteria
+from onboard.arena import Arena
+from sim_hil.scenario import (
+    CriteriaConfig,
+    LevelCurveCriteria,
+    Scenario,
+    SourceSeekingCriteria,
+)
 
 FloatArray = NDArray[np.float64]
 
@@ -46,6 +58,10 @@ class MissionMetrics:
     steps: int
     duration_s: float
     diverged_at_s: float | None = None
+    min_separation_m: float | None = None
+    separation_violations: int = 0
+    fence_violations: int = 0
+    time_outside_fence_s: float = 0.0
     recording_complete: bool | None = None
     recording_problems: tuple[str, ...] = ()
 
@@ -72,8 +88,16 @@ class MissionMetrics:
 class MetricsAccumulator:
     """Feed states in time order with ``add``; ``result`` evaluates the criteria."""
 
-    def __init__(self, criteria: CriteriaConfig, source_m: FloatArray, z_desired: float) -> None:
+    def __init__(self, criteria: CriteriaConfig, source_m: FloatArray, z_desired: float, *,
+                 fence: Arena | None = None, min_separation_m: float | None = None) -> None:
         self.criteria = criteria
+        self.fence = fence
+        self.min_separation_limit_m = min_separation_m
+        self.min_separation_m: float | None = None
+        self.separation_violations = 0
+        self.fence_violations = 0
+        self.time_outside_fence_s = 0.0
+        self._outside_since: float | None = None
         self.source_m = np.asarray(source_m, dtype=np.float64)
         self.z_desired = z_desired
         self.steps = 0
@@ -95,6 +119,7 @@ class MetricsAccumulator:
         distance = float(math.hypot(*(centre - self.source_m)))
         if self.t_first is None:
             self.t_first = t_s
+        self._add_safety(t_s, positions_m)
         self.t_last = t_s
         self.steps += 1
         self.final_center_distance = distance
@@ -111,6 +136,34 @@ class MetricsAccumulator:
             self._times.append(t_s)
             self._level_errors.append(float(np.abs(z_true - self.z_desired).mean()))
 
+    @classmethod
+    def for_scenario(cls, scenario: Scenario, source_m: FloatArray) -> MetricsAccumulator:
+        """The scenario's criteria, with its fence (arena) and minimum separation."""
+        return cls(scenario.criteria, source_m, scenario.controller.z_desired,
+                   fence=scenario.fence().arena(),
+                   min_separation_m=scenario.safety.min_separation_m)
+
+    def _add_safety(self, t_s: float, positions_m: FloatArray) -> None:
+        """Pairwise separation and the fence, at this state."""
+        count = len(positions_m)
+        if count >= 2:
+            gaps = positions_m[:, None, :] - positions_m[None, :, :]
+            rows, cols = np.triu_indices(count, k=1)
+            distances = np.hypot(gaps[..., 0], gaps[..., 1])[rows, cols]
+            if np.isfinite(distances).any():
+                closest = float(np.nanmin(distances))
+                if self.min_separation_m is None or closest < self.min_separation_m:
+                    self.min_separation_m = closest
+            if self.min_separation_limit_m is not None:
+                self.separation_violations += int((distances < self.min_separation_limit_m)
+                                                  .sum())
+        if self.fence is not None:
+            outside = int((~self.fence.inside_polygon(positions_m)).sum())
+            self.fence_violations += outside
+            if self._outside_since is not None:
+                self.time_outside_fence_s += t_s - self.t_last
+            self._outside_since = t_s if outside else None
+
     def mark_diverged(self, t_s: float, agent: int) -> None:
         self.diverged_at_s, self.diverged_agent = t_s, agent
 
@@ -121,9 +174,18 @@ class MetricsAccumulator:
         half = times[0] + 0.5 * (times[-1] - times[0])
         return float(np.asarray(self._level_errors)[times >= half].mean())
 
+    def safety_holds(self) -> bool:
+        """The criteria's bounds on separation and fence violations, if any, hold."""
+        c = self.criteria
+        separation_ok = (c.max_separation_violations is None
+                         or self.separation_violations <= c.max_separation_violations)
+        fence_ok = c.max_fence_violations is None or self.fence_violations <= (
+            c.max_fence_violations)
+        return separation_ok and fence_ok
+
     def success_now(self) -> bool:
         c = self.criteria
-        if self.diverged_at_s is not None:
+        if self.diverged_at_s is not None or not self.safety_holds():
             return False
         if isinstance(c, SourceSeekingCriteria):
             if self.time_to_goal_s is None:
@@ -147,4 +209,22 @@ class MetricsAccumulator:
             steps=self.steps,
             duration_s=self.t_last - (self.t_first or 0.0),
             diverged_at_s=self.diverged_at_s,
+            min_separation_m=self.min_separation_m,
+            separation_violations=self.separation_violations,
+            fence_violations=self.fence_violations,
+            time_outside_fence_s=self.time_outside_fence_s,
         )
+
+
+def closest_approach(positions_m: FloatArray) -> tuple[FloatArray, FloatArray] | None:
+    """The two positions of the closest pair of robots over (T, N, 2) states, for the plot."""
+    states, count = positions_m.shape[:2]
+    if count < 2 or states == 0:
+        return None
+    rows, cols = np.triu_indices(count, k=1)
+    gaps = positions_m[:, rows, :] - positions_m[:, cols, :]
+    distances = np.hypot(gaps[..., 0], gaps[..., 1])
+    if not np.isfinite(distances).any():
+        return None
+    t, k = np.unravel_index(int(np.nanargmin(distances)), distances.shape)
+    return positions_m[t, rows[k]], positions_m[t, cols[k]]

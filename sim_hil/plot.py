@@ -14,7 +14,10 @@ import matplotlib
 matplotlib.use("Agg")  # files only: never needs a display
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.axes import Axes
 from numpy.typing import NDArray
+
+from onboard.arena import Arena
 
 FloatArray = NDArray[np.float64]
 
@@ -29,11 +32,19 @@ def plot_trajectories(
     edges: list[tuple[int, int]] | None = None,
     title: str = "",
     z_desired: float | None = None,
+    fence: Arena | None = None,
+    closest_approach: tuple[FloatArray, FloatArray] | None = None,
 ) -> None:
-    """Write a PNG. positions (T, N, 2), n_hat (T, N, 2) or None; field_z maps (M, 2) → (M,)."""
+    """Write a PNG. positions (T, N, 2), n_hat (T, N, 2) or None; field_z maps (M, 2) → (M,).
+
+    fence: the arena polygon, drawn (and kept in view); closest_approach: the two positions
+    of the closest pair of robots over the run, marked with their distance.
+    """
     fig, ax = plt.subplots(figsize=(6.4, 6.0), dpi=110)
     xy = positions_m.reshape(-1, 2)
     points = [xy] if source_m is None else [xy, np.asarray(source_m)[None, :]]
+    if fence is not None:
+        points.append(np.asarray(fence.vertices, dtype=np.float64))
     everything = np.vstack(points)
     lo, hi = everything.min(axis=0), everything.max(axis=0)
     pad = 0.15 * max(float((hi - lo).max()), 0.5)
@@ -48,6 +59,7 @@ def plot_trajectories(
             ax.contour(gx, gy, gz, levels=[z_desired], colors="tab:green", linewidths=1.6)
     for i in range(positions_m.shape[1]):
         ax.plot(positions_m[:, i, 0], positions_m[:, i, 1], color="hotpink", lw=1.0, zorder=1)
+    _draw_safety(ax, fence, closest_approach)
     if edges:
         end = positions_m[-1]
         for i, j in edges:
@@ -71,3 +83,18 @@ def plot_trajectories(
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
+
+
+def _draw_safety(ax: Axes, fence: Arena | None,
+                 closest_approach: tuple[FloatArray, FloatArray] | None) -> None:
+    """The fence as a dashed polygon, the closest approach as a marked segment, a legend."""
+    if fence is not None:
+        ring = np.asarray((*fence.vertices, fence.vertices[0]), dtype=np.float64)
+        ax.plot(ring[:, 0], ring[:, 1], color="k", lw=1.4, ls="--", zorder=2, label="fence")
+    if closest_approach is not None:
+        a, b = closest_approach
+        gap = float(np.hypot(*(np.asarray(a) - np.asarray(b))))
+        ax.plot(*zip(a, b, strict=True), color="tab:orange", lw=2.0, marker="x",
+                ms=7, zorder=5, label=f"closest approach {gap:.2f} m")
+    if fence is not None or closest_approach is not None:
+        ax.legend(loc="best", fontsize=8)

@@ -210,7 +210,16 @@ class RunConfig(StrictModel):
         return max(1, round(self.duration_s / self.dt_s))
 
 
-class SourceSeekingCriteria(StrictModel):
+class SafetyCriteria(StrictModel):
+    """What either mission may also require: robots apart and inside the arena (metrics.py)."""
+
+    max_separation_violations: int | None = Field(
+        None, ge=0, description="samples x pairs closer than safety.min_separation_m")
+    max_fence_violations: int | None = Field(
+        None, ge=0, description="samples x robots outside the arena polygon")
+
+
+class SourceSeekingCriteria(SafetyCriteria):
     """Success: the swarm centre comes within goal_radius_m of the source (by max_time)."""
 
     kind: Literal["source_seeking"] = "source_seeking"
@@ -219,11 +228,20 @@ class SourceSeekingCriteria(StrictModel):
     max_final_distance_m: float | None = Field(None, gt=0)
 
 
-class LevelCurveCriteria(StrictModel):
+class LevelCurveCriteria(SafetyCriteria):
     """Success: mean |z_i − z^d| over the second half of the run stays under the threshold."""
 
     kind: Literal["level_curve"] = "level_curve"
     max_level_curve_mae: float = Field(gt=0)
+
+
+class SafetyConfig(StrictModel):
+    """How close two robots may come: centre to centre, e.g. two envelope radii plus room."""
+
+    min_separation_m: float | None = Field(
+        None, gt=0, description="closer than this counts as a separation violation "
+        "(metrics.json separation_violations); None: nothing counted, min_separation_m "
+        "still reported")
 
 
 CriteriaConfig = Annotated[
@@ -296,7 +314,20 @@ class Scenario(StrictModel):
         "neighbour poses outside it plus its margin. Default: a box 20 times the size of the "
         "start and the source around them (default_arena), for the paper's open plane",
     )
+    safety: SafetyConfig = Field(default_factory=SafetyConfig)
     process: ProcessConfig = Field(default_factory=ProcessConfig)
+
+    def fence(self) -> ArenaConfig:
+        """The arena the metrics count fence violations against (the given or the default)."""
+        if self.arena is not None:
+            return self.arena
+        import numpy as np
+
+        from sim_hil.fields import make_field
+        from sim_hil.lockstep import initial_positions  # the same start draw as every mode
+
+        start = initial_positions(self, np.random.default_rng(self.seed))
+        return default_arena(start, make_field(self.field).source_m)
 
     @model_validator(mode="after")
     def _consistent(self) -> Scenario:

@@ -122,8 +122,7 @@ def recording_incomplete(gcs_dir: Path, gcs_exit_code: int | None,
 
 def metrics_from_recording(scenario: Scenario, swarm: RecordedSwarm,
                            field: ScalarField) -> MissionMetrics:
-    metrics = MetricsAccumulator(scenario.criteria, field.source_m,
-                                 scenario.controller.z_desired)
+    metrics = MetricsAccumulator.for_scenario(scenario, field.source_m)
     for t, positions, speeds in zip(swarm.times_s, swarm.positions_m, swarm.speeds_mps,
                                     strict=True):
         metrics.add(float(t), positions, field.z(positions), speeds)

@@ -37,7 +37,7 @@ from drivers.zenoh_link.keys import all_liveliness_key, all_poses_key, parse_top
 from drivers.zenoh_link.messages import PoseMessage
 from drivers.zenoh_link.session import open_session
 from sim_hil.fields import make_field
-from sim_hil.metrics import MetricsAccumulator, MissionMetrics
+from sim_hil.metrics import MetricsAccumulator, MissionMetrics, closest_approach
 from sim_hil.plot import plot_trajectories
 from sim_hil.scenario import LevelCurveCriteria, Scenario
 from sim_hil.sitl.credentials import RunSecurity
@@ -189,7 +189,9 @@ def write_outputs(out: Path, scenario: Scenario, swarm: RecordedSwarm,
         plot_trajectories(out / "plot.png", swarm.positions_m, n_hat=swarm.n_hat,
                           source_m=field_model.source_m, field_z=field_model.z,
                           title=f"{scenario.name} (process mode): {scenario.description}"[:90],
-                          z_desired=scenario.controller.z_desired if level else None)
+                          z_desired=scenario.controller.z_desired if level else None,
+                          fence=scenario.arena.arena() if scenario.arena is not None else None,
+                          closest_approach=closest_approach(swarm.positions_m))
     (out / "metrics.json").write_text(json.dumps(metrics.to_json(), indent=2) + "\n")
 
 
@@ -392,7 +394,7 @@ def _follow(*, scenario: Scenario, live: LiveSwarm, field_model: object, duratio
             stop_at_goal: bool, supervisor: Supervisor, stop_event: threading.Event,
             on_progress: Callable[[Progress], None] | None, result: SitlResult) -> str:
     source = field_model.source_m  # type: ignore[attr-defined]
-    metrics = MetricsAccumulator(scenario.criteria, source, scenario.controller.z_desired)
+    metrics = MetricsAccumulator.for_scenario(scenario, source)
     start = time.monotonic()
     goal_seen_s: float | None = None
     while True:

@@ -34,6 +34,8 @@ def test_every_paper_figure_has_a_scenario() -> None:
 def test_scenario_meets_its_criteria(path: Path) -> None:
     metrics = run_lockstep(load_scenario(path)).metrics
     assert metrics.success, metrics
+    # Inside its fence: the room it gives, or the open-plane default (scenario.default_arena).
+    assert metrics.fence_violations == 0, metrics
 
 
 def test_realistic_scenarios_respect_the_vehicle_speed_limit() -> None:
