@@ -1,6 +1,6 @@
 """Alarms the ground station raises for an operator: pure functions of a robot's status.
 
-Five conditions matter on a flight day; the first three are each a watchdog on one link:
+Seven conditions matter on a flight day; the first three are each a watchdog on one link:
 
 - a silent robot: nothing heard from it for ``silent_after_s``, or its liveliness token was
   dropped (the Zenoh session closed or the process died). Liveliness is the faster signal;
@@ -14,7 +14,9 @@ Five conditions matter on a flight day; the first three are each a watchdog on o
 - a duplicate robot id: poses for one id from two senders (session ids) at once, a second
   process started with a robot's config or credentials;
 - poses refused: the robot's agent refused neighbour poses (outside the arena, impossible
-  speed, poisoned sequence, unknown id) within the last ``refusals_memory_s``.
+  speed, poisoned sequence, unknown id) within the last ``refusals_memory_s``;
+- in a real room (when set): a close approach, two robots' latest poses nearer than
+  ``min_separation_m``, and a fence breach, a robot outside the ``fence`` polygon.
 
 They are functions of (status, now, thresholds) and nothing else, so they are tested by
 hand-worked cases, and the terminal view, the rerun view and a recorded replay all agree.
@@ -23,10 +25,14 @@ A silent robot's other values are stale, so it raises only the silence alarm.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from enum import StrEnum
 
+import numpy as np
+
 from groundstation.robot_status import RobotStatus
+from onboard.arena import Arena
 
 
 class AlarmKind(StrEnum):
@@ -35,6 +41,8 @@ class AlarmKind(StrEnum):
     AUTOPILOT_LINK_LOST = "autopilot link lost"
     DUPLICATE_ID = "duplicate robot id"
     POSES_REFUSED = "poses refused"
+    CLOSE_APPROACH = "close approach"
+    FENCE_BREACH = "fence breach"
 
 
 @dataclass(frozen=True)
@@ -55,6 +63,10 @@ class AlarmThresholds:
     min_loop_rate_hz: float | None = None
     autopilot_link_timeout_s: float = 2.0
     refusals_memory_s: float = 10.0
+    min_separation_m: float | None = None
+    """Two robots' latest poses closer than this raise a close approach on both."""
+    fence: Arena | None = None
+    """A robot whose latest pose is outside this polygon raises a fence breach."""
 
     def __post_init__(self) -> None:
         if self.silent_after_s <= 0 or self.autopilot_link_timeout_s <= 0:
@@ -145,8 +157,50 @@ def robot_alarms(
     return tuple(alarm for alarm in found if alarm is not None)
 
 
+def fence_breach(status: RobotStatus, fence: Arena | None) -> Alarm | None:
+    """Raised while the robot's latest pose is outside the fence polygon."""
+    if fence is None or status.position_m is None:
+        return None
+    if fence.inside_polygon(np.array([status.position_m]))[0]:
+        return None
+    north, east = status.position_m
+    return Alarm(AlarmKind.FENCE_BREACH, status.robot_id,
+                 f"at ({north:.2f}, {east:.2f}) m, outside the fence")
+
+
+def close_approaches(statuses: list[RobotStatus], now_s: float,
+                     thresholds: AlarmThresholds) -> dict[str, Alarm]:
+    """For each robot of a pair closer than min_separation_m (both not silent), the alarm
+    naming its nearest such neighbour."""
+    limit = thresholds.min_separation_m
+    if limit is None:
+        return {}
+    placed = [s for s in statuses if s.position_m is not None
+              and silent_robot(s, now_s, thresholds) is None]
+    nearest: dict[str, tuple[float, str]] = {}
+    for i, a in enumerate(placed):
+        for b in placed[i + 1:]:
+            gap = math.dist(a.position_m, b.position_m)  # type: ignore[arg-type]
+            if gap < limit:
+                for one, other in ((a, b), (b, a)):
+                    if one.robot_id not in nearest or gap < nearest[one.robot_id][0]:
+                        nearest[one.robot_id] = (gap, other.robot_id)
+    return {robot_id: Alarm(AlarmKind.CLOSE_APPROACH, robot_id,
+                            f"{gap:.2f} m from {other} (minimum {limit:.2f} m)")
+            for robot_id, (gap, other) in nearest.items()}
+
+
 def swarm_alarms(
     statuses: list[RobotStatus], now_s: float, thresholds: AlarmThresholds
 ) -> dict[str, tuple[Alarm, ...]]:
     """Alarms of every robot, keyed by robot id (robots without alarms map to ())."""
-    return {status.robot_id: robot_alarms(status, now_s, thresholds) for status in statuses}
+    close = close_approaches(statuses, now_s, thresholds)
+    alarms = {}
+    for status in statuses:
+        found = robot_alarms(status, now_s, thresholds)
+        if found and found[0].kind is AlarmKind.SILENT:
+            alarms[status.robot_id] = found
+            continue
+        extra = (close.get(status.robot_id), fence_breach(status, thresholds.fence))
+        alarms[status.robot_id] = found + tuple(a for a in extra if a is not None)
+    return alarms

@@ -37,6 +37,7 @@ from drivers.zenoh_link.keys import validate_id
 from groundstation.alarms import AlarmThresholds
 from groundstation.recording import DEFAULT_MAX_FILE_BYTES, GcsRecording
 from groundstation.station import GroundStation, StationSettings
+from onboard.arena import Arena
 from onboard.config import ConfigError, format_validation_error, load_yaml_mapping
 from onboard.output import OutputDirError, writable_directory
 
@@ -83,6 +84,16 @@ def stop_on_signals(station: GroundStation) -> Iterator[None]:
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+
+
+def parse_fence(text: str) -> Arena:
+    """'N,E N,E N,E ...' (metres, north and east) as a polygon; ValueError saying why not."""
+    try:
+        vertices = tuple((float(n), float(e)) for n, e in
+                         (point.split(",") for point in text.split()))
+    except ValueError:
+        raise ValueError(f"{text!r} is not a list of N,E points") from None
+    return Arena(vertices)
 
 
 @click.command("gcs")
@@ -144,6 +155,17 @@ def stop_on_signals(station: GroundStation) -> Iterator[None]:
     help="Alarm when a robot's control loop runs slower than this "
     "[default: below 0.8 of the best rate that robot has sustained].",
 )
+@click.option(
+    "--min-separation-m",
+    type=click.FloatRange(min=0, min_open=True),
+    help="Alarm when two robots come closer than this (centre to centre).",
+)
+@click.option(
+    "--fence",
+    "fence_text",
+    metavar="'N,E N,E N,E ...'",
+    help="Alarm when a robot is outside this polygon (the room, in the swarm frame, metres).",
+)
 def gcs_command(
     *,
     zenoh_config_path: Path | None,
@@ -157,6 +179,8 @@ def gcs_command(
     duration_s: float | None,
     silent_after_s: float,
     min_loop_rate_hz: float | None,
+    min_separation_m: float | None,
+    fence_text: str | None,
 ) -> None:
     """Monitor and record the swarm (never sends a command)."""
     try:
@@ -171,6 +195,11 @@ def gcs_command(
         except WireError as exc:
             click.echo(f"swarm gcs: --robots: {exc}", err=True)
             sys.exit(EXIT_BAD_START)
+    try:
+        fence = parse_fence(fence_text) if fence_text is not None else None
+    except ValueError as exc:
+        click.echo(f"swarm gcs: --fence: {exc}", err=True)
+        sys.exit(EXIT_BAD_START)
     if spawn_rerun is None:
         spawn_rerun = has_display()
     settings = StationSettings(
@@ -179,7 +208,8 @@ def gcs_command(
         open_network=not zenoh_config.secured,
         roster=roster or None,
         thresholds=AlarmThresholds(
-            silent_after_s=silent_after_s, min_loop_rate_hz=min_loop_rate_hz
+            silent_after_s=silent_after_s, min_loop_rate_hz=min_loop_rate_hz,
+            min_separation_m=min_separation_m, fence=fence,
         ),
     )
     out_dir = out_dir or default_out_dir()

@@ -195,6 +195,16 @@ def write_outputs(out: Path, scenario: Scenario, swarm: RecordedSwarm,
     (out / "metrics.json").write_text(json.dumps(metrics.to_json(), indent=2) + "\n")
 
 
+def gcs_safety_args(scenario: Scenario) -> list[str]:
+    """The ground station's close-approach and fence alarms, from the scenario's room."""
+    args: list[str] = []
+    if scenario.safety.min_separation_m is not None:
+        args += ["--min-separation-m", str(scenario.safety.min_separation_m)]
+    if scenario.arena is not None:
+        args += ["--fence", " ".join(f"{n:g},{e:g}" for n, e in scenario.arena.polygon)]
+    return args
+
+
 def run_security(scenario: Scenario, out: Path, swarm_id: str) -> RunSecurity:
     """The run's credentials: a fresh CA under ``out/pki`` unless process.security is none."""
     ids = robot_ids(scenario.swarm.count)
@@ -263,7 +273,8 @@ def run_sitl(scenario: Scenario, out: Path, *, duration_s: float | None = None,
                 gcs_dir = out / "gcs"
                 gcs = supervisor.start("gcs", swarm_argv(
                     "gcs", "--zenoh-config", str(out / "zenoh.yaml"), "--out", str(gcs_dir),
-                    "--robots", ",".join(plan.robot_ids), "--no-tui", "--no-rerun"))
+                    "--robots", ",".join(plan.robot_ids), *gcs_safety_args(scenario),
+                    "--no-tui", "--no-rerun"))
                 # Its first status line comes once it is subscribed (the file exists a moment
                 # before): from then on nothing the agents publish is missed.
                 gcs.wait_for(r"gcs: listening", ready_timeout_s)
