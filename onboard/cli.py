@@ -14,9 +14,46 @@ from importlib.metadata import entry_points
 
 import click
 
+COMMAND_SUMMARIES: dict[str, str] = {
+    "agent": "Run the onboard agent of one robot.",
+    "calibrate": "Record the light sensor's dark level and noise and write them to the robot "
+                 "config.",
+    "deploy": "Render configs and the systemd unit; push releases to the robots; roll back.",
+    "doctor": "Preflight checks on this robot: each prints PASS/WARN/FAIL with the fix.",
+    "fc-check": "Check the flight-controller link described by a robot config.",
+    "gcs": "Monitor and record the swarm (never sends a command).",
+    "replay": "Summarise, plot, export, re-publish or re-execute recorded MCAP files.",
+    "sim": "Run SCENARIO.yaml in the deterministic lockstep simulator.",
+    "sitl": "Run a scenario with real agent processes, SITL vehicles and the ground station.",
+    "sitl-vehicle": "Run SITL MAVLink vehicles (ArduPilot Rover/Copter/Blimp or PX4) until "
+                    "stopped.",
+}
+"""Each subcommand's one-line help, as its docstring says it (tests/test_cli_start.py keeps
+them equal): ``swarm --help`` lists the commands without importing a single one of them."""
+
 
 class EntryPointGroup(click.Group):
-    """A click group whose commands are the ``swarm.commands`` entry points, loaded lazily."""
+    """A click group whose commands are the ``swarm.commands`` entry points, loaded lazily.
+
+    Listing them (``swarm --help``) takes their summaries from COMMAND_SUMMARIES; a command's
+    module is imported only to run it or show its own help.
+    """
+
+    def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        names = self.list_commands(ctx)
+        if not names:
+            return
+        limit = formatter.width - 6 - max(len(name) for name in names)
+        rows = []
+        for name in names:
+            summary = COMMAND_SUMMARIES.get(name)
+            if summary is None:  # a command this table does not know: ask it
+                command = self.get_command(ctx, name)
+                summary = "" if command is None else command.get_short_help_str(10_000)
+            # click's own truncation, as a loaded command would show it
+            rows.append((name, click.Command(name, help=summary).get_short_help_str(limit)))
+        with formatter.section("Commands"):
+            formatter.write_dl(rows)
 
     def _entry_points(self) -> dict[str, object]:
         return {ep.name: ep for ep in entry_points(group="swarm.commands")}

@@ -31,14 +31,12 @@ smooth profile is strictly increasing, so it keeps the ordering of speeds at any
 
 from __future__ import annotations
 
-from typing import Literal
-
 import numpy as np
 
 from onboard.core import per_agent
 from onboard.core.covariance import BoolArray, FloatArray
+from onboard.core.params import SpeedLimitProfile
 
-SpeedLimitProfile = Literal["clamp", "tanh"]
 _PROFILE_CODES: dict[str, int] = {"clamp": per_agent.CLAMP, "tanh": per_agent.TANH}
 
 

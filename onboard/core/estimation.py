@@ -40,15 +40,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 from filterpy.common import Q_discrete_white_noise
 
 from onboard.core import per_agent
 from onboard.core.covariance import BoolArray, FloatArray
-
-MeasurementKind = Literal["field", "inverse_intensity"]
+from onboard.core.params import FilterParams, MeasurementKind
 
 
 def field_from_reading(
@@ -67,28 +65,6 @@ def field_from_reading(
         math.inf if saturation is None else float(saturation),
     )
     return z.reshape(reading.shape), usable.reshape(reading.shape)
-
-
-@dataclass(frozen=True)
-class FilterParams:
-    """Noise model of the z filter; see the module docstring for each symbol.
-
-    process_accel_std: σ_a, std of dż/dt [z/s²].
-    relative_noise: ρ, relative std of one reading.
-    noise_floor: σ_0, absolute std of one z reading [z].
-    initial_rate_std: std of ż at the first sample [z/s].
-    gate_sigma: innovation gate in standard deviations (None: accept everything).
-    max_consecutive_rejections: restart from the measurement after this many gated samples.
-    max_prediction_s: the estimate stops being valid after this long without a sample.
-    """
-
-    process_accel_std: float = 1.0
-    relative_noise: float = 0.05
-    noise_floor: float = 1e-3
-    initial_rate_std: float = 1.0
-    gate_sigma: float | None = 6.0
-    max_consecutive_rejections: int = 5
-    max_prediction_s: float = 1.0
 
 
 @dataclass

@@ -23,16 +23,16 @@ paper's termination condition z_i < z̄). Every hold is flagged with its reason.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import Literal
+from dataclasses import dataclass
 
 import numpy as np
 
 from onboard.core import per_agent
 from onboard.core.body_frame import unit_headings
-from onboard.core.control import SpeedLimitProfile, profile_code
+from onboard.core.control import profile_code
 from onboard.core.covariance import BoolArray, FloatArray
-from onboard.core.estimation import FieldFilter, FilterParams, MeasurementKind
+from onboard.core.estimation import FieldFilter
+from onboard.core.params import CoreParams, FilterParams
 
 # Reasons in TickOutput.flags (bit mask per agent); the values live with the compiled step.
 HOLD_NO_NEIGHBOURS = per_agent.HOLD_NO_NEIGHBOURS
@@ -56,37 +56,6 @@ HOLD_MASK = HOLD_NO_NEIGHBOURS | HOLD_NO_ESTIMATE | HOLD_GOAL_REACHED
 def flag_names(flags: int) -> list[str]:
     """The names of the bits set in one agent's flags."""
     return [name for bit, name in FLAG_NAMES.items() if flags & bit]
-
-
-@dataclass(frozen=True)
-class CoreParams:
-    """Parameters of the strategy, in the paper's symbols where it has them.
-
-    k1, k2, z_desired: eq:controllaw (source seeking: z_desired = 0, k2 = 0).
-    epsilon: time-scale separation of eq:fastoriginal; the flow runs τ = dt/ε per step.
-    formation_gain (kf), formation_spacing_m (d), formation_axes: eq:controllawmodified;
-        axes "q" gives v_i,q, "n" adds v_i,n.
-    max_speed_mps, speed_limit_profile: see onboard.core.control.limit_speed.
-    stop_below_z: source-seeking termination z_i < z̄ (None: never stop).
-    measurement: "field" (reading is z) or "inverse_intensity" (reading is I, z = 1/I).
-    saturation: readings at or above it are unusable (inverse_intensity only).
-    filter: Kalman filter parameters, or None to use each reading as it is (the paper's
-        noiseless setting; a missing sample then holds the agent for that step).
-    """
-
-    k1: float = 1.0
-    k2: float = 0.0
-    z_desired: float = 0.0
-    epsilon: float = 0.01
-    formation_gain: float = 0.0
-    formation_spacing_m: float = 1.0
-    formation_axes: tuple[Literal["q", "n"], ...] = ("q",)
-    max_speed_mps: float | None = None
-    speed_limit_profile: SpeedLimitProfile = "clamp"
-    stop_below_z: float | None = None
-    measurement: MeasurementKind = "field"
-    saturation: float | None = None
-    filter: FilterParams | None = field(default_factory=FilterParams)
 
 
 @dataclass

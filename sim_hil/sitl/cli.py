@@ -25,6 +25,7 @@ import sys
 import threading
 from pathlib import Path
 from types import FrameType
+from typing import TYPE_CHECKING
 
 import click
 from rich.console import Console
@@ -33,7 +34,9 @@ from rich.text import Text
 
 from onboard.output import OutputDirError, writable_directory
 from sim_hil.cli import EXIT_BAD_INPUT, EXIT_CRITERIA_FAILED, EXIT_SUCCESS, load_or_exit
-from sim_hil.sitl.runner import Progress, run_sitl
+
+if TYPE_CHECKING:
+    from sim_hil.sitl.runner import Progress
 
 DEFAULT_SCENARIO = "blimp_room.yaml"
 
@@ -98,6 +101,8 @@ def sitl_command(*, scenario_path: Path | None, out: Path | None, duration: floa
     else:
         console.print(f"security: mutual TLS with a CA made for this run ({out / 'pki'}), "
                       "per-robot access control")
+    from sim_hil.sitl.runner import run_sitl  # the runner (numba, matplotlib) only to run
+
     last_line = [0.0]
 
     if headless or not console.is_terminal:

@@ -58,6 +58,8 @@ streams to from the start. Outgoing frames are always MAVLink 2: the v20 dialect
 explicitly, never chosen by the MAVLINK20 environment variable.
 """
 
+from typing import TYPE_CHECKING, Any
+
 from sim_hil.sitl_vehicle.config import (
     HomeConfig,
     SitlFleetConfig,
@@ -65,8 +67,24 @@ from sim_hil.sitl_vehicle.config import (
     TelemetryRatesConfig,
     load_fleet_config,
 )
-from sim_hil.sitl_vehicle.fleet import SitlFleet
-from sim_hil.sitl_vehicle.vehicle import SitlVehicle
+
+if TYPE_CHECKING:
+    from sim_hil.sitl_vehicle.fleet import SitlFleet
+    from sim_hil.sitl_vehicle.vehicle import SitlVehicle
+
+
+def __getattr__(name: str) -> Any:
+    """SitlFleet and SitlVehicle load the vehicle models (numba) on first use only, so that
+    ``swarm sitl-vehicle --help`` and a fleet file's validation stay fast (PEP 562)."""
+    if name == "SitlFleet":
+        from sim_hil.sitl_vehicle.fleet import SitlFleet
+
+        return SitlFleet
+    if name == "SitlVehicle":
+        from sim_hil.sitl_vehicle.vehicle import SitlVehicle
+
+        return SitlVehicle
+    raise AttributeError(f"module 'sim_hil.sitl_vehicle' has no attribute {name!r}")
 
 __all__ = [
     "HomeConfig",

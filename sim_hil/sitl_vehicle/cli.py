@@ -32,8 +32,6 @@ from sim_hil.sitl_vehicle.config import (
     load_fleet_config,
     parse_fleet_config,
 )
-from sim_hil.sitl_vehicle.fleet import SitlFleet
-from sim_hil.sitl_vehicle.transport import SitlLinkError
 
 PROFILES = ("ardupilot_rover", "ardupilot_copter", "ardupilot_blimp", "px4")
 MODEL_KINDS = ("integrator", "blimp", "unicycle")
@@ -143,6 +141,10 @@ def sitl_vehicle_command(
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
+    # The vehicles' models (numba) only to run them, not for --help.
+    from sim_hil.sitl_vehicle.fleet import SitlFleet
+    from sim_hil.sitl_vehicle.transport import SitlLinkError
+
     fleet = SitlFleet(config)
     try:
         fleet.start()

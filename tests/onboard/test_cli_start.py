@@ -1,0 +1,53 @@
+"""`swarm --help` and every `swarm X --help` answer without the heavy libraries.
+
+Not a timing test (the machine may be busy): it asserts which modules a fresh interpreter
+has loaded after the help, which is what made `swarm --help` take 5 s (numba compiling or
+loading the core, scipy through filterpy, matplotlib, rerun, zenoh). benchmarks/cli_start.py
+prints the times.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import click
+import pytest
+from waiting import scaled
+
+from onboard.cli import COMMAND_SUMMARIES, main
+
+HEAVY = ("numba", "scipy", "matplotlib", "rerun", "zenoh", "filterpy")
+PROBE = """
+import json, sys
+from click.testing import CliRunner
+from onboard.cli import main
+result = CliRunner().invoke(main, sys.argv[1:])
+print(json.dumps({"exit": result.exit_code, "output": result.output,
+                  "loaded": sorted({m.split(".")[0] for m in sys.modules})}))
+"""
+COMMANDS = sorted(COMMAND_SUMMARIES)
+
+
+def help_of(*args: str) -> dict[str, object]:
+    done = subprocess.run([sys.executable, "-c", PROBE, *args], capture_output=True,
+                          text=True, timeout=scaled(120.0), check=True)
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.parametrize("args", [("--help",), *((name, "--help") for name in COMMANDS)],
+                         ids=" ".join)
+def test_help_loads_none_of_the_heavy_libraries(args: tuple[str, ...]) -> None:
+    probe = help_of(*args)
+    assert probe["exit"] == 0, probe["output"]
+    assert set(HEAVY).isdisjoint(probe["loaded"]), sorted(set(HEAVY) & set(probe["loaded"]))
+
+
+def test_the_listing_says_what_each_command_says_of_itself() -> None:
+    ctx = click.Context(main)
+    assert set(main.list_commands(ctx)) == set(COMMAND_SUMMARIES)
+    for name, summary in COMMAND_SUMMARIES.items():
+        command = main.get_command(ctx, name)
+        assert command is not None
+        assert command.get_short_help_str(10_000) == summary, name
