@@ -58,6 +58,10 @@ def test_clean_venv_install_of_the_wheel_runs_help_and_doctor(tmp_path):
         inventory = parse_inventory({
             "swarm_id": "inst",
             "security": {"kind": "mtls", "pki_dir": str(tmp_path / "pki")},
+            # The rendered config names the robot's own /opt/swarm/current/etc/pki/mavlink.key,
+            # which is under robot_root here, and this SITL vehicle has no key: signing is
+            # provisioned and checked in test_deploy_signing.py and test_mavlink_signing*.py.
+            "autopilot_signing": {"kind": "none"},
             "defaults": {"zenoh": {"session": {"kind": "embedded",
                                                "rendezvous_port": free_port()}},
                          "blackbox": {"directory": str(tmp_path / "blackbox")},

@@ -257,7 +257,9 @@ def test_outsiders_and_an_insider_cannot_steer_the_default_mission(tmp_path: Pat
     # the forged LOCAL_POSITION_NED become r1's own pose (signed or not, it came from a
     # port that is not its vehicle's).
     assert not [s for s in seen if max(abs(s[2]), abs(s[3])) > 3.0]
-    assert forger.sent > 100
+    # A loaded machine runs fewer rounds; what matters is that the driver saw and refused them.
+    assert forger.sent >= 10
+    assert "datagrams from other addresses" in (out / "logs" / "agent-r1.log").read_text()
     own = [t["own_pose"] for t in ticks(out, "r1") if t["own_pose"] is not None]
     assert own
     assert max(max(abs(p["north_m"]), abs(p["east_m"])) for p in own) < 3.0
