@@ -230,14 +230,17 @@ def test_outsiders_and_an_insider_cannot_steer_the_default_mission(tmp_path: Pat
         forger = MavlinkForger(agent_udp_port(runner, "r1"))
         flood(attackers[0][0])
         deadline = time.monotonic() + ATTACK_S
+        # The most links each attacker had at any round (the run may end before the attack
+        # does, taking its links with it).
+        links = [0] * len(attackers)
         while time.monotonic() < deadline and runner.poll() is None:
-            for session, insider in attackers:
+            for k, (session, insider) in enumerate(attackers):
                 attack(session, insider)
+                links[k] = max(links[k], len(list(session.info.peers_zid()))
+                               + len(list(session.info.routers_zid())))
             forger.send()
             time.sleep(0.05)
         forger.close()
-        links = [len(list(s.info.peers_zid())) + len(list(s.info.routers_zid()))
-                 for s, _ in attackers]
         for token in tokens:
             token.undeclare()
         runner.wait(timeout=scaled(240.0))
