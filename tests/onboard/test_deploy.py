@@ -37,15 +37,6 @@ def example_document() -> dict[str, Any]:
     return yaml.safe_load(EXAMPLE.read_text())
 
 
-@pytest.fixture
-def example(tmp_path: Path) -> Path:
-    """The example inventory in a folder of its own: its swarm CA (pki/) is made there."""
-    path = tmp_path / "inventory" / "swarm.yaml"
-    path.parent.mkdir()
-    shutil.copy(EXAMPLE, path)
-    return path
-
-
 def test_the_example_inventory_generates_a_valid_config_per_robot(tmp_path, example):
     out = tmp_path / "configs"
     result = CliRunner().invoke(deploy_command, ["render", "--inventory", str(example),

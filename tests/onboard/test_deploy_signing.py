@@ -25,14 +25,6 @@ EXAMPLE = REPO / "configs" / "inventory" / "example.yaml"
 KEY_IN_RELEASE = "/opt/swarm/current/etc/pki/mavlink.key"
 
 
-@pytest.fixture
-def example(tmp_path: Path) -> Path:
-    path = tmp_path / "inventory" / "swarm.yaml"
-    path.parent.mkdir()
-    shutil.copy(EXAMPLE, path)
-    return path
-
-
 def _render(example: Path, out: Path) -> Any:
     return CliRunner().invoke(deploy_command, ["render", "--inventory", str(example),
                                                "--out", str(out)])
