@@ -168,11 +168,15 @@ class MotionCaptureNeighbours:
 
     def neighbour_offsets(self, now_s: float) -> list[NeighbourOffset]:
         """N_i under the policy as offsets r_j − r_i; empty while the own body is not fresh."""
+        return select_neighbours(self.all_offsets(now_s), self.config.neighbours)
+
+    def all_offsets(self, now_s: float) -> list[NeighbourOffset]:
+        """Every other fresh body as offsets r_j − r_i (the safety filter's view)."""
         fresh = self._fresh(now_s)
         own = fresh.pop(self.own_robot_id, None)
         if own is None:
             return []
-        candidates = [
+        return [
             NeighbourOffset(
                 robot_id=fix.robot_id,
                 north_m=fix.north_m - own.north_m,
@@ -181,7 +185,6 @@ class MotionCaptureNeighbours:
             )
             for fix in fresh.values()
         ]
-        return select_neighbours(candidates, self.config.neighbours)
 
     def latest_pose(self) -> Pose2D | None:
         """This robot's own pose from its rigid body; None until seen or once stale."""

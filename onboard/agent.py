@@ -3,8 +3,9 @@
 Every control period, on a monotonic clock:
 
     read the light sensor → read the neighbours' offsets → core tick (filter 1/I, PCA body
-    frame, control law, speed limit) → safety checks → send the setpoint (or hold) →
-    publish own pose → telemetry and the black box.
+    frame, control law, speed limit) → safety checks → safety filter (separation from every
+    tracked robot, the fence) → send the setpoint (or hold) → publish own pose → telemetry
+    and the black box.
 
 The agent sees only the Protocols of onboard.interfaces, so it cannot tell a BH1750 from a
 simulated sensor or a flight controller from a SITL vehicle. Inter-agent traffic is geometry
@@ -16,7 +17,15 @@ Safety, documented and logged:
   control; otherwise the vehicle is held (and its own setpoint timeout stops it if the link
   is gone);
 - no own pose (no position from the autopilot) → hold: there are no offsets to act on;
-- the core's holds (no neighbours, no valid z, goal reached) → hold;
+- the core's holds (no neighbours, no valid z, goal reached) → hold, unless the safety
+  filter must move the robot away from a robot nearer than its separation or off the
+  fence's margin;
+- the safety filter (onboard.safety, docs/safety.md) turns the core's setpoint into the
+  nearest one that keeps every tracked robot (not only the sensing graph's N_i) at its
+  separation and the robot inside the fence; outside the fence it takes the breach action
+  (``hold:fence_breach``, or a return towards the fence). Its flags go to telemetry and the
+  black box, and a change of its alarming ones (fence_breach, too_close, infeasible) is an
+  event. The core's own setpoint is logged unchanged: re-execution checks the core;
 - the speed limit is the core's; the MAVLink driver clamps again at its own limit.
 The mission starts at the first go (start trigger): the agent takes control, holds for that
 step (its inputs predate the blocking mode change) and runs a fresh core from the initial
@@ -46,8 +55,10 @@ from onboard.interfaces import (
     OwnPoseSource,
     Pose2D,
     RelativePositionSource,
+    RobotOffsetSource,
     SetpointSink,
 )
+from onboard.safety import SafetyFilter, safety_flag_names
 
 log = logging.getLogger("onboard.agent")
 
@@ -101,6 +112,25 @@ class TickRecord:
     loop_rate_hz: float
     deadline_overruns: int
     core_started: bool = False  # the mission's fresh core began with this step (see Agent)
+    safety: SafetyRecord | None = None  # the safety filter's view of this step (None: no filter)
+
+
+@dataclass(frozen=True)
+class SafetyRecord:
+    """What the safety filter saw and did in one step."""
+
+    flags: tuple[str, ...]  # onboard.safety.SAFETY_FLAG_NAMES in force
+    nearest_robot_m: float | None  # the nearest tracked robot, centre to centre
+    fence_clearance_m: float | None  # to the fence polygon; negative outside
+    robots_considered: int
+
+    @property
+    def alarming(self) -> frozenset[str]:
+        return frozenset(self.flags) & ALARMING_SAFETY_FLAGS
+
+
+# Safety flags that are an event when they start or stop (the others act every few ticks).
+ALARMING_SAFETY_FLAGS = frozenset({"fence_breach", "too_close", "infeasible"})
 
 
 @dataclass
@@ -144,7 +174,12 @@ class Agent:
         clock: Clock,
         outputs: AgentOutputs,
         take_control_when: Callable[[AutopilotStatus], bool] = lambda _s: True,
+        safety: SafetyFilter | None = None,
+        robots: RobotOffsetSource | None = None,
     ) -> None:
+        """safety: the filter between the core and the autopilot (None: none, said in the
+        log by the wiring); robots: every tracked robot for its separation (default: the
+        neighbours the core senses, which may be fewer)."""
         self.robot_id = robot_id
         self.period_s = 1.0 / control_hz
         self.params = params
@@ -164,6 +199,9 @@ class Agent:
         self._restart_schedule = False
         self._mission_started = False
         self._start_core_next_tick = False
+        self.safety = safety
+        self.robots = robots
+        self._safety_alarms: frozenset[str] = frozenset()
 
     def run(self, stop: threading.Event, duration_s: float | None = None) -> LoopStats:
         """Tick at the control rate until ``stop`` is set (or ``duration_s`` has passed)."""
@@ -232,6 +270,9 @@ class Agent:
                 # output from the pre-mission core: hold once, start fresh next step.
                 self._mission_started = starting = self._start_core_next_tick = True
         sent, setpoint = self._decide(out, pose, status)
+        safety = None
+        if self.safety is not None and pose is not None and status.commandable:
+            sent, setpoint, safety = self._filter(sent, setpoint, pose, neighbours, now_s)
         if starting and sent == "velocity":
             sent, setpoint = "hold:starting", (0.0, 0.0)
         if sent == "velocity":
@@ -249,10 +290,48 @@ class Agent:
             t_s=now_s, dt_s=dt, reading=reading, own_pose=pose, neighbours=tuple(neighbours),
             output=out, sent=sent, setpoint_sent=setpoint, autopilot=status,
             loop_rate_hz=stats.rate_hz, deadline_overruns=stats.overruns,
-            core_started=core_started,
+            core_started=core_started, safety=safety,
         )
         self.outputs.tick(record)
         return record
+
+    def _filter(
+        self, sent: str, setpoint: tuple[float, float], pose: Pose2D,
+        neighbours: list[NeighbourOffset], now_s: float,
+    ) -> tuple[str, tuple[float, float], SafetyRecord]:
+        """The safety filter on this step's decision (a core hold is a zero setpoint)."""
+        assert self.safety is not None
+        robots = neighbours if self.robots is None else self.robots.all_offsets(now_s)
+        offsets = np.array([[(r.north_m, r.east_m) for r in robots]],
+                           dtype=np.float64).reshape(1, len(robots), 2)
+        velocities = np.array([[(r.vn_mps, r.ve_mps) for r in robots]],
+                              dtype=np.float64).reshape(1, len(robots), 2)
+        out = self.safety.apply(np.array([setpoint], dtype=np.float64),
+                                np.array([[pose.north_m, pose.east_m]]), offsets,
+                                np.ones((1, len(robots)), dtype=bool),
+                                velocities_mps=np.array([[pose.vn_mps, pose.ve_mps]]),
+                                others_velocities_mps=velocities)
+        flags = tuple(safety_flag_names(int(out.flags[0])))
+        nearest, clearance = float(out.nearest_neighbour_m[0]), float(out.fence_clearance_m[0])
+        record = SafetyRecord(flags, nearest if math.isfinite(nearest) else None,
+                              clearance if math.isfinite(clearance) else None, len(robots))
+        safe = (float(out.setpoint[0, 0]), float(out.setpoint[0, 1]))
+        if "fence_breach" in flags:
+            sent = "velocity" if safe != (0.0, 0.0) else "hold:fence_breach"
+        elif sent == "velocity" or safe != (0.0, 0.0):
+            sent = "velocity"  # a core hold that must still move out of the way moves
+        if record.alarming != self._safety_alarms:
+            started = sorted(record.alarming - self._safety_alarms)
+            ended = sorted(self._safety_alarms - record.alarming)
+            self._safety_alarms = record.alarming
+            text = (f"{self.robot_id}: safety {' '.join(started) or '-'} started, "
+                    f"{' '.join(ended) or '-'} ended; nearest robot "
+                    f"{'-' if record.nearest_robot_m is None else f'{nearest:.2f} m'}, fence "
+                    f"{'-' if record.fence_clearance_m is None else f'{clearance:.2f} m'}")
+            self.outputs.event("warning" if started else "info",
+                               "fence_breach" if "fence_breach" in started else "safety",
+                               text, now_s)
+        return sent, safe if sent == "velocity" else (0.0, 0.0), record
 
     def _decide(
         self, out: TickOutput, pose: Pose2D | None, status: AutopilotStatus

@@ -11,6 +11,7 @@
                      or {kind: motion_capture, system: vicon, hostname: ..., ...}
     controller: {...}                        # onboard.config.ControllerConfig, as in scenarios
     arena: {polygon: [[-2, -2], [2, -2], [2, 2], [-2, 2]], margin_m: 1.0}   # the room
+    safety: {min_separation_m: 0.4, fence_margin_m: 0.3}  # onboard.config.SafetyConfig
     rates: {control_hz: 20, pose_hz: 20, telemetry_hz: 10}
     zenoh: {swarm_id: lab, session: {kind: embedded},           # drivers.zenoh_link.config
             security: {kind: mtls, ...}}       # required: mtls, or {kind: none} said out loud
@@ -39,6 +40,7 @@ from onboard.config import (
     ArenaConfig,
     ConfigError,
     ControllerConfig,
+    SafetyConfig,
     StrictModel,
     load_document,
     validate_document,
@@ -135,6 +137,11 @@ class AgentConfig(StrictModel):
     arena: ArenaConfig | None = Field(
         None, description="the room, in the shared frame: neighbour poses outside it (plus "
         "its margin) are refused; without one the agent warns at every start")
+    safety: SafetyConfig = Field(
+        default_factory=SafetyConfig, description="the safety filter between the core and the "
+        "autopilot: keeps min_separation_m (+ buffer) from every tracked robot and the robot "
+        "fence_margin_m inside the arena (the fence); on by default, and the agent warns at "
+        "every start about what it cannot keep (no arena, no min_separation_m)")
     rates: Rates = Field(default_factory=Rates)
     zenoh: ZenohConfig = Field(default_factory=ZenohConfig)
     blackbox: BlackBoxConfig = Field(default_factory=BlackBoxConfig)

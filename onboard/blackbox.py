@@ -69,6 +69,15 @@ TICK_SCHEMA: Final[dict[str, Any]] = {
         "deadline_overruns": {"type": "integer"},
         "core_started": {"type": "boolean",
                          "description": "the mission's fresh core began with this step"},
+        "safety": {
+            "type": ["object", "null"],
+            "description": "the safety filter's view (onboard.safety): flags in force, the "
+                           "nearest tracked robot, the fence clearance (negative outside), "
+                           "robots considered; null without a filter",
+            "properties": {"flags": {"type": "array"}, "nearest_robot_m": _NUMBER,
+                           "fence_clearance_m": _NUMBER, "robots_considered": {
+                               "type": "integer"}},
+        },
     },
 }
 
@@ -136,6 +145,12 @@ def tick_record(robot_id: str, record: TickRecord) -> dict[str, Any]:
         "loop_rate_hz": record.loop_rate_hz,
         "deadline_overruns": record.deadline_overruns,
         "core_started": record.core_started,
+        "safety": None if record.safety is None else {
+            "flags": list(record.safety.flags),
+            "nearest_robot_m": record.safety.nearest_robot_m,
+            "fence_clearance_m": record.safety.fence_clearance_m,
+            "robots_considered": record.safety.robots_considered,
+        },
     }
 
 

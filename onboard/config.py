@@ -13,6 +13,12 @@ load time; errors name the key (see ``format_validation_error``).
       measurement: {kind: field}  or  {kind: inverse_intensity, saturation: 60000}
       filter: {kind: none}  or  {kind: kalman, relative_noise: 0.05, ...}
       speed_limit: {max_speed_mps: 0.3, profile: clamp}
+
+and the ``safety:`` section (the safety filter between the core and the autopilot, and what
+counts as too close), shared the same way:
+
+    safety: {filter: true, min_separation_m: 0.5, separation_buffer_m: 0.1,
+             fence_margin_m: 0.3, barrier_rate_hz: 3.0, breach_action: hold}
 """
 
 from __future__ import annotations
@@ -25,6 +31,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from onboard.arena import Arena
 from onboard.core import CoreParams, FilterParams
+from onboard.safety import BreachAction, SafetyParams
 
 
 class StrictModel(BaseModel):
@@ -173,6 +180,56 @@ class ArenaConfig(StrictModel):
 
     def arena(self) -> Arena:
         return Arena(tuple((float(n), float(e)) for n, e in self.polygon), self.margin_m)
+
+
+class SafetyConfig(StrictModel):
+    """The safety filter (onboard/safety, docs/safety.md) and the separation that counts.
+
+    min_separation_m is the hard limit, centre to centre (two envelope radii, say): closer is
+    a separation violation in metrics.json and a close-approach alarm. The filter keeps
+    min_separation_m + separation_buffer_m (the buffer absorbs pose noise, pose latency and the
+    vehicle's velocity lag) and fence_margin_m inside the arena polygon (the fence).
+    """
+
+    filter: bool = Field(
+        True, description="run the safety filter between the core's setpoint and the autopilot "
+        "(off only to measure what it prevents)")
+    min_separation_m: float | None = Field(
+        None, gt=0, le=100, description="centre-to-centre distance closer than which two robots "
+        "violate separation; None: the filter keeps no separation and nothing is counted "
+        "(min_separation_m is still reported)")
+    separation_buffer_m: float = Field(0.1, ge=0, le=100)
+    fence_margin_m: float = Field(
+        0.3, ge=0, le=100, description="how far inside the arena polygon the filter keeps the "
+        "robot's centre (its radius plus room to brake)")
+    barrier_rate_hz: float = Field(
+        3.0, gt=0, le=50, description="γ: the approach speed allowed per metre of remaining "
+        "gap; lower is gentler (and needed for slow velocity loops, γ below 1/time constant)")
+    breach_action: BreachAction = Field(
+        "hold", description="outside the fence polygon: hold (zero velocity) or return "
+        "(towards the nearest fence point at return_speed_mps)")
+    return_speed_mps: float = Field(0.1, ge=0, le=10)
+    response_time_s: float | None = Field(
+        None, ge=0, le=30, description="the vehicle's velocity time constant: each barrier "
+        "is shortened by what the robot still coasts towards it (this times its closing "
+        "speed); None: the vehicle's own (a scenario's blimp time_constant_s), else 0")
+
+    def params(self, fence: Arena | None, max_speed_mps: float | None,
+               response_time_s: float = 0.0) -> SafetyParams | None:
+        """The filter's parameters, or None when it is off or has nothing to keep."""
+        if not self.filter or (self.min_separation_m is None and fence is None):
+            return None
+        keep = (None if self.min_separation_m is None
+                else self.min_separation_m + self.separation_buffer_m)
+        return SafetyParams(
+            min_separation_m=keep, fence=None if fence is None else fence.vertices,
+            fence_margin_m=self.fence_margin_m, barrier_rate_hz=self.barrier_rate_hz,
+            max_speed_mps=max_speed_mps, breach_action=self.breach_action,
+            return_speed_mps=self.return_speed_mps,
+            response_time_s=(response_time_s if self.response_time_s is None
+                             else self.response_time_s),
+            too_close_m=self.min_separation_m,
+        )
 
 
 class ConfigError(Exception):

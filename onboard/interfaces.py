@@ -62,17 +62,28 @@ class OwnPoseSource(Protocol):
 
 @dataclass(frozen=True)
 class NeighbourOffset:
-    """A neighbour's position relative to this agent, r_j − r_i, in the shared frame."""
+    """A neighbour's position relative to this agent, r_j − r_i, in the shared frame, and
+    its own velocity there when its pose says (NaN: unknown; the core never reads it, the
+    safety filter does: geometry, not field data)."""
 
     robot_id: str
     north_m: float
     east_m: float
     age_s: float
+    vn_mps: float = math.nan
+    ve_mps: float = math.nan
 
 
 class RelativePositionSource(Protocol):
     def neighbour_offsets(self, now_s: float) -> list[NeighbourOffset]:
         """Offsets of the neighbours currently visible, stale ones already dropped."""
+        ...
+
+
+class RobotOffsetSource(Protocol):
+    def all_offsets(self, now_s: float) -> list[NeighbourOffset]:
+        """Every other robot currently tracked, whatever the sensing policy selects: what
+        the safety filter keeps clear of (a robot outside N_i can still be in the way)."""
         ...
 
 

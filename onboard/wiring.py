@@ -39,6 +39,7 @@ from onboard.blackbox import (
 )
 from onboard.core import flag_names
 from onboard.interfaces import LightSensor, OwnPoseSource, Pose2D, RelativePositionSource
+from onboard.safety import SafetyFilter
 
 log = logging.getLogger("onboard.wiring")
 
@@ -216,8 +217,11 @@ class AgentRecorder:
 def _telemetry_flags(record: TickRecord) -> tuple[str, ...]:
     """The core's flags, plus the agent's own hold reason (e.g. hold_autopilot_lost)."""
     flags = flag_names(int(record.output.flags[0]))
-    if record.sent.startswith("hold:autopilot") or record.sent == "hold:no_own_pose":
+    if record.sent.startswith("hold:autopilot") or record.sent in ("hold:no_own_pose",
+                                                                   "hold:fence_breach"):
         flags.append(record.sent.replace(":", "_"))
+    if record.safety is not None:
+        flags.extend(f"safety_{name}" for name in record.safety.flags)
     return tuple(flags)
 
 
@@ -276,6 +280,22 @@ def open_relative_positions(config: AgentConfig, session: Any,
     )
 
 
+def safety_filter_for(config: AgentConfig) -> SafetyFilter | None:
+    """The robot's safety filter, saying in the log what it cannot keep."""
+    fence = config.arena.arena() if config.arena is not None else None
+    if not config.safety.filter:
+        log.warning("safety filter off (safety.filter: false): nothing keeps this robot apart "
+                    "from the others or inside the room")
+        return None
+    if config.safety.min_separation_m is None:
+        log.warning("no safety.min_separation_m: the safety filter keeps no distance from the "
+                    "other robots")
+    if fence is None:
+        log.warning("no arena: the safety filter has no fence to keep the robot inside")
+    params = config.safety.params(fence, config.controller.speed_limit.max_speed_mps)
+    return None if params is None else SafetyFilter(params)
+
+
 @contextlib.contextmanager
 def open_agent(config: AgentConfig, go: threading.Event | None = None
                ) -> Iterator[RunningAgent]:
@@ -309,6 +329,7 @@ def open_agent(config: AgentConfig, go: threading.Event | None = None
         neighbours: RelativePositionSource = source
         recorder.neighbour_health = source  # both kinds count what they refuse
         params = config.controller.core_params()
+        safety = safety_filter_for(config)
         recorder.log_config(config_record(config.robot_id, params, config.initial_heading,
                                           config.rates.control_hz))
         agent = Agent(
@@ -316,6 +337,7 @@ def open_agent(config: AgentConfig, go: threading.Event | None = None
             control_hz=config.rates.control_hz, light=light, own_pose=driver,
             neighbours=neighbours, autopilot=MavlinkAutopilot(driver), clock=clock,
             outputs=recorder, take_control_when=start_trigger(config.start, go),
+            safety=safety, robots=source,
         )
         try:
             yield RunningAgent(agent, recorder, blackbox.paths)

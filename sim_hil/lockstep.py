@@ -4,7 +4,10 @@ Each step, at t = k·dt:
   1. the sensing graph gives each agent its neighbours at the current positions;
   2. each agent senses its own reading and its neighbours' offsets (sim_hil.sensing);
   3. the core (onboard.core.ActivePerception, the code the robots run) returns setpoints;
-  4. the vehicle models move under those setpoints for dt.
+  4. the safety filter (onboard.safety, the robots' own) keeps them apart and inside the
+     fence, from each agent's position and every other agent within reach (the poses a robot
+     tracks, whatever its sensing graph);
+  5. the vehicle models move under those setpoints for dt.
 Deterministic for a given scenario and seed: no clocks, one seeded Generator.
 """
 
@@ -19,6 +22,7 @@ from numba import njit
 from numpy.typing import NDArray
 
 from onboard.core import ActivePerception
+from onboard.safety import SafetyFilter, SafetyOutput, near_offsets
 from sim_hil.fields import ScalarField, make_field
 from sim_hil.graphs import SensingGraph, make_graph
 from sim_hil.metrics import MetricsAccumulator, MissionMetrics
@@ -38,17 +42,22 @@ TRAJECTORY_COLUMNS = ("t", "agent", "x", "y", "z", "qx", "qy", "nx", "ny", "ux",
 
 
 def random_positions(placement: RandomPlacement, rng: np.random.Generator) -> FloatArray:
-    """Uniform in a disc, by rejection so that agents keep min_separation_m apart."""
+    """Uniform in a disc, by rejection so that agents keep min_separation_m apart.
+
+    Sequential: each agent is drawn until it fits among those placed. A tight packing can
+    leave no room for the last ones; then the placement starts over (up to 200 times), which
+    keeps every draw that used to succeed the same."""
     centre = np.asarray(placement.center_m, dtype=np.float64)
-    points: list[FloatArray] = []
-    for _ in range(1000 * placement.count):
-        radius = placement.radius_m * math.sqrt(rng.random())
-        angle = 2.0 * math.pi * rng.random()
-        p = centre + radius * np.array([math.cos(angle), math.sin(angle)])
-        if all(math.dist(p, q) >= placement.min_separation_m for q in points):
-            points.append(p)
-            if len(points) == placement.count:
-                return np.array(points)
+    for attempt in range(201):
+        points: list[FloatArray] = []
+        for _ in range(1000 * placement.count if attempt == 0 else 100 * placement.count):
+            radius = placement.radius_m * math.sqrt(rng.random())
+            angle = 2.0 * math.pi * rng.random()
+            p = centre + radius * np.array([math.cos(angle), math.sin(angle)])
+            if all(math.dist(p, q) >= placement.min_separation_m for q in points):
+                points.append(p)
+                if len(points) == placement.count:
+                    return np.array(points)
     raise ValueError(
         f"swarm.random: could not place {placement.count} agents {placement.min_separation_m} m "
         f"apart in a disc of radius {placement.radius_m} m"
@@ -160,6 +169,9 @@ class LockstepSimulation:
         )
         self.dt = scenario.run.dt_s
         self.step_index = 0
+        params = scenario.safety_params()
+        self.safety = SafetyFilter(params) if params is not None else None
+        self.last_safety: SafetyOutput | None = None
 
     def step(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
         """One lockstep step; returns (positions before, q̂, n̂, setpoints) of this step."""
@@ -168,13 +180,29 @@ class LockstepSimulation:
         offsets = self.sensing.offsets(positions, table)
         readings = self.sensing.readings(self.field.reading(positions))
         out = self.core.step(readings, offsets, table.valid, self.dt)
-        self.vehicles.step(out.setpoint, self.dt)
+        setpoint = out.setpoint
+        if self.safety is not None:
+            self.last_safety = self._safe(setpoint, positions)
+            setpoint = self.last_safety.setpoint
+        self.vehicles.step(setpoint, self.dt)
         self.step_index += 1
         after = self.vehicles.positions_m
         escaped = _first_escaped(after, DIVERGENCE_LIMIT_M)
         if escaped >= 0:
             raise DivergenceError(self.step_index, escaped)
-        return positions, out.q_hat, out.n_hat, out.setpoint
+        return positions, out.q_hat, out.n_hat, setpoint
+
+    def _safe(self, setpoint: FloatArray, positions: FloatArray) -> SafetyOutput:
+        assert self.safety is not None
+        params = self.safety.params
+        fastest = float(np.hypot(setpoint[:, 0], setpoint[:, 1]).max(initial=0.0))
+        if params.max_speed_mps is not None:
+            fastest = max(fastest, params.max_speed_mps)
+        reach = params.search_range_m(fastest if math.isfinite(fastest) else 0.0)
+        others, valid, ids = near_offsets(positions, reach)
+        velocities = self.vehicles.velocities_mps
+        return self.safety.apply(setpoint, positions, others, valid,
+                                 velocities_mps=velocities, others_velocities_mps=velocities[ids])
 
     def edges(self) -> list[tuple[int, int]]:
         table = self.graph.neighbours(self.vehicles.positions_m)

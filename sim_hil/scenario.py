@@ -33,10 +33,12 @@ from onboard.config import (
     ArenaConfig,
     ControllerConfig,
     LevelCurve,
+    SafetyConfig,
     StrictModel,
     load_document,
     validate_document,
 )
+from onboard.safety import SafetyParams
 
 Vector2 = tuple[float, float]
 
@@ -235,15 +237,6 @@ class LevelCurveCriteria(SafetyCriteria):
     max_level_curve_mae: float = Field(gt=0)
 
 
-class SafetyConfig(StrictModel):
-    """How close two robots may come: centre to centre, e.g. two envelope radii plus room."""
-
-    min_separation_m: float | None = Field(
-        None, gt=0, description="closer than this counts as a separation violation "
-        "(metrics.json separation_violations); None: nothing counted, min_separation_m "
-        "still reported")
-
-
 CriteriaConfig = Annotated[
     SourceSeekingCriteria | LevelCurveCriteria, Field(discriminator="kind")
 ]
@@ -314,8 +307,20 @@ class Scenario(StrictModel):
         "neighbour poses outside it plus its margin. Default: a box 20 times the size of the "
         "start and the source around them (default_arena), for the paper's open plane",
     )
-    safety: SafetyConfig = Field(default_factory=SafetyConfig)
+    safety: SafetyConfig = Field(
+        default_factory=SafetyConfig, description="the safety filter every robot runs between "
+        "its core and its autopilot (in every mode), against this scenario's fence (arena, or "
+        "the default one) and min_separation_m")
     process: ProcessConfig = Field(default_factory=ProcessConfig)
+
+    def safety_params(self) -> SafetyParams | None:
+        """The safety filter every robot of this scenario runs (None: off, or nothing to keep)."""
+        return self.safety.params(self.fence().arena(), self.controller.speed_limit.max_speed_mps,
+                                  self.vehicle_response_time_s())
+
+    def vehicle_response_time_s(self) -> float:
+        """The vehicle model's velocity time constant (0 for those that follow at once)."""
+        return self.vehicle.time_constant_s if isinstance(self.vehicle, BlimpVehicle) else 0.0
 
     def fence(self) -> ArenaConfig:
         """The arena the metrics count fence violations against (the given or the default)."""

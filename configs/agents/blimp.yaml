@@ -24,6 +24,8 @@ relative_positions:
   neighbours: {kind: all}
   plausibility: {max_speed_mps: 1.0}   # the fastest robot of the swarm, with room to spare
 arena: {polygon: [[-2.0, -2.0], [2.0, -2.0], [2.0, 2.0], [-2.0, 2.0]], margin_m: 1.0}   # the room; poses outside refused
+safety: {min_separation_m: 0.4, separation_buffer_m: 0.1, fence_margin_m: 0.3,
+         response_time_s: 1.5}   # docs/safety.md; the velocity loop's time constant
 controller:
   mission: {kind: source_seeking, k1: 12.0, stop_below_z: 0.0056}
   measurement: {kind: inverse_intensity, saturation: 54000.0}

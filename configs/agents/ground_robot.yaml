@@ -20,6 +20,7 @@ relative_positions:
   max_pose_age_s: 0.5
   neighbours: {kind: k_nearest, k: 3}
 arena: {polygon: [[-1.5, -1.0], [1.5, -1.0], [1.5, 1.0], [-1.5, 1.0]], margin_m: 0.5}  # 3 m x 2 m
+safety: {min_separation_m: 0.12, separation_buffer_m: 0.05, fence_margin_m: 0.1}   # docs/safety.md
 controller:
   mission: {kind: source_seeking, k1: 0.2}
   measurement: {kind: inverse_intensity}

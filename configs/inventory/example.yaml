@@ -19,6 +19,10 @@ defaults:
   # The 4 m x 4 m room in the motion-capture frame (north, east): a neighbour's pose more
   # than margin_m outside it is refused as implausible (docs/security.md).
   arena: {polygon: [[-2.0, -2.0], [2.0, -2.0], [2.0, 2.0], [-2.0, 2.0]], margin_m: 1.0}
+  # The safety filter (docs/safety.md): envelopes touch below 0.4 m centre to centre; it keeps
+  # 0.5 m from every other blimp and 0.3 m inside the room, and holds outside it.
+  safety: {min_separation_m: 0.4, separation_buffer_m: 0.1, fence_margin_m: 0.3,
+           response_time_s: 1.5}   # the blimps' velocity loop, as measured
   controller:
     mission: {kind: source_seeking, k1: 12.0, stop_below_z: 0.0056}
     measurement: {kind: inverse_intensity, saturation: 54000.0}

@@ -22,6 +22,7 @@ controller:
   formation: {gain: 0.3, spacing_m: 0.6, axes: [q, n]}
 sensing: {light_noise_relative: 0.05, dropout_probability: 0.2, position_noise_m: 0.02}
 arena: {polygon: [[-2.0, -2.0], [2.0, -2.0], [2.0, 2.0], [-2.0, 2.0]], margin_m: 1.0}  # the 4 m x 4 m room, walls at +-2 m
+safety: {min_separation_m: 0.4, separation_buffer_m: 0.1, fence_margin_m: 0.3}  # envelopes 0.35 m wide: touching below 0.4 m; the filter keeps 0.5 m and 0.3 m off the walls
 run: {dt_s: 0.05, duration_s: 90.0}
-criteria: {kind: source_seeking, goal_radius_m: 0.4, max_time_to_goal_s: 60.0, max_final_distance_m: 0.8}
+criteria: {kind: source_seeking, goal_radius_m: 0.4, max_time_to_goal_s: 60.0, max_final_distance_m: 0.8, max_separation_violations: 0, max_fence_violations: 0}
 process: {control_rate_hz: 20.0, autopilot_profile: ardupilot_copter}

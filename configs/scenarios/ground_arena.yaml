@@ -25,6 +25,7 @@ controller:
   formation: {gain: 0.5, spacing_m: 0.3, axes: [q]}
 sensing: {position_noise_m: 0.01}
 arena: {polygon: [[-1.5, -1.0], [1.5, -1.0], [1.5, 1.0], [-1.5, 1.0]], margin_m: 0.5}  # the 3 m x 2 m arena
+safety: {min_separation_m: 0.12, separation_buffer_m: 0.05, fence_margin_m: 0.1}  # 0.11 m robots: the filter keeps 0.17 m centre to centre and 0.1 m off the arena's edge
 run: {dt_s: 0.033, duration_s: 60.0}
-criteria: {kind: source_seeking, goal_radius_m: 0.2, max_time_to_goal_s: 45.0, max_final_distance_m: 0.4}
+criteria: {kind: source_seeking, goal_radius_m: 0.2, max_time_to_goal_s: 45.0, max_final_distance_m: 0.4, max_separation_violations: 0, max_fence_violations: 0}
 process: {control_rate_hz: 20.0, autopilot_profile: ardupilot_rover}

@@ -18,6 +18,7 @@ controller:
   formation: {gain: 0.5, spacing_m: 0.25, axes: [q]}
 sensing: {position_noise_m: 0.01}
 arena: {polygon: [[-1.6, -1.2], [1.6, -1.2], [1.6, 1.2], [-1.6, 1.2]], margin_m: 0.5}  # a 3.2 m x 2.4 m arena
+safety: {min_separation_m: 0.12, separation_buffer_m: 0.05, fence_margin_m: 0.1}  # 0.11 m robots, as ground_arena
 run: {dt_s: 0.05, duration_s: 60.0}
-criteria: {kind: level_curve, max_level_curve_mae: 0.1}
+criteria: {kind: level_curve, max_level_curve_mae: 0.1, max_separation_violations: 0, max_fence_violations: 0}
 process: {control_rate_hz: 20.0, autopilot_profile: ardupilot_rover}

@@ -247,6 +247,8 @@ class PoseBook:
                 north_m=held.message.north_m - own.north_m,
                 east_m=held.message.east_m - own.east_m,
                 age_s=max(0.0, now_s - held.received_s),
+                vn_mps=held.message.vn_mps,
+                ve_mps=held.message.ve_mps,
             )
             for held in self.visible(now_s)
         ]
@@ -349,6 +351,11 @@ class NeighbourTracker:
         if own is None:
             return []
         return select_neighbours(self.book.offsets_from(own, now_s), self._policy)
+
+    def all_offsets(self, now_s: float) -> list[NeighbourOffset]:
+        """Every robot tracked and fresh, as offsets r_j − r_i (the safety filter's view)."""
+        own = self._own_pose.latest_pose()
+        return [] if own is None else self.book.offsets_from(own, now_s)
 
     def refusal_counts(self) -> dict[str, int]:
         """Poses refused so far, by reason (for the agent's telemetry)."""

@@ -155,6 +155,9 @@ def plan_swarm(scenario: Scenario, *, swarm_id: str, zenoh_port: int,
                 "plausibility": {"max_speed_mps": plausible_speed_mps(scenario)},
             },
             "arena": arena.model_dump(mode="json"),
+            "safety": scenario.safety.model_dump(mode="json") | (
+                {"response_time_s": scenario.vehicle_response_time_s()}
+                if scenario.safety.response_time_s is None else {}),
             "controller": scenario.controller.model_dump(mode="json"),
             "rates": {"control_hz": control_hz, "pose_hz": published_pose_hz,
                       "telemetry_hz": min(10.0, control_hz)},

@@ -120,7 +120,9 @@ def test_offsets_are_neighbour_minus_own_with_receive_age() -> None:
     poses = book()
     poses.offer(pose("b1", north_m=3.0), 10.0)
     (offset,) = poses.offsets_from(Pose2D(1.0, 2.0, 0.0, 0.0, 0.0), now_s=10.25)
-    assert offset == NeighbourOffset("b1", north_m=2.0, east_m=-2.0, age_s=0.25)
+    # With the neighbour's own velocity from its pose (for the safety filter).
+    assert offset == NeighbourOffset("b1", north_m=2.0, east_m=-2.0, age_s=0.25, vn_mps=0.0,
+                                     ve_mps=0.0)
 
 
 # -- policies ------------------------------------------------------------------------------

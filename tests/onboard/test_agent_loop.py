@@ -9,6 +9,7 @@ import threading
 from dataclasses import dataclass, field
 
 import numpy as np
+import pytest
 
 from onboard.agent import Agent, AutopilotStatus, TickRecord
 from onboard.blackbox import config_record, tick_record
@@ -233,3 +234,76 @@ def test_taking_control_is_not_counted_as_missed_deadlines() -> None:
     stats = agent.run(threading.Event(), duration_s=3.0)
     assert stats.overruns == 0
     assert 14 <= stats.ticks <= 17  # 1.5 s of the 3 s at 10 Hz, after the take-over
+
+
+# --- the safety filter between the core and the autopilot ----------------------------------
+
+ROOM = ((-2.0, -2.0), (2.0, -2.0), (2.0, 2.0), (-2.0, 2.0))
+
+
+@dataclass
+class Robots:
+    """Every tracked robot (the safety filter's view), more than the core's neighbours."""
+
+    offsets: list[NeighbourOffset]
+
+    def all_offsets(self, now_s: float) -> list[NeighbourOffset]:
+        return list(self.offsets)
+
+
+def safe_agent(**parts: object) -> tuple[Agent, dict[str, object]]:
+    from onboard.safety import SafetyFilter, SafetyParams
+
+    safety = SafetyFilter(SafetyParams(min_separation_m=0.5, fence=ROOM, fence_margin_m=0.3,
+                                       barrier_rate_hz=2.0, max_speed_mps=1.0))
+    return make_agent(safety=safety, **parts)
+
+
+def test_the_safety_filter_keeps_clear_of_a_robot_outside_the_sensing_graph() -> None:
+    # The core senses b and c (1 m away); d, tracked but not a neighbour of the core's, is
+    # 0.55 m away along the core's setpoint: the filter slows the approach to it.
+    agent, p = safe_agent()
+    agent.tick(0.0)
+    free = agent.tick(0.1)
+    direction = np.array(free.setpoint_sent) / math.hypot(*free.setpoint_sent)
+    blocker = NeighbourOffset("d", 0.55 * direction[0], 0.55 * direction[1], 0.0)
+    agent.robots = Robots([*Neighbours().offsets, blocker])
+    record = agent.tick(0.2)
+    assert record.safety is not None
+    assert "separation_active" in record.safety.flags
+    assert record.safety.robots_considered == 3
+    assert record.safety.nearest_robot_m == pytest.approx(0.55)
+    closing = float(np.dot(record.setpoint_sent, direction))
+    assert closing <= 0.5 * 2.0 * (0.55 - 0.5) + 1e-9
+    sent = p["autopilot"].sent[-1]  # type: ignore[attr-defined]
+    assert sent[0] == "v"
+    assert (sent[1], sent[2]) == record.setpoint_sent
+
+
+def test_a_holding_core_still_moves_out_of_the_way_of_a_robot_too_close() -> None:
+    agent, p = safe_agent(neighbours=Neighbours([]))  # no neighbours: the core holds
+    agent.robots = Robots([NeighbourOffset("d", 0.3, 0.0, 0.0)])
+    agent.tick(0.0)
+    record = agent.tick(0.1)
+    assert record.output.holding[0]
+    assert record.sent == "velocity"
+    assert record.setpoint_sent[0] < 0
+    assert "safety" in p["outputs"].events  # type: ignore[attr-defined]  # too_close began
+
+
+def test_outside_the_fence_the_agent_holds_and_says_so() -> None:
+    agent, p = safe_agent(own_pose=Pose(Pose2D(2.4, 0.0, 0.0, 0.0, 0.0)))
+    agent.tick(0.0)
+    record = agent.tick(0.1)
+    assert record.sent == "hold:fence_breach"
+    assert record.safety is not None
+    assert record.safety.fence_clearance_m == pytest.approx(-0.4)
+    assert p["autopilot"].sent[-1] == ("hold", 0.0, 0.0)  # type: ignore[attr-defined]
+    assert "fence_breach" in p["outputs"].events  # type: ignore[attr-defined]
+    # Back inside: the event says it ended, the mission goes on.
+    p["own_pose"].pose = Pose2D(0.0, 0.0, 0.0, 0.0, 0.0)  # type: ignore[attr-defined]
+    events = len(p["outputs"].events)  # type: ignore[attr-defined]
+    assert agent.tick(0.2).sent == "velocity"
+    assert "safety" in p["outputs"].events[events:]  # type: ignore[attr-defined]
+    record = agent.tick(0.3)
+    assert tick_record("a", record)["safety"]["flags"] == []

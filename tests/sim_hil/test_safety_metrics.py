@@ -83,14 +83,22 @@ def test_swarm_sim_reports_separation_and_fence_and_draws_them(tmp_path: Path) -
 
     from onboard.cli import main
 
+    # Without the safety filter the strategy itself does not keep blimps apart: the metrics
+    # must show it, not hide it, and the criteria (0 violations) fail the run.
     result = CliRunner().invoke(main, ["sim", "configs/scenarios/blimp_room.yaml", "--out",
-                                       str(tmp_path), "--set", "safety.min_separation_m=0.7"])
-    assert result.exit_code == 0, result.output
-    metrics = json.loads((tmp_path / "metrics.json").read_text())
-    # The strategy itself does not keep blimps apart (issue 11's safety filter will): the
-    # metrics must show it, not hide it.
-    assert 0 < metrics["min_separation_m"] < 0.7
+                                       str(tmp_path / "off"), "--set", "safety.filter=false"])
+    assert result.exit_code == 1, result.output
+    metrics = json.loads((tmp_path / "off" / "metrics.json").read_text())
+    assert 0 < metrics["min_separation_m"] < 0.4
     assert metrics["separation_violations"] > 0
     assert metrics["fence_violations"] == 0
     assert metrics["time_outside_fence_s"] == 0.0
-    assert (tmp_path / "plot.png").stat().st_size > 10_000
+    assert (tmp_path / "off" / "plot.png").stat().st_size > 10_000
+    # With it (the default), the same mission keeps every pair 0.4 m apart and succeeds.
+    result = CliRunner().invoke(main, ["sim", "configs/scenarios/blimp_room.yaml", "--out",
+                                       str(tmp_path / "on")])
+    assert result.exit_code == 0, result.output
+    metrics = json.loads((tmp_path / "on" / "metrics.json").read_text())
+    assert metrics["min_separation_m"] >= 0.4
+    assert metrics["separation_violations"] == 0
+    assert metrics["success"] is True

@@ -20,7 +20,14 @@ def test_saturated_clamp_loses_the_source_where_tanh_finds_it() -> None:
                                        )).metrics
     assert tanh.success
     assert not clamp.success
-    assert clamp.final_center_distance > 3.0  # it left the 3 m x 2 m arena
+    # It drives straight on into the arena's edge, where the safety filter holds it ...
+    assert clamp.final_center_distance > 1.5
+    assert clamp.fence_violations == 0
+    # ... and without the filter it leaves the 3 m x 2 m arena.
+    unfenced = run_lockstep(load_scenario(ARENA, [CLUSTER, "controller.speed_limit.profile=clamp",
+                                                  "safety.filter=false"])).metrics
+    assert unfenced.final_center_distance > 3.0
+    assert unfenced.fence_violations > 0
 
 
 def test_clamp_is_fine_when_gains_keep_speeds_under_the_limit() -> None:
