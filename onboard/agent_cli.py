@@ -80,7 +80,12 @@ def agent_command(config_path: Path, overrides: tuple[str, ...], duration: float
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGUSR1, on_go)
+    from onboard.warmup import ONBOARD_UNITS, warm_up
     from onboard.wiring import open_agent
+
+    # Compiled before anything is opened, and said in the log when the cache is cold: the
+    # first tick then runs at the control rate, not after seconds of compiling.
+    warm_up(ONBOARD_UNITS, report=logging.getLogger("onboard.warmup").info)
 
     try:
         with open_agent(config, crew_go) as running:

@@ -78,6 +78,9 @@ def sim_command(scenario_path: Path, out: Path, overrides: tuple[str, ...],
     except OutputDirError as exc:
         click.echo(f"error: {exc}", err=True)
         sys.exit(EXIT_BAD_INPUT)
+    from onboard.warmup import warm_up
+
+    warm_up(report=lambda line: click.echo(line, err=True))
     try:
         result = run_lockstep(scenario, record_every=record_every)
     except ValueError as exc:  # e.g. an impossible random placement

@@ -36,6 +36,7 @@ from onboard.output import OutputDirError, writable_directory
 from sim_hil.cli import EXIT_BAD_INPUT, EXIT_CRITERIA_FAILED, EXIT_SUCCESS, load_or_exit
 
 if TYPE_CHECKING:
+    from sim_hil.scenario import Scenario
     from sim_hil.sitl.runner import Progress
 
 DEFAULT_SCENARIO = "blimp_room.yaml"
@@ -55,6 +56,25 @@ def describe(progress: Progress) -> Text:
     else:
         parts.append("waiting for poses")
     return Text("  ".join(parts))
+
+
+def say_what_runs(console: Console, scenario: Scenario, out: Path) -> None:
+    """The first lines: what runs where, how the network is secured, what keeps robots safe."""
+    console.print(f"swarm sitl: {scenario.name} ({scenario.swarm.count} robots) -> {out}")
+    if scenario.process.security == "none":
+        console.print("[yellow]warning:[/yellow] security none: the swarm's Zenoh network is "
+                      "OPEN; any process on this machine can join it and steer the robots")
+    else:
+        console.print(f"security: mutual TLS with a CA made for this run ({out / 'pki'}), "
+                      "per-robot access control")
+    safety = scenario.safety
+    if not safety.filter:
+        console.print("[yellow]warning:[/yellow] safety filter off: nothing keeps the robots "
+                      "apart or inside the fence")
+    else:
+        keep = ("no separation" if safety.min_separation_m is None else
+                f"{safety.min_separation_m + safety.separation_buffer_m:g} m apart")
+        console.print(f"safety filter: {keep}, {safety.fence_margin_m:g} m inside the fence")
 
 
 @click.command("sitl")
@@ -94,14 +114,13 @@ def sitl_command(*, scenario_path: Path | None, out: Path | None, duration: floa
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
-    console.print(f"swarm sitl: {scenario.name} ({scenario.swarm.count} robots) -> {out}")
-    if scenario.process.security == "none":
-        console.print("[yellow]warning:[/yellow] security none: the swarm's Zenoh network is "
-                      "OPEN; any process on this machine can join it and steer the robots")
-    else:
-        console.print(f"security: mutual TLS with a CA made for this run ({out / 'pki'}), "
-                      "per-robot access control")
+    say_what_runs(console, scenario, out)
+    from onboard.warmup import warm_up
     from sim_hil.sitl.runner import run_sitl  # the runner (numba, matplotlib) only to run
+
+    # Once here, before any process starts: every agent and vehicle then loads the cache
+    # instead of compiling the same code at once on the same cores, and a cold cache is said.
+    warm_up(report=console.print)
 
     last_line = [0.0]
 
@@ -112,12 +131,13 @@ def sitl_command(*, scenario_path: Path | None, out: Path | None, duration: floa
                 console.print(describe(progress))
 
         result = run_sitl(scenario, out, duration_s=duration, stop_at_goal=not no_stop_at_goal,
-                          on_progress=show, stop_event=stop)
+                          on_progress=show, stop_event=stop, on_status=console.print)
     else:
         with Live(Text("starting..."), console=console, refresh_per_second=4) as live:
             result = run_sitl(scenario, out, duration_s=duration,
                               stop_at_goal=not no_stop_at_goal,
-                              on_progress=lambda p: live.update(describe(p)), stop_event=stop)
+                              on_progress=lambda p: live.update(describe(p)), stop_event=stop,
+                              on_status=lambda line: live.update(Text(line)))
     if result.failure is not None:
         console.print(f"[red]error:[/red] {result.failure}")
         sys.exit(EXIT_BAD_INPUT)

@@ -230,12 +230,15 @@ def default_ready_timeout_s(robots: int) -> float:
 def run_sitl(scenario: Scenario, out: Path, *, duration_s: float | None = None,
              stop_at_goal: bool = True, on_progress: Callable[[Progress], None] | None = None,
              stop_event: threading.Event | None = None, ready_timeout_s: float | None = None,
+             on_status: Callable[[str], None] | None = None,
              ) -> SitlResult:
     """Run the scenario as processes; always leaves nothing running behind.
 
     ``ready_timeout_s`` (else the scenario's ``process.ready_timeout_s``, else
-    :func:`default_ready_timeout_s`) bounds each start phase.
+    :func:`default_ready_timeout_s`) bounds each start phase. ``on_status`` hears each start
+    phase as it begins (a start takes seconds per process: it must not look hung).
     """
+    say = on_status or (lambda _line: None)
     out.mkdir(parents=True, exist_ok=True)
     if ready_timeout_s is None:
         ready_timeout_s = scenario.process.ready_timeout_s or default_ready_timeout_s(
@@ -269,19 +272,7 @@ def run_sitl(scenario: Scenario, out: Path, *, duration_s: float | None = None,
         with session_cm as session, Supervisor(out / "logs") as supervisor:
             subs = live.subscribe(session, swarm_id)
             try:
-                ports = _start_vehicles(plan, out, supervisor, ready_timeout_s)
-                gcs_dir = out / "gcs"
-                gcs = supervisor.start("gcs", swarm_argv(
-                    "gcs", "--zenoh-config", str(out / "zenoh.yaml"), "--out", str(gcs_dir),
-                    "--robots", ",".join(plan.robot_ids), *gcs_safety_args(scenario),
-                    "--no-tui", "--no-rerun"))
-                # Its first status line comes once it is subscribed (the file exists a moment
-                # before): from then on nothing the agents publish is missed.
-                gcs.wait_for(r"gcs: listening", ready_timeout_s)
-                agents = _start_agents(plan, ports, out, supervisor)
-                for child in agents:
-                    child.wait_for(r"AGENT-READY", ready_timeout_s)
-                give_go(agents, live, ready_timeout_s)
+                _start_swarm(plan, scenario, out, supervisor, live, ready_timeout_s, say)
                 result.stopped_because = _follow(
                     scenario=scenario, live=live, field_model=field_model, duration_s=duration,
                     stop_at_goal=stop_at_goal, supervisor=supervisor, stop_event=stop_event,
@@ -299,6 +290,30 @@ def run_sitl(scenario: Scenario, out: Path, *, duration_s: float | None = None,
                                       runner_refusals=tap.tls_refusals)
     write_security_report(out, result.security)
     return result
+
+
+def _start_swarm(plan: SwarmPlan, scenario: Scenario, out: Path,  # noqa: PLR0917
+                 supervisor: Supervisor, live: LiveSwarm, ready_timeout_s: float,
+                 say: Callable[[str], None]) -> None:
+    """Vehicles, then the ground station, then the agents; the go once all are up."""
+    say(f"starting the SITL vehicles ({len(plan.robot_ids)})...")
+    ports = _start_vehicles(plan, out, supervisor, ready_timeout_s)
+    say("starting the ground station...")
+    gcs_dir = out / "gcs"
+    gcs = supervisor.start("gcs", swarm_argv(
+        "gcs", "--zenoh-config", str(out / "zenoh.yaml"), "--out", str(gcs_dir),
+        "--robots", ",".join(plan.robot_ids), *gcs_safety_args(scenario),
+        "--no-tui", "--no-rerun"))
+    # Its first status line comes once it is subscribed (the file exists a moment
+    # before): from then on nothing the agents publish is missed.
+    gcs.wait_for(r"gcs: listening", ready_timeout_s)
+    say(f"starting the agents ({len(plan.robot_ids)})...")
+    agents = _start_agents(plan, ports, out, supervisor)
+    for ready, child in enumerate(agents, 1):
+        child.wait_for(r"AGENT-READY", ready_timeout_s)
+        say(f"agents ready {ready}/{len(agents)}")
+    say("waiting for every robot's pose on Zenoh, then the go...")
+    give_go(agents, live, ready_timeout_s)
 
 
 def judge_recording(scenario: Scenario, robot_ids: list[str], field_model: Any,

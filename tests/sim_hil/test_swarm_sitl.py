@@ -18,6 +18,8 @@ import pytest
 import yaml
 from waiting import scaled, wait_for
 
+from drivers.mcap_log.reader import read_log
+from onboard.blackbox import TICK_TOPIC
 from sim_hil.lockstep import run_lockstep
 from sim_hil.scenario import load_scenario
 
@@ -330,3 +332,41 @@ def test_external_vehicles_only_the_light_sensors_are_simulated(tmp_path: Path) 
     finally:
         vehicles.terminate()
         vehicles.wait(timeout=scaled(20.0))
+
+
+# The ground robots of ground_arena, set down 0.2 m apart in a line with a formation that pulls
+# them to 0.08 m (closer than the 0.12 m limit), seeking a source beyond the north edge: the
+# strategy drives them together and into the fence; only the safety filter keeps them apart and
+# inside.
+FORCED = ("field.source_m=[3.0, 0.4]", "controller.formation.spacing_m=0.08",
+          "swarm.positions_m=[[-0.6, -0.3], [-0.6, -0.1], [-0.6, 0.1], [-0.6, 0.3]]",
+          "swarm.initial_heading=[1.0, 0.0]")
+
+
+def test_the_safety_filter_acts_in_process_mode_and_the_recording_shows_it(
+        tmp_path: Path) -> None:
+    overrides = [arg for o in FORCED for arg in ("--set", o)]
+    code, err, pids = run_and_watch(sitl("configs/scenarios/ground_arena.yaml", "--out",
+                                         str(tmp_path), "--duration", "40", "--no-stop-at-goal",
+                                         *overrides))
+    assert code in (0, 1), err  # the source is out of reach: the criteria fail, nothing else
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["recording_complete"], metrics
+    assert metrics["separation_violations"] == 0, metrics
+    assert metrics["fence_violations"] == 0, metrics
+    assert metrics["min_separation_m"] >= 0.12
+    flags: dict[str, int] = {}
+    north = -1e9
+    for path in sorted((tmp_path / "blackbox").glob("blackbox-r*_0000.mcap")):
+        for message in read_log(path).messages:
+            if message.topic != TICK_TOPIC:
+                continue
+            tick = message.json()
+            for name in (tick["safety"] or {}).get("flags", []):
+                flags[name] = flags.get(name, 0) + 1
+            if tick["own_pose"] is not None:
+                north = max(north, tick["own_pose"]["north_m"])
+    assert flags.get("separation_active", 0) > 20, flags
+    assert flags.get("fence_active", 0) > 20, flags
+    assert 1.0 < north < 1.5, north  # it went to the fence, and no further
+    assert_nothing_left(pids)
