@@ -1,6 +1,6 @@
 """Alarms the ground station raises for an operator: pure functions of a robot's status.
 
-Seven conditions matter on a flight day; the first three are each a watchdog on one link:
+Eight conditions matter on a flight day; the first three are each a watchdog on one link:
 
 - a silent robot: nothing heard from it for ``silent_after_s``, or its liveliness token was
   dropped (the Zenoh session closed or the process died). Liveliness is the faster signal;
@@ -16,7 +16,10 @@ Seven conditions matter on a flight day; the first three are each a watchdog on 
 - poses refused: the robot's agent refused neighbour poses (outside the arena, impossible
   speed, poisoned sequence, unknown id) within the last ``refusals_memory_s``;
 - in a real room (when set): a close approach, two robots' latest poses nearer than
-  ``min_separation_m``, and a fence breach, a robot outside the ``fence`` polygon.
+  ``min_separation_m``, and a fence breach, a robot outside the ``fence`` polygon;
+- the robot's own safety filter (docs/safety.md) says it is outside the fence, nearer than
+  its separation to another robot, or boxed in (no velocity meets every constraint), or the
+  robot flies without a safety filter at all: its telemetry flags ``safety_*``.
 
 They are functions of (status, now, thresholds) and nothing else, so they are tested by
 hand-worked cases, and the terminal view, the rerun view and a recorded replay all agree.
@@ -43,6 +46,7 @@ class AlarmKind(StrEnum):
     POSES_REFUSED = "poses refused"
     CLOSE_APPROACH = "close approach"
     FENCE_BREACH = "fence breach"
+    SAFETY = "safety filter"
 
 
 @dataclass(frozen=True)
@@ -145,6 +149,23 @@ def poses_refused(status: RobotStatus, now_s: float, thresholds: AlarmThresholds
                  f"{sum(status.pose_refusals.values())} refused, most {worst}")
 
 
+# The agent's safety flags an operator must see (telemetry ``flags``), in the words shown.
+SAFETY_FLAGS = {
+    "safety_filter_off": "flying without a safety filter",
+    "safety_fence_breach": "outside its fence, holding",
+    "safety_infeasible": "boxed in: no velocity keeps every distance",
+    "safety_too_close": "nearer than its separation to another robot",
+}
+
+
+def safety_filter(status: RobotStatus) -> Alarm | None:
+    """Raised while the robot's telemetry carries one of SAFETY_FLAGS (all of them named)."""
+    said = [text for flag, text in SAFETY_FLAGS.items() if flag in status.flags]
+    if not said:
+        return None
+    return Alarm(AlarmKind.SAFETY, status.robot_id, "; ".join(said))
+
+
 def robot_alarms(
     status: RobotStatus, now_s: float, thresholds: AlarmThresholds
 ) -> tuple[Alarm, ...]:
@@ -153,7 +174,8 @@ def robot_alarms(
     if silent is not None:
         return (silent,)
     found = (low_loop_rate(status, thresholds), autopilot_link_lost(status, now_s, thresholds),
-             duplicate_id(status, now_s), poses_refused(status, now_s, thresholds))
+             duplicate_id(status, now_s), poses_refused(status, now_s, thresholds),
+             safety_filter(status))
     return tuple(alarm for alarm in found if alarm is not None)
 
 

@@ -112,7 +112,8 @@ class TickRecord:
     loop_rate_hz: float
     deadline_overruns: int
     core_started: bool = False  # the mission's fresh core began with this step (see Agent)
-    safety: SafetyRecord | None = None  # the safety filter's view of this step (None: no filter)
+    safety: SafetyRecord | None = None  # the safety filter's view of this step, if it ran
+    safety_filter: bool = False  # this agent has a safety filter (telemetry says when not)
 
 
 @dataclass(frozen=True)
@@ -290,7 +291,7 @@ class Agent:
             t_s=now_s, dt_s=dt, reading=reading, own_pose=pose, neighbours=tuple(neighbours),
             output=out, sent=sent, setpoint_sent=setpoint, autopilot=status,
             loop_rate_hz=stats.rate_hz, deadline_overruns=stats.overruns,
-            core_started=core_started, safety=safety,
+            core_started=core_started, safety=safety, safety_filter=self.safety is not None,
         )
         self.outputs.tick(record)
         return record

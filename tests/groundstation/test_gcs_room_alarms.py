@@ -56,3 +56,18 @@ def test_the_fence_option_parses_and_bad_text_is_a_clear_exit_2() -> None:
     result = CliRunner().invoke(main, ["gcs", "--fence", "0,0 1,1", "--no-tui", "--no-rerun"])
     assert result.exit_code == 2
     assert "--fence" in result.output
+
+
+def test_the_robots_own_safety_flags_alarm_and_say_what_is_wrong() -> None:
+    boxed = robot("r1", 0.0, 0.0)
+    boxed.flags = ("speed_limited", "safety_separation_active", "safety_infeasible",
+                   "safety_too_close")
+    unfiltered = robot("r2", 1.0, 1.0)
+    unfiltered.flags = ("safety_filter_off",)
+    working = robot("r3", -1.0, 1.0)
+    working.flags = ("safety_separation_active", "safety_fence_active")  # it acts: no alarm
+    alarms = swarm_alarms([boxed, unfiltered, working], 10.0, AlarmThresholds())
+    assert kinds(alarms) == {"r1": ["safety filter"], "r2": ["safety filter"], "r3": []}
+    assert alarms["r1"][0].detail == ("boxed in: no velocity keeps every distance; nearer than "
+                                      "its separation to another robot")
+    assert alarms["r2"][0].detail == "flying without a safety filter"

@@ -307,3 +307,14 @@ def test_outside_the_fence_the_agent_holds_and_says_so() -> None:
     assert "safety" in p["outputs"].events[events:]  # type: ignore[attr-defined]
     record = agent.tick(0.3)
     assert tick_record("a", record)["safety"]["flags"] == []
+
+
+def test_telemetry_says_when_a_robot_flies_without_a_safety_filter() -> None:
+    from onboard.wiring import _telemetry_flags
+
+    plain, _ = make_agent()
+    plain.tick(0.0)
+    assert "safety_filter_off" in _telemetry_flags(plain.tick(0.1))
+    safe, _ = safe_agent()
+    safe.tick(0.0)
+    assert "safety_filter_off" not in _telemetry_flags(safe.tick(0.1))
