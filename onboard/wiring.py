@@ -222,6 +222,8 @@ def _telemetry_flags(record: TickRecord) -> tuple[str, ...]:
         flags.append(record.sent.replace(":", "_"))
     if record.safety is not None:
         flags.extend(f"safety_{name}" for name in record.safety.flags)
+    if not record.safety_filter:
+        flags.append("safety_filter_off")  # the ground station alarms on it
     return tuple(flags)
 
 
