@@ -1,9 +1,9 @@
 """Runs the doctor's checks in order and prints each as it ends.
 
 Order: the config first (nothing else can run without it), then the checks that only read
-(light sensor, black box), then the flight controller, then the network, which listens the
-longest. A check that raises unexpectedly is reported as a FAIL of that check, never allowed
-to hide the others' results.
+(the safety filter's settings, light sensor, black box), then the flight controller, then
+the network, which listens the longest. A check that raises unexpectedly is reported as a
+FAIL of that check, never allowed to hide the others' results.
 """
 
 from __future__ import annotations
@@ -30,13 +30,16 @@ from onboard.doctor.network_check import (
     check_network,
 )
 from onboard.doctor.report import CheckResult, echo_result, failed, skipped
+from onboard.doctor.safety_check import CHECK as CHECK_SAFETY
+from onboard.doctor.safety_check import check_safety
 from onboard.doctor.storage_check import CHECK as CHECK_BLACKBOX
 from onboard.doctor.storage_check import check_blackbox
 
-CHECKS = (CHECK_LIGHT, CHECK_BLACKBOX, CHECK_FC, CHECK_SETPOINT, CHECK_ROBOTS, CHECK_GCS,
-          CHECK_CLOCKS)
+CHECKS = (CHECK_SAFETY, CHECK_LIGHT, CHECK_BLACKBOX, CHECK_FC, CHECK_SETPOINT, CHECK_ROBOTS,
+          CHECK_GCS, CHECK_CLOCKS)
 """Every check after ``config``, by name (the names ``--skip`` takes)."""
 GROUPS = {
+    CHECK_SAFETY: (CHECK_SAFETY,),
     CHECK_LIGHT: (CHECK_LIGHT,),
     CHECK_BLACKBOX: (CHECK_BLACKBOX,),
     CHECK_FC: (CHECK_FC, CHECK_SETPOINT),
@@ -87,6 +90,7 @@ def _run_group(head: str, names: tuple[str, ...], config: AgentConfig,
     if not wanted:
         return [skipped(name, "--skip") for name in names]
     runs: dict[str, Callable[[], list[CheckResult]]] = {
+        CHECK_SAFETY: lambda: [check_safety(config)],
         CHECK_LIGHT: lambda: [check_light_sensor(config, options.light_probe, options.light)],
         CHECK_BLACKBOX: lambda: [check_blackbox(config, options.min_free_mb)],
         CHECK_FC: lambda: check_autopilot(config, _autopilot_options(options)),

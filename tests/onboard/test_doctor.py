@@ -126,6 +126,8 @@ def robot_config(tmp_path: Path, vehicle_port: int, zenoh_port: int, profile: st
                                                        "command_ack_s": scaled(0.5)}},
         "light_sensor": {"kind": "bh1750", "bus": 1, "address": 0x23},
         "controller": {"filter": {"kind": "kalman", "relative_noise": 0.05}},
+        "arena": {"polygon": [[-2, -2], [2, -2], [2, 2], [-2, 2]], "margin_m": 1.0},
+        "safety": {"min_separation_m": 0.4, "response_time_s": 1.5},
         "zenoh": zenoh_config(zenoh_port).model_dump(mode="json"),
         "blackbox": {"directory": str(tmp_path / "blackbox")},
     }
@@ -197,7 +199,8 @@ def test_broken_setup_fails_each_check_with_its_fix(
                                              timeout_s=6.0))
     out = capsys.readouterr().out
     assert verdicts(results) == {
-        "config": Verdict.PASS, "light_sensor": Verdict.FAIL, "blackbox": Verdict.FAIL,
+        "config": Verdict.PASS, "safety_filter": Verdict.PASS, "light_sensor": Verdict.FAIL,
+        "blackbox": Verdict.FAIL,
         "flight_control": Verdict.FAIL, "setpoint_path": Verdict.SKIP,
         "zenoh_robots": Verdict.FAIL, "ground_station": Verdict.FAIL, "clocks": Verdict.FAIL,
     }, out
@@ -345,3 +348,19 @@ def test_a_vehicle_that_requires_signing_fails_flight_control_without_the_key(
     assert "no COMMAND_ACK for SET_MESSAGE_INTERVAL SYS_STATUS" in out
     assert "requires MAVLink 2 signing" in out
     assert exit_code(results) == 1
+
+
+def test_the_safety_filter_check_names_every_gap(tmp_path: Path) -> None:
+    from onboard.agent_config import load_agent_config
+    from onboard.doctor.safety_check import check_safety
+
+    bare = robot_config(tmp_path, 1, 2, "ardupilot_blimp", safety={}, arena=None)
+    result = check_safety(load_agent_config(bare))
+    assert result.verdict is Verdict.WARN
+    assert any("min_separation_m" in line for line in result.details)
+    assert any("no arena" in line for line in result.details)
+    assert any("response_time_s" in line for line in result.details)
+    off = robot_config(tmp_path, 1, 2, "ardupilot_blimp", safety={"filter": False})
+    assert "safety filter off" in check_safety(load_agent_config(off)).summary
+    whole = robot_config(tmp_path, 1, 2, "ardupilot_blimp")
+    assert check_safety(load_agent_config(whole)).verdict is Verdict.PASS
