@@ -39,6 +39,7 @@ import numpy as np
 import numpy.typing as npt
 
 from groundstation.robot_status import RobotStatus, natural_sort_key
+from sim_hil.colours import FIELD_COLORMAP, N_HAT_RGB, Q_HAT_RGB
 
 if TYPE_CHECKING:
     import rerun as rr
@@ -141,7 +142,7 @@ class ZColourScale:
         rgba = np.full((len(z), 4), (128, 128, 128, 255), dtype=np.uint8)
         if known.any():
             scaled = (np.log10(z[known]) - self._low) / span if span > 0 else 0.5
-            mapped = colormaps["viridis"](scaled)
+            mapped = colormaps[FIELD_COLORMAP](scaled)
             rgba[known] = (np.asarray(mapped) * 255).astype(np.uint8)
         return rgba
 
@@ -180,8 +181,8 @@ class SwarmRerunView:
             trails = [to_screen(decimate(t, self._max_trail_points)) for t in frame.trails_m]
             rec.log("swarm/trails", rr.LineStrips2D(trails, colors=colours, radii=0.01))
         for name, vectors, colour in (
-            ("n", frame.n_hat, (230, 60, 60)),
-            ("q", frame.q_hat, (60, 120, 230)),
+            ("n", frame.n_hat, N_HAT_RGB),  # the convention of every view (sim_hil.colours)
+            ("q", frame.q_hat, Q_HAT_RGB),
         ):
             known = np.isfinite(vectors).all(axis=1) & np.isfinite(frame.positions_m).all(axis=1)
             rec.log(
