@@ -4,8 +4,10 @@ Built for a swarm of 50 on an ordinary terminal: no borders between rows, one li
 robot, robots with alarms first (then by id, ``blimp2`` before ``blimp10``) and highlighted,
 so a problem is at the top of the screen however many robots are fine. When the screen is
 too short the healthy robots at the bottom are folded into one "... more" line, never the
-alarmed ones. The summary line says how many robots are heard, alive and alarmed, and how
-the ingest and the recording are doing.
+alarmed ones. Each row gives the robot's mission phase (``phase_of``), its position, the
+distance to its nearest robot and its link, loop and field figures. The summary line says
+how long the station has heard the swarm, how many robots are heard, alive, alarmed and in
+each phase, and how the ingest and the recording are doing.
 
 ``render_swarm`` is a pure function of snapshots, so it is tested without a terminal and
 the live loop (rich.live.Live in groundstation.cli) only decides when to call it.
@@ -13,6 +15,7 @@ the live loop (rich.live.Live in groundstation.cli) only decides when to call it
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -72,6 +75,9 @@ def ordered_robots(
 # (header, width, right-aligned). The data columns keep their width (a truncated mode or z
 # would mislead); only the free-text warnings at the end give way on a narrow terminal.
 COLUMNS = (
+    ("phase", 7, False),
+    ("n,e m", 11, True),
+    ("near m", 6, True),
     ("mode", 10, False),
     ("armed", 8, False),
     ("link s", 6, True),
@@ -82,6 +88,43 @@ COLUMNS = (
     ("speed m/s", 9, True),
 )
 ID_WIDTH_MAX = 24
+
+
+def phase_of(status: RobotStatus) -> str:
+    """The mission phase from the robot's telemetry flags (onboard/wiring.py):
+
+    waiting (not in control yet: before the go), done (goal reached), holding (any other
+    hold: no neighbours, no estimate, autopilot lost, fence breach, no own pose), seeking
+    (moving under the strategy), or "-" before any telemetry."""
+    flags = set(status.flags)
+    if not flags and status.loop_rate_hz is None:
+        return MISSING
+    if "hold_autopilot_not_in_control" in flags:
+        return "waiting"
+    if "goal_reached" in flags:
+        return "done"
+    holds = {"no_neighbours", "no_estimate", "hold_no_own_pose", "hold_fence_breach"}
+    if flags & holds or any(f.startswith("hold_autopilot") for f in flags):
+        return "holding"
+    return "seeking"
+
+
+def nearest_robot_m(statuses: Sequence[RobotStatus]) -> dict[str, float]:
+    """Each placed robot's distance to its nearest other placed robot (latest poses)."""
+    placed = [(s.robot_id, s.position_m) for s in statuses if s.position_m is not None]
+    nearest: dict[str, float] = {}
+    for i, (a, pa) in enumerate(placed):
+        for b, pb in placed[i + 1:]:
+            gap = math.dist(pa, pb)  # type: ignore[arg-type]
+            for one in (a, b):
+                nearest[one] = min(nearest.get(one, math.inf), gap)
+    return nearest
+
+
+def _position(status: RobotStatus) -> str:
+    if status.position_m is None:
+        return MISSING
+    return f"{status.position_m[0]:.2f},{status.position_m[1]:.2f}"
 
 
 def _cell(text: str, width: int, right: bool) -> str:
@@ -115,12 +158,14 @@ def render_swarm(
         " " + _cell(name, width, right) for name, width, right in COLUMNS
     )
     lines = [Text(header + "  warnings", style="bold"), Text("─" * (len(header) + 10))]
+    nearest = nearest_robot_m(statuses)
     for status in shown:
-        lines.append(_row(status, alarms.get(status.robot_id, ()), now_s, id_width))
+        lines.append(_row(status, alarms.get(status.robot_id, ()), now_s, id_width,
+                          nearest.get(status.robot_id)))
     hidden = len(robots) - len(shown)
     if hidden:
         lines.append(Text(f"... and {hidden} more robots without alarms", style="dim"))
-    lines.append(summary_line(robots, alarms, summary))
+    lines.append(summary_line(robots, alarms, summary, now_s=now_s))
     if summary.last_bad:
         lines.append(Text(f"last bad message: {summary.last_bad}", style="red"))
     if summary.last_record_failure:
@@ -132,9 +177,14 @@ def render_swarm(
     return Text("\n").join(lines)
 
 
-def _row(status: RobotStatus, robot_alarms: Sequence[Alarm], now_s: float, id_width: int) -> Text:
+def _row(status: RobotStatus, robot_alarms: Sequence[Alarm], now_s: float, id_width: int,
+         nearest_m: float | None) -> Text:
     notes = [f"{a.kind}: {a.detail}" for a in robot_alarms] + list(status.warnings)
+    silent = any(a.kind is AlarmKind.SILENT for a in robot_alarms)
     values = (
+        MISSING if silent else phase_of(status),  # a silent robot's flags are stale
+        _position(status),
+        _fmt(nearest_m, ".2f"),
         status.mode or MISSING,
         "",  # armed: appended with its own colour below
         _fmt(status.link_age_s(now_s), ".1f"),
@@ -161,13 +211,27 @@ def summary_line(
     statuses: Sequence[RobotStatus],
     alarms: Mapping[str, Sequence[Alarm]],
     summary: IngestSummary,
+    *,
+    now_s: float | None = None,
 ) -> Text:
-    """``12 robots, 11 alive, 1 alarmed | 600 msg/s, 0 bad | recording ...``."""
+    """``t 01:23 | 12 robots, 11 alive, 1 alarmed (11 seeking, 1 holding) | 600 msg/s, 0 bad
+    | recording ...``; the time is since the first robot was heard."""
     alive = sum(1 for s in statuses if s.alive is not False and not _silent(alarms, s))
     alarmed = sum(1 for s in statuses if alarms.get(s.robot_id))
     line = Text()
+    if now_s is not None and statuses:
+        elapsed = max(0.0, now_s - min(s.first_heard_s for s in statuses))
+        line.append(f"t {int(elapsed // 60):02d}:{int(elapsed % 60):02d} | ")
     line.append(f"{len(statuses)} robots, {alive} alive, ")
     line.append(f"{alarmed} alarmed", style="bold red" if alarmed else "green")
+    phases: dict[str, int] = {}
+    for status in statuses:
+        if not _silent(alarms, status):
+            phase = phase_of(status)
+            phases[phase] = phases.get(phase, 0) + 1
+    shown = [f"{n} {p}" for p, n in sorted(phases.items()) if p != MISSING]
+    if shown:
+        line.append(f" ({', '.join(shown)})")
     line.append(
         f" | {summary.message_rate_hz:.0f} msg/s, {summary.messages_received} received, "
         f"{summary.messages_recorded} recorded, "

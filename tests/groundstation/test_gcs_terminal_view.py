@@ -78,3 +78,25 @@ def test_an_open_network_is_shown_on_every_status_line() -> None:
 
     assert "OPEN NETWORK" in summary_line([], {}, IngestSummary(open_network=True)).plain
     assert "OPEN NETWORK" not in summary_line([], {}, IngestSummary()).plain
+
+
+def test_rows_give_phase_position_and_nearest_robot_and_the_summary_the_time() -> None:
+    from groundstation.terminal_view import nearest_robot_m, phase_of
+
+    robots = swarm(4)
+    positions = [(0.0, 0.0), (0.3, 0.4), (2.0, 0.0), (-1.25, 1.5)]
+    flags = [(), ("speed_limited",), ("no_neighbours",), ("hold_autopilot_not_in_control",)]
+    for robot, position, flag in zip(robots, positions, flags, strict=True):
+        robot.position_m, robot.flags = position, flag
+    robots[1].first_heard_s = -42.0
+    assert [phase_of(r) for r in robots] == ["seeking", "seeking", "holding", "waiting"]
+    robots[0].flags = ("goal_reached",)
+    assert phase_of(robots[0]) == "done"
+    assert nearest_robot_m(robots)["blimp1"] == 0.5
+    text = render_text(robots, height=None)
+    row = next(line for line in text.splitlines() if line.startswith("blimp4"))
+    assert "waiting" in row
+    assert "-1.25,1.50" in row
+    assert "1.90" in row  # blimp2 at (0.3, 0.4) is its nearest
+    assert "t 02:22 | 4 robots" in text  # 100 s now, first heard at -42 s
+    assert "(1 done, 1 holding, 1 seeking, 1 waiting)" in text
