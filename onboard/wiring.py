@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from drivers.mavlink.driver import MavlinkDriver, SystemClock
+from drivers.mavlink.errors import FenceUploadError
 from drivers.mcap_log.errors import McapLogError
 from drivers.mcap_log.rotation import RotatingMcapLog
 from drivers.mcap_log.writer import ChannelSchema
@@ -298,6 +299,38 @@ def safety_filter_for(config: AgentConfig) -> SafetyFilter | None:
     return None if params is None else SafetyFilter(params)
 
 
+def upload_autopilot_fence(config: AgentConfig, driver: MavlinkDriver) -> None:
+    """The autopilot's own fence, the second layer under the safety filter: the arena polygon
+    uploaded, read back and enabled before the agent may take control.
+
+    Raises FenceUploadError (logged) when it fails: a robot whose second layer is missing
+    must not fly. Skipped, with the reason logged, where the firmware has no fence (ArduPilot
+    Blimp), where there is no arena, or with ``autopilot.fence.upload: false``.
+    """
+    profile = config.autopilot.autopilot_profile
+    if profile.fence is None:
+        log.info("%s: no autopilot fence (%s); the onboard safety filter is the only fence",
+                 config.robot_id, profile.no_fence_reason)
+        return
+    if config.arena is None:
+        log.warning("%s: no arena, so no autopilot fence is uploaded", config.robot_id)
+        return
+    fence = config.autopilot.fence
+    if not fence.upload:
+        log.warning("%s: autopilot.fence.upload is false: the autopilot's own fence is not "
+                    "set; the onboard safety filter is the only fence", config.robot_id)
+        return
+    try:
+        verified = driver.upload_fence(config.arena.polygon, fence.altitude_max_m, fence.action)
+    except FenceUploadError as exc:
+        log.error("%s: refusing to start: %s", config.robot_id, exc)
+        raise
+    log.info("%s: autopilot fence verified: %d vertices about (%.7f, %.7f), action %s, %s",
+             config.robot_id, len(verified.vertices), verified.origin.latitude_deg,
+             verified.origin.longitude_deg, verified.action,
+             ", ".join(f"{k}={v:g}" for k, v in verified.parameters.items()))
+
+
 @contextlib.contextmanager
 def open_agent(config: AgentConfig, go: threading.Event | None = None
                ) -> Iterator[RunningAgent]:
@@ -326,6 +359,7 @@ def open_agent(config: AgentConfig, go: threading.Event | None = None
         recorder = AgentRecorder(config.robot_id, poses, monitoring, blackbox,
                                  config.rates.telemetry_hz)
         driver = stack.enter_context(MavlinkDriver(config.autopilot, clock))
+        upload_autopilot_fence(config, driver)
         light: LightSensor = stack.enter_context(open_light_sensor_for(config, driver, clock))
         source = stack.enter_context(open_relative_positions(config, session, driver))
         neighbours: RelativePositionSource = source

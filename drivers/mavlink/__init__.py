@@ -12,6 +12,7 @@ controller (ArduPilot Rover, Copter, Blimp; PX4), over pymavlink's codec with MA
     commands      COMMAND_ACK and PARAM_VALUE waiting, refusals with the vehicle's reason
     setpoints     the streamed value: speed clamp, stale and link-down watchdogs, messages
     blimp_bridge  the Blimp RC-override bridge set up from the vehicle's parameters
+    fence         the autopilot's own fence: polygon upload, read-back, FENCE_* parameters
     telemetry     typed, validated telemetry values
     geodesy       GPS to the shared frame about a configured origin (ArduPilot's maths)
     transport     pymavlink-style connection strings and non-blocking transports

@@ -43,6 +43,7 @@ class CommandTracker:
     """COMMAND_ACKs, PARAM_VALUEs and STATUSTEXTs from the vehicle, waited on by callers."""
 
     def __init__(self, monotonic: Callable[[], float], statustext_history: int = 64) -> None:
+        self.monotonic = monotonic
         self._monotonic = monotonic
         self._condition = threading.Condition()
         self._acks: dict[int, CommandAck] = {}

@@ -14,6 +14,7 @@ StrictModel: unknown keys are errors). A robot's YAML carries it as::
       arm: false                        # arming is opt-in
       signing: {key_file: /etc/swarm/mavlink.key}
       pose: {source: local_position_ned}  # or {source: global_position_int, origin: {...}}
+      fence: {upload: true, action: null, altitude_max_m: null}  # the autopilot's own fence
 
 Checks that need the profile happen here too: PX4 needs a setpoint stream above 2 Hz and a
 pre-stream longer than 1 s; the Blimp bridge only works from the vehicle's GCS system id.
@@ -204,6 +205,24 @@ class BlimpBridgeConfig(StrictModel):
         )
 
 
+class FenceConfig(StrictModel):
+    """The autopilot's own fence (drivers.mavlink.fence), uploaded before the agent takes control.
+
+    upload: on by default; profiles without an autopilot fence (ArduPilot Blimp, PX4 for now)
+    skip it whatever this says. action: a name of the profile's FENCE_ACTION values
+    (profiles.FenceSupport.actions), None for the profile's default (Copter brake_or_land,
+    Rover hold). altitude_max_m: sets FENCE_ALT_MAX and the max-altitude fence (Copter only).
+    """
+
+    upload: bool = True
+    action: str | None = None
+    altitude_max_m: float | None = Field(None, ge=10.0, le=1000.0)
+    item_timeout_s: float = Field(1.5, gt=0)
+    """One mission-protocol answer; MISSION_COUNT or a download request is resent after it."""
+    transfer_timeout_s: float = Field(10.0, gt=0)
+    """A whole upload or download."""
+
+
 class MavlinkConfig(StrictModel):
     """The MAVLink flight-controller driver's configuration."""
 
@@ -245,6 +264,7 @@ class MavlinkConfig(StrictModel):
     signing: SigningConfig | None = None
     pose: PoseConfig = Field(default_factory=PoseConfig)
     blimp: BlimpBridgeConfig = Field(default_factory=BlimpBridgeConfig)
+    fence: FenceConfig = Field(default_factory=FenceConfig)
 
     @field_validator("connection")
     @classmethod
@@ -288,6 +308,16 @@ class MavlinkConfig(StrictModel):
                     f"pre_stream_s must exceed {profile.pre_stream.min_duration_s:g} "
                     f"s for {profile.name}"
                 )
+        support = profile.fence
+        action = self.fence.action
+        if support is not None and action is not None and action not in support.actions:
+            raise ValueError(
+                f"fence.action {action!r} is not a {profile.name} FENCE_ACTION "
+                f"({', '.join(support.actions)})"
+            )
+        altitude_max_m = self.fence.altitude_max_m
+        if support is not None and altitude_max_m is not None and not support.has_altitude_max:
+            raise ValueError(f"fence.altitude_max_m: {profile.name} has no FENCE_ALT_MAX")
         if (
             profile.velocity_command is VelocityCommand.RC_CHANNELS_OVERRIDE
             and self.system_id != self.blimp.gcs_system_id

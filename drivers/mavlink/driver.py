@@ -27,17 +27,25 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 from drivers.mavlink import profiles as pf
 from drivers.mavlink.blimp_bridge import bridge_from_vehicle
 from drivers.mavlink.commands import CommandTracker
 from drivers.mavlink.config import MavlinkConfig
 from drivers.mavlink.errors import (
+    FenceUploadError,
     HeartbeatTimeoutError,
     LinkNotUpError,
     MavlinkError,
     ModeNotReachedError,
+)
+from drivers.mavlink.fence import (
+    MAV_PARAM_TYPE_REAL32,
+    FenceClient,
+    VerifiedFence,
+    fence_parameters,
+    polygon_to_vertices,
 )
 from drivers.mavlink.geodesy import GeodeticOrigin, geodetic_to_local_ne
 from drivers.mavlink.link import LinkHealth, LinkState
@@ -56,6 +64,7 @@ from onboard.interfaces import Clock, Pose2D
 
 RELEASE_OVERRIDE_REPEATS = 3
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MAV_CMD_REQUEST_MESSAGE = 512
 IMMEDIATE_SEND_MAX_RATE_HZ = 50.0
 """A new command is sent at once (not at the next stream tick) at most this often."""
 
@@ -398,6 +407,78 @@ class MavlinkDriver:
             timeouts.parameter_s,
             timeouts.command_attempts,
         )
+
+    def set_parameter(self, name: str, value: float, param_type: int = MAV_PARAM_TYPE_REAL32
+                      ) -> float:
+        """PARAM_SET until the vehicle's PARAM_VALUE echo; returns the value it now holds
+        (which may differ: the vehicle refuses out-of-range values by echoing the old one)."""
+        self._require_connected()
+        timeouts = self.config.timeouts
+        return self._commands.read_parameter(
+            name,
+            lambda: self._send(
+                lambda c: c.param_set_send(
+                    self._target(), self.config.target_component, name.encode("ascii"),
+                    float(value), param_type,
+                )
+            ),
+            timeouts.parameter_s,
+            timeouts.command_attempts,
+        )
+
+    def upload_fence(
+        self,
+        polygon_ne_m: Sequence[tuple[float, float]],
+        altitude_max_m: float | None = None,
+        action: str | None = None,
+    ) -> VerifiedFence:
+        """Upload an inclusion polygon (north/east metres in the swarm's frame) as the
+        autopilot's fence, read it back, and set FENCE_TYPE, FENCE_ACTION, FENCE_ENABLE = 1
+        (and FENCE_ALT_MAX). Raises FenceUploadError naming the step that failed."""
+        support = self.profile.fence
+        if support is None:
+            raise FenceUploadError("unsupported", self.profile.no_fence_reason or self.profile.name)
+        try:
+            self._require_connected()
+        except LinkNotUpError as exc:
+            raise FenceUploadError("upload", str(exc)) from None
+        action_name, parameters = fence_parameters(support, action, altitude_max_m)
+        origin = self._fence_origin()
+        vertices = polygon_to_vertices(polygon_ne_m, origin)
+        fence = self.config.fence
+        client = FenceClient(
+            self._send, self._vehicle.mission, self._clock.monotonic,
+            target_system=self._target(), target_component=self.config.target_component,
+            own_system=self.config.system_id, own_component=self.config.component_id,
+            item_timeout_s=fence.item_timeout_s, transfer_timeout_s=fence.transfer_timeout_s,
+        )
+        client.upload_and_enable(vertices, parameters, self.set_parameter)
+        return VerifiedFence(
+            tuple((float(n), float(e)) for n, e in polygon_ne_m), vertices, origin,
+            parameters, action_name,
+        )
+
+    def _fence_origin(self) -> GeodeticOrigin:
+        """The geodetic origin of the frame the swarm's polygon is in: the configured shared
+        origin for GPS poses, else the vehicle's EKF origin (GPS_GLOBAL_ORIGIN, asked for)."""
+        if self.config.pose.source == "global_position_int" and self._origin is not None:
+            return self._origin
+        if self._vehicle.ekf_origin is None:
+            try:
+                self._command("REQUEST_MESSAGE GPS_GLOBAL_ORIGIN", MAV_CMD_REQUEST_MESSAGE,
+                              float(message_id("GPS_GLOBAL_ORIGIN")))
+            except MavlinkError as exc:
+                raise FenceUploadError("origin", f"vehicle has no EKF origin: {exc}") from None
+        deadline_s = self._clock.monotonic() + self.config.timeouts.parameter_s
+        with self._lock:
+            while self._vehicle.ekf_origin is None:
+                remaining_s = deadline_s - self._clock.monotonic()
+                if remaining_s <= 0:
+                    raise FenceUploadError(
+                        "origin", "no GPS_GLOBAL_ORIGIN from the vehicle: set its EKF origin first"
+                    )
+                self._lock.wait(remaining_s)
+            return self._vehicle.ekf_origin
 
     def _command(
         self, name: str, command: int, *params: float, attempts: int | None = None

@@ -139,3 +139,16 @@ class TelemetryRejectedError(MavlinkError, ValueError):
         self.message_type = message_type
         self.reason = reason
         super().__init__(f"{message_type} rejected: {reason}")
+
+
+class FenceUploadError(MavlinkError):
+    """The autopilot's fence could not be uploaded, read back or enabled.
+
+    stage names the step that failed (origin, upload, download, verify, parameter,
+    unsupported) and reason says how, in words a log line can carry.
+    """
+
+    def __init__(self, stage: str, reason: str) -> None:
+        self.stage = stage
+        self.reason = reason
+        super().__init__(f"autopilot fence {stage} failed: {reason}")

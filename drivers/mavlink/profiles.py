@@ -156,6 +156,24 @@ class PreStream:
 
 
 @dataclass(frozen=True)
+class FenceSupport:
+    """The autopilot's own geofence, as the driver uploads it and the SITL vehicle enforces it.
+
+    ArduPilot (libraries/AC_Fence/AC_Fence.cpp, AC_Fence.h): FENCE_ENABLE, FENCE_TYPE (bit 0
+    max altitude, Copter only; bit 2 polygons), FENCE_ACTION per vehicle, FENCE_ALT_MAX
+    (Copter only). ``actions`` names each FENCE_ACTION value; ``action_modes`` is the mode a
+    breach switches to (None: report only, or disarm for ``terminate``).
+    """
+
+    actions: Mapping[str, int]
+    default_action: str
+    action_modes: Mapping[int, str | None]
+    type_default: int
+    """FENCE_TYPE's firmware default (AC_FENCE_TYPE_DEFAULT)."""
+    has_altitude_max: bool
+
+
+@dataclass(frozen=True)
 class AutopilotProfile:
     """One flight stack as the driver drives it and the SITL vehicle impersonates it."""
 
@@ -180,6 +198,10 @@ class AutopilotProfile:
     turns a skid-steer vehicle in place: a stop must carry the current yaw instead."""
     parameters: Mapping[str, float] = field(default_factory=lambda: MappingProxyType({}))
     """Default values of the parameters this profile's behaviour depends on."""
+    fence: FenceSupport | None = None
+    """The autopilot's own fence, None where the driver does not upload one."""
+    no_fence_reason: str = ""
+    """Why ``fence`` is None, in one line (logged at start)."""
 
     def custom_mode(self, mode_name: str) -> int:
         """HEARTBEAT custom_mode of a named mode; KeyError names the known modes."""
@@ -253,6 +275,20 @@ ARDUPILOT_ROVER = AutopilotProfile(
         parameter=None, default_s=3.0, action="target not received last 3secs, stopping"
     ),
     mode_param_style=ModeParamStyle.ARDUPILOT,
+    # Rover/fence.cpp (FailsafeAction) and AC_Fence.cpp FENCE_ACTION{Rover}; no FENCE_ALT_MAX
+    # (a Copter/Sub/Plane-only parameter); FENCE_TYPE default circle | polygon.
+    fence=FenceSupport(
+        actions=_modes(
+            report_only=0, rtl_or_hold=1, hold=2, smart_rtl_or_rtl_or_hold=3,
+            smart_rtl_or_hold=4, terminate=5, loiter_or_hold=6,
+        ),
+        default_action="hold",
+        action_modes=MappingProxyType(
+            {0: None, 1: "RTL", 2: "HOLD", 3: "SMART_RTL", 4: "SMART_RTL", 5: None, 6: "LOITER"}
+        ),
+        type_default=6,
+        has_altitude_max=False,
+    ),
 )
 
 ARDUPILOT_COPTER = AutopilotProfile(
@@ -302,6 +338,20 @@ ARDUPILOT_COPTER = AutopilotProfile(
     ),
     mode_param_style=ModeParamStyle.ARDUPILOT,
     parameters=MappingProxyType({"GUID_TIMEOUT": 3.0}),
+    # ArduCopter/fence.cpp and AC_Fence.cpp FENCE_ACTION{Copter}; FENCE_TYPE default
+    # max altitude | circle | polygon.
+    fence=FenceSupport(
+        actions=_modes(
+            report_only=0, rtl_or_land=1, land=2, smart_rtl_or_rtl_or_land=3,
+            brake_or_land=4, smart_rtl_or_land=5,
+        ),
+        default_action="brake_or_land",
+        action_modes=MappingProxyType(
+            {0: None, 1: "RTL", 2: "LAND", 3: "SMART_RTL", 4: "BRAKE", 5: "SMART_RTL"}
+        ),
+        type_default=7,
+        has_altitude_max=True,
+    ),
 )
 
 ARDUPILOT_BLIMP = AutopilotProfile(
@@ -327,6 +377,8 @@ ARDUPILOT_BLIMP = AutopilotProfile(
         action="override lapses to the radio (radio failsafe -> LAND if FS_THR is enabled)",
     ),
     mode_param_style=ModeParamStyle.ARDUPILOT,
+    # AC_Fence_config.h / AC_Fence.cpp: Blimp builds AC_Fence's dummy methods only.
+    no_fence_reason="ArduPilot Blimp has no fence: AC_Fence is built as dummy methods, no FENCE_*",
     # GCS_Common.cpp handle_rc_channels_override: 'if (msg.sysid != sysid_my_gcs()) return;'.
     # The parameter is SYSID_MYGCS up to 4.6 and MAV_GCS_SYSID from 4.7, default 255.
     gcs_sysid_parameter="MAV_GCS_SYSID",
@@ -380,6 +432,7 @@ PX4 = AutopilotProfile(
     mode_param_style=ModeParamStyle.PX4,
     pre_stream=PreStream(min_duration_s=1.0, min_rate_hz=2.0),
     parameters=MappingProxyType({"COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 0.0}),
+    no_fence_reason="PX4 geofence (GF_ACTION) not yet supported by the driver (docs/firmware.md)",
 )
 
 PROFILES: Mapping[str, AutopilotProfile] = MappingProxyType(

@@ -26,6 +26,8 @@ from dataclasses import replace
 from drivers.mavlink import profiles as pf
 from drivers.mavlink.commands import CommandTracker
 from drivers.mavlink.errors import ProfileMismatchError, TelemetryRejectedError
+from drivers.mavlink.fence import MISSION_MESSAGES, MissionInbox
+from drivers.mavlink.geodesy import GeodeticOrigin
 from drivers.mavlink.link import LinkMonitor, LinkState, RateMeter
 from drivers.mavlink.telemetry import (
     Attitude,
@@ -107,6 +109,10 @@ class VehicleState:
         self.frames_signed = False
         """Some frame of the link carried a signature (whether or not we check them)."""
         self.last_foreign_source: tuple[str, int] | None = None
+        self.mission = MissionInbox(commands.monotonic)
+        """Fence mission-protocol messages, for drivers.mavlink.fence.FenceClient."""
+        self.ekf_origin: GeodeticOrigin | None = None
+        """The vehicle's GPS_GLOBAL_ORIGIN (its LOCAL_POSITION_NED origin), once heard."""
         self._commands = commands
         self._log = log
         self._connection = connection
@@ -159,6 +165,7 @@ class VehicleState:
         with self.lock:
             self.monitor.close()
             self.lock.notify_all()
+        self.mission.close()
 
     def handle(self, message: Message, now_s: float) -> bool:
         """One decoded frame (or BAD_DATA) from the link; True if it was the vehicle's
@@ -238,6 +245,10 @@ class VehicleState:
             self._commands.on_statustext(text)
         elif message_type == "COMMAND_ACK":
             self._commands.on_command_ack(int(message.command), int(message.result), now_s)
+        elif message_type in MISSION_MESSAGES:
+            self.mission.put(message)
+        elif message_type == "GPS_GLOBAL_ORIGIN":
+            self._on_gps_global_origin(message)
         elif message_type == "PARAM_VALUE":
             name = message.param_id
             if isinstance(name, bytes):
@@ -246,6 +257,17 @@ class VehicleState:
             if not math.isfinite(value):
                 raise TelemetryRejectedError("PARAM_VALUE", f"{name} is {value}")
             self._commands.on_param_value(str(name).rstrip("\x00"), value, now_s)
+
+    def _on_gps_global_origin(self, message: Message) -> None:
+        latitude_deg = int(message.latitude) / 1e7
+        longitude_deg = int(message.longitude) / 1e7
+        try:
+            origin = GeodeticOrigin(latitude_deg, longitude_deg)
+        except ValueError as exc:
+            raise TelemetryRejectedError("GPS_GLOBAL_ORIGIN", str(exc)) from None
+        with self.lock:
+            self.ekf_origin = origin
+            self.lock.notify_all()
 
     def _store(self, **latest: object) -> None:
         with self.lock:

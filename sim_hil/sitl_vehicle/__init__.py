@@ -3,8 +3,9 @@
 A SITL vehicle is the stand-in for a flight controller on the bench: it answers the driver in
 drivers/mavlink/ and common ground software (MAVProxy, MAVSDK, QGroundControl) the way the
 autopilot it impersonates does (HEARTBEAT, SYS_STATUS, parameters, commands and their ACKs,
-mode and arming rules, the guided/offboard timeout, the Blimp's RC override), while a vehicle
-model from sim_hil.vehicles (integrator, blimp, unicycle) moves it in real time. Code proven
+mode and arming rules, the guided/offboard timeout, the Blimp's RC override, the Copter and
+Rover geofence with its breach action), while a vehicle model from sim_hil.vehicles
+(integrator, blimp, unicycle) moves it in real time. Code proven
 against it should need no change to fly on the real autopilot.
 
 Every vehicle of a fleet reports its position in one shared frame (x = north, y = east,

@@ -420,6 +420,20 @@ class AutopilotRules:
         elif "RTL" in self.profile.modes:
             self._enter_mode("RTL")
 
+    def on_fence_breach(self, action: int) -> None:
+        """A new fence breach while armed: FENCE_ACTION's mode (profiles.FenceSupport), or
+        disarm for Rover's terminate; report only does nothing (ArduCopter/fence.cpp,
+        Rover/fence.cpp). A breach while disarmed is only reported."""
+        support = self.profile.fence
+        if support is None or not self.armed:
+            return
+        mode = support.action_modes.get(action)
+        if mode is not None:
+            self._enter_mode(mode)
+        elif support.actions.get("terminate") == action:
+            self.armed = False
+            self._target = None
+
     def _offboard_lost(self) -> None:
         action = int(self.params.get("COM_OBL_RC_ACT", 0.0))
         mode = _PX4_OFFBOARD_LOSS_MODES.get(action)

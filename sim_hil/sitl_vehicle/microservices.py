@@ -2,8 +2,10 @@
 
 Ground software runs these at connect and waits on them, so silence would stall it:
 - Mission protocol: QGroundControl and MAVProxy download the mission, fence and rally
-  lists. The SITL vehicle has none of each: MISSION_COUNT 0 of the type asked for; uploads
-  are refused with MISSION_ACK UNSUPPORTED, a clear with MISSION_ACK ACCEPTED.
+  lists. The SITL vehicle flies no mission and has no rally points: MISSION_COUNT 0 of the
+  type asked for; uploads are refused with MISSION_ACK UNSUPPORTED, a clear with
+  MISSION_ACK ACCEPTED. The fence of a Copter or Rover is real (sim_hil.sitl_vehicle.fence);
+  Blimp and PX4 vehicles answer fence requests here, as empty.
 - MAVFTP (FILE_TRANSFER_PROTOCOL): MAVProxy fetches parameters over FTP first
   (@PARAM/param.pck) and falls back to PARAM_REQUEST_LIST only after a NAK. Every request is
   NAKed (FileNotFound for opens and listings, UnknownCommand otherwise) except the session

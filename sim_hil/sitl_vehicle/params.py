@@ -134,6 +134,17 @@ def profile_parameters(
             _int("SYS_AUTOSTART", 10016, MAV_PARAM_TYPE_INT32),
         ]
     specs = _ardupilot_common(system_id, gcs_system_id)
+    if profile.fence is not None:
+        # AC_Fence.cpp var_info: ENABLE 0, TYPE AC_FENCE_TYPE_DEFAULT, ACTION 1 (RTL), and
+        # ALT_MAX 100 m (10..1000) on Copter only.
+        specs += [
+            ParameterSpec("FENCE_ENABLE", MAV_PARAM_TYPE_INT8, 0, 0, 1),
+            ParameterSpec("FENCE_TYPE", MAV_PARAM_TYPE_INT8, profile.fence.type_default, 0, 15),
+            ParameterSpec("FENCE_ACTION", MAV_PARAM_TYPE_INT8, 1, 0,
+                          max(profile.fence.actions.values())),
+        ]
+        if profile.fence.has_altitude_max:
+            specs.append(_real("FENCE_ALT_MAX", 100.0, 10.0, 1000.0))
     if profile.name == "ardupilot_copter":
         specs.append(_real("GUID_TIMEOUT", shared.pop("GUID_TIMEOUT", 3.0), 0.1, 5.0))
         specs.append(_real("WPNAV_SPEED", 1000.0, 10.0, 2000.0))

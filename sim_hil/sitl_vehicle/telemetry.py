@@ -91,6 +91,9 @@ class VehicleSnapshot:
     custom_mode: int
     in_velocity_mode: bool
     prearm_ok: bool
+    fence_present: bool = False
+    fence_enabled: bool = False
+    fence_breached: bool = False
 
 
 class TelemetrySchedule:
@@ -221,10 +224,15 @@ class MessageFactory:
         )
         # ArduPilot reports the fence healthy (not breached) even with no fence present or
         # enabled (GCS_Common.cpp update_sensor_status_flags); MAVProxy reads a missing
-        # health bit as a breach.
-        health |= _M.MAV_SYS_STATUS_GEOFENCE
+        # health bit as a breach. Present and enabled follow AC_Fence::sys_status_present and
+        # sys_status_enabled; a breach clears the health bit (sys_status_failed).
+        fence = _M.MAV_SYS_STATUS_GEOFENCE
+        if not snapshot.fence_breached:
+            health |= fence
+        present = SENSOR_BITS | (fence if snapshot.fence_present else 0)
+        enabled = SENSOR_BITS | (fence if snapshot.fence_enabled else 0)
         return _M.MAVLink_sys_status_message(
-            SENSOR_BITS, SENSOR_BITS, health, 100, 12600, -1, 100, 0, 0, 0, 0, 0, 0
+            present, enabled, health, 100, 12600, -1, 100, 0, 0, 0, 0, 0, 0
         )
 
     def local_position_ned(self, snapshot: VehicleSnapshot) -> MavlinkMessage:

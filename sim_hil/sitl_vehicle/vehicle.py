@@ -9,7 +9,9 @@ thread and one clock. The constructor opens nothing; ``open()`` binds the port.
 
 Test hooks, each modelled on a real fault: ``cut_link(seconds)`` (the radio goes quiet
 both ways, the vehicle flies on under its own failsafes), ``fail_prearm(reason)`` (a pre-arm
-check fails, so arming is refused with that reason unless forced). ``applied_setpoints``
+check fails, so arming is refused with that reason unless forced), ``drop_fence_requests(n)``
+(a lossy radio loses the next n fence item requests; the vehicle asks again) and
+``ignore_fence_protocol()`` (firmware that never answers the fence protocol). ``applied_setpoints``
 records when each command reached the physics, for the latency benchmark.
 """
 
@@ -36,6 +38,14 @@ from sim_hil.sitl_vehicle.autopilot import (
 )
 from sim_hil.sitl_vehicle.commands import CommandHandler, Params
 from sim_hil.sitl_vehicle.config import SitlVehicleConfig
+from sim_hil.sitl_vehicle.fence import (
+    BREACH_TEXT,
+    FENCE_ACTION_REPORT_ONLY,
+    FENCE_TYPE_POLYGON,
+    MAV_MISSION_TYPE_FENCE,
+    FenceMonitor,
+    FenceStore,
+)
 from sim_hil.sitl_vehicle.frame import SharedFrame
 from sim_hil.sitl_vehicle.microservices import ftp_reply, mission_reply, timesync_reply
 from sim_hil.sitl_vehicle.params import ParameterTable, profile_parameters
@@ -53,6 +63,7 @@ _LOG = logging.getLogger(__name__)
 _SET_MODE_COMMAND_ID = 11  # ArduPilot ACKs SET_MODE as COMMAND_ACK(command = 11)
 _APPLIED_SETPOINT_HISTORY = 20_000
 _MAV_SEVERITY_WARNING = 4
+_MAV_SEVERITY_NOTICE = 5
 _SIGNING_ARMED_TEXT = "ERROR: Won't setup signing when armed"  # newer ArduPilot's words
 
 
@@ -134,6 +145,8 @@ class SitlVehicle:
         self.handler_errors = 0
         self.ftp_requests = 0  # MAVFTP requests answered (all NAKed: see microservices)
         self.signing_setups = 0  # SETUP_SIGNING messages taken (a key set or signing off)
+        self.fence = FenceStore()
+        self.fence_monitor = FenceMonitor()
         self._handlers: dict[str, Callable[[MavlinkMessage, float], None]] = {
             "COMMAND_LONG": self._handle_command,
             "COMMAND_INT": self._handle_command,
@@ -141,9 +154,14 @@ class SitlVehicle:
             "SET_POSITION_TARGET_LOCAL_NED": self._handle_position_target,
             "RC_CHANNELS_OVERRIDE": self._handle_rc_override,
             "REQUEST_DATA_STREAM": self._handle_data_stream,
-            "MISSION_REQUEST_LIST": lambda m, _t: self._reply_with(mission_reply(m)),
-            "MISSION_COUNT": lambda m, _t: self._reply_with(mission_reply(m)),
-            "MISSION_CLEAR_ALL": lambda m, _t: self._reply_with(mission_reply(m)),
+            "MISSION_REQUEST_LIST": self._handle_mission,
+            "MISSION_COUNT": self._handle_mission,
+            "MISSION_CLEAR_ALL": self._handle_mission,
+            "MISSION_ITEM_INT": self._handle_mission,
+            "MISSION_ITEM": self._handle_mission,
+            "MISSION_REQUEST_INT": self._handle_mission,
+            "MISSION_REQUEST": self._handle_mission,
+            "MISSION_ACK": self._handle_mission,
             "FILE_TRANSFER_PROTOCOL": self._handle_ftp,
             "SETUP_SIGNING": self._handle_setup_signing,
             "TIMESYNC": lambda m, _t: self._reply_with(timesync_reply(m, time.monotonic_ns())),
@@ -237,8 +255,51 @@ class SitlVehicle:
         with self._lock:
             self.rules.prearm_failure = reason
 
+    def drop_fence_requests(self, count: int) -> None:
+        """Lose the next ``count`` fence item requests (the vehicle re-requests after 1 s)."""
+        with self._lock:
+            self.fence.drop_requests = count
+
+    def ignore_fence_protocol(self, ignore: bool = True) -> None:
+        """Answer no fence mission message at all."""
+        with self._lock:
+            self.fence.silent = ignore
+
+    # ---------------------------------------------------------------- the fence
+    def _fence_flags(self) -> tuple[bool, bool, bool]:
+        """(present, checked, enabled) as AC_Fence: present = polygon type configured and a
+        polygon stored; checked = present and FENCE_ENABLE; enabled (the SYS_STATUS bit)
+        also needs an action other than report only."""
+        if self.profile.fence is None:
+            return False, False, False
+        params = self.params
+        present = bool(int(params.get("FENCE_TYPE", 0)) & FENCE_TYPE_POLYGON) and bool(
+            self.fence.inclusion_polygons()
+        )
+        checked = present and params.get("FENCE_ENABLE", 0.0) == 1.0
+        report_only = int(params.get("FENCE_ACTION", 0)) == FENCE_ACTION_REPORT_ONLY
+        return present, checked, checked and not report_only
+
+    def _check_fence(self, now_s: float) -> None:
+        if self.profile.fence is None:
+            return
+        for reply in self.fence.update(now_s):
+            self._send(reply)
+        _present, checked, _enabled = self._fence_flags()
+        north, east, down = self.position_ned_m
+        position = self.frame.to_geodetic(north, east, down)
+        time_boot_ms = int((now_s - self._boot_s) * 1000)
+        polygons = self.fence.inclusion_polygons() if checked else []
+        if self.fence_monitor.check(
+            (position.latitude_deg, position.longitude_deg), polygons, checked, time_boot_ms
+        ):
+            self.rules.on_fence_breach(int(self.params.get("FENCE_ACTION", 0)))
+            self.rules.statustexts.append((_MAV_SEVERITY_NOTICE, BREACH_TEXT))
+            self._send(self.fence_monitor.fence_status())
+
     # ---------------------------------------------------------------- the loop's calls
     def snapshot(self, now_s: float) -> VehicleSnapshot:
+        present, _checked, enabled = self._fence_flags()
         return VehicleSnapshot(
             time_boot_s=now_s - self._boot_s,
             position_ned_m=self.position_ned_m,
@@ -249,6 +310,9 @@ class SitlVehicle:
             custom_mode=self.rules.custom_mode,
             in_velocity_mode=self.rules.in_velocity_mode,
             prearm_ok=self.rules.prearm_failure is None,
+            fence_present=present,
+            fence_enabled=enabled,
+            fence_breached=self.fence_monitor.breached,
         )
 
     @property
@@ -263,9 +327,13 @@ class SitlVehicle:
                 # The process stalled (debugger, overloaded host): resume rather than
                 # replaying a second of physics in a burst.
                 self._next_step_s = now_s
+            stepped = False
             while self._next_step_s <= now_s:
                 self._step(dt_s, self._next_step_s, now_s)
                 self._next_step_s += dt_s
+                stepped = True
+            if stepped:
+                self._check_fence(now_s)
             self._flush_statustexts()
 
     def _step(self, dt_s: float, step_s: float, now_s: float) -> None:
@@ -290,6 +358,9 @@ class SitlVehicle:
                 snapshot = self.snapshot(now_s)
                 for name in names:
                     self._send(self.factory.build(name, snapshot))
+                if "SYS_STATUS" in names and self._fence_flags()[1]:
+                    # ArduPilot streams FENCE_STATUS with SYS_STATUS while a fence is enabled.
+                    self._send(self.fence_monitor.fence_status())
 
     def receive(self, now_s: float) -> None:
         """Read and handle every datagram waiting on the port."""
@@ -391,6 +462,14 @@ class SitlVehicle:
         self._decoders.clear()  # every peer's next datagram is checked with the new key
         self.signing_setups += 1
         _LOG.info("vehicle %d: signing %s", self.system_id, "off" if disable else "key set")
+
+    def _handle_mission(self, message: MavlinkMessage, now_s: float) -> None:
+        fence = int(getattr(message, "mission_type", 0)) == MAV_MISSION_TYPE_FENCE
+        if fence and self.profile.fence is not None:
+            for reply in self.fence.handle(message, now_s):
+                self._send(reply)
+        else:
+            self._reply_with(mission_reply(message))
 
     def _handle_ftp(self, message: MavlinkMessage, _now_s: float) -> None:
         self.ftp_requests += 1

@@ -327,3 +327,52 @@ def test_mavsdk_discovers_and_arms_a_blimp_but_cannot_fly_it_offboard() -> None:
             assert vehicle.velocity_ned_mps[:2] == (0.0, 0.0)
         finally:
             sdk.destroy()
+
+
+@pytest.mark.parametrize("profile", ["ardupilot_rover", "ardupilot_copter"])
+def test_mavproxy_fence_list_shows_the_fence_our_driver_uploaded(
+    profile: str, tmp_path: Path
+) -> None:
+    """Our driver uploads the fence; MAVProxy's own fence module (`fence list`, typed on its
+    console after it has connected) downloads and prints the same vertices, and reads the
+    SYS_STATUS geofence bits as a present, enabled, unbreached fence."""
+    from drivers.mavlink.config import MavlinkConfig
+    from drivers.mavlink.driver import MavlinkDriver
+
+    config = SitlFleetConfig(vehicles=(SitlVehicleConfig(profile=profile),))
+    with SitlFleet(config) as fleet:
+        vehicle = fleet.vehicles[0]
+        driver_config = MavlinkConfig.model_validate(
+            {"connection": f"udpout:127.0.0.1:{vehicle.port}", "profile": profile}
+        )
+        with MavlinkDriver(driver_config) as driver:
+            verified = driver.upload_fence([(-5.0, -5.0), (5.0, -5.0), (5.0, 5.0), (-5.0, 5.0)])
+        # Interactive (commands on stdin), unlike start_mavproxy: `--cmd` runs before the
+        # vehicle is detected, and MAVProxy drops that early fence listing.
+        process = subprocess.Popen(
+            [mavproxy_executable(), f"--master=udpout:127.0.0.1:{vehicle.port}",
+             f"--state-basedir={tmp_path}", "--nowait"],
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.PIPE, text=True,
+            cwd=tmp_path, env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        )
+        try:
+            output = LineReader(process)
+            output.wait_for(r"Detected vehicle 1:1", 90.0)
+            output.wait_for(r"fence enabled", 30.0)
+            output.wait_for(r"Received \d+ parameters", 90.0)
+            assert process.stdin is not None
+            process.stdin.write("fence list\n")
+            process.stdin.flush()
+            output.wait_for(r"Saved 4 fence items", 30.0)
+            listed = [
+                (float(m.group(1)), float(m.group(2)))
+                for line in output.lines
+                if (m := re.match(r"^5001 0 (-?[\d.]+) (-?[\d.]+) .*p1=4\.0", line))
+            ]
+            assert listed == [
+                pytest.approx((v.latitude_deg, v.longitude_deg), abs=1e-9)
+                for v in verified.vertices
+            ]
+            assert not any("fence breach" in line for line in output.lines)
+        finally:
+            stop_mavproxy(process)
