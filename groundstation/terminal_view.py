@@ -115,7 +115,7 @@ def nearest_robot_m(statuses: Sequence[RobotStatus]) -> dict[str, float]:
     nearest: dict[str, float] = {}
     for i, (a, pa) in enumerate(placed):
         for b, pb in placed[i + 1:]:
-            gap = math.dist(pa, pb)  # type: ignore[arg-type]
+            gap = math.dist(pa, pb)
             for one in (a, b):
                 nearest[one] = min(nearest.get(one, math.inf), gap)
     return nearest
