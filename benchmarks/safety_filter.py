@@ -66,6 +66,8 @@ def main() -> None:
     f = SafetyFilter(params)
     valid = np.ones((1, k), dtype=bool)
     others_v = np.zeros((1, k, 2))  # the neighbours' velocities, from their poses
+    own_band = np.array([[0.8, 2.5]])  # a blimp's altitude band; the others' the same
+    others_band = np.broadcast_to(own_band[:, None, :], (1, k, 2)).copy()
     cases = {
         "free": (np.array([[0.2, 0.1]]), np.array([[0.0, 0.0]]), ring(k, 3.0, 4.0, rng)),
         "active": (np.array([[0.3, 0.05]]), np.array([[1.3, 0.0]]), ring(k, 0.5, 0.9, rng)),
@@ -82,7 +84,7 @@ def main() -> None:
         solve_p50, solve_p99 = timed(
             lambda u=u, p=p, o=offsets, v=own_v: safe_velocity_of(
                 u[0, 0], u[0, 1], p[0, 0], p[0, 1], v[0, 0], v[0, 1], o, others_v, valid, 0,
-                edges, 0.5, 0.3, 3.0, 0.3, 0, 0.1, 1.5, 0.4), args.ticks)
+                edges, 0.5, 0.3, 3.0, 0.3, 0, 0.1, 1.5, 0.4, own_band, others_band), args.ticks)
         flags = f.apply(u, p, offsets, valid, velocities_mps=own_v,
                         others_velocities_mps=others_v).flags[0]
         print(f"  {name:<10}{apply_p50:>9.1f}us{apply_p99:>6.1f}us{solve_p50:>9.1f}us"

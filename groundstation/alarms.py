@@ -192,7 +192,8 @@ def fence_breach(status: RobotStatus, fence: Arena | None) -> Alarm | None:
 
 def close_approaches(statuses: list[RobotStatus], now_s: float,
                      thresholds: AlarmThresholds) -> dict[str, Alarm]:
-    """For each robot of a pair closer than min_separation_m (both not silent), the alarm
+    """For each robot of a pair closer than min_separation_m (both not silent, their altitude
+    bands not known to be apart: a blimp over a ground robot is no close approach), the alarm
     naming its nearest such neighbour."""
     limit = thresholds.min_separation_m
     if limit is None:
@@ -202,6 +203,8 @@ def close_approaches(statuses: list[RobotStatus], now_s: float,
     nearest: dict[str, tuple[float, str]] = {}
     for i, a in enumerate(placed):
         for b in placed[i + 1:]:
+            if bands_apart(a.altitude_band_m, b.altitude_band_m):
+                continue
             gap = math.dist(a.position_m, b.position_m)  # type: ignore[arg-type]
             if gap < limit:
                 for one, other in ((a, b), (b, a)):
@@ -210,6 +213,11 @@ def close_approaches(statuses: list[RobotStatus], now_s: float,
     return {robot_id: Alarm(AlarmKind.CLOSE_APPROACH, robot_id,
                             f"{gap:.2f} m from {other} (minimum {limit:.2f} m)")
             for robot_id, (gap, other) in nearest.items()}
+
+
+def bands_apart(a: tuple[float, float] | None, b: tuple[float, float] | None) -> bool:
+    """Whether two robots' altitude bands are known not to overlap (as onboard.safety)."""
+    return a is not None and b is not None and (a[1] < b[0] or b[1] < a[0])
 
 
 def swarm_alarms(

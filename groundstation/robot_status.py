@@ -49,6 +49,7 @@ class RobotStatus:
     liveliness_changed_s: float | None = None
     position_m: Vector2 | None = None
     velocity_mps: Vector2 | None = None
+    altitude_band_m: Vector2 | None = None  # from its pose; None: not said
     pose_heard_s: float | None = None
     mode: str | None = None
     armed: bool | None = None

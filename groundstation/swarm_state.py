@@ -77,6 +77,7 @@ class SwarmState:
             if isinstance(message, PoseMessage):
                 status.position_m = (message.north_m, message.east_m)
                 status.velocity_mps = (message.vn_mps, message.ve_mps)
+                status.altitude_band_m = message.altitude_band_m
                 status.pose_heard_s = received_s
                 status.trail_m.append(status.position_m)
                 self._note_session(status, message.session_id, received_s)

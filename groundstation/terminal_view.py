@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from rich.console import RenderableType
 from rich.text import Text
 
-from groundstation.alarms import Alarm, AlarmKind
+from groundstation.alarms import Alarm, AlarmKind, bands_apart
 from groundstation.robot_status import RobotStatus, natural_sort_key
 
 MISSING = "-"
@@ -110,12 +110,16 @@ def phase_of(status: RobotStatus) -> str:
 
 
 def nearest_robot_m(statuses: Sequence[RobotStatus]) -> dict[str, float]:
-    """Each placed robot's distance to its nearest other placed robot (latest poses)."""
-    placed = [(s.robot_id, s.position_m) for s in statuses if s.position_m is not None]
+    """Each placed robot's distance to its nearest other placed robot (latest poses), among
+    those whose altitude bands may overlap (a blimp passing over a ground robot is not near)."""
+    placed = [s for s in statuses if s.position_m is not None]
     nearest: dict[str, float] = {}
-    for i, (a, pa) in enumerate(placed):
-        for b, pb in placed[i + 1:]:
-            gap = math.dist(pa, pb)
+    for i, sa in enumerate(placed):
+        for sb in placed[i + 1:]:
+            if bands_apart(sa.altitude_band_m, sb.altitude_band_m):
+                continue
+            a, b = sa.robot_id, sb.robot_id
+            gap = math.dist(sa.position_m, sb.position_m)  # type: ignore[arg-type]
             for one in (a, b):
                 nearest[one] = min(nearest.get(one, math.inf), gap)
     return nearest

@@ -26,7 +26,10 @@ Safety, documented and logged:
   (``hold:fence_breach``, or a return towards the fence). Its flags go to telemetry and the
   black box, and a change of its alarming ones (fence_breach, too_close, infeasible) is an
   event. The core's own setpoint is logged unchanged: re-execution checks the core;
-- the speed limit is the core's; the MAVLink driver clamps again at its own limit.
+- the speed limit is the core's; the MAVLink driver clamps again at its own limit;
+- the robot's altitude band (its safety filter's ``altitude_band_m``) goes out with every
+  pose it publishes, so that the others keep no separation from a robot that passes over or
+  under them; a neighbour's band comes with its pose (unknown: kept apart).
 The mission starts at the first go (start trigger): the agent takes control, holds for that
 step (its inputs predate the blocking mode change) and runs a fresh core from the initial
 heading from the next step on, as the simulator starts at t = 0; the black box marks that
@@ -41,7 +44,7 @@ import logging
 import math
 import threading
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 import numpy as np
@@ -177,10 +180,12 @@ class Agent:
         take_control_when: Callable[[AutopilotStatus], bool] = lambda _s: True,
         safety: SafetyFilter | None = None,
         robots: RobotOffsetSource | None = None,
+        altitude_band_m: tuple[float, float] | None = None,
     ) -> None:
         """safety: the filter between the core and the autopilot (None: none, said in the
         log by the wiring); robots: every tracked robot for its separation (default: the
-        neighbours the core senses, which may be fewer)."""
+        neighbours the core senses, which may be fewer); altitude_band_m: the band the robot
+        flies in, published with its poses (default: its safety filter's)."""
         self.robot_id = robot_id
         self.period_s = 1.0 / control_hz
         self.params = params
@@ -203,6 +208,10 @@ class Agent:
         self.safety = safety
         self.robots = robots
         self._safety_alarms: frozenset[str] = frozenset()
+        if altitude_band_m is None and safety is not None:
+            altitude_band_m = safety.params.altitude_band_m
+        self.altitude_band_m = altitude_band_m
+        """The band published with the own pose (None: not said, the others keep apart)."""
 
     def run(self, stop: threading.Event, duration_s: float | None = None) -> LoopStats:
         """Tick at the control rate until ``stop`` is set (or ``duration_s`` has passed)."""
@@ -286,7 +295,8 @@ class Agent:
         if sent != "velocity":
             stats.holds[sent] = stats.holds.get(sent, 0) + 1
         if pose is not None:
-            self.outputs.pose(pose, now_s)
+            self.outputs.pose(pose if self.altitude_band_m is None else replace(
+                pose, altitude_band_m=self.altitude_band_m), now_s)
         record = TickRecord(
             t_s=now_s, dt_s=dt, reading=reading, own_pose=pose, neighbours=tuple(neighbours),
             output=out, sent=sent, setpoint_sent=setpoint, autopilot=status,
@@ -307,11 +317,14 @@ class Agent:
                            dtype=np.float64).reshape(1, len(robots), 2)
         velocities = np.array([[(r.vn_mps, r.ve_mps) for r in robots]],
                               dtype=np.float64).reshape(1, len(robots), 2)
+        bands = np.array([[r.altitude_band_m or (math.nan, math.nan) for r in robots]],
+                         dtype=np.float64).reshape(1, len(robots), 2)
         out = self.safety.apply(np.array([setpoint], dtype=np.float64),
                                 np.array([[pose.north_m, pose.east_m]]), offsets,
                                 np.ones((1, len(robots)), dtype=bool),
                                 velocities_mps=np.array([[pose.vn_mps, pose.ve_mps]]),
-                                others_velocities_mps=velocities)
+                                others_velocities_mps=velocities,
+                                others_altitude_bands_m=bands)
         flags = tuple(safety_flag_names(int(out.flags[0])))
         nearest, clearance = float(out.nearest_neighbour_m[0]), float(out.fence_clearance_m[0])
         record = SafetyRecord(flags, nearest if math.isfinite(nearest) else None,

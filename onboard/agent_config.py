@@ -12,6 +12,7 @@
     controller: {...}                        # onboard.config.ControllerConfig, as in scenarios
     arena: {polygon: [[-2, -2], [2, -2], [2, 2], [-2, 2]], margin_m: 1.0}   # the room
     safety: {min_separation_m: 0.4, fence_margin_m: 0.3}  # onboard.config.SafetyConfig
+                                             # altitude_band_m: the vehicle kind's by default
     rates: {control_hz: 20, pose_hz: 20, telemetry_hz: 10}
     zenoh: {swarm_id: lab, session: {kind: embedded},           # drivers.zenoh_link.config
             security: {kind: mtls, ...}}       # required: mtls, or {kind: none} said out loud
@@ -37,6 +38,7 @@ from drivers.zenoh_link.config import ZenohConfig
 from drivers.zenoh_link.keys import validate_id
 from drivers.zenoh_link.policy import AllVisible, NeighbourPolicy
 from onboard.config import (
+    DEFAULT_ALTITUDE_BANDS_M,
     ArenaConfig,
     ConfigError,
     ControllerConfig,
@@ -146,6 +148,25 @@ class AgentConfig(StrictModel):
     zenoh: ZenohConfig = Field(default_factory=ZenohConfig)
     blackbox: BlackBoxConfig = Field(default_factory=BlackBoxConfig)
     start: StartConfig = Field(default_factory=StartConfig)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _altitude_band_of_kind(cls, document: Any) -> Any:
+        """safety.altitude_band_m, when not given, is the vehicle kind's
+        (DEFAULT_ALTITUDE_BANDS_M), written into the config: the safety filter keeps by it
+        and the agent publishes it with its poses (onboard.agent)."""
+        if not isinstance(document, dict):
+            return document
+        kind = document.get("vehicle_kind", cls.model_fields["vehicle_kind"].default)
+        band = DEFAULT_ALTITUDE_BANDS_M.get(kind) if isinstance(kind, str) else None
+        safety = document.get("safety", {})
+        if band is None:
+            return document  # an unknown kind: the field's own validation names it
+        if isinstance(safety, dict) and safety.get("altitude_band_m") is None:
+            return {**document, "safety": {**safety, "altitude_band_m": band}}
+        if isinstance(safety, SafetyConfig) and safety.altitude_band_m is None:
+            return {**document, "safety": safety.model_copy(update={"altitude_band_m": band})}
+        return document
 
     @field_validator("robot_id")
     @classmethod

@@ -18,16 +18,25 @@ and the ``safety:`` section (the safety filter between the core and the autopilo
 counts as too close), shared the same way:
 
     safety: {filter: true, min_separation_m: 0.5, separation_buffer_m: 0.1,
-             fence_margin_m: 0.3, barrier_rate_hz: 3.0, breach_action: hold}
+             fence_margin_m: 0.3, barrier_rate_hz: 3.0, breach_action: hold,
+             altitude_band_m: [0.8, 2.5]}
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Annotated, Any, Literal, TypeVar
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    model_validator,
+)
 
 from onboard.arena import Arena
 from onboard.core import CoreParams, FilterParams
@@ -182,6 +191,34 @@ class ArenaConfig(StrictModel):
         return Arena(tuple((float(n), float(e)) for n, e in self.polygon), self.margin_m)
 
 
+def _altitude_band(band: tuple[float, float]) -> tuple[float, float]:
+    low, high = band
+    if not (math.isfinite(low) and math.isfinite(high)):
+        raise ValueError("an altitude band must be two finite heights [low, high] in metres")
+    if low > high:
+        raise ValueError(f"an altitude band is [low, high]: {low} is above {high}")
+    if not (ALTITUDE_BAND_LIMITS_M[0] <= low and high <= ALTITUDE_BAND_LIMITS_M[1]):
+        raise ValueError(f"an altitude band must lie within {list(ALTITUDE_BAND_LIMITS_M)} m")
+    return (float(low), float(high))
+
+
+# The heights a band may span [m]: below and above these a height is a unit mistake.
+ALTITUDE_BAND_LIMITS_M = (-1000.0, 10000.0)
+AltitudeBand = Annotated[tuple[float, float], AfterValidator(_altitude_band)]
+"""[low, high] heights above the floor [m] the robot's body (envelope, hull) can occupy."""
+
+# Each vehicle kind's altitude band [m] when a config gives none: a ground robot's body
+# stands up to 0.5 m high (a TurtleBot 3 is 0.19 m, a Jackal 0.25 m; room for a mast); a
+# blimp holds its altitude above 0.8 m (its 0.35 m envelope clear of a ground robot's 0.5 m
+# with 0.3 m for altitude-hold error) and under a 2.5 m ceiling; a multirotor the same, up to
+# 3 m. Robots whose bands overlap are kept apart; the others pass over one another.
+DEFAULT_ALTITUDE_BANDS_M: dict[str, tuple[float, float]] = {
+    "ground_robot": (0.0, 0.5),
+    "blimp": (0.8, 2.5),
+    "multirotor": (0.8, 3.0),
+}
+
+
 class SafetyConfig(StrictModel):
     """The safety filter (onboard/safety, docs/safety.md) and the separation that counts.
 
@@ -213,6 +250,10 @@ class SafetyConfig(StrictModel):
         None, ge=0, le=30, description="the vehicle's velocity time constant: each barrier "
         "is shortened by what the robot still coasts towards it (this times its closing "
         "speed); None: the vehicle's own (a scenario's blimp time_constant_s), else 0")
+    altitude_band_m: AltitudeBand | None = Field(
+        None, description="[low, high] heights [m] this robot's body occupies: two robots "
+        "whose bands do not overlap pass over one another and keep no separation; None: the "
+        "vehicle kind's (DEFAULT_ALTITUDE_BANDS_M; an agent config fills it in at load)")
 
     def params(self, fence: Arena | None, max_speed_mps: float | None,
                response_time_s: float = 0.0) -> SafetyParams | None:
@@ -228,7 +269,7 @@ class SafetyConfig(StrictModel):
             return_speed_mps=self.return_speed_mps,
             response_time_s=(response_time_s if self.response_time_s is None
                              else self.response_time_s),
-            too_close_m=self.min_separation_m,
+            too_close_m=self.min_separation_m, altitude_band_m=self.altitude_band_m,
         )
 
 

@@ -6,7 +6,9 @@ takes them as constructor arguments and cannot tell which it has.
 
 Frames and units: positions and velocities are 2-D in the swarm's shared horizontal frame,
 x = north, y = east (local NED from a common origin, as with motion capture indoors or GPS
-converted to a configured origin outdoors), in metres and metres per second.
+converted to a configured origin outdoors), in metres and metres per second. Heights enter
+only as altitude bands, [low, high] metres above the floor a robot's body occupies: robots
+whose bands do not overlap pass over one another (onboard.safety).
 """
 
 from __future__ import annotations
@@ -43,15 +45,20 @@ class LightSensor(Protocol):
     def close(self) -> None: ...
 
 
+AltitudeBand = tuple[float, float]
+
+
 @dataclass(frozen=True)
 class Pose2D:
-    """A vehicle's position and velocity in the shared frame at a time on the sender's clock."""
+    """A vehicle's position and velocity in the shared frame at a time on the sender's clock,
+    and, in a pose a robot publishes, the altitude band it flies in (None: not said)."""
 
     north_m: float
     east_m: float
     vn_mps: float
     ve_mps: float
     timestamp_s: float
+    altitude_band_m: AltitudeBand | None = None
 
 
 class OwnPoseSource(Protocol):
@@ -63,8 +70,8 @@ class OwnPoseSource(Protocol):
 @dataclass(frozen=True)
 class NeighbourOffset:
     """A neighbour's position relative to this agent, r_j − r_i, in the shared frame, and
-    its own velocity there when its pose says (NaN: unknown; the core never reads it, the
-    safety filter does: geometry, not field data)."""
+    its own velocity there and its altitude band when its pose says (NaN, None: unknown;
+    the core never reads them, the safety filter does: geometry, not field data)."""
 
     robot_id: str
     north_m: float
@@ -72,6 +79,7 @@ class NeighbourOffset:
     age_s: float
     vn_mps: float = math.nan
     ve_mps: float = math.nan
+    altitude_band_m: AltitudeBand | None = None
 
 
 class RelativePositionSource(Protocol):

@@ -373,7 +373,7 @@ def open_agent(config: AgentConfig, go: threading.Event | None = None
             control_hz=config.rates.control_hz, light=light, own_pose=driver,
             neighbours=neighbours, autopilot=MavlinkAutopilot(driver), clock=clock,
             outputs=recorder, take_control_when=start_trigger(config.start, go),
-            safety=safety, robots=source,
+            safety=safety, robots=source, altitude_band_m=config.safety.altitude_band_m,
         )
         try:
             yield RunningAgent(agent, recorder, blackbox.paths)

@@ -34,6 +34,8 @@ def load_or_exit(path: Path, overrides: list[str]) -> Scenario:
 
 
 def write_outputs(result: object, out: Path) -> None:
+    import numpy as np
+
     from sim_hil.lockstep import SimulationResult
     from sim_hil.metrics import closest_approach
     from sim_hil.plot import plot_trajectories
@@ -55,7 +57,8 @@ def write_outputs(result: object, out: Path) -> None:
         title=f"{scenario.name}: {scenario.description}"[:90],
         z_desired=scenario.controller.z_desired if level else None,
         fence=scenario.arena.arena() if scenario.arena is not None else None,
-        closest_approach=closest_approach(result.trajectory.positions_m),
+        closest_approach=closest_approach(result.trajectory.positions_m,
+                                           np.array(scenario.altitude_bands_m())),
     )
 
 

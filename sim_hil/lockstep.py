@@ -6,7 +6,7 @@ Each step, at t = k·dt:
   3. the core (onboard.core.ActivePerception, the code the robots run) returns setpoints;
   4. the safety filter (onboard.safety, the robots' own) keeps them apart and inside the
      fence, from each agent's position and every other agent within reach (the poses a robot
-     tracks, whatever its sensing graph);
+     tracks, whatever its sensing graph) whose altitude band overlaps its own;
   5. the vehicle models move under those setpoints for dt.
 Deterministic for a given scenario and seed: no clocks, one seeded Generator.
 """
@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numba import njit
@@ -32,9 +32,16 @@ from sim_hil.scenario import (
     RandomPlacement,
     Scenario,
     UnicycleVehicle,
+    VehicleConfig,
 )
 from sim_hil.sensing import SimulatedSensing
-from sim_hil.vehicles import BlimpVehicles, IntegratorVehicles, UnicycleVehicles, VehicleModel
+from sim_hil.vehicles import (
+    BlimpVehicles,
+    IntegratorVehicles,
+    MixedVehicles,
+    UnicycleVehicles,
+    VehicleModel,
+)
 
 FloatArray = NDArray[np.float64]
 
@@ -79,8 +86,24 @@ def initial_yaw_rad(scenario: Scenario) -> float:
 
 
 def make_vehicles(scenario: Scenario, positions_m: FloatArray) -> VehicleModel:
-    v = scenario.vehicle
+    """The scenario's vehicle model for every robot; with ``robots:`` giving some their own,
+    one model per distinct vehicle config, each moving its robots (MixedVehicles)."""
     yaw = np.full(len(positions_m), initial_yaw_rad(scenario))
+    if scenario.robots is None:
+        return vehicle_model(scenario.vehicle, positions_m, yaw)
+    groups: dict[VehicleConfig, list[int]] = {}
+    for i in range(len(positions_m)):
+        groups.setdefault(scenario.vehicle_of(i), []).append(i)
+    if len(groups) == 1:
+        return vehicle_model(next(iter(groups)), positions_m, yaw)
+    return MixedVehicles([
+        (vehicle_model(config, positions_m[members], yaw[members]), np.array(members))
+        for config, members in groups.items()
+    ])
+
+
+def vehicle_model(v: VehicleConfig, positions_m: FloatArray, yaw: FloatArray) -> VehicleModel:
+    """One model for robots at ``positions_m`` with yaw ``yaw``."""
     if isinstance(v, IntegratorVehicle):
         return IntegratorVehicles(positions_m, yaw)
     if isinstance(v, BlimpVehicle):
@@ -171,6 +194,17 @@ class LockstepSimulation:
         self.step_index = 0
         params = scenario.safety_params()
         self.safety = SafetyFilter(params) if params is not None else None
+        # Robots of a mixed swarm brake by their own vehicle's response time: one filter per
+        # distinct one (a swarm of one kind has one, the call of every earlier version).
+        self.safety_groups: list[tuple[SafetyFilter, NDArray[np.int64]]] = []
+        if self.safety is not None:
+            groups: dict[float, list[int]] = {}
+            for i in range(self.count):
+                groups.setdefault(scenario.safety_response_time_s(i), []).append(i)
+            self.safety_groups = [
+                (SafetyFilter(replace(self.safety.params, response_time_s=response_s)),
+                 np.array(members)) for response_s, members in groups.items()]
+        self.altitude_bands_m = np.array(scenario.altitude_bands_m(), dtype=np.float64)
         self.last_safety: SafetyOutput | None = None
 
     def step(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
@@ -182,7 +216,7 @@ class LockstepSimulation:
         out = self.core.step(readings, offsets, table.valid, self.dt)
         setpoint = out.setpoint
         if self.safety is not None:
-            self.last_safety = self._safe(setpoint, positions)
+            self.last_safety = self.safe_setpoints(setpoint, positions)
             setpoint = self.last_safety.setpoint
         self.vehicles.step(setpoint, self.dt)
         self.step_index += 1
@@ -192,7 +226,9 @@ class LockstepSimulation:
             raise DivergenceError(self.step_index, escaped)
         return positions, out.q_hat, out.n_hat, setpoint
 
-    def _safe(self, setpoint: FloatArray, positions: FloatArray) -> SafetyOutput:
+    def safe_setpoints(self, setpoint: FloatArray, positions: FloatArray) -> SafetyOutput:
+        """The safety filter of every robot on this step's setpoints (each its own band and
+        response time), against every other robot within reach."""
         assert self.safety is not None
         params = self.safety.params
         fastest = float(np.hypot(setpoint[:, 0], setpoint[:, 1]).max(initial=0.0))
@@ -201,8 +237,23 @@ class LockstepSimulation:
         reach = params.search_range_m(fastest if math.isfinite(fastest) else 0.0)
         others, valid, ids = near_offsets(positions, reach)
         velocities = self.vehicles.velocities_mps
-        return self.safety.apply(setpoint, positions, others, valid,
-                                 velocities_mps=velocities, others_velocities_mps=velocities[ids])
+        bands = self.altitude_bands_m
+        if len(self.safety_groups) == 1:
+            return self.safety.apply(setpoint, positions, others, valid,
+                                     velocities_mps=velocities,
+                                     others_velocities_mps=velocities[ids],
+                                     altitude_bands_m=bands, others_altitude_bands_m=bands[ids])
+        out = SafetyOutput(np.empty_like(setpoint), np.zeros(self.count, dtype=np.uint8),
+                           np.empty(self.count), np.empty(self.count))
+        for safety, i in self.safety_groups:
+            part = safety.apply(setpoint[i], positions[i], others[i], valid[i],
+                                velocities_mps=velocities[i],
+                                others_velocities_mps=velocities[ids[i]],
+                                altitude_bands_m=bands[i], others_altitude_bands_m=bands[ids[i]])
+            out.setpoint[i], out.flags[i] = part.setpoint, part.flags
+            out.nearest_neighbour_m[i], out.fence_clearance_m[i] = (part.nearest_neighbour_m,
+                                                                    part.fence_clearance_m)
+        return out
 
     def edges(self) -> list[tuple[int, int]]:
         table = self.graph.neighbours(self.vehicles.positions_m)

@@ -18,9 +18,11 @@ way:
   run whose recording lost data cannot be judged a success, whatever its criteria say
   (None for ``swarm sim``, which records nothing);
 - verdict: "success", "criteria_failed" or "recording_incomplete", in metrics.json;
-- min_separation_m: the smallest distance between two robots' centres over all pairs and all
-  states (None with one robot); separation_violations: states x pairs closer than the
-  scenario's safety.min_separation_m (0 when none is set);
+- min_separation_m: the smallest horizontal distance between two robots' centres over all
+  pairs and all states (None with one robot); separation_violations: states x pairs closer
+  than the scenario's safety.min_separation_m (0 when none is set). Both count only pairs
+  whose altitude bands overlap: a blimp passing over a ground robot is not a close approach
+  (the filter keeps no separation there either; docs/safety.md);
 - fence_violations: states x robots outside the arena polygon (its margin is for pose
   plausibility, not the fence); time_outside_fence_s: how long any robot was outside.
   Criteria may bound both (max_separation_violations, max_fence_violations).
@@ -89,8 +91,15 @@ class MetricsAccumulator:
     """Feed states in time order with ``add``; ``result`` evaluates the criteria."""
 
     def __init__(self, criteria: CriteriaConfig, source_m: FloatArray, z_desired: float, *,
-                 fence: Arena | None = None, min_separation_m: float | None = None) -> None:
+                 fence: Arena | None = None, min_separation_m: float | None = None,
+                 altitude_bands_m: FloatArray | None = None) -> None:
+        """altitude_bands_m: (N, 2) each robot's [low, high]; only pairs whose bands overlap
+        count for separation (None: every pair)."""
         self.criteria = criteria
+        self.altitude_bands_m = (None if altitude_bands_m is None
+                                 else np.asarray(altitude_bands_m, dtype=np.float64))
+        self._pairs: tuple[NDArray[np.intp], NDArray[np.intp]] | None = None
+        self._pairs_count = 0
         self.fence = fence
         self.min_separation_limit_m = min_separation_m
         self.min_separation_m: float | None = None
@@ -141,14 +150,23 @@ class MetricsAccumulator:
         """The scenario's criteria, with its fence (arena) and minimum separation."""
         return cls(scenario.criteria, source_m, scenario.controller.z_desired,
                    fence=scenario.fence().arena(),
-                   min_separation_m=scenario.safety.min_separation_m)
+                   min_separation_m=scenario.safety.min_separation_m,
+                   altitude_bands_m=np.array(scenario.altitude_bands_m()))
+
+    def _separation_pairs(self, count: int) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+        if self._pairs is None or self._pairs_count != count:
+            if self.altitude_bands_m is not None and len(self.altitude_bands_m) != count:
+                raise ValueError(f"altitude bands of {len(self.altitude_bands_m)} robots, a "
+                                 f"state of {count}")
+            self._pairs, self._pairs_count = overlapping_pairs(count, self.altitude_bands_m), count
+        return self._pairs
 
     def _add_safety(self, t_s: float, positions_m: FloatArray) -> None:
-        """Pairwise separation and the fence, at this state."""
+        """Pairwise separation (of robots in overlapping bands) and the fence, at this state."""
         count = len(positions_m)
         if count >= 2:
             gaps = positions_m[:, None, :] - positions_m[None, :, :]
-            rows, cols = np.triu_indices(count, k=1)
+            rows, cols = self._separation_pairs(count)
             distances = np.hypot(gaps[..., 0], gaps[..., 1])[rows, cols]
             if np.isfinite(distances).any():
                 closest = float(np.nanmin(distances))
@@ -216,15 +234,31 @@ class MetricsAccumulator:
         )
 
 
-def closest_approach(positions_m: FloatArray) -> tuple[FloatArray, FloatArray] | None:
-    """The two positions of the closest pair of robots over (T, N, 2) states, for the plot."""
+def closest_approach(positions_m: FloatArray, altitude_bands_m: FloatArray | None = None,
+                     ) -> tuple[FloatArray, FloatArray] | None:
+    """The two positions of the closest pair of robots over (T, N, 2) states, for the plot
+    (of the pairs whose altitude bands, (N, 2), overlap; None: every pair)."""
     states, count = positions_m.shape[:2]
     if count < 2 or states == 0:
         return None
-    rows, cols = np.triu_indices(count, k=1)
+    rows, cols = overlapping_pairs(count, altitude_bands_m)
+    if len(rows) == 0:
+        return None
     gaps = positions_m[:, rows, :] - positions_m[:, cols, :]
     distances = np.hypot(gaps[..., 0], gaps[..., 1])
     if not np.isfinite(distances).any():
         return None
     t, k = np.unravel_index(int(np.nanargmin(distances)), distances.shape)
     return positions_m[t, rows[k]], positions_m[t, cols[k]]
+
+
+def overlapping_pairs(count: int, altitude_bands_m: FloatArray | None,
+                      ) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """(rows, cols) of the pairs i < j of ``count`` robots whose altitude bands (N, 2) overlap
+    (touching counts; None: every pair), the pairs that can collide."""
+    rows, cols = np.triu_indices(count, k=1)
+    if altitude_bands_m is None:
+        return rows, cols
+    low, high = altitude_bands_m[:, 0], altitude_bands_m[:, 1]
+    apart = (high[rows] < low[cols]) | (high[cols] < low[rows])
+    return rows[~apart], cols[~apart]

@@ -19,17 +19,29 @@ configs/scenarios/README.md; the schema below is the authority.
     sensing: {light_noise_relative: 0.0, dropout_probability: 0.0, position_noise_m: 0.0}
     run: {dt_s: 0.01, duration_s: 20.0}
     criteria: {kind: source_seeking, goal_radius_m: 0.2}
+
+A mixed swarm (blimps over ground robots) gives each robot its own vehicle model, autopilot
+profile and altitude band in ``robots:``, one entry per robot in the swarm's order; a key an
+entry leaves out is the scenario's (``vehicle``, ``process.autopilot_profile``, the band of
+the robot's vehicle kind):
+
+    robots:
+      - {vehicle: {kind: blimp}, autopilot_profile: ardupilot_copter}
+      - {vehicle: {kind: unicycle}, autopilot_profile: ardupilot_rover, altitude_band_m: [0, 0.4]}
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
 from pydantic import Field, model_validator
 
 from onboard.config import (
+    DEFAULT_ALTITUDE_BANDS_M,
+    AltitudeBand,
     ArenaConfig,
     ControllerConfig,
     LevelCurve,
@@ -191,6 +203,18 @@ VehicleConfig = Annotated[
     IntegratorVehicle | BlimpVehicle | UnicycleVehicle, Field(discriminator="kind")
 ]
 
+# The agent config's vehicle_kind each model stands for (onboard.agent_config): its default
+# altitude band and what process mode tells the agent. The paper's point agents move in the
+# plane, as ground robots do.
+AGENT_VEHICLE_KINDS: dict[str, str] = {
+    "integrator": "ground_robot",
+    "blimp": "blimp",
+    "unicycle": "ground_robot",
+}
+assert set(AGENT_VEHICLE_KINDS.values()) <= set(DEFAULT_ALTITUDE_BANDS_M)
+
+AutopilotProfile = Literal["ardupilot_rover", "ardupilot_copter", "ardupilot_blimp", "px4"]
+
 
 # ---------------------------------------------------------------- sensing, run, criteria
 class SensingConfig(StrictModel):
@@ -251,9 +275,8 @@ class ProcessConfig(StrictModel):
         description="rate each robot publishes its pose to the others (at most once per "
         "control tick); the own pose is read from the autopilot every tick regardless",
     )
-    autopilot_profile: Literal["ardupilot_rover", "ardupilot_copter", "ardupilot_blimp", "px4"] = (
-        "ardupilot_copter"
-    )
+    autopilot_profile: AutopilotProfile = Field(
+        "ardupilot_copter", description="every robot's, unless its robots: entry gives its own")
     zenoh_mode: Literal["peer", "router"] = Field(
         "peer",
         description="peer: the embedded default, every process a peer on loopback, no router; "
@@ -288,6 +311,17 @@ class ProcessConfig(StrictModel):
     )
 
 
+class RobotConfig(StrictModel):
+    """One robot of a mixed swarm: what it leaves out is the scenario's."""
+
+    vehicle: VehicleConfig | None = Field(None, description="default: the scenario's vehicle")
+    autopilot_profile: AutopilotProfile | None = Field(
+        None, description="process mode; default: process.autopilot_profile")
+    altitude_band_m: AltitudeBand | None = Field(
+        None, description="[low, high] heights [m] its body occupies; default: "
+        "safety.altitude_band_m, else its vehicle kind's (onboard.config)")
+
+
 # ---------------------------------------------------------------- the scenario
 class Scenario(StrictModel):
     name: str = Field(min_length=1)
@@ -298,6 +332,9 @@ class Scenario(StrictModel):
     swarm: SwarmConfig
     graph: GraphConfig = Field(default_factory=CompleteGraph)
     vehicle: VehicleConfig = Field(default_factory=IntegratorVehicle)
+    robots: tuple[RobotConfig, ...] | None = Field(
+        None, description="one entry per robot, in the swarm's order: its own vehicle, "
+        "autopilot profile and altitude band (a mixed swarm); None: the scenario's for all")
     controller: ControllerConfig = Field(default_factory=ControllerConfig)
     sensing: SensingConfig = Field(default_factory=SensingConfig)
     run: RunConfig
@@ -313,14 +350,52 @@ class Scenario(StrictModel):
         "the default one) and min_separation_m")
     process: ProcessConfig = Field(default_factory=ProcessConfig)
 
-    def safety_params(self) -> SafetyParams | None:
-        """The safety filter every robot of this scenario runs (None: off, or nothing to keep)."""
-        return self.safety.params(self.fence().arena(), self.controller.speed_limit.max_speed_mps,
-                                  self.vehicle_response_time_s())
+    def safety_params(self, robot: int = 0) -> SafetyParams | None:
+        """The safety filter robot ``robot`` runs (None: off, or nothing to keep). The robots
+        of a mixed swarm differ only in their response time and altitude band."""
+        params = self.safety.params(self.fence().arena(),
+                                    self.controller.speed_limit.max_speed_mps,
+                                    self.vehicle_response_time_s(robot))
+        if params is None:
+            return None
+        return replace(params, altitude_band_m=self.altitude_band_m(robot))
 
-    def vehicle_response_time_s(self) -> float:
-        """The vehicle model's velocity time constant (0 for those that follow at once)."""
-        return self.vehicle.time_constant_s if isinstance(self.vehicle, BlimpVehicle) else 0.0
+    def safety_response_time_s(self, robot: int) -> float:
+        """The response time robot ``robot``'s filter brakes by: safety.response_time_s, else
+        its vehicle's."""
+        given = self.safety.response_time_s
+        return self.vehicle_response_time_s(robot) if given is None else given
+
+    def vehicle_of(self, robot: int) -> VehicleConfig:
+        """Robot ``robot``'s vehicle model (its robots: entry's, else the scenario's)."""
+        own = None if self.robots is None else self.robots[robot].vehicle
+        return self.vehicle if own is None else own
+
+    def autopilot_profile_of(self, robot: int) -> AutopilotProfile:
+        own = None if self.robots is None else self.robots[robot].autopilot_profile
+        return self.process.autopilot_profile if own is None else own
+
+    def agent_vehicle_kind(self, robot: int) -> str:
+        """The agent config's vehicle_kind for robot ``robot``."""
+        return AGENT_VEHICLE_KINDS[self.vehicle_of(robot).kind]
+
+    def altitude_band_m(self, robot: int) -> tuple[float, float]:
+        """[low, high] of robot ``robot``: its entry's, safety.altitude_band_m, or its kind's."""
+        own = None if self.robots is None else self.robots[robot].altitude_band_m
+        if own is not None:
+            return own
+        if self.safety.altitude_band_m is not None:
+            return self.safety.altitude_band_m
+        return DEFAULT_ALTITUDE_BANDS_M[self.agent_vehicle_kind(robot)]
+
+    def altitude_bands_m(self) -> list[tuple[float, float]]:
+        """Every robot's altitude band, in the swarm's order."""
+        return [self.altitude_band_m(i) for i in range(self.swarm.count)]
+
+    def vehicle_response_time_s(self, robot: int = 0) -> float:
+        """Robot ``robot``'s velocity time constant (0 for models that follow at once)."""
+        vehicle = self.vehicle_of(robot)
+        return vehicle.time_constant_s if isinstance(vehicle, BlimpVehicle) else 0.0
 
     def fence(self) -> ArenaConfig:
         """The arena the metrics count fence violations against (the given or the default)."""
@@ -358,6 +433,11 @@ class Scenario(StrictModel):
                     )
         if isinstance(self.graph, NearestGraph) and self.graph.k >= count:
             raise ValueError(f"graph.k: {self.graph.k} nearest needs more than {count} agents")
+        if self.robots is not None and len(self.robots) != count:
+            raise ValueError(
+                f"robots: {len(self.robots)} entries for {count} robots (swarm); give one "
+                "entry per robot, in the swarm's order ({} for one that is as the scenario says)"
+            )
         external = self.process.external_vehicles
         if external is not None and len(external) != count:
             raise ValueError(

@@ -17,6 +17,7 @@ actual velocity (``velocities_mps``). All are deterministic given their inputs.
 
   which makes ṗ = u exactly while neither limit is hit. v and ω are then saturated at the
   robot's limits and the pose integrated exactly along the arc over dt.
+- ``MixedVehicles``: a mixed swarm, each group of robots moved by its own model of the above.
 
 Each step is a compiled loop over the vehicles (numba), as in onboard.core: with numpy a
 step was some twenty array operations of about a microsecond each, whatever N. A step
@@ -263,3 +264,48 @@ def _clamp_norm(x: float, y: float, limit: float) -> tuple[float, float]:
         norm = math.hypot(x, y)
         return x * (limit / norm), y * (limit / norm)
     return x, y
+
+
+class MixedVehicles:
+    """A mixed swarm (blimps with ground robots): each group of robots moves with its own
+    model, and the swarm is seen as one batch in the robots' order.
+
+    groups: (model, indices) pairs, the indices of the robots each model moves (together
+    every robot once). A step hands each model its robots' setpoints, in a fixed order, so
+    the whole is as deterministic as its parts.
+    """
+
+    def __init__(self, groups: list[tuple[VehicleModel, NDArray[np.int64]]]) -> None:
+        indices = [np.asarray(i, dtype=np.int64) for _, i in groups]
+        count = sum(len(i) for i in indices)
+        if count == 0 or not np.array_equal(np.sort(np.concatenate(indices)), np.arange(count)):
+            raise ValueError("mixed vehicles: the groups must hold every robot 0..N-1 once")
+        for (model, _), i in zip(groups, indices, strict=True):
+            if model.positions_m.shape != (len(i), 2):
+                raise ValueError(f"mixed vehicles: a model of {model.positions_m.shape[0]} "
+                                 f"vehicles for {len(i)} robots")
+        self.groups = [(model, i) for (model, _), i in zip(groups, indices, strict=True)]
+        self.count = count
+
+    def _gather(self, part: str, width: int) -> FloatArray:
+        whole = np.empty((self.count, width)) if width else np.empty(self.count)
+        for model, i in self.groups:
+            whole[i] = getattr(model, part)
+        return whole
+
+    @property
+    def positions_m(self) -> FloatArray:
+        return self._gather("positions_m", 2)
+
+    @property
+    def velocities_mps(self) -> FloatArray:
+        return self._gather("velocities_mps", 2)
+
+    @property
+    def headings_rad(self) -> FloatArray:
+        return self._gather("headings_rad", 0)
+
+    def step(self, setpoints_mps: FloatArray, dt: float) -> None:
+        u = np.asarray(setpoints_mps, dtype=np.float64)
+        for model, i in self.groups:
+            model.step(np.ascontiguousarray(u[i]), dt)

@@ -209,6 +209,7 @@ def _refuse_constant(name: str) -> Any:
 
 _POSITION_LIMIT_M: Final = 1.0e6
 _SPEED_LIMIT_MPS: Final = 1.0e3
+_ALTITUDE_LIMIT_M: Final = 1.0e4
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -258,6 +259,16 @@ class PoseMessage(WireMessage):
             "starts over under a new one, and two at once for one robot id are two senders.",
             nullable=True,
         ),
+        FieldSpec(
+            "altitude_band_m",
+            "vec2",
+            "[low, high] heights [m] the robot's body occupies: robots whose bands do not "
+            "overlap pass over one another and keep no separation. Null or absent (a sender "
+            "from before the field): unknown, kept apart.",
+            nullable=True,
+            minimum=-_ALTITUDE_LIMIT_M,
+            maximum=_ALTITUDE_LIMIT_M,
+        ),
     )
 
     frame_id: str
@@ -266,10 +277,18 @@ class PoseMessage(WireMessage):
     vn_mps: float
     ve_mps: float
     session_id: str | None = None
+    altitude_band_m: tuple[float, float] | None = None
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        band = self.altitude_band_m
+        if band is not None and band[0] > band[1]:
+            raise FieldError("altitude_band_m", list(band), "must be [low, high], low <= high")
 
     def to_pose2d(self) -> Pose2D:
         """The pose as the agent's interfaces see it (timestamp on the sender's clock)."""
-        return Pose2D(self.north_m, self.east_m, self.vn_mps, self.ve_mps, self.timestamp_s)
+        return Pose2D(self.north_m, self.east_m, self.vn_mps, self.ve_mps, self.timestamp_s,
+                      self.altitude_band_m)
 
     @classmethod
     def from_pose2d(
@@ -287,6 +306,7 @@ class PoseMessage(WireMessage):
             vn_mps=pose.vn_mps,
             ve_mps=pose.ve_mps,
             session_id=session_id,
+            altitude_band_m=pose.altitude_band_m,
         )
 
 

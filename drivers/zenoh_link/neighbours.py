@@ -249,6 +249,7 @@ class PoseBook:
                 age_s=max(0.0, now_s - held.received_s),
                 vn_mps=held.message.vn_mps,
                 ve_mps=held.message.ve_mps,
+                altitude_band_m=held.message.altitude_band_m,
             )
             for held in self.visible(now_s)
         ]

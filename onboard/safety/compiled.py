@@ -143,11 +143,19 @@ def _keep(a: FloatArray, b: FloatArray, kind: NDArray[np.int64], m: int,  # noqa
 
 
 @njit(cache=True, error_model="numpy")
+def bands_apart(low_i: float, high_i: float, low_j: float, high_j: float) -> bool:
+    """Whether two altitude bands [low, high] are known not to overlap (one robot is wholly
+    above the other). A NaN (unknown band) makes both comparisons false: overlapping, which
+    keeps the separation; touching bands overlap too."""
+    return high_i < low_j or high_j < low_i
+
+
+@njit(cache=True, error_model="numpy")
 def _separation_constraints(  # noqa: PLR0917
     offsets: FloatArray, others_v: FloatArray, valid: BoolArray, i: int,
     min_separation_m: float, rate: float, bound: float, a: FloatArray, b: FloatArray,
     kind: NDArray[np.int64], vx: float, vy: float, response_time_s: float,
-    too_close_m: float,
+    too_close_m: float, band: FloatArray, others_band: FloatArray,
 ) -> tuple[int, int, float]:
     """One constraint per neighbour j (docs/safety.md, separation):
 
@@ -155,12 +163,16 @@ def _separation_constraints(  # noqa: PLR0917
         r̂_ij·u_i ≤ r̂_ij·(v_i + v_j)/2 + (γ/2) h_ij           (v_j known: reciprocal)
         r̂_ij·u_i ≤ (γ/2) h_ij                                 (v_j unknown: j assumed still)
 
+    A neighbour whose altitude band (others_band[i, k]) does not overlap this robot's
+    (band[i]) passes over or under it: no constraint, not too close, not the nearest.
     A neighbour nearer than too_close_m (the hard limit; the separation kept is larger by a
     buffer) is flagged TOO_CLOSE. Returns (constraints kept, flags, nearest distance)."""
     m, flags, nearest = 0, 0, math.inf
     own_known = math.isfinite(vx) and math.isfinite(vy)
     for k in range(offsets.shape[1]):
         if not valid[i, k]:
+            continue
+        if bands_apart(band[i, 0], band[i, 1], others_band[i, k, 0], others_band[i, k, 1]):
             continue
         ox, oy = offsets[i, k, 0], offsets[i, k, 1]
         dist = math.hypot(ox, oy)
@@ -219,14 +231,17 @@ def safe_velocity_of(  # noqa: PLR0917
     edges: FloatArray, min_separation_m: float, fence_margin_m: float,
     barrier_rate_hz: float, speed_bound_mps: float, breach_action: int,
     return_speed_mps: float, response_time_s: float, too_close_m: float,
+    band: FloatArray, others_band: FloatArray,
 ) -> tuple[float, float, int, float, float]:
     """(u_x, u_y, flags, nearest neighbour [m], fence clearance [m]) for agent i.
 
     (vx, vy): the robot's measured velocity (NaN: unknown); offsets[i]: (K, 2) neighbour
     offsets r_j − r_i, others_v[i]: (K, 2) their velocities (NaN: unknown), valid[i] the
-    real slots; edges: (E, 4) fence edges (none: no fence); min_separation_m NaN: no
-    separation constraint; speed_bound_mps: the fastest the agent may go (a constraint that
-    cannot bind below it is left out); response_time_s: the vehicle's velocity time constant
+    real slots; band[i]: the robot's altitude band [low, high], others_band[i]: (K, 2) the
+    neighbours' (NaN: unknown, kept apart as if overlapping); edges: (E, 4) fence edges
+    (none: no fence); min_separation_m NaN: no separation constraint; speed_bound_mps: the
+    fastest the agent may go (a constraint that cannot bind below it is left out);
+    response_time_s: the vehicle's velocity time constant
     T (each barrier is shortened by what the robot still coasts towards it, T times its
     closing speed). Distances are inf where there is nothing to measure.
     """
@@ -238,7 +253,7 @@ def safe_velocity_of(  # noqa: PLR0917
     kind = np.empty(MAX_CONSTRAINTS, dtype=np.int64)
     m, flags, nearest = _separation_constraints(
         offsets, others_v, valid, i, min_separation_m, barrier_rate_hz, speed_bound_mps, a, b,
-        kind, vx, vy, response_time_s, too_close_m)
+        kind, vx, vy, response_time_s, too_close_m, band, others_band)
     clearance = math.inf
     if edges.shape[0] > 0:
         m, clearance, near_x, near_y = _fence_constraints(
@@ -270,8 +285,12 @@ def safe_velocity_each(  # noqa: PLR0917
     edges: FloatArray, min_separation_m: float, fence_margin_m: float,
     barrier_rate_hz: float, max_speed_mps: float, breach_action: int,
     return_speed_mps: float, response_time_s: float, too_close_m: float,
+    bands: FloatArray, others_bands: FloatArray,
 ) -> tuple[FloatArray, NDArray[np.uint8], FloatArray, FloatArray]:
     """safe_velocity_of for every agent: (N, 2) setpoints, (N,) flags, nearest, clearance.
+
+    bands: (N, 2) each agent's altitude band, others_bands: (N, K, 2) its neighbours' (NaN:
+    unknown).
 
     max_speed_mps NaN: no speed limit of its own; then each agent's bound is its nominal
     speed (with 0 feasible the filter never speeds an agent up, see docs/safety.md).
@@ -290,7 +309,7 @@ def safe_velocity_each(  # noqa: PLR0917
             u0x, u0y, positions_m[i, 0], positions_m[i, 1], velocities_mps[i, 0],
             velocities_mps[i, 1], offsets, others_v, valid, i, edges, min_separation_m,
             fence_margin_m, barrier_rate_hz, bound, breach_action, return_speed_mps,
-            response_time_s, too_close_m,
+            response_time_s, too_close_m, bands, others_bands,
         )
         out[i, 0], out[i, 1], flags[i], nearest[i], clearance[i] = ux, uy, f, near, clear
     return out, flags, nearest, clearance

@@ -19,6 +19,11 @@ approach (the approach speed is at most γ times the remaining gap, so the gap s
 most exponentially and is never crossed by a single integrator) and deflects along the wall
 or around the neighbour.
 
+Altitude bands: each robot occupies a band of heights [low, high] (a blimp above, a ground
+robot below). A neighbour whose band does not overlap the robot's passes over or under it,
+so it gets no separation constraint (and is not the nearest, nor too close); a neighbour of
+unknown band is kept apart as if it overlapped. Separation is otherwise horizontal.
+
 Documented behaviours, each flagged in SafetyOutput.flags:
 - separation_active / fence_active: a constraint shaped the setpoint;
 - too_close: a neighbour is nearer than the hard limit (too_close_m, the configured
@@ -76,7 +81,7 @@ class SafetyOutput:
 
     setpoint: FloatArray  # (N, 2) the safe velocity
     flags: NDArray[np.uint8]  # (N,) bit mask, see SAFETY_FLAG_NAMES
-    nearest_neighbour_m: FloatArray  # (N,) inf without neighbours
+    nearest_neighbour_m: FloatArray  # (N,) in an overlapping altitude band; inf: none
     fence_clearance_m: FloatArray  # (N,) to the fence polygon; negative outside; inf: no fence
 
     @property
@@ -102,18 +107,25 @@ class SafetyFilter:
                            else float(params.too_close_m))
         self._max_speed = math.nan if params.max_speed_mps is None else float(
             params.max_speed_mps)
+        self._band = ((math.nan, math.nan) if params.altitude_band_m is None
+                      else tuple(float(h) for h in params.altitude_band_m))
 
     def apply(
         self, u_nominal: FloatArray, positions_m: FloatArray, offsets_m: FloatArray,
         valid: BoolArray, *, velocities_mps: FloatArray | None = None,
         others_velocities_mps: FloatArray | None = None,
+        altitude_bands_m: FloatArray | None = None,
+        others_altitude_bands_m: FloatArray | None = None,
     ) -> SafetyOutput:
         """Safe velocities for (N, 2) nominal setpoints at (N, 2) positions in the fence's
         frame, with (N, K, 2) neighbour offsets r_j − r_i and (N, K) valid slots.
 
         velocities_mps: (N, 2) the robots' measured velocities, others_velocities_mps:
         (N, K, 2) the neighbours' (from their poses), for the reciprocal separation and
-        params.response_time_s (None or NaN: unknown; see docs/safety.md)."""
+        params.response_time_s (None or NaN: unknown; see docs/safety.md).
+        altitude_bands_m: (N, 2) each robot's [low, high] (None: params.altitude_band_m for
+        all), others_altitude_bands_m: (N, K, 2) the neighbours' (None or NaN: unknown,
+        kept apart); neighbours in a band that does not overlap are not kept apart."""
         u = np.ascontiguousarray(u_nominal, dtype=np.float64).reshape(-1, 2)
         count = u.shape[0]
         offsets = np.ascontiguousarray(offsets_m, dtype=np.float64).reshape(count, -1, 2)
@@ -122,6 +134,11 @@ class SafetyFilter:
         others = (np.full(offsets.shape, np.nan) if others_velocities_mps is None
                   else np.ascontiguousarray(others_velocities_mps, dtype=np.float64).reshape(
                       offsets.shape))
+        bands = (np.tile(np.array(self._band), (count, 1)) if altitude_bands_m is None
+                 else np.ascontiguousarray(altitude_bands_m, dtype=np.float64).reshape(count, 2))
+        others_bands = (np.full(offsets.shape, np.nan) if others_altitude_bands_m is None
+                        else np.ascontiguousarray(others_altitude_bands_m,
+                                                  dtype=np.float64).reshape(offsets.shape))
         out = compiled.safe_velocity_each(
             u, np.ascontiguousarray(positions_m, dtype=np.float64).reshape(count, 2),
             velocities, offsets, others,
@@ -129,7 +146,7 @@ class SafetyFilter:
             self.edges, self._min_separation, float(self.params.fence_margin_m),
             float(self.params.barrier_rate_hz), self._max_speed,
             _BREACH_CODES[self.params.breach_action], float(self.params.return_speed_mps),
-            float(self.params.response_time_s), self._too_close,
+            float(self.params.response_time_s), self._too_close, bands, others_bands,
         )
         return SafetyOutput(*out)
 

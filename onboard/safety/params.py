@@ -24,6 +24,9 @@ class SafetyParams:
     return_speed_mps: float = 0.1
     response_time_s: float = 0.0  # the vehicle's velocity time constant (0: it follows at once)
     too_close_m: float | None = None  # flagged too_close below it (default: min_separation_m)
+    # [low, high] heights [m] the robot occupies: others whose bands do not overlap it pass
+    # over or under and keep no separation from it; None: unknown, in every robot's way.
+    altitude_band_m: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         problems = []
@@ -53,6 +56,13 @@ class SafetyParams:
             math.isfinite(self.too_close_m) and self.too_close_m > 0
         ):
             problems.append(f"too_close_m must be > 0, got {self.too_close_m}")
+        if self.altitude_band_m is not None and not (
+            len(self.altitude_band_m) == 2
+            and all(math.isfinite(h) for h in self.altitude_band_m)
+            and self.altitude_band_m[0] <= self.altitude_band_m[1]
+        ):
+            problems.append(f"altitude_band_m must be finite [low, high] with low <= high, got "
+                            f"{self.altitude_band_m}")
         if problems:
             raise ValueError("; ".join(problems))
 

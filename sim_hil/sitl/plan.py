@@ -6,6 +6,11 @@ needs. Each robot's agent config is generated here with the very schema a real r
 only the light sensor is ``kind: simulated`` and the autopilot connection points at a SITL
 vehicle (or, for external vehicles, at whatever MAVLink endpoint the scenario names).
 
+Each robot gets its own vehicle model, autopilot profile and altitude band (the scenario's
+``robots:`` entry, else the scenario's: a mixed swarm runs as one of a kind does): in its
+SITL vehicle config, and in its agent config as vehicle_kind, autopilot.profile and
+safety.altitude_band_m, which its poses carry to the others.
+
 The scenario's sensing graph becomes each agent's neighbour policy: complete → all visible,
 k nearest → k_nearest, range → within_range, and the static graphs (line, ring, edge list)
 → an explicit list of neighbour ids.
@@ -108,11 +113,11 @@ def plan_swarm(scenario: Scenario, *, swarm_id: str, zenoh_port: int,
         keys = security.mavlink_keys
         fleet = SitlFleetConfig(vehicles=tuple(
             SitlVehicleConfig(
-                profile=proc.autopilot_profile, system_id=i + 1,
+                profile=scenario.autopilot_profile_of(i), system_id=i + 1,
                 port=vehicle_port(scenario, i),
                 signing_key_hex=keys[ids[i]].read_text().strip() if ids[i] in keys else None,
                 start_position_m=(float(p[0]), float(p[1])), start_yaw_rad=yaw,
-                model=scenario.vehicle,
+                model=scenario.vehicle_of(i),
                 telemetry=TelemetryRatesConfig(local_position_ned_hz=own_pose_hz),
             )
             for i, p in enumerate(positions)
@@ -124,7 +129,7 @@ def plan_swarm(scenario: Scenario, *, swarm_id: str, zenoh_port: int,
         autopilot: dict[str, Any] = {
             "kind": "mavlink",
             "connection": "udpout:127.0.0.1:0",  # the runner puts the vehicle's port here
-            "profile": proc.autopilot_profile,
+            "profile": scenario.autopilot_profile_of(i),
             "system_id": 255,
             "arm": True,  # every autopilot drives only when armed; SITL has no pilot to do it
             "max_speed_mps": speed_limit if speed_limit is not None else 1e3,
@@ -139,7 +144,7 @@ def plan_swarm(scenario: Scenario, *, swarm_id: str, zenoh_port: int,
             autopilot["signing"] = {"key_file": str(security.mavlink_keys[robot_id])}
         documents.append({
             "robot_id": robot_id,
-            "vehicle_kind": "ground_robot" if scenario.vehicle.kind == "unicycle" else "blimp",
+            "vehicle_kind": scenario.agent_vehicle_kind(i),
             "initial_heading": list(scenario.swarm.initial_heading),
             "autopilot": autopilot,
             "light_sensor": {
@@ -155,9 +160,9 @@ def plan_swarm(scenario: Scenario, *, swarm_id: str, zenoh_port: int,
                 "plausibility": {"max_speed_mps": plausible_speed_mps(scenario)},
             },
             "arena": arena.model_dump(mode="json"),
-            "safety": scenario.safety.model_dump(mode="json") | (
-                {"response_time_s": scenario.vehicle_response_time_s()}
-                if scenario.safety.response_time_s is None else {}),
+            "safety": scenario.safety.model_dump(mode="json") | {
+                "response_time_s": scenario.safety_response_time_s(i),
+                "altitude_band_m": list(scenario.altitude_band_m(i))},
             "controller": scenario.controller.model_dump(mode="json"),
             "rates": {"control_hz": control_hz, "pose_hz": published_pose_hz,
                       "telemetry_hz": min(10.0, control_hz)},

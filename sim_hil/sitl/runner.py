@@ -191,7 +191,8 @@ def write_outputs(out: Path, scenario: Scenario, swarm: RecordedSwarm,
                           title=f"{scenario.name} (process mode): {scenario.description}"[:90],
                           z_desired=scenario.controller.z_desired if level else None,
                           fence=scenario.arena.arena() if scenario.arena is not None else None,
-                          closest_approach=closest_approach(swarm.positions_m))
+                          closest_approach=closest_approach(
+                              swarm.positions_m, np.array(scenario.altitude_bands_m())))
     (out / "metrics.json").write_text(json.dumps(metrics.to_json(), indent=2) + "\n")
 
 

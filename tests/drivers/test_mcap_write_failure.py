@@ -59,7 +59,9 @@ def write_until_refused(writer: McapLogWriter, count: int) -> tuple[int, StreamF
 
 
 def test_a_full_stream_stops_the_log_and_keeps_a_readable_prefix() -> None:
-    stream = SizeLimitedStream(limit_bytes=4000)
+    # Room for the header and the pose schema (about 4 kB since the pose carries an altitude
+    # band) and a few chunks after it.
+    stream = SizeLimitedStream(limit_bytes=8000)
     writer = McapLogWriter(stream, flush_period_s=None, compression="none")
     writer.open()
     _, failure = write_until_refused(writer, 500)

@@ -33,6 +33,20 @@ def test_a_close_pair_alarms_on_both_and_names_the_nearest() -> None:
     assert b1.detail == "0.50 m from b2 (minimum 0.70 m)"
 
 
+def test_a_blimp_over_a_ground_robot_is_no_close_approach() -> None:
+    """Only robots whose altitude bands (from their poses) overlap, or are unknown, count."""
+    from dataclasses import replace
+
+    blimp = replace(robot("b1", 0.0, 0.0), altitude_band_m=(0.8, 2.5))
+    ground = replace(robot("g1", 0.1, 0.0), altitude_band_m=(0.0, 0.5))
+    unknown = robot("g2", 0.0, 0.5)
+    alarms = swarm_alarms([blimp, ground, unknown], 10.0, AlarmThresholds(min_separation_m=0.7))
+    assert kinds(alarms) == {"b1": ["close approach"], "g1": ["close approach"],
+                             "g2": ["close approach"]}
+    assert alarms["b1"][0].detail.endswith("from g2 (minimum 0.70 m)")  # not g1, under it
+    assert alarms["g1"][0].detail.startswith("0.51 m from g2")
+
+
 def test_a_silent_robot_is_not_counted_close_and_without_a_limit_nothing_is() -> None:
     statuses = [robot("b1", 0.0, 0.0), robot("b2", 0.1, 0.0, heard_s=0.0)]
     alarms = swarm_alarms(statuses, 10.0, AlarmThresholds(min_separation_m=0.7))

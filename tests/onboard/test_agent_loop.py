@@ -318,3 +318,34 @@ def test_telemetry_says_when_a_robot_flies_without_a_safety_filter() -> None:
     safe, _ = safe_agent()
     safe.tick(0.0)
     assert "safety_filter_off" not in _telemetry_flags(safe.tick(0.1))
+
+
+@dataclass
+class PublishedPoses(Outputs):
+    published: list[Pose2D] = field(default_factory=list)
+
+    def pose(self, pose: Pose2D, now_s: float) -> None:
+        self.published.append(pose)
+
+
+def test_the_agent_says_its_band_and_passes_under_a_robot_in_a_band_apart() -> None:
+    """A ground robot (band [0, 0.5] m) publishes its band with its pose; a blimp above it
+    (band [0.8, 2.5] m) in the way of its setpoint is no obstacle, a ground robot is."""
+    from onboard.safety import SafetyFilter, SafetyParams
+
+    outputs = PublishedPoses()
+    safety = SafetyFilter(SafetyParams(min_separation_m=0.5, fence=ROOM, fence_margin_m=0.3,
+                                       barrier_rate_hz=2.0, max_speed_mps=1.0,
+                                       altitude_band_m=(0.0, 0.5)))
+    agent, _ = make_agent(safety=safety, outputs=outputs)
+    agent.tick(0.0)
+    free = agent.tick(0.1)
+    assert outputs.published[-1].altitude_band_m == (0.0, 0.5)
+    direction = np.array(free.setpoint_sent) / math.hypot(*free.setpoint_sent)
+    for band, blocks in (((0.8, 2.5), False), ((0.0, 0.5), True), (None, True)):
+        other = NeighbourOffset("d", 0.55 * direction[0], 0.55 * direction[1], 0.0,
+                                altitude_band_m=band)
+        agent.robots = Robots([*Neighbours().offsets, other])
+        record = agent.tick(0.2)
+        assert record.safety is not None
+        assert ("separation_active" in record.safety.flags) == blocks, band

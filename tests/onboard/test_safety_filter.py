@@ -187,3 +187,85 @@ def test_a_lagging_vehicle_brakes_earlier_by_what_it_still_coasts():
                   np.ones((1, 1), bool), velocities_mps=np.array([[0.1, 0.0]]),
                   others_velocities_mps=np.zeros((1, 1, 2)))
     assert out.setpoint[0, 0] == pytest.approx(0.05 + 0.5 * gamma * (0.8 - d - lag * 0.1))
+
+
+# -- altitude bands: a blimp passes over a ground robot ----------------------------------
+
+BLIMP, GROUND = (0.8, 2.5), (0.0, 0.5)
+
+
+def banded(f: SafetyFilter, u: tuple[float, float], others: list[tuple[float, float]],
+           bands: list[tuple[float, float] | None], own: tuple[float, float] | None = None):
+    offsets = np.array([others], dtype=np.float64).reshape(1, len(others), 2)
+    other_bands = np.array([[b or (math.nan, math.nan) for b in bands]]).reshape(
+        1, len(others), 2)
+    return f.apply(np.array([u]), np.array([[0.0, 0.0]]), offsets,
+                   np.ones((1, len(others)), bool), others_altitude_bands_m=other_bands,
+                   altitude_bands_m=None if own is None else np.array([own]))
+
+
+def test_a_robot_in_a_band_apart_is_no_obstacle_however_near():
+    f = SafetyFilter(SafetyParams(min_separation_m=0.5, barrier_rate_hz=2.0,
+                                  altitude_band_m=GROUND))
+    out = banded(f, (0.3, 0.0), [(0.1, 0.0)], [BLIMP])  # a blimp 0.1 m ahead, above
+    assert out.setpoint[0].tolist() == [0.3, 0.0]  # bit for bit
+    assert int(out.flags[0]) == 0  # neither separation_active nor too_close
+    assert out.nearest_neighbour_m[0] == math.inf  # it is not a neighbour to keep from
+
+
+def test_robots_whose_bands_overlap_or_touch_are_kept_apart():
+    f = SafetyFilter(SafetyParams(min_separation_m=0.5, barrier_rate_hz=2.0))
+    for theirs in (GROUND, (0.5, 1.0)):  # the same band; touching at 0.5 m
+        out = banded(f, (0.3, 0.0), [(0.6, 0.0)], [theirs], own=GROUND)
+        assert out.setpoint[0, 0] == pytest.approx(0.5 * 2.0 * (0.6 - 0.5))
+        assert int(out.flags[0]) == SEPARATION_ACTIVE
+
+
+def test_a_neighbour_of_unknown_band_is_kept_apart():
+    """A pose from a sender that says no band (an older release, motion capture)."""
+    f = SafetyFilter(SafetyParams(min_separation_m=0.5, barrier_rate_hz=2.0,
+                                  altitude_band_m=BLIMP))
+    out = banded(f, (0.3, 0.0), [(0.6, 0.0)], [None])
+    assert int(out.flags[0]) == SEPARATION_ACTIVE
+    # and so is everyone, from a robot that does not know its own band
+    unknown = SafetyFilter(SafetyParams(min_separation_m=0.5, barrier_rate_hz=2.0))
+    assert int(banded(unknown, (0.3, 0.0), [(0.6, 0.0)], [GROUND]).flags[0]) == (
+        SEPARATION_ACTIVE)
+
+
+def test_only_the_neighbours_in_an_overlapping_band_shape_the_setpoint():
+    """A ground robot between a blimp overhead (ignored) and a ground robot ahead (kept)."""
+    f = SafetyFilter(SafetyParams(min_separation_m=0.5, barrier_rate_hz=2.0,
+                                  altitude_band_m=GROUND))
+    both = banded(f, (0.3, 0.0), [(0.2, 0.0), (0.6, 0.0)], [BLIMP, GROUND])
+    ground_only = banded(f, (0.3, 0.0), [(0.6, 0.0)], [GROUND])
+    assert both.setpoint.tolist() == ground_only.setpoint.tolist()
+    assert both.nearest_neighbour_m[0] == pytest.approx(0.6)
+
+
+def test_the_bands_of_n_agents_are_each_their_own():
+    f = SafetyFilter(SafetyParams(min_separation_m=0.5, barrier_rate_hz=2.0))
+    # Two robots 0.3 m apart closing: as ground robots both are pushed apart, as a blimp and
+    # a ground robot neither is.
+    u = np.array([[0.2, 0.0], [-0.2, 0.0]])
+    positions = np.array([[0.0, 0.0], [0.3, 0.0]])
+    offsets = np.array([[[0.3, 0.0]], [[-0.3, 0.0]]])
+    for bands, acted in (([GROUND, GROUND], True), ([GROUND, BLIMP], False)):
+        own = np.array(bands)
+        out = f.apply(u, positions, offsets, np.ones((2, 1), bool), altitude_bands_m=own,
+                      others_altitude_bands_m=own[::-1].reshape(2, 1, 2))
+        assert out.acted.tolist() == [acted, acted]
+
+
+@pytest.mark.parametrize("band", [(1.0, 0.5), (0.0, math.nan), (0.0,)])
+def test_a_bad_altitude_band_is_a_clear_error(band):
+    with pytest.raises(ValueError, match="altitude_band_m"):
+        SafetyParams(min_separation_m=0.5, altitude_band_m=band)
+
+
+def test_the_config_band_reaches_the_filter_and_is_validated():
+    params = SafetyConfig(min_separation_m=0.4, altitude_band_m=(0.8, 2.5)).params(None, 0.3)
+    assert params is not None
+    assert params.altitude_band_m == (0.8, 2.5)
+    with pytest.raises(ValueError, match="above"):
+        SafetyConfig(altitude_band_m=(2.5, 0.8))

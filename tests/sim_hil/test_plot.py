@@ -52,8 +52,9 @@ def test_the_map_names_every_robot_and_marks_its_start_and_end() -> None:
         ylabels = [ax.get_ylabel() for ax in fig.axes]
         assert {"z at robot", "centre to source [m]", "closest pair [m]"} <= set(ylabels)
         # The title is wrapped, never cut.
-        title = fig._suptitle.get_text()  # noqa: SLF001
-        assert "\n" in title and title.replace("\n", " ").endswith("need wrapping")
+        title = fig._suptitle.get_text()
+        assert "\n" in title
+        assert title.replace("\n", " ").endswith("need wrapping")
         # The separation limit is drawn on the closest-pair panel.
         sep = next(ax for ax in fig.axes if ax.get_ylabel() == "closest pair [m]")
         assert any(text.get_text() == "limit 0.4 m" for text in sep.get_legend().get_texts())
@@ -62,7 +63,7 @@ def test_the_map_names_every_robot_and_marks_its_start_and_end() -> None:
 
 
 def test_without_times_only_the_map_and_a_level_curve_is_named() -> None:
-    _, positions, n_hat = mission()
+    _, positions, _ = mission()
     fig = trajectory_figure(positions, n_hat=None, source_m=None,
                             field_z=lambda p: p[:, 0] ** 2 + p[:, 1] ** 2, z_desired=2.0)
     try:
