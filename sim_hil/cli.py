@@ -47,6 +47,7 @@ def write_outputs(result: object, out: Path) -> None:
     (out / "trajectory.csv").write_text(result.trajectory.to_csv())
     scenario = result.scenario
     level = isinstance(scenario.criteria, LevelCurveCriteria)
+    bands = np.array(scenario.altitude_bands_m())
     plot_trajectories(
         out / "plot.png",
         result.trajectory.positions_m,
@@ -54,11 +55,15 @@ def write_outputs(result: object, out: Path) -> None:
         source_m=result.field.source_m,
         field_z=result.field.z,
         edges=result.final_edges,
-        title=f"{scenario.name}: {scenario.description}"[:90],
+        title=f"{scenario.name}: {scenario.description}",
         z_desired=scenario.controller.z_desired if level else None,
         fence=scenario.arena.arena() if scenario.arena is not None else None,
-        closest_approach=closest_approach(result.trajectory.positions_m,
-                                           np.array(scenario.altitude_bands_m())),
+        closest_approach=closest_approach(result.trajectory.positions_m, bands),
+        robot_ids=[f"agent {i}" for i in range(result.trajectory.positions_m.shape[1])],
+        times_s=result.trajectory.times_s,
+        z=result.trajectory.z,
+        min_separation_m=scenario.safety.min_separation_m,
+        altitude_bands_m=bands,
     )
 
 

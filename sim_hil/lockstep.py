@@ -234,8 +234,12 @@ class LockstepSimulation:
         fastest = float(np.hypot(setpoint[:, 0], setpoint[:, 1]).max(initial=0.0))
         if params.max_speed_mps is not None:
             fastest = max(fastest, params.max_speed_mps)
-        reach = params.search_range_m(fastest if math.isfinite(fastest) else 0.0)
-        others, valid, ids = near_offsets(positions, reach)
+        if params.min_separation_m is None:  # a fence only: no neighbour search (O(N^2))
+            others, valid = np.zeros((self.count, 0, 2)), np.zeros((self.count, 0), dtype=bool)
+            ids = np.zeros((self.count, 0), dtype=np.int64)
+        else:
+            reach = params.search_range_m(fastest if math.isfinite(fastest) else 0.0)
+            others, valid, ids = near_offsets(positions, reach)
         velocities = self.vehicles.velocities_mps
         bands = self.altitude_bands_m
         if len(self.safety_groups) == 1:

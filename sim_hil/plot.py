@@ -58,13 +58,15 @@ def trajectory_figure(
     times_s: FloatArray | None = None,
     z: FloatArray | None = None,
     min_separation_m: float | None = None,
+    altitude_bands_m: FloatArray | None = None,
 ) -> Figure:
     """The figure. positions (T, N, 2), n_hat (T, N, 2) or None; field_z maps (M, 2) → (M,);
     z (T, N) the field at the robots (for the time series; from field_z if not given).
 
     fence: the arena polygon, drawn (and kept in view); closest_approach: the two positions
     of the closest pair over the run, marked with their distance; min_separation_m: the
-    separation limit drawn on the separation panel.
+    separation limit drawn on the separation panel; altitude_bands_m (N, 2): the closest
+    pair is of robots whose bands overlap (None: every pair), as in the metrics.
     """
     count = positions_m.shape[1]
     ids = list(robot_ids) if robot_ids is not None else [f"robot {i}" for i in range(count)]
@@ -106,7 +108,7 @@ def trajectory_figure(
                                           if field_z is not None else None)
         _draw_series(panels, times_s, positions_m, z=values, source_m=source_m,
                      z_desired=z_desired, min_separation_m=min_separation_m, ids=ids,
-                     colours=colours)
+                     colours=colours, altitude_bands_m=altitude_bands_m)
     if title:
         fig.suptitle(textwrap.fill(title, TITLE_WIDTH), fontsize=10)
     fig.tight_layout()
@@ -196,7 +198,8 @@ def _field_at(field_z: Callable[[FloatArray], FloatArray], positions_m: FloatArr
 def _draw_series(panels: list[Axes], times_s: FloatArray, positions_m: FloatArray, *,
                  z: FloatArray | None, source_m: FloatArray | None, z_desired: float | None,
                  min_separation_m: float | None, ids: list[str],
-                 colours: list[tuple[float, float, float, float]]) -> None:
+                 colours: list[tuple[float, float, float, float]],
+                 altitude_bands_m: FloatArray | None) -> None:
     """z per robot; centre distance or level-curve error; the closest pair's distance."""
     z_ax, goal_ax, sep_ax = panels
     if z is not None:
@@ -214,8 +217,8 @@ def _draw_series(panels: list[Axes], times_s: FloatArray, positions_m: FloatArra
         centre = np.nanmean(positions_m, axis=1)
         goal_ax.plot(times_s, np.hypot(*(centre - np.asarray(source_m)).T), color="k", lw=1.0)
         goal_ax.set_ylabel("centre to source [m]")
-    sep_ax.plot(times_s, closest_pair_distance(positions_m), color="tab:orange", lw=1.0,
-                label="closest pair")
+    sep_ax.plot(times_s, closest_pair_distance(positions_m, altitude_bands_m),
+                color="tab:orange", lw=1.0, label="closest pair")
     if min_separation_m is not None:
         sep_ax.axhline(min_separation_m, color="tab:red", lw=1.2, ls="--",
                        label=f"limit {min_separation_m:g} m")
@@ -227,12 +230,16 @@ def _draw_series(panels: list[Axes], times_s: FloatArray, positions_m: FloatArra
         axis.tick_params(labelsize=8)
 
 
-def closest_pair_distance(positions_m: FloatArray) -> FloatArray:
-    """(T,) the smallest distance between two robots at each state (NaN with one robot)."""
+def closest_pair_distance(positions_m: FloatArray, altitude_bands_m: FloatArray | None = None
+                          ) -> FloatArray:
+    """(T,) the smallest distance between two robots at each state, of the pairs whose
+    altitude bands overlap (NaN with no such pair)."""
+    from sim_hil.metrics import overlapping_pairs
+
     steps, count = positions_m.shape[:2]
-    if count < 2:
+    rows, cols = overlapping_pairs(count, altitude_bands_m)
+    if len(rows) == 0:
         return np.full(steps, np.nan)
-    rows, cols = np.triu_indices(count, k=1)
     gaps = positions_m[:, rows, :] - positions_m[:, cols, :]
     with np.errstate(invalid="ignore"):
         return np.nanmin(np.hypot(gaps[..., 0], gaps[..., 1]), axis=1)

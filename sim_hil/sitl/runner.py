@@ -186,13 +186,16 @@ def write_outputs(out: Path, scenario: Scenario, swarm: RecordedSwarm,
     field_model = make_field(scenario.field)
     if len(swarm.times_s) >= 2:
         level = isinstance(scenario.criteria, LevelCurveCriteria)
+        bands = np.array(scenario.altitude_bands_m())
         plot_trajectories(out / "plot.png", swarm.positions_m, n_hat=swarm.n_hat,
                           source_m=field_model.source_m, field_z=field_model.z,
-                          title=f"{scenario.name} (process mode): {scenario.description}"[:90],
+                          title=f"{scenario.name} (process mode): {scenario.description}",
                           z_desired=scenario.controller.z_desired if level else None,
                           fence=scenario.arena.arena() if scenario.arena is not None else None,
-                          closest_approach=closest_approach(
-                              swarm.positions_m, np.array(scenario.altitude_bands_m())))
+                          closest_approach=closest_approach(swarm.positions_m, bands),
+                          robot_ids=swarm.robot_ids, times_s=swarm.times_s,
+                          min_separation_m=scenario.safety.min_separation_m,
+                          altitude_bands_m=bands)
     (out / "metrics.json").write_text(json.dumps(metrics.to_json(), indent=2) + "\n")
 
 
