@@ -122,6 +122,7 @@ def _exercise_core() -> None:
         local_covariance,
         oja_flow,
         principal_axes,
+        rotate_plus_90,
     )
     from onboard.core.control import control_law, formation_term, limit_speed
 
@@ -139,7 +140,8 @@ def _exercise_core() -> None:
     limit_speed(q, 0.3, "tanh")
     # The batched API the tests, tools and benchmarks call, each its own compiled loop.
     axes = principal_axes(local_covariance(offsets, valid))
-    oja_flow(initial_principal_direction(axes, np.array([[1.0, 0.0]])), axes, 5.0)
+    q_hat = oja_flow(initial_principal_direction(axes, np.array([[1.0, 0.0]])), axes, 5.0)
+    rotate_plus_90(q_hat)
     z, usable = field_from_reading(np.array([2.0]), "inverse_intensity", 6e4)
     FieldFilter(1, FilterParams()).step(z, usable, 0.05)
 

@@ -20,14 +20,16 @@ def warmup(cache: Path, *args: str) -> subprocess.CompletedProcess[str]:
 
 
 def test_a_cold_cache_is_compiled_and_said_then_found_warm(tmp_path: Path) -> None:
-    first = warmup(tmp_path, "--only", "safety")
+    first = warmup(tmp_path)
     assert first.returncode == 0, first.stderr
-    assert "compiling the safety filter (numba; first run only" in first.stdout
+    for title in ("the strategy's core", "the safety filter", "the simulator"):
+        assert f"compiling {title} (numba; first run only" in first.stdout
     assert any(tmp_path.rglob("*.nbi"))  # the cache went where it was asked to
-    second = warmup(tmp_path, "--only", "safety")
+    # Every compiled function was exercised: the next start finds nothing cold.
+    second = warmup(tmp_path)
     assert second.returncode == 0, second.stderr
-    assert "compiling the" not in second.stdout
-    assert "the safety filter: ready" in second.stdout
+    assert "compiling" not in second.stdout.replace("without compiling", ""), second.stdout
+    assert "3 units ready (0 compiled now)" in second.stdout
 
 
 def test_every_package_registers_its_compiled_code() -> None:
