@@ -36,8 +36,18 @@ class RecordedSwarm:
     """Files that could not be read to their end (truncated, corrupt): data is missing."""
 
 
+SENDER_TAKEOVER_S = 2.0
+"""A robot id's poses from a new sender (session id) count once its kept sender has been
+silent this long (a restarted agent), as the agents' PoseBook rule (2 x max_pose_age_s)."""
+
+
 def sample_recording(paths: list[Path], robot_ids: list[str], period_s: float) -> RecordedSwarm:
-    """Poses and n̂ of every robot on a grid of ``period_s``, from MCAP files merged by time."""
+    """Poses and n̂ of every robot on a grid of ``period_s``, from MCAP files merged by time.
+
+    A robot id's first sender (the pose's session id) keeps it, as in every agent: poses for
+    that id from another sender while the first is still heard are an impostor's (a second
+    process with the robot's credentials) and are left out of the swarm's state, so they can
+    neither fake a verdict nor spoil it; how many were left out is one of the problems."""
     logs = [read_log(p) for p in paths]
     problems = [f"{log.source}: {log.problem}" for log in logs if log.problem is not None]
     unreadable = list(problems)
@@ -51,6 +61,8 @@ def sample_recording(paths: list[Path], robot_ids: list[str], period_s: float) -
     rows_v: list[FloatArray] = []
     rows_n: list[FloatArray] = []
     next_t: float | None = None
+    sender: dict[int, tuple[object, float]] = {}  # robot -> (kept session id, last heard)
+    impostor_poses = [0] * count
     for message in merge_by_log_time(logs):
         i = index.get(message.robot_id or "")
         if i is None or message.topic not in ("pose", "telemetry"):
@@ -69,12 +81,22 @@ def sample_recording(paths: list[Path], robot_ids: list[str], period_s: float) -
                 rows_n.append(n_hat.copy())
                 next_t += period_s
         if message.topic == "pose":
+            session = doc.get("session_id")
+            kept = sender.get(i)
+            if kept is not None and session != kept[0] and t - kept[1] < SENDER_TAKEOVER_S:
+                impostor_poses[i] += 1
+                continue
+            sender[i] = (session, t)
             pos[i] = (doc["north_m"], doc["east_m"])
             vel[i] = (doc["vn_mps"], doc["ve_mps"])
             if next_t is None and not np.isnan(pos).any():
                 next_t = t
         elif doc.get("n") is not None:
             n_hat[i] = doc["n"]
+    problems.extend(
+        f"{robot_ids[i]}: {n} poses from a second sender left out (the first sender of an id "
+        "keeps it, as in every agent; a duplicate robot id, or an impostor with its "
+        "credentials)" for i, n in enumerate(impostor_poses) if n)
     if not times:
         return RecordedSwarm(robot_ids, np.zeros(0), np.zeros((0, count, 2)),
                              np.zeros((0, count)), np.zeros((0, count, 2)),

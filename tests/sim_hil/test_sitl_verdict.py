@@ -6,6 +6,7 @@ the loss is made the way a full disk makes it, by a file that refuses writes pas
 
 from __future__ import annotations
 
+import dataclasses
 import errno
 import io
 import json
@@ -115,3 +116,21 @@ def test_criteria_that_failed_stay_failed_with_a_complete_recording() -> None:
     assert failed.with_recording([]).verdict == "criteria_failed"
     assert failed.to_json()["verdict"] == "criteria_failed"  # swarm sim: no recording
     assert failed.to_json()["recording_complete"] is None
+
+
+def test_an_impostors_poses_for_a_robot_id_are_left_out_of_the_verdict(tmp_path: Path) -> None:
+    # r1's agent (session "real") flies along north; a second process with r1's credentials
+    # (session "impostor") says r1 is 100 km away. The first sender keeps the id, as in every
+    # agent: the impostor can neither fake the swarm's state nor spoil it, and it is reported.
+    with GcsRecording.open(tmp_path, max_chunk_age_s=0.01) as recording:
+        for seq in range(40):
+            for robot_id in ROBOTS:
+                message = dataclasses.replace(pose(robot_id, seq), session_id="real")
+                recording.record(message, message.encode(), round((1.8e9 + seq * 0.1) * 1e9))
+            if seq >= 10:
+                fake = dataclasses.replace(pose("r1", 1000 + seq), session_id="impostor",
+                                           north_m=1e5, east_m=1e5)
+                recording.record(fake, fake.encode(), round((1.8e9 + seq * 0.1 + 0.05) * 1e9))
+    swarm = sample_recording(sorted(tmp_path.glob("*.mcap")), ROBOTS, period_s=0.1)
+    assert swarm.positions_m[:, 0, 0].max() < 1.0  # never the impostor's 100 km
+    assert any("r1: 30 poses from a second sender left out" in p for p in swarm.problems)
