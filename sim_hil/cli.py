@@ -38,7 +38,7 @@ def write_outputs(result: object, out: Path) -> None:
 
     from sim_hil.lockstep import SimulationResult
     from sim_hil.metrics import closest_approach
-    from sim_hil.plot import plot_trajectories
+    from sim_hil.plot import save_figure, trajectory_figure
 
     assert isinstance(result, SimulationResult)
     out.mkdir(parents=True, exist_ok=True)
@@ -48,8 +48,7 @@ def write_outputs(result: object, out: Path) -> None:
     scenario = result.scenario
     level = isinstance(scenario.criteria, LevelCurveCriteria)
     bands = np.array(scenario.altitude_bands_m())
-    plot_trajectories(
-        out / "plot.png",
+    save_figure(out / "plot.png", trajectory_figure(
         result.trajectory.positions_m,
         n_hat=result.trajectory.n_hat,
         source_m=result.field.source_m,
@@ -64,7 +63,7 @@ def write_outputs(result: object, out: Path) -> None:
         z=result.trajectory.z,
         min_separation_m=scenario.safety.min_separation_m,
         altitude_bands_m=bands,
-    )
+    ))
 
 
 @click.command("sim")

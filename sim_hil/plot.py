@@ -11,7 +11,8 @@ source (source seeking) or the mean level-curve error |z − z^d| (level curve t
 the smallest distance between two robots with the separation limit.
 
 One colour convention across this PNG, the rerun view and every other view (sim_hil.colours):
-n̂ red, q̂ blue, z on viridis. Used by ``swarm sim``, ``swarm sitl`` and ``swarm replay``.
+n̂ red, q̂ blue, z on viridis. Used by ``swarm sim``, ``swarm sitl`` and ``swarm replay``
+(``save_figure``).
 """
 
 from __future__ import annotations
@@ -36,9 +37,8 @@ FloatArray = NDArray[np.float64]
 TITLE_WIDTH = 70  # characters per title line: wrapped, never cut
 
 
-def plot_trajectories(path: Path, positions_m: FloatArray, **kwargs: object) -> None:
-    """Write the figure of ``trajectory_figure`` as a PNG."""
-    fig = trajectory_figure(positions_m, **kwargs)  # type: ignore[arg-type]
+def save_figure(path: Path, fig: Figure) -> None:
+    """Write a figure (``trajectory_figure``'s) as a PNG and free it."""
     fig.savefig(path)
     plt.close(fig)
 

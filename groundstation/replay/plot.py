@@ -3,7 +3,7 @@
 The recording is sampled on a common time grid (groundstation.replay.sampling) so every
 robot has a position at every instant, holding a robot's first known position before it
 appeared and its last one after it went silent (a robot without any pose is left out). The
-arrays then go to sim_hil.plot.plot_trajectories, the simulator's own figure: trajectories,
+arrays then go to sim_hil.plot.trajectory_figure, the simulator's own figure: trajectories,
 start and end markers, n̂ arrows at the start and the end, the sensing graph at the end,
 and the source when the recording's metadata names it (``source_m``: "[north, east]").
 """
@@ -114,18 +114,17 @@ def plot_recording(
     title: str = "",
 ) -> tuple[str, ...]:
     """Write the PNG; returns the robots drawn. NothingToPlotError without any pose."""
-    from sim_hil.plot import plot_trajectories
+    from sim_hil.plot import save_figure, trajectory_figure
 
     ids, positions, n_hat, edges = trajectory_arrays(records)
     # quiver leaves NaN arrows out: a robot that never had a body frame just has none.
     has_n = bool(np.isfinite(n_hat[[0, -1]]).any())
     path.parent.mkdir(parents=True, exist_ok=True)
-    plot_trajectories(
-        path,
+    save_figure(path, trajectory_figure(
         positions,
         n_hat=n_hat if has_n else None,
         source_m=source_from_metadata(metadata or {}),
         edges=edges,
         title=title,
-    )
+    ))
     return ids

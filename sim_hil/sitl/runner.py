@@ -38,7 +38,7 @@ from drivers.zenoh_link.messages import PoseMessage
 from drivers.zenoh_link.session import open_session
 from sim_hil.fields import make_field
 from sim_hil.metrics import MetricsAccumulator, MissionMetrics, closest_approach
-from sim_hil.plot import plot_trajectories
+from sim_hil.plot import save_figure, trajectory_figure
 from sim_hil.scenario import LevelCurveCriteria, Scenario
 from sim_hil.sitl.credentials import RunSecurity
 from sim_hil.sitl.plan import (
@@ -187,7 +187,7 @@ def write_outputs(out: Path, scenario: Scenario, swarm: RecordedSwarm,
     if len(swarm.times_s) >= 2:
         level = isinstance(scenario.criteria, LevelCurveCriteria)
         bands = np.array(scenario.altitude_bands_m())
-        plot_trajectories(out / "plot.png", swarm.positions_m, n_hat=swarm.n_hat,
+        save_figure(out / "plot.png", trajectory_figure(swarm.positions_m, n_hat=swarm.n_hat,
                           source_m=field_model.source_m, field_z=field_model.z,
                           title=f"{scenario.name} (process mode): {scenario.description}",
                           z_desired=scenario.controller.z_desired if level else None,
@@ -195,7 +195,7 @@ def write_outputs(out: Path, scenario: Scenario, swarm: RecordedSwarm,
                           closest_approach=closest_approach(swarm.positions_m, bands),
                           robot_ids=swarm.robot_ids, times_s=swarm.times_s,
                           min_separation_m=scenario.safety.min_separation_m,
-                          altitude_bands_m=bands)
+                          altitude_bands_m=bands))
     (out / "metrics.json").write_text(json.dumps(metrics.to_json(), indent=2) + "\n")
 
 

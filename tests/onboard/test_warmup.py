@@ -37,7 +37,8 @@ def test_every_package_registers_its_compiled_code() -> None:
     assert set(units) >= {"core", "safety", "simulator"}
     assert set(ONBOARD_UNITS) <= set(units)
     for unit in units.values():
-        assert cache_state(unit.modules) in ("warm", "cold", "unknown")
+        # Each unit names modules that hold cached compiled code: the state can be read.
+        assert cache_state(unit.modules) in ("warm", "cold"), unit.title
 
 
 def test_an_unknown_unit_is_a_usage_error() -> None:
