@@ -2,6 +2,7 @@
 
     python benchmarks/safety_sweep.py [--scenario configs/scenarios/dense_room.yaml ...]
                                       [--seeds 500] [--first-seed 0] [--jobs 2]
+                                      [--set KEY.PATH=VALUE ...]
 
 For each scenario and each seed (the seed draws the random start and the sensor noise), the
 lockstep simulator runs the mission twice, with ``safety.filter`` on and off, everything else
@@ -46,11 +47,12 @@ class RunResult:
     wall_s: float
 
 
-def run_one(scenario_path: str, seed: int, filter_on: bool) -> RunResult:
+def run_one(scenario_path: str, seed: int, filter_on: bool,
+            extra: tuple[str, ...] = ()) -> RunResult:
     from sim_hil.lockstep import run_lockstep
     from sim_hil.scenario import load_scenario
 
-    overrides = [f"seed={seed}", f"safety.filter={str(filter_on).lower()}"]
+    overrides = [*extra, f"seed={seed}", f"safety.filter={str(filter_on).lower()}"]
     scenario = load_scenario(scenario_path, overrides)
     start = time.perf_counter()
     result = run_lockstep(scenario, record_every=50)
@@ -94,13 +96,16 @@ def main() -> int:
     parser.add_argument("--seeds", type=int, default=500)
     parser.add_argument("--first-seed", type=int, default=0)
     parser.add_argument("--jobs", type=int, default=2, help="worker processes")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE",
+                        help="override a scenario key for every run, as swarm sim --set")
     args = parser.parse_args()
     scenarios = args.scenario or [str(REPO / s) for s in DEFAULT_SCENARIOS]
     clean = True
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         for path in scenarios:
             seeds = range(args.first_seed, args.first_seed + args.seeds)
-            futures = [pool.submit(run_one, path, s, on) for s in seeds for on in (True, False)]
+            futures = [pool.submit(run_one, path, s, on, tuple(args.set))
+                       for s in seeds for on in (True, False)]
             results = []
             for done, future in enumerate(futures, 1):
                 results.append(future.result())

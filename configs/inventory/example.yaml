@@ -28,7 +28,7 @@ defaults:
     measurement: {kind: inverse_intensity, saturation: 54000.0}
     filter: {kind: kalman, process_accel_std: 0.002, relative_noise: 0.05, noise_floor: 0.0001}
     speed_limit: {max_speed_mps: 0.3, profile: tanh}
-    formation: {gain: 0.3, spacing_m: 0.6, axes: [q, n]}
+    formation: {gain: 0.3, spacing_m: 0.7, axes: [q, n]}  # above the filter's 0.5 m: docs/safety.md
   rates: {control_hz: 20.0, pose_hz: 20.0, telemetry_hz: 10.0}
   zenoh:
     session: {kind: client, connect: ["tls/192.168.1.10:7447"]}

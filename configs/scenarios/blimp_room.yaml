@@ -19,7 +19,10 @@ controller:
   measurement: {kind: inverse_intensity, saturation: 60000.0}
   filter: {kind: kalman, process_accel_std: 0.002, relative_noise: 0.05, noise_floor: 0.0001, max_prediction_s: 1.0}
   speed_limit: {max_speed_mps: 0.3, profile: tanh}
-  formation: {gain: 0.3, spacing_m: 0.6, axes: [q, n]}
+  # 0.7 m: 0.2 m above the filter's 0.5 m, so the formation itself keeps the blimps apart and the
+  # filter only trims; at 0.6 m the two fight and 16 % of seeds swirl without reaching the lamp
+  # (docs/safety.md, "Formation spacing").
+  formation: {gain: 0.3, spacing_m: 0.7, axes: [q, n]}
 sensing: {light_noise_relative: 0.05, dropout_probability: 0.2, position_noise_m: 0.02}
 arena: {polygon: [[-2.0, -2.0], [2.0, -2.0], [2.0, 2.0], [-2.0, 2.0]], margin_m: 1.0}  # the 4 m x 4 m room, walls at +-2 m
 safety: {min_separation_m: 0.4, separation_buffer_m: 0.1, fence_margin_m: 0.3}  # envelopes 0.35 m wide: touching below 0.4 m; the filter keeps 0.5 m and 0.3 m off the walls

@@ -32,6 +32,9 @@ controller:
   measurement: {kind: inverse_intensity, saturation: 60000.0}
   filter: {kind: kalman, process_accel_std: 0.002, relative_noise: 0.05, noise_floor: 0.0001, max_prediction_s: 1.0}
   speed_limit: {max_speed_mps: 0.2, profile: tanh}
+  # keeps a blimp from orbiting the lamp on its own and pulling the swarm's centre away after the
+  # goal (5 % of seeds without it): docs/safety.md, "Formation spacing"
+  formation: {gain: 0.3, spacing_m: 0.7, axes: [q, n]}
 sensing: {light_noise_relative: 0.05, dropout_probability: 0.2, position_noise_m: 0.02}
 arena: {polygon: [[-2.0, -2.0], [2.0, -2.0], [2.0, 2.0], [-2.0, 2.0]], margin_m: 1.0}  # the 4 m x 4 m room, walls at +-2 m
 safety: {min_separation_m: 0.4, separation_buffer_m: 0.1, fence_margin_m: 0.3}  # blimp envelopes 0.35 m wide, ground robots up to 0.35 m: touching below 0.4 m within a band
