@@ -63,6 +63,8 @@ def cache_state(modules: Iterable[str]) -> CacheState:
                 cache_file = getattr(cache, "_cache_file", None)
                 if cache_file is None or getattr(value, "__module__", None) != name:
                     continue
+                if getattr(value, "targetoptions", {}).get("inline") == "always":
+                    continue  # compiled into its callers only: it has no entry of its own
                 found = True
                 if not cache_file._load_index():  # numba's own check
                     return "cold"
@@ -159,6 +161,13 @@ def _exercise_safety() -> None:
     velocities = np.zeros((2, 2))
     safety.apply(np.array([[0.3, 0.0], [-0.3, 0.0]]), positions, offsets, valid,
                  velocities_mps=velocities, others_velocities_mps=velocities[ids])
+    # One robot's solve on its own, as benchmarks/safety_filter.py times it.
+    from onboard.safety.compiled import safe_velocity_of
+
+    bands = np.full((2, 2), np.nan)
+    safe_velocity_of(0.3, 0.0, 0.0, 0.0, 0.0, 0.0, offsets, velocities[ids], valid, 0,
+                     safety.edges, 0.5, 0.3, 3.0, 0.3, 0, 0.1, 1.5, 0.4, bands,
+                     np.full(offsets.shape, np.nan))
 
 
 CORE = CompiledCode("the strategy's core", ("onboard.core.per_agent",), _exercise_core)

@@ -200,14 +200,16 @@ class _Grid(NamedTuple):
 
 
 @njit(cache=True, error_model="numpy")
-def _bin_agents(x: FloatArray, y: FloatArray) -> _Grid:
-    """A grid of about _AGENTS_PER_CELL agents per cell over the swarm's bounding box."""
+def _bin_agents(x: FloatArray, y: FloatArray, min_cell: float = 0.0) -> _Grid:
+    """A grid of about _AGENTS_PER_CELL agents per cell over the swarm's bounding box, with
+    cells at least min_cell wide (a range search with cells as wide as its range needs to
+    visit only the 3 x 3 cells around an agent's own)."""
     count = x.shape[0]
     x_min, x_max, y_min, y_max = x.min(), x.max(), y.min(), y.max()
     width, height = x_max - x_min, y_max - y_min
     cell = math.sqrt(width * height * _AGENTS_PER_CELL / count)
     # A swarm along a line has no area: then size the cells along its length.
-    cell = max(cell, max(width, height) * _AGENTS_PER_CELL / count)
+    cell = max(cell, max(width, height) * _AGENTS_PER_CELL / count, min_cell)
     if cell == 0.0:  # every agent at one point
         cell = 1.0
     nx = min(int(width / cell) + 1, count)
@@ -230,19 +232,107 @@ def _bin_agents(x: FloatArray, y: FloatArray) -> _Grid:
     return _Grid(x_min, y_min, cell, nx, ny, cell_x, cell_y, start, members)
 
 
+@njit(cache=True, error_model="numpy")
+def _within_range_each(
+    positions_m: FloatArray, radius_m: float
+) -> tuple[NDArray[np.intp], NDArray[np.bool_]]:
+    """Every other agent within radius_m of each agent, by id, padded with the agent's own
+    id: (N, K) ids and valid, K the most any agent has (at least 1).
+
+    A grid with cells at least radius_m wide, so only the 3 x 3 cells around an agent's own
+    can hold a neighbour: O(N · agents per 9 cells), where testing every pair was O(N²) in
+    time and memory. Distances are computed as r_j − r_i, squared and summed, exactly as the
+    pairwise test did, so the neighbour sets are the same to the last bit."""
+    count = positions_m.shape[0]
+    x, y = positions_m[:, 0], positions_m[:, 1]
+    limit_sq = radius_m * radius_m
+    grid = _bin_agents(x, y, radius_m)
+    nx, ny, start, members = grid.nx, grid.ny, grid.start, grid.members
+    found = np.zeros(count, dtype=np.intp)
+    ids = np.empty((0, 0), dtype=np.intp)
+    for fill in range(2):  # count, then fill: the table's width is the largest count
+        if fill:
+            ids = np.empty((count, max(1, found.max())), dtype=np.intp)
+            for i in range(count):
+                ids[i, :] = i
+            found[:] = 0
+        for i in range(count):
+            cx, cy = grid.cell_x[i], grid.cell_y[i]
+            for gy in range(max(cy - 1, 0), min(cy + 1, ny - 1) + 1):
+                for gx in range(max(cx - 1, 0), min(cx + 1, nx - 1) + 1):
+                    c = gy * nx + gx
+                    for m in range(start[c], start[c + 1]):
+                        j = members[m]
+                        dx, dy = x[j] - x[i], y[j] - y[i]
+                        if j != i and dx * dx + dy * dy <= limit_sq:
+                            if fill:
+                                ids[i, found[i]] = j
+                            found[i] += 1
+    valid = np.zeros(ids.shape, dtype=np.bool_)
+    for i in range(count):
+        row = ids[i, : found[i]]
+        row.sort()  # by id, as the pairwise table listed them: sums keep their order
+        valid[i, : found[i]] = True
+    return ids, valid
+
+
 class RangeLimited:
-    """Every other agent within radius_m."""
+    """Every other agent within radius_m (see _within_range_each)."""
 
     def __init__(self, count: int, radius_m: float) -> None:
-        self.radius_sq = radius_m**2
-        others = [[j for j in range(count) if j != i] for i in range(count)]
-        self._index = table_from_lists(others).ids if count > 1 else np.zeros((1, 1), np.intp)
-        self._real = count > 1
+        self.radius_m = float(radius_m)
+        self.count = count
 
     def neighbours(self, positions_m: FloatArray) -> NeighbourTable:
-        d = positions_m[self._index] - positions_m[:, None, :]
-        within = np.einsum("nki,nki->nk", d, d) <= self.radius_sq
-        return NeighbourTable(self._index, within & self._real)
+        positions_m = np.ascontiguousarray(positions_m, dtype=np.float64)
+        if not np.isfinite(positions_m).all():
+            raise ValueError("range graph: agent positions must be finite")
+        ids, valid = _within_range_each(positions_m, self.radius_m)
+        return NeighbourTable(ids, valid)
+
+
+@njit(cache=True, error_model="numpy")
+def near_others(
+    positions_m: FloatArray, range_m: float, capacity: int
+) -> tuple[FloatArray, NDArray[np.bool_], NDArray[np.int64]]:
+    """Each agent's nearest others within range_m, at most ``capacity``, nearest first and
+    the lower id on a tie: (N, capacity, 2) offsets r_j − r_i, (N, capacity) valid slots and
+    (N, capacity) ids. The same answer as onboard.safety.near_offsets (every pair tested),
+    from a grid of cells at least range_m wide: what the lockstep simulator's safety filter
+    is given, as the poses each robot tracks."""
+    count = positions_m.shape[0]
+    offsets = np.zeros((count, capacity, 2))
+    valid = np.zeros((count, capacity), dtype=np.bool_)
+    ids = np.zeros((count, capacity), dtype=np.int64)
+    if count == 0 or capacity == 0:
+        return offsets, valid, ids
+    x, y = positions_m[:, 0], positions_m[:, 1]
+    limit_sq = range_m * range_m
+    grid = _bin_agents(x, y, range_m)
+    nx, ny, start, members = grid.nx, grid.ny, grid.start, grid.members
+    best_sq = np.empty(capacity)
+    best_j = np.empty(capacity, dtype=np.intp)
+    for i in range(count):
+        cx, cy = grid.cell_x[i], grid.cell_y[i]
+        found = 0
+        for gy in range(max(cy - 1, 0), min(cy + 1, ny - 1) + 1):
+            for gx in range(max(cx - 1, 0), min(cx + 1, nx - 1) + 1):
+                c = gy * nx + gx
+                for m in range(start[c], start[c + 1]):
+                    j = members[m]
+                    dx, dy = x[j] - x[i], y[j] - y[i]
+                    d_sq = dx * dx + dy * dy
+                    if j == i or not d_sq <= limit_sq:
+                        continue
+                    if found == capacity and not _precedes(
+                            d_sq, j, best_sq[capacity - 1], best_j[capacity - 1]):
+                        continue
+                    found = _insert(best_sq, best_j, found, d_sq, j)
+        for s in range(found):
+            j = best_j[s]
+            offsets[i, s, 0], offsets[i, s, 1] = x[j] - x[i], y[j] - y[i]
+            valid[i, s], ids[i, s] = True, j
+    return offsets, valid, ids
 
 
 def make_graph(config: GraphConfig, count: int) -> SensingGraph:

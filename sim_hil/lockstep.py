@@ -22,9 +22,9 @@ from numba import njit
 from numpy.typing import NDArray
 
 from onboard.core import ActivePerception
-from onboard.safety import SafetyFilter, SafetyOutput, near_offsets
+from onboard.safety import MAX_CONSTRAINTS, SafetyFilter, SafetyOutput
 from sim_hil.fields import ScalarField, make_field
-from sim_hil.graphs import SensingGraph, make_graph
+from sim_hil.graphs import SensingGraph, make_graph, near_others
 from sim_hil.metrics import MetricsAccumulator, MissionMetrics
 from sim_hil.scenario import (
     BlimpVehicle,
@@ -53,18 +53,31 @@ def random_positions(placement: RandomPlacement, rng: np.random.Generator) -> Fl
 
     Sequential: each agent is drawn until it fits among those placed. A tight packing can
     leave no room for the last ones; then the placement starts over (up to 200 times), which
-    keeps every draw that used to succeed the same."""
+    keeps every draw that used to succeed the same. The placed agents are kept in a grid of
+    cells min_separation_m wide, so a draw is tested against those nearby only (a swarm of
+    10,000 took minutes when every draw was tested against every placed agent); the test and
+    the draws are those of every pair, so a seed places the same swarm."""
     centre = np.asarray(placement.center_m, dtype=np.float64)
+    separation = placement.min_separation_m
     for attempt in range(201):
         points: list[FloatArray] = []
+        cells: dict[tuple[int, int], list[FloatArray]] = {}
         for _ in range(1000 * placement.count if attempt == 0 else 100 * placement.count):
             radius = placement.radius_m * math.sqrt(rng.random())
             angle = 2.0 * math.pi * rng.random()
             p = centre + radius * np.array([math.cos(angle), math.sin(angle)])
-            if all(math.dist(p, q) >= placement.min_separation_m for q in points):
-                points.append(p)
-                if len(points) == placement.count:
-                    return np.array(points)
+            if separation > 0.0:
+                cx, cy = math.floor(p[0] / separation), math.floor(p[1] / separation)
+                # Two rings of cells: a point farther out is more than one cell away in x or
+                # y, beyond any rounding of the cell it was put in.
+                near = (q for gx in range(cx - 2, cx + 3) for gy in range(cy - 2, cy + 3)
+                        for q in cells.get((gx, gy), ()))
+                if not all(math.dist(p, q) >= separation for q in near):
+                    continue
+                cells.setdefault((cx, cy), []).append(p)
+            points.append(p)
+            if len(points) == placement.count:
+                return np.array(points)
     raise ValueError(
         f"swarm.random: could not place {placement.count} agents {placement.min_separation_m} m "
         f"apart in a disc of radius {placement.radius_m} m"
@@ -239,7 +252,8 @@ class LockstepSimulation:
             ids = np.zeros((self.count, 0), dtype=np.int64)
         else:
             reach = params.search_range_m(fastest if math.isfinite(fastest) else 0.0)
-            others, valid, ids = near_offsets(positions, reach)
+            # A grid search, the same answer as onboard.safety.near_offsets's every pair.
+            others, valid, ids = near_others(positions, reach, MAX_CONSTRAINTS)
         velocities = self.vehicles.velocities_mps
         bands = self.altitude_bands_m
         if len(self.safety_groups) == 1:

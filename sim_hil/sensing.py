@@ -31,6 +31,9 @@ class SimulatedSensing:
     def __init__(self, config: SensingConfig, rng: np.random.Generator) -> None:
         self.config = config
         self.rng = rng
+        # The offsets' draws, refilled in place while the table keeps its shape: the same
+        # numbers as a fresh array, without allocating N·K·2 doubles every step.
+        self._offset_noise = np.empty((0, 0, 2))
 
     def readings(self, true_reading: FloatArray) -> FloatArray:
         c = self.config
@@ -51,7 +54,11 @@ class SimulatedSensing:
     def offsets(self, positions_m: FloatArray, table: NeighbourTable) -> FloatArray:
         sigma = self.config.position_noise_m
         count, slots = table.ids.shape
-        noise = self.rng.standard_normal((count, slots, 2)) if sigma > 0.0 else _NO_OFFSETS
+        noise = _NO_OFFSETS
+        if sigma > 0.0:
+            if self._offset_noise.shape != (count, slots, 2):
+                self._offset_noise = np.empty((count, slots, 2))
+            noise = self.rng.standard_normal(out=self._offset_noise)
         return _sense_each_offset(
             np.asarray(positions_m, dtype=np.float64), table.ids, noise, float(sigma)
         )

@@ -25,7 +25,8 @@ _VARIANTS: tuple[dict[str, Any], ...] = (
     {"field": {"kind": "light", "source_m": [2.0, 2.0]}, "graph": {"kind": "complete"},
      "vehicle": {"kind": "blimp"},
      "controller": {"measurement": {"kind": "inverse_intensity"},
-                    "filter": {"kind": "kalman"}}},
+                    "filter": {"kind": "kalman"}},
+     "safety": {"min_separation_m": 0.3}},  # the separation's neighbour search
     {"field": {"kind": "convex", "source_m": [2.0, 2.0]}, "graph": {"kind": "knn", "k": 2},
      "vehicle": {"kind": "unicycle"}},
     {"field": {"kind": "nonconvex"}, "graph": {"kind": "range", "radius_m": 2.0}},

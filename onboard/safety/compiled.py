@@ -75,7 +75,7 @@ def _consider(  # noqa: PLR0917
         state[_LX], state[_LY], state[_LWORST], state[_LCOST] = x, y, worst, cost
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def solve_qp_2d(
     u0x: float, u0y: float, a: FloatArray, b: FloatArray, m: int
 ) -> tuple[float, float, bool]:
@@ -103,7 +103,7 @@ def solve_qp_2d(
     return state[_LX], state[_LY], False
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _inside_polygon(px: float, py: float, edges: FloatArray) -> bool:
     """Even-odd rule along +east, as onboard.arena.point_in_polygon (edges: (E, 4) x0 y0 x1 y1)."""
     inside = False
@@ -116,7 +116,7 @@ def _inside_polygon(px: float, py: float, edges: FloatArray) -> bool:
     return inside
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _nearest_on_edge(px: float, py: float, edges: FloatArray, e: int) -> tuple[float, float]:
     x0, y0, x1, y1 = edges[e, 0], edges[e, 1], edges[e, 2], edges[e, 3]
     dx, dy = x1 - x0, y1 - y0
@@ -126,7 +126,7 @@ def _nearest_on_edge(px: float, py: float, edges: FloatArray, e: int) -> tuple[f
     return x0 + t * dx, y0 + t * dy
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _keep(a: FloatArray, b: FloatArray, kind: NDArray[np.int64], m: int,  # noqa: PLR0917
           ax: float, ay: float, bk: float, which: int) -> int:
     """Add a constraint, keeping the MAX_CONSTRAINTS with the smallest b (the most binding)."""
@@ -150,7 +150,7 @@ def bands_apart(low_i: float, high_i: float, low_j: float, high_j: float) -> boo
     return high_i < low_j or high_j < low_i
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _separation_constraints(  # noqa: PLR0917
     offsets: FloatArray, others_v: FloatArray, valid: BoolArray, i: int,
     min_separation_m: float, rate: float, bound: float, a: FloatArray, b: FloatArray,
@@ -198,7 +198,7 @@ def _separation_constraints(  # noqa: PLR0917
     return m, flags, nearest
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _fence_constraints(  # noqa: PLR0917
     px: float, py: float, edges: FloatArray, margin_m: float, rate: float, bound: float,
     a: FloatArray, b: FloatArray, kind: NDArray[np.int64], m: int, drift_x: float,
@@ -245,12 +245,35 @@ def safe_velocity_of(  # noqa: PLR0917
     T (each barrier is shortened by what the robot still coasts towards it, T times its
     closing speed). Distances are inf where there is nothing to measure.
     """
+    a, b, kind = _scratch()
+    return _safe_velocity(
+        u0x, u0y, px, py, vx, vy, offsets, others_v, valid, i, edges, min_separation_m,
+        fence_margin_m, barrier_rate_hz, speed_bound_mps, breach_action, return_speed_mps,
+        response_time_s, too_close_m, band, others_band, a, b, kind)
+
+
+@njit(cache=True, error_model="numpy")
+def _scratch() -> tuple[FloatArray, FloatArray, NDArray[np.int64]]:
+    """The constraint rows (a, b, kind) of one solve; reused across agents of a step, since
+    an allocation costs more than a fence-only solve."""
+    return (np.empty((MAX_CONSTRAINTS, 2)), np.empty(MAX_CONSTRAINTS),
+            np.empty(MAX_CONSTRAINTS, dtype=np.int64))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _safe_velocity(  # noqa: PLR0917
+    u0x: float, u0y: float, px: float, py: float, vx: float, vy: float,
+    offsets: FloatArray, others_v: FloatArray, valid: BoolArray, i: int,
+    edges: FloatArray, min_separation_m: float, fence_margin_m: float,
+    barrier_rate_hz: float, speed_bound_mps: float, breach_action: int,
+    return_speed_mps: float, response_time_s: float, too_close_m: float,
+    band: FloatArray, others_band: FloatArray, a: FloatArray, b: FloatArray,
+    kind: NDArray[np.int64],
+) -> tuple[float, float, int, float, float]:
+    """safe_velocity_of with the scratch rows given (overwritten)."""
     drift_x, drift_y = response_time_s * vx, response_time_s * vy
     if not (math.isfinite(drift_x) and math.isfinite(drift_y)):
         drift_x = drift_y = 0.0  # no usable velocity: the fence as for an integrator
-    a = np.empty((MAX_CONSTRAINTS, 2))
-    b = np.empty(MAX_CONSTRAINTS)
-    kind = np.empty(MAX_CONSTRAINTS, dtype=np.int64)
     m, flags, nearest = _separation_constraints(
         offsets, others_v, valid, i, min_separation_m, barrier_rate_hz, speed_bound_mps, a, b,
         kind, vx, vy, response_time_s, too_close_m, band, others_band)
@@ -300,16 +323,17 @@ def safe_velocity_each(  # noqa: PLR0917
     flags = np.zeros(count, dtype=np.uint8)
     nearest = np.empty(count)
     clearance = np.empty(count)
+    a, b, kind = _scratch()
     for i in range(count):
         u0x, u0y = u_nominal[i, 0], u_nominal[i, 1]
         bound = math.hypot(u0x, u0y)
         if not math.isnan(max_speed_mps):
             bound = max(bound, max_speed_mps)
-        ux, uy, f, near, clear = safe_velocity_of(
+        ux, uy, f, near, clear = _safe_velocity(
             u0x, u0y, positions_m[i, 0], positions_m[i, 1], velocities_mps[i, 0],
             velocities_mps[i, 1], offsets, others_v, valid, i, edges, min_separation_m,
             fence_margin_m, barrier_rate_hz, bound, breach_action, return_speed_mps,
-            response_time_s, too_close_m, bands, others_bands,
+            response_time_s, too_close_m, bands, others_bands, a, b, kind,
         )
         out[i, 0], out[i, 1], flags[i], nearest[i], clearance[i] = ux, uy, f, near, clear
     return out, flags, nearest, clearance

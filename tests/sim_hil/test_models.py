@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
+from onboard.safety import near_offsets
 from sim_hil.fields import make_field
-from sim_hil.graphs import make_graph
+from sim_hil.graphs import _within_range_each, make_graph, near_others
 from sim_hil.scenario import (
     CompleteGraph,
     ConvexField,
@@ -82,6 +83,38 @@ def test_dynamic_graphs_follow_positions_and_knn_is_directed() -> None:
     knn = neighbour_sets(NearestGraph(k=1), POINTS)
     assert knn == [{1}, {0}, {3}, {2}, {3}]  # 4 chooses 3; 3 does not choose 4
     assert neighbour_sets(RangeGraph(radius_m=1.2), POINTS) == [{1}, {0}, {3}, {2}, set()]
+
+
+@pytest.mark.parametrize("layout", ["uniform", "lattice", "line", "one point", "spread"])
+def test_grid_range_searches_are_exactly_every_pair_tested(layout: str) -> None:
+    """The range graph and the safety filter's neighbour search use a grid; their answers
+    must be those of testing every pair: the same sets (in id order) for the graph, the
+    same nearest-first lists, ties to the lower id, for the filter."""
+    rng = np.random.default_rng(len(layout))
+    for _ in range(20):
+        n = int(rng.integers(1, 120))
+        p = rng.uniform(-5.0, 5.0, (n, 2))
+        if layout == "lattice":  # many equal distances
+            p = np.round(p)
+        elif layout == "line":
+            p[:, 1] = 0.0
+        elif layout == "one point":
+            p[:] = 1.5
+        elif layout == "spread":
+            p *= 1e4
+        radius = float(rng.choice([0.3, 1.0, 4.0, 1e9]))
+        d = p[None, :, :] - p[:, None, :]
+        within = (d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] <= radius * radius) & ~np.eye(
+            n, dtype=bool)
+        assert neighbour_sets(RangeGraph(radius_m=radius), p) == [
+            set(np.flatnonzero(row).tolist()) for row in within]
+        ids, valid = _within_range_each(np.ascontiguousarray(p), radius)
+        for i in range(n):
+            assert ids[i][valid[i]].tolist() == np.flatnonzero(within[i]).tolist()
+        capacity = int(rng.integers(1, 12))
+        brute, grid = near_offsets(p, radius, capacity), near_others(p, radius, capacity)
+        for expected, got in zip(brute, grid, strict=True):
+            np.testing.assert_array_equal(got, expected)
 
 
 def test_integrator_moves_exactly() -> None:
