@@ -54,7 +54,7 @@ _TINY = 1e-300
 # --- perception: covariance and body frame -------------------------------------------------
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def covariance_of(offsets_m: FloatArray, valid: BoolArray, i: int) -> Axes:
     """(C_xx, C_xy, C_yy, M_i) of eq:covariancematrix for agent i (row i of the arrays)."""
     m, sum_x, sum_y = 1.0, 0.0, 0.0  # the agent's own point 0 is in H_i
@@ -77,7 +77,7 @@ def covariance_of(offsets_m: FloatArray, valid: BoolArray, i: int) -> Axes:
     return xx, xy, yy, m
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def principal_axes_of(xx: float, xy: float, yy: float) -> Axes:
     """(q_x, q_y, λ^q, λ^n): λ = (xx + yy)/2 ± |((xx − yy)/2, xy)|, q at half its angle."""
     half_diff = 0.5 * (xx - yy)
@@ -87,7 +87,7 @@ def principal_axes_of(xx: float, xy: float, yy: float) -> Axes:
     return math.cos(angle), math.sin(angle), half_trace + radius, half_trace - radius
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def oja_flow_of(q_hat: Vector, axes: Axes, tau: float) -> Vector:
     """q̂(τ) ∝ cos α0 q + e^{−Δτ} sin α0 n, the exact solution of eq:PCAflow."""
     qx, qy, lambda_q, lambda_n = axes
@@ -104,7 +104,7 @@ def oja_flow_of(q_hat: Vector, axes: Axes, tau: float) -> Vector:
     return vx * inv, vy * inv
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def initial_direction_of(axes: Axes, unit_heading: Vector, min_gap: float) -> Vector:
     """q̂ at t = 0: ±q with R q̂ · heading ≥ 0, or R⁻¹ heading when the shape has no axis."""
     qx, qy, lambda_q, lambda_n = axes
@@ -117,7 +117,7 @@ def initial_direction_of(axes: Axes, unit_heading: Vector, min_gap: float) -> Ve
     return qx, qy
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def rotate_plus_90_of(v: Vector) -> Vector:
     """R v, R the +90° rotation of eq:PCAflow (n̂ = R q̂)."""
     return -v[1], v[0]
@@ -126,7 +126,7 @@ def rotate_plus_90_of(v: Vector) -> Vector:
 # --- control -------------------------------------------------------------------------------
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def control_law_of(z: float, z_desired: float, q_hat: Vector, k1: float, k2: float) -> Vector:
     """u = k1 (z − z^d) n + k2 q (eq:controllaw), n = R q."""
     nx, ny = rotate_plus_90_of(q_hat)
@@ -134,7 +134,7 @@ def control_law_of(z: float, z_desired: float, q_hat: Vector, k1: float, k2: flo
     return along_n * nx + k2 * q_hat[0], along_n * ny + k2 * q_hat[1]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def formation_of(
     offsets_m: FloatArray, valid: BoolArray, i: int, axis: Vector, spacing_m: float
 ) -> Vector:
@@ -147,7 +147,7 @@ def formation_of(
     return gain * axis[0], gain * axis[1]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def limit_speed_of(u: Vector, max_speed_mps: float, profile: int) -> tuple[float, float, bool]:
     """(u_x, u_y, limited): |u| bounded by v_max, direction kept (see control.limit_speed)."""
     speed = math.hypot(u[0], u[1])
@@ -163,7 +163,7 @@ def limit_speed_of(u: Vector, max_speed_mps: float, profile: int) -> tuple[float
 # --- estimation ----------------------------------------------------------------------------
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def field_of_reading(
     reading: float, inverse_intensity: bool, saturation: float
 ) -> tuple[float, bool]:
@@ -207,7 +207,7 @@ FilterState = tuple[FloatArray, FloatArray, BoolArray, FloatArray, NDArray[np.in
 FilterOutcome = tuple[float, float, float, bool, bool, bool]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def filter_step_of(
     state: FilterState, i: int, z_measured: float, usable: bool, const: FilterConstants
 ) -> FilterOutcome:
@@ -383,7 +383,7 @@ def filter_each(
 # --- the whole step ------------------------------------------------------------------------
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def hold_reasons_of(neighbours: int, z: float, z_valid: bool, stop_below_z: float) -> int:
     """The HOLD_* bits of an agent: why its setpoint must be zero (none: 0)."""
     reasons = 0
