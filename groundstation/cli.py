@@ -1,7 +1,13 @@
 """``swarm gcs``: watch and record the whole swarm; never command it.
 
-    swarm gcs [--zenoh-config FILE] [--swarm-id ID] [--out DIR] [--rrd FILE]
-              [--no-tui] [--rerun/--no-rerun] [--max-file-mb MB] [--duration S]
+    swarm gcs [--zenoh-config FILE | --attach RUN_DIR] [--swarm-id ID] [--out DIR]
+              [--rrd FILE] [--no-tui] [--rerun/--no-rerun] [--max-file-mb MB] [--duration S]
+
+``--attach RUN_DIR`` joins a running ``swarm sitl`` mission as a second ground station: it
+reads RUN_DIR/attach.yaml, which the run writes (its Zenoh session and the ground station's
+credential from the run's PKI, the roster and the room's alarms), and records under
+RUN_DIR/gcs-attached-<UTC time>/ unless ``--out`` says otherwise. Options given on the
+command line win over the file's.
 
 Listens to every key under the swarm id and to the agents' liveliness tokens, shows the
 robots in the terminal (or prints a status line every few seconds with ``--no-tui``),
@@ -24,6 +30,7 @@ import os
 import signal
 import sys
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType
 
@@ -60,6 +67,54 @@ def load_zenoh_config(path: Path | None, swarm_id: str | None) -> ZenohConfig:
         return ZenohConfig.model_validate(document)
     except ValidationError as exc:
         raise ConfigError(str(path or "--swarm-id"), format_validation_error(exc)) from exc
+
+
+ATTACH_FILE = "attach.yaml"  # written by sim_hil.sitl.runner.write_attach_config
+
+
+@dataclass(frozen=True)
+class AttachedRun:
+    """The options ``--attach RUN_DIR`` stands for, the command line's winning."""
+
+    zenoh_config_path: Path
+    robots: str | None
+    min_separation_m: float | None
+    fence_text: str | None
+    out_dir: Path
+
+
+def resolve_attach(
+    run_dir: Path,
+    *,
+    zenoh_config_path: Path | None = None,
+    robots: str | None = None,
+    min_separation_m: float | None = None,
+    fence_text: str | None = None,
+    out_dir: Path | None = None,
+) -> AttachedRun:
+    """RUN_DIR/attach.yaml (the Zenoh section is read by load_zenoh_config) with its
+    ``station:`` defaults; ConfigError when the directory holds no attach file, the file is
+    malformed, or --zenoh-config is given as well."""
+    path = run_dir / ATTACH_FILE
+    if zenoh_config_path is not None:
+        raise ConfigError(str(path), ["--attach and --zenoh-config exclude each other"])
+    if not path.is_file():
+        raise ConfigError(str(path), ["no attach file: not a running `swarm sitl` directory"])
+    station = load_yaml_mapping(path).get("station", {})
+    if not isinstance(station, dict):
+        raise ConfigError(str(path), ["station: must be a mapping"])
+    listed = station.get("robots")
+    if robots is None and isinstance(listed, list):
+        robots = ",".join(str(r) for r in listed)
+    separation = station.get("min_separation_m")
+    if min_separation_m is None and isinstance(separation, (int, float)):
+        min_separation_m = float(separation)
+    fence = station.get("fence")
+    if fence_text is None and isinstance(fence, str):
+        fence_text = fence
+    stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%SZ")
+    return AttachedRun(path, robots, min_separation_m, fence_text,
+                       out_dir or run_dir / f"gcs-attached-{stamp}")
 
 
 def default_out_dir() -> Path:
@@ -102,6 +157,12 @@ def parse_fence(text: str) -> Arena:
     "zenoh_config_path",
     type=click.Path(path_type=Path),
     help="Zenoh settings (configs/zenoh/*.yaml, or an agent config's zenoh: section).",
+)
+@click.option(
+    "--attach",
+    "attach_dir",
+    type=click.Path(path_type=Path, file_okay=False),
+    help="Join the running `swarm sitl` mission in RUN_DIR (its attach.yaml).",
 )
 @click.option("--swarm-id", help="Override the swarm id of the Zenoh config.")
 @click.option(
@@ -169,6 +230,7 @@ def parse_fence(text: str) -> Arena:
 def gcs_command(
     *,
     zenoh_config_path: Path | None,
+    attach_dir: Path | None,
     swarm_id: str | None,
     out_dir: Path | None,
     rrd_path: Path | None,
@@ -183,6 +245,17 @@ def gcs_command(
     fence_text: str | None,
 ) -> None:
     """Monitor and record the swarm (never sends a command)."""
+    if attach_dir is not None:
+        try:
+            attached = resolve_attach(attach_dir, zenoh_config_path=zenoh_config_path,
+                                      robots=robots, min_separation_m=min_separation_m,
+                                      fence_text=fence_text, out_dir=out_dir)
+        except ConfigError as exc:
+            click.echo(f"swarm gcs: --attach: {exc}", err=True)
+            sys.exit(EXIT_BAD_START)
+        zenoh_config_path, robots, min_separation_m, fence_text, out_dir = (
+            attached.zenoh_config_path, attached.robots, attached.min_separation_m,
+            attached.fence_text, attached.out_dir)
     try:
         zenoh_config = load_zenoh_config(zenoh_config_path, swarm_id)
     except ConfigError as exc:

@@ -12,6 +12,11 @@ mission clock starts at the go. While the mission runs the runner follows the sw
 poses on Zenoh (as any monitor would) to show progress and to stop at the criteria. Then it
 stops the agents (they hand their vehicles back), the ground station (which closes its MCAP)
 and the vehicles, computes the metrics from the recording, and exports the .rrd from it.
+
+While it runs, another ground station can watch the same mission: the runner writes
+``<out>/attach.yaml`` (the Zenoh session and the ground station's credential from the run's
+PKI, the roster and the room's alarms) and says ``swarm gcs --attach <out>`` once the
+ground station listens.
 """
 
 from __future__ import annotations
@@ -205,8 +210,34 @@ def gcs_safety_args(scenario: Scenario) -> list[str]:
     if scenario.safety.min_separation_m is not None:
         args += ["--min-separation-m", str(scenario.safety.min_separation_m)]
     if scenario.arena is not None:
-        args += ["--fence", " ".join(f"{n:g},{e:g}" for n, e in scenario.arena.polygon)]
+        args += ["--fence", fence_text(scenario.arena.polygon)]
     return args
+
+
+def fence_text(polygon: Any) -> str:
+    """The room as ``swarm gcs --fence`` takes it: 'N,E N,E ...' [m]."""
+    return " ".join(f"{n:g},{e:g}" for n, e in polygon)
+
+
+ATTACH_FILE = "attach.yaml"
+
+
+def write_attach_config(out: Path, gcs_zenoh: ZenohConfig, robots: list[str],
+                        scenario: Scenario) -> Path:
+    """``<out>/attach.yaml``: what ``swarm gcs --attach <out>`` (or ``--zenoh-config``)
+    needs to join the running mission as a second ground station: the ground station's
+    Zenoh session and credential (mutual TLS with the run's CA; the file names the key,
+    it does not hold it) and, under ``station:``, the roster and the room's alarms the
+    run's own ground station has (gcs_safety_args)."""
+    station: dict[str, Any] = {"robots": list(robots),
+                               "min_separation_m": scenario.safety.min_separation_m,
+                               "fence": None}
+    if scenario.arena is not None:
+        station["fence"] = fence_text(scenario.arena.polygon)
+    path = out / ATTACH_FILE
+    path.write_text(yaml.safe_dump({"zenoh": gcs_zenoh.model_dump(mode="json"),
+                                    "station": station}))
+    return path
 
 
 def run_security(scenario: Scenario, out: Path, swarm_id: str) -> RunSecurity:
@@ -262,6 +293,7 @@ def run_sitl(scenario: Scenario, out: Path, *, duration_s: float | None = None,
     gcs_zenoh = ZenohConfig.model_validate(
         {"swarm_id": swarm_id, "session": their_session, "security": security.gcs})
     (out / "zenoh.yaml").write_text(yaml.safe_dump({"zenoh": gcs_zenoh.model_dump(mode="json")}))
+    write_attach_config(out, gcs_zenoh, plan.robot_ids, scenario)
     live = LiveSwarm(plan.robot_ids)
     result = SitlResult(None, "", out)
     # The outsiders' TLS handshakes fail at this process first (rendezvous or router):
@@ -311,6 +343,7 @@ def _start_swarm(plan: SwarmPlan, scenario: Scenario, out: Path,  # noqa: PLR091
     # Its first status line comes once it is subscribed (the file exists a moment
     # before): from then on nothing the agents publish is missed.
     gcs.wait_for(r"gcs: listening", ready_timeout_s)
+    say(f"to watch with another ground station: swarm gcs --attach {out}")
     say(f"starting the agents ({len(plan.robot_ids)})...")
     agents = _start_agents(plan, ports, out, supervisor)
     for ready, child in enumerate(agents, 1):

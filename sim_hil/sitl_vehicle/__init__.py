@@ -3,8 +3,9 @@
 A SITL vehicle is the stand-in for a flight controller on the bench: it answers the driver in
 drivers/mavlink/ and common ground software (MAVProxy, MAVSDK, QGroundControl) the way the
 autopilot it impersonates does (HEARTBEAT, SYS_STATUS, parameters, commands and their ACKs,
-mode and arming rules, the guided/offboard timeout, the Blimp's RC override, the Copter and
-Rover geofence with its breach action), while a vehicle model from sim_hil.vehicles
+mode and arming rules, the guided/offboard timeout, yaw and yaw-rate targets, the landed
+state and height, the Blimp's RC override, the Copter and Rover geofence with its breach
+action), while a vehicle model from sim_hil.vehicles
 (integrator, blimp, unicycle) moves it in real time. Code proven
 against it should need no change to fly on the real autopilot.
 
@@ -39,9 +40,12 @@ As a process: ``swarm sitl-vehicle --profile px4 --port 0`` (or ``--config fleet
 the SitlFleetConfig schema; ``--count 3`` for three vehicles with consecutive system ids).
 Once every socket is open it prints one line per vehicle to stdout and flushes it::
 
-    SITL-READY system_id=1 port=41235 profile=px4
+    SITL-READY system_id=1 port=41235 profile=px4 url=udpout:127.0.0.1:41235
 
-Wait for that line (it is the readiness signal), then connect to 127.0.0.1:<port>. SIGTERM or
+Wait for that line (it is the readiness signal), then connect to the URL it gives (MAVProxy
+``--master=udpout:127.0.0.1:41235``, MAVSDK ``udpout://127.0.0.1:41235``). ``--tcp-port N``
+(0: free) adds a TCP server and ``tcp_port=N tcp_url=tcp:127.0.0.1:N`` to the line (MAVSDK
+``tcpout://``); ``--bind ADDRESS`` binds elsewhere than 127.0.0.1. SIGTERM or
 SIGINT stops it cleanly (exit status 0). ``--udpout HOST:PORT`` also streams to a listening
 client (MAVSDK's ``udpin://``); ``--signing-key HEX`` requires MAVLink 2 signing (and
 SETUP_SIGNING sets or clears the key at run time, refused while armed, as on ArduPilot);
@@ -51,12 +55,14 @@ SETUP_SIGNING sets or clears the key at run time, refused while armed, as on Ard
 Vehicle hooks for in-process tests: ``vehicle.cut_link(seconds)``,
 ``vehicle.fail_prearm(reason)``, ``vehicle.mode_name``, ``vehicle.armed``,
 ``vehicle.params``, ``vehicle.statustexts_sent``, ``vehicle.rejected_signature_count``,
-``vehicle.applied_setpoints`` (when each command reached the physics).
+``vehicle.applied_setpoints`` (when each command reached the physics), ``vehicle.yaw_rad``,
+``vehicle.landed_state``, ``vehicle.urls`` (what the SITL-READY line prints).
 
 The transport is a UDP endpoint bound to 127.0.0.1:<port> that answers every peer that has
 sent to it (pymavlink's udpin would answer only the last one), plus optional udpout targets it
-streams to from the start. Outgoing frames are always MAVLink 2: the v20 dialect is imported
-explicitly, never chosen by the MAVLINK20 environment variable.
+streams to from the start, and optionally a TCP server that streams to every client.
+Outgoing frames are always MAVLink 2: the v20 dialect is imported explicitly, never chosen
+by the MAVLINK20 environment variable.
 """
 
 from typing import TYPE_CHECKING, Any

@@ -4,9 +4,9 @@ This is what makes the SITL vehicle behave as the profile it impersonates, apart
 wire: a mode switch or arming is accepted or refused with a MAV_RESULT and the autopilot's
 STATUSTEXT; a velocity target is used only where the firmware would use it; and when the
 setpoints stop, the vehicle stops the way the firmware does. The numbers (mode numbers, the
-velocity mode, the timeout parameter and its default, the PX4 pre-stream rule, the Blimp stick
-maths) come from drivers.mavlink.profiles, shared with the driver. The rules below are the
-vehicle's side, each with the firmware source it models:
+velocity mode, the timeout parameter and its default, the Blimp stick maths) come from
+drivers.mavlink.profiles, shared with the driver. The rules below are the vehicle's side,
+each with the firmware source it models:
 
 - Velocity targets (SET_POSITION_TARGET_LOCAL_NED): ArduPilot Rover and Copter use them in
   GUIDED only and drop others silently; they drop a target whose acceleration is not masked
@@ -14,11 +14,23 @@ vehicle's side, each with the firmware source it models:
   BODY_OFFSET_NED are dropped silently (GCS_MAVLink_{Rover,Copter}.cpp). ArduPilot Blimp
   has no handler at all. PX4 counts every target towards the offboard signal and flies it
   in OFFBOARD only (mavlink_receiver.cpp, commander).
+- Yaw of a velocity target (type_mask bits 10 yaw, 11 yaw rate ignored): ArduPilot Rover
+  drives at speed |(vx, vy)| on heading atan2(vy, vx), or on the yaw field when it is
+  given, turning at the yaw rate when that is given, backwards when vx < 0 with a yaw or a
+  yaw rate (Rover/GCS_MAVLink_Rover.cpp handle_set_position_target_local_ned). Copter
+  takes the yaw (relative to its heading in the BODY frames) or the yaw rate
+  (ArduCopter/GCS_MAVLink_Copter.cpp); with both ignored the heading follows WP_YAW_BEHAVIOR
+  (heading.py). PX4 takes yaw and yaw rate as given, NaN when ignored
+  (mavlink_receiver.cpp handle_message_set_position_target_local_ned), and holds its heading
+  on NaN.
 - Timeouts: Rover stops 3 s after the last target ("target not received last 3secs,
   stopping", mode_guided.cpp); Copter zeroes the velocity target after GUID_TIMEOUT and holds;
   PX4 declares offboard loss after COM_OF_LOSS_T and switches by COM_OBL_RC_ACT; a Blimp's
   RC override lapses after RC_OVERRIDE_TIME and the sticks fall back to the (absent) radio.
-- PX4 refuses OFFBOARD unless setpoints have streamed for more than 1 s above 2 Hz.
+- PX4 enters OFFBOARD only while its offboard signal is valid: an offboard setpoint received
+  within COM_OF_LOSS_T (HealthAndArmingChecks/checks/offboardCheck.cpp: data_is_recent), so
+  one setpoint and then the mode switch, MAVSDK's sequence, is enough. The docs' "more than
+  a second of setpoints at 2 Hz" is advice to the client, not a check of the commander.
 - Arming is refused in modes the firmware will not arm in (Copter: AUTO, RTL, LAND, BRAKE,
   CIRCLE, FLIP, SMART_RTL, AUTO_RTL, FOLLOW, AVOID_ADSB, AUTOROTATE, each mode's
   allows_arming(); Blimp: LAND, RTL; Rover: INITIALISING), and while a pre-arm check fails
@@ -29,9 +41,9 @@ vehicle's side, each with the firmware source it models:
   the GCS system id for FS_GCS_TIMEOUT while armed -> Blimp disarms, Copter and Rover RTL.
 
 Outside its velocity mode, disarmed, or after a timeout the vehicle holds still: the SITL
-vehicle flies no missions and no position targets. It is always at its configured altitude
-(the autopilot's altitude hold is taken as given), so a Copter flies GUIDED velocity once
-armed, without the takeoff a real one would need first; MAV_CMD_NAV_TAKEOFF is ACKed.
+vehicle flies no missions and no position targets. Its altitude is modelled apart
+(sim_hil.sitl_vehicle.altitude): an aerial vehicle climbs to its hold altitude once armed,
+so a Copter flies GUIDED velocity once armed without the takeoff a real one would need first.
 """
 
 from __future__ import annotations
@@ -69,6 +81,7 @@ _ACCEPTED_FRAMES = (MAV_FRAME_LOCAL_NED, MAV_FRAME_LOCAL_OFFSET_NED, *_BODY_FRAM
 
 _IGNORE_VX, _IGNORE_VY = 1 << 3, 1 << 4
 _IGNORE_ACCEL = (1 << 6) | (1 << 7) | (1 << 8)
+_IGNORE_YAW, _IGNORE_YAW_RATE = 1 << 10, 1 << 11
 
 _NOT_ARMABLE_MODES = {
     "ardupilot_copter": frozenset(
@@ -133,15 +146,31 @@ class PositionTarget:
     frame: int
     vx_mps: float
     vy_mps: float
+    yaw_rad: float = math.nan
+    yaw_rate_rps: float = math.nan
+
+    @property
+    def yaw_given(self) -> bool:
+        return not self.type_mask & _IGNORE_YAW and math.isfinite(self.yaw_rad)
+
+    @property
+    def yaw_rate_given(self) -> bool:
+        return not self.type_mask & _IGNORE_YAW_RATE and math.isfinite(self.yaw_rate_rps)
 
 
 @dataclass(frozen=True)
 class VelocityTarget:
-    """A velocity target as the autopilot holds it: north/east [m/s] and when it came."""
+    """A velocity target as the autopilot holds it: north/east [m/s] and when it came, with
+    the heading it asks for: an absolute yaw [rad], a yaw rate [rad/s], or neither (None:
+    the profile's default heading, see heading.py). ``forward_mps`` is set for a Rover
+    turning at a yaw rate: it drives at that speed along whatever its heading is."""
 
     north_mps: float
     east_mps: float
     received_s: float
+    yaw_rad: float | None = None
+    yaw_rate_rps: float | None = None
+    forward_mps: float | None = None
 
 
 class AutopilotRules:
@@ -167,8 +196,8 @@ class AutopilotRules:
         self.statustexts: deque[tuple[int, str]] = deque(maxlen=64)
         self._target: VelocityTarget | None = None
         self._target_timed_out = False
-        # PX4 offboard signal: when the current unbroken stream of targets started.
-        self._stream_started_s: float | None = None
+        # PX4 offboard signal: when the last offboard setpoint came (the timestamp of PX4's
+        # offboard_control_mode topic, which mavlink_receiver publishes for every one).
         self._last_stream_s: float | None = None
         self._rc_override_pwm: dict[int, int] = {}
         self._rc_override_s: float | None = None
@@ -194,17 +223,11 @@ class AutopilotRules:
     def _say(self, severity: int, text: str) -> None:
         self.statustexts.append((severity, text[:50]))
 
-    def offboard_stream_s(self, now_s: float) -> float:
-        """How long targets have streamed without a gap longer than PX4 tolerates."""
-        if self._stream_started_s is None or self._last_stream_s is None:
-            return 0.0
-        if now_s - self._last_stream_s > self._stream_gap_s():
-            return 0.0
-        return now_s - self._stream_started_s
-
-    def _stream_gap_s(self) -> float:
-        pre = self.profile.pre_stream
-        return 1.0 / pre.min_rate_hz if pre is not None else math.inf
+    def offboard_signal_valid(self, now_s: float) -> bool:
+        """PX4's offboard signal: a setpoint received within COM_OF_LOSS_T
+        (offboardCheck.cpp: hrt_absolute_time() < timestamp + COM_OF_LOSS_T)."""
+        last_s = self._last_stream_s
+        return last_s is not None and now_s - last_s < self._setpoint_timeout_s()
 
     def _setpoint_timeout_s(self) -> float:
         timeout = self.profile.setpoint_timeout
@@ -222,13 +245,14 @@ class AutopilotRules:
             return CommandOutcome(MAV_RESULT_FAILED, text)
         if name == self.mode_name:
             return ACCEPTED
-        pre = self.profile.pre_stream
-        if name == self.profile.velocity_mode and pre is not None:
-            streamed_s = self.offboard_stream_s(now_s)
-            if streamed_s <= pre.min_duration_s:
-                text = "Switching to Offboard is currently not available"
-                self._say(MAV_SEVERITY_CRITICAL, text)
-                return CommandOutcome(MAV_RESULT_TEMPORARILY_REJECTED, text)
+        if self.is_px4 and name == self.profile.velocity_mode and not self.offboard_signal_valid(
+            now_s
+        ):
+            # OFFBOARD's mode requirement is offboard_control_signal_lost == false, nothing
+            # more (offboardCheck.cpp); the hysteresis COM_OF_LOSS_T is on losing it.
+            text = "Switching to Offboard is currently not available"
+            self._say(MAV_SEVERITY_CRITICAL, text)
+            return CommandOutcome(MAV_RESULT_TEMPORARILY_REJECTED, text)
         self._enter_mode(name)
         return ACCEPTED
 
@@ -260,7 +284,7 @@ class AutopilotRules:
             )
             self._say(MAV_SEVERITY_CRITICAL, text)
             return CommandOutcome(refused, text)
-        if self.is_px4 and self.in_velocity_mode and self.offboard_stream_s(now_s) <= 0.0:
+        if self.is_px4 and self.in_velocity_mode and not self.offboard_signal_valid(now_s):
             text = "Arming denied: no offboard signal"
             self._say(MAV_SEVERITY_CRITICAL, text)
             return CommandOutcome(refused, text)
@@ -278,14 +302,17 @@ class AutopilotRules:
         if not self._target_acceptable(target, now_s):
             self.targets_dropped += 1
             return False
-        north, east = target.vx_mps, target.vy_mps
-        if target.frame in _BODY_FRAMES:
-            c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-            north, east = (
-                c * target.vx_mps - s * target.vy_mps,
-                s * target.vx_mps + c * target.vy_mps,
-            )
-        self._target = VelocityTarget(north, east, now_s)
+        if self.profile.name == "ardupilot_rover":
+            self._target = _rover_target(target, yaw_rad, now_s)
+        else:
+            north, east = _to_north_east(target, yaw_rad)
+            heading: float | None = None
+            if target.yaw_given:
+                heading = target.yaw_rad
+                if target.frame in _BODY_FRAMES and not self.is_px4:
+                    heading += yaw_rad  # Copter: yaw relative to the heading (yaw_relative)
+            rate = target.yaw_rate_rps if target.yaw_rate_given else None
+            self._target = VelocityTarget(north, east, now_s, heading, rate)
         self._target_timed_out = False
         return True
 
@@ -296,8 +323,6 @@ class AutopilotRules:
             return False
         if self.is_px4:
             # Every target counts towards the offboard signal, whatever the mode.
-            if self._last_stream_s is None or now_s - self._last_stream_s > self._stream_gap_s():
-                self._stream_started_s = now_s
             self._last_stream_s = now_s
         elif not self.in_velocity_mode:
             return False
@@ -391,7 +416,24 @@ class AutopilotRules:
                 if self.profile.name == "ardupilot_rover":
                     self._say(MAV_SEVERITY_WARNING, "target not received last 3secs, stopping")
             return 0.0, 0.0
+        forward = self._target.forward_mps
+        if forward is not None:  # Rover at a turn rate: along the heading it has now
+            return forward * math.cos(yaw_rad), forward * math.sin(yaw_rad)
         return self._target.north_mps, self._target.east_mps
+
+    def heading_target(self, now_s: float) -> VelocityTarget | None:
+        """The target being flown now, for its heading; None while the vehicle holds
+        (disarmed, outside the velocity mode, no target, or timed out). Call after
+        velocity_setpoint in the same step."""
+        target = self._target
+        if (
+            target is None
+            or self._target_timed_out
+            or not (self.armed and self.in_velocity_mode)
+            or now_s - target.received_s > self._setpoint_timeout_s()
+        ):
+            return None
+        return target
 
     # ---------------------------------------------------------------- GCS failsafe
     def on_heartbeat(self, sender_system_id: int, now_s: float) -> None:
@@ -450,3 +492,33 @@ class AutopilotRules:
         right = self._rc_override_pwm.get(bridge.right_channel, bridge.right.trim_pwm)
         front = self._rc_override_pwm.get(bridge.front_channel, bridge.front.trim_pwm)
         return blimp_pwm_to_velocity(right, front, yaw_rad, bridge)
+
+
+def _to_north_east(target: PositionTarget, yaw_rad: float) -> tuple[float, float]:
+    """The target's velocity in north/east: BODY frames rotated by the yaw at receipt, as
+    ArduPilot (rotate_body_frame_to_NE) and PX4 do."""
+    if target.frame not in _BODY_FRAMES:
+        return target.vx_mps, target.vy_mps
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    return c * target.vx_mps - s * target.vy_mps, s * target.vx_mps + c * target.vy_mps
+
+
+def _rover_target(target: PositionTarget, yaw_rad: float, now_s: float) -> VelocityTarget:
+    """What ArduPilot Rover makes of a velocity target (Rover/GCS_MAVLink_Rover.cpp
+    handle_set_position_target_local_ned): a speed |(vx, vy)| and a heading. Velocity alone:
+    heading atan2(vy, vx) (plus the yaw in the BODY frames), forward. With a yaw: that
+    heading; with a yaw rate: turning at it; either way backwards when vx < 0 (speed_dir).
+    The speed limit (WP_SPEED) is not modelled."""
+    body = target.frame in _BODY_FRAMES
+    speed = math.hypot(target.vx_mps, target.vy_mps)
+    heading = math.atan2(target.vy_mps, target.vx_mps) + (yaw_rad if body else 0.0)
+    if not (target.yaw_given or target.yaw_rate_given):
+        return VelocityTarget(speed * math.cos(heading), speed * math.sin(heading), now_s, heading)
+    signed = -speed if target.vx_mps < 0.0 else speed
+    if target.yaw_given:
+        heading = target.yaw_rad + (yaw_rad if body else 0.0)
+        return VelocityTarget(
+            signed * math.cos(heading), signed * math.sin(heading), now_s, heading
+        )
+    # Yaw rate (and no yaw): turn at it, driving along the heading as it turns.
+    return VelocityTarget(0.0, 0.0, now_s, None, target.yaw_rate_rps, forward_mps=signed)

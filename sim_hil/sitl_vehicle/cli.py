@@ -2,10 +2,18 @@
 
 The vehicles come from a fleet file (``--config``, the SitlFleetConfig schema, with
 ``--set key.path=value`` overrides) or from flags for the common cases (``--profile``,
-``--count``, ``--port``...). Once every port is bound the command prints one readiness line
-per vehicle and flushes stdout, so a test or a launcher can wait for it::
+``--count``, ``--port``, ``--tcp-port``, ``--bind``...). Once every port is bound the command
+prints one readiness line per vehicle and flushes stdout, so a test or a launcher can wait
+for it::
 
-    SITL-READY system_id=1 port=41235 profile=px4
+    SITL-READY system_id=1 port=41235 profile=px4 url=udpout:127.0.0.1:41235
+
+and, with ``--tcp-port``, `` tcp_port=41240 tcp_url=tcp:127.0.0.1:41240`` at its end. The
+fields keep their order (parsers match the ``system_id= port= profile=`` prefix); each URL
+pastes into MAVProxy's ``--master`` or pymavlink's ``mavlink_connection`` (MAVSDK spells
+them ``udpout://`` and ``tcpout://``). Everything binds 127.0.0.1 unless ``--bind`` says
+otherwise (``--bind 0.0.0.0`` serves the network: the vehicle has no authentication beyond
+MAVLink signing).
 
 SIGTERM and SIGINT stop the vehicles cleanly (exit status 0). ``--silent-after S
 --silent-for D`` cuts every vehicle's link once, D seconds long, S seconds after start,
@@ -22,7 +30,7 @@ import threading
 import time
 from pathlib import Path
 from types import FrameType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
 
@@ -33,8 +41,23 @@ from sim_hil.sitl_vehicle.config import (
     parse_fleet_config,
 )
 
+if TYPE_CHECKING:
+    from sim_hil.sitl_vehicle.vehicle import SitlVehicle
+
 PROFILES = ("ardupilot_rover", "ardupilot_copter", "ardupilot_blimp", "px4")
 MODEL_KINDS = ("integrator", "blimp", "unicycle")
+
+
+def ready_line(vehicle: SitlVehicle) -> str:
+    """The readiness line of one vehicle (see the module docstring); fields only appended."""
+    urls = vehicle.urls
+    line = (
+        f"SITL-READY system_id={vehicle.system_id} port={vehicle.port} "
+        f"profile={vehicle.profile.name} url={urls['url']}"
+    )
+    if vehicle.tcp_port is not None:
+        line += f" tcp_port={vehicle.tcp_port} tcp_url={urls['tcp_url']}"
+    return line
 
 
 def fleet_from_flags(
@@ -50,6 +73,8 @@ def fleet_from_flags(
     gcs_system_id: int,
     home: tuple[float, float, float] | None,
     physics_rate_hz: float = 100.0,
+    tcp_port: int | None = None,
+    bind_host: str = "127.0.0.1",
 ) -> SitlFleetConfig:
     """A fleet of ``count`` like vehicles in a row along east, consecutive ids and ports."""
     vehicles: list[dict[str, Any]] = []
@@ -58,7 +83,9 @@ def fleet_from_flags(
             {
                 "profile": profile,
                 "system_id": first_system_id + i,
+                "bind_host": bind_host,
                 "port": 0 if port == 0 else port + i,
+                "tcp_port": None if tcp_port is None else (0 if tcp_port == 0 else tcp_port + i),
                 "start_position_m": (0.0, i * spacing_m),
                 "model": {"kind": model},
                 "udpout": udpout,
@@ -80,7 +107,11 @@ def fleet_from_flags(
 @click.option("--profile", type=click.Choice(PROFILES), default="ardupilot_rover")
 @click.option("--count", type=click.IntRange(1, 250), default=1)
 @click.option("--system-id", "first_system_id", type=click.IntRange(1, 250), default=1)
-@click.option("--port", type=click.IntRange(0, 65535), default=0, help="0: free ports")
+@click.option("--port", type=click.IntRange(0, 65535), default=0, help="UDP; 0: free ports")
+@click.option("--tcp-port", type=click.IntRange(0, 65535), default=None,
+              help="also a TCP server (consecutive ports with --count); 0: free ports")
+@click.option("--bind", "bind_host", default="127.0.0.1", show_default=True,
+              help="address the UDP and TCP endpoints bind (0.0.0.0: every interface)")
 @click.option("--spacing-m", type=float, default=2.0, help="east spacing between vehicles")
 @click.option("--model", type=click.Choice(MODEL_KINDS), default="integrator")
 @click.option("--udpout", multiple=True, help="HOST:PORT of a listening client")
@@ -100,6 +131,8 @@ def sitl_vehicle_command(
     count: int,
     first_system_id: int,
     port: int,
+    tcp_port: int | None,
+    bind_host: str,
     spacing_m: float,
     model: str,
     udpout: tuple[str, ...],
@@ -130,6 +163,8 @@ def sitl_vehicle_command(
                 gcs_system_id=gcs_system_id,
                 home=home,
                 physics_rate_hz=physics_rate_hz,
+                tcp_port=tcp_port,
+                bind_host=bind_host,
             )
     except ConfigError as exc:
         raise click.ClickException(str(exc)) from exc
@@ -153,10 +188,7 @@ def sitl_vehicle_command(
     try:
         for vehicle in fleet.vehicles:
             vehicle.fail_prearm(fail_prearm)
-            click.echo(
-                f"SITL-READY system_id={vehicle.system_id} port={vehicle.port} "
-                f"profile={vehicle.profile.name}"
-            )
+            click.echo(ready_line(vehicle))
         sys.stdout.flush()
         started_s = time.monotonic()
         silence_pending = silent_after is not None

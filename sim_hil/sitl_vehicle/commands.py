@@ -8,7 +8,8 @@ ArduPilot and PX4 explain themselves and what the driver's refusal reporting rea
 
 Handled: MAV_CMD_DO_SET_MODE (176), MAV_CMD_COMPONENT_ARM_DISARM (400, force = 21196),
 MAV_CMD_NAV_RETURN_TO_LAUNCH (20) and MAV_CMD_NAV_LAND (21) as mode changes,
-MAV_CMD_NAV_TAKEOFF (22; the autopilot already holds its altitude), MAV_CMD_DO_REPOSITION
+MAV_CMD_NAV_TAKEOFF (22: armed, it sets the altitude the vehicle climbs to, param7 above home
+on ArduPilot, AMSL on PX4, NaN or 0 keeps it; altitude.py climbs on arming), MAV_CMD_DO_REPOSITION
 (192; the Blimp ACKs and ignores it), MAV_CMD_SET_MESSAGE_INTERVAL (511),
 MAV_CMD_GET_MESSAGE_INTERVAL (510), MAV_CMD_REQUEST_MESSAGE (512),
 MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES (520), MAV_CMD_REQUEST_PROTOCOL_VERSION (519) and
@@ -28,6 +29,7 @@ from drivers.mavlink.profiles import (
     MAV_CMD_DO_SET_MODE,
     MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
 )
+from sim_hil.sitl_vehicle.altitude import AltitudeModel
 from sim_hil.sitl_vehicle.autopilot import (
     ACCEPTED,
     MAV_RESULT_DENIED,
@@ -73,11 +75,16 @@ class CommandHandler:
     """Turns one command into its outcome, acting on the autopilot rules and the streams."""
 
     def __init__(
-        self, rules: AutopilotRules, schedule: TelemetrySchedule, factory: MessageFactory
+        self,
+        rules: AutopilotRules,
+        schedule: TelemetrySchedule,
+        factory: MessageFactory,
+        altitude: AltitudeModel | None = None,
     ) -> None:
         self.rules = rules
         self.schedule = schedule
         self.factory = factory
+        self.altitude = altitude
 
     def handle(self, command: int, params: Params, now_s: float) -> CommandReply:
         """The outcome of one command; UNSUPPORTED for any the vehicle does not know."""
@@ -116,10 +123,17 @@ class CommandHandler:
         force = round(params[1]) == ARM_DISARM_FORCE_MAGIC
         return CommandReply(self.rules.request_arm(params[0] == 1.0, force, now_s))
 
-    def _takeoff(self, _command: int, _params: Params, _now_s: float) -> CommandReply:
+    def _takeoff(self, _command: int, params: Params, _now_s: float) -> CommandReply:
         if not self.rules.armed:
             return CommandReply(CommandOutcome(MAV_RESULT_FAILED, "Takeoff: not armed"))
-        return CommandReply(ACCEPTED)  # the autopilot already holds the configured altitude
+        # ArduCopter: param7 is the altitude above home (Mode::do_user_takeoff); PX4's
+        # VEHICLE_CMD_NAV_TAKEOFF: param7 is AMSL. NaN (cleaned to 0) keeps the altitude.
+        altitude_m = params[6]
+        if self.rules.is_px4 and altitude_m != 0.0:
+            altitude_m -= self.factory.frame.home.altitude_amsl_m
+        if self.altitude is not None and not self.altitude.ground and altitude_m > 0.0:
+            self.altitude.hold_altitude_m = altitude_m
+        return CommandReply(ACCEPTED)
 
     def _reposition(self, _command: int, _params: Params, _now_s: float) -> CommandReply:
         if self.rules.profile.name == "ardupilot_blimp":

@@ -7,7 +7,8 @@ profile it impersonates, its MAVLink ids, its port and its start pose in the sha
     vehicles:
       - profile: ardupilot_blimp        # ardupilot_rover | ardupilot_copter | px4
         system_id: 1
-        port: 0                         # 0: pick a free port
+        port: 0                         # UDP; 0: pick a free port
+        tcp_port: null                  # also a TCP server (0: a free port); null: none
         start_position_m: [0.0, 0.0]    # north, east in the shared frame
         model: {kind: blimp, max_speed_mps: 0.3}
         telemetry: {local_position_ned_hz: 10, attitude_hz: 10, global_position_int_hz: 5}
@@ -64,12 +65,20 @@ class SitlVehicleConfig(StrictModel):
     profile: ProfileName
     system_id: int = Field(1, ge=1, le=255)
     component_id: int = Field(1, ge=1, le=255, description="MAV_COMP_ID_AUTOPILOT1")
-    bind_host: str = Field("127.0.0.1", description="address the UDP endpoint binds")
-    port: int = Field(0, ge=0, le=65535, description="0: pick a free port")
+    bind_host: str = Field("127.0.0.1", description="address the UDP and TCP endpoints bind")
+    port: int = Field(0, ge=0, le=65535, description="UDP port; 0: pick a free port")
+    tcp_port: int | None = Field(
+        None, ge=0, le=65535, description="TCP server port as well; 0: a free one; None: none"
+    )
     udpout: tuple[str, ...] = Field((), description="HOST:PORT listeners to stream to")
     start_position_m: Vector2 = Field((0.0, 0.0), description="north, east; shared frame")
     start_yaw_rad: float = 0.0
-    altitude_m: float = Field(0.0, description="height above home the autopilot holds")
+    altitude_m: float | None = Field(
+        None,
+        ge=0.0,
+        description="height above home an aerial vehicle climbs to once armed; None: 1 m "
+        "(a ground rover stays at 0)",
+    )
     model: VehicleConfig = Field(default_factory=IntegratorVehicle)
     physics_rate_hz: float = Field(100.0, ge=10.0, le=1000.0)
     telemetry: TelemetryRatesConfig = Field(default_factory=TelemetryRatesConfig)
@@ -117,6 +126,8 @@ class SitlVehicleConfig(StrictModel):
             if name not in table:
                 raise ValueError(f"parameters.{name}: {self.profile} has no such parameter")
             table.set(name, value)  # ParameterError (a ValueError) names the bad value
+        if self.profile == "ardupilot_rover" and self.altitude_m:
+            raise ValueError("altitude_m: a ground rover stays on the ground (0 or null)")
         if self.initial_mode is not None and self.initial_mode not in profile.modes:
             known = ", ".join(profile.modes)
             raise ValueError(
@@ -148,6 +159,9 @@ class SitlFleetConfig(StrictModel):
         ports = [v.port for v in self.vehicles if v.port != 0]
         if len(set(ports)) != len(ports):
             raise ValueError("vehicles: two vehicles cannot bind the same port")
+        tcp_ports = [v.tcp_port for v in self.vehicles if v.tcp_port]
+        if len(set(tcp_ports)) != len(tcp_ports):
+            raise ValueError("vehicles: two vehicles cannot bind the same tcp_port")
         return self
 
 

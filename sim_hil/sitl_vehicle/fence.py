@@ -37,6 +37,8 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from drivers.mavlink.profiles import AutopilotProfile
+from sim_hil.sitl_vehicle.params import ParameterTable
 from sim_hil.sitl_vehicle.transport import MavlinkMessage
 
 MAV_MISSION_TYPE_FENCE = 1
@@ -304,3 +306,19 @@ class FenceMonitor:
             FENCE_BREACH_BOUNDARY if self.breached else FENCE_BREACH_NONE,
             self.breach_time_ms,
         )
+
+
+def fence_flags(
+    profile: AutopilotProfile, params: ParameterTable, store: FenceStore
+) -> tuple[bool, bool, bool]:
+    """(present, checked, enabled) as AC_Fence: present = polygon type configured and a
+    polygon stored; checked = present and FENCE_ENABLE; enabled (the SYS_STATUS bit) also
+    needs an action other than report only."""
+    if profile.fence is None:
+        return False, False, False
+    present = bool(int(params.get("FENCE_TYPE", 0)) & FENCE_TYPE_POLYGON) and bool(
+        store.inclusion_polygons()
+    )
+    checked = present and params.get("FENCE_ENABLE", 0.0) == 1.0
+    report_only = int(params.get("FENCE_ACTION", 0)) == FENCE_ACTION_REPORT_ONLY
+    return present, checked, checked and not report_only

@@ -93,7 +93,8 @@ class SitlFleet:
     def _run(self) -> None:
         with selectors.DefaultSelector() as selector:
             for vehicle in self.vehicles:
-                selector.register(vehicle.fileno(), selectors.EVENT_READ, vehicle)
+                for descriptor in vehicle.filenos():  # its UDP socket, its TCP server's
+                    selector.register(descriptor, selectors.EVENT_READ, vehicle)
             while not self._stop.is_set():
                 now_s = self._clock()
                 next_step_s = min(v.next_step_s for v in self.vehicles)

@@ -21,8 +21,9 @@ from __future__ import annotations
 
 import math
 import struct
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
+from typing import Any
 
 from drivers.mavlink.profiles import MAV_AUTOPILOT_PX4, AutopilotProfile, RcChannelCalibration
 
@@ -131,6 +132,11 @@ def profile_parameters(
                 "COM_OBL_RC_ACT", MAV_PARAM_TYPE_INT32, shared.pop("COM_OBL_RC_ACT", 0.0), 0, 7
             ),
             _real("MPC_XY_VEL_MAX", 12.0, 0.0, 20.0),
+            # Heading and the vertical model (heading.py, altitude.py): mc_att_control's
+            # MC_YAWRATE_MAX [deg/s], mc_pos_control's MPC_TKO_SPEED and MPC_LAND_SPEED [m/s].
+            _real("MC_YAWRATE_MAX", 200.0, 0.0, 1800.0),
+            _real("MPC_TKO_SPEED", 1.5, 1.0, 5.0),
+            _real("MPC_LAND_SPEED", 0.7, 0.6, 10.0),
             _int("SYS_AUTOSTART", 10016, MAV_PARAM_TYPE_INT32),
         ]
     specs = _ardupilot_common(system_id, gcs_system_id)
@@ -148,6 +154,14 @@ def profile_parameters(
     if profile.name == "ardupilot_copter":
         specs.append(_real("GUID_TIMEOUT", shared.pop("GUID_TIMEOUT", 3.0), 0.1, 5.0))
         specs.append(_real("WPNAV_SPEED", 1000.0, 10.0, 2000.0))
+        # Heading and the vertical model (heading.py, altitude.py), Copter 4.x defaults:
+        # WP_YAW_BEHAVIOR 2 look at next waypoint except RTL (ArduCopter/Parameters.cpp),
+        # ATC_SLEW_YAW 6000 cdeg/s (AC_AttitudeControl.h), WPNAV_SPEED_UP 250 cm/s
+        # (AC_WPNav.cpp), LAND_SPEED 50 cm/s (ArduCopter/Parameters.cpp).
+        specs.append(ParameterSpec("WP_YAW_BEHAVIOR", MAV_PARAM_TYPE_INT8, 2, 0, 3))
+        specs.append(_real("ATC_SLEW_YAW", 6000.0, 500.0, 18000.0))
+        specs.append(_real("WPNAV_SPEED_UP", 250.0, 10.0, 1000.0))
+        specs.append(ParameterSpec("LAND_SPEED", MAV_PARAM_TYPE_INT16, 50, 30, 200))
     if profile.name == "ardupilot_rover":
         specs.append(_real("CRUISE_SPEED", 2.0, 0.0, 100.0))
     if profile.name == "ardupilot_blimp":
@@ -263,3 +277,41 @@ class ParameterTable:
             value = self.value_at(index)
             assert value is not None
             yield value
+
+
+def parameter_request(
+    table: ParameterTable, message: Any, on_refused: Callable[[str], None]
+) -> list[ParameterValue]:
+    """The PARAM_VALUEs that answer one PARAM_* message (the protocol above).
+
+    PARAM_SET of a known name stores the value and echoes what is now held, accepted or
+    not (the echo is the acknowledgement; a refusal's reason goes to ``on_refused``).
+    Unknown names and indices get nothing: ArduPilot and PX4 ignore them and the client
+    times out.
+    """
+    kind = message.get_type()
+    if kind == "PARAM_REQUEST_LIST":
+        return list(table)
+    if kind == "PARAM_REQUEST_READ":
+        if message.param_index >= 0:
+            value = table.value_at(message.param_index)
+        else:
+            value = table.value_of(param_id(message.param_id))
+        return [] if value is None else [value]
+    if kind == "PARAM_SET":
+        name = param_id(message.param_id)
+        if name not in table:
+            return []
+        try:
+            table.set(name, table.from_wire(name, message.param_value, message.param_type))
+        except ValueError as exc:
+            on_refused(f"Param {name}: {exc}")
+        value = table.value_of(name)
+        return [] if value is None else [value]
+    return []
+
+
+def param_id(raw: str | bytes) -> str:
+    """A PARAM_* message's param_id as text, up to its first NUL."""
+    text = raw.decode(errors="replace") if isinstance(raw, bytes) else str(raw)
+    return text.split("\0", 1)[0]

@@ -94,6 +94,7 @@ class VehicleSnapshot:
     fence_present: bool = False
     fence_enabled: bool = False
     fence_breached: bool = False
+    landed_state: int = _M.MAV_LANDED_STATE_ON_GROUND
 
 
 class TelemetrySchedule:
@@ -292,9 +293,11 @@ class MessageFactory:
         return _M.MAVLink_vfr_hud_message(speed, speed, heading, 0, altitude, -vd)
 
     def extended_sys_state(self, snapshot: VehicleSnapshot) -> MavlinkMessage:
-        airborne = snapshot.armed and snapshot.position_ned_m[2] < 0.0
-        landed = _M.MAV_LANDED_STATE_IN_AIR if airborne else _M.MAV_LANDED_STATE_ON_GROUND
-        return _M.MAVLink_extended_sys_state_message(_M.MAV_VTOL_STATE_UNDEFINED, landed)
+        # The landed state of the vertical model (altitude.py), as the land detectors
+        # report it: ON_GROUND, TAKEOFF, IN_AIR, LANDING.
+        return _M.MAVLink_extended_sys_state_message(
+            _M.MAV_VTOL_STATE_UNDEFINED, snapshot.landed_state
+        )
 
     def home_position(self, snapshot: VehicleSnapshot) -> MavlinkMessage:
         home = self.frame.home

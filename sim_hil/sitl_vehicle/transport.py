@@ -1,10 +1,14 @@
-"""The SITL vehicle's link: MAVLink 2 framing (with optional signing) over a UDP endpoint.
+"""The SITL vehicle's link: MAVLink 2 framing (with optional signing) over UDP and TCP.
 
 An autopilot's telemetry port talks to whoever is on the other end. Here that is a UDP socket
 bound to 127.0.0.1:<port> that answers *every* peer that has sent to it (pymavlink's udpin
 answers only the last sender, which breaks as soon as a ground station and the agent's driver
 share a vehicle), plus fixed udpout targets it streams to from the start, the way
-ArduPilot SITL's ``--out`` feeds a listening MAVSDK (``udpin://``) or MAVProxy.
+ArduPilot SITL's ``--out`` feeds a listening MAVSDK (``udpin://``) or MAVProxy. Optionally
+also a TCP server, as ArduPilot SITL's serial0 on tcp:5760 (libraries/AP_HAL_SITL
+UARTDriver: one TCP listener per serial port): every connected client gets every frame
+(``tcp:127.0.0.1:N`` in MAVProxy and pymavlink, ``tcpout://127.0.0.1:N`` in MAVSDK).
+Both bind 127.0.0.1 unless told otherwise (``bind_host``).
 
 Framing is MAVLink 2, always: the v20 dialect module is imported explicitly, so the
 environment's MAVLINK20 variable cannot drop the vehicle back to MAVLink 1. Each peer gets its
@@ -15,6 +19,8 @@ signed are rejected and counted, as an autopilot with signing enabled does.
 
 from __future__ import annotations
 
+import contextlib
+import selectors
 import socket
 import time
 from collections.abc import Callable
@@ -32,6 +38,10 @@ PEER_TIMEOUT_S = 30.0
 # pymavlink's signing timestamps count 10 us ticks since 2015-01-01 (the MAVLink 2 spec).
 SIGNING_EPOCH_S = 1_420_070_400
 MAX_DATAGRAM_BYTES = 65_535
+# A TCP client that has not read this much of what we sent is dropped rather than let the
+# vehicle's memory grow (a stalled ground station must not stall the vehicle).
+MAX_TCP_BACKLOG_BYTES = 1 << 20
+TCP_READ_BYTES = 65_536
 
 
 class SitlLinkError(Exception):
@@ -40,7 +50,7 @@ class SitlLinkError(Exception):
     def __init__(self, address: Address, reason: str) -> None:
         self.address = address
         self.reason = reason
-        super().__init__(f"udp {address[0]}:{address[1]}: {reason}")
+        super().__init__(f"{address[0]}:{address[1]}: {reason}")
 
 
 def signing_timestamp() -> int:
@@ -228,3 +238,156 @@ class UdpEndpoint:
                 self._socket.sendto(frame, address)
             except OSError:  # a full buffer or a closed port: count it, keep serving
                 self.send_failures += 1
+
+
+def client_host(bind_host: str) -> str:
+    """The address a client on this machine connects to for a socket bound to bind_host."""
+    return "127.0.0.1" if bind_host in ("", "0.0.0.0") else bind_host  # noqa: S104
+
+
+class TcpServerEndpoint:
+    """A listening TCP socket; every connected client is a peer that gets every frame.
+
+    Same interface as UdpEndpoint: ``receive()`` returns what each client sent since (a byte
+    stream, so a frame may be split across calls: each peer's decoder keeps the rest), each
+    with the client's address; ``send()`` queues the frame for every client and writes what
+    the socket takes. ``fileno()`` is that of an internal selector over the listener and
+    the clients, so one outer ``select`` wakes for any of them. A client that disconnects,
+    fails or falls MAX_TCP_BACKLOG_BYTES behind is dropped.
+    """
+
+    def __init__(self, bind_host: str, port: int) -> None:
+        self.bind_address: Address = (bind_host, port)
+        self._listener: socket.socket | None = None
+        self._selector: selectors.BaseSelector | None = None
+        self._clients: dict[Address, socket.socket] = {}
+        self._backlog: dict[Address, bytearray] = {}
+        self.send_failures = 0
+        self.dropped_clients = 0
+
+    def open(self) -> int:
+        if self._listener is not None:
+            return self.port
+        sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            sock.bind(self.bind_address)
+            sock.listen(8)
+        except OSError as exc:
+            sock.close()
+            raise SitlLinkError(self.bind_address, f"cannot listen: {exc.strerror or exc}") from exc
+        sock.setblocking(False)
+        selector = selectors.DefaultSelector()
+        if not hasattr(selector, "fileno"):
+            sock.close()
+            selector.close()
+            raise SitlLinkError(self.bind_address, "no pollable selector on this platform")
+        selector.register(sock, selectors.EVENT_READ)
+        self._listener, self._selector = sock, selector
+        return self.port
+
+    def close(self) -> None:
+        for address in list(self._clients):
+            self._drop(address)
+        if self._selector is not None:
+            self._selector.close()
+            self._selector = None
+        if self._listener is not None:
+            self._listener.close()
+            self._listener = None
+
+    def __enter__(self) -> TcpServerEndpoint:
+        self.open()
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        self.close()
+
+    @property
+    def port(self) -> int:
+        if self._listener is None:
+            raise SitlLinkError(self.bind_address, "endpoint is not open")
+        return int(self._listener.getsockname()[1])
+
+    def fileno(self) -> int:
+        if self._selector is None:
+            raise SitlLinkError(self.bind_address, "endpoint is not open")
+        return int(self._selector.fileno())  # type: ignore[attr-defined]
+
+    @property
+    def peers(self) -> tuple[Address, ...]:
+        return tuple(self._clients)
+
+    def _accept(self) -> None:
+        assert self._listener is not None
+        assert self._selector is not None
+        while True:
+            try:
+                client, address = self._listener.accept()
+            except (BlockingIOError, InterruptedError):
+                return
+            client.setblocking(False)
+            client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            peer = (str(address[0]), int(address[1]))
+            self._clients[peer] = client
+            self._backlog[peer] = bytearray()
+            self._selector.register(client, selectors.EVENT_READ, peer)
+
+    def _drop(self, address: Address) -> None:
+        client = self._clients.pop(address, None)
+        self._backlog.pop(address, None)
+        if client is None:
+            return
+        if self._selector is not None:
+            with contextlib.suppress(KeyError, ValueError):
+                self._selector.unregister(client)
+        client.close()
+
+    def receive(self) -> list[tuple[bytes, Address]]:
+        """What every client has sent, without blocking; new connections are accepted."""
+        if self._selector is None:
+            return []
+        chunks = []
+        for key, _ in self._selector.select(0):
+            if key.data is None:
+                self._accept()
+                continue
+            address: Address = key.data
+            client = self._clients.get(address)
+            if client is None:
+                continue
+            try:
+                data = client.recv(TCP_READ_BYTES)
+            except (BlockingIOError, InterruptedError):
+                continue
+            except OSError:
+                data = b""
+            if not data:  # the client closed its end
+                self._drop(address)
+                continue
+            chunks.append((data, address))
+        for address in list(self._clients):
+            self._flush(address)
+        return chunks
+
+    def _flush(self, address: Address) -> None:
+        client, pending = self._clients.get(address), self._backlog.get(address)
+        if client is None or pending is None or not pending:
+            return
+        try:
+            sent = client.send(pending)
+        except (BlockingIOError, InterruptedError):
+            sent = 0
+        except OSError:
+            self.send_failures += 1
+            self._drop(address)
+            return
+        del pending[:sent]
+        if len(pending) > MAX_TCP_BACKLOG_BYTES:
+            self.dropped_clients += 1
+            self._drop(address)
+
+    def send(self, frame: bytes) -> None:
+        for address in list(self._clients):
+            self._backlog[address] += frame
+            self._flush(address)

@@ -1,11 +1,12 @@
-"""One SITL vehicle: a simulated autopilot on a UDP port, moved by a vehicle model.
+"""One SITL vehicle: a simulated autopilot on a UDP port (and a TCP one), moved by a model.
 
 SitlVehicle wires the pieces of this package together: the link (transport), the rules of
 the profile it impersonates (autopilot), its parameters (params), commands (commands), the
-minimal microservices (microservices), its telemetry (telemetry) and a model from
-sim_hil.vehicles that it steps in real time. It does no timing of its own: SitlFleet calls
-``receive``, ``step`` and ``send_due`` from its real-time loop, so several vehicles share one
-thread and one clock. The constructor opens nothing; ``open()`` binds the port.
+minimal microservices (microservices), its telemetry (telemetry), its heading (heading) and
+height (altitude), and a model from sim_hil.vehicles that it steps in real time. It does no
+timing of its own: SitlFleet calls ``receive``, ``step`` and ``send_due`` from its real-time
+loop, so several vehicles share one thread and one clock. The constructor opens nothing;
+``open()`` binds the ports.
 
 Test hooks, each modelled on a real fault: ``cut_link(seconds)`` (the radio goes quiet
 both ways, the vehicle flies on under its own failsafes), ``fail_prearm(reason)`` (a pre-arm
@@ -28,8 +29,9 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from drivers.mavlink.profiles import MAV_AUTOPILOT_PX4, VelocityCommand, profile_by_name
+from drivers.mavlink.profiles import MAV_AUTOPILOT_PX4, profile_by_name
 from sim_hil.scenario import BlimpVehicle, IntegratorVehicle, UnicycleVehicle, VehicleConfig
+from sim_hil.sitl_vehicle.altitude import AltitudeModel
 from sim_hil.sitl_vehicle.autopilot import (
     MAV_RESULT_DENIED,
     MAV_RESULT_FAILED,
@@ -40,21 +42,23 @@ from sim_hil.sitl_vehicle.commands import CommandHandler, Params
 from sim_hil.sitl_vehicle.config import SitlVehicleConfig
 from sim_hil.sitl_vehicle.fence import (
     BREACH_TEXT,
-    FENCE_ACTION_REPORT_ONLY,
-    FENCE_TYPE_POLYGON,
     MAV_MISSION_TYPE_FENCE,
     FenceMonitor,
     FenceStore,
+    fence_flags,
 )
 from sim_hil.sitl_vehicle.frame import SharedFrame
+from sim_hil.sitl_vehicle.heading import HeadingModel
 from sim_hil.sitl_vehicle.microservices import ftp_reply, mission_reply, timesync_reply
-from sim_hil.sitl_vehicle.params import ParameterTable, profile_parameters
+from sim_hil.sitl_vehicle.params import ParameterTable, parameter_request, profile_parameters
 from sim_hil.sitl_vehicle.telemetry import MessageFactory, TelemetrySchedule, VehicleSnapshot
 from sim_hil.sitl_vehicle.transport import (
     Address,
     MavlinkCodec,
     MavlinkMessage,
+    TcpServerEndpoint,
     UdpEndpoint,
+    client_host,
 )
 from sim_hil.vehicles import BlimpVehicles, IntegratorVehicles, UnicycleVehicles, VehicleModel
 
@@ -122,19 +126,22 @@ class SitlVehicle:
         self.rules = AutopilotRules(self.profile, self.params, now_s, config.initial_mode)
         self.schedule = TelemetrySchedule(config.telemetry, now_s)
         self.factory = MessageFactory(self.profile, frame, config.system_id)
-        self._commands = CommandHandler(self.rules, self.schedule, self.factory)
         self._model = build_model(config.model, config.start_position_m, config.start_yaw_rad)
-        # ArduPilot Blimp in VELOCITY mode holds its heading while the yaw stick is centred
-        # (the bridge leaves it at trim), so its yaw does not follow the track as the
-        # lockstep models' does; only a unicycle's heading drives its motion.
-        self._yaw_held = self.profile.velocity_command is VelocityCommand.RC_CHANNELS_OVERRIDE and (
-            not isinstance(config.model, UnicycleVehicle)
-        )
+        # A unicycle's heading is its physics (it steers to move); the point models' is the
+        # autopilot's to choose (heading.py), not the lockstep models' direction of travel.
+        self._physical_heading = isinstance(config.model, UnicycleVehicle)
+        self.heading = HeadingModel(self.profile.name, self.params, config.start_yaw_rad)
+        self.altitude = AltitudeModel(self.profile, self.params, config.altitude_m)
+        self._commands = CommandHandler(self.rules, self.schedule, self.factory, self.altitude)
         self.codec = MavlinkCodec(config.system_id, config.component_id, config.signing_key)
         self._endpoint = UdpEndpoint(
             config.bind_host, config.port, config.udpout_addresses, clock=clock
         )
-        self._decoders: dict[Address, Callable[[bytes], list[MavlinkMessage]]] = {}
+        self._tcp: TcpServerEndpoint | None = None
+        if config.tcp_port is not None:
+            self._tcp = TcpServerEndpoint(config.bind_host, config.tcp_port)
+        # One decoder per peer and link: a TCP stream and a UDP peer are never mixed.
+        self._decoders: dict[tuple[str, Address], Callable[[bytes], list[MavlinkMessage]]] = {}
         self._lock = threading.RLock()
         self._silent_until_s = -math.inf
         self._yaw_rate_rps = 0.0
@@ -169,11 +176,20 @@ class SitlVehicle:
 
     # ---------------------------------------------------------------- lifecycle
     def open(self) -> int:
-        """Bind the UDP port; returns it."""
-        return self._endpoint.open()
+        """Bind the UDP port (and listen on the TCP one); returns the UDP port."""
+        port = self._endpoint.open()
+        if self._tcp is not None:
+            try:
+                self._tcp.open()
+            except Exception:
+                self._endpoint.close()
+                raise
+        return port
 
     def close(self) -> None:
         self._endpoint.close()
+        if self._tcp is not None:
+            self._tcp.close()
 
     def __enter__(self) -> SitlVehicle:
         self.open()
@@ -185,10 +201,27 @@ class SitlVehicle:
     def fileno(self) -> int:
         return self._endpoint.fileno()
 
+    def filenos(self) -> list[int]:
+        """Every descriptor the fleet's loop waits on for this vehicle."""
+        return [self._endpoint.fileno()] + ([] if self._tcp is None else [self._tcp.fileno()])
+
     # ---------------------------------------------------------------- what tests read
     @property
     def port(self) -> int:
         return self._endpoint.port
+
+    @property
+    def tcp_port(self) -> int | None:
+        return None if self._tcp is None else self._tcp.port
+
+    @property
+    def urls(self) -> dict[str, str]:
+        """Connection strings a client on this machine can paste (pymavlink/MAVProxy form)."""
+        host = client_host(self.config.bind_host)
+        urls = {"url": f"udpout:{host}:{self.port}"}
+        if self.tcp_port is not None:
+            urls["tcp_url"] = f"tcp:{host}:{self.tcp_port}"
+        return urls
 
     @property
     def system_id(self) -> int:
@@ -206,19 +239,30 @@ class SitlVehicle:
     def position_ned_m(self) -> tuple[float, float, float]:
         with self._lock:
             north, east = (float(v) for v in self._model.positions_m[0])
-        return north, east, 0.0 - self.config.altitude_m + 0.0
+            height = self.altitude.state.height_m
+        return north, east, 0.0 - height
 
     @property
     def velocity_ned_mps(self) -> tuple[float, float, float]:
         with self._lock:
             vn, ve = (float(v) for v in self._model.velocities_mps[0])
-        return vn, ve, 0.0
+            climb = self.altitude.state.climb_mps
+        return vn, ve, 0.0 - climb
 
     @property
     def yaw_rad(self) -> float:
-        if self._yaw_held:
-            return self.config.start_yaw_rad
-        return float(self._model.headings_rad[0])
+        if self._physical_heading:
+            return float(self._model.headings_rad[0])
+        return self.heading.yaw_rad
+
+    @property
+    def yaw_rate_rps(self) -> float:
+        return self._yaw_rate_rps if self._physical_heading else self.heading.yaw_rate_rps
+
+    @property
+    def landed_state(self) -> int:
+        """MAV_LANDED_STATE of EXTENDED_SYS_STATE (altitude.py)."""
+        return self.altitude.state.landed_state
 
     @property
     def applied_setpoints(self) -> list[AppliedSetpoint]:
@@ -238,7 +282,8 @@ class SitlVehicle:
 
     @property
     def peers(self) -> tuple[Address, ...]:
-        return self._endpoint.peers
+        tcp = () if self._tcp is None else self._tcp.peers
+        return self._endpoint.peers + tcp
 
     # ---------------------------------------------------------------- faults
     def cut_link(self, duration_s: float) -> None:
@@ -267,18 +312,7 @@ class SitlVehicle:
 
     # ---------------------------------------------------------------- the fence
     def _fence_flags(self) -> tuple[bool, bool, bool]:
-        """(present, checked, enabled) as AC_Fence: present = polygon type configured and a
-        polygon stored; checked = present and FENCE_ENABLE; enabled (the SYS_STATUS bit)
-        also needs an action other than report only."""
-        if self.profile.fence is None:
-            return False, False, False
-        params = self.params
-        present = bool(int(params.get("FENCE_TYPE", 0)) & FENCE_TYPE_POLYGON) and bool(
-            self.fence.inclusion_polygons()
-        )
-        checked = present and params.get("FENCE_ENABLE", 0.0) == 1.0
-        report_only = int(params.get("FENCE_ACTION", 0)) == FENCE_ACTION_REPORT_ONLY
-        return present, checked, checked and not report_only
+        return fence_flags(self.profile, self.params, self.fence)
 
     def _check_fence(self, now_s: float) -> None:
         if self.profile.fence is None:
@@ -305,7 +339,7 @@ class SitlVehicle:
             position_ned_m=self.position_ned_m,
             velocity_ned_mps=self.velocity_ned_mps,
             yaw_rad=self.yaw_rad,
-            yaw_rate_rps=self._yaw_rate_rps,
+            yaw_rate_rps=self.yaw_rate_rps,
             armed=self.rules.armed,
             custom_mode=self.rules.custom_mode,
             in_velocity_mode=self.rules.in_velocity_mode,
@@ -313,6 +347,7 @@ class SitlVehicle:
             fence_present=present,
             fence_enabled=enabled,
             fence_breached=self.fence_monitor.breached,
+            landed_state=self.landed_state,
         )
 
     @property
@@ -340,8 +375,18 @@ class SitlVehicle:
         yaw_before = self.yaw_rad
         north, east = self.rules.velocity_setpoint(step_s, yaw_before)
         self._model.step(np.array([[north, east]]), dt_s)
-        turn = math.atan2(math.sin(self.yaw_rad - yaw_before), math.cos(self.yaw_rad - yaw_before))
-        self._yaw_rate_rps = turn / dt_s
+        if self._physical_heading:
+            turn = math.atan2(
+                math.sin(self.yaw_rad - yaw_before), math.cos(self.yaw_rad - yaw_before)
+            )
+            self._yaw_rate_rps = turn / dt_s
+        else:
+            velocity = self.velocity_ned_mps
+            self.heading.step(
+                dt_s, step_s, self.rules.heading_target(step_s), (north, east), velocity[:2]
+            )
+        if self.altitude.step(dt_s, self.rules.armed, self.rules.mode_name):
+            self.rules.request_arm(arm=False, force=False, now_s=step_s)  # landed: disarm
         if self._pending_command is not None:
             # The command reached the physics in this step. An earlier one superseded
             # within the same step never flew and is not recorded.
@@ -363,15 +408,17 @@ class SitlVehicle:
                     self._send(self.fence_monitor.fence_status())
 
     def receive(self, now_s: float) -> None:
-        """Read and handle every datagram waiting on the port."""
-        datagrams = self._endpoint.receive()
+        """Read and handle every datagram (and TCP bytes) waiting on the links."""
+        received = [("udp", chunk) for chunk in self._endpoint.receive()]
+        if self._tcp is not None:
+            received += [("tcp", chunk) for chunk in self._tcp.receive()]
         with self._lock:
             if now_s < self._silent_until_s:
                 return
-            for datagram, sender in datagrams:
-                decoder = self._decoders.get(sender)
+            for link, (datagram, sender) in received:
+                decoder = self._decoders.get((link, sender))
                 if decoder is None:
-                    decoder = self._decoders[sender] = self.codec.new_decoder()
+                    decoder = self._decoders[(link, sender)] = self.codec.new_decoder()
                 for message in decoder(datagram):
                     try:
                         self._handle(message, now_s)
@@ -384,7 +431,10 @@ class SitlVehicle:
     def _send(self, message: MavlinkMessage) -> None:
         if self._clock() < self._silent_until_s:
             return
-        self._endpoint.send(self.codec.encode(message))
+        frame = self.codec.encode(message)
+        self._endpoint.send(frame)
+        if self._tcp is not None:
+            self._tcp.send(frame)
 
     def _flush_statustexts(self) -> None:
         while self.rules.statustexts:
@@ -433,6 +483,8 @@ class SitlVehicle:
                 frame=message.coordinate_frame,
                 vx_mps=message.vx,
                 vy_mps=message.vy,
+                yaw_rad=message.yaw,
+                yaw_rate_rps=message.yaw_rate,
             ),
             self.yaw_rad,
             now_s,
@@ -523,9 +575,11 @@ class SitlVehicle:
             for name in reply.followups:
                 self._send(self.factory.build(name, snapshot))
 
-    def _send_param(self, name: str) -> None:
-        value = self.params.value_of(name)
-        if value is not None:
+    def _handle_param(self, message: MavlinkMessage, _now_s: float = 0.0) -> None:
+        def refused(text: str) -> None:
+            self.rules.statustexts.append((_MAV_SEVERITY_WARNING, text[:50]))
+
+        for value in parameter_request(self.params, message, refused):
             self._send(
                 mavlink2.MAVLink_param_value_message(
                     value.name.encode(),
@@ -535,32 +589,3 @@ class SitlVehicle:
                     value.index,
                 )
             )
-
-    def _handle_param(self, message: MavlinkMessage, _now_s: float = 0.0) -> None:
-        kind = message.get_type()
-        if kind == "PARAM_REQUEST_LIST":
-            for name in self.params.names():
-                self._send_param(name)
-        elif kind == "PARAM_REQUEST_READ":
-            if message.param_index >= 0:
-                value = self.params.value_at(message.param_index)
-                if value is not None:
-                    self._send_param(value.name)
-            else:
-                self._send_param(_param_id(message.param_id))
-        elif kind == "PARAM_SET":
-            name = _param_id(message.param_id)
-            if name not in self.params:
-                return  # ArduPilot and PX4 ignore unknown names; the client times out
-            wire_value = self.params.from_wire(name, message.param_value, message.param_type)
-            try:
-                self.params.set(name, wire_value)
-            except ValueError as exc:
-                self.rules.statustexts.append((4, f"Param {name}: {exc}"[:50]))
-            # The echo (with the value now held) is the acknowledgement, accepted or not.
-            self._send_param(name)
-
-
-def _param_id(raw: str | bytes) -> str:
-    text = raw.decode(errors="replace") if isinstance(raw, bytes) else str(raw)
-    return text.split("\0", 1)[0]

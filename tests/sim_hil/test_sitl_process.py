@@ -27,6 +27,9 @@ from sim_hil.sitl_vehicle import SitlFleet, SitlFleetConfig, SitlVehicleConfig, 
 
 pytestmark = pytest.mark.timeout(60)
 READY = re.compile(r"SITL-READY system_id=(\d+) port=(\d+) profile=(\w+)")
+URLS = re.compile(
+    r"url=udpout:(127\.0\.0\.1):(\d+)(?: tcp_port=(\d+) tcp_url=tcp:(127\.0\.0\.1):(\d+))?$"
+)
 
 
 def swarm_executable() -> str:
@@ -47,16 +50,24 @@ def start(*args: str) -> tuple[subprocess.Popen[str], list[tuple[int, int, str]]
 
 
 def wait_ready(process: subprocess.Popen[str], count: int) -> list[tuple[int, int, str]]:
+    return [
+        (int(m.group(1)), int(m.group(2)), m.group(3))
+        for m in (READY.search(line) for line in wait_ready_lines(process, count))
+        if m is not None
+    ]
+
+
+def wait_ready_lines(process: subprocess.Popen[str], count: int) -> list[str]:
     assert process.stdout is not None
-    ready: list[tuple[int, int, str]] = []
-    while len(ready) < count:
+    lines: list[str] = []
+    while len(lines) < count:
         line = process.stdout.readline()  # the test's timeout bounds a hung child
         if not line:
             _, err = process.communicate(timeout=5)
             raise AssertionError(f"sitl-vehicle exited before ready: {err}")
-        if match := READY.search(line):
-            ready.append((int(match.group(1)), int(match.group(2)), match.group(3)))
-    return ready
+        if READY.search(line):
+            lines.append(line.rstrip("\n"))
+    return lines
 
 
 def stop(process: subprocess.Popen[str], timeout_s: float = 15.0) -> int:
@@ -131,6 +142,35 @@ def test_process_serves_several_vehicles_and_stops_cleanly_on_sigterm() -> None:
             assert beats[0].get_srcSystem() == system_id
             assert beats[0].type == 7  # MAV_TYPE_AIRSHIP
         assert stop(process) == 0  # a clean exit on SIGTERM, within stop()'s bound
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait(timeout=5)
+
+
+def test_process_ready_lines_give_pasteable_udp_and_tcp_urls() -> None:
+    """``--tcp-port 0 --bind 127.0.0.1``: each READY line ends with the URLs a client pastes
+    (MAVProxy --master, pymavlink), the old prefix unchanged; both answer with MAVLink 2."""
+    process, _ = start("--profile", "ardupilot_copter", "--count", "2", "--tcp-port", "0",
+                       "--bind", "127.0.0.1")
+    try:
+        lines = wait_ready_lines(process, 2)
+        for line in lines:
+            ready, urls = READY.search(line), URLS.search(line)
+            assert ready is not None, line
+            assert urls is not None, line
+            assert urls.group(2) == ready.group(2)  # url= is the UDP port
+            assert urls.group(3) == urls.group(5)  # tcp_url= is the TCP port
+            assert heartbeats(int(urls.group(2)), 10.0, until_count=1)
+            mav = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+            with socket.create_connection((urls.group(4), int(urls.group(5))),
+                                          timeout=scaled(10.0)) as tcp:
+                found: list[Any] = []
+                while not found:
+                    found = [m for m in mav.parse_buffer(tcp.recv(65535)) or ()
+                             if m.get_type() == "HEARTBEAT"]
+                assert found[0].get_srcSystem() == int(ready.group(1))
+        assert stop(process) == 0
     finally:
         if process.poll() is None:
             process.kill()

@@ -541,20 +541,16 @@ def test_copter_stops_after_guid_timeout(fresh: Any) -> None:
     assert vehicle.mode_name == "GUIDED"
 
 
-def test_px4_offboard_needs_a_setpoint_stream_and_fails_safe_when_it_stops(fresh: Any) -> None:
+def test_px4_offboard_needs_a_fresh_setpoint_and_fails_safe_when_they_stop(fresh: Any) -> None:
+    """As PX4's commander (offboardCheck.cpp): OFFBOARD is refused without an offboard
+    setpoint received within COM_OF_LOSS_T and accepted right after one (no pre-stream);
+    losing the stream for COM_OF_LOSS_T while armed triggers COM_OBL_RC_ACT."""
     vehicle, gcs = fresh("px4", parameters={"COM_OF_LOSS_T": 1.5})
     mask = VELOCITY_3D_TYPE_MASK
     refused = gcs.set_mode("px4", "OFFBOARD")
     assert refused.result == M.MAV_RESULT_TEMPORARILY_REJECTED
     assert "Offboard" in gcs.recv("STATUSTEXT", 2.0).text
-    gcs.stream_velocity(0.3, 0.0, mask, 0.3)  # too short: PX4 wants more than 1 s
-    assert gcs.set_mode("px4", "OFFBOARD").result == M.MAV_RESULT_TEMPORARILY_REJECTED
-
-    def streamed() -> bool:  # the vehicle itself counts a long enough unbroken stream
-        return bool(vehicle.rules.offboard_stream_s(time.monotonic()) > 1.2)
-
-    assert gcs.stream_velocity_until(0.3, 0.0, mask, streamed, 10.0)
-    gcs.velocity(0.3, 0.0, mask)
+    gcs.velocity(0.3, 0.0, mask)  # one setpoint, as MAVSDK's offboard.start() sequence
     assert gcs.set_mode("px4", "OFFBOARD").result == M.MAV_RESULT_ACCEPTED
     gcs.velocity(0.3, 0.0, mask)  # a fresh offboard signal for arming, however slow the ACK
     assert gcs.command(400, 1).result == M.MAV_RESULT_ACCEPTED

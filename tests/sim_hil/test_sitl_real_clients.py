@@ -1,12 +1,15 @@
-"""Ground software nobody here wrote accepts the SITL vehicle (issue 3 point 10).
+"""Ground software nobody here wrote accepts the SITL vehicle (issue 3 point 10, issue 13.6).
 
-MAVProxy (PyPI, run headless) must detect the vehicle, show its mode (and a mode change made
-by another peer on the same port), and fetch every parameter, which it only does after the
-vehicle NAKs its MAVFTP request. MAVSDK 4.x (PyPI, the ctypes binding) must discover the
-vehicle, arm it and fly it in offboard velocity mode so that the position MAVSDK itself
-reports follows the commanded velocity, and must fail to take offboard control of a Blimp,
-as it does on the real one. MAVProxy's own MAVLink 2 signing must get through to a vehicle
-that requires signing, and a wrong passphrase must not.
+MAVProxy (PyPI, run headless) must detect the vehicle over UDP and TCP, show its mode (and a
+mode change made by another peer on the same port, and PX4's refusal of OFFBOARD without a
+setpoint and acceptance right after one), and fetch every parameter, which it only does after
+the vehicle NAKs its MAVFTP request. MAVSDK 4.x (PyPI, the ctypes binding) must discover
+the vehicle over UDP and TCP, arm it, enter offboard with its standard sequence (one setpoint,
+then ``offboard.start()``) and fly velocity in the NED and body frames with the yaw it asks
+for, so that the position, velocity, heading and landed state MAVSDK itself reports follow,
+on PX4, ArduPilot Copter and Rover; and must fail to take offboard control of a Blimp, as it
+does on the real one. MAVProxy's own MAVLink 2 signing must get through to a vehicle that
+requires signing, and a wrong passphrase must not.
 
 Everything runs on 127.0.0.1 on ports picked by the OS; MAVProxy is a child process killed
 by PID in a finally block.
@@ -91,11 +94,14 @@ class LineReader:
         )
 
 
-def start_mavproxy(port: int, state_dir: Path, env: dict[str, str]) -> subprocess.Popen[str]:
+def start_mavproxy(
+    port: int, state_dir: Path, env: dict[str, str], master: str | None = None
+) -> subprocess.Popen[str]:
+    """MAVProxy on the vehicle's UDP port, or on ``master`` (e.g. its tcp: URL)."""
     return subprocess.Popen(
         [
             mavproxy_executable(),
-            f"--master=udpout:127.0.0.1:{port}",
+            f"--master={master or f'udpout:127.0.0.1:{port}'}",
             "--non-interactive",
             f"--state-basedir={state_dir}",
             "--nowait",
@@ -119,13 +125,21 @@ def stop_mavproxy(process: subprocess.Popen[str]) -> None:
             process.wait(timeout=10)
 
 
-def send_mode_change(port: int, profile_name: str, mode: str) -> None:
-    """A second ground station on the same port asks for a mode change."""
-    from drivers.mavlink.profiles import profile_by_name
+def send_mode_change(
+    port: int, profile_name: str, mode: str, *, setpoint_first: bool = False
+) -> None:
+    """A second ground station on the same port asks for a mode change (after one velocity
+    setpoint, on the same socket so that it arrives first, with ``setpoint_first``)."""
+    from drivers.mavlink.profiles import VELOCITY_3D_TYPE_MASK, profile_by_name
 
     params = profile_by_name(profile_name).set_mode_params(mode)
     mav = mavlink2.MAVLink(None, srcSystem=254, srcComponent=190)
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        if setpoint_first:
+            setpoint = mavlink2.MAVLink_set_position_target_local_ned_message(
+                0, 1, 1, 1, VELOCITY_3D_TYPE_MASK, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0
+            )
+            sock.sendto(setpoint.pack(mav), ("127.0.0.1", port))
         sock.sendto(
             mavlink2.MAVLink_command_long_message(1, 1, 176, 0, *params, 0, 0, 0, 0).pack(mav),
             ("127.0.0.1", port),
@@ -133,21 +147,26 @@ def send_mode_change(port: int, profile_name: str, mode: str) -> None:
 
 
 @pytest.mark.parametrize(
-    ("profile", "other_mode"),
+    ("profile", "other_mode", "link"),
     [
-        ("ardupilot_rover", "GUIDED"),
-        ("ardupilot_copter", "GUIDED"),
-        ("ardupilot_blimp", "VELOCITY"),
-        ("px4", "OFFBOARD"),
+        ("ardupilot_rover", "GUIDED", "udp"),
+        ("ardupilot_copter", "GUIDED", "udp"),
+        ("ardupilot_blimp", "VELOCITY", "udp"),
+        ("px4", "OFFBOARD", "udp"),
+        ("ardupilot_copter", "GUIDED", "tcp"),
+        ("px4", "OFFBOARD", "tcp"),
     ],
 )
 def test_mavproxy_detects_vehicle_shows_mode_and_fetches_parameters(
-    profile: str, other_mode: str, tmp_path: Path
+    profile: str, other_mode: str, link: str, tmp_path: Path
 ) -> None:
-    config = SitlFleetConfig(vehicles=(SitlVehicleConfig(profile=profile),))
+    config = SitlFleetConfig(
+        vehicles=(SitlVehicleConfig(profile=profile, tcp_port=0 if link == "tcp" else None),)
+    )
     with SitlFleet(config) as fleet:
         vehicle = fleet.vehicles[0]
-        process = start_mavproxy(vehicle.port, tmp_path, {})
+        master = vehicle.urls["tcp_url"] if link == "tcp" else None
+        process = start_mavproxy(vehicle.port, tmp_path, {}, master)
         try:
             output = LineReader(process)
             output.wait_for(r"Detected vehicle 1:1", 90.0)
@@ -155,12 +174,17 @@ def test_mavproxy_detects_vehicle_shows_mode_and_fetches_parameters(
             received = output.wait_for(r"Received (\d+) parameters", 90.0)
             assert int(received.group(1)) == len(vehicle.params)
             assert vehicle.ftp_requests >= 1  # it tried MAVFTP first and fell back
+            if link == "tcp":
+                assert vehicle.peers, "MAVProxy is not connected over TCP"
             if profile == "px4":
-                # PX4 refuses OFFBOARD without a setpoint stream: MAVProxy must show the
-                # refusal's STATUSTEXT, and the mode must not change.
+                # PX4 refuses OFFBOARD without an offboard setpoint: MAVProxy must show the
+                # refusal's STATUSTEXT, and the mode must not change; right after one
+                # setpoint it accepts (offboardCheck.cpp: the setpoint is recent).
                 send_mode_change(vehicle.port, profile, other_mode)
                 output.wait_for(r"Switching to Offboard is currently not available", 30.0)
                 assert vehicle.mode_name == "POSCTL"
+                send_mode_change(vehicle.port, profile, other_mode, setpoint_first=True)
+                output.wait_for(rf"Mode {other_mode}\b", 30.0)
             else:
                 send_mode_change(vehicle.port, profile, other_mode)
                 output.wait_for(rf"Mode {other_mode}\b", 30.0)
@@ -211,62 +235,87 @@ def free_udp_port() -> int:
         return int(sock.getsockname()[1])
 
 
+def angle_error_deg(a_deg: float, b_deg: float) -> float:
+    return abs((a_deg - b_deg + 180.0) % 360.0 - 180.0)
+
+
+def mavsdk_url(link: str, vehicle: Any, gcs_port: int) -> str:
+    return {
+        "udpin": f"udpin://127.0.0.1:{gcs_port}",  # the vehicle streams to MAVSDK (udpout)
+        "udpout": f"udpout://127.0.0.1:{vehicle.port}",
+        "tcp": f"tcpout://127.0.0.1:{vehicle.tcp_port}",
+    }[link]
+
+
 @pytest.mark.parametrize(
-    ("profile", "connection"),
-    [("px4", "udpin"), ("ardupilot_rover", "udpout"), ("ardupilot_copter", "udpin")],
+    ("profile", "link"),
+    [
+        ("px4", "udpin"),
+        ("px4", "tcp"),
+        ("ardupilot_copter", "udpin"),
+        ("ardupilot_copter", "tcp"),
+        ("ardupilot_rover", "udpout"),
+        ("ardupilot_rover", "tcp"),
+    ],
 )
-def test_mavsdk_discovers_arms_and_flies_offboard_velocity(profile: str, connection: str) -> None:
+def test_mavsdk_standard_offboard_start_then_velocity_ned_body_and_yaw(
+    profile: str, link: str
+) -> None:
+    """MAVSDK's own sequence, unchanged: arm, one set_velocity_ned, offboard.start() (no
+    waiting: PX4 enters OFFBOARD on one recent setpoint, offboardCheck.cpp), then velocity
+    NED with a yaw, a yaw alone, velocity in the body frame and a yaw rate, each judged by
+    what MAVSDK itself reports (position, velocity, ATTITUDE yaw, GLOBAL_POSITION_INT
+    heading, landed state and relative altitude), never by this thread's clock."""
     from mavsdk import ComponentType, Configuration, Mavsdk
     from mavsdk.plugins.action import Action
-    from mavsdk.plugins.offboard import Offboard, VelocityNedYaw
+    from mavsdk.plugins.offboard import Offboard, VelocityBodyYawspeed, VelocityNedYaw
     from mavsdk.plugins.telemetry import Telemetry
 
     gcs_port = free_udp_port()
-    udpout = (f"127.0.0.1:{gcs_port}",) if connection == "udpin" else ()
+    udpout = (f"127.0.0.1:{gcs_port}",) if link == "udpin" else ()
     config = SitlFleetConfig(
-        vehicles=(SitlVehicleConfig(profile=profile, udpout=udpout, start_position_m=(2.0, -1.0)),)
+        vehicles=(
+            SitlVehicleConfig(
+                profile=profile,
+                udpout=udpout,
+                tcp_port=0 if link == "tcp" else None,
+                start_position_m=(2.0, -1.0),
+            ),
+        )
     )
+    aerial = profile != "ardupilot_rover"
     with SitlFleet(config) as fleet:
         vehicle = fleet.vehicles[0]
         sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
         try:
-            url = (
-                f"udpin://127.0.0.1:{gcs_port}"
-                if connection == "udpin"
-                else f"udpout://127.0.0.1:{vehicle.port}"
-            )
-            sdk.add_any_connection(url)
+            sdk.add_any_connection(mavsdk_url(link, vehicle, gcs_port))
             system = sdk.first_autopilot(scaled(60.0))
             assert system is not None, "MAVSDK did not discover the vehicle"
             action, offboard, telemetry = Action(system), Offboard(system), Telemetry(system)
-            telemetry.set_rate_position_velocity_ned(20.0)
+            for set_rate in (telemetry.set_rate_position_velocity_ned,
+                             telemetry.set_rate_attitude_euler, telemetry.set_rate_position,
+                             telemetry.set_rate_landed_state):
+                set_rate(20.0)
+            assert not telemetry.in_air()
             action.arm()
             assert vehicle.armed
-            velocity = (0.5, 0.2)
-            offboard.set_velocity_ned(VelocityNedYaw(*velocity, 0.0, 0.0))
-            pre_stream = vehicle.profile.pre_stream
-            if pre_stream is not None:
-                # PX4 needs more than 1 s of setpoints before it accepts OFFBOARD: wait until
-                # the vehicle itself has counted that long a stream from MAVSDK.
-                wait_for(lambda: vehicle.rules.offboard_stream_s(time.monotonic())
-                         > pre_stream.min_duration_s + 0.2, 60.0,
-                         "the vehicle to count a long enough setpoint stream from MAVSDK",
-                         last_seen=lambda: vehicle.rules.offboard_stream_s(time.monotonic()))
-            offboard.start()
-            assert vehicle.mode_name == vehicle.profile.velocity_mode
-            # MAVSDK's own telemetry follows the command: the velocity it reports is the one
-            # commanded (scale and axes), and the position it reports moves along it. Judged
-            # by MAVSDK's values only, never by this thread's clock, so a descheduled test
-            # thread cannot move the figures: a swapped, mirrored or mis-scaled axis fails.
-            start = telemetry.position_velocity_ned().position
-            def reported_velocity() -> Any:
-                v = telemetry.position_velocity_ned().velocity
-                return v if (v.north_m_s, v.east_m_s) == pytest.approx(velocity, abs=0.02) else None
 
-            reported = wait_for(reported_velocity, 30.0,
-                                f"MAVSDK to report the commanded velocity {velocity}",
-                                last_seen=lambda: telemetry.position_velocity_ned().velocity)
-            assert reported.down_m_s == pytest.approx(0.0, abs=0.02)
+            # Velocity NED with the yaw of its direction (the heading a Rover drives on).
+            velocity = (0.5, 0.2)
+            yaw_deg = math.degrees(math.atan2(velocity[1], velocity[0]))
+            offboard.set_velocity_ned(VelocityNedYaw(*velocity, 0.0, yaw_deg))
+            offboard.start()  # right after the one setpoint: MAVSDK's standard sequence
+            assert vehicle.mode_name == vehicle.profile.velocity_mode
+            start = telemetry.position_velocity_ned().position
+
+            def reported_velocity(expected: tuple[float, float]) -> Any:
+                v = telemetry.position_velocity_ned().velocity
+                near = (v.north_m_s, v.east_m_s) == pytest.approx(expected, abs=0.02)
+                return v if near and abs(v.down_m_s) < 0.02 else None
+
+            wait_for(lambda: reported_velocity(velocity), 30.0,
+                     f"MAVSDK to report the commanded velocity {velocity}",
+                     last_seen=lambda: telemetry.position_velocity_ned().velocity)
 
             def displacement() -> tuple[float, float]:
                 end = telemetry.position_velocity_ned().position
@@ -278,9 +327,52 @@ def test_mavsdk_discovers_arms_and_flies_offboard_velocity(profile: str, connect
             end = telemetry.position_velocity_ned().position
             assert end.north_m > 2.0  # positions are in the shared frame, from the start pose
             assert end.east_m > -1.0
+
+            def heading_is(expected_deg: float) -> bool:
+                attitude = telemetry.attitude_euler().yaw_deg
+                heading = telemetry.heading().heading_deg
+                return (angle_error_deg(attitude, expected_deg) < 1.0
+                        and angle_error_deg(heading, expected_deg) < 1.0)
+
+            def headings() -> tuple[float, float]:
+                return telemetry.attitude_euler().yaw_deg, telemetry.heading().heading_deg
+
+            wait_for(lambda: heading_is(yaw_deg), 30.0, f"heading {yaw_deg:.1f} deg",
+                     last_seen=headings)
+            # Flying, truthfully: in the air at the hold altitude (1 m), a rover on the ground.
+            wait_for(lambda: telemetry.in_air() == aerial, 30.0, f"in_air() == {aerial}",
+                     last_seen=telemetry.landed_state)
+            wait_for(lambda: telemetry.position().relative_altitude_m
+                     == pytest.approx(1.0 if aerial else 0.0, abs=0.01), 30.0,
+                     "the hold altitude in relative_alt",
+                     last_seen=lambda: telemetry.position().relative_altitude_m)
+
+            # A yaw alone: the vehicle stops and turns to face east.
+            offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 90.0))
+            wait_for(lambda: heading_is(90.0), 30.0, "heading 90 deg", last_seen=headings)
+            wait_for(lambda: reported_velocity((0.0, 0.0)), 30.0, "the vehicle at rest",
+                     last_seen=lambda: telemetry.position_velocity_ned().velocity)
+
+            # Body frame: forward, facing east, is east.
+            offboard.set_velocity_body(VelocityBodyYawspeed(0.4, 0.0, 0.0, 0.0))
+            wait_for(lambda: reported_velocity((0.0, 0.4)), 30.0,
+                     "forward at 0.4 m/s while facing east to be east",
+                     last_seen=lambda: telemetry.position_velocity_ned().velocity)
+            assert heading_is(90.0)  # a yaw rate of 0 holds the heading
+
+            # A yaw rate turns the vehicle: counter-clockwise at 30 deg/s, on the spot.
+            offboard.set_velocity_body(VelocityBodyYawspeed(0.0, 0.0, 0.0, -30.0))
+            wait_for(lambda: angle_error_deg(telemetry.heading().heading_deg, 90.0) > 20.0
+                     and angle_error_deg(telemetry.heading().heading_deg, 50.0) < 20.0,
+                     30.0, "the heading to turn from 90 towards 50 deg", last_seen=headings)
+            assert telemetry.attitude_angular_velocity_body().yaw_rad_s == pytest.approx(
+                math.radians(-30.0), abs=0.01)
+
             offboard.stop()
             action.disarm()
             assert not vehicle.armed
+            wait_for(lambda: not telemetry.in_air(), 30.0, "on the ground once disarmed",
+                     last_seen=telemetry.landed_state)
         finally:
             sdk.destroy()
 

@@ -39,24 +39,34 @@ def velocity(
     return PositionTarget(type_mask=mask, frame=frame, vx_mps=vx, vy_mps=vy)
 
 
-def test_px4_offboard_signal_needs_more_than_one_second_without_a_gap_over_half_a_second() -> None:
+def test_px4_enters_offboard_on_one_fresh_setpoint_and_loses_it_after_com_of_loss_t() -> None:
+    """PX4's commander (offboardCheck.cpp): OFFBOARD needs a setpoint within COM_OF_LOSS_T,
+    nothing more; the hysteresis is on losing it. MAVSDK sends one, then switches."""
     rules = rules_for("px4")
     offboard = rules.profile.custom_mode("OFFBOARD")
-    for t in (0.0, 0.4, 0.8):  # 2.5 Hz: above PX4's 2 Hz
+    assert rules.request_mode(offboard, 0.0).result == MAV_RESULT_TEMPORARILY_REJECTED
+    rules.on_position_target(velocity(0.1, 0.0), 0.0, 1.0)  # one setpoint
+    assert rules.offboard_signal_valid(1.99)
+    assert not rules.offboard_signal_valid(2.0)  # COM_OF_LOSS_T = 1 s after it
+    assert rules.request_mode(offboard, 2.0).result == MAV_RESULT_TEMPORARILY_REJECTED
+    rules.on_position_target(velocity(0.1, 0.0), 0.0, 2.5)
+    assert rules.request_mode(offboard, 2.5).accepted  # at once, no stream needed
+    assert rules.request_arm(arm=True, force=False, now_s=2.6).accepted
+    for t in (2.8, 3.1, 3.4):  # 3.3 Hz
         rules.on_position_target(velocity(0.1, 0.0), 0.0, t)
-    assert rules.offboard_stream_s(1.0) == pytest.approx(1.0)
-    assert rules.request_mode(offboard, 1.0).result == MAV_RESULT_TEMPORARILY_REJECTED
-    rules.on_position_target(velocity(0.1, 0.0), 0.0, 1.5)  # a 0.7 s gap restarts the stream
-    assert rules.offboard_stream_s(1.6) == pytest.approx(0.1)
-    for t in (1.9, 2.3, 2.7):
-        rules.on_position_target(velocity(0.1, 0.0), 0.0, t)
-    assert rules.request_mode(offboard, 2.7).accepted
-    assert rules.request_arm(arm=True, force=False, now_s=2.7).accepted
-    assert rules.velocity_setpoint(2.8, 0.0) == (0.1, 0.0)
-    # COM_OF_LOSS_T = 1 s after the last target at 2.7 s, COM_OBL_RC_ACT = 0: position mode.
-    assert rules.velocity_setpoint(3.69, 0.0) == (0.1, 0.0)
-    assert rules.velocity_setpoint(3.71, 0.0) == (0.0, 0.0)
+    assert rules.velocity_setpoint(3.5, 0.0) == (0.1, 0.0)
+    # COM_OF_LOSS_T = 1 s after the last target at 3.4 s, COM_OBL_RC_ACT = 0: position mode.
+    assert rules.velocity_setpoint(4.39, 0.0) == (0.1, 0.0)
+    assert rules.velocity_setpoint(4.41, 0.0) == (0.0, 0.0)
     assert rules.mode_name == "POSCTL"
+
+
+def test_px4_arming_in_offboard_needs_a_fresh_setpoint() -> None:
+    rules = rules_for("px4", COM_OF_LOSS_T=0.5)
+    rules.on_position_target(velocity(0.1, 0.0), 0.0, 0.0)
+    assert rules.request_mode(rules.profile.custom_mode("OFFBOARD"), 0.1).accepted
+    refused = rules.request_arm(arm=True, force=False, now_s=0.6)
+    assert refused.statustext == "Arming denied: no offboard signal"
 
 
 def test_copter_guid_timeout_zeroes_the_target_and_a_new_target_resumes() -> None:
