@@ -16,7 +16,8 @@
     rates: {control_hz: 20, pose_hz: 20, telemetry_hz: 10}
     zenoh: {swarm_id: lab, session: {kind: embedded},           # drivers.zenoh_link.config
             security: {kind: mtls, ...}}       # required: mtls, or {kind: none} said out loud
-    blackbox: {directory: logs/blackbox, max_file_mb: 256}
+    blackbox: {directory: logs/blackbox, max_file_mb: 256,
+               tlog: {record: true, directory: null}}  # MAVLink traffic beside it, or not
     start: {trigger: immediate}              # or {trigger: armed} / {trigger: mode, mode: GUIDED}
                                              # or {trigger: flag}: swarm agent --go
 
@@ -98,10 +99,48 @@ class Rates(StrictModel):
     telemetry_hz: float = Field(10.0, gt=0, le=200)
 
 
+class TlogConfig(StrictModel):
+    """The MAVLink traffic with the autopilot, both directions, as .tlog files
+    (drivers.mavlink.tlog, the format MAVProxy writes): ``mavlink-<robot_id>_NNNN.tlog``,
+    rotated and bounded in loss like the black box beside them.
+
+    ``record: false`` turns it off; ``directory`` puts the files elsewhere than the black
+    box's directory (null: the black box's). ``tlog: false`` and ``tlog: /some/dir`` are
+    short for ``{record: false}`` and ``{directory: /some/dir}``.
+    """
+
+    record: bool = True
+    directory: Path | None = None
+
+    @field_validator("directory")
+    @classmethod
+    def _not_empty(cls, value: Path | None) -> Path | None:
+        if value is not None and str(value).strip() in ("", "."):
+            raise ValueError("give a directory, or null for the black box's")
+        return value
+
+
 class BlackBoxConfig(StrictModel):
     directory: Path = Path("logs/blackbox")
     max_file_mb: float = Field(256.0, gt=0.1)
     max_chunk_age_s: float = Field(0.5, gt=0, le=5)
+    tlog: TlogConfig = Field(default_factory=TlogConfig)
+
+    @field_validator("tlog", mode="before")
+    @classmethod
+    def _tlog_shorthand(cls, value: Any) -> Any:
+        if isinstance(value, bool):
+            return {"record": value}
+        if isinstance(value, str | Path):
+            return {"directory": value}
+        return value
+
+    @property
+    def tlog_directory(self) -> Path | None:
+        """Where the .tlog files go; None when they are not recorded."""
+        if not self.tlog.record:
+            return None
+        return self.tlog.directory if self.tlog.directory is not None else self.directory
 
 
 class StartConfig(StrictModel):

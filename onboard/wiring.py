@@ -1,4 +1,5 @@
-"""Builds a running agent from its config: opens the drivers, the Zenoh session, the black box.
+"""Builds a running agent from its config: opens the drivers, the Zenoh session, the black box
+and, beside it, the .tlog of the MAVLink traffic (``blackbox.tlog``).
 
 This is the one place that knows which implementation each ``kind:`` names. Hardware SDKs
 (smbus2, motioncapture) and the simulator's sensor are imported only when a config asks for
@@ -14,12 +15,13 @@ import math
 import threading
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
 from drivers.mavlink.driver import MavlinkDriver, SystemClock
 from drivers.mavlink.errors import FenceUploadError
+from drivers.mavlink.tlog import TlogFiles, TlogWriter, tlog_stem
 from drivers.mcap_log.errors import McapLogError
 from drivers.mcap_log.rotation import RotatingMcapLog
 from drivers.mcap_log.writer import ChannelSchema
@@ -101,8 +103,16 @@ class NeighbourHealth(Protocol):
     def duplicate_ids(self, now_s: float) -> frozenset[str]: ...
 
 
+class TrafficLogHealth(Protocol):
+    """What the .tlog writer says of itself (drivers.mavlink.tlog.TlogWriter)."""
+
+    @property
+    def failure(self) -> Exception | None: ...
+
+
 DUPLICATE_FLAG = "duplicate_robot_id"
 BLACKBOX_FLAG = "blackbox_lost"
+TLOG_FLAG = "tlog_lost"
 
 
 class AgentRecorder:
@@ -111,7 +121,9 @@ class AgentRecorder:
     A failure here (a value the wire refuses, a full disk) is counted in ``failures`` and
     logged, never raised into the control loop: monitoring must not stop the robot.
     ``neighbour_health``, once set, puts the refused-pose counters into the telemetry and
-    raises an error event when two senders claim one robot id.
+    raises an error event when two senders claim one robot id. ``tlog``, once set, is
+    watched the same way as the black box: when it stops, an error event once and the
+    ``tlog_lost`` telemetry flag from then on.
     """
 
     def __init__(self, robot_id: str, poses: PosePublisher, monitoring: MonitoringPublisher,
@@ -126,6 +138,9 @@ class AgentRecorder:
         self.neighbour_health: NeighbourHealth | None = None
         self.blackbox_lost: str | None = None
         """Why the black box stopped, once a write failed; None while it records."""
+        self.tlog: TrafficLogHealth | None = None
+        self.tlog_lost: str | None = None
+        """Why the .tlog stopped (its writer fails on its own thread); None while it records."""
         self._duplicates_said: frozenset[str] = frozenset()
 
     def _failed(self, what: str, exc: Exception) -> None:
@@ -155,8 +170,17 @@ class AgentRecorder:
         except (WireError, ZenohLinkError, McapLogError) as exc:
             self._failed("pose", exc)
 
+    def _watch_tlog(self, now_s: float) -> None:
+        failure = self.tlog.failure if self.tlog is not None else None
+        if failure is None or self.tlog_lost is not None:
+            return
+        self.tlog_lost = str(failure)
+        self.event("error", TLOG_FLAG, f"{self.robot_id}: MAVLink log stopped, the traffic "
+                   f"with the autopilot is no longer recorded: {self.tlog_lost}", now_s)
+
     def tick(self, record: TickRecord) -> None:
         now = time.time()
+        self._watch_tlog(record.t_s)
         try:
             payload = json.dumps(tick_record(self.robot_id, record)).encode()
             self.blackbox.write(self.robot_id, TICK_TOPIC, _TICK_SCHEMA, payload,
@@ -187,7 +211,8 @@ class AgentRecorder:
         link_age = None if ap.link_age_s is None else max(0.0, ap.link_age_s)
         refusals, duplicates = self._neighbour_health(record.t_s)
         flags = (_telemetry_flags(record) + ((DUPLICATE_FLAG,) if duplicates else ())
-                 + ((BLACKBOX_FLAG,) if self.blackbox_lost is not None else ()))
+                 + ((BLACKBOX_FLAG,) if self.blackbox_lost is not None else ())
+                 + ((TLOG_FLAG,) if self.tlog_lost is not None else ()))
         message = self.monitoring.telemetry(
             timestamp_s=record.t_s,
             z_measured=_finite(out.z_measured[0]) if record.reading.usable else None,
@@ -243,6 +268,29 @@ class RunningAgent:
     agent: Agent
     recorder: AgentRecorder
     blackbox_paths: list[Path]
+    tlog_paths: list[Path] = field(default_factory=list)
+    """The .tlog files of this run (more than one after a rotation); empty when off."""
+
+
+def open_tlog(config: AgentConfig, stack: contextlib.ExitStack
+              ) -> tuple[TlogWriter | None, list[Path]]:
+    """The robot's .tlog writer and its files, closed by ``stack``; (None, []) when off.
+
+    Rotated at the black box's file size and flushed at its chunk age, so the loss on a kill
+    is the black box's (drivers.mavlink.tlog). It must be entered before the driver opens:
+    the stack then closes it after the driver, with the hand-back traffic in it.
+    """
+    directory = config.blackbox.tlog_directory
+    if directory is None:
+        log.warning("%s: blackbox.tlog.record is false: the MAVLink traffic with the "
+                    "autopilot is not recorded", config.robot_id)
+        return None, []
+    files = stack.enter_context(TlogFiles(
+        directory, tlog_stem(config.robot_id),
+        max_file_bytes=int(config.blackbox.max_file_mb * 1024 * 1024)))
+    writer = stack.enter_context(TlogWriter(files, max_age_s=config.blackbox.max_chunk_age_s))
+    log.info("%s: MAVLink traffic recorded in %s", config.robot_id, files.paths[-1])
+    return writer, files.paths
 
 
 def open_light_sensor_for(config: AgentConfig, own_pose: OwnPoseSource,
@@ -347,6 +395,7 @@ def open_agent(config: AgentConfig, go: threading.Event | None = None
             max_chunk_age_s=config.blackbox.max_chunk_age_s,
             metadata={"robot_id": config.robot_id},
         ))
+        tlog, tlog_paths = open_tlog(config, stack)
         session = stack.enter_context(open_session(config.zenoh))
         stack.enter_context(Presence(session, swarm_id=config.zenoh.swarm_id,
                                      robot_id=config.robot_id))
@@ -358,7 +407,8 @@ def open_agent(config: AgentConfig, go: threading.Event | None = None
             session, swarm_id=config.zenoh.swarm_id, robot_id=config.robot_id))
         recorder = AgentRecorder(config.robot_id, poses, monitoring, blackbox,
                                  config.rates.telemetry_hz)
-        driver = stack.enter_context(MavlinkDriver(config.autopilot, clock))
+        recorder.tlog = tlog
+        driver = stack.enter_context(MavlinkDriver(config.autopilot, clock, traffic_log=tlog))
         upload_autopilot_fence(config, driver)
         light: LightSensor = stack.enter_context(open_light_sensor_for(config, driver, clock))
         source = stack.enter_context(open_relative_positions(config, session, driver))
@@ -376,6 +426,6 @@ def open_agent(config: AgentConfig, go: threading.Event | None = None
             safety=safety, robots=source, altitude_band_m=config.safety.altitude_band_m,
         )
         try:
-            yield RunningAgent(agent, recorder, blackbox.paths)
+            yield RunningAgent(agent, recorder, blackbox.paths, tlog_paths)
         finally:
             agent.shutdown()

@@ -19,7 +19,9 @@ lock and wait for their answer on CommandTracker.
         if fc.link_state is not LinkState.CONNECTED: ...   # hold, report
     # leaving: hold mode (or override released), thread stopped, transport closed
 
-The constructor opens nothing; open() (or entering the context) does.
+The constructor opens nothing; open() (or entering the context) does. A ``traffic_log``
+(drivers.mavlink.tlog.TlogWriter, opened by its owner) records every packet of the link,
+both directions, as a .tlog.
 """
 
 from __future__ import annotations
@@ -49,7 +51,7 @@ from drivers.mavlink.fence import (
 )
 from drivers.mavlink.geodesy import GeodeticOrigin, geodetic_to_local_ne
 from drivers.mavlink.link import LinkHealth, LinkState
-from drivers.mavlink.link_io import LinkIO, TransportFactory
+from drivers.mavlink.link_io import LinkIO, TrafficLog, TransportFactory
 from drivers.mavlink.setpoints import (
     SetpointHold,
     blimp_sticks_for,
@@ -89,6 +91,8 @@ class MavlinkDriver:
         transport_factory: TransportFactory = open_transport,
         logger: logging.Logger | None = None,
         wall_time_s: Callable[[], float] = time.time,
+        *,
+        traffic_log: TrafficLog | None = None,
     ) -> None:
         self.config = config
         self.profile = config.autopilot_profile
@@ -97,6 +101,7 @@ class MavlinkDriver:
         self._transport_factory = transport_factory
         self._log = logger or logging.getLogger("drivers.mavlink")
         self._wall_time_s = wall_time_s
+        self._traffic_log = traffic_log
         self._stop = threading.Event()
         self._io: LinkIO | None = None
         self._closed = False
@@ -174,6 +179,7 @@ class MavlinkDriver:
             else IMMEDIATE_SEND_MAX_RATE_HZ,
             on_stream_tick=self._stream,
             on_link_change=self._forget_command,
+            traffic=self._traffic_log,
         )
         self._opened_s = self._clock.monotonic()
         try:

@@ -16,6 +16,10 @@ re-pin would hand the link to whoever speaks first while the vehicle is silent.
 
 An unexpected exception in one iteration is logged with its traceback and counted
 (``io_errors``); the loop carries on, so one malformed frame cannot silence the heartbeat.
+
+With a ``traffic`` log (the agent's .tlog, drivers.mavlink.tlog), every frame decoded from
+the vehicle and every frame handed to the transport is recorded as it passes, on the thread
+that moves it; the log only appends to memory and never raises, so it cannot stall the link.
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ import select
 import socket
 import threading
 from collections.abc import Callable
+from typing import Protocol
 
 from drivers.mavlink import profiles as pf
 from drivers.mavlink.errors import MavlinkError
@@ -47,6 +52,14 @@ STREAM_TRANSPORTS = ("tcp", "serial")
 """Transports reopened while the link is lost (a UDP socket needs no reopening)."""
 
 TransportFactory = Callable[[ConnectionSpec, float], Transport]
+
+
+class TrafficLog(Protocol):
+    """Where the link records its traffic (drivers.mavlink.tlog.TlogWriter); never raises."""
+
+    def received(self, frame: bytes) -> None: ...
+
+    def sent(self, frame: bytes) -> None: ...
 
 
 def fold_datagram(
@@ -96,6 +109,7 @@ class LinkIO:
         immediate_max_rate_hz: float,
         on_stream_tick: Callable[[float], None],
         on_link_change: Callable[[], None],
+        traffic: TrafficLog | None = None,
     ) -> None:
         self.spec = spec
         self.codec = codec
@@ -113,6 +127,7 @@ class LinkIO:
         }
         self._on_stream_tick = on_stream_tick
         self._on_link_change = on_link_change
+        self._traffic = traffic
         self._codec_lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -264,7 +279,13 @@ class LinkIO:
 
     def _parse(self, data: bytes) -> list[Message] | None:
         with self._codec_lock:
-            return self.codec.parse_buffer(data)
+            messages = self.codec.parse_buffer(data)
+        if self._traffic is not None and messages:
+            for message in messages:
+                # MAVProxy's rule: undecodable bytes (and refused signatures) are not logged.
+                if message.get_type() != "BAD_DATA":
+                    self._traffic.received(bytes(message.get_msgbuf()))
+        return messages
 
     def _note_foreign(self, transport: Transport) -> None:
         if not isinstance(transport, PeerPinning):
@@ -294,7 +315,16 @@ class LinkIO:
     def _attach(self, transport: Transport) -> None:
         self._foreign_seen = 0
         self._transport = transport
-        self._sink.write_frame = transport.write
+        traffic = self._traffic
+        if traffic is None:
+            self._sink.write_frame = transport.write
+            return
+
+        def write_and_record(frame: bytes) -> None:
+            transport.write(frame)  # a frame the transport refused (raised) was not sent
+            traffic.sent(frame)
+
+        self._sink.write_frame = write_and_record
 
     def _detach(self) -> None:
         self._sink.write_frame = None

@@ -1,16 +1,20 @@
 """``swarm replay``: look at recorded runs again.
 
-    swarm replay FILE.mcap [FILE ...] [--summary] [--plot PNG] [--rrd FILE]
+    swarm replay FILE.mcap|FILE.tlog|RUN_DIR [...] [--summary] [--plot PNG] [--rrd FILE]
                  [--republish [--speed X] [--swarm-id ID] [--zenoh-config FILE]]
 
-Several files (the ground station's parts, the robots' black boxes) are merged by time.
-With no action given, ``--summary`` is implied. Damaged, truncated or foreign files are
-named with what is wrong with them, and everything readable in them is still used.
+Several files (the ground station's parts, the robots' black boxes) are merged by time; a
+directory stands for every .mcap and .tlog file under it (run_files.py). With no action
+given, ``--summary`` is implied; the summary also lists the robots' MAVLink traffic logs
+(.tlog: packets from and to the vehicle, duration), read with pymavlink. Damaged, truncated
+or foreign files are named with what is wrong with them, and everything readable in them is
+still used.
 
 Exit codes: 0 when every file was read completely; 1 when some file was damaged, foreign
-or partly undecodable (the outputs were still produced from what could be read); 2 when
-nothing usable was found or the options are wrong; 3 when ``--reexecute`` found a robot
-whose logged setpoints the core does not reproduce exactly (or could not re-execute one).
+or partly undecodable (a .tlog with a torn last record too; the outputs were still produced
+from what could be read); 2 when nothing usable was found or the options are wrong; 3 when
+``--reexecute`` found a robot whose logged setpoints the core does not reproduce exactly (or
+could not re-execute one).
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from groundstation.replay.recording import FileReport, RecordingSet, describe
+from groundstation.replay.run_files import TlogListing, list_tlogs, run_files
 from groundstation.replay.summary import RunSummary, mission_metrics_beside, summarise
 
 EXIT_OK, EXIT_DAMAGED, EXIT_UNUSABLE = 0, 1, 2
@@ -87,6 +92,31 @@ def render_summary(summary: RunSummary, console: Console) -> None:
         console.print(escape(line))
 
 
+def render_tlogs(listings: list[TlogListing], console: Console) -> None:
+    """The MAVLink traffic logs, one row each (their problems go to report_tlogs)."""
+    table = Table(title=f"MAVLink logs ({len(listings)} .tlog)", title_justify="left", box=None)
+    for column in ("robot", "packets in", "packets out", "duration s", "start UTC"):
+        table.add_column(column, justify="left" if column == "robot" else "right")
+    table.add_column("file", overflow="fold")  # the name is the one thing to copy: never cut
+    for listing in listings:
+        summary = listing.summary
+        start = ("-" if summary.first_time_s is None else dt.datetime.fromtimestamp(
+            summary.first_time_s, dt.UTC).strftime("%H:%M:%S"))
+        table.add_row(escape(listing.robot_id or "?"), str(summary.received),
+                      str(summary.sent), f"{summary.duration_s:.1f}", start,
+                      escape(Path(summary.path).name))
+    console.print(table)
+
+
+def report_tlogs(listings: list[TlogListing]) -> bool:
+    """One warning per .tlog that could not be read to its end; True if all were."""
+    for listing in listings:
+        if not listing.summary.complete:
+            click.echo(f"warning: {listing.summary.path}: {listing.summary.packets} packets "
+                       f"read; PROBLEM: {listing.summary.problem}", err=True)
+    return all(listing.summary.complete for listing in listings)
+
+
 def _figure(value: object) -> str:
     return f"{value:.4g}" if isinstance(value, float) else str(value)
 
@@ -102,7 +132,7 @@ def report_files(reports: list[FileReport]) -> bool:
 
 
 @click.command("replay")
-@click.argument("files", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.argument("paths", nargs=-1, required=True, type=click.Path(path_type=Path))
 @click.option("--summary", "show_summary", is_flag=True, help="Print the run's summary.")
 @click.option(
     "--plot",
@@ -149,7 +179,7 @@ def report_files(reports: list[FileReport]) -> bool:
 )
 def replay_command(
     *,
-    files: tuple[Path, ...],
+    paths: tuple[Path, ...],
     show_summary: bool,
     plot_path: Path | None,
     rrd_path: Path | None,
@@ -160,9 +190,25 @@ def replay_command(
     reexecute: bool,
     gap_threshold_s: float,
 ) -> None:
-    """Summarise, plot, export, re-publish or re-execute recorded MCAP files."""
-    if not (plot_path or rrd_path or republish or reexecute):
-        show_summary = True
+    """Summarise, plot, export, re-publish or re-execute recorded MCAP files.
+
+    PATHS are MCAP files, the robots' MAVLink logs (.tlog: listed with the summary) or a
+    run's directory (every .mcap and .tlog under it).
+    """
+    actions = bool(plot_path or rrd_path or republish or reexecute)
+    show_summary = show_summary or not actions
+    run = run_files(paths)
+    for directory in run.empty_directories:
+        click.echo(f"warning: {directory}: no .mcap or .tlog file in it", err=True)
+    tlogs = list_tlogs(run.tlogs) if show_summary else []
+    tlogs_complete = report_tlogs(tlogs)
+    files = run.mcap
+    if not files:
+        if tlogs and not actions:
+            render_tlogs(tlogs, Console(highlight=False))
+            sys.exit(EXIT_OK if tlogs_complete else EXIT_DAMAGED)
+        click.echo("error: no MCAP recording in " + ", ".join(map(str, paths)), err=True)
+        sys.exit(EXIT_UNUSABLE)
     # Every action is one pass over the files (RecordingSet streams, so a long run never has
     # to fit in memory); the summary pass comes first, because it also finds what is wrong
     # with the files and whether anything in them is usable.
@@ -175,14 +221,18 @@ def replay_command(
         metadata=recordings.metadata,
         mission_metrics=beside[1] if beside else recordings.metadata.get("mission_metrics"),
     )
-    complete = report_files(recordings.files)
+    complete = report_files(recordings.files) and tlogs_complete
     if summary.start_ns is None and not reexecute:  # a black box may hold only ticks
+        if tlogs:
+            render_tlogs(tlogs, Console(highlight=False))
         click.echo("error: no usable message in " + ", ".join(map(str, files)), err=True)
         sys.exit(EXIT_UNUSABLE)
     if show_summary:
         if beside is not None:
             click.echo(f"mission metrics from {beside[0]}")
         render_summary(summary, Console(highlight=False))
+        if tlogs:
+            render_tlogs(tlogs, Console(highlight=False))
     if plot_path is not None:
         _plot(plot_path, recordings, files)
     if rrd_path is not None:
