@@ -17,6 +17,7 @@ controller (ArduPilot Rover, Copter, Blimp; PX4), over pymavlink's codec with MA
     geodesy       GPS to the shared frame about a configured origin (ArduPilot's maths)
     transport     pymavlink-style connection strings and non-blocking transports
     wire          the MAVLink 2 codec and signing
+    tlog          the link's traffic, both directions, as MAVProxy's .tlog (docs/recordings.md)
     errors        the exception hierarchy (MavlinkError and its data-carrying subclasses)
     cli           ``swarm fc-check``: check a flight-controller link before flying
 """
