@@ -22,7 +22,7 @@ COMMAND_SUMMARIES: dict[str, str] = {
     "doctor": "Preflight checks on this robot: each prints PASS/WARN/FAIL with the fix.",
     "fc-check": "Check the flight-controller link described by a robot config.",
     "gcs": "Monitor and record the swarm (never sends a command).",
-    "replay": "Summarise, plot, export, re-publish or re-execute recorded MCAP files; list .tlog files.",
+    "replay": "Summarise, plot, export, re-publish or re-execute recorded MCAP files.",
     "sim": "Run SCENARIO.yaml in the deterministic lockstep simulator.",
     "sitl": "Run a scenario with real agent processes, SITL vehicles and the ground station.",
     "sitl-vehicle": "Run SITL MAVLink vehicles (ArduPilot Rover/Copter/Blimp or PX4) until "
