@@ -141,6 +141,13 @@ def report_files(reports: list[FileReport]) -> bool:
     help="Write the trajectory plot (PNG).",
 )
 @click.option(
+    "--scenario",
+    "scenario_path",
+    type=click.Path(path_type=Path, dir_okay=False, exists=True),
+    help="The run's scenario, for --plot's field, source and room [default: the "
+    "scenario.yaml swarm sitl wrote beside the recording, if any].",
+)
+@click.option(
     "--rrd",
     "rrd_path",
     type=click.Path(path_type=Path, dir_okay=False),
@@ -182,6 +189,7 @@ def replay_command(
     paths: tuple[Path, ...],
     show_summary: bool,
     plot_path: Path | None,
+    scenario_path: Path | None,
     rrd_path: Path | None,
     republish: bool,
     speed: float,
@@ -234,7 +242,7 @@ def replay_command(
         if tlogs:
             render_tlogs(tlogs, Console(highlight=False))
     if plot_path is not None:
-        _plot(plot_path, recordings, files)
+        _plot(plot_path, recordings, files, scenario_path or find_scenario(paths))
     if rrd_path is not None:
         from groundstation.replay.rerun_export import export_rrd
 
@@ -276,17 +284,43 @@ def _reexecute(recordings: RecordingSet) -> bool:
     return exact
 
 
-def _plot(plot_path: Path, recordings: RecordingSet, files: tuple[Path, ...]) -> None:
+SCENARIO_FILE = "scenario.yaml"  # what swarm sitl writes into its run directory
+
+
+def find_scenario(paths: tuple[Path, ...]) -> Path | None:
+    """The run's scenario.yaml: in a directory given, or beside a file given, or one level
+    up (a run's gcs/ and blackbox/ folders)."""
+    for path in paths:
+        folder = path if path.is_dir() else path.parent
+        for candidate in (folder / SCENARIO_FILE, folder.parent / SCENARIO_FILE):
+            if candidate.is_file():
+                return candidate
+    return None
+
+
+def _plot(plot_path: Path, recordings: RecordingSet, files: tuple[Path, ...],
+          scenario_path: Path | None) -> None:
     from groundstation.replay.plot import NothingToPlotError, plot_recording
 
+    scenario = None
+    if scenario_path is not None:
+        from sim_hil.scenario import load_scenario
+
+        try:
+            scenario = load_scenario(scenario_path, [])
+        except Exception as exc:  # a damaged file must not cost the plot: draw it without
+            click.echo(f"warning: {scenario_path}: not a scenario ({exc}); plotting the "
+                       "trajectories without the field", err=True)
     try:
         robots = plot_recording(
-            plot_path, recordings.records(), recordings.metadata, title=_title(files)
+            plot_path, recordings.records(), recordings.metadata, title=_title(files),
+            scenario=scenario,
         )
     except NothingToPlotError as exc:
         click.echo(f"warning: no plot: {exc}", err=True)
         return
-    click.echo(f"wrote {plot_path} ({len(robots)} robots)")
+    what = f", field and room of {scenario_path}" if scenario is not None else ""
+    click.echo(f"wrote {plot_path} ({len(robots)} robots{what})")
 
 
 def _title(files: tuple[Path, ...]) -> str:

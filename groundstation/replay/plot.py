@@ -6,6 +6,12 @@ appeared and its last one after it went silent (a robot without any pose is left
 arrays then go to sim_hil.plot.trajectory_figure, the simulator's own figure: trajectories,
 start and end markers, n̂ arrows at the start and the end, the sensing graph at the end,
 and the source when the recording's metadata names it (``source_m``: "[north, east]").
+
+With the run's scenario (``swarm sitl`` writes ``scenario.yaml`` beside its recordings, and
+``swarm replay --scenario`` names one), the figure is the one ``swarm sitl`` draws: the field
+and its source, the room's fence, the closest pair, the robots' ids and the time series (z
+at each robot, the swarm centre's distance to the source, the closest pair against the
+separation limit).
 """
 
 from __future__ import annotations
@@ -14,11 +20,17 @@ import json
 import math
 from collections.abc import Iterable, Mapping
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 
 from groundstation.replay.recording import ReplayRecord
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+    from sim_hil.scenario import Scenario
 from groundstation.replay.sampling import sample_swarm
 from groundstation.robot_status import RobotStatus, Vector2, natural_sort_key
 
@@ -32,15 +44,25 @@ class NothingToPlotError(ValueError):
 def trajectory_arrays(
     records: Iterable[ReplayRecord], period_s: float = 0.1
 ) -> tuple[tuple[str, ...], FloatArray, FloatArray, list[tuple[int, int]]]:
-    """(robot ids, positions (T, N, 2), n̂ (T, N, 2), edges at the end) on a common grid.
+    """(robot ids, positions (T, N, 2), n̂ (T, N, 2), edges at the end) on a common grid."""
+    ids, _, positions, n_hat, edges = sampled_trajectory(records, period_s)
+    return ids, positions, n_hat, edges
+
+
+def sampled_trajectory(
+    records: Iterable[ReplayRecord], period_s: float = 0.1
+) -> tuple[tuple[str, ...], FloatArray, FloatArray, FloatArray, list[tuple[int, int]]]:
+    """(robot ids, times (T,) [s], positions (T, N, 2), n̂ (T, N, 2), edges at the end).
 
     One pass; per sample only the positions and n̂ are kept, so memory grows with the run's
     length times the swarm's size, not with the number of messages.
     """
     per_sample: list[dict[str, tuple[Vector2 | None, Vector2 | None]]] = []
+    times: list[float] = []
     last: list[RobotStatus] = []
-    for _, statuses in sample_swarm(records, period_s, trails=False):
+    for t, statuses in sample_swarm(records, period_s, trails=False):
         per_sample.append({s.robot_id: (s.position_m, s.n_hat) for s in statuses})
+        times.append(t)
         last = statuses
     ids = sorted(
         {r for sample in per_sample for r, (position, _) in sample.items() if position},
@@ -60,7 +82,8 @@ def trajectory_arrays(
                 positions[k, i] = position
             if n is not None:
                 n_hat[k, i] = n
-    return tuple(ids), _hold(positions), _hold(n_hat), _edges(last, index)
+    return (tuple(ids), np.asarray(times, dtype=np.float64), _hold(positions), _hold(n_hat),
+            _edges(last, index))
 
 
 def _hold(values: FloatArray) -> FloatArray:
@@ -112,19 +135,78 @@ def plot_recording(
     records: Iterable[ReplayRecord],
     metadata: Mapping[str, Mapping[str, str]] | None = None,
     title: str = "",
+    scenario: Scenario | None = None,
 ) -> tuple[str, ...]:
-    """Write the PNG; returns the robots drawn. NothingToPlotError without any pose."""
-    from sim_hil.plot import save_figure, trajectory_figure
+    """Write the PNG of recording_figure; returns the robots drawn."""
+    from sim_hil.plot import save_figure
 
-    ids, positions, n_hat, edges = trajectory_arrays(records)
+    ids, figure = recording_figure(records, metadata, title, scenario)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    save_figure(path, figure)
+    return ids
+
+
+def recording_figure(
+    records: Iterable[ReplayRecord],
+    metadata: Mapping[str, Mapping[str, str]] | None = None,
+    title: str = "",
+    scenario: Scenario | None = None,
+) -> tuple[tuple[str, ...], Figure]:
+    """(robots drawn, the figure). NothingToPlotError without any pose.
+
+    scenario: the run's, for the field, source, fence and separation limit (see the module
+    doc); without it the source comes from the metadata and the field is not drawn."""
+    from sim_hil.plot import trajectory_figure
+
+    ids, times, positions, n_hat, edges = sampled_trajectory(records)
     # quiver leaves NaN arrows out: a robot that never had a body frame just has none.
     has_n = bool(np.isfinite(n_hat[[0, -1]]).any())
-    path.parent.mkdir(parents=True, exist_ok=True)
-    save_figure(path, trajectory_figure(
-        positions,
-        n_hat=n_hat if has_n else None,
-        source_m=source_from_metadata(metadata or {}),
-        edges=edges,
-        title=title,
-    ))
-    return ids
+    if scenario is None:
+        return ids, trajectory_figure(
+            positions,
+            n_hat=n_hat if has_n else None,
+            source_m=source_from_metadata(metadata or {}),
+            edges=edges,
+            title=title,
+            robot_ids=ids,
+        )
+    return ids, _scenario_figure(scenario, ids, times, positions, n_hat if has_n else None,
+                                 edges, title)
+
+
+def _scenario_figure(  # noqa: PLR0917
+    scenario: Scenario, ids: tuple[str, ...], times: FloatArray, positions: FloatArray,
+    n_hat: FloatArray | None, edges: list[tuple[int, int]], title: str,
+) -> Figure:
+    """The figure swarm sitl draws (sim_hil.sitl.runner.write_outputs), from the replay."""
+    from sim_hil.fields import make_field
+    from sim_hil.metrics import closest_approach
+    from sim_hil.plot import trajectory_figure
+    from sim_hil.scenario import LevelCurveCriteria
+
+    field = make_field(scenario.field)
+    bands = _bands_of(scenario, ids)
+    level = isinstance(scenario.criteria, LevelCurveCriteria)
+    return trajectory_figure(
+        positions, n_hat=n_hat, source_m=field.source_m, field_z=field.z, edges=edges,
+        title=f"{title}: {scenario.name}, {scenario.description}".rstrip(", "),
+        z_desired=scenario.controller.z_desired if level else None,
+        fence=scenario.arena.arena() if scenario.arena is not None else None,
+        closest_approach=closest_approach(positions, bands), robot_ids=ids,
+        times_s=times - times[0] if len(times) else times,
+        min_separation_m=scenario.safety.min_separation_m, altitude_bands_m=bands)
+
+
+def _bands_of(scenario: Scenario, ids: tuple[str, ...]) -> FloatArray | None:
+    """The altitude bands of the robots drawn (r1 is the scenario's robot 0), or None when
+    the recording's robots are not the scenario's r1..rN."""
+    bands = scenario.altitude_bands_m()
+    index = []
+    for robot_id in ids:
+        if not (robot_id.startswith("r") and robot_id[1:].isdigit()):
+            return None
+        k = int(robot_id[1:]) - 1
+        if not 0 <= k < len(bands):
+            return None
+        index.append(k)
+    return np.array([bands[k] for k in index], dtype=np.float64)

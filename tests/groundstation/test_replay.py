@@ -11,13 +11,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from matplotlib.figure import Figure
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
 from drivers.zenoh_link.messages import EventMessage, PoseMessage, TelemetryMessage, WireMessage
 from groundstation.recording import GcsRecording
 from groundstation.replay.cli import replay_command
-from groundstation.replay.plot import plot_recording, trajectory_arrays
+from groundstation.replay.plot import plot_recording, recording_figure, trajectory_arrays
 from groundstation.replay.recording import load_recordings
 from groundstation.replay.rerun_export import export_rrd
 from groundstation.replay.summary import summarise
@@ -341,3 +342,58 @@ def test_a_recording_set_reads_again_on_every_pass(flight_file: Path, tmp_path: 
     second = [r.payload for r in recordings.records()]
     assert first == second
     assert len(first) == 278  # the cut file's messages are all copies of the intact one's
+
+
+def legend_texts(fig: Figure) -> list[str]:
+    return [text.get_text() for ax in fig.axes if (legend := ax.get_legend()) is not None
+            for text in legend.get_texts()]
+
+
+def test_the_replay_plot_draws_the_field_and_room_of_the_run_scenario(
+        flight_file: Path, tmp_path: Path) -> None:
+    """With the run's scenario (swarm sitl writes scenario.yaml beside its recordings), the
+    replay's figure is swarm sitl's: field with its colour bar, source, fence, robot ids and
+    the time series; without it, the trajectories and the robot ids alone."""
+    import matplotlib.pyplot as plt
+
+    from sim_hil.scenario import load_scenario
+
+    records = load_recordings([flight_file]).records
+    ids, bare = recording_figure(records)
+    assert ids == ("b1", "b2", "b3")
+    assert {"b1", "b2", "b3"} <= set(legend_texts(bare))
+    assert "source" not in legend_texts(bare)
+    assert not any(ax.get_ylabel() == "field z" for ax in bare.axes)
+    plt.close(bare)
+    scenario = load_scenario(Path(__file__).parents[2] / "configs/scenarios/blimp_room.yaml", [])
+    _, fig = recording_figure(records, scenario=scenario, title="flight")
+    texts = legend_texts(fig)
+    assert {"b1", "b2", "b3", "source", "fence", "start", "end"} <= set(texts)
+    assert any(ax.get_ylabel() == "field z" for ax in fig.axes)  # the colour bar
+    ylabels = {ax.get_ylabel() for ax in fig.axes}
+    assert {"z at robot", "centre to source [m]", "closest pair [m]"} <= ylabels
+    assert "blimp_room" in fig.get_suptitle().replace("\n", " ")
+    plt.close(fig)
+
+
+def test_swarm_replay_plot_finds_the_run_scenario(flight_file: Path, tmp_path: Path) -> None:
+    """swarm replay RUN_DIR --plot uses RUN_DIR/scenario.yaml; a damaged one is warned about
+    and the trajectories are still drawn."""
+    import shutil
+
+    from click.testing import CliRunner
+
+    from groundstation.replay.cli import replay_command
+
+    run = flight_file.parent.parent
+    shutil.copy(Path(__file__).parents[2] / "configs/scenarios/blimp_room.yaml",
+                run / "scenario.yaml")
+    result = CliRunner().invoke(replay_command, [str(run), "--plot", str(tmp_path / "a.png")])
+    assert result.exit_code == 0, result.output
+    assert "field and room of" in result.output
+    (run / "scenario.yaml").write_text("name: [not a scenario\n")
+    result = CliRunner().invoke(replay_command, [str(flight_file), "--plot",
+                                                 str(tmp_path / "b.png")])
+    assert result.exit_code == 0, result.output
+    assert "not a scenario" in result.output
+    assert (tmp_path / "b.png").read_bytes()[:4] == b"\x89PNG"
