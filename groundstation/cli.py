@@ -33,6 +33,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType
+from typing import TYPE_CHECKING
 
 import click
 from pydantic import ValidationError
@@ -42,11 +43,15 @@ from drivers.zenoh_link.config import ZenohConfig
 from drivers.zenoh_link.errors import WireError, ZenohLinkError
 from drivers.zenoh_link.keys import validate_id
 from groundstation.alarms import AlarmThresholds
+from groundstation.foxglove_files import FOXGLOVE_DIR, FOXGLOVE_FILE_PREFIX
 from groundstation.recording import DEFAULT_MAX_FILE_BYTES, GcsRecording
 from groundstation.station import GroundStation, StationSettings
 from onboard.arena import Arena
 from onboard.config import ConfigError, format_validation_error, load_yaml_mapping
 from onboard.output import OutputDirError, writable_directory
+
+if TYPE_CHECKING:
+    from groundstation.foxglove_view import FoxgloveView
 
 EXIT_BAD_START = 2
 EXIT_RECORDING_INCOMPLETE = 3
@@ -183,6 +188,35 @@ def parse_fence(text: str) -> Arena:
     "recorded [default: the secured network's roster; on an open network at most "
     "256 ids, first heard first kept].",
 )
+@click.option(
+    "--foxglove",
+    "serve_foxglove",
+    is_flag=True,
+    help="Serve the Foxglove view live over the Foxglove WebSocket protocol "
+    "(Foxglove app: Open connection -> ws://HOST:PORT).",
+)
+@click.option(
+    "--foxglove-port",
+    type=click.IntRange(min=0, max=65535),
+    default=8765,
+    show_default=True,
+    help="Port of the live Foxglove server (0: any free one, printed).",
+)
+@click.option(
+    "--foxglove-host",
+    default="127.0.0.1",
+    show_default=True,
+    help="Address the live Foxglove server binds to; forward it over SSH rather than "
+    "binding to every interface.",
+)
+@click.option(
+    "--foxglove-mcap/--no-foxglove-mcap",
+    "record_foxglove",
+    default=True,
+    show_default=True,
+    help="Also record the Foxglove view (well-known schemas) as foxglove/foxglove_<time>.mcap "
+    "in the output directory, for the Foxglove app.",
+)
 @click.option("--no-tui", is_flag=True, help="No live table: print a status line instead.")
 @click.option(
     "--rerun/--no-rerun",
@@ -235,6 +269,10 @@ def gcs_command(
     out_dir: Path | None,
     rrd_path: Path | None,
     robots: str | None,
+    serve_foxglove: bool,
+    foxglove_port: int,
+    foxglove_host: str,
+    record_foxglove: bool,
     no_tui: bool,
     spawn_rerun: bool | None,
     max_file_mb: int,
@@ -301,6 +339,8 @@ def gcs_command(
             tui=not no_tui,
             spawn_rerun=spawn_rerun,
             max_file_bytes=max_file_mb * 1024 * 1024,
+            foxglove=FoxgloveOptions(record=record_foxglove, serve=serve_foxglove,
+                                     host=foxglove_host, port=foxglove_port),
         )
     except ZenohLinkError as exc:
         if created and out_dir.is_dir() and not any(out_dir.iterdir()):
@@ -315,6 +355,25 @@ def gcs_command(
         sys.exit(EXIT_RECORDING_INCOMPLETE)
 
 
+def _open_foxglove(stack: contextlib.ExitStack, options: FoxgloveOptions, out_dir: Path,
+                   settings: StationSettings) -> FoxgloveView:
+    """The Foxglove sinks (file and/or server) on ``stack``, and the view logging to them."""
+    from groundstation.foxglove_view import FoxgloveView, foxglove_sinks
+
+    path = None
+    if options.record:
+        stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%SZ")
+        # A folder of its own: the typed recording's readers glob <out>/*.mcap.
+        path = out_dir / FOXGLOVE_DIR / f"{FOXGLOVE_FILE_PREFIX}{stamp}.mcap"
+    sinks = stack.enter_context(foxglove_sinks(path, options.serve, host=options.host,
+                                               port=options.port))
+    if sinks.server is not None:
+        # On stdout with the other status lines: a script (or swarm sitl) can read the port.
+        print(f"gcs: foxglove live at ws://{options.host}:{sinks.port}", flush=True)
+    return FoxgloveView(sinks.context, fence=settings.thresholds.fence,
+                        time_origin_s=sinks.opened_at_s)
+
+
 def report_incomplete(failure: StreamFailedError, recording: GcsRecording) -> None:
     """The last word of a recording that lost data, on stdout (the status log) and stderr."""
     summary = recording.summary_path or "not written (the disk refused it too)"
@@ -322,6 +381,16 @@ def report_incomplete(failure: StreamFailedError, recording: GcsRecording) -> No
             f"is readable; summary: {summary}")
     click.echo(text)
     click.echo(text, err=True)
+
+
+@dataclass(frozen=True)
+class FoxgloveOptions:
+    """The Foxglove view: recorded beside the MCAP (``record``), served live (``serve``)."""
+
+    record: bool = False
+    serve: bool = False
+    host: str = "127.0.0.1"
+    port: int = 8765
 
 
 def run_station(
@@ -333,6 +402,7 @@ def run_station(
     tui: bool,
     spawn_rerun: bool,
     max_file_bytes: int = DEFAULT_MAX_FILE_BYTES,
+    foxglove: FoxgloveOptions | None = None,
 ) -> GcsRecording:
     """Open the session, the recording and the views, run until stopped, close in order.
 
@@ -350,6 +420,9 @@ def run_station(
         if rrd_path is not None or spawn_rerun:
             stream = stack.enter_context(rerun_recording("swarm-gcs", rrd_path, spawn_rerun))
             view = SwarmRerunView(stream)
+        fox_view = None
+        if foxglove is not None and (foxglove.record or foxglove.serve):
+            fox_view = _open_foxglove(stack, foxglove, out_dir, settings)
         console = None
         if tui:
             from rich.console import Console
@@ -362,6 +435,7 @@ def run_station(
             recording_name=str(recording.path),
             console=console,
             rerun_view=view,
+            foxglove_view=fox_view,
             status_stream=sys.stdout,
         )
         stack.enter_context(stop_on_signals(station))

@@ -30,6 +30,9 @@ if TYPE_CHECKING:
     import zenoh
     from rich.console import Console
 
+    from groundstation.foxglove_view import FoxgloveView
+    from groundstation.robot_status import RobotStatus
+
 
 @dataclass(frozen=True)
 class StationSettings:
@@ -57,6 +60,7 @@ class GroundStation:
         recording_name: str | None = None,
         console: Console | None = None,
         rerun_view: SwarmRerunView | None = None,
+        foxglove_view: FoxgloveView | None = None,
         status_stream: TextIO | None = None,
         monotonic: Callable[[], float] = time.monotonic,
     ) -> None:
@@ -67,6 +71,10 @@ class GroundStation:
         self._recording_name = recording_name
         self._console = console
         self._rerun_view = rerun_view
+        self._foxglove_view = foxglove_view
+        # What the Foxglove log has said: alarms raised, warnings heard, per robot.
+        self._logged_alarms: set[tuple[str, str]] = set()
+        self._logged_warnings: dict[str, tuple[str, ...]] = {}
         self._status_stream = status_stream
         self._monotonic = monotonic
         self._stop = threading.Event()
@@ -107,13 +115,14 @@ class GroundStation:
                     if live is not None:
                         live.update(self.render(now_s), refresh=True)
                     next_view_s = now_s + 1.0 / self.settings.view_rate_hz
-                if self._rerun_view is not None and now_s >= next_rerun_s:
-                    self._log_rerun(now_s - started_s, now_s)
+                scene = self._rerun_view is not None or self._foxglove_view is not None
+                if scene and now_s >= next_rerun_s:
+                    self._log_scene(now_s - started_s, now_s)
                     next_rerun_s = now_s + 1.0 / self.settings.rerun_rate_hz
                 if live is None and now_s >= next_status_s:
                     self._say(self.status_text(now_s))
                     next_status_s = now_s + self.settings.status_every_s
-                wake_s = min(next_view_s, next_rerun_s if self._rerun_view else next_view_s)
+                wake_s = min(next_view_s, next_rerun_s if scene else next_view_s)
                 self._stop.wait(max(0.0, wake_s - self._monotonic()))
         # Leaving the stack undeclared the subscriptions and drained the ingest queue.
         self._say(self.status_text(self._monotonic()))
@@ -135,14 +144,47 @@ class GroundStation:
             )
         )
 
-    def _log_rerun(self, elapsed_s: float, now_s: float) -> None:
-        """One rerun frame; a failing viewer is switched off, never allowed to stop recording."""
-        assert self._rerun_view is not None
-        try:
-            self._rerun_view.log_frame(frame_from_statuses(elapsed_s, self.state.snapshot(now_s)))
-        except Exception as exc:
-            self._say(f"gcs: rerun view stopped ({type(exc).__name__}: {exc}); still recording")
-            self._rerun_view = None
+    def _log_scene(self, elapsed_s: float, now_s: float) -> None:
+        """One frame to the rerun and Foxglove views; a failing view is switched off, never
+        allowed to stop recording."""
+        statuses = self.state.snapshot(now_s)
+        frame = frame_from_statuses(elapsed_s, statuses)
+        if self._rerun_view is not None:
+            try:
+                self._rerun_view.log_frame(frame)
+            except Exception as exc:
+                self._say(f"gcs: rerun view stopped ({type(exc).__name__}: {exc}); "
+                          "still recording")
+                self._rerun_view = None
+        if self._foxglove_view is not None:
+            try:
+                self._foxglove_view.log_frame(frame)
+                self._log_foxglove_news(elapsed_s, statuses, now_s)
+            except Exception as exc:
+                self._say(f"gcs: foxglove view stopped ({type(exc).__name__}: {exc}); "
+                          "still recording")
+                self._foxglove_view = None
+
+    def _log_foxglove_news(self, elapsed_s: float, statuses: list[RobotStatus],
+                           now_s: float) -> None:
+        """Alarms raised and cleared, and warnings newly heard (the robots' events of
+        severity warning or worse, their flags), on the Foxglove log."""
+        assert self._foxglove_view is not None
+        view = self._foxglove_view
+        raised = {(a.robot_id, str(a.kind)): a
+                  for robot in swarm_alarms(statuses, now_s, self.settings.thresholds).values()
+                  for a in robot}
+        for key in sorted(raised.keys() - self._logged_alarms):
+            view.log_alarm(elapsed_s, raised[key])
+        for robot_id, kind in sorted(self._logged_alarms - raised.keys()):
+            view.log_event(elapsed_s, robot_id, "info", f"cleared: {kind}")
+        self._logged_alarms = set(raised)
+        for status in statuses:
+            before = self._logged_warnings.get(status.robot_id, ())
+            for text in status.warnings:
+                if text not in before:
+                    view.log_event(elapsed_s, status.robot_id, "warning", text)
+            self._logged_warnings[status.robot_id] = status.warnings
 
     def _update_rate(self, now_s: float) -> None:
         window_start_s, count_then = self._rate_window

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from drivers.mavlink.tlog import TLOG_SUFFIX, TlogSummary, robot_of_tlog, summarise_tlog
+from groundstation.foxglove_files import is_foxglove_recording
 
 MCAP_SUFFIX = ".mcap"
 
@@ -33,13 +34,16 @@ class RunFiles:
 
 
 def run_files(paths: Iterable[Path]) -> RunFiles:
-    """Sort the given paths into MCAP and .tlog files, directories expanded (in name order)."""
+    """Sort the given paths into MCAP and .tlog files, directories expanded (in name order,
+    the Foxglove view's recordings left out: groundstation.foxglove_files)."""
     mcap: list[Path] = []
     tlogs: list[Path] = []
     empty: list[Path] = []
     for path in paths:
         if path.is_dir():
-            found_mcap = sorted(p for p in path.rglob(f"*{MCAP_SUFFIX}") if p.is_file())
+            # The Foxglove view's file draws the same swarm for the Foxglove app: not read.
+            found_mcap = sorted(p for p in path.rglob(f"*{MCAP_SUFFIX}")
+                                if p.is_file() and not is_foxglove_recording(p))
             found_tlogs = sorted(p for p in path.rglob(f"*{TLOG_SUFFIX}") if p.is_file())
             if not found_mcap and not found_tlogs:
                 empty.append(path)

@@ -311,3 +311,63 @@ def test_a_recording_past_the_file_size_limit_is_reported_incomplete_and_stays_r
     failure = summary["failure"]
     at_least, at_most = failure["messages_kept_at_least"], failure["messages_lost_at_most"]
     assert at_least <= len(kept) <= at_least + at_most
+
+
+def test_swarm_gcs_serves_the_foxglove_view_live_and_records_it(
+    robot_side: tuple[Any, Path], tmp_path: Path, loopback: Any
+) -> None:
+    """``swarm gcs --foxglove``: a Foxglove WebSocket client (the protocol's own subprotocol)
+    is told the scene channel with Foxglove's schema, subscribes and receives scenes while
+    a robot is heard; the same view is recorded under foxglove/ beside the typed MCAP."""
+    from websockets.sync.client import connect
+    from websockets.typing import Subprotocol
+
+    from drivers.zenoh_link.keys import pose_key
+    from drivers.zenoh_link.messages import PoseMessage
+
+    session, config_path = robot_side
+    port = loopback.free_port()
+    out = tmp_path / "rec"
+    with gcs_process(out, config_path, "--foxglove", "--foxglove-port", str(port)) as gcs:
+        publisher = declare_publisher(session, pose_key(SWARM_ID, "b1"), MONITORING_DELIVERY)
+        seq = iter(range(1_000_000))
+
+        def send_pose() -> None:
+            publisher.put(PoseMessage(robot_id="b1", seq=next(seq), timestamp_s=time.monotonic(),
+                                      wall_time_s=time.time(), frame_id="swarm", north_m=1.0,
+                                      east_m=2.0, vn_mps=0.0, ve_mps=0.0).encode())
+
+        with connect(f"ws://127.0.0.1:{port}", subprotocols=[Subprotocol("foxglove.sdk.v1")],
+                     open_timeout=scaled(10.0)) as ws:
+            channels: dict[str, Any] = {}
+
+            def advertised() -> bool:
+                send_pose()
+                try:
+                    text = ws.recv(timeout=0.1)
+                except TimeoutError:
+                    return False
+                if isinstance(text, str) and json.loads(text)["op"] == "advertise":
+                    channels.update({c["topic"]: c for c in json.loads(text)["channels"]})
+                return "/swarm/scene" in channels
+
+            wait_for(advertised, 30.0, "the scene channel advertised", last_seen=lambda: channels)
+            assert channels["/swarm/scene"]["schemaName"] == "foxglove.SceneUpdate"
+            ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+                {"id": 1, "channelId": channels["/swarm/scene"]["id"]}]}))
+
+            def scene_received() -> bool:
+                send_pose()
+                try:
+                    data = ws.recv(timeout=0.1)
+                except TimeoutError:
+                    return False
+                return isinstance(data, bytes) and data[0] == 0x01 and b"robot/b1" in data
+
+            wait_for(scene_received, 30.0, "a scene with robot b1")
+        publisher.undeclare()
+        gcs.send_signal(signal.SIGTERM)
+        gcs.wait(scaled(20.0))
+    (fox,) = sorted((out / "foxglove").glob("foxglove_*.mcap"))
+    assert fox.stat().st_size > 0
+    assert not any(p.name.startswith("foxglove") for p in out.glob("*.mcap"))

@@ -122,6 +122,37 @@ def demo(tmp_path_factory: pytest.TempPathFactory) -> tuple[int, str, set[psutil
     return code, err, pids, out
 
 
+def test_the_demo_recording_carries_foxglove_channels(
+        demo: tuple[int, str, set[psutil.Process], Path]) -> None:
+    """The ground station records the Foxglove view beside its typed MCAP by default: its
+    channels use Foxglove's well-known schemas, and the scene holds every robot."""
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+    from mcap.reader import make_reader
+
+    _, _, _, out = demo
+    (path,) = sorted((out / "gcs" / "foxglove").glob("foxglove_*.mcap"))
+    with path.open("rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None
+        schemas = {ch.topic: summary.schemas[ch.schema_id].name
+                   for ch in summary.channels.values()}
+        assert schemas["/swarm/scene"] == "foxglove.SceneUpdate"
+        assert schemas["/tf"] == "foxglove.FrameTransforms"
+        assert schemas["/swarm/log"] == "foxglove.Log"
+        seen: set[str] = set()
+        for schema, _, message in reader.iter_messages(topics=["/swarm/scene"]):
+            files = descriptor_pb2.FileDescriptorSet.FromString(schema.data)
+            pool = descriptor_pool.DescriptorPool()
+            for file in files.file:
+                pool.Add(file)
+            cls = message_factory.GetMessageClass(pool.FindMessageTypeByName(schema.name))
+            scene = cls.FromString(message.data)
+            seen |= {e.id for e in scene.entities}
+    assert {f"robot/r{i}" for i in range(1, 5)} <= seen
+    assert "fence" in seen  # the room, from the scenario
+
+
 def test_default_demo_succeeds_end_to_end(demo: tuple[int, str, set[psutil.Process], Path]) -> None:
     code, err, pids, out = demo
     assert code == 0, err
