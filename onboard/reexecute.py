@@ -21,6 +21,10 @@ from onboard.blackbox import core_params_from_json
 from onboard.core import ActivePerception
 from onboard.interfaces import LightReading, NeighbourOffset
 
+# A logged dt beyond this is not the agent's (onboard.agent clamps it to 10 control periods):
+# refused, not fed to the filter, whose Q grows as dt**4.
+MAX_LOGGED_DT_S = 3600.0
+
 
 class ReexecutionError(Exception):
     """The records cannot be re-executed (no config record, or malformed ticks)."""
@@ -64,6 +68,9 @@ def reexecute(
         # A NaN deviation would vanish in max() and pass as exact: refuse it instead.
         if not all(math.isfinite(v) for v in (*logged, dt)):
             raise ReexecutionError(f"{robot_id}: tick {count} has a non-finite setpoint or dt")
+        if not 0.0 < dt <= MAX_LOGGED_DT_S:
+            raise ReexecutionError(f"{robot_id}: tick {count} has dt = {dt:g} s, which no agent "
+                                   f"logs (it keeps dt within [1e-4 s, 10 control periods])")
         if tick.get("core_started"):  # the agent's mission start (onboard.agent.Agent.tick)
             core = ActivePerception(1, params, heading)
             last_sample_s = None

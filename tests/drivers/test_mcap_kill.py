@@ -76,6 +76,8 @@ class ChildOutput:
     def _read(self, child: subprocess.Popen[str]) -> None:
         assert child.stdout is not None
         for line in child.stdout:
+            if not line.endswith("\n"):
+                break  # the kill cut this line mid-write: the child never finished saying it
             with self._changed:
                 self.lines.append(line.strip())
                 self._changed.notify_all()
