@@ -126,6 +126,9 @@ class FieldFilter:
         if self._constants is None or dt != self._constants.dt:
             prm, q = self.params, self._q_unit
             dt = float(dt)
+            if not (0.0 < dt < 1e60):  # beyond, Q's dt**4 overflows a float
+                raise ValueError(f"filter step dt = {dt!r} s: must be > 0 and finite (and far "
+                                 "below 1e60)")
             self._constants = per_agent.FilterConstants(
                 dt=dt, q00=float(q[0, 0]) * dt**4, q01=float(q[0, 1]) * dt**3,
                 q11=float(q[1, 1]) * dt**2,
