@@ -8,6 +8,11 @@ drivers.zenoh_link (validation included), updates the SwarmState and hands the p
 received, to the recorder. Recording the received bytes rather than a re-encoding keeps the
 file exactly what was on the wire, and costs no second json.dumps.
 
+Decoding is drivers.zenoh_link's WireDecoder: decode_for_key's verdict on every payload,
+the same message or the same refusal and reason, at a fraction of its cost (each key parsed
+once, the JSON parsed and checked in one pass by pydantic-core). The ingest is then mostly
+the MCAP writer's time (benchmarks/gcs_ingest.py gives the figures).
+
 A payload that does not decode is counted by error type and its description kept for the
 operator; it is never recorded on a typed channel (it would not match the channel's JSON
 Schema) and never stops the ingest. A failing recorder (disk full) is counted and reported
@@ -24,7 +29,7 @@ import queue
 import threading
 import time
 from collections import Counter, deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from types import TracebackType
 from typing import Protocol
@@ -32,14 +37,15 @@ from typing import Protocol
 from drivers.mcap_log.errors import McapLogError
 from drivers.zenoh_link.errors import WireError
 from drivers.zenoh_link.keys import parse_liveliness_key
-from drivers.zenoh_link.messages import WireMessage, decode_for_key
+from drivers.zenoh_link.messages import WireDecoder, WireMessage
 from groundstation.swarm_state import SwarmState
 
 _LOG = logging.getLogger(__name__)
 
-# How many messages the ingest thread takes off the queue per wake-up: large enough to
-# amortise the queue's locking at 5000 msg/s, small enough that the view stays current.
-BATCH_SIZE = 512
+# How many messages the ingest thread takes off the queue per wake-up: enough to amortise
+# the queue's locking, few enough that a batch's phases (process_batch) work in the
+# processor's caches (512 was measurably slower than 64) and the view stays current.
+BATCH_SIZE = 64
 LAST_BAD_KEPT = 20
 
 
@@ -93,6 +99,7 @@ class SwarmIngest:
         self._monotonic = monotonic
         self._wall_time_ns = wall_time_ns
         self._queue: queue.SimpleQueue[_Item | None] = queue.SimpleQueue()
+        self._decoder = WireDecoder()
         self._thread: threading.Thread | None = None
 
     # ---------------------------------------------------------------- producers (any thread)
@@ -133,8 +140,7 @@ class SwarmIngest:
 
     def _run(self) -> None:
         while True:
-            item = self._queue.get()
-            batch = [item]
+            batch = [self._queue.get()]
             while len(batch) < BATCH_SIZE:
                 try:
                     batch.append(self._queue.get_nowait())
@@ -142,42 +148,78 @@ class SwarmIngest:
                     break
             depth = self._queue.qsize() + len(batch)
             self.counters.max_queue_depth = max(self.counters.max_queue_depth, depth)
-            for queued in batch:
-                if queued is None:
-                    return
-                try:
-                    self.process(queued)
-                except Exception as exc:
-                    # A bug on one message must not end the ingest: every later message
-                    # would be lost silently. Count it, say so, carry on.
-                    _LOG.exception("ingest failed on %s", queued[3])
-                    self._count_bad("IngestError", f"{queued[3]}: {type(exc).__name__}: {exc}")
+            stopping = None in batch  # stop(): what was queued before it is processed, then out
+            if stopping:
+                batch = batch[: batch.index(None)]
+            self.process_batch([item for item in batch if item is not None])
+            if stopping:
+                return
 
     def process(self, item: _Item) -> None:
         """Handle one queued item (public so a test can drive the ingest without a thread)."""
-        kind, received_s, received_ns, key_expr, payload = item
-        if kind != "sample":
-            self._process_liveliness(key_expr, kind == "alive", received_s)
-            return
-        self.counters.received += 1
-        try:
-            message = decode_for_key(key_expr, payload)
-        except WireError as exc:
-            self._count_bad(type(exc).__name__, str(exc))
-            return
-        if not self.state.apply(message, received_s):
-            self.counters.ignored += 1  # an id outside the roster or past the cap: not kept
-            return
+        self.process_batch((item,))
+
+    def process_batch(self, items: Sequence[_Item]) -> None:
+        """Handle queued items in arrival order, as the ingest thread does with each batch.
+
+        A run of samples is handled in phases: all decoded, then all folded into the state,
+        then all recorded, each in arrival order. It is the same work as one sample after
+        another, but each phase's code and data stay in the processor's caches, a sixth less
+        time per message (benchmarks/gcs_ingest.py). A liveliness change ends the run, so it
+        keeps its place among the samples.
+        """
+        samples: list[_Item] = []
+        for item in items:
+            if item[0] == "sample":
+                samples.append(item)
+                continue
+            self._process_samples(samples)
+            samples = []
+            try:
+                self._process_liveliness(item[3], item[0] == "alive", item[1])
+            except Exception as exc:
+                self._ingest_failed(item, exc)
+        self._process_samples(samples)
+
+    def _process_samples(self, samples: Sequence[_Item]) -> None:
+        counters, decode = self.counters, self._decoder.decode
+        decoded: list[tuple[WireMessage, _Item]] = []
+        for item in samples:
+            counters.received += 1
+            try:
+                decoded.append((decode(item[3], item[4]), item))
+            except WireError as exc:
+                self._count_bad(type(exc).__name__, str(exc))
+            except Exception as exc:
+                self._ingest_failed(item, exc)
+        kept: list[tuple[WireMessage, _Item]] = []
+        for message, item in decoded:
+            try:
+                if self.state.apply(message, item[1]):
+                    kept.append((message, item))
+                else:
+                    counters.ignored += 1  # an id outside the roster or past the cap
+            except Exception as exc:
+                self._ingest_failed(item, exc)
         if self._recorder is None:
             return
-        try:
-            self._recorder.record(message, payload, received_ns)
-        except (McapLogError, OSError) as exc:
-            # A failing recording (disk full, closed file) is reported; monitoring goes on.
-            self.counters.record_failures += 1
-            self.counters.last_record_failure = f"{type(exc).__name__}: {exc}"
-        else:
-            self.counters.recorded += 1
+        for message, item in kept:
+            try:
+                self._recorder.record(message, item[4], item[2])
+            except (McapLogError, OSError) as exc:
+                # A failing recording (disk full, closed file) is reported; monitoring goes on.
+                counters.record_failures += 1
+                counters.last_record_failure = f"{type(exc).__name__}: {exc}"
+            except Exception as exc:
+                self._ingest_failed(item, exc)
+            else:
+                counters.recorded += 1
+
+    def _ingest_failed(self, item: _Item, exc: Exception) -> None:
+        # A bug on one message must not end the ingest: every later message would be lost
+        # silently. Count it, say so, carry on.
+        _LOG.error("ingest failed on %s", item[3], exc_info=exc)
+        self._count_bad("IngestError", f"{item[3]}: {type(exc).__name__}: {exc}")
 
     def _process_liveliness(self, key_expr: str, alive: bool, received_s: float) -> None:
         try:

@@ -208,7 +208,8 @@ class GroundStation:
         )
 
     def render(self, now_s: float) -> Any:
-        statuses = self.state.snapshot(now_s)
+        # No trails: the table does not draw them, and copying them is most of a snapshot.
+        statuses = self.state.snapshot(now_s, trails=False)
         alarms = swarm_alarms(statuses, now_s, self.settings.thresholds)
         size = self._console.size if self._console is not None else None
         return render_swarm(
@@ -221,7 +222,7 @@ class GroundStation:
         )
 
     def status_text(self, now_s: float) -> str:
-        statuses = self.state.snapshot(now_s)
+        statuses = self.state.snapshot(now_s, trails=False)
         alarms = swarm_alarms(statuses, now_s, self.settings.thresholds)
         line = summary_line(statuses, alarms, self.ingest_summary()).plain
         raised = [f"{a.robot_id} {a.kind}" for robot in alarms.values() for a in robot]

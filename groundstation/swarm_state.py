@@ -14,12 +14,18 @@ from __future__ import annotations
 import statistics
 import threading
 from collections import deque
+from collections.abc import Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
+from typing import Final
 
 from drivers.zenoh_link.messages import EventMessage, PoseMessage, TelemetryMessage, WireMessage
 from groundstation.robot_status import MAX_SESSIONS_KEPT, SUSTAINED_WINDOW, RobotStatus
 
 SERIOUS_SEVERITIES = frozenset({"warning", "error", "critical"})
+# Whether the autopilot link is up, by the state telemetry reports. "stale" and "unknown"
+# decide nothing by themselves: the reported age does (alarms.autopilot_link_lost).
+LINK_OK: Final[Mapping[str, bool]] = MappingProxyType({"ok": True, "lost": False})
 
 
 @dataclass(frozen=True)
@@ -97,7 +103,9 @@ class SwarmState:
             del sessions[min(sessions, key=sessions.__getitem__)]
 
     def _track_sustained_rate(self, status: RobotStatus, rate_hz: float) -> None:
-        recent = self._loop_rates.setdefault(status.robot_id, deque(maxlen=SUSTAINED_WINDOW))
+        recent = self._loop_rates.get(status.robot_id)
+        if recent is None:  # not setdefault: that would build a deque for every message
+            recent = self._loop_rates[status.robot_id] = deque(maxlen=SUSTAINED_WINDOW)
         recent.append(rate_hz)
         if len(recent) < SUSTAINED_WINDOW:
             return
@@ -112,8 +120,7 @@ class SwarmState:
         status.mode = message.autopilot_mode
         status.armed = message.armed
         status.autopilot_link_age_s = message.autopilot_link_age_s
-        # "stale" and "unknown" decide nothing by themselves: the reported age does.
-        status.autopilot_link_ok = {"ok": True, "lost": False}.get(message.autopilot_link_state)
+        status.autopilot_link_ok = LINK_OK.get(message.autopilot_link_state)
         status.loop_rate_hz = message.loop_rate_hz
         self._track_sustained_rate(status, message.loop_rate_hz)
         status.overruns = message.deadline_overruns

@@ -20,7 +20,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 from rich.console import RenderableType
-from rich.text import Text
+from rich.control import strip_control_codes
+from rich.text import Span, Text
 
 from groundstation.alarms import Alarm, AlarmKind, bands_apart
 from groundstation.robot_status import RobotStatus, natural_sort_key
@@ -87,6 +88,7 @@ COLUMNS = (
     ("nbrs", 4, True),
     ("speed m/s", 9, True),
 )
+COLUMN_WIDTHS = {name: width for name, width, _ in COLUMNS}
 ID_WIDTH_MAX = 24
 
 
@@ -112,16 +114,20 @@ def phase_of(status: RobotStatus) -> str:
 def nearest_robot_m(statuses: Sequence[RobotStatus]) -> dict[str, float]:
     """Each placed robot's distance to its nearest other placed robot (latest poses), among
     those whose altitude bands may overlap (a blimp passing over a ground robot is not near)."""
-    placed = [s for s in statuses if s.position_m is not None]
+    # Every pair, at each refresh: plain tuples and math.hypot of the differences (what
+    # math.dist computes, bit for bit) keep 100 robots' 4950 pairs to a few milliseconds.
+    placed = [(s.robot_id, s.position_m, s.altitude_band_m) for s in statuses
+              if s.position_m is not None]
     nearest: dict[str, float] = {}
-    for i, sa in enumerate(placed):
-        for sb in placed[i + 1:]:
-            if bands_apart(sa.altitude_band_m, sb.altitude_band_m):
+    for i, (a, (a_north, a_east), a_band) in enumerate(placed):
+        for b, (b_north, b_east), b_band in placed[i + 1:]:
+            if bands_apart(a_band, b_band):
                 continue
-            a, b = sa.robot_id, sb.robot_id
-            gap = math.dist(sa.position_m, sb.position_m)  # type: ignore[arg-type]
-            for one in (a, b):
-                nearest[one] = min(nearest.get(one, math.inf), gap)
+            gap = math.hypot(a_north - b_north, a_east - b_east)
+            if gap < nearest.get(a, math.inf):
+                nearest[a] = gap
+            if gap < nearest.get(b, math.inf):
+                nearest[b] = gap
     return nearest
 
 
@@ -178,19 +184,25 @@ def render_swarm(
         # One terminal line per robot whatever the width: long warnings are cut, not wrapped.
         for line in lines:
             line.truncate(width, overflow="ellipsis")
-    return Text("\n").join(lines)
+    view = Text("\n").join(lines)
+    if width is not None:
+        # Every line fits now, so rich's word wrapping (a third of a refresh's time) would
+        # change nothing.
+        view.no_wrap = True
+    return view
 
 
 def _row(status: RobotStatus, robot_alarms: Sequence[Alarm], now_s: float, id_width: int,
          nearest_m: float | None) -> Text:
     notes = [f"{a.kind}: {a.detail}" for a in robot_alarms] + list(status.warnings)
     silent = any(a.kind is AlarmKind.SILENT for a in robot_alarms)
+    armed = _armed_text(status.armed)
     values = (
         MISSING if silent else phase_of(status),  # a silent robot's flags are stale
         _position(status),
         _fmt(nearest_m, ".2f"),
         status.mode or MISSING,
-        "",  # armed: appended with its own colour below
+        armed.plain,
         _fmt(status.link_age_s(now_s), ".1f"),
         _fmt(status.loop_rate_hz, ".1f"),
         MISSING if status.overruns is None else str(status.overruns),
@@ -198,17 +210,20 @@ def _row(status: RobotStatus, robot_alarms: Sequence[Alarm], now_s: float, id_wi
         str(len(status.neighbour_ids)),
         _fmt(status.speed_mps, ".2f"),
     )
-    row = Text(style=_row_style(robot_alarms))
-    row.append(_cell(status.robot_id, id_width, False))
+    # One string and one span for the armed cell's colour, not an append per cell: the
+    # same Text, built at a fraction of the cost (100 rows at every refresh). rich strips
+    # control codes (a mode string is the robot's to choose), so the span starts where the
+    # stripped text before it ends.
+    cells = [_cell(status.robot_id, id_width, False)]
+    armed_start = 0
     for (name, width, right), value in zip(COLUMNS, values, strict=True):
-        row.append(" ")
         if name == "armed":
-            armed = _armed_text(status.armed)
-            row.append(_cell(armed.plain, width, right), style=armed.style)
-        else:
-            row.append(_cell(value, width, right))
-    row.append("  " + "; ".join(notes))
-    return row
+            armed_start = len(strip_control_codes("".join(cells))) + 1
+        cells.append(" " + _cell(value, width, right))
+    armed_end = armed_start + COLUMN_WIDTHS["armed"]
+    spans = [Span(armed_start, armed_end, armed.style)] if armed.style else []
+    return Text("".join(cells) + "  " + "; ".join(notes), style=_row_style(robot_alarms),
+                spans=spans)
 
 
 def summary_line(

@@ -122,6 +122,7 @@ class McapLogWriter:
         self._monotonic = monotonic
         self._lock = threading.Lock()
         self._writer: Writer | None = None
+        self._counted: _CountedStream | None = None
         self._schema_ids: dict[str, int] = {}
         self._channel_ids: dict[tuple[str, str], int] = {}
         self._chunk_opened_s: float | None = None
@@ -156,8 +157,9 @@ class McapLogWriter:
                 "lz4": CompressionType.LZ4,
                 "none": CompressionType.NONE,
             }[self._compression]
+            self._counted = _CountedStream(self._stream)
             writer = Writer(
-                self._stream,
+                self._counted,  # type: ignore[arg-type]  # a write/tell/flush stream is all it uses
                 chunk_size=self._chunk_size_bytes,
                 compression=compression,
                 enable_data_crcs=False,
@@ -208,9 +210,15 @@ class McapLogWriter:
         return self._failure
 
     def bytes_written(self) -> int:
-        """Bytes handed to the stream so far (the file size, for rotation)."""
-        with self._lock:
-            return self._stream.tell()
+        """Bytes handed to the stream so far (the file size, for rotation).
+
+        Counted, not asked of the stream: rotation asks after every message, and a file's
+        tell() is a system call. Without the lock: a flush under way may be counted in part.
+        """
+        if self._counted is None:
+            with self._lock:
+                return self._stream.tell()
+        return self._counted.position
 
     # -- writing ---------------------------------------------------------------------------
 
@@ -373,3 +381,22 @@ class McapLogWriter:
                 self.flush_if_due()
             except LogWriteError:
                 return  # the stream failed: the next write() reports it to the owner
+
+
+class _CountedStream:
+    """The output stream as the mcap Writer sees it, counting the bytes it is handed."""
+
+    def __init__(self, stream: IO[bytes]) -> None:
+        self._stream = stream
+        self.position = stream.tell()
+
+    def write(self, data: bytes) -> int:
+        written = self._stream.write(data)
+        self.position += len(data)
+        return written
+
+    def tell(self) -> int:
+        return self._stream.tell()
+
+    def flush(self) -> None:
+        self._stream.flush()

@@ -57,7 +57,10 @@ def _check_number(spec: FieldSpec, value: Any) -> float:
     if kind is float:
         number = value
     elif kind is int:
-        number = float(value)
+        try:
+            number = float(value)
+        except OverflowError:  # an integer beyond any float (JSON allows 400 digits)
+            raise FieldError(spec.name, "<huge integer>", "must be finite") from None
     else:
         raise FieldError(spec.name, value, "must be a number")
     if not math.isfinite(number):

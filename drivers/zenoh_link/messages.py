@@ -25,9 +25,12 @@ Missing values are ``null`` (JSON has no NaN).
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Final, Literal, TypeVar
+
+from pydantic_core import SchemaValidator, core_schema
 
 from drivers.zenoh_link.errors import (
     FieldError,
@@ -37,7 +40,7 @@ from drivers.zenoh_link.errors import (
     WireError,
 )
 from drivers.zenoh_link.fields import FieldSpec
-from drivers.zenoh_link.keys import Topic, parse_topic_key
+from drivers.zenoh_link.keys import ID_PATTERN, Topic, TopicKey, parse_topic_key
 from onboard.interfaces import Pose2D
 
 SCHEMA_VERSION: Final = 1
@@ -79,6 +82,10 @@ class WireMessage:
         for spec in self.all_fields():
             # Canonical types (int -> float, list -> tuple) so equal messages compare equal.
             object.__setattr__(self, spec.name, spec.check(getattr(self, spec.name)))
+        self._check_across_fields()
+
+    def _check_across_fields(self) -> None:
+        """Constraints between fields, checked after each field's own (FieldError if not met)."""
 
     @classmethod
     def all_fields(cls) -> tuple[FieldSpec, ...]:
@@ -196,7 +203,9 @@ def parse_json_object(payload: bytes | bytearray | memoryview | str) -> dict[str
             raise MalformedMessageError(f"payload is not UTF-8: {exc.reason}") from None
     try:
         document = json.loads(text, parse_constant=_refuse_constant)
-    except (json.JSONDecodeError, RecursionError) as exc:
+    except (ValueError, RecursionError) as exc:
+        # ValueError, not only its JSONDecodeError: an integer of more than 4300 digits is
+        # refused by int() inside the parser, and must be a WireError like any bad payload.
         raise MalformedMessageError(f"payload is not JSON: {exc}") from None
     if not isinstance(document, dict):
         raise MalformedMessageError(f"payload is a JSON {type(document).__name__}, not an object")
@@ -279,8 +288,7 @@ class PoseMessage(WireMessage):
     session_id: str | None = None
     altitude_band_m: tuple[float, float] | None = None
 
-    def __post_init__(self) -> None:
-        super().__post_init__()
+    def _check_across_fields(self) -> None:
         band = self.altitude_band_m
         if band is not None and band[0] > band[1]:
             raise FieldError("altitude_band_m", list(band), "must be [low, high], low <= high")
@@ -467,3 +475,136 @@ def decode_for_key(key_expr: str, payload: bytes | bytearray | memoryview | str)
     except WireError as exc:
         raise exc.at_key(key_expr) from None
     return MESSAGE_TYPES[key.topic].decode(payload, key_expr)
+
+
+# ---------------------------------------------------------------------- the high-rate decoder
+
+
+class WireDecoder:
+    """``decode_for_key`` several times faster, for a receiver of every robot's messages.
+
+    The ground station decodes everything the swarm publishes (100 robots x 50 Hz telemetry,
+    and more). There, most of decode_for_key's cost is generic: the key parsed twice, the
+    stdlib JSON parser building the document, then the dataclass constructor checking each
+    field in Python. This decoder gives exactly what decode_for_key gives -- the same message
+    for a payload it accepts, the same WireError and reason for one it refuses -- by taking
+    a fast path only where it is exact and handing everything else to decode_for_key itself:
+
+    - keys are parsed once and remembered, at most ``max_keys_kept`` of them (a flood of
+      invented keys is parsed every time; it never grows the memory);
+    - the payload is parsed and checked in one pass by pydantic-core (in Rust) against a
+      schema derived from the same FieldSpecs (``field_core_schema``): strict types, no NaN
+      or infinity, the same bounds, lengths, id pattern and choices, no unknown field;
+    - the message is built from the checked values without checking them again.
+
+    What the fast path accepts, decode_for_key accepts with the same values (a repeated key:
+    the last one, as in the stdlib). What it refuses goes to decode_for_key, which refuses it
+    with the reason it always had, or accepts the few things pydantic-core is stricter about
+    (a schema_version of 1.0, an escaped lone surrogate). tests/groundstation/
+    test_gcs_wire_decoder.py holds the two to the same verdicts, by property and by case.
+    """
+
+    def __init__(self, max_keys_kept: int = 4096) -> None:
+        self._max_keys_kept = max_keys_kept
+        self._keys: dict[str, TopicKey] = {}
+        self._plans = {topic: _DecodePlan.of(kind) for topic, kind in MESSAGE_TYPES.items()}
+
+    def decode(self, key_expr: str, payload: bytes | bytearray | memoryview | str) -> WireMessage:
+        """As ``decode_for_key(key_expr, payload)``."""
+        key = self._keys.get(key_expr)
+        if key is None:
+            try:
+                key = parse_topic_key(key_expr)
+            except WireError as exc:
+                raise exc.at_key(key_expr) from None
+            if len(self._keys) < self._max_keys_kept:
+                self._keys[key_expr] = key
+        message = self._plans[key.topic].decode(payload, key.robot_id)
+        return decode_for_key(key_expr, payload) if message is None else message
+
+
+@dataclass(frozen=True)
+class _DecodePlan:
+    """One message type's fast path: its pydantic-core validator, and its counts fields."""
+
+    message_type: type[WireMessage]
+    validator: SchemaValidator
+    counts_fields: tuple[str, ...]
+
+    @classmethod
+    def of(cls, message_type: type[WireMessage]) -> _DecodePlan:
+        specs = message_type.all_fields()
+        # strict: schema_version 1, never true (bool is an int to Python, not to the wire).
+        fields = {"schema_version": core_schema.typed_dict_field(
+            core_schema.int_schema(strict=True, ge=SCHEMA_VERSION, le=SCHEMA_VERSION))}
+        fields.update({spec.name: field_core_schema(spec) for spec in specs})
+        schema = core_schema.typed_dict_schema(fields, extra_behavior="forbid", strict=True)
+        counts = tuple(spec.name for spec in specs if spec.kind == "counts")
+        return cls(message_type, SchemaValidator(schema), counts)
+
+    def decode(
+        self, payload: bytes | bytearray | memoryview | str, robot_id: str
+    ) -> WireMessage | None:
+        """The message from ``robot_id``'s key, or None where decode_for_key must decide."""
+        if type(payload) is not bytes or len(payload) > MAX_PAYLOAD_BYTES:
+            return None
+        try:
+            values = self.validator.validate_json(payload)
+        except ValueError:  # pydantic_core.ValidationError: not JSON, or a field refused
+            return None
+        del values["schema_version"]
+        for name in self.counts_fields:
+            counts = values[name]
+            if counts is not None:  # in key order, as FieldSpec.check gives them
+                values[name] = {reason: counts[reason] for reason in sorted(counts)}
+        message = object.__new__(self.message_type)
+        # What the dataclass constructor would store: every field, in canonical types.
+        message.__dict__.update(values)
+        try:
+            message._check_across_fields()
+        except FieldError:
+            return None
+        return message if message.robot_id == robot_id else None
+
+
+def field_core_schema(spec: FieldSpec) -> core_schema.TypedDictField:
+    """``spec`` as a pydantic-core typed-dict field: what it accepts from JSON, spec.check
+    accepts with the same value (in the same canonical type: an int for a float becomes that
+    float, a list of ids a tuple). It may refuse more (an int too large for a float, which
+    spec.check does not refuse as a WireError), never accept more."""
+    number = core_schema.float_schema(strict=True, allow_inf_nan=False, ge=spec.minimum,
+                                      le=spec.maximum)
+    # An integer n >= minimum is n >= ceil(minimum), and n <= maximum is n <= floor(maximum).
+    int_ge = None if spec.minimum is None else math.ceil(spec.minimum)
+    int_le = None if spec.maximum is None else math.floor(spec.maximum)
+    an_id = core_schema.str_schema(strict=True, pattern=ID_PATTERN)
+    kind = spec.kind
+    schema: core_schema.CoreSchema
+    if kind == "float":
+        schema = number
+    elif kind == "int":
+        schema = core_schema.int_schema(strict=True, ge=int_ge, le=int_le)
+    elif kind == "str":
+        schema = core_schema.str_schema(strict=True, max_length=spec.max_length)
+    elif kind == "id":
+        schema = an_id
+    elif kind == "bool":
+        schema = core_schema.bool_schema(strict=True)
+    elif kind == "vec2":
+        schema = core_schema.tuple_schema([number, number], strict=True)
+    elif kind == "id_list":
+        schema = core_schema.tuple_schema([an_id], variadic_item_index=0,
+                                          max_length=spec.max_length, strict=True)
+    elif kind == "enum":
+        schema = core_schema.literal_schema(list(spec.choices))
+    elif kind == "counts":
+        count_ge = 0 if int_ge is None else max(0, int_ge)
+        count = core_schema.int_schema(strict=True, ge=count_ge, le=int_le)
+        schema = core_schema.dict_schema(an_id, count, max_length=spec.max_length, strict=True)
+    else:
+        raise ValueError(f"field {spec.name}: no core schema for kind {kind!r}")
+    if not spec.nullable:
+        return core_schema.typed_dict_field(schema, required=True)
+    # Absent or null: None, as decode_for_key gives it.
+    nullable = core_schema.with_default_schema(core_schema.nullable_schema(schema), default=None)
+    return core_schema.typed_dict_field(nullable, required=False)
