@@ -38,6 +38,7 @@ from typing import TYPE_CHECKING
 import click
 from pydantic import ValidationError
 
+from drivers.mavlink.geodesy import GeodeticOrigin
 from drivers.mcap_log.errors import McapLogError, StreamFailedError
 from drivers.zenoh_link.config import ZenohConfig
 from drivers.zenoh_link.errors import WireError, ZenohLinkError
@@ -156,6 +157,15 @@ def parse_fence(text: str) -> Arena:
     return Arena(vertices)
 
 
+def parse_origin(text: str) -> GeodeticOrigin:
+    """'LAT,LON' in degrees, as --origin takes it."""
+    try:
+        latitude, longitude = (float(v) for v in text.split(","))
+    except ValueError:
+        raise ValueError(f"{text!r} is not LAT,LON in degrees") from None
+    return GeodeticOrigin(latitude, longitude)  # refuses a pole or an out-of-range value
+
+
 @click.command("gcs")
 @click.option(
     "--zenoh-config",
@@ -208,6 +218,13 @@ def parse_fence(text: str) -> Arena:
     show_default=True,
     help="Address the live Foxglove server binds to; forward it over SSH rather than "
     "binding to every interface.",
+)
+@click.option(
+    "--origin",
+    "origin_text",
+    metavar="LAT,LON",
+    help="Geodetic origin of the swarm frame [deg, WGS84]: the Foxglove view then places "
+    "every robot on its Map panel (foxglove.LocationFix).",
 )
 @click.option(
     "--foxglove-mcap/--no-foxglove-mcap",
@@ -273,6 +290,7 @@ def gcs_command(
     foxglove_port: int,
     foxglove_host: str,
     record_foxglove: bool,
+    origin_text: str | None,
     no_tui: bool,
     spawn_rerun: bool | None,
     max_file_mb: int,
@@ -300,16 +318,16 @@ def gcs_command(
         click.echo(f"swarm gcs: bad configuration: {exc}", err=True)
         sys.exit(EXIT_BAD_START)
     roster = zenoh_config.robot_roster()
-    if robots is not None:
-        try:
-            roster = tuple(validate_id(r.strip()) for r in robots.split(",") if r.strip())
-        except WireError as exc:
-            click.echo(f"swarm gcs: --robots: {exc}", err=True)
-            sys.exit(EXIT_BAD_START)
     try:
+        option = "--robots"
+        if robots is not None:
+            roster = tuple(validate_id(r.strip()) for r in robots.split(",") if r.strip())
+        option = "--fence"
         fence = parse_fence(fence_text) if fence_text is not None else None
-    except ValueError as exc:
-        click.echo(f"swarm gcs: --fence: {exc}", err=True)
+        option = "--origin"
+        origin = parse_origin(origin_text) if origin_text is not None else None
+    except (WireError, ValueError) as exc:
+        click.echo(f"swarm gcs: {option}: {exc}", err=True)
         sys.exit(EXIT_BAD_START)
     if spawn_rerun is None:
         spawn_rerun = has_display()
@@ -340,7 +358,7 @@ def gcs_command(
             spawn_rerun=spawn_rerun,
             max_file_bytes=max_file_mb * 1024 * 1024,
             foxglove=FoxgloveOptions(record=record_foxglove, serve=serve_foxglove,
-                                     host=foxglove_host, port=foxglove_port),
+                                     host=foxglove_host, port=foxglove_port, origin=origin),
         )
     except ZenohLinkError as exc:
         if created and out_dir.is_dir() and not any(out_dir.iterdir()):
@@ -370,7 +388,7 @@ def _open_foxglove(stack: contextlib.ExitStack, options: FoxgloveOptions, out_di
     if sinks.server is not None:
         # On stdout with the other status lines: a script (or swarm sitl) can read the port.
         print(f"gcs: foxglove live at ws://{options.host}:{sinks.port}", flush=True)
-    return FoxgloveView(sinks.context, fence=settings.thresholds.fence,
+    return FoxgloveView(sinks.context, fence=settings.thresholds.fence, origin=options.origin,
                         time_origin_s=sinks.opened_at_s)
 
 
@@ -391,6 +409,7 @@ class FoxgloveOptions:
     serve: bool = False
     host: str = "127.0.0.1"
     port: int = 8765
+    origin: GeodeticOrigin | None = None  # None: no LocationFix
 
 
 def run_station(

@@ -66,6 +66,7 @@ from sim_hil.sitl.security_report import (
     security_report,
     write_security_report,
 )
+from sim_hil.sitl_vehicle.config import HomeConfig
 
 GOAL_GRACE_S = 2.0
 
@@ -220,6 +221,9 @@ def fence_text(polygon: Any) -> str:
 
 
 ATTACH_FILE = "attach.yaml"
+# Every SITL vehicle of a run keeps the default home (plan.py sets none): the swarm frame's
+# geodetic origin, which the ground station needs to put the robots on a map.
+HOME = HomeConfig()
 
 
 def write_attach_config(out: Path, gcs_zenoh: ZenohConfig, robots: list[str],
@@ -339,6 +343,8 @@ def _start_swarm(plan: SwarmPlan, scenario: Scenario, out: Path,  # noqa: PLR091
     gcs = supervisor.start("gcs", swarm_argv(
         "gcs", "--zenoh-config", str(out / "zenoh.yaml"), "--out", str(gcs_dir),
         "--robots", ",".join(plan.robot_ids), *gcs_safety_args(scenario),
+        # The SITL vehicles' home is the swarm frame's origin: robots on the Foxglove map.
+        "--origin", f"{HOME.latitude_deg!r},{HOME.longitude_deg!r}",
         "--no-tui", "--no-rerun"))
     # Its first status line comes once it is subscribed (the file exists a moment
     # before): from then on nothing the agents publish is missed.

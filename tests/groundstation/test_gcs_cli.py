@@ -59,6 +59,16 @@ def test_bad_swarm_id_is_refused_before_anything_opens(tmp_path: Path) -> None:
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.parametrize(("origin", "said"), [("91,0", "not usable"), ("north", "LAT,LON"),
+                                               ("1,2,3", "LAT,LON")])
+def test_a_bad_origin_is_refused_before_anything_opens(tmp_path: Path, origin: str,
+                                                       said: str) -> None:
+    result = CliRunner().invoke(gcs_command, ["--origin", origin, "--out", str(tmp_path / "o")])
+    assert result.exit_code == 2
+    assert "--origin" in result.output and said in result.output
+    assert not (tmp_path / "o").exists()
+
+
 def test_long_sessions_rotate_into_complete_files_that_replay_merges(tmp_path: Path) -> None:
     # Random z values, so zstd cannot squeeze the messages into one small file.
     random.seed(1)

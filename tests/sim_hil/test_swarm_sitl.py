@@ -140,6 +140,9 @@ def test_the_demo_recording_carries_foxglove_channels(
         assert schemas["/swarm/scene"] == "foxglove.SceneUpdate"
         assert schemas["/tf"] == "foxglove.FrameTransforms"
         assert schemas["/swarm/log"] == "foxglove.Log"
+        # The SITL home is the swarm frame's origin: every robot is on the map too.
+        assert all(schemas[f"/robots/r{i}/location"] == "foxglove.LocationFix"
+                   for i in range(1, 5))
         seen: set[str] = set()
         for schema, _, message in reader.iter_messages(topics=["/swarm/scene"]):
             files = descriptor_pb2.FileDescriptorSet.FromString(schema.data)
