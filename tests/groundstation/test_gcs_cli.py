@@ -65,7 +65,8 @@ def test_a_bad_origin_is_refused_before_anything_opens(tmp_path: Path, origin: s
                                                        said: str) -> None:
     result = CliRunner().invoke(gcs_command, ["--origin", origin, "--out", str(tmp_path / "o")])
     assert result.exit_code == 2
-    assert "--origin" in result.output and said in result.output
+    assert "--origin" in result.output
+    assert said in result.output
     assert not (tmp_path / "o").exists()
 
 
