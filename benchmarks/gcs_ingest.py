@@ -189,8 +189,8 @@ def station_pipeline_rate(directory: Path, items: list[Item], views: str) -> Rat
         if views != "none":
             console = Console(file=io.StringIO(), width=160, height=120, force_terminal=True)
         if views == "table+rerun":
-            stream = stack.enter_context(rerun_recording("bench", out / "view.rrd", False))
-            view = SwarmRerunView(stream)
+            output = stack.enter_context(rerun_recording("bench", out / "view.rrd", False))
+            view = SwarmRerunView(output.recording)
         station = GroundStation(
             StationSettings(swarm_id=SWARM_ID), session, recording, console=console,
             rerun_view=view,
@@ -286,8 +286,8 @@ def end_to_end(
         console = view = None
         if views:
             console = Console(file=io.StringIO(), width=160, height=120, force_terminal=True)
-            stream = stack.enter_context(rerun_recording("bench", out / "view.rrd", False))
-            view = SwarmRerunView(stream)
+            output = stack.enter_context(rerun_recording("bench", out / "view.rrd", False))
+            view = SwarmRerunView(output.recording)
         station = GroundStation(
             StationSettings(swarm_id=SWARM_ID),
             session,

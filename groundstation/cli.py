@@ -2,6 +2,7 @@
 
     swarm gcs [--zenoh-config FILE | --attach RUN_DIR] [--swarm-id ID] [--out DIR]
               [--rrd FILE] [--no-tui] [--rerun/--no-rerun] [--max-file-mb MB] [--duration S]
+              [--web [--web-port PORT] [--web-bind ADDRESS]] [--source N,E]
 
 ``--attach RUN_DIR`` joins a running ``swarm sitl`` mission as a second ground station: it
 reads RUN_DIR/attach.yaml, which the run writes (its Zenoh session and the ground station's
@@ -11,7 +12,8 @@ command line win over the file's.
 
 Listens to every key under the swarm id and to the agents' liveliness tokens, shows the
 robots in the terminal (or prints a status line every few seconds with ``--no-tui``),
-optionally in rerun (a viewer with ``--rerun``, a file with ``--rrd``), and records every
+optionally in rerun (a viewer with ``--rerun``, a file with ``--rrd``, a browser with
+``--web``: rerun's web viewer, read-only, groundstation.web_view), and records every
 message to MCAP under DIR (default logs/gcs-<UTC time>/). SIGTERM and SIGINT stop it
 cleanly: the queue is drained and the MCAP file closed with its index. A SIGKILL loses at
 most the last second (the recording closes chunks on time as well as on size).
@@ -26,6 +28,7 @@ from __future__ import annotations
 
 import contextlib
 import datetime as dt
+import math
 import os
 import signal
 import sys
@@ -47,6 +50,7 @@ from groundstation.alarms import AlarmThresholds
 from groundstation.foxglove_files import FOXGLOVE_DIR, FOXGLOVE_FILE_PREFIX
 from groundstation.recording import DEFAULT_MAX_FILE_BYTES, GcsRecording
 from groundstation.station import GroundStation, StationSettings
+from groundstation.web_view import DEFAULT_WEB_PORT, LOOPBACK, WebViewError, WebViewOptions
 from onboard.arena import Arena
 from onboard.config import ConfigError, format_validation_error, load_yaml_mapping
 from onboard.output import OutputDirError, writable_directory
@@ -72,7 +76,8 @@ def load_zenoh_config(path: Path | None, swarm_id: str | None) -> ZenohConfig:
     try:
         return ZenohConfig.model_validate(document)
     except ValidationError as exc:
-        raise ConfigError(str(path or "--swarm-id"), format_validation_error(exc)) from exc
+        raise ConfigError(str(path or "--swarm-id"),
+                          format_validation_error(exc, document)) from exc
 
 
 ATTACH_FILE = "attach.yaml"  # written by sim_hil.sitl.runner.write_attach_config
@@ -87,6 +92,7 @@ class AttachedRun:
     min_separation_m: float | None
     fence_text: str | None
     out_dir: Path
+    source_text: str | None = None
 
 
 def resolve_attach(
@@ -118,9 +124,11 @@ def resolve_attach(
     fence = station.get("fence")
     if fence_text is None and isinstance(fence, str):
         fence_text = fence
+    source = station.get("source")
     stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%SZ")
     return AttachedRun(path, robots, min_separation_m, fence_text,
-                       out_dir or run_dir / f"gcs-attached-{stamp}")
+                       out_dir or run_dir / f"gcs-attached-{stamp}",
+                       source if isinstance(source, str) else None)
 
 
 def default_out_dir() -> Path:
@@ -155,6 +163,17 @@ def parse_fence(text: str) -> Arena:
     except ValueError:
         raise ValueError(f"{text!r} is not a list of N,E points") from None
     return Arena(vertices)
+
+
+def parse_point(text: str) -> tuple[float, float]:
+    """'N,E' in metres, as --source takes it."""
+    try:
+        north, east = (float(v) for v in text.split(","))
+    except ValueError:
+        raise ValueError(f"{text!r} is not N,E in metres") from None
+    if not (math.isfinite(north) and math.isfinite(east)):
+        raise ValueError(f"{text!r} is not a finite N,E")
+    return north, east
 
 
 def parse_origin(text: str) -> GeodeticOrigin:
@@ -236,6 +255,34 @@ def parse_origin(text: str) -> GeodeticOrigin:
 )
 @click.option("--no-tui", is_flag=True, help="No live table: print a status line instead.")
 @click.option(
+    "--web",
+    "serve_web",
+    is_flag=True,
+    help="Serve the live view to browsers (rerun's web viewer, read-only); the URL is printed.",
+)
+@click.option(
+    "--web-port",
+    type=click.IntRange(min=0, max=65535),
+    default=DEFAULT_WEB_PORT,
+    show_default=True,
+    help="The web view's one port: page and stream (0: any free one, printed).",
+)
+@click.option(
+    "--web-bind",
+    default=LOOPBACK,
+    show_default=True,
+    metavar="ADDRESS",
+    help="Address the web view listens on; this machine's address on the ground network "
+    "(or 0.0.0.0) lets other machines open it.",
+)
+@click.option(
+    "--source",
+    "source_text",
+    metavar="N,E",
+    help="Where the source is, when the operator knows it (swarm frame, metres): drawn on "
+    "the rerun, web and Foxglove views. The robots never hear of it.",
+)
+@click.option(
     "--rerun/--no-rerun",
     "spawn_rerun",
     default=None,
@@ -292,6 +339,10 @@ def gcs_command(
     record_foxglove: bool,
     origin_text: str | None,
     no_tui: bool,
+    serve_web: bool,
+    web_port: int,
+    web_bind: str,
+    source_text: str | None,
     spawn_rerun: bool | None,
     max_file_mb: int,
     duration_s: float | None,
@@ -312,6 +363,7 @@ def gcs_command(
         zenoh_config_path, robots, min_separation_m, fence_text, out_dir = (
             attached.zenoh_config_path, attached.robots, attached.min_separation_m,
             attached.fence_text, attached.out_dir)
+        source_text = source_text or attached.source_text
     try:
         zenoh_config = load_zenoh_config(zenoh_config_path, swarm_id)
     except ConfigError as exc:
@@ -326,6 +378,10 @@ def gcs_command(
         fence = parse_fence(fence_text) if fence_text is not None else None
         option = "--origin"
         origin = parse_origin(origin_text) if origin_text is not None else None
+        option = "--source"
+        source_m = parse_point(source_text) if source_text is not None else None
+        option = "--web-bind"
+        web = WebViewOptions(bind=web_bind, port=web_port) if serve_web else None
     except (WireError, ValueError) as exc:
         click.echo(f"swarm gcs: {option}: {exc}", err=True)
         sys.exit(EXIT_BAD_START)
@@ -341,7 +397,18 @@ def gcs_command(
             min_separation_m=min_separation_m, fence=fence,
         ),
     )
-    out_dir = out_dir or default_out_dir()
+    _record(zenoh_config, settings, out_dir or default_out_dir(), rrd_path=rrd_path,
+            tui=not no_tui, spawn_rerun=spawn_rerun, max_file_bytes=max_file_mb * 1024 * 1024,
+            foxglove=FoxgloveOptions(record=record_foxglove, serve=serve_foxglove,
+                                     host=foxglove_host, port=foxglove_port, origin=origin),
+            web=web, source_m=source_m)
+
+
+def _record(zenoh_config: ZenohConfig, settings: StationSettings, out_dir: Path, *,
+            rrd_path: Path | None, tui: bool, spawn_rerun: bool, max_file_bytes: int,
+            foxglove: FoxgloveOptions, web: WebViewOptions | None,
+            source_m: tuple[float, float] | None) -> None:
+    """Run the station into ``out_dir``; every failure to start or to record exits."""
     created = not out_dir.exists()
     try:
         writable_directory(out_dir)
@@ -349,21 +416,17 @@ def gcs_command(
         click.echo(f"swarm gcs: {exc}", err=True)
         sys.exit(EXIT_BAD_START)
     try:
-        recording = run_station(
-            zenoh_config,
-            settings,
-            out_dir=out_dir,
-            rrd_path=rrd_path,
-            tui=not no_tui,
-            spawn_rerun=spawn_rerun,
-            max_file_bytes=max_file_mb * 1024 * 1024,
-            foxglove=FoxgloveOptions(record=record_foxglove, serve=serve_foxglove,
-                                     host=foxglove_host, port=foxglove_port, origin=origin),
-        )
+        recording = run_station(zenoh_config, settings, out_dir=out_dir, rrd_path=rrd_path,
+                                tui=tui, spawn_rerun=spawn_rerun,
+                                max_file_bytes=max_file_bytes, foxglove=foxglove, web=web,
+                                source_m=source_m)
     except ZenohLinkError as exc:
         if created and out_dir.is_dir() and not any(out_dir.iterdir()):
             out_dir.rmdir()  # a start that fails on the network leaves nothing behind
         click.echo(f"swarm gcs: {exc}", err=True)
+        sys.exit(EXIT_BAD_START)
+    except WebViewError as exc:
+        click.echo(f"swarm gcs: --web: {exc}", err=True)
         sys.exit(EXIT_BAD_START)
     except (McapLogError, OSError) as exc:
         click.echo(f"swarm gcs: cannot record: {exc}", err=True)
@@ -374,7 +437,8 @@ def gcs_command(
 
 
 def _open_foxglove(stack: contextlib.ExitStack, options: FoxgloveOptions, out_dir: Path,
-                   settings: StationSettings) -> FoxgloveView:
+                   settings: StationSettings,
+                   source_m: tuple[float, float] | None) -> FoxgloveView:
     """The Foxglove sinks (file and/or server) on ``stack``, and the view logging to them."""
     from groundstation.foxglove_view import FoxgloveView, foxglove_sinks
 
@@ -389,7 +453,7 @@ def _open_foxglove(stack: contextlib.ExitStack, options: FoxgloveOptions, out_di
         # On stdout with the other status lines: a script (or swarm sitl) can read the port.
         print(f"gcs: foxglove live at ws://{options.host}:{sinks.port}", flush=True)
     return FoxgloveView(sinks.context, fence=settings.thresholds.fence, origin=options.origin,
-                        time_origin_s=sinks.opened_at_s)
+                        source_m=source_m, time_origin_s=sinks.opened_at_s)
 
 
 def report_incomplete(failure: StreamFailedError, recording: GcsRecording) -> None:
@@ -422,6 +486,8 @@ def run_station(
     spawn_rerun: bool,
     max_file_bytes: int = DEFAULT_MAX_FILE_BYTES,
     foxglove: FoxgloveOptions | None = None,
+    web: WebViewOptions | None = None,
+    source_m: tuple[float, float] | None = None,
 ) -> GcsRecording:
     """Open the session, the recording and the views, run until stopped, close in order.
 
@@ -436,12 +502,16 @@ def run_station(
             GcsRecording.open(out_dir, swarm_id=settings.swarm_id, max_file_bytes=max_file_bytes)
         )
         view = None
-        if rrd_path is not None or spawn_rerun:
-            stream = stack.enter_context(rerun_recording("swarm-gcs", rrd_path, spawn_rerun))
-            view = SwarmRerunView(stream)
+        if rrd_path is not None or spawn_rerun or web is not None:
+            output = stack.enter_context(rerun_recording("swarm-gcs", rrd_path, spawn_rerun, web))
+            view = SwarmRerunView(output.recording)
+            view.log_room(settings.thresholds.fence, source_m)
+            if output.web_url is not None:
+                # On stdout with the other status lines: swarm sitl (or a script) reads it.
+                print(f"gcs: web view at {output.web_url} (read-only)", flush=True)
         fox_view = None
         if foxglove is not None and (foxglove.record or foxglove.serve):
-            fox_view = _open_foxglove(stack, foxglove, out_dir, settings)
+            fox_view = _open_foxglove(stack, foxglove, out_dir, settings, source_m)
         console = None
         if tui:
             from rich.console import Console

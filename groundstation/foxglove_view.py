@@ -55,7 +55,7 @@ from drivers.zenoh_link.messages import EventMessage, Severity
 from groundstation.alarms import Alarm
 from groundstation.rerun_view import FloatArray, SwarmFrame, ZColourScale, decimate
 from onboard.arena import Arena
-from sim_hil.colours import N_HAT_RGB, Q_HAT_RGB
+from sim_hil.colours import FENCE_RGB, GRAPH_RGB, N_HAT_RGB, Q_HAT_RGB, SOURCE_RGB
 
 if TYPE_CHECKING:
     import foxglove
@@ -71,9 +71,6 @@ Z_TOPIC = "/swarm/z"
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8765
 
-GRAPH_RGB = (150, 150, 150)
-FENCE_RGB = (240, 160, 40)
-SOURCE_RGB = (0, 0, 0)  # sim_hil.colours.SOURCE, "k"
 ROBOT_DIAMETER_M = 0.12  # rerun draws robots with a 0.06 m radius
 
 # The swarm's event severities (drivers/zenoh_link/messages.py) on Foxglove's log levels.

@@ -16,7 +16,10 @@ Entities:
                       frame would make a 100-robot .rrd grow by about 2 GB an hour
     swarm/n, swarm/q  Arrows2D of the body frame (n̂ = R q̂), ``arrow_length_m`` long
     swarm/graph       LineStrips2D, one segment per neighbour pair
+    swarm/fence       LineStrips2D, static: the room's fence, where the station knows it
+    swarm/source      Points2D, static: the source, where the operator knows it
     robots/<id>/z     Scalars, the measured z against time
+    alarms            TextLog: alarms raised and cleared, warnings the robots reported
 
 The z shown is what the robot measured, after its own filter when it runs one (the value
 its control law used, as telemetry reports it): never a true field value, which a robot
@@ -28,24 +31,44 @@ a viewer (``spawn``) or an .rrd file (``save``), see ``rerun_recording``.
 
 from __future__ import annotations
 
+import contextlib
 import math
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
 
 from groundstation.robot_status import RobotStatus, natural_sort_key
-from sim_hil.colours import FIELD_COLORMAP, N_HAT_RGB, Q_HAT_RGB
+from groundstation.web_view import (
+    LOOPBACK,
+    ReadOnlyGateway,
+    WebViewOptions,
+    free_port,
+    page_host,
+    serve_gateway,
+    web_url,
+)
+from sim_hil.colours import FENCE_RGB, FIELD_COLORMAP, GRAPH_RGB, N_HAT_RGB, Q_HAT_RGB
 
 if TYPE_CHECKING:
     import rerun as rr
+    import rerun.blueprint as rrb
+
+    from drivers.zenoh_link.messages import Severity
+    from groundstation.alarms import Alarm
+    from onboard.arena import Arena
 
 FloatArray = npt.NDArray[np.float64]
 NAN2 = (math.nan, math.nan)
+SOURCE_MARK_RGB = (255, 255, 255)  # the figures' black source, on rerun's dark background
+TEXT_LOG_LEVELS: dict[Severity, str] = {"debug": "DEBUG", "info": "INFO", "warning": "WARN",
+                                         "error": "ERROR", "critical": "CRITICAL"}
+WEB_RELAY_MEMORY = "512MiB"
+"""What the web view's Relay keeps for late browsers; beyond it the oldest data goes first."""
 
 
 @dataclass(frozen=True)
@@ -194,37 +217,108 @@ class SwarmRerunView:
                 ),
             )
         segments = [screen[[i, j]] for i, j in frame.edges]
-        rec.log("swarm/graph", rr.LineStrips2D(segments, colors=(150, 150, 150), radii=0.005))
+        rec.log("swarm/graph", rr.LineStrips2D(segments, colors=GRAPH_RGB, radii=0.005))
         for robot_id, z in zip(frame.robot_ids, frame.z, strict=True):
             if math.isfinite(z):
                 rec.log(f"robots/{robot_id}/z", rr.Scalars(float(z)))
         self.frames_logged += 1
 
+    def log_room(self, fence: Arena | None, source_m: tuple[float, float] | None) -> None:
+        """The fence and the source, static: on every timeline, for viewers that join late."""
+        import rerun as rr
+
+        rec = self._recording
+        if fence is not None:
+            corners = np.array(fence.vertices + fence.vertices[:1], dtype=np.float64)
+            rec.log("swarm/fence", rr.LineStrips2D([to_screen(corners)], colors=FENCE_RGB,
+                                                   radii=0.02), static=True)
+        if source_m is not None:
+            rec.log("swarm/source", rr.Points2D(to_screen(np.array([source_m], dtype=float)),
+                                                colors=SOURCE_MARK_RGB, radii=0.1,
+                                                labels=["source"]), static=True)
+
+    def log_alarm(self, time_s: float, alarm: Alarm) -> None:
+        """An alarm the ground station raised on a robot, as an error on the alarms log."""
+        self.log_event(time_s, alarm.robot_id, "error", f"{alarm.kind}: {alarm.detail}")
+
+    def log_event(self, time_s: float, robot_id: str, severity: Severity, text: str) -> None:
+        """One line on the alarms log."""
+        import rerun as rr
+
+        self._recording.set_time("time", duration=time_s)
+        self._recording.log("alarms", rr.TextLog(f"{robot_id}: {text}",
+                                                 level=TEXT_LOG_LEVELS[severity]))
+
+
+def swarm_blueprint() -> rrb.Blueprint:
+    """The view's layout: the room large, z of every robot on one plot, the alarms log."""
+    import rerun.blueprint as rrb
+
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial2DView(origin="/swarm", name="swarm"),
+            rrb.Vertical(
+                rrb.TimeSeriesView(origin="/robots", name="z (measured, per robot)"),
+                rrb.TextLogView(origin="/alarms", name="alarms and warnings"),
+                row_shares=[3, 2],
+            ),
+            column_shares=[3, 2],
+        ),
+        collapse_panels=True,
+    )
+
+
+@dataclass
+class RerunOutput:
+    """A recording stream and where it goes; ``web_url`` is the web view's page, if served."""
+
+    recording: rr.RecordingStream
+    web_url: str | None = None
+    gateway: ReadOnlyGateway | None = None
+
 
 @contextmanager
 def rerun_recording(
-    application_id: str, rrd_path: Path | None, spawn_viewer: bool
-) -> Iterator[rr.RecordingStream]:
-    """A recording stream saving to ``rrd_path`` and/or streaming to a spawned viewer.
+    application_id: str,
+    rrd_path: Path | None,
+    spawn_viewer: bool,
+    web: WebViewOptions | None = None,
+) -> Iterator[RerunOutput]:
+    """A recording stream saving to ``rrd_path``, streaming to a spawned viewer and/or
+    served to browsers as a read-only web view (groundstation.web_view), in any mix.
 
-    Without a display there is no viewer to spawn: pass ``spawn_viewer=False`` and a path.
-    On exit the stream is flushed and disconnected, which writes the .rrd footer.
+    Without a display there is no viewer to spawn: pass ``spawn_viewer=False``. On exit the
+    stream is flushed and disconnected, which writes the .rrd footer and stops the servers.
     """
     import rerun as rr
 
     recording = rr.RecordingStream(application_id)
     if rrd_path is not None:
         rrd_path.parent.mkdir(parents=True, exist_ok=True)
-    if spawn_viewer and rrd_path is not None:
-        # Both at once: start the viewer without connecting, then stream to it and the file.
-        recording.spawn(connect=False)
-        recording.set_sinks(rr.GrpcSink(), rr.FileSink(str(rrd_path)))
-    elif spawn_viewer:
-        recording.spawn()
-    elif rrd_path is not None:
-        recording.save(rrd_path)
-    try:
-        yield recording
-    finally:
-        recording.flush()
-        recording.disconnect()
+    sinks: list[Any] = []
+    if spawn_viewer:
+        recording.spawn(connect=False)  # start the viewer; the sink below streams to it
+        sinks.append(rr.GrpcSink())
+    if rrd_path is not None:
+        sinks.append(rr.FileSink(str(rrd_path)))
+    relay_port = None
+    if web is not None:
+        # Loopback only: browsers reach it through the read-only gateway.
+        relay_port = free_port()
+        sinks.append(rr.RelayServerSink(LOOPBACK, relay_port,
+                                        server_memory_limit=WEB_RELAY_MEMORY))
+    if sinks:
+        recording.set_sinks(*sinks, default_blueprint=swarm_blueprint())
+    with contextlib.ExitStack() as stack:
+        output = RerunOutput(recording)
+        if web is not None and relay_port is not None:
+            viewer_port = free_port()
+            rr.serve_web_viewer(bind_ip=LOOPBACK, web_port=viewer_port, open_browser=False)
+            output.gateway = stack.enter_context(
+                serve_gateway(web, viewer_port=viewer_port, relay_port=relay_port))
+            output.web_url = web_url(page_host(web.bind), output.gateway.port)
+        try:
+            yield output
+        finally:
+            recording.flush()
+            recording.disconnect()

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, TextIO
 
 from groundstation.alarms import AlarmThresholds, swarm_alarms
+from groundstation.event_log import NewsTracker
 from groundstation.ingest import MessageRecorder, SwarmIngest
 from groundstation.listener import SwarmListener
 from groundstation.rerun_view import SwarmRerunView, frame_from_statuses
@@ -31,7 +32,6 @@ if TYPE_CHECKING:
     from rich.console import Console
 
     from groundstation.foxglove_view import FoxgloveView
-    from groundstation.robot_status import RobotStatus
 
 
 @dataclass(frozen=True)
@@ -72,9 +72,7 @@ class GroundStation:
         self._console = console
         self._rerun_view = rerun_view
         self._foxglove_view = foxglove_view
-        # What the Foxglove log has said: alarms raised, warnings heard, per robot.
-        self._logged_alarms: set[tuple[str, str]] = set()
-        self._logged_warnings: dict[str, tuple[str, ...]] = {}
+        self._news = NewsTracker(settings.thresholds)  # what the views' logs have said
         self._status_stream = status_stream
         self._monotonic = monotonic
         self._stop = threading.Event()
@@ -145,13 +143,15 @@ class GroundStation:
         )
 
     def _log_scene(self, elapsed_s: float, now_s: float) -> None:
-        """One frame to the rerun and Foxglove views; a failing view is switched off, never
-        allowed to stop recording."""
+        """One frame, and the alarms and warnings new since the last one, to the rerun and
+        Foxglove views; a failing view is switched off, never allowed to stop recording."""
         statuses = self.state.snapshot(now_s)
         frame = frame_from_statuses(elapsed_s, statuses)
+        news = self._news.update(statuses, now_s)
         if self._rerun_view is not None:
             try:
                 self._rerun_view.log_frame(frame)
+                news.log_to(self._rerun_view, elapsed_s)
             except Exception as exc:
                 self._say(f"gcs: rerun view stopped ({type(exc).__name__}: {exc}); "
                           "still recording")
@@ -159,32 +159,11 @@ class GroundStation:
         if self._foxglove_view is not None:
             try:
                 self._foxglove_view.log_frame(frame)
-                self._log_foxglove_news(elapsed_s, statuses, now_s)
+                news.log_to(self._foxglove_view, elapsed_s)
             except Exception as exc:
                 self._say(f"gcs: foxglove view stopped ({type(exc).__name__}: {exc}); "
                           "still recording")
                 self._foxglove_view = None
-
-    def _log_foxglove_news(self, elapsed_s: float, statuses: list[RobotStatus],
-                           now_s: float) -> None:
-        """Alarms raised and cleared, and warnings newly heard (the robots' events of
-        severity warning or worse, their flags), on the Foxglove log."""
-        assert self._foxglove_view is not None
-        view = self._foxglove_view
-        raised = {(a.robot_id, str(a.kind)): a
-                  for robot in swarm_alarms(statuses, now_s, self.settings.thresholds).values()
-                  for a in robot}
-        for key in sorted(raised.keys() - self._logged_alarms):
-            view.log_alarm(elapsed_s, raised[key])
-        for robot_id, kind in sorted(self._logged_alarms - raised.keys()):
-            view.log_event(elapsed_s, robot_id, "info", f"cleared: {kind}")
-        self._logged_alarms = set(raised)
-        for status in statuses:
-            before = self._logged_warnings.get(status.robot_id, ())
-            for text in status.warnings:
-                if text not in before:
-                    view.log_event(elapsed_s, status.robot_id, "warning", text)
-            self._logged_warnings[status.robot_id] = status.warnings
 
     def _update_rate(self, now_s: float) -> None:
         window_start_s, count_then = self._rate_window

@@ -10,6 +10,8 @@
     relative_positions: {kind: zenoh_poses, max_pose_age_s: 0.5, neighbours: {kind: all}}
                      or {kind: motion_capture, system: vicon, hostname: ..., ...}
     controller: {...}                        # onboard.config.ControllerConfig, as in scenarios
+                                             # (strategy: active_perception only; the
+                                             # baselines are refused, docs/baselines.md)
     arena: {polygon: [[-2, -2], [2, -2], [2, 2], [-2, 2]], margin_m: 1.0}   # the room
     safety: {min_separation_m: 0.4, fence_margin_m: 0.3}  # onboard.config.SafetyConfig
                                              # altitude_band_m: the vehicle kind's by default
@@ -33,15 +35,15 @@ from typing import Any, Literal
 
 from pydantic import Field, field_validator, model_validator
 
-from drivers.light.config import parse_light_sensor_config
+from drivers.light.config import LIGHT_SENSOR_CONFIG
 from drivers.mavlink.config import MavlinkConfig
 from drivers.zenoh_link.config import ZenohConfig
 from drivers.zenoh_link.keys import validate_id
 from drivers.zenoh_link.policy import AllVisible, NeighbourPolicy
 from onboard.config import (
     DEFAULT_ALTITUDE_BANDS_M,
+    OFFBOARD_STRATEGIES,
     ArenaConfig,
-    ConfigError,
     ControllerConfig,
     SafetyConfig,
     StrictModel,
@@ -215,6 +217,17 @@ class AgentConfig(StrictModel):
         except Exception as exc:
             raise ValueError(str(exc)) from None
 
+    @field_validator("controller")
+    @classmethod
+    def _strategy_runs_onboard(cls, controller: ControllerConfig) -> ControllerConfig:
+        """A robot runs the paper's strategy only: the baselines compared against it need
+        field data of other robots (or of the whole field), which it does not have."""
+        why = OFFBOARD_STRATEGIES.get(controller.strategy)
+        if why is not None:
+            raise ValueError(f"strategy: {controller.strategy} cannot run on a robot: {why}; "
+                             "a robot runs active_perception (docs/baselines.md)")
+        return controller
+
     @field_validator("zenoh")
     @classmethod
     def _security_said(cls, zenoh: ZenohConfig) -> ZenohConfig:
@@ -241,11 +254,9 @@ class AgentConfig(StrictModel):
             from sim_hil.simulated_sensor import SimulatedLightSensorConfig
 
             return SimulatedLightSensorConfig.model_validate(value)
-        try:
-            return parse_light_sensor_config(value)
-        except ConfigError as exc:
-            # Re-raise as a plain error so pydantic reports it under light_sensor.
-            raise ValueError("; ".join(exc.problems)) from None
+        # A ValidationError raised here is nested by pydantic under light_sensor, each
+        # problem keeping its key (light_sensor.address).
+        return LIGHT_SENSOR_CONFIG.validate_python(value)
 
 
 def parse_agent_config(document: dict[str, Any], source: str = "agent config") -> AgentConfig:

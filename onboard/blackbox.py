@@ -24,6 +24,16 @@ from onboard.core import CoreParams, FilterParams, flag_names
 if TYPE_CHECKING:
     from onboard.agent import TickRecord
 
+BLACKBOX_PREFIX: Final = "blackbox-"
+"""A robot's black box is ``blackbox-<robot_id>_NNNN.mcap`` in ``blackbox.directory``
+(drivers.mcap_log.rotation numbers the parts), beside its ``mavlink-<robot_id>_NNNN.tlog``."""
+
+
+def blackbox_stem(robot_id: str) -> str:
+    """The file stem of a robot's black box: its parts are ``<stem>_0000.mcap``, ..."""
+    return f"{BLACKBOX_PREFIX}{robot_id}"
+
+
 TICK_TOPIC: Final = "tick"
 CONFIG_TOPIC: Final = "config"
 BLACKBOX_VERSION: Final = 1
@@ -131,7 +141,7 @@ def tick_record(robot_id: str, record: TickRecord) -> dict[str, Any]:
         "core": {
             "setpoint": [float(out.setpoint[0, 0]), float(out.setpoint[0, 1])],
             "z_measured": _num(float(out.z_measured[0])),
-            "z_estimate": _num(float(out.z_estimate[0])),
+            "z_estimate": out.estimate(0),  # null until the filter has an estimate
             "q_hat": [float(out.q_hat[0, 0]), float(out.q_hat[0, 1])],
             "n_hat": [float(out.n_hat[0, 0]), float(out.n_hat[0, 1])],
             "lambda_q": _num(float(out.lambda_q[0])),

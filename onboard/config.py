@@ -13,6 +13,9 @@ load time; errors name the key (see ``format_validation_error``).
       measurement: {kind: field}  or  {kind: inverse_intensity, saturation: 60000}
       filter: {kind: none}  or  {kind: kalman, relative_noise: 0.05, ...}
       speed_limit: {max_speed_mps: 0.3, profile: clamp}
+      strategy: active_perception      # or a simulation-only baseline (docs/baselines.md):
+                                       # oracle_gradient | cooperative_gradient | extremum_seeking
+      baseline: {oracle_gradient: {...}, cooperative_gradient: {...}, extremum_seeking: {...}}
 
 and the ``safety:`` section (the safety filter between the core and the autopilot, and what
 counts as too close), shared the same way:
@@ -137,6 +140,65 @@ class SpeedLimitConfig(StrictModel):
     profile: Literal["clamp", "tanh"] = "clamp"
 
 
+Strategy = Literal["active_perception", "oracle_gradient", "cooperative_gradient",
+                   "extremum_seeking"]
+"""What steers the robots: the paper's strategy, or one of the baselines it is compared
+against (sim_hil.baselines, docs/baselines.md), which only the lockstep simulator runs."""
+
+# Why a robot cannot run each baseline: the first two read field data no robot has on its own.
+OFFBOARD_STRATEGIES: dict[str, str] = {
+    "oracle_gradient": "it descends the field's true gradient, which no robot can measure",
+    "cooperative_gradient": "it fits the field's gradient to its neighbours' field "
+    "measurements, which robots do not share (only relative positions)",
+    "extremum_seeking": "it is a simulation-only baseline the onboard agent does not implement",
+}
+
+
+class DescentLaw(StrictModel):
+    """How a gradient baseline turns a gradient g_i into a velocity (docs/baselines.md).
+
+    normalized: u_i = −k1 (z_i − z^d) g_i/‖g_i‖, the strategy's own speed law (k1 of the
+    mission) with n_i replaced by the descent direction; gradient: u_i = −gain g_i.
+    """
+
+    law: Literal["gradient", "normalized"] = "gradient"
+    gain: float = Field(1.0, gt=0, description="the gradient law's gain [m²/(s·z)]")
+
+
+class OracleGradientConfig(DescentLaw):
+    """The true gradient at each robot; finite differences where a field has no formula."""
+
+    finite_difference_m: float = Field(1e-5, gt=0, le=1.0)
+
+
+class CooperativeGradientConfig(DescentLaw):
+    """Least-squares plane z ≈ a + g·(r_j − r_i) over the robot and its graph neighbours."""
+
+    min_points: int = Field(3, ge=3, description="the robot and its neighbours with a usable "
+                            "z; fewer: the robot holds")
+    min_spread_m2: float = Field(1e-6, gt=0, description="a direction of the points' "
+                                 "covariance with less variance is left out of the fit")
+
+
+class ExtremumSeekingConfig(StrictModel):
+    """Cochran and Krstic 2009: v = V_c, Ω = a ω cos ωt + c ξ sin ωt, ξ = s/(s+h)[J]."""
+
+    forward_speed_mps: float = Field(0.2, gt=0, description="V_c")
+    dither_amplitude: float = Field(1.0, gt=0, description="a [rad]")
+    dither_frequency_rps: float = Field(5.0, gt=0, description="ω [rad/s]")
+    gain: float = Field(50.0, gt=0, description="c [rad/(s·z)]")
+    high_pass_rps: float = Field(5.0, gt=0, description="h, the washout filter's corner [rad/s]")
+
+
+class BaselineConfig(StrictModel):
+    """Each baseline's parameters; only the selected strategy's are used."""
+
+    oracle_gradient: OracleGradientConfig = Field(default_factory=OracleGradientConfig)
+    cooperative_gradient: CooperativeGradientConfig = Field(
+        default_factory=CooperativeGradientConfig)
+    extremum_seeking: ExtremumSeekingConfig = Field(default_factory=ExtremumSeekingConfig)
+
+
 class ControllerConfig(StrictModel):
     """Everything that parameterises the strategy itself, robot or simulation alike."""
 
@@ -146,6 +208,17 @@ class ControllerConfig(StrictModel):
     measurement: Measurement = Field(default_factory=FieldMeasurement)
     filter: FilterConfig = Field(default_factory=NoFilter)
     speed_limit: SpeedLimitConfig = Field(default_factory=SpeedLimitConfig)
+    strategy: Strategy = Field(
+        "active_perception", description="the paper's strategy, or a simulation-only "
+        "baseline (docs/baselines.md), source seeking only")
+    baseline: BaselineConfig = Field(default_factory=BaselineConfig)
+
+    @model_validator(mode="after")
+    def _baseline_seeks_the_source(self) -> ControllerConfig:
+        if self.strategy != "active_perception" and isinstance(self.mission, LevelCurve):
+            raise ValueError(f"strategy: {self.strategy} seeks the source only; level curve "
+                             "tracking needs active_perception")
+        return self
 
     @property
     def z_desired(self) -> float:
@@ -282,18 +355,76 @@ class ConfigError(Exception):
         super().__init__(f"{source}: " + "; ".join(problems))
 
 
-def format_validation_error(error: ValidationError) -> list[str]:
-    """One line per problem, each naming the dotted key path and what is wrong."""
+def format_validation_error(
+    error: ValidationError, document: object = None, root: str = ""
+) -> list[str]:
+    """One line per problem, each naming the key path the user wrote and what is wrong.
+
+    Key paths are the file's own: ``controller.mission.k2``, never pydantic's location
+    ``controller.mission.source_seeking.k2``, whose third segment is the tagged union's
+    member (the ``kind:`` value), not a key. Telling the two apart needs the ``document``
+    that was validated; without it a location is used as it is. ``root`` is the key path of
+    the section that was validated (``autopilot``) when it was cut out of a larger file.
+    pydantic's "Value error, " prefix is dropped: our validators' messages say what is wrong
+    themselves, and a top-level validator's names the keys it is about ("robots: 3 entries
+    for 2 robots"), so it stands alone; any other problem with the whole document (not a
+    mapping) reads "the whole document: ..." (under a root, "<root>: ...").
+    """
     lines = []
     for item in error.errors():
-        path = ".".join(str(p) for p in item["loc"]) or "(top level)"
+        keys = [root] if root else []
+        loc = item["loc"]
+        if item["type"] == "missing" and loc:  # the last segment is the key that is missing
+            keys += [*_key_path(loc[:-1], document), str(loc[-1])]
+        else:
+            keys += _key_path(loc, document)
         message = item["msg"]
+        context = item.get("ctx") or {}
         if item["type"] == "extra_forbidden":
             message = "unknown key (check the spelling; see the documented format)"
         elif item["type"] == "missing":
             message = "required key is missing"
-        lines.append(f"{path}: {message}")
+        elif item["type"] in ("union_tag_not_found", "union_tag_invalid"):
+            keys.append(str(context.get("discriminator", "kind")).strip("'\""))
+            if item["type"] == "union_tag_not_found":
+                message = "required key is missing"
+        elif item["type"] == "value_error" and "error" in context:
+            message = str(context["error"])
+        else:
+            message = message.removeprefix("Value error, ")
+        if keys:
+            lines.append(f"{'.'.join(keys)}: {message}")
+        elif item["type"] == "value_error":
+            lines.append(message)  # a model validator's: it names its keys itself
+        else:
+            lines.append(f"the whole document: {message}")
     return lines
+
+
+def _key_path(loc: tuple[int | str, ...], document: object) -> list[str]:
+    """pydantic's error location as the document's key path: walking the document along it,
+    a segment that is not a key of the mapping reached but one of its values (the ``kind:``
+    that picked a tagged union's member) is the union's member, not a key, and is dropped."""
+    keys: list[str] = []
+    node = document
+    for segment in loc:
+        if (
+            isinstance(node, dict)
+            and isinstance(segment, str)
+            and segment not in node
+            and segment in [v for v in node.values() if isinstance(v, str)]
+        ):
+            continue
+        keys.append(str(segment))
+        if isinstance(node, dict):
+            node = node.get(segment)
+        elif isinstance(node, (list, tuple)) and isinstance(segment, int) and (
+            -len(node) <= segment < len(node)
+        ):
+            node = node[segment]
+        else:
+            node = None
+    return keys
 
 
 def load_yaml_mapping(path: Path | str) -> dict[str, Any]:
@@ -342,7 +473,7 @@ def validate_document(model: type[ModelT], document: dict[str, Any], source: str
     try:
         return model.model_validate(document)
     except ValidationError as exc:
-        raise ConfigError(source, format_validation_error(exc)) from exc
+        raise ConfigError(source, format_validation_error(exc, document)) from exc
 
 
 def load_document(

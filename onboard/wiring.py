@@ -36,6 +36,7 @@ from onboard.blackbox import (
     CONFIG_TOPIC,
     TICK_SCHEMA,
     TICK_TOPIC,
+    blackbox_stem,
     config_record,
     schema_bytes,
     tick_record,
@@ -216,7 +217,7 @@ class AgentRecorder:
         message = self.monitoring.telemetry(
             timestamp_s=record.t_s,
             z_measured=_finite(out.z_measured[0]) if record.reading.usable else None,
-            z_filtered=_finite(out.z_estimate[0]),
+            z_filtered=out.estimate(0),  # null until the filter has an estimate
             q=(float(out.q_hat[0, 0]), float(out.q_hat[0, 1])),
             n=(float(out.n_hat[0, 0]), float(out.n_hat[0, 1])),
             lambda_q=_finite(out.lambda_q[0]), lambda_n=_finite(out.lambda_n[0]),
@@ -390,7 +391,7 @@ def open_agent(config: AgentConfig, go: threading.Event | None = None
     with contextlib.ExitStack() as stack:
         config.blackbox.directory.mkdir(parents=True, exist_ok=True)
         blackbox = stack.enter_context(RotatingMcapLog(
-            config.blackbox.directory, f"blackbox-{config.robot_id}",
+            config.blackbox.directory, blackbox_stem(config.robot_id),
             max_file_bytes=int(config.blackbox.max_file_mb * 1024 * 1024),
             max_chunk_age_s=config.blackbox.max_chunk_age_s,
             metadata={"robot_id": config.robot_id},

@@ -4,13 +4,14 @@
 
 Writes DIR/metrics.json, DIR/trajectory.csv and DIR/plot.png. Exit code 0 when the
 scenario's criteria hold, 1 when they fail, 2 for a bad scenario (one message naming each
-bad key).
+bad key), 130 when interrupted (Ctrl-C: nothing is written, no verdict is given).
 """
 
 from __future__ import annotations
 
 import json
 import sys
+import threading
 from pathlib import Path
 
 import click
@@ -20,6 +21,25 @@ from onboard.output import OutputDirError, writable_directory
 from sim_hil.scenario import LevelCurveCriteria, Scenario, load_scenario
 
 EXIT_SUCCESS, EXIT_CRITERIA_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+EXIT_INTERRUPTED = 130
+"""Interrupted by SIGINT (Ctrl-C): the shell's 128 + signal number, so a script tells an
+interrupted run from one whose criteria failed. ``swarm sitl`` stopped by another signal
+exits with 128 + that signal's number (interrupted_exit_code)."""
+
+
+def interrupted_exit_code(signum: int) -> int:
+    """The exit code of a run a signal stopped: 128 + its number (SIGINT 130, SIGTERM 143)."""
+    return 128 + signum
+
+
+class SignalStop(threading.Event):
+    """The stop a signal handler sets, remembering which signal it was (the exit code's)."""
+
+    signum: int | None = None
+
+    def set_by(self, signum: int) -> None:
+        self.signum = signum
+        self.set()
 
 
 def load_or_exit(path: Path, overrides: list[str]) -> Scenario:
@@ -87,12 +107,17 @@ def sim_command(scenario_path: Path, out: Path, overrides: tuple[str, ...],
         sys.exit(EXIT_BAD_INPUT)
     from onboard.warmup import warm_up
 
-    warm_up(report=lambda line: click.echo(line, err=True))
     try:
-        result = run_lockstep(scenario, record_every=record_every)
-    except ValueError as exc:  # e.g. an impossible random placement
-        click.echo(f"error: bad scenario {scenario_path}: {exc}", err=True)
-        sys.exit(EXIT_BAD_INPUT)
+        warm_up(report=lambda line: click.echo(line, err=True))
+        try:
+            result = run_lockstep(scenario, record_every=record_every)
+        except ValueError as exc:  # e.g. an impossible random placement
+            click.echo(f"error: bad scenario {scenario_path}: {exc}", err=True)
+            sys.exit(EXIT_BAD_INPUT)
+    except KeyboardInterrupt:  # Ctrl-C: no verdict on a run that did not finish
+        click.echo(f"{scenario.name}: interrupted: no verdict, nothing written to {out}",
+                   err=True)
+        sys.exit(EXIT_INTERRUPTED)
     write_outputs(result, out)
     m = result.metrics
     verdict = "success" if m.success else "criteria FAILED"
@@ -100,6 +125,6 @@ def sim_command(scenario_path: Path, out: Path, overrides: tuple[str, ...],
     mae = "" if m.level_curve_mae is None else f", level-curve MAE {m.level_curve_mae:.4f}"
     click.echo(
         f"{scenario.name}: {verdict}: time to goal {ttg}, final centre distance "
-        f"{m.final_center_distance:.3f} m{mae}, {m.steps - 1} steps -> {out}"
+        f"{m.final_center_distance:.3f} m{mae}, {m.steps} steps -> {out}"
     )
     sys.exit(EXIT_SUCCESS if m.success else EXIT_CRITERIA_FAILED)

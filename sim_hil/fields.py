@@ -3,7 +3,8 @@
 Each field gives, at N positions, what a sensor reads there (``reading``: z itself for the
 paper's virtual fields, light intensity I for light fields) and the z the strategy works on
 (``z``: the reading, or 1/I). ``source_m`` is where z is smallest, the goal of source
-seeking; metrics measure the swarm centre's distance to it.
+seeking; metrics measure the swarm centre's distance to it. ``z_gradient`` is ∇z, in
+closed form, for the oracle baseline (sim_hil.baselines.gradient).
 
 - ConvexField: z = ‖r − s‖² (section Results).
 - NonconvexField: z = 2 − exp(−(r−a)^T S1 (r−a)) − exp(−(r−b)^T A^T S2 A (r−b)) + ‖r‖, with
@@ -82,6 +83,10 @@ class Convex(_DirectField):
         d = np.asarray(positions_m) - self._source
         return np.einsum("...i,...i->...", d, d)
 
+    def z_gradient(self, positions_m: FloatArray) -> FloatArray:
+        """∇z = 2 (r − s)."""
+        return 2.0 * (np.asarray(positions_m, dtype=np.float64) - self._source)
+
 
 _A_ROT = (math.sqrt(2.0) / 2.0) * np.array([[1.0, -1.0], [1.0, 1.0]])
 _S1 = 0.9 * np.diag([1.0 / math.sqrt(30.0), 1.0])
@@ -107,6 +112,18 @@ class Nonconvex(_DirectField):
         qb = np.einsum("...i,ij,...j->...", db, _M2, db)
         return 2.0 - np.exp(-qa) - np.exp(-qb) + np.hypot(r[..., 0], r[..., 1])
 
+    def z_gradient(self, positions_m: FloatArray) -> FloatArray:
+        """∇z = 2 e^{−q_a} S1 (r − a) + 2 e^{−q_b} A^T S2 A (r − b) + r/‖r‖ (0 at r = 0,
+        a subgradient of the cone there)."""
+        r = np.asarray(positions_m, dtype=np.float64)
+        da, db = r - _CENTRE_A, r - _CENTRE_B
+        qa = np.einsum("...i,ij,...j->...", da, _S1, da)
+        qb = np.einsum("...i,ij,...j->...", db, _M2, db)
+        norm = np.hypot(r[..., 0], r[..., 1])[..., None]
+        cone = np.divide(r, norm, out=np.zeros_like(r), where=norm > 0.0)
+        return (2.0 * np.exp(-qa)[..., None] * (da @ _S1)
+                + 2.0 * np.exp(-qb)[..., None] * (db @ _M2) + cone)
+
 
 class Light(_LightFieldBase):
     def __init__(self, config: LightField) -> None:
@@ -126,6 +143,13 @@ class Light(_LightFieldBase):
             flat, self._source, power=self.power, height_sq=self.height_sq,
             ambient=self.ambient,
         ).reshape(positions_m.shape[:-1])
+
+    def z_gradient(self, positions_m: FloatArray) -> FloatArray:
+        """∇z = −∇I/I², ∇I = −2P (r − s)/(‖r − s‖² + h²)²."""
+        d = np.asarray(positions_m, dtype=np.float64) - self._source
+        spread = np.einsum("...i,...i->...", d, d) + self.height_sq
+        intensity = self.power / spread + self.ambient
+        return (2.0 * self.power / (spread**2 * intensity**2))[..., None] * d
 
 
 @njit(cache=True)
@@ -163,6 +187,16 @@ class GaussianSources(_LightFieldBase):
         d = r[..., None, :] - self.centres
         sq = np.einsum("...ki,...ki->...k", d, d)
         return self.ambient + (self.peaks * np.exp(-sq * self.inv_two_var)).sum(axis=-1)
+
+    def z_gradient(self, positions_m: FloatArray) -> FloatArray:
+        """∇z = −∇I/I², ∇I = −Σ_k p_k exp(−‖r − c_k‖²/(2σ_k²)) (r − c_k)/σ_k²."""
+        r = np.asarray(positions_m, dtype=np.float64)
+        d = r[..., None, :] - self.centres
+        sq = np.einsum("...ki,...ki->...k", d, d)
+        weight = self.peaks * np.exp(-sq * self.inv_two_var)
+        intensity = self.ambient + weight.sum(axis=-1)
+        grad_i = -2.0 * np.einsum("...k,...ki->...i", weight * self.inv_two_var, d)
+        return -grad_i / (intensity**2)[..., None]
 
 
 def make_field(config: FieldConfig) -> ScalarField:

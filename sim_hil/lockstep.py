@@ -3,7 +3,9 @@
 Each step, at t = k·dt:
   1. the sensing graph gives each agent its neighbours at the current positions;
   2. each agent senses its own reading and its neighbours' offsets (sim_hil.sensing);
-  3. the core (onboard.core.ActivePerception, the code the robots run) returns setpoints;
+  3. the core (onboard.core.ActivePerception, the code the robots run) returns setpoints,
+     or, with controller.strategy naming a baseline, that baseline (sim_hil.baselines) does,
+     from the same readings and offsets;
   4. the safety filter (onboard.safety, the robots' own) keeps them apart and inside the
      fence, from each agent's position and every other agent within reach (the poses a robot
      tracks, whatever its sensing graph) whose altitude band overlaps its own;
@@ -21,8 +23,9 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from onboard.core import ActivePerception
+from onboard.core import ActivePerception, TickOutput
 from onboard.safety import MAX_CONSTRAINTS, SafetyFilter, SafetyOutput
+from sim_hil.baselines import Baseline, BaselineOutput, make_baseline
 from sim_hil.fields import ScalarField, make_field
 from sim_hil.graphs import SensingGraph, make_graph, near_others
 from sim_hil.metrics import MetricsAccumulator, MissionMetrics
@@ -203,6 +206,8 @@ class LockstepSimulation:
         self.core = ActivePerception(
             self.count, scenario.controller.core_params(), np.array(scenario.swarm.initial_heading)
         )
+        self.baseline: Baseline | None = make_baseline(
+            scenario, self.field, self.count, initial_yaw_rad(scenario))
         self.dt = scenario.run.dt_s
         self.step_index = 0
         params = scenario.safety_params()
@@ -226,7 +231,9 @@ class LockstepSimulation:
         table = self.graph.neighbours(positions)
         offsets = self.sensing.offsets(positions, table)
         readings = self.sensing.readings(self.field.reading(positions))
-        out = self.core.step(readings, offsets, table.valid, self.dt)
+        out: TickOutput | BaselineOutput = (
+            self.core.step(readings, offsets, table.valid, self.dt) if self.baseline is None
+            else self.baseline.step(positions, readings, offsets, table, self.dt))
         setpoint = out.setpoint
         if self.safety is not None:
             self.last_safety = self.safe_setpoints(setpoint, positions)

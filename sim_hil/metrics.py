@@ -11,13 +11,19 @@ way:
 - level_curve_mae: mean |z_i − z^d| over all agents and the second half of the run
   (level curve tracking only, else None), with z the true field value at the agent;
 - max_speed: the largest agent speed seen [m/s];
-- steps: how many states were fed;
+- steps: how many steps the run took: the intervals between the states fed, one fewer than
+  samples (a lockstep run of duration_s/dt_s steps has that many plus its initial state;
+  ``swarm sim`` prints the same number); samples: how many states were fed, the initial one
+  included;
 - diverged_at_s: when an agent escaped to infinity (the run then fails), else None;
 - recording_complete, recording_problems: whether the recording the metrics were computed
   from (``swarm sitl``: the ground station's MCAP) holds the whole run, and if not why; a
   run whose recording lost data cannot be judged a success, whatever its criteria say
   (None for ``swarm sim``, which records nothing);
-- verdict: "success", "criteria_failed" or "recording_incomplete", in metrics.json;
+- interrupted: the run was stopped by a signal (Ctrl-C) before it ended: no success,
+  whatever the criteria said of the part that ran;
+- verdict: "success", "criteria_failed", "recording_incomplete" or "interrupted", in
+  metrics.json;
 - min_separation_m: the smallest horizontal distance between two robots' centres over all
   pairs and all states (None with one robot); separation_violations: states x pairs closer
   than the scenario's safety.min_separation_m (0 when none is set). Both count only pairs
@@ -59,6 +65,7 @@ class MissionMetrics:
     max_speed: float
     steps: int
     duration_s: float
+    samples: int | None = None  # None: not counted (metrics made by hand); else steps + 1
     diverged_at_s: float | None = None
     min_separation_m: float | None = None
     separation_violations: int = 0
@@ -66,9 +73,12 @@ class MissionMetrics:
     time_outside_fence_s: float = 0.0
     recording_complete: bool | None = None
     recording_problems: tuple[str, ...] = ()
+    interrupted: bool = False
 
     @property
     def verdict(self) -> str:
+        if self.interrupted:
+            return "interrupted"
         if self.recording_complete is False:
             return "recording_incomplete"
         return "success" if self.success else "criteria_failed"
@@ -79,12 +89,31 @@ class MissionMetrics:
         return replace(self, success=self.success and not problems,
                        recording_complete=not problems, recording_problems=problems)
 
+    def interrupted_run(self) -> MissionMetrics:
+        """These metrics of a run stopped before its end: no success, the verdict says why."""
+        return replace(self, success=False, interrupted=True)
+
     def to_json(self) -> dict[str, Any]:
-        document = {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+        """metrics.json's document: floats to JSON_DIGITS significant digits (non-finite:
+        null)."""
+        document = {k: (_json_float(v) if isinstance(v, float) else v)
                     for k, v in asdict(self).items()}
         document["recording_problems"] = list(self.recording_problems)
         document["verdict"] = self.verdict
         return document
+
+
+JSON_DIGITS = 12
+"""Significant digits of a float in metrics.json. A float64 holds about 16; the last few of
+a metric are rounding noise (506 steps of 0.01 s are 5.0600000000000005 s), which 12 drop
+while keeping a relative precision of 1e-12: below a nanosecond on a time, a nanometre on a
+distance, at any scale (unlike rounding to decimal places, which would turn a small MAE or
+separation into 0). Rounding to the step's resolution would need dt, and sitl's times are
+not on a grid."""
+
+
+def _json_float(value: float) -> float | None:
+    return float(f"{value:.{JSON_DIGITS}g}") if math.isfinite(value) else None
 
 
 class MetricsAccumulator:
@@ -109,7 +138,7 @@ class MetricsAccumulator:
         self._outside_since: float | None = None
         self.source_m = np.asarray(source_m, dtype=np.float64)
         self.z_desired = z_desired
-        self.steps = 0
+        self.samples = 0
         self.t_first: float | None = None
         self.t_last = 0.0
         self.time_to_goal_s: float | None = None
@@ -130,7 +159,7 @@ class MetricsAccumulator:
             self.t_first = t_s
         self._add_safety(t_s, positions_m)
         self.t_last = t_s
-        self.steps += 1
+        self.samples += 1
         self.final_center_distance = distance
         self.min_center_distance = min(self.min_center_distance, distance)
         if speeds_mps.size:
@@ -224,7 +253,10 @@ class MetricsAccumulator:
             min_center_distance=self.min_center_distance,
             level_curve_mae=self.level_curve_mae(),
             max_speed=self.max_speed,
-            steps=self.steps,
+            # A step is an advance from one state to the next: the initial state is a
+            # sample but no step, so a 1000-step run feeds 1001 states (steps = samples - 1).
+            steps=max(self.samples - 1, 0),
+            samples=self.samples,
             duration_s=self.t_last - (self.t_first or 0.0),
             diverged_at_s=self.diverged_at_s,
             min_separation_m=self.min_separation_m,

@@ -37,7 +37,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import Field, model_validator
+from pydantic import Field, ModelWrapValidatorHandler, model_validator
 
 from onboard.config import (
     DEFAULT_ALTITUDE_BANDS_M,
@@ -119,11 +119,18 @@ class SwarmConfig(StrictModel):
     initial_yaw_rad: float | None = Field(
         None, description="vehicle yaw at t = 0 (unicycles); default: along initial_heading"
     )
+    initial_heading_random: bool = Field(
+        False, description="draw initial_heading uniformly on the circle from the scenario's "
+        "seed (Scenario._draw_start_heading), so runs over seeds cover headings as swarm.random "
+        "covers positions; initial_heading may then be left out")
 
     @model_validator(mode="after")
     def _one_placement(self) -> SwarmConfig:
         if (self.positions_m is None) == (self.random is None):
             raise ValueError("give exactly one of positions_m and random")
+        if self.initial_heading_random and self.initial_yaw_rad is not None:
+            raise ValueError("initial_yaw_rad: give none with initial_heading_random (the yaw "
+                             "follows the drawn heading)")
         if self.positions_m is not None and len(self.positions_m) < 1:
             raise ValueError("positions_m needs at least one agent")
         if math.hypot(*self.initial_heading) == 0.0:
@@ -229,7 +236,10 @@ class SensingConfig(StrictModel):
 class RunConfig(StrictModel):
     dt_s: float = Field(0.01, gt=0)
     duration_s: float = Field(gt=0)
-    stop_at_goal: bool = Field(False, description="end the run once the criteria are met")
+    stop_at_goal: bool | None = Field(
+        None, description="end the run once the criteria are met; false runs on to duration_s "
+        "in every runner; unset: swarm sim runs on, swarm sitl stops (sim_hil.sitl.runner."
+        "goal_ends_run)")
 
     @property
     def steps(self) -> int:
@@ -409,6 +419,32 @@ class Scenario(StrictModel):
         start = initial_positions(self, np.random.default_rng(self.seed))
         return default_arena(start, make_field(self.field).source_m)
 
+    @model_validator(mode="wrap")
+    @classmethod
+    def _draw_start_heading(cls, data: Any,
+                            handler: ModelWrapValidatorHandler[Scenario]) -> Scenario:
+        """swarm.initial_heading_random: the drawn heading is written into initial_heading,
+        so every mode (lockstep, SITL plans, the agents' configs) starts from the same one.
+        The draw depends on the seed alone, from its own stream (the sensing noise a seed
+        gives is unchanged), so validating a dumped scenario again gives the same heading."""
+        swarm = data.get("swarm") if isinstance(data, dict) else None
+        if (isinstance(swarm, dict) and swarm.get("initial_heading_random") is True
+                and "initial_heading" not in swarm):
+            data = {**data, "swarm": {**swarm, "initial_heading": (1.0, 0.0)}}  # drawn below
+        scenario = handler(data)
+        if not scenario.swarm.initial_heading_random:
+            return scenario
+        if scenario.seed < 0:
+            raise ValueError(f"seed: {scenario.seed}: must be >= 0 to draw "
+                             "swarm.initial_heading_random")
+        import numpy as np
+
+        angle_rad = 2.0 * math.pi * np.random.default_rng(
+            [scenario.seed, START_HEADING_STREAM]).random()
+        heading = (math.cos(angle_rad), math.sin(angle_rad))
+        return scenario.model_copy(update={
+            "swarm": scenario.swarm.model_copy(update={"initial_heading": heading})})
+
     @model_validator(mode="after")
     def _consistent(self) -> Scenario:
         light = self.field.kind in ("light", "gaussian_sources")
@@ -450,9 +486,16 @@ class Scenario(StrictModel):
         level = isinstance(self.controller.mission, LevelCurve)
         if level != (self.criteria.kind == "level_curve"):
             raise ValueError("criteria.kind: must match controller.mission.kind")
+        dither = self.controller.baseline.extremum_seeking.dither_frequency_rps
+        if self.controller.strategy == "extremum_seeking" and dither * self.run.dt_s > 0.8:
+            raise ValueError(  # fewer than about 8 steps per dither period alias the dither
+                "controller.baseline.extremum_seeking.dither_frequency_rps: "
+                f"{dither} rad/s is {dither * self.run.dt_s:.2f} rad per step of "
+                f"run.dt_s {self.run.dt_s} s; keep it at most 0.8 (8 steps a period)")
         return self
 
 
+START_HEADING_STREAM = 0x48454144  # "HEAD": the heading's stream of a seed, not the noise's
 DEFAULT_ARENA_GROWTH = 20.0
 DEFAULT_ARENA_MIN_GROWTH_M = 20.0
 

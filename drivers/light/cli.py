@@ -72,7 +72,7 @@ def _validated(document: dict[str, Any], source: str) -> None:
     try:
         ControllerConfig.model_validate(document["controller"])
     except ValidationError as exc:
-        lines = [f"controller.{line}" for line in format_validation_error(exc)]
+        lines = format_validation_error(exc, document["controller"], root="controller")
         raise ConfigError(source, lines) from None
 
 

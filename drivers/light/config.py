@@ -149,9 +149,11 @@ class Ads1115PhotodiodeConfig(_I2CLightSensorBase):
 LightSensorConfig = Annotated[
     Bh1750Config | Tsl2591Config | Ads1115PhotodiodeConfig, Field(discriminator="kind")
 ]
-_ADAPTER: TypeAdapter[Bh1750Config | Tsl2591Config | Ads1115PhotodiodeConfig] = TypeAdapter(
-    LightSensorConfig
+LIGHT_SENSOR_CONFIG: TypeAdapter[Bh1750Config | Tsl2591Config | Ads1115PhotodiodeConfig] = (
+    TypeAdapter(LightSensorConfig)
 )
+"""Validates a ``light_sensor:`` mapping, raising pydantic's ValidationError: a schema that
+holds a light_sensor section validates it with this so problems keep their key paths."""
 
 
 def parse_light_sensor_config(
@@ -159,21 +161,7 @@ def parse_light_sensor_config(
 ) -> Bh1750Config | Tsl2591Config | Ads1115PhotodiodeConfig:
     """Validate a ``light_sensor:`` mapping; ConfigError names each bad key as light_sensor.x."""
     try:
-        return _ADAPTER.validate_python(section)
+        return LIGHT_SENSOR_CONFIG.validate_python(section)
     except ValidationError as exc:
-        problems = [_under_section(line) for line in format_validation_error(exc)]
+        problems = format_validation_error(exc, section, root="light_sensor")
         raise ConfigError(source, problems) from None  # the problems say all the error did
-
-
-_KINDS = ("bh1750", "tsl2591", "ads1115_photodiode")
-
-
-def _under_section(line: str) -> str:
-    """Name a problem by its key in the robot config: drop pydantic's union tag."""
-    path, _, message = line.partition(": ")
-    parts = path.split(".")
-    if parts and parts[0] in _KINDS:
-        parts = parts[1:]
-    if parts in ([], ["(top level)"]):
-        return f"light_sensor: {message}"
-    return "light_sensor." + ".".join(parts) + f": {message}"

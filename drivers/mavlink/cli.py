@@ -133,7 +133,13 @@ _report = report_link  # the name onboard.doctor imported first; kept so it keep
 def fc_check_command(
     config_path: str, overrides: tuple[str, ...], hold_s: float | None, install_signing_key: bool
 ) -> None:
-    """Check the flight-controller link described by a robot config."""
+    """Check the flight-controller link described by a robot config.
+
+    CONFIG_PATH: a robot's agent config (its autopilot section, e.g.
+    configs/agents/blimp.yaml), a file with a flight_controller section, or a bare MAVLink
+    config (configs/mavlink/). --set takes the file's key paths (autopilot.arm=true) or
+    the section's (arm=true).
+    """
     try:
         config = load_mavlink_config(config_path, list(overrides))
     except ConfigError as exc:

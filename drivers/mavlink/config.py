@@ -344,14 +344,21 @@ class MavlinkConfig(StrictModel):
 
 def load_mavlink_config(path: Path | str, overrides: list[str] | None = None) -> MavlinkConfig:
     """Read a MavlinkConfig from YAML: the whole file, its flight_controller section, or the
-    autopilot section of a robot's agent config (what `swarm deploy` writes to the robot)."""
+    autopilot section of a robot's agent config (what `swarm deploy` writes to the robot).
+
+    With a section, overrides may name the file's own key paths (``autopilot.arm=true``, as
+    ``swarm start --set`` takes them) or the section's (``arm=true``), and problems name the
+    file's key path (``autopilot.system_id``), so both read as the file the user gave."""
     document = load_yaml_mapping(path)
-    for section in ("flight_controller", "autopilot"):
-        if isinstance(document.get(section), dict):
-            document = document[section]
-            break
-    document = apply_overrides(document, overrides or [])
+    sections = [s for s in ("flight_controller", "autopilot") if isinstance(document.get(s), dict)]
+    section = sections[0] if sections else ""
+    overrides = list(overrides or [])
+    if section:
+        document = document[section]
+        overrides = [override.removeprefix(f"{section}.") for override in overrides]
+    document = apply_overrides(document, overrides)
     try:
         return MavlinkConfig.model_validate(document)
     except ValidationError as exc:
-        raise ConfigError(str(path), format_validation_error(exc)) from None
+        problems = format_validation_error(exc, document, root=section)
+        raise ConfigError(str(path), problems) from None

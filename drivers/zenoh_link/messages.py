@@ -335,7 +335,8 @@ class TelemetryMessage(WireMessage):
             "Field value z measured this step (1/I for light).",
             nullable=True,
         ),
-        FieldSpec("z_filtered", "float", "Filtered z used by the control law.", nullable=True),
+        FieldSpec("z_filtered", "float", "Filtered z used by the control law; null until the "
+                  "filter has an estimate.", nullable=True),
         FieldSpec(
             "z_filter_variance",
             "float",

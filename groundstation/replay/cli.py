@@ -1,7 +1,11 @@
 """``swarm replay``: look at recorded runs again.
 
     swarm replay FILE.mcap|FILE.tlog|RUN_DIR [...] [--summary] [--plot PNG] [--rrd FILE]
+                 [--web [--web-port PORT] [--web-bind ADDRESS]]
                  [--republish [--speed X] [--swarm-id ID] [--zenoh-config FILE]]
+
+``--web`` serves the run to browsers as ``swarm gcs --web`` serves a live swarm (rerun's web
+viewer, read-only, with the run's timeline), until Ctrl-C or SIGTERM.
 
 Several files (the ground station's parts, the robots' black boxes) are merged by time; a
 directory stands for every .mcap and .tlog file under it (run_files.py). With no action
@@ -20,9 +24,13 @@ could not re-execute one).
 from __future__ import annotations
 
 import datetime as dt
+import signal
 import sys
+import threading
 from dataclasses import replace
 from pathlib import Path
+from types import FrameType
+from typing import TYPE_CHECKING
 
 import click
 from rich.console import Console
@@ -32,6 +40,9 @@ from rich.table import Table
 from groundstation.replay.recording import FileReport, RecordingSet, describe
 from groundstation.replay.run_files import TlogListing, list_tlogs, run_files
 from groundstation.replay.summary import RunSummary, mission_metrics_beside, summarise
+
+if TYPE_CHECKING:
+    from groundstation.replay.rerun_export import Room
 
 EXIT_OK, EXIT_DAMAGED, EXIT_UNUSABLE = 0, 1, 2
 EXIT_DEVIATION = 3  # --reexecute: a robot's setpoints differ from the re-executed core's
@@ -153,6 +164,13 @@ def report_files(reports: list[FileReport]) -> bool:
     type=click.Path(path_type=Path, dir_okay=False),
     help="Export to a rerun .rrd file.",
 )
+@click.option("--web", "serve_web", is_flag=True,
+              help="Serve the run to browsers (rerun's web viewer, read-only) until Ctrl-C; "
+              "the URL is printed.")
+@click.option("--web-port", type=click.IntRange(min=0, max=65535), default=9090,
+              show_default=True, help="The web view's port (0: any free one).")
+@click.option("--web-bind", default="127.0.0.1", show_default=True, metavar="ADDRESS",
+              help="Address the web view listens on (see swarm gcs --web-bind).")
 @click.option("--republish", is_flag=True, help="Publish the run on Zenoh again.")
 @click.option(
     "--speed",
@@ -191,6 +209,9 @@ def replay_command(
     plot_path: Path | None,
     scenario_path: Path | None,
     rrd_path: Path | None,
+    serve_web: bool,
+    web_port: int,
+    web_bind: str,
     republish: bool,
     speed: float,
     swarm_id: str | None,
@@ -203,7 +224,7 @@ def replay_command(
     PATHS are MCAP files, the robots' MAVLink logs (.tlog: listed with the summary) or a
     run's directory (every .mcap and .tlog under it).
     """
-    actions = bool(plot_path or rrd_path or republish or reexecute)
+    actions = bool(plot_path or rrd_path or republish or reexecute or serve_web)
     show_summary = show_summary or not actions
     run = run_files(paths)
     for directory in run.empty_directories:
@@ -241,19 +262,81 @@ def replay_command(
         render_summary(summary, Console(highlight=False))
         if tlogs:
             render_tlogs(tlogs, Console(highlight=False))
+    if not _act(recordings, summary, files, scenario_path or find_scenario(paths),
+                plot_path=plot_path, rrd_path=rrd_path, republish=(speed, swarm_id,
+                zenoh_config_path) if republish else None, reexecute=reexecute,
+                web=(web_bind, web_port) if serve_web else None):
+        sys.exit(EXIT_DEVIATION)
+    sys.exit(EXIT_OK if complete else EXIT_DAMAGED)
+
+
+def _act(recordings: RecordingSet, summary: RunSummary, files: tuple[Path, ...],
+         scenario_path: Path | None, *, plot_path: Path | None, rrd_path: Path | None,
+         republish: tuple[float, str | None, Path | None] | None, reexecute: bool,
+         web: tuple[str, int] | None) -> bool:
+    """The actions asked for, in order; False when --reexecute found a deviation."""
     if plot_path is not None:
-        _plot(plot_path, recordings, files, scenario_path or find_scenario(paths))
+        _plot(plot_path, recordings, files, scenario_path)
     if rrd_path is not None:
         from groundstation.replay.rerun_export import export_rrd
 
-        frames = export_rrd(rrd_path, recordings.records())
+        frames = export_rrd(rrd_path, recordings.records(), room=_room(scenario_path))
         click.echo(f"wrote {rrd_path} ({frames} frames)")
-    if republish:
+    if republish is not None:
         messages = sum(topic.messages for topic in summary.topics)
-        _republish(recordings, messages, speed, swarm_id, zenoh_config_path)
+        _republish(recordings, messages, *republish)
     if reexecute and not _reexecute(recordings):
-        sys.exit(EXIT_DEVIATION)
-    sys.exit(EXIT_OK if complete else EXIT_DAMAGED)
+        return False
+    if web is not None:
+        _serve_web(recordings, *web, scenario_path)
+    return True
+
+
+def _serve_web(recordings: RecordingSet, bind: str, port: int,
+               scenario_path: Path | None) -> None:
+    """The run in the web view until Ctrl-C or SIGTERM."""
+    from groundstation.replay.rerun_export import serve_web
+    from groundstation.web_view import WebViewError, WebViewOptions
+
+    stop = threading.Event()
+
+    def on_signal(_signum: int, _frame: FrameType | None) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+
+    def on_url(url: str, frames: int) -> None:
+        click.echo(f"replay: web view at {url} (read-only, {frames} frames); Ctrl-C stops")
+
+    try:
+        options = WebViewOptions(bind=bind, port=port)
+        serve_web(recordings.records(), options, stop, on_url, room=_room(scenario_path))
+    except (WebViewError, ValueError) as exc:
+        click.echo(f"error: --web: {exc}", err=True)
+        sys.exit(EXIT_UNUSABLE)
+
+
+def _room(scenario_path: Path | None) -> Room | None:
+    """The fence, the source and the alarm thresholds of the run's scenario, if readable."""
+    if scenario_path is None:
+        return None
+    from groundstation.alarms import AlarmThresholds
+    from groundstation.replay.rerun_export import Room
+    from sim_hil.fields import make_field
+    from sim_hil.scenario import load_scenario
+
+    try:
+        scenario = load_scenario(scenario_path, [])
+    except Exception as exc:  # a damaged file must not cost the view: draw it without
+        click.echo(f"warning: {scenario_path}: not a scenario ({exc}); no fence or source",
+                   err=True)
+        return None
+    fence = scenario.arena.arena() if scenario.arena is not None else None
+    north, east = make_field(scenario.field).source_m
+    return Room(fence=fence, source_m=(float(north), float(east)),
+                thresholds=AlarmThresholds(min_separation_m=scenario.safety.min_separation_m,
+                                           fence=fence))
 
 
 def _reexecute(recordings: RecordingSet) -> bool:

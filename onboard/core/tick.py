@@ -76,6 +76,15 @@ class TickOutput:
     def holding(self) -> BoolArray:
         return (self.flags & HOLD_MASK) != 0
 
+    def estimate(self, agent: int) -> float | None:
+        """Agent's z estimate to report, None while it has none (HOLD_NO_ESTIMATE: before
+        the filter's first sample, or a missing sample unfiltered): z_estimate then holds a
+        0.0 that the control law never used and a reader must not take for a value."""
+        z = float(self.z_estimate[agent])
+        if self.flags[agent] & HOLD_NO_ESTIMATE or not math.isfinite(z):
+            return None
+        return z
+
 
 class ActivePerception:
     """The per-agent state of the strategy for N agents, advanced by ``step``.

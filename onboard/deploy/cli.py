@@ -176,6 +176,8 @@ def install_steps_command(inventory_path: Path, robot_id: str, wheel: Path) -> N
     release = layout.release_dir(version)
     venv = release / "venv"
     q = shlex.quote
+    unit = render_unit(layout, stop_timeout_s([inventory.agent_config(e)
+                                                for e in inventory.robots]))
     lines = [
         "# as root on the robot, with the wheel copied to it:",
         f"apt-get install -y python3-venv && mkdir -p {release}/etc",
@@ -188,9 +190,13 @@ def install_steps_command(inventory_path: Path, robot_id: str, wheel: Path) -> N
            f"{layout.root}/current/venv/bin/swarm fc-check {layout.config_dir}/{robot_id}.yaml "
            "--install-signing-key"] if inventory.signing_key_dir is not None else []),
         f"{layout.root}/current/venv/bin/swarm doctor --config {layout.config_dir}/{robot_id}.yaml",
-        f"swarm deploy unit --inventory ... > {layout.unit_dir}/{unit_name(layout)}",
+        # The robot has no inventory to render the unit from: it is written out here.
+        f"# the systemd unit, as `swarm deploy unit --inventory {q(str(inventory_path))}` "
+        "prints it on this workstation:",
+        f"cat > {layout.unit_dir}/{unit_name(layout)} <<'UNIT'\n{unit.rstrip(chr(10))}\nUNIT",
         f"systemctl daemon-reload && systemctl enable --now {unit_name(layout, robot_id)}",
-        f"# or all of it from the workstation: swarm deploy push --robot {robot_id} "
+        f"# or all of it from the workstation: swarm deploy push --inventory "
+        f"{q(str(inventory_path))} --wheel {q(str(wheel))} --robot {robot_id} "
         f"(runs {SCRIPT_NAME})",
     ]
     click.echo("\n".join(lines))

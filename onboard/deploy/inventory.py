@@ -245,7 +245,7 @@ def parse_inventory(document: dict[str, Any], source: str = "inventory",
     try:
         inventory = Inventory.model_validate(document)
     except ValidationError as exc:
-        raise ConfigError(source, format_validation_error(exc)) from None
+        raise ConfigError(source, format_validation_error(exc, document)) from None
     security = inventory.security
     if isinstance(security, MtlsDeployment) and base_dir is not None \
             and not security.pki_dir.is_absolute():

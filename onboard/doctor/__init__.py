@@ -9,7 +9,8 @@ Checks, in order, each printing PASS, WARN, FAIL or SKIP with the fix:
     zenoh_robots    the other robots' liveliness tokens
     ground_station  a monitoring subscriber on the swarm id
     clocks          other robots' pose wall_time_s against ours
-    blackbox        the black-box directory is writable, with free space
+    blackbox        the black-box directory is writable (or, not there yet, can be created:
+                    the doctor never creates it), with free space
 
 The exit code is 1 if any check FAILs (0 otherwise; WARN does not fail). See each check's
 module for what it proves and how.

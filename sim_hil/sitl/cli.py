@@ -14,7 +14,9 @@ network with mutual TLS and per-robot access control; ``--insecure`` (or the sce
 
 Exit codes: 0 success, 1 criteria failed, 2 bad scenario or a failed start (a child that
 could not start or died is named with its exit code and the tail of its log), 3 the
-recording lost data (disk full, a write error): no verdict can be given from it.
+recording lost data (disk full, a write error): no verdict can be given from it; 130 (143)
+interrupted by SIGINT, Ctrl-C (SIGTERM): metrics.json then holds the part that ran, verdict
+"interrupted".
 """
 
 from __future__ import annotations
@@ -22,7 +24,6 @@ from __future__ import annotations
 import datetime as dt
 import signal
 import sys
-import threading
 from pathlib import Path
 from types import FrameType
 from typing import TYPE_CHECKING
@@ -32,12 +33,20 @@ from rich.console import Console
 from rich.live import Live
 from rich.text import Text
 
+from onboard.config import OFFBOARD_STRATEGIES
 from onboard.output import OutputDirError, writable_directory
-from sim_hil.cli import EXIT_BAD_INPUT, EXIT_CRITERIA_FAILED, EXIT_SUCCESS, load_or_exit
+from sim_hil.cli import (
+    EXIT_BAD_INPUT,
+    EXIT_CRITERIA_FAILED,
+    EXIT_SUCCESS,
+    SignalStop,
+    interrupted_exit_code,
+    load_or_exit,
+)
 
 if TYPE_CHECKING:
     from sim_hil.scenario import Scenario
-    from sim_hil.sitl.runner import Progress
+    from sim_hil.sitl.runner import Progress, SitlResult
 
 DEFAULT_SCENARIO = "blimp_room.yaml"
 
@@ -55,7 +64,23 @@ def describe(progress: Progress) -> Text:
         parts.append(f"centre to source {progress.center_distance_m:.2f} m")
     else:
         parts.append("waiting for poses")
+    if progress.web_url is not None:
+        parts.append(f"web view {progress.web_url}")
     return Text("  ".join(parts))
+
+
+def load_for_processes(path: Path, overrides: list[str]) -> Scenario:
+    """The scenario, or exit 2: also for a strategy the robots' agents refuse (a baseline),
+    said once here before any process starts, not by every agent."""
+    scenario = load_or_exit(path, overrides)
+    refused = OFFBOARD_STRATEGIES.get(scenario.controller.strategy)
+    if refused is not None:
+        Console(stderr=True).print(
+            f"[red]error:[/red] {path}: controller.strategy: {scenario.controller.strategy} "
+            f"cannot run on the robots' agents: {refused}; run it with `swarm sim`",
+            soft_wrap=True)
+        sys.exit(EXIT_BAD_INPUT)
+    return scenario
 
 
 def say_what_runs(console: Console, scenario: Scenario, out: Path) -> None:
@@ -77,6 +102,17 @@ def say_what_runs(console: Console, scenario: Scenario, out: Path) -> None:
         console.print(f"safety filter: {keep}, {safety.fence_margin_m:g} m inside the fence")
 
 
+def exit_if_interrupted(console: Console, name: str, result: SitlResult, out: Path,
+                        signum: int | None) -> None:
+    """A run a signal stopped gets no verdict, whatever its part shows (criteria not met
+    yet, a child the Ctrl-C reached too): say so, exit 128 + the signal's number."""
+    if signum is None:
+        return
+    kept = "" if result.metrics is None else f"; the part that ran: {out / 'metrics.json'}"
+    console.print(f"{name}: INTERRUPTED by {signal.Signals(signum).name}{kept}")
+    sys.exit(interrupted_exit_code(signum))
+
+
 @click.command("sitl")
 @click.argument("scenario_path", metavar="[SCENARIO.yaml]", required=False,
                 type=click.Path(path_type=Path))
@@ -87,17 +123,24 @@ def say_what_runs(console: Console, scenario: Scenario, out: Path) -> None:
 @click.option("--set", "overrides", multiple=True, metavar="KEY.PATH=VALUE",
               help="Override a scenario key; the value is parsed as YAML. Repeatable.")
 @click.option("--no-stop-at-goal", is_flag=True, help="Run the full duration even on success.")
+@click.option("--web", "serve_web", is_flag=True,
+              help="The ground station serves the live view to browsers (read-only); the URL "
+              "is printed with the progress line.")
+@click.option("--web-port", type=click.IntRange(min=0, max=65535), default=9090,
+              show_default=True, help="The web view's port (0: any free one).")
+@click.option("--web-bind", default="127.0.0.1", show_default=True, metavar="ADDRESS",
+              help="Address the web view listens on (see swarm gcs --web-bind).")
 @click.option("--insecure", is_flag=True,
               help="An open Zenoh network (no TLS, no access control): any local process can "
               "join and steer the swarm. Default: a CA for the run, mutual TLS, access rules.")
 def sitl_command(*, scenario_path: Path | None, out: Path | None, duration: float | None,
                  headless: bool, overrides: tuple[str, ...], no_stop_at_goal: bool,
-                 insecure: bool) -> None:
+                 serve_web: bool, web_port: int, web_bind: str, insecure: bool) -> None:
     """Run a scenario with real agent processes, SITL vehicles and the ground station."""
     path = scenario_path or default_scenario_path()
     if insecure:
         overrides = (*overrides, "process.security=none")
-    scenario = load_or_exit(path, list(overrides))
+    scenario = load_for_processes(path, list(overrides))
     if out is None:
         stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%SZ")
         out = Path("logs") / f"{stamp}-{scenario.name}"
@@ -107,16 +150,18 @@ def sitl_command(*, scenario_path: Path | None, out: Path | None, duration: floa
     except OutputDirError as exc:
         console.print(f"[red]error:[/red] {exc}", soft_wrap=True)  # a path stays one line
         sys.exit(EXIT_BAD_INPUT)
-    stop = threading.Event()
+    stop = SignalStop()
 
     def on_signal(signum: int, _frame: FrameType | None) -> None:
-        stop.set()
+        stop.set_by(signum)
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     say_what_runs(console, scenario, out)
     from onboard.warmup import warm_up
-    from sim_hil.sitl.runner import run_sitl  # the runner (numba, matplotlib) only to run
+    from sim_hil.sitl.runner import WebView, run_sitl  # the runner (numba...) only to run
+
+    web = WebView(bind=web_bind, port=web_port) if serve_web else None
 
     # Once here, before any process starts: every agent and vehicle then loads the cache
     # instead of compiling the same code at once on the same cores, and a cold cache is said.
@@ -128,16 +173,18 @@ def sitl_command(*, scenario_path: Path | None, out: Path | None, duration: floa
         def show(progress: Progress) -> None:
             if progress.elapsed_s - last_line[0] >= 1.0:
                 last_line[0] = progress.elapsed_s
-                console.print(describe(progress))
+                console.print(describe(progress), soft_wrap=True)  # a URL stays whole
 
         result = run_sitl(scenario, out, duration_s=duration, stop_at_goal=not no_stop_at_goal,
-                          on_progress=show, stop_event=stop, on_status=console.print)
+                          on_progress=show, stop_event=stop, web=web,
+                          on_status=lambda line: console.print(line, soft_wrap=True))
     else:
         with Live(Text("starting..."), console=console, refresh_per_second=4) as live:
             result = run_sitl(scenario, out, duration_s=duration,
                               stop_at_goal=not no_stop_at_goal,
                               on_progress=lambda p: live.update(describe(p)), stop_event=stop,
-                              on_status=lambda line: live.update(Text(line)))
+                              on_status=lambda line: live.update(Text(line)), web=web)
+    exit_if_interrupted(console, scenario.name, result, out, stop.signum)
     if result.failure is not None:
         console.print(f"[red]error:[/red] {result.failure}")
         sys.exit(EXIT_BAD_INPUT)

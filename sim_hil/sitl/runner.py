@@ -85,6 +85,15 @@ class Progress:
     center_distance_m: float | None = None
     level_error: float | None = None
     done: bool = False
+    web_url: str | None = None  # the ground station's web view, with --web
+
+
+@dataclass(frozen=True)
+class WebView:
+    """``swarm sitl --web``: where its ground station serves the web view (swarm gcs --web)."""
+
+    bind: str = "127.0.0.1"
+    port: int = 9090  # 0: a free one
 
 
 @dataclass
@@ -96,6 +105,7 @@ class SitlResult:
     exit_codes: dict[str, int | None] = field(default_factory=dict)
     problems: list[str] = field(default_factory=list)
     security: SecurityReport | None = None
+    web_url: str | None = None
 
 
 class LiveSwarm:
@@ -206,13 +216,20 @@ def write_outputs(out: Path, scenario: Scenario, swarm: RecordedSwarm,
 
 
 def gcs_safety_args(scenario: Scenario) -> list[str]:
-    """The ground station's close-approach and fence alarms, from the scenario's room."""
+    """The ground station's close-approach and fence alarms, from the scenario's room, and
+    the source for its views (the ground station's, never the robots')."""
     args: list[str] = []
     if scenario.safety.min_separation_m is not None:
         args += ["--min-separation-m", str(scenario.safety.min_separation_m)]
     if scenario.arena is not None:
         args += ["--fence", fence_text(scenario.arena.polygon)]
-    return args
+    return [*args, "--source", source_text(scenario)]
+
+
+def source_text(scenario: Scenario) -> str:
+    """The field's source as ``swarm gcs --source`` takes it: 'N,E' [m]."""
+    north, east = make_field(scenario.field).source_m
+    return f"{north:g},{east:g}"
 
 
 def fence_text(polygon: Any) -> str:
@@ -235,7 +252,7 @@ def write_attach_config(out: Path, gcs_zenoh: ZenohConfig, robots: list[str],
     run's own ground station has (gcs_safety_args)."""
     station: dict[str, Any] = {"robots": list(robots),
                                "min_separation_m": scenario.safety.min_separation_m,
-                               "fence": None}
+                               "fence": None, "source": source_text(scenario)}
     if scenario.arena is not None:
         station["fence"] = fence_text(scenario.arena.polygon)
     path = out / ATTACH_FILE
@@ -270,12 +287,14 @@ def run_sitl(scenario: Scenario, out: Path, *, duration_s: float | None = None,
              stop_at_goal: bool = True, on_progress: Callable[[Progress], None] | None = None,
              stop_event: threading.Event | None = None, ready_timeout_s: float | None = None,
              on_status: Callable[[str], None] | None = None,
-             ) -> SitlResult:
+             web: WebView | None = None) -> SitlResult:
     """Run the scenario as processes; always leaves nothing running behind.
 
     ``ready_timeout_s`` (else the scenario's ``process.ready_timeout_s``, else
     :func:`default_ready_timeout_s`) bounds each start phase. ``on_status`` hears each start
-    phase as it begins (a start takes seconds per process: it must not look hung).
+    phase as it begins (a start takes seconds per process: it must not look hung). ``web``
+    has the ground station serve its read-only web view (``swarm gcs --web``); its URL is
+    said, and carried by every Progress.
     """
     say = on_status or (lambda _line: None)
     out.mkdir(parents=True, exist_ok=True)
@@ -312,7 +331,8 @@ def run_sitl(scenario: Scenario, out: Path, *, duration_s: float | None = None,
         with session_cm as session, Supervisor(out / "logs") as supervisor:
             subs = live.subscribe(session, swarm_id)
             try:
-                _start_swarm(plan, scenario, out, supervisor, live, ready_timeout_s, say)
+                result.web_url = _start_swarm(plan, scenario, out, supervisor, live,
+                                              ready_timeout_s, say, web)
                 result.stopped_because = _follow(
                     scenario=scenario, live=live, field_model=field_model, duration_s=duration,
                     stop_at_goal=stop_at_goal, supervisor=supervisor, stop_event=stop_event,
@@ -334,8 +354,9 @@ def run_sitl(scenario: Scenario, out: Path, *, duration_s: float | None = None,
 
 def _start_swarm(plan: SwarmPlan, scenario: Scenario, out: Path,  # noqa: PLR0917
                  supervisor: Supervisor, live: LiveSwarm, ready_timeout_s: float,
-                 say: Callable[[str], None]) -> None:
-    """Vehicles, then the ground station, then the agents; the go once all are up."""
+                 say: Callable[[str], None], web: WebView | None) -> str | None:
+    """Vehicles, then the ground station, then the agents; the go once all are up.
+    Returns the ground station's web view URL, if it serves one."""
     say(f"starting the SITL vehicles ({len(plan.robot_ids)})...")
     ports = _start_vehicles(plan, out, supervisor, ready_timeout_s)
     say("starting the ground station...")
@@ -345,7 +366,12 @@ def _start_swarm(plan: SwarmPlan, scenario: Scenario, out: Path,  # noqa: PLR091
         "--robots", ",".join(plan.robot_ids), *gcs_safety_args(scenario),
         # The SITL vehicles' home is the swarm frame's origin: robots on the Foxglove map.
         "--origin", f"{HOME.latitude_deg!r},{HOME.longitude_deg!r}",
-        "--no-tui", "--no-rerun"))
+        "--no-tui", "--no-rerun", *gcs_web_args(web)))
+    web_url = None
+    if web is not None:
+        # Printed before it listens: the view is up from the first message.
+        web_url = gcs.wait_for(r"gcs: web view at (\S+)", ready_timeout_s)[1]
+        say(f"web view: {web_url}")
     # Its first status line comes once it is subscribed (the file exists a moment
     # before): from then on nothing the agents publish is missed.
     gcs.wait_for(r"gcs: listening", ready_timeout_s)
@@ -357,6 +383,13 @@ def _start_swarm(plan: SwarmPlan, scenario: Scenario, out: Path,  # noqa: PLR091
         say(f"agents ready {ready}/{len(agents)}")
     say("waiting for every robot's pose on Zenoh, then the go...")
     give_go(agents, live, ready_timeout_s)
+    return web_url
+
+
+def gcs_web_args(web: WebView | None) -> list[str]:
+    if web is None:
+        return []
+    return ["--web", "--web-port", str(web.port), "--web-bind", web.bind]
 
 
 def judge_recording(scenario: Scenario, robot_ids: list[str], field_model: Any,
@@ -372,6 +405,8 @@ def judge_recording(scenario: Scenario, robot_ids: list[str], field_model: Any,
     incomplete = recording_incomplete(out / "gcs", result.exit_codes.get("gcs"), swarm)
     result.metrics = metrics_from_recording(scenario, swarm, field_model).with_recording(
         incomplete)
+    if result.stopped_because == "interrupted":
+        result.metrics = result.metrics.interrupted_run()
     result.problems = swarm.problems
     if incomplete:
         result.problems.insert(0, "recording INCOMPLETE, so the run cannot count as a "
@@ -459,6 +494,18 @@ def _wait_for_file(directory: Path, pattern: str, child: object, timeout_s: floa
         time.sleep(0.05)
 
 
+def goal_ends_run(scenario: Scenario, stop_at_goal: bool = True) -> bool:
+    """Whether meeting the criteria ends the run before its duration.
+
+    It does by default: the run has shown what it was for. It does not when the caller says
+    so (``--no-stop-at-goal``: ``stop_at_goal`` false) or the scenario does
+    (``run.stop_at_goal: false``, e.g. to watch the swarm hold at the source), nor for a
+    level curve, whose criteria judge the whole run.
+    """
+    return (stop_at_goal and scenario.run.stop_at_goal is not False
+            and not isinstance(scenario.criteria, LevelCurveCriteria))
+
+
 def _follow(*, scenario: Scenario, live: LiveSwarm, field_model: object, duration_s: float,
             stop_at_goal: bool, supervisor: Supervisor, stop_event: threading.Event,
             on_progress: Callable[[Progress], None] | None, result: SitlResult) -> str:
@@ -479,7 +526,8 @@ def _follow(*, scenario: Scenario, live: LiveSwarm, field_model: object, duratio
             positions = live.positions.copy()
             speeds = live.speeds.copy()
             alive = len(live.alive & set(live.index))
-        progress = Progress(elapsed_s=now, alive=alive, robots=len(live.index))
+        progress = Progress(elapsed_s=now, alive=alive, robots=len(live.index),
+                            web_url=result.web_url)
         if not np.isnan(positions).any():
             z = field_model.z(positions)  # type: ignore[attr-defined]
             metrics.add(now, positions, z, speeds)
@@ -488,9 +536,7 @@ def _follow(*, scenario: Scenario, live: LiveSwarm, field_model: object, duratio
                 progress.level_error = float(np.abs(z - scenario.controller.z_desired).mean())
         if on_progress is not None:
             on_progress(progress)
-        if stop_at_goal and not isinstance(scenario.criteria, LevelCurveCriteria) and (
-            metrics.success_now()
-        ):
+        if goal_ends_run(scenario, stop_at_goal) and metrics.success_now():
             # The verdict is the recording's (a different sampling of the same poses): run on
             # a little, so what was seen live is surely in the file too.
             goal_seen_s = now if goal_seen_s is None else goal_seen_s

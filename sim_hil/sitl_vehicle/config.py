@@ -170,7 +170,7 @@ def parse_fleet_config(document: dict[str, object], source: str = "fleet") -> Si
     try:
         return SitlFleetConfig.model_validate(document)
     except ValidationError as exc:
-        raise ConfigError(source, format_validation_error(exc)) from exc
+        raise ConfigError(source, format_validation_error(exc, document)) from exc
 
 
 def load_fleet_config(path: Path | str, overrides: list[str] | None = None) -> SitlFleetConfig:

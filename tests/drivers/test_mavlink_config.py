@@ -150,3 +150,23 @@ def test_a_robots_agent_config_is_read_by_its_autopilot_section(tmp_path):
     assert config.baud_rate == 921600
     assert config.signing is not None
     assert str(config.signing.key_file) == "/opt/swarm/current/etc/pki/mavlink.key"
+
+
+AGENT_CONFIGS = CONFIGS.parent / "agents"
+
+
+@pytest.mark.parametrize("path", sorted(AGENT_CONFIGS.glob("*.yaml")), ids=lambda p: p.name)
+def test_fc_check_reads_every_example_robot_config_with_its_key_paths(path):
+    # `swarm fc-check configs/agents/blimp.yaml --set autopilot.arm=true`: the robot config's
+    # own key paths work, as with `swarm start --set`; the section-relative ones still do.
+    config = load_mavlink_config(path, ["autopilot.max_speed_mps=0.1", "arm=true"])
+    assert (config.max_speed_mps, config.arm) == (0.1, True)
+
+
+def test_problems_in_a_robot_config_name_the_robot_configs_key(tmp_path):
+    path = tmp_path / "blimp1.yaml"
+    path.write_text(
+        "robot_id: blimp1\nautopilot: {kind: mavlink, connection: /dev/ttyAMA0,"
+        " profile: px4, setpoint_hz: 3}\n"
+    )
+    assert any(p.startswith("autopilot.setpoint_hz: unknown key") for p in _problems(path))

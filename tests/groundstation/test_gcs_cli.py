@@ -46,7 +46,8 @@ def test_bad_config_names_the_key(tmp_path: Path) -> None:
     path.write_text("swarm_id: lab\nsession: {kind: peer, lisen: [tcp/127.0.0.1:7447]}\n")
     with pytest.raises(ConfigError) as raised:
         load_zenoh_config(path, None)
-    assert any(problem.startswith("session.peer.lisen") for problem in raised.value.problems)
+    # The key path as written: the union's kind (peer) is no key of the file.
+    assert any(problem.startswith("session.lisen") for problem in raised.value.problems)
     result = CliRunner().invoke(gcs_command, ["--zenoh-config", str(path), "--no-tui"])
     assert result.exit_code == 2
     assert "lisen" in result.output

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from groundstation.alarms import Alarm, AlarmKind
 from groundstation.rerun_view import (
     SwarmFrame,
     SwarmRerunView,
@@ -18,6 +19,7 @@ from groundstation.rerun_view import (
     to_screen,
 )
 from groundstation.robot_status import RobotStatus
+from onboard.arena import Arena
 
 
 def entity_rows(path: Path) -> dict[str, int]:
@@ -81,11 +83,19 @@ def test_shape_mismatch_is_refused() -> None:
 
 def test_frames_are_saved_to_an_rrd_file_without_a_viewer(tmp_path: Path) -> None:
     path = tmp_path / "view.rrd"
-    with rerun_recording("gcs-test", path, spawn_viewer=False) as recording:
-        view = SwarmRerunView(recording)
+    with rerun_recording("gcs-test", path, spawn_viewer=False) as output:
+        assert output.web_url is None
+        view = SwarmRerunView(output.recording)
+        view.log_room(Arena(((0.0, 0.0), (0.0, 4.0), (4.0, 4.0))), (1.0, 2.0))
         for k in range(3):
             view.log_frame(frame_from_statuses(float(k), robots()))
+        view.log_alarm(2.5, Alarm(AlarmKind.SILENT, "b2", "nothing heard for 2.0 s"))
+        view.log_event(2.6, "b1", "warning", "pose stale")
     rows = entity_rows(path)
+    # The room is static (every timeline, any late viewer), the log has both lines.
+    assert rows.get("/swarm/fence") == 1
+    assert rows.get("/swarm/source") == 1
+    assert rows.get("/alarms") == 2
     for entity in ("/swarm/robots", "/swarm/n", "/swarm/q", "/swarm/graph"):
         assert rows.get(entity) == 3, entity
     # Trails go out every 10th frame only (they are most of the bytes): frame 0 here.

@@ -3,7 +3,9 @@ export, the command line, and files that are truncated, corrupt, foreign or not 
 
 from __future__ import annotations
 
+import fnmatch
 import json
+import re
 import shutil
 import warnings
 from pathlib import Path
@@ -15,6 +17,7 @@ from matplotlib.figure import Figure
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
+from drivers.mcap_log.rotation import RotatingMcapLog
 from drivers.zenoh_link.messages import EventMessage, PoseMessage, TelemetryMessage, WireMessage
 from groundstation.recording import GcsRecording
 from groundstation.replay.cli import replay_command
@@ -22,6 +25,7 @@ from groundstation.replay.plot import plot_recording, recording_figure, trajecto
 from groundstation.replay.recording import load_recordings
 from groundstation.replay.rerun_export import export_rrd
 from groundstation.replay.summary import summarise
+from onboard.blackbox import blackbox_stem
 
 T0_NS = 1_800_000_000 * 10**9
 MS = 10**6
@@ -397,3 +401,16 @@ def test_swarm_replay_plot_finds_the_run_scenario(flight_file: Path, tmp_path: P
     assert result.exit_code == 0, result.output
     assert "not a scenario" in result.output
     assert (tmp_path / "b.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_the_readmes_black_box_glob_matches_the_files_the_black_box_writes(tmp_path):
+    robot = tmp_path / "robot-b1"
+    with RotatingMcapLog(robot, blackbox_stem("b1"), max_file_bytes=64 * 1024) as log:
+        written = log.current_path
+    assert written is not None
+    assert written.exists()
+    readme = (Path(__file__).resolve().parents[2] / "groundstation" / "README.md").read_text()
+    globs = re.findall(r"\S*blackbox\S*\.mcap", readme)
+    assert globs, "groundstation/README.md shows no black-box file"
+    for documented in globs:
+        assert fnmatch.fnmatch(f"robot-b1/{written.name}", documented), (documented, written)

@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 
 from onboard.agent_config import load_agent_config, parse_agent_config
-from onboard.config import ConfigError
+from onboard.config import ConfigError, ControllerConfig, validate_document
 
 EXAMPLES = sorted(Path("configs/agents").glob("*.yaml"))
 
@@ -65,3 +65,40 @@ def test_bad_config_names_the_key(changes: dict[str, object], key: str) -> None:
     with pytest.raises(ConfigError) as info:
         parse_agent_config(minimal(**changes))
     assert any(p.startswith(key) for p in info.value.problems), info.value.problems
+
+
+@pytest.mark.parametrize(
+    ("changes", "problem"),
+    [
+        # The tagged union's member (source_seeking, kalman, bh1750...) is
+        # not a key: the path is the one written in the file.
+        ({"controller": {"mission": {"kind": "source_seeking", "k2": 0.5}}},
+         "controller.mission.k2: unknown key"),
+        ({"controller": {"mission": {"kind": "level_curve"}}},
+         "controller.mission.z_desired: required key is missing"),
+        ({"controller": {"filter": {"kind": "kalman", "gate_sigma": -1}}},
+         "controller.filter.gate_sigma: Input should be greater than 0"),
+        ({"controller": {"mission": {"kind": "seek"}}},
+         "controller.mission.kind: Input tag 'seek' found using 'kind' does not match"),
+        ({"controller": {"mission": {"k1": 2.0}}}, "controller.mission.kind: required key"),
+        # Our validators' messages, without pydantic's "Value error, " in front.
+        ({"controller": {"formation": {"axes": ["q", "q"]}}},
+         "controller.formation: axes must name q, n or both, each once"),
+        ({"light_sensor": {"kind": "bh1750", "bus": 1, "adress": 35}},
+         "light_sensor.adress: unknown key"),
+    ],
+)
+def test_problems_name_the_key_path_written_in_the_file(
+    changes: dict[str, object], problem: str
+) -> None:
+    with pytest.raises(ConfigError) as info:
+        parse_agent_config(minimal(**changes))
+    assert any(p.startswith(problem) for p in info.value.problems), info.value.problems
+    assert not any("Value error" in p for p in info.value.problems), info.value.problems
+
+
+def test_a_problem_with_the_whole_document_says_so() -> None:
+    with pytest.raises(ConfigError) as info:
+        validate_document(ControllerConfig, [1, 2], "controller.yaml")  # type: ignore[arg-type]
+    (problem,) = info.value.problems
+    assert problem.startswith("the whole document: Input should be a valid dictionary")

@@ -275,3 +275,19 @@ def test_one_robot_failing_does_not_stop_the_others(tmp_path):
     report = execute(plans, lambda _line: None, runner)
     assert report.failures == {"r1": "install and make current: exit 1"}
     assert report.done == ["r2"]
+
+
+def test_install_steps_name_the_inventory_given_and_install_the_unit_it_renders(example):
+    result = CliRunner().invoke(deploy_command, [
+        "install-steps", "--inventory", str(example), "--robot", "blimp1",
+        "--wheel", f"dist/{WHEEL_NAME}"])
+    assert result.exit_code == 0, result.output
+    assert "--inventory ..." not in result.output
+    assert f"swarm deploy unit --inventory {shlex.quote(str(example))}" in result.output
+    assert (f"swarm deploy push --inventory {shlex.quote(str(example))} --wheel "
+            f"dist/{WHEEL_NAME} --robot blimp1") in result.output
+    # The unit itself, ready to paste on the robot (which has no inventory to render it).
+    inventory = load_inventory(example)
+    unit = render_unit(inventory.layout, stop_timeout_s(
+        [inventory.agent_config(e) for e in inventory.robots]))
+    assert unit in result.output

@@ -10,6 +10,7 @@ each on its own Zenoh session of an embedded swarm at a free rendezvous port.
 from __future__ import annotations
 
 import contextlib
+import os
 import re
 import socket
 import threading
@@ -32,12 +33,14 @@ from drivers.zenoh_link.session import open_session
 from groundstation.ingest import SwarmIngest
 from groundstation.listener import SwarmListener
 from groundstation.swarm_state import SwarmState
+from onboard.agent_config import AgentConfig, parse_agent_config
 from onboard.doctor import DoctorOptions, Verdict, run_doctor
 from onboard.doctor.autopilot_check import AutopilotCheckOptions
 from onboard.doctor.cli import doctor_command
 from onboard.doctor.light_check import LightCheckOptions, LightProbe
 from onboard.doctor.network_check import NetworkCheckOptions
 from onboard.doctor.report import exit_code
+from onboard.doctor.storage_check import check_blackbox
 from onboard.interfaces import Pose2D
 from sim_hil.sitl_vehicle import SitlFleet, SitlFleetConfig, SitlVehicle, SitlVehicleConfig
 
@@ -364,3 +367,61 @@ def test_the_safety_filter_check_names_every_gap(tmp_path: Path) -> None:
     assert "safety filter off" in check_safety(load_agent_config(off)).summary
     whole = robot_config(tmp_path, 1, 2, "ardupilot_blimp")
     assert check_safety(load_agent_config(whole)).verdict is Verdict.PASS
+
+
+def blackbox_config(directory: Path) -> AgentConfig:
+    return parse_agent_config({
+        "robot_id": "b1",
+        "autopilot": {"kind": "mavlink", "connection": "udpout:127.0.0.1:14550",
+                      "profile": "ardupilot_rover"},
+        "light_sensor": {"kind": "bh1750", "bus": 1},
+        "zenoh": {"security": {"kind": "none"}},
+        "blackbox": {"directory": str(directory)},
+    })
+
+
+def test_the_blackbox_check_does_not_create_the_directory(tmp_path: Path) -> None:
+    # /var/log/swarm/blackbox before the first flight: the agent makes it, the doctor must
+    # not; it says whether the agent will be able to.
+    directory = tmp_path / "var" / "log" / "swarm" / "blackbox"
+    result = check_blackbox(blackbox_config(directory), min_free_mb=1.0)
+    assert result.verdict is Verdict.PASS, result
+    assert not (tmp_path / "var").exists()
+    assert f"{directory}: does not exist yet; the agent can create it in {tmp_path}" in (
+        result.summary)
+
+
+def test_the_blackbox_check_of_an_existing_directory_leaves_it_as_it_was(
+        tmp_path: Path) -> None:
+    (tmp_path / "blackbox-b1_0000.mcap").write_bytes(b"")
+    result = check_blackbox(blackbox_config(tmp_path), min_free_mb=1.0)
+    assert result.verdict is Verdict.PASS, result
+    assert result.summary.startswith(f"{tmp_path}: writable")
+    assert [p.name for p in tmp_path.iterdir()] == ["blackbox-b1_0000.mcap"]
+
+
+def test_the_blackbox_check_fails_where_the_directory_cannot_be_created(
+        tmp_path: Path) -> None:
+    (tmp_path / "a-file").write_text("")
+    directory = tmp_path / "a-file" / "blackbox"
+    result = check_blackbox(blackbox_config(directory), min_free_mb=1.0)
+    assert result.verdict is Verdict.FAIL, result
+    assert f"{tmp_path / 'a-file'} is not a directory" in result.summary
+
+
+def test_the_blackbox_check_fails_under_a_parent_it_may_not_write(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    parent = tmp_path / "var-log"
+    parent.mkdir(mode=0o555)
+    if os.geteuid() == 0:  # root may write anywhere: the parent as a service user sees it
+        real_access = os.access
+        monkeypatch.setattr(os, "access", lambda path, mode, **kw: (
+            Path(path) != parent and real_access(path, mode, **kw)))
+    try:
+        result = check_blackbox(blackbox_config(parent / "swarm"), min_free_mb=1.0)
+    finally:
+        parent.chmod(0o755)
+    assert result.verdict is Verdict.FAIL, result
+    assert not (parent / "swarm").exists()
+    assert f"cannot create it in {parent}" in result.summary
+    assert "sudo install -d" in (result.fix or "")

@@ -8,9 +8,11 @@ without ever raising into the control loop.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import numpy as np
+import pytest
 
 from drivers.mcap_log.errors import McapLogError
 from onboard.agent import AutopilotStatus, TickRecord
@@ -112,3 +114,25 @@ def test_a_full_disk_is_an_event_and_a_flag_and_never_stops_the_loop() -> None:
     assert rec.blackbox_lost is not None
     assert "No space left on device" in rec.blackbox_lost
     assert rec.failures["black box"] == 49
+
+
+def test_z_filtered_is_null_until_the_filter_has_an_estimate() -> None:
+    from onboard.blackbox import tick_record
+    from onboard.core import ActivePerception, CoreParams, FilterParams
+
+    core = ActivePerception(1, CoreParams(filter=FilterParams()), np.array([1.0, 0.0]))
+    offsets, valid = np.array([[[1.0, 0.0]]]), np.array([[True]])
+    rec, monitoring, _, _ = recorder()
+    z_filtered, z_estimate = [], []
+    for k, reading in enumerate((np.nan, np.nan, 0.5, 0.5)):  # no sample yet, then z = 0.5
+        light = LightReading(reading, "error" if np.isnan(reading) else "ok", k * 0.05)
+        record = dataclasses.replace(
+            tick(k * 0.05), reading=light,
+            output=core.step(np.array([reading]), offsets, valid, 0.05))
+        rec.tick(record)
+        z_filtered.append(monitoring.telemetry_sent[-1]["z_filtered"])
+        z_estimate.append(tick_record("r1", record)["core"]["z_estimate"])
+    assert z_filtered[:2] == [None, None]  # not 0.0: there is no estimate to report
+    assert z_estimate[:2] == [None, None]
+    assert z_filtered[2:] == z_estimate[2:]
+    assert all(z == pytest.approx(0.5) for z in z_filtered[2:])

@@ -159,8 +159,7 @@ def test_a_robots_list_of_the_wrong_length_is_a_clear_error(entries: int) -> Non
     with pytest.raises(ConfigError) as caught:
         parse_scenario(two_robots([{}] * entries))
     (problem,) = caught.value.problems
-    assert problem.startswith("(top level)") or "robots" in problem
-    assert f"robots: {entries} entries for 2 robots" in problem
+    assert problem.startswith(f"robots: {entries} entries for 2 robots"), problem
 
 
 def test_a_bad_robot_entry_names_its_key() -> None:

@@ -6,9 +6,11 @@ import sys
 from pathlib import Path
 
 import pytest
+from click.testing import CliRunner
 from waiting import scaled
 
 from onboard.config import ConfigError
+from sim_hil.cli import sim_command
 from sim_hil.lockstep import run_lockstep
 from sim_hil.scenario import load_scenario
 
@@ -79,11 +81,11 @@ def test_sim_command_writes_outputs_and_exit_codes(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ("override", "key"),
     [
-        ("controller.mission.k1=-1", "controller.mission.source_seeking.k1"),
+        ("controller.mission.k1=-1", "controller.mission.k1: "),
         ("graph.kind=hexagon", "graph"),
         ("run.dt_s=fast", "run.dt_s"),
         ("swarm.initial_heading=[0, 0]", "swarm"),
-        ("vehicle.max_speeed_mps=1", "vehicle.integrator.max_speeed_mps"),
+        ("vehicle.max_speeed_mps=1", "vehicle.max_speeed_mps: unknown key"),
         ("controller.measurement.kind=inverse_intensity", "controller.measurement.kind"),
     ],
 )
@@ -105,3 +107,27 @@ def test_unreadable_and_non_mapping_files(tmp_path: Path) -> None:
     result = swarm("sim", str(bad), "--out", str(tmp_path / "o"))
     assert result.returncode == 2
     assert "mapping" in result.stderr
+
+
+def test_the_terminal_and_metrics_json_count_the_same_steps(tmp_path: Path) -> None:
+    # 0.5 s at dt 0.01: 50 steps taken, 51 states sampled (the initial one has no step).
+    result = swarm("sim", "configs/scenarios/sim1_left.yaml", "--out", str(tmp_path),
+                   "--set", "run.duration_s=0.5")
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert ", 50 steps -> " in result.stdout, result.stdout
+    assert (metrics["steps"], metrics["samples"]) == (50, 51)
+
+
+def test_an_interrupted_sim_says_so_and_exits_130(tmp_path: Path,
+                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    # Ctrl-C arrives while the simulator runs: Python raises KeyboardInterrupt there.
+    def interrupted(*_args: object, **_kwargs: object) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr("sim_hil.lockstep.run_lockstep", interrupted)
+    monkeypatch.setattr("onboard.warmup.warm_up", lambda **_kwargs: [])
+    result = CliRunner().invoke(sim_command, ["configs/scenarios/sim1_left.yaml",
+                                              "--out", str(tmp_path)])
+    assert result.exit_code == 130, result.output
+    assert "sim1_left: interrupted" in result.stderr, result.stderr
+    assert "FAILED" not in result.output

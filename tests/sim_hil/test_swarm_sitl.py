@@ -230,8 +230,11 @@ def test_teardown_on_signal_leaves_nothing(tmp_path: Path, sig: int) -> None:
     # Stopped 4 s into the flight: after every agent is up, before the goal (about 25 s).
     code, err, pids = run_and_watch(sitl("--out", str(tmp_path)), stop_when=flying(tmp_path, 4),
                                     stop_after_s=4.0, stop_signal=sig)
-    assert code in (0, 1), err  # metrics of the part that ran; interrupted before the goal
-    assert (tmp_path / "metrics.json").exists()
+    assert code == 128 + sig, err  # 130 for Ctrl-C, 143 for SIGTERM: no criteria verdict
+    assert "INTERRUPTED" in err, err
+    assert "criteria FAILED" not in err, err
+    # metrics of the part that ran, interrupted before the goal
+    assert json.loads((tmp_path / "metrics.json").read_text())["verdict"] == "interrupted"
     assert len(pids) >= 6
     assert_nothing_left(pids)
 
