@@ -30,7 +30,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from onboard.core import ActivePerception, CoreParams
+from onboard.core import ActivePerception, CoreParams, FilterParams
 from onboard.safety import SafetyFilter, SafetyParams, safety_flag_names
 from onboard.safety.compiled import safe_velocity_of
 
@@ -89,7 +89,8 @@ def main() -> None:
                         others_velocities_mps=others_v).flags[0]
         print(f"  {name:<10}{apply_p50:>9.1f}us{apply_p99:>6.1f}us{solve_p50:>9.1f}us"
               f"{solve_p99:>6.1f}us  {','.join(safety_flag_names(int(flags))) or '-'}")
-    core = ActivePerception(1, CoreParams(k1=1.0, max_speed_mps=0.3), np.array([1.0, 0.0]))
+    core = ActivePerception(1, CoreParams(k1=1.0, max_speed_mps=0.3, filter=FilterParams()),
+                            np.array([1.0, 0.0]))
     offsets = ring(k, 0.5, 2.0, rng)
     core_p50, core_p99 = timed(lambda: core.step(np.array([1.0]), offsets, valid, 0.05),
                                args.ticks)

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict
+from dataclasses import asdict, fields
 from typing import TYPE_CHECKING, Any, Final
 
 from onboard.core import CoreParams, FilterParams, flag_names
@@ -108,10 +108,17 @@ def core_params_to_json(params: CoreParams) -> dict[str, Any]:
 
 
 def core_params_from_json(document: dict[str, Any]) -> CoreParams:
+    """The parameters a black box recorded, every one of them: a key missing from an older
+    black box is an error (ValueError), never filled from today's defaults, which would
+    re-execute the robot with a parameter (a filter, an epsilon) it never had."""
     values = dict(document)
-    if values.get("filter") is not None:
+    missing = sorted({f.name for f in fields(CoreParams)} - values.keys())
+    if missing:
+        raise ValueError(f"core_params lacks {', '.join(missing)} (an older black box?): "
+                         "the parameters the robot ran with are not all known")
+    if values["filter"] is not None:
         values["filter"] = FilterParams(**values["filter"])
-    values["formation_axes"] = tuple(values.get("formation_axes", ("q",)))
+    values["formation_axes"] = tuple(values["formation_axes"])
     return CoreParams(**values)
 
 

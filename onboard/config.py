@@ -56,7 +56,7 @@ class SourceSeeking(StrictModel):
     """z^d = 0, k2 = 0 (eq:controllaw); optional termination z_i < z̄."""
 
     kind: Literal["source_seeking"] = "source_seeking"
-    k1: float = Field(1.0, gt=0)
+    k1: float = Field(CoreParams.k1, gt=0)
     stop_below_z: float | None = Field(None, gt=0)
 
 
@@ -75,15 +75,15 @@ Mission = Annotated[SourceSeeking | LevelCurve, Field(discriminator="kind")]
 class PerceptionConfig(StrictModel):
     """ε of eq:fastoriginal: the Oja flow runs τ = dt/ε per control step."""
 
-    epsilon: float = Field(0.01, gt=0)
+    epsilon: float = Field(CoreParams.epsilon, gt=0)
 
 
 class FormationConfig(StrictModel):
     """kf and d of eq:controllawmodified/eq:formation; axes q (v_i,q) and optionally n."""
 
-    gain: float = Field(0.0, ge=0)
-    spacing_m: float = Field(1.0, gt=0)
-    axes: tuple[Literal["q", "n"], ...] = ("q",)
+    gain: float = Field(CoreParams.formation_gain, ge=0)
+    spacing_m: float = Field(CoreParams.formation_spacing_m, gt=0)
+    axes: tuple[Literal["q", "n"], ...] = CoreParams.formation_axes
 
     @model_validator(mode="after")
     def _distinct_axes(self) -> FormationConfig:
@@ -136,8 +136,8 @@ FilterConfig = Annotated[NoFilter | KalmanFilterConfig, Field(discriminator="kin
 class SpeedLimitConfig(StrictModel):
     """|u| bound keeping direction; see onboard.core.control.limit_speed for the profiles."""
 
-    max_speed_mps: float | None = Field(None, gt=0)
-    profile: Literal["clamp", "tanh"] = "clamp"
+    max_speed_mps: float | None = Field(CoreParams.max_speed_mps, gt=0)
+    profile: Literal["clamp", "tanh"] = CoreParams.speed_limit_profile
 
 
 Strategy = Literal["active_perception", "oracle_gradient", "cooperative_gradient",

@@ -10,7 +10,7 @@
         └── CorruptLogError    a record is damaged (bad CRC, bad length, undecodable chunk)
 
 A LogReadError is raised only after everything readable has been yielded, so a damaged
-file still gives its intact part (STYLE.md: one failure is reported, not fatal).
+file still gives its intact part (docs/design.md: one failure is reported, not fatal).
 """
 
 from __future__ import annotations

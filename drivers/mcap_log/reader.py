@@ -3,8 +3,9 @@
 A recording that ended cleanly has a summary (schemas, channels, chunk index) at its end,
 and the indexed reader uses it to give the messages in log-time order. A recording whose
 writer was killed, or a file cut short by a copy, has no summary: the indexed reader fails
-on it (FIELD_NOTES.md), so this reader falls back to reading records from the start
-(mcap's NonSeekingReader), keeping every complete chunk, and stops at the damage.
+on it (docs/recordings.md, "Loss on a kill"), so this reader falls back to reading records
+from the start (mcap's NonSeekingReader), keeping every complete chunk, and stops at the
+damage.
 
 Whatever happens, every readable message is yielded first; then, if the file was damaged,
 a LogReadError subclass says how (NotMcapError, TruncatedLogError, CorruptLogError) and how

@@ -7,7 +7,7 @@ the recorder's UNIX time of receipt, publish time the sender's; both in nanoseco
 MCAP convention.
 
 Bounded loss. The mcap writer keeps messages in memory until a chunk fills (1 MiB by
-default): a killed writer at 1000 msg/s had written nothing at all (FIELD_NOTES.md), and at
+default): a killed writer at 1000 msg/s had written nothing at all (measured here), and at
 1 msg/s a chunk takes hours to fill. Chunks are therefore closed on size *and* on time:
 ``Writer.flush()`` (mcap >= 1.6, hence the pin) finishes the chunk in progress and
 flushes the stream, and this wrapper calls it when the oldest message in the open chunk

@@ -5,7 +5,7 @@
     swarm/<swarm_id>/<robot_id>/event      monitoring: health events and warnings
     swarm/<swarm_id>/alive/<robot_id>      liveliness token: present while the agent runs
 
-The communication-free strategy (ALGORITHM.md) lets agents share geometry only, so the
+The communication-free strategy (docs/algorithm.md) lets agents share geometry only, so the
 split is in the key space itself: an agent's subscription is ``swarm/<swarm_id>/*/pose``,
 which cannot match a monitoring key. Liveliness tokens live under their own ``alive``
 segment, which is therefore reserved and cannot be a robot id.

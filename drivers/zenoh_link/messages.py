@@ -3,7 +3,7 @@
 Three message types, one per topic of keys.py:
 
 - PoseMessage: a robot's own position and velocity in the swarm's shared frame (x = north,
-  y = east, metres). The only inter-agent information of the strategy (ALGORITHM.md).
+  y = east, metres). The only inter-agent information of the strategy (docs/algorithm.md).
 - TelemetryMessage: what the robot measured and decided (z, the filter, the body frame
   q/n and λ, the setpoint, the loop's health, the autopilot's state). Monitoring only; no
   agent ever subscribes to it.

@@ -1,6 +1,6 @@
 """The neighbour tracker: other robots' poses from Zenoh, as the relative positions r_j − r_i.
 
-This is the agent's only input from other agents (ALGORITHM.md: geometry only). It
+This is the agent's only input from other agents (docs/algorithm.md: geometry only). It
 subscribes to ``swarm/<swarm_id>/*/pose`` and to the swarm's liveliness tokens, and nothing
 else: telemetry and events cannot reach it, by construction of the key space.
 

@@ -1,7 +1,7 @@
 """Neighbour policies: which of the visible robots are the agent's neighbours N_i.
 
 The paper runs the strategy over complete graphs, static incomplete graphs and dynamic ones
-such as "the 3 closest agents at each instant" (ALGORITHM.md). On robots the graph is what
+such as "the 3 closest agents at each instant" (docs/algorithm.md). On robots the graph is what
 each agent chooses from the poses it currently receives, so the policy is a small pure
 function over those candidates, configured once:
 

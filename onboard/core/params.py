@@ -6,7 +6,7 @@ onboard.core.tick and onboard.core.estimation re-export these names.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Literal
 
 SpeedLimitProfile = Literal["clamp", "tanh"]
@@ -47,8 +47,11 @@ class CoreParams:
     stop_below_z: source-seeking termination z_i < z̄ (None: never stop).
     measurement: "field" (reading is z) or "inverse_intensity" (reading is I, z = 1/I).
     saturation: readings at or above it are unusable (inverse_intensity only).
-    filter: Kalman filter parameters, or None to use each reading as it is (the paper's
-        noiseless setting; a missing sample then holds the agent for that step).
+    filter: Kalman filter parameters, or None (the default) to use each reading as it is
+        (the paper's noiseless setting; a missing sample then holds the agent for that step).
+
+    These defaults are the only ones: onboard.config's ControllerConfig takes its defaults
+    from here, so a robot's config, a scenario and the core agree on what "unset" means.
     """
 
     k1: float = 1.0
@@ -63,4 +66,4 @@ class CoreParams:
     stop_below_z: float | None = None
     measurement: MeasurementKind = "field"
     saturation: float | None = None
-    filter: FilterParams | None = field(default_factory=FilterParams)
+    filter: FilterParams | None = None

@@ -1,7 +1,7 @@
 """Geometry only, proven at the agent: a flood of other robots' telemetry changes no setpoint.
 
 The strategy is communication-free: an agent may use its neighbours' positions and nothing
-else (ALGORITHM.md). Here a real Agent, with a real NeighbourTracker in a real Zenoh session,
+else (docs/algorithm.md). Here a real Agent, with a real NeighbourTracker in a real Zenoh session,
 flies the same scripted mission twice against a second Zenoh peer (127.0.0.1, free port,
 multicast and gossip scouting off) that publishes the neighbours' poses. In the second run the
 peer also floods the neighbours' monitoring keys with telemetry and events carrying random

@@ -1,4 +1,4 @@
-"""Consequences of the speed limit, tested rather than assumed away (ALGORITHM.md).
+"""Consequences of the speed limit, tested rather than assumed away (docs/algorithm.md).
 
 The swarm turns only because agents move along n at different speeds. Where every robot is
 saturated those speeds are equal: with the hard clamp the shape stops rotating and the swarm
