@@ -55,8 +55,7 @@ from drivers.zenoh_link.policy import select_neighbours
 from onboard.interfaces import NeighbourOffset, Pose2D
 
 if TYPE_CHECKING:
-    # The schema lives with the agent's config (onboard.agent_config); only its type is used.
-    from onboard.agent_config import MotionCapture
+    from drivers.mocap_config import MotionCapture
 
 _LOG = logging.getLogger(__name__)
 

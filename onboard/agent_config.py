@@ -37,6 +37,7 @@ from pydantic import Field, field_validator, model_validator
 
 from drivers.light.config import LIGHT_SENSOR_CONFIG
 from drivers.mavlink.config import MavlinkConfig
+from drivers.mocap_config import MotionCapture
 from drivers.zenoh_link.config import ZenohConfig
 from drivers.zenoh_link.keys import validate_id
 from drivers.zenoh_link.policy import AllVisible, NeighbourPolicy
@@ -76,23 +77,6 @@ class ZenohPoses(StrictModel):
     frame_id: str = "swarm"
     require_liveliness: bool = True
     plausibility: PosePlausibility = Field(default_factory=PosePlausibility)
-
-
-class MotionCapture(StrictModel):
-    """Neighbours' positions straight from a motion-capture system (``motioncapture`` package).
-
-    Each robot is a rigid body named by its robot id; this robot's own body gives r_i.
-    """
-
-    kind: Literal["motion_capture"] = "motion_capture"
-    system: Literal["vicon", "optitrack", "qualisys", "vrpn", "mock"]
-    hostname: str | None = None
-    options: dict[str, str] = Field(default_factory=dict)
-    max_pose_age_s: float = Field(0.5, gt=0)
-    neighbours: NeighbourPolicy = Field(default_factory=AllVisible)
-    frame: Literal["enu", "ned"] = Field(
-        "enu", description="axes of the mocap world frame; converted to north/east"
-    )
 
 
 class Rates(StrictModel):

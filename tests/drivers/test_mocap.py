@@ -29,8 +29,9 @@ from drivers.mocap import (
     split_host_port,
     to_north_east,
 )
+from drivers.mocap_config import MotionCapture
 from drivers.zenoh_link.policy import ExplicitIds, KNearest
-from onboard.agent_config import MotionCapture, load_agent_config
+from onboard.agent_config import load_agent_config
 from onboard.interfaces import NeighbourOffset, Pose2D
 
 pytestmark = pytest.mark.timeout(30)
