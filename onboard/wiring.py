@@ -14,10 +14,10 @@ import logging
 import math
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 from drivers.mavlink.driver import MavlinkDriver, SystemClock
 from drivers.mavlink.errors import FenceUploadError
@@ -42,8 +42,19 @@ from onboard.blackbox import (
     tick_record,
 )
 from onboard.core import flag_names
-from onboard.interfaces import LightSensor, OwnPoseSource, Pose2D, RelativePositionSource
+from onboard.interfaces import (
+    LightSensor,
+    OwnPoseSource,
+    Pose2D,
+    RelativePositionSource,
+    RobotOffsetSource,
+)
 from onboard.safety import SafetyFilter
+
+if TYPE_CHECKING:
+    import zenoh
+
+    from drivers.zenoh_link.messages import LinkState
 
 log = logging.getLogger("onboard.wiring")
 
@@ -80,7 +91,11 @@ class MavlinkAutopilot:
         self.driver.hold()
 
 
-def start_trigger(start: StartConfig, go: threading.Event | None = None) -> Any:
+StartTrigger = Callable[[AutopilotStatus], bool]
+"""Whether the agent may take control now (Agent's ``take_control_when``)."""
+
+
+def start_trigger(start: StartConfig, go: threading.Event | None = None) -> StartTrigger:
     """When to take control (issue: the pilot's or the crew's explicit go).
 
     ``go`` is the crew's go for trigger ``signal`` (set by the SIGUSR1 handler of
@@ -102,6 +117,12 @@ class NeighbourHealth(Protocol):
     def refusal_counts(self) -> dict[str, int]: ...
 
     def duplicate_ids(self, now_s: float) -> frozenset[str]: ...
+
+
+class NeighbourSource(RelativePositionSource, RobotOffsetSource, NeighbourHealth, Protocol):
+    """What a relative-position source is to the agent and its recorder: N_i's offsets,
+    every tracked robot for the safety filter, and what it refused (NeighbourTracker over
+    Zenoh, MotionCaptureNeighbours); mypy checks both against it at the factory."""
 
 
 class TrafficLogHealth(Protocol):
@@ -259,9 +280,10 @@ def _finite(value: float) -> float | None:
     return value if math.isfinite(value) else None
 
 
-def _link_state(state: str) -> Any:
+def _link_state(state: str) -> LinkState:
     """The MAVLink driver's link state in the wire's words."""
-    return {"connected": "ok", "lost": "lost"}.get(state, "unknown")
+    words: dict[str, LinkState] = {"connected": "ok", "lost": "lost"}
+    return words.get(state, "unknown")
 
 
 @dataclass
@@ -295,7 +317,7 @@ def open_tlog(config: AgentConfig, stack: contextlib.ExitStack
 
 
 def open_light_sensor_for(config: AgentConfig, own_pose: OwnPoseSource,
-                          clock: SystemClock) -> Any:
+                          clock: SystemClock) -> contextlib.AbstractContextManager[LightSensor]:
     sensor = config.light_sensor
     if getattr(sensor, "kind", None) == "simulated":
         from sim_hil.simulated_sensor import SimulatedLightSensor
@@ -306,8 +328,9 @@ def open_light_sensor_for(config: AgentConfig, own_pose: OwnPoseSource,
     return open_light_sensor(sensor, clock.monotonic)
 
 
-def open_relative_positions(config: AgentConfig, session: Any,
-                            own_pose: OwnPoseSource) -> Any:
+def open_relative_positions(config: AgentConfig, session: zenoh.Session,
+                            own_pose: OwnPoseSource
+                            ) -> contextlib.AbstractContextManager[NeighbourSource]:
     source = config.relative_positions
     if isinstance(source, MotionCapture):
         from drivers.mocap import MotionCaptureNeighbours
