@@ -7,6 +7,7 @@ drivers have their own tests against real SITL vehicles and Zenoh peers).
 import math
 import threading
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import pytest
@@ -14,8 +15,15 @@ import pytest
 from onboard.agent import Agent, AutopilotStatus, TickRecord
 from onboard.blackbox import config_record, tick_record
 from onboard.core import CoreParams
-from onboard.interfaces import LightReading, NeighbourOffset, Pose2D
+from onboard.interfaces import (
+    LightReading,
+    LightSensor,
+    NeighbourOffset,
+    Pose2D,
+    RelativePositionSource,
+)
 from onboard.reexecute import reexecute
+from onboard.safety import SafetyFilter
 
 PARAMS = CoreParams(k1=1.0, filter=None, max_speed_mps=1.0)
 
@@ -101,14 +109,26 @@ class Outputs:
         self.events.append(code)
 
 
-def make_agent(params: CoreParams = PARAMS, **parts: object) -> tuple[Agent, dict[str, object]]:
-    p: dict[str, object] = {"light": Lamp([2.0, 2.1, 1.9]), "own_pose": Pose(),
-                            "neighbours": Neighbours(), "autopilot": Autopilot(),
-                            "clock": StepClock(), "outputs": Outputs()}
-    p.update(parts)
+@dataclass
+class Rig:
+    """The stand-ins around the agent under test, typed: a test reads them as they are."""
+
+    light: LightSensor = field(default_factory=lambda: Lamp([2.0, 2.1, 1.9]))
+    own_pose: Pose = field(default_factory=Pose)
+    neighbours: RelativePositionSource = field(default_factory=Neighbours)
+    autopilot: Autopilot = field(default_factory=Autopilot)
+    clock: StepClock = field(default_factory=StepClock)
+    outputs: Outputs = field(default_factory=Outputs)
+
+
+def make_agent(params: CoreParams = PARAMS, *, safety: SafetyFilter | None = None,
+               **parts: Any) -> tuple[Agent, Rig]:
+    """A real Agent on the stand-ins; ``parts`` replace Rig's (by field name)."""
+    rig = Rig(**parts)
     agent = Agent(robot_id="a", params=params, initial_heading=(0.0, 1.0), control_hz=10.0,
-                  **p)  # type: ignore[arg-type]
-    return agent, p
+                  light=rig.light, own_pose=rig.own_pose, neighbours=rig.neighbours,
+                  autopilot=rig.autopilot, clock=rig.clock, outputs=rig.outputs, safety=safety)
+    return agent, rig
 
 
 def test_streams_the_core_setpoint_when_all_is_well() -> None:
@@ -116,8 +136,8 @@ def test_streams_the_core_setpoint_when_all_is_well() -> None:
     assert agent.tick(0.0).sent == "hold:starting"  # takes control, starts the mission
     record = agent.tick(0.1)
     assert record.sent == "velocity"
-    ap = p["autopilot"]
-    assert ap.sent[-1][0] == "v"  # type: ignore[attr-defined]
+    ap = p.autopilot
+    assert ap.sent[-1][0] == "v"
     assert math.hypot(*record.setpoint_sent) > 0
     np.testing.assert_allclose(record.setpoint_sent, record.output.setpoint[0])
 
@@ -126,7 +146,7 @@ def test_holds_when_the_autopilot_link_is_lost_and_sends_nothing() -> None:
     agent, p = make_agent(autopilot=Autopilot(link="lost", controlled=False))
     record = agent.tick(0.0)
     assert record.sent == "hold:autopilot_lost"
-    assert p["autopilot"].sent == []  # type: ignore[attr-defined]
+    assert p.autopilot.sent == []
 
 
 def test_holds_without_own_pose_or_neighbours() -> None:
@@ -134,7 +154,7 @@ def test_holds_without_own_pose_or_neighbours() -> None:
     assert agent.tick(0.0).sent == "hold:no_own_pose"
     agent, p = make_agent(neighbours=Neighbours([]))
     assert agent.tick(0.0).sent == "hold:no_neighbours"
-    assert p["autopilot"].sent[-1] == ("hold", 0.0, 0.0)  # type: ignore[attr-defined]
+    assert p.autopilot.sent[-1] == ("hold", 0.0, 0.0)
 
 
 def test_waits_for_the_start_trigger_before_taking_control() -> None:
@@ -144,7 +164,7 @@ def test_waits_for_the_start_trigger_before_taking_control() -> None:
     assert agent.tick(0.0).sent == "hold:autopilot_not_in_control"
     armed.set()
     assert agent.tick(0.1).sent == "hold:starting"  # inputs from before the mode change
-    assert "control_taken" in p["outputs"].events  # type: ignore[attr-defined]
+    assert "control_taken" in p.outputs.events
     record = agent.tick(0.2)
     assert record.sent == "velocity"
     assert record.core_started
@@ -183,7 +203,7 @@ def test_run_keeps_the_rate_and_counts_overruns() -> None:
 
     def slow_tick(now_s: float) -> TickRecord:
         record = original(now_s)
-        if len(p["outputs"].ticks) == 5:  # type: ignore[attr-defined]
+        if len(p.outputs.ticks) == 5:
             clock.now += 0.35  # the tick at 0.4 s ends at 0.75 s: 0.5 and 0.6 never start
         return record
 
@@ -211,7 +231,7 @@ def test_black_box_records_reexecute_exactly() -> None:
     for k in range(20):
         agent.tick(0.1 * k + 0.01 * (k % 3))  # jittery periods: dt is logged
     config = config_record("a", PARAMS, (0.0, 1.0), 10.0)
-    ticks = [tick_record("a", r) for r in p["outputs"].ticks]  # type: ignore[attr-defined]
+    ticks = [tick_record("a", r) for r in p.outputs.ticks]
     result = reexecute("a", config, ticks)
     assert result.ticks == 20
     assert result.exact, result
@@ -251,8 +271,8 @@ class Robots:
         return list(self.offsets)
 
 
-def safe_agent(**parts: object) -> tuple[Agent, dict[str, object]]:
-    from onboard.safety import SafetyFilter, SafetyParams
+def safe_agent(**parts: Any) -> tuple[Agent, Rig]:
+    from onboard.safety import SafetyParams
 
     safety = SafetyFilter(SafetyParams(min_separation_m=0.5, fence=ROOM, fence_margin_m=0.3,
                                        barrier_rate_hz=2.0, max_speed_mps=1.0))
@@ -275,7 +295,7 @@ def test_the_safety_filter_keeps_clear_of_a_robot_outside_the_sensing_graph() ->
     assert record.safety.nearest_robot_m == pytest.approx(0.55)
     closing = float(np.dot(record.setpoint_sent, direction))
     assert closing <= 0.5 * 2.0 * (0.55 - 0.5) + 1e-9
-    sent = p["autopilot"].sent[-1]  # type: ignore[attr-defined]
+    sent = p.autopilot.sent[-1]
     assert sent[0] == "v"
     assert (sent[1], sent[2]) == record.setpoint_sent
 
@@ -288,7 +308,7 @@ def test_a_holding_core_still_moves_out_of_the_way_of_a_robot_too_close() -> Non
     assert record.output.holding[0]
     assert record.sent == "velocity"
     assert record.setpoint_sent[0] < 0
-    assert "safety" in p["outputs"].events  # type: ignore[attr-defined]  # too_close began
+    assert "safety" in p.outputs.events  # too_close began
 
 
 def test_outside_the_fence_the_agent_holds_and_says_so() -> None:
@@ -298,13 +318,13 @@ def test_outside_the_fence_the_agent_holds_and_says_so() -> None:
     assert record.sent == "hold:fence_breach"
     assert record.safety is not None
     assert record.safety.fence_clearance_m == pytest.approx(-0.4)
-    assert p["autopilot"].sent[-1] == ("hold", 0.0, 0.0)  # type: ignore[attr-defined]
-    assert "fence_breach" in p["outputs"].events  # type: ignore[attr-defined]
+    assert p.autopilot.sent[-1] == ("hold", 0.0, 0.0)
+    assert "fence_breach" in p.outputs.events
     # Back inside: the event says it ended, the mission goes on.
-    p["own_pose"].pose = Pose2D(0.0, 0.0, 0.0, 0.0, 0.0)  # type: ignore[attr-defined]
-    events = len(p["outputs"].events)  # type: ignore[attr-defined]
+    p.own_pose.pose = Pose2D(0.0, 0.0, 0.0, 0.0, 0.0)
+    events = len(p.outputs.events)
     assert agent.tick(0.2).sent == "velocity"
-    assert "safety" in p["outputs"].events[events:]  # type: ignore[attr-defined]
+    assert "safety" in p.outputs.events[events:]
     record = agent.tick(0.3)
     assert tick_record("a", record)["safety"]["flags"] == []
 
