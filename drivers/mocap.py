@@ -230,7 +230,7 @@ class MotionCaptureNeighbours:
                 raise MotionCaptureError(
                     config.system, config.hostname,
                     "the motioncapture package is not installed (pip install "
-                    "'swarm-seek[hardware]')") from exc
+                    "'.[hardware]' in the checkout, or the wheelhouse's)") from exc
             connect = motioncapture.connect
         try:
             return connect(config.system, options)

@@ -136,7 +136,8 @@ class DaskExecutor:
             from distributed import Client
         except ImportError as exc:
             raise ExecutorError(
-                "--scheduler needs Dask distributed: pip install 'swarm-seek[dask]'") from exc
+                "--scheduler needs Dask distributed: pip install '.[dask]' in the checkout"
+            ) from exc
         try:
             self._client = Client(self.address, timeout=self.connect_timeout_s)
         except (OSError, TimeoutError) as exc:
