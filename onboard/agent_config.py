@@ -23,9 +23,10 @@
     start: {trigger: immediate}              # or {trigger: armed} / {trigger: mode, mode: GUIDED}
                                              # or {trigger: flag}: swarm agent --go
 
-A ``kind:`` key selects each implementation. Hardware kinds are validated by their driver's
-schema; ``light_sensor.kind: simulated`` is validated by sim_hil's, imported only when a
-config asks for it (a robot never loads the simulator).
+A ``kind:`` key selects each implementation. A light sensor's kind is looked up in the
+registry of light sensors (onboard/light_sensors.py: the ``swarm.light_sensors`` entry
+points): the chips are validated by drivers.light's schema, ``simulated`` by sim_hil's,
+loaded only when a config asks for it (a robot's never does).
 """
 
 from __future__ import annotations
@@ -51,6 +52,7 @@ from onboard.config import (
     load_document,
     validate_document,
 )
+from onboard.light_sensors import light_sensor_kind
 
 Vector2 = tuple[float, float]
 
@@ -234,13 +236,14 @@ class AgentConfig(StrictModel):
     def _light_sensor(cls, value: Any) -> Any:
         if isinstance(value, StrictModel):
             return value
-        if isinstance(value, dict) and value.get("kind") == "simulated":
-            from sim_hil.simulated_sensor import SimulatedLightSensorConfig
-
-            return SimulatedLightSensorConfig.model_validate(value)
+        kind = value.get("kind") if isinstance(value, dict) else None
+        registered = light_sensor_kind(kind) if isinstance(kind, str) else None
         # A ValidationError raised here is nested by pydantic under light_sensor, each
-        # problem keeping its key (light_sensor.address).
-        return LIGHT_SENSOR_CONFIG.validate_python(value)
+        # problem keeping its key (light_sensor.address); a kind no package registers gets
+        # the I2C kinds' own error (which kinds there are).
+        if registered is None:
+            return LIGHT_SENSOR_CONFIG.validate_python(value)
+        return registered.validate(value)
 
 
 def parse_agent_config(document: dict[str, Any], source: str = "agent config") -> AgentConfig:

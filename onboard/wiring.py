@@ -49,6 +49,7 @@ from onboard.interfaces import (
     RelativePositionSource,
     RobotOffsetSource,
 )
+from onboard.light_sensors import installed_kinds, light_sensor_kind
 from onboard.safety import SafetyFilter
 
 if TYPE_CHECKING:
@@ -318,14 +319,13 @@ def open_tlog(config: AgentConfig, stack: contextlib.ExitStack
 
 def open_light_sensor_for(config: AgentConfig, own_pose: OwnPoseSource,
                           clock: SystemClock) -> contextlib.AbstractContextManager[LightSensor]:
-    sensor = config.light_sensor
-    if getattr(sensor, "kind", None) == "simulated":
-        from sim_hil.simulated_sensor import SimulatedLightSensor
-
-        return contextlib.nullcontext(SimulatedLightSensor(sensor, own_pose, clock.monotonic))
-    from drivers.light.factory import open_light_sensor
-
-    return open_light_sensor(sensor, clock.monotonic)
+    """The configured sensor, opened by the package that registers its kind."""
+    kind = config.light_sensor.kind
+    registered = light_sensor_kind(kind)
+    if registered is None:  # validated with it moments ago: only an uninstall gets here
+        raise LookupError(f"light_sensor.kind {kind!r}: no installed package registers it "
+                          f"(registered: {', '.join(installed_kinds()) or 'none'})")
+    return registered.open(config.light_sensor, own_pose, clock.monotonic)
 
 
 def open_relative_positions(config: AgentConfig, session: zenoh.Session,

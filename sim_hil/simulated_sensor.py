@@ -12,6 +12,7 @@ Robotarium's projected fields were read.
 
 from __future__ import annotations
 
+import contextlib
 import math
 from collections.abc import Callable
 from typing import Literal
@@ -20,7 +21,8 @@ import numpy as np
 from pydantic import Field
 
 from onboard.config import StrictModel
-from onboard.interfaces import LightReading, OwnPoseSource
+from onboard.interfaces import LightReading, LightSensor, OwnPoseSource
+from onboard.light_sensors import LightSensorKind
 from sim_hil.fields import make_field
 from sim_hil.scenario import FieldConfig, SensingConfig
 from sim_hil.sensing import SimulatedSensing
@@ -63,3 +65,12 @@ class SimulatedLightSensor:
 
     def close(self) -> None:
         return None
+
+
+def _open(config: SimulatedLightSensorConfig, own_pose: OwnPoseSource,
+          clock: Callable[[], float]) -> contextlib.AbstractContextManager[LightSensor]:
+    return contextlib.nullcontext(SimulatedLightSensor(config, own_pose, clock))
+
+
+SIMULATED = LightSensorKind(validate=SimulatedLightSensorConfig.model_validate, open=_open)
+"""``light_sensor.kind: simulated``, registered as a ``swarm.light_sensors`` entry point."""
