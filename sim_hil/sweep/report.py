@@ -43,7 +43,9 @@ def wilson_interval(successes: int, runs: int, z: float = Z_95) -> tuple[float, 
     z2n = z * z / runs
     centre = (p + z2n / 2) / (1 + z2n)
     half = z / (1 + z2n) * math.sqrt(p * (1 - p) / runs + z2n / (4 * runs))
-    return max(0.0, centre - half), min(1.0, centre + half)
+    # The bounds hold p̂ itself: at 0 or n successes one equals it up to rounding (1e-17 off),
+    # and an error bar of -1e-17 makes matplotlib refuse the report's figure.
+    return max(0.0, min(p, centre - half)), min(1.0, max(p, centre + half))
 
 
 @dataclass(frozen=True)
@@ -133,7 +135,19 @@ def _numeric(values: list[str]) -> list[float] | None:
         return None
 
 
+MAX_LABELLED_POINTS = 12  # beyond this, or with long labels, ticks give the point number
+MAX_LABEL_CHARS = 40
+
+
 def _label_points(ax: Axes, summaries: list[PointSummary], xlabel: str) -> None:
+    if (len(summaries) > MAX_LABELLED_POINTS
+            or any(len(s.label) > MAX_LABEL_CHARS for s in summaries)):
+        # Values that would not fit under the axis: the report's table names each point.
+        every = math.ceil(len(summaries) / 24)  # at most 24 numbers under the axis
+        ax.set_xticks(range(0, len(summaries), every),
+                      [str(s.point) for s in summaries[::every]], fontsize="small")
+        ax.set_xlabel(f"{xlabel} (its values: the table of report.md)")
+        return
     ax.set_xticks(range(len(summaries)), [s.label for s in summaries],
                   rotation=30 if len(summaries) > 3 else 0, ha="right" if len(summaries) > 3
                   else "center", fontsize="small")

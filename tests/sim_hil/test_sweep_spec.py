@@ -106,6 +106,15 @@ def test_wilson_interval_matches_worked_values(successes: int, runs: int, low: f
     assert wilson_interval(successes, runs) == pytest.approx((low, high), abs=1e-4)
 
 
+@pytest.mark.parametrize("runs", range(1, 41))
+def test_wilson_interval_holds_the_rate_at_none_and_all(runs: int) -> None:
+    # 0/7 and 10/10 came out 1e-17 beyond the rate, which made the report's error bars
+    # negative and matplotlib refuse the figure of a finished sweep.
+    for successes in (0, runs):
+        low, high = wilson_interval(successes, runs)
+        assert low <= successes / runs <= high
+
+
 def test_wilson_interval_refuses_impossible_counts() -> None:
     with pytest.raises(ValueError, match="successes"):
         wilson_interval(4, 3)
