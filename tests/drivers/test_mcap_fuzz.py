@@ -20,6 +20,8 @@ from hypothesis import strategies as st
 from drivers.mcap_log.errors import LogReadError, NotMcapError, TruncatedLogError
 from drivers.mcap_log.reader import MCAP_MAGIC, read_log
 from drivers.mcap_log.writer import ChannelSchema, McapLogWriter
+from onboard.blackbox import core_params_to_json
+from onboard.core import CoreParams
 from onboard.reexecute import ReexecutionError, reexecute
 
 SCHEMA = ChannelSchema("swarm_seek.BlackBoxTick", b'{"type": "object"}')
@@ -67,11 +69,18 @@ def test_a_killed_writers_file_cut_anywhere_is_truncated(cut: int) -> None:
 
 
 @FUZZ
-@given(flips=st.lists(st.tuples(st.integers(min_value=0, max_value=len(CLEAN) - 1),
-                                st.integers(min_value=1, max_value=255)),
-                      min_size=1, max_size=8))
+@given(
+    flips=st.lists(
+        st.tuples(
+            st.integers(min_value=0, max_value=len(CLEAN) - 1),
+            st.integers(min_value=1, max_value=255),
+        ),
+        min_size=1,
+        max_size=8,
+    )
+)
 def test_bytes_flipped_anywhere_give_a_named_problem_or_intact_data(
-    flips: list[tuple[int, int]]
+    flips: list[tuple[int, int]],
 ) -> None:
     data = bytearray(CLEAN)
     for offset, mask in flips:
@@ -91,21 +100,33 @@ def test_arbitrary_record_payloads_come_back_byte_for_byte(payloads: list[bytes]
 
 
 json_values = st.recursive(
-    st.none() | st.booleans() | st.integers() | st.text(max_size=8)
+    st.none()
+    | st.booleans()
+    | st.integers()
+    | st.text(max_size=8)
     | st.floats(allow_nan=True, allow_infinity=True),
-    lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=6), inner,
-                                                               max_size=3),
+    lambda inner: (
+        st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=6), inner, max_size=3)
+    ),
     max_leaves=10,
 )
-CONFIG: dict[str, Any] = {"version": 1, "robot_id": "r1", "initial_heading": [1.0, 0.0],
-                          "core_params": {}}
-TICK: dict[str, Any] = {"t_s": 0.0, "dt_s": 0.05, "reading": {"lux": 1.0, "status": "ok",
-                        "timestamp_s": 0.0}, "neighbours": [], "core": {"setpoint": [0.0, 0.0]}}
+CONFIG: dict[str, Any] = {
+    "version": 1,
+    "robot_id": "r1",
+    "initial_heading": [1.0, 0.0],
+    "core_params": core_params_to_json(CoreParams()),  # every key: an older record's gap fails
+}
+TICK: dict[str, Any] = {
+    "t_s": 0.0,
+    "dt_s": 0.05,
+    "reading": {"lux": 1.0, "status": "ok", "timestamp_s": 0.0},
+    "neighbours": [],
+    "core": {"setpoint": [0.0, 0.0]},
+}
 
 
 @FUZZ
-@given(field=st.sampled_from(["t_s", "dt_s", "reading", "neighbours", "core"]),
-       value=json_values)
+@given(field=st.sampled_from(["t_s", "dt_s", "reading", "neighbours", "core"]), value=json_values)
 def test_reexecution_of_a_mutated_tick_raises_only_its_own_error(field: str, value: Any) -> None:
     tick = {**TICK, field: value}
     try:
