@@ -37,8 +37,10 @@ def main() -> None:
     swarm = [sys.executable, "-m", "onboard.cli"]
     for extra in (["--help"], *([name, "--help"] for name in sorted(COMMAND_SUMMARIES))):
         seconds = wall_s([*swarm, *extra], args.runs)
-        print(f"swarm {' '.join(extra):<18} {seconds * 1000:7.0f} ms  ({seconds / python:.1f}x "
-              "python's start)")
+        print(
+            f"swarm {' '.join(extra):<18} {seconds * 1000:7.0f} ms  ({seconds / python:.1f}x "
+            "python's start)"
+        )
 
 
 if __name__ == "__main__":

@@ -29,8 +29,9 @@ REPO = Path(__file__).resolve().parents[1]
 
 def timed_lines(argv: list[str], env: dict[str, str]) -> list[tuple[float, str]]:
     start = time.monotonic()
-    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            env=env, cwd=REPO)
+    proc = subprocess.Popen(
+        argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env, cwd=REPO
+    )
     lines: list[tuple[float, str]] = []
     assert proc.stdout is not None
     for line in proc.stdout:
@@ -55,8 +56,10 @@ def summarise(label: str, lines: list[tuple[float, str]]) -> None:
 
     print(f"{label}:")
     print(f"  first line          {show(lines[0][0] if lines else None)}")
-    print(f"  warm-up done        {show(first(lines, 'starting the SITL vehicles'))}"
-          f"   {'; '.join(compiled) or 'nothing compiled'}")
+    print(
+        f"  warm-up done        {show(first(lines, 'starting the SITL vehicles'))}"
+        f"   {'; '.join(compiled) or 'nothing compiled'}"
+    )
     print(f"  agents ready        {show(first(lines, 'agents ready'))} (first) ")
     print(f"  swarm flying        {show(flying)}")
     print(f"  longest silence     {show(max(gaps) if gaps else None)}")
@@ -70,8 +73,17 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as cache, tempfile.TemporaryDirectory() as out:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache)
         for label in ("cold cache (first run)", "warm cache (next run)"):
-            run = [*swarm, "sitl", "--headless", args.scenario, "--duration", "8",
-                   "--no-stop-at-goal", "--out", str(Path(out) / label.split()[0])]
+            run = [
+                *swarm,
+                "sitl",
+                "--headless",
+                args.scenario,
+                "--duration",
+                "8",
+                "--no-stop-at-goal",
+                "--out",
+                str(Path(out) / label.split()[0]),
+            ]
             summarise(label, timed_lines(run, env))
     with tempfile.TemporaryDirectory() as cache:
         lines = timed_lines([*swarm, "warmup"], dict(os.environ, NUMBA_CACHE_DIR=cache))

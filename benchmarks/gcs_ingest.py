@@ -107,8 +107,11 @@ def raw_writer_rate(directory: Path, count: int) -> tuple[float, int]:
 # A queued sample as the ingest's subscriber callback makes it (groundstation.ingest._Item).
 Item = tuple[str, float, int, str, bytes]
 PIPELINE_TARGET_HZ = 50_000.0
-STATION_VIEWS = {"none": "views off", "table": "terminal table on",
-                 "table+rerun": "terminal table + rerun view"}
+STATION_VIEWS = {
+    "none": "views off",
+    "table": "terminal table on",
+    "table+rerun": "terminal table + rerun view",
+}
 
 
 def ingest_items(count: int, robots: int) -> list[Item]:
@@ -157,7 +160,7 @@ def pipeline_rate(directory: Path, items: list[Item], reference: bool) -> Rate:
                 reference_process(state, recording, item)
         else:  # in the batches the ingest thread takes off its queue
             for start in range(0, len(items), BATCH_SIZE):
-                ingest.process_batch(items[start:start + BATCH_SIZE])
+                ingest.process_batch(items[start : start + BATCH_SIZE])
         elapsed, elapsed_cpu = time.perf_counter() - started, time.thread_time() - started_cpu
     summary = recording.summary()
     assert summary["complete"], summary
@@ -192,7 +195,10 @@ def station_pipeline_rate(directory: Path, items: list[Item], views: str) -> Rat
             output = stack.enter_context(rerun_recording("bench", out / "view.rrd", False))
             view = SwarmRerunView(output.recording)
         station = GroundStation(
-            StationSettings(swarm_id=SWARM_ID), session, recording, console=console,
+            StationSettings(swarm_id=SWARM_ID),
+            session,
+            recording,
+            console=console,
             rerun_view=view,
         )
         runner = threading.Thread(target=station.run, daemon=True)
@@ -350,12 +356,18 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=10.0)
     parser.add_argument("--robots", type=int, default=100)
     parser.add_argument("--rate-hz", type=float, default=50.0)
-    parser.add_argument("--messages", type=int, default=100_000,
-                        help="messages fed to the pipeline figures (2 and 3)")
-    parser.add_argument("--rounds", type=int, default=3,
-                        help="rounds of figure 3, the best of each kind kept")
-    parser.add_argument("--pipeline-only", action="store_true",
-                        help="figures 1-3 only, no Zenoh publisher process")
+    parser.add_argument(
+        "--messages",
+        type=int,
+        default=100_000,
+        help="messages fed to the pipeline figures (2 and 3)",
+    )
+    parser.add_argument(
+        "--rounds", type=int, default=3, help="rounds of figure 3, the best of each kind kept"
+    )
+    parser.add_argument(
+        "--pipeline-only", action="store_true", help="figures 1-3 only, no Zenoh publisher process"
+    )
     parser.add_argument("--publisher", nargs=4, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.publisher:
@@ -368,15 +380,21 @@ def main() -> None:
         raw_hz, size = raw_writer_rate(directory, 100_000)
         print(f"raw mcap writer (drivers.mcap_log, {size} B telemetry):  {raw_hz:10,.0f} msg/s")
         items = ingest_items(args.messages, args.robots)
-        print(f"ingest pipeline (decode+validate+state+record), {len(items):,} telemetry "
-              "messages, fed directly:")
+        print(
+            f"ingest pipeline (decode+validate+state+record), {len(items):,} telemetry "
+            "messages, fed directly:"
+        )
         reference = pipeline_rate(directory, items, reference=True)
         print(f"  {'reference (decode_for_key per message, as before):':60s}{reference}")
         now = pipeline_rate(directory, items, reference=False)
-        print(f"  {f'now (WireDecoder, in batches of {BATCH_SIZE}):':60s}{now}, "
-              f"x{now.wall_hz / reference.wall_hz:.1f}")
-        print(f"ingest pipeline in GroundStation.run (ingest queue and thread), best of "
-              f"{args.rounds} rounds:")
+        print(
+            f"  {f'now (WireDecoder, in batches of {BATCH_SIZE}):':60s}{now}, "
+            f"x{now.wall_hz / reference.wall_hz:.1f}"
+        )
+        print(
+            f"ingest pipeline in GroundStation.run (ingest queue and thread), best of "
+            f"{args.rounds} rounds:"
+        )
         # Rounds in turn, the best of each kept: another process taking the CPU for a while
         # (this machine is shared) then spoils one round of each, not all of one kind.
         station: dict[str, Rate] = {}
@@ -388,9 +406,11 @@ def main() -> None:
         for views, label in STATION_VIEWS.items():
             print(f"  {label + ':':60s}{station[views]}")
         met = station["table"].wall_hz >= PIPELINE_TARGET_HZ
-        print(f"target >= {PIPELINE_TARGET_HZ:,.0f} msg/s with the terminal view on: "
-              f"{'met' if met else 'MISSED'} (machine load {os.getloadavg()[0]:.1f}, "
-              f"{os.cpu_count()} cores)")
+        print(
+            f"target >= {PIPELINE_TARGET_HZ:,.0f} msg/s with the terminal view on: "
+            f"{'met' if met else 'MISSED'} (machine load {os.getloadavg()[0]:.1f}, "
+            f"{os.cpu_count()} cores)"
+        )
         if args.pipeline_only:
             return
         offered = args.robots * args.rate_hz
@@ -412,6 +432,7 @@ def main() -> None:
         )
         ok = paced["lost"] == 0 and paced["recorded"] == paced["sent"]
         print("verdict: " + ("keeps up, nothing dropped" if ok else "DROPPED MESSAGES"))
+
 
 if __name__ == "__main__":
     main()

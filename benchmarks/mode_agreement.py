@@ -99,11 +99,17 @@ def process_run(scenario: Scenario, index: int, out: Path) -> ProcessRun:
     if complete is not None and commanded is not None:
         spread = complete - commanded
     return ProcessRun(
-        index=index, success=bool(m and m.success),
-        time_to_goal_s=None if m is None else m.time_to_goal_s, start_spread_s=spread,
+        index=index,
+        success=bool(m and m.success),
+        time_to_goal_s=None if m is None else m.time_to_goal_s,
+        start_spread_s=spread,
         stopped_because=result.stopped_because
         + ("" if result.failure is None else f" ({result.failure.name})"),
-        ticks=ticks, overruns=overruns, load_start=load_start, load_end=load_end)
+        ticks=ticks,
+        overruns=overruns,
+        load_start=load_start,
+        load_end=load_end,
+    )
 
 
 def fmt(value: float | None, spec: str = "6.2f") -> str:
@@ -114,34 +120,51 @@ def agreement(path: Path, runs: int, seeds: int, base: Path) -> None:
     scenario = load_scenario(path)
     lockstep = run_lockstep(scenario).metrics
     ref = lockstep.time_to_goal_s
-    print(f"\n== {scenario.name} ({path.name}): {scenario.swarm.count} robots, seed "
-          f"{scenario.seed}, {scenario.vehicle.kind}, control {scenario.process.control_rate_hz:g}"
-          f" Hz; lockstep dt {scenario.run.dt_s:g} s")
+    print(
+        f"\n== {scenario.name} ({path.name}): {scenario.swarm.count} robots, seed "
+        f"{scenario.seed}, {scenario.vehicle.kind}, control {scenario.process.control_rate_hz:g}"
+        f" Hz; lockstep dt {scenario.run.dt_s:g} s"
+    )
     print(f"lockstep (swarm sim): success {lockstep.success}, time to goal {fmt(ref)} s")
     if seeds:
-        others = [run_lockstep(scenario.model_copy(update={"seed": s})).metrics.time_to_goal_s
-                  for s in range(seeds)]
+        others = [
+            run_lockstep(scenario.model_copy(update={"seed": s})).metrics.time_to_goal_s
+            for s in range(seeds)
+        ]
         reached = [t for t in others if t is not None]
         if reached:
-            print(f"lockstep over seeds 0..{seeds - 1} (noise only): mean "
-                  f"{statistics.mean(reached):.2f} s, min {min(reached):.2f}, max "
-                  f"{max(reached):.2f}, {len(reached)}/{seeds} reached the goal")
-    print(f"{'run':>3} {'success':>7} {'ttg s':>6} {'ratio':>6} {'spread s':>8} "
-          f"{'ttg+spread':>10} {'missed %':>8} {'stopped':>12} {'load1 s/e':>11}", flush=True)
+            print(
+                f"lockstep over seeds 0..{seeds - 1} (noise only): mean "
+                f"{statistics.mean(reached):.2f} s, min {min(reached):.2f}, max "
+                f"{max(reached):.2f}, {len(reached)}/{seeds} reached the goal"
+            )
+    print(
+        f"{'run':>3} {'success':>7} {'ttg s':>6} {'ratio':>6} {'spread s':>8} "
+        f"{'ttg+spread':>10} {'missed %':>8} {'stopped':>12} {'load1 s/e':>11}",
+        flush=True,
+    )
     rows = []
     for k in range(runs):
         run = process_run(scenario, k + 1, base / f"{scenario.name}-{k + 1}")
         rows.append(run)
         ratio = None if run.time_to_goal_s is None or not ref else run.time_to_goal_s / ref
-        with_spread = (None if run.time_to_goal_s is None or run.start_spread_s is None
-                       else run.time_to_goal_s + run.start_spread_s)
+        with_spread = (
+            None
+            if run.time_to_goal_s is None or run.start_spread_s is None
+            else run.time_to_goal_s + run.start_spread_s
+        )
         missed = 100.0 * run.overruns / max(1, run.ticks + run.overruns)
-        print(f"{run.index:>3} {run.success!s:>7} {fmt(run.time_to_goal_s)} {fmt(ratio, '6.3f')} "
-              f"{fmt(run.start_spread_s, '8.2f')} {fmt(with_spread, '10.2f')} {missed:>8.2f} "
-              f"{run.stopped_because:>12} {run.load_start:>5.2f}/{run.load_end:<5.2f}"
-              + ("  the runner saw the goal live, the recording did not"
-                 if run.stopped_because == "criteria" and not run.success else ""),
-              flush=True)
+        print(
+            f"{run.index:>3} {run.success!s:>7} {fmt(run.time_to_goal_s)} {fmt(ratio, '6.3f')} "
+            f"{fmt(run.start_spread_s, '8.2f')} {fmt(with_spread, '10.2f')} {missed:>8.2f} "
+            f"{run.stopped_because:>12} {run.load_start:>5.2f}/{run.load_end:<5.2f}"
+            + (
+                "  the runner saw the goal live, the recording did not"
+                if run.stopped_because == "criteria" and not run.success
+                else ""
+            ),
+            flush=True,
+        )
     times = [r.time_to_goal_s for r in rows if r.time_to_goal_s is not None]
     succeeded = sum(r.success for r in rows)
     if not times or not ref:
@@ -149,14 +172,20 @@ def agreement(path: Path, runs: int, seeds: int, base: Path) -> None:
         return
     mean = statistics.mean(times)
     sd = statistics.stdev(times) if len(times) > 1 else 0.0
-    print(f"summary: {succeeded}/{runs} succeeded; process time to goal mean {mean:.2f} s "
-          f"(sd {sd:.2f}), min {min(times):.2f}, max {max(times):.2f}; lockstep {ref:.2f} s")
-    print(f"ratio process/lockstep: mean {mean / ref:.3f}, min {min(times) / ref:.3f}, "
-          f"max {max(times) / ref:.3f}")
+    print(
+        f"summary: {succeeded}/{runs} succeeded; process time to goal mean {mean:.2f} s "
+        f"(sd {sd:.2f}), min {min(times):.2f}, max {max(times):.2f}; lockstep {ref:.2f} s"
+    )
+    print(
+        f"ratio process/lockstep: mean {mean / ref:.3f}, min {min(times) / ref:.3f}, "
+        f"max {max(times) / ref:.3f}"
+    )
     spreads = [r.start_spread_s for r in rows if r.start_spread_s is not None]
     if spreads:
-        print(f"start spread (first setpoint before every robot was heard): mean "
-              f"{statistics.mean(spreads):.2f} s, max {max(spreads):.2f} s")
+        print(
+            f"start spread (first setpoint before every robot was heard): mean "
+            f"{statistics.mean(spreads):.2f} s, max {max(spreads):.2f} s"
+        )
 
 
 def code_version() -> str:
@@ -164,11 +193,17 @@ def code_version() -> str:
     import subprocess
 
     def git(*args: str) -> str:
-        return subprocess.run(["git", *args], capture_output=True, text=True, check=False,
-                              cwd=Path(__file__).resolve().parents[1]).stdout.strip()
+        return subprocess.run(
+            ["git", *args],
+            capture_output=True,
+            text=True,
+            check=False,
+            cwd=Path(__file__).resolve().parents[1],
+        ).stdout.strip()
 
-    dirty = [line for line in git("status", "--porcelain", "--untracked-files=no").splitlines()
-             if line]
+    dirty = [
+        line for line in git("status", "--porcelain", "--untracked-files=no").splitlines() if line
+    ]
     return f"{git('rev-parse', '--short', 'HEAD')} + {len(dirty)} modified files"
 
 
@@ -176,13 +211,23 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--blimp-runs", type=int, default=5)
     parser.add_argument("--ground-runs", type=int, default=3)
-    parser.add_argument("--seeds", type=int, default=10,
-                        help="lockstep over seeds 0..N-1, for the noise-only spread (0: skip)")
-    parser.add_argument("--out", type=Path, default=None,
-                        help="keep each run's directory here (default: a temporary one)")
+    parser.add_argument(
+        "--seeds",
+        type=int,
+        default=10,
+        help="lockstep over seeds 0..N-1, for the noise-only spread (0: skip)",
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="keep each run's directory here (default: a temporary one)",
+    )
     args = parser.parse_args()
-    print(f"mode agreement; {os.cpu_count()} CPUs, load average "
-          f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}; code {code_version()}")
+    print(
+        f"mode agreement; {os.cpu_count()} CPUs, load average "
+        f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}; code {code_version()}"
+    )
     with tempfile.TemporaryDirectory(prefix="mode_agreement_") as scratch:
         base = args.out or Path(scratch)
         if args.blimp_runs:

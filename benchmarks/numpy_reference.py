@@ -161,8 +161,12 @@ class KalmanFilters:
         # filterpy's Q_discrete_white_noise(dim=2, dt=1, var) is var [[1/4, 1/2], [1/2, 1]];
         # its entries are monomials dt⁴, dt³, dt² (FieldFilter.constants scales them so).
         self.const = FilterConstants(
-            dt=dt, q00=0.25 * var * dt**4, q01=0.5 * var * dt**3, q11=1.0 * var * dt**2,
-            noise_floor=prm.noise_floor, relative_noise=prm.relative_noise,
+            dt=dt,
+            q00=0.25 * var * dt**4,
+            q01=0.5 * var * dt**3,
+            q11=1.0 * var * dt**2,
+            noise_floor=prm.noise_floor,
+            relative_noise=prm.relative_noise,
             initial_rate_var=prm.initial_rate_std**2,
             gate_sigma_sq=math.inf if prm.gate_sigma is None else prm.gate_sigma**2,
             max_rejections=prm.max_consecutive_rejections,
@@ -180,8 +184,9 @@ class KalmanFilters:
         rel = c.relative_noise * np.maximum(z, 0.0)
         return c.noise_floor * c.noise_floor + rel * rel
 
-    def step(self, z_measured: FloatArray, usable: BoolArray) -> tuple[FloatArray, BoolArray,
-                                                                       BoolArray]:
+    def step(
+        self, z_measured: FloatArray, usable: BoolArray
+    ) -> tuple[FloatArray, BoolArray, BoolArray]:
         """Predict over dt, fuse the usable samples: (z estimate, valid, rejected)."""
         c, x, p = self.const, self.x, self.p
         dt = c.dt
@@ -232,8 +237,9 @@ class CoreStep(NamedTuple):
     flags: NDArray[np.uint8]  # (N,) onboard.core.tick's bits
 
 
-def covariance(offsets_m: FloatArray, valid: BoolArray) -> tuple[FloatArray, FloatArray,
-                                                                FloatArray]:
+def covariance(
+    offsets_m: FloatArray, valid: BoolArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     """(C_xx, C_xy, C_yy) of eq:covariancematrix over H_i = N_i ∪ {i}, centred on r_c,i
     before squaring; the agent's own point, the origin, contributes c c^T."""
     m = 1.0 + valid.sum(axis=1)
@@ -242,22 +248,30 @@ def covariance(offsets_m: FloatArray, valid: BoolArray) -> tuple[FloatArray, Flo
     cx, cy = ox.sum(axis=1) / m, oy.sum(axis=1) / m
     dx = np.where(valid, offsets_m[..., 0] - cx[:, None], 0.0)
     dy = np.where(valid, offsets_m[..., 1] - cy[:, None], 0.0)
-    return (cx * cx + (dx * dx).sum(axis=1), cx * cy + (dx * dy).sum(axis=1),
-            cy * cy + (dy * dy).sum(axis=1))
+    return (
+        cx * cx + (dx * dx).sum(axis=1),
+        cx * cy + (dx * dy).sum(axis=1),
+        cy * cy + (dy * dy).sum(axis=1),
+    )
 
 
-def principal_axes(xx: FloatArray, xy: FloatArray, yy: FloatArray) -> tuple[FloatArray,
-                                                                           FloatArray, FloatArray]:
+def principal_axes(
+    xx: FloatArray, xy: FloatArray, yy: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     """(q (N, 2), λ^q, λ^n): λ = (xx + yy)/2 ± |((xx − yy)/2, xy)|, q at half its angle."""
     half_diff, half_trace = 0.5 * (xx - yy), 0.5 * (xx + yy)
     radius = np.hypot(half_diff, xy)
     angle = 0.5 * np.arctan2(xy, half_diff)
-    return (np.stack((np.cos(angle), np.sin(angle)), axis=1), half_trace + radius,
-            half_trace - radius)
+    return (
+        np.stack((np.cos(angle), np.sin(angle)), axis=1),
+        half_trace + radius,
+        half_trace - radius,
+    )
 
 
-def initial_direction(q: FloatArray, lambda_q: FloatArray, lambda_n: FloatArray,
-                      heading: FloatArray) -> FloatArray:
+def initial_direction(
+    q: FloatArray, lambda_q: FloatArray, lambda_n: FloatArray, heading: FloatArray
+) -> FloatArray:
     """q̂ at t = 0: ±q with R q̂ · heading ≥ 0, or R⁻¹ heading where the shape has no axis."""
     hx, hy = heading[:, 0], heading[:, 1]
     qx, qy = q[:, 0], q[:, 1]
@@ -266,8 +280,9 @@ def initial_direction(q: FloatArray, lambda_q: FloatArray, lambda_n: FloatArray,
     return np.stack((np.where(no_axis, hy, flip * qx), np.where(no_axis, -hx, flip * qy)), axis=1)
 
 
-def oja_flow(q_hat: FloatArray, q: FloatArray, lambda_q: FloatArray, lambda_n: FloatArray,
-             tau: float) -> FloatArray:
+def oja_flow(
+    q_hat: FloatArray, q: FloatArray, lambda_q: FloatArray, lambda_n: FloatArray, tau: float
+) -> FloatArray:
     """q̂(τ) ∝ cos α0 q + e^{−Δτ} sin α0 n, the exact solution of eq:PCAflow (warm start)."""
     hx, hy, qx, qy = q_hat[:, 0], q_hat[:, 1], q[:, 0], q[:, 1]
     cos_a = hx * qx + hy * qy
@@ -285,8 +300,9 @@ def rotate_plus_90(v: FloatArray) -> FloatArray:
     return np.stack((-v[:, 1], v[:, 0]), axis=1)
 
 
-def formation(offsets_m: FloatArray, valid: BoolArray, axis: FloatArray,
-              spacing_m: float) -> FloatArray:
+def formation(
+    offsets_m: FloatArray, valid: BoolArray, axis: FloatArray, spacing_m: float
+) -> FloatArray:
     """v_i = Σ_j (|p_ij| − d) p_ij axis, p_ij = ⟨r_j − r_i, axis⟩ (eq:formation, mirrored)."""
     p = offsets_m[..., 0] * axis[:, None, 0] + offsets_m[..., 1] * axis[:, None, 1]
     gain = np.where(valid, (np.abs(p) - spacing_m) * p, 0.0).sum(axis=1)
@@ -312,8 +328,9 @@ def limit_speed(u: FloatArray, params: CoreParams) -> tuple[FloatArray, BoolArra
 class Core:
     """onboard.core.ActivePerception for N agents (Algorithm alg:alg1), numpy-vectorised."""
 
-    def __init__(self, count: int, params: CoreParams, initial_heading: FloatArray,
-                 dt: float) -> None:
+    def __init__(
+        self, count: int, params: CoreParams, initial_heading: FloatArray, dt: float
+    ) -> None:
         self.params, self.dt = params, dt
         heading = np.broadcast_to(np.asarray(initial_heading, dtype=np.float64), (count, 2))
         norm = np.hypot(heading[:, 0], heading[:, 1])
@@ -354,16 +371,23 @@ class Core:
         if prm.formation_gain != 0.0:
             for name in prm.formation_axes:
                 axis = q if name == "q" else n
-                u = u + prm.formation_gain * formation(offsets_m, valid, axis,
-                                                       prm.formation_spacing_m)
+                u = u + prm.formation_gain * formation(
+                    offsets_m, valid, axis, prm.formation_spacing_m
+                )
         u, limited = limit_speed(u, prm)
         # The documented safe behaviour: hold, and say why.
         stop_below = -math.inf if prm.stop_below_z is None else prm.stop_below_z
-        hold = (np.where(valid.sum(axis=1) == 0, HOLD_NO_NEIGHBOURS, 0)
-                | np.where(~z_valid, HOLD_NO_ESTIMATE, 0)
-                | np.where(z_valid & (z < stop_below), HOLD_GOAL_REACHED, 0))
-        flags = (hold | np.where(usable, 0, SAMPLE_MISSING) | np.where(rejected, SAMPLE_REJECTED, 0)
-                 | np.where((hold == 0) & limited, SPEED_LIMITED, 0)).astype(np.uint8)
+        hold = (
+            np.where(valid.sum(axis=1) == 0, HOLD_NO_NEIGHBOURS, 0)
+            | np.where(~z_valid, HOLD_NO_ESTIMATE, 0)
+            | np.where(z_valid & (z < stop_below), HOLD_GOAL_REACHED, 0)
+        )
+        flags = (
+            hold
+            | np.where(usable, 0, SAMPLE_MISSING)
+            | np.where(rejected, SAMPLE_REJECTED, 0)
+            | np.where((hold == 0) & limited, SPEED_LIMITED, 0)
+        ).astype(np.uint8)
         u = np.where(hold[:, None] != 0, 0.0, u)
         self.q_hat = q
         return CoreStep(u, q, n, flags)
@@ -385,15 +409,17 @@ class Fence:
         if params.min_separation_m is not None or params.fence is None:
             raise ValueError("numpy reference: a safety filter with a fence and no separation")
         fence = params.fence
-        self.edges = np.array([(*fence[k], *fence[(k + 1) % len(fence)])
-                               for k in range(len(fence))], dtype=np.float64)
+        self.edges = np.array(
+            [(*fence[k], *fence[(k + 1) % len(fence)]) for k in range(len(fence))], dtype=np.float64
+        )
         if len(self.edges) > MAX_CONSTRAINTS:
             raise ValueError(f"numpy reference: a fence of at most {MAX_CONSTRAINTS} edges")
         self.params = params
         self.solves = 0  # agents that needed solve_qp_2d, over every call
 
-    def apply(self, u0: FloatArray, positions_m: FloatArray,
-              velocities_mps: FloatArray) -> tuple[FloatArray, NDArray[np.uint8]]:
+    def apply(
+        self, u0: FloatArray, positions_m: FloatArray, velocities_mps: FloatArray
+    ) -> tuple[FloatArray, NDArray[np.uint8]]:
         """(safe setpoints (N, 2), safety flags (N,))."""
         prm = self.params
         px, py = positions_m[:, 0:1], positions_m[:, 1:2]  # (N, 1) against (E,) edges
@@ -442,8 +468,9 @@ class Fence:
         return out, flags
 
     @staticmethod
-    def _solve_one(u0: FloatArray, a: FloatArray, b: FloatArray,
-                   bound: float) -> tuple[FloatArray, int]:
+    def _solve_one(
+        u0: FloatArray, a: FloatArray, b: FloatArray, bound: float
+    ) -> tuple[FloatArray, int]:
         """One agent's solve, then its flags and the final speed bound (_safe_velocity)."""
         u, feasible = solve_qp_2d(u0, a, b)
         flags = 0 if feasible else INFEASIBLE
@@ -465,9 +492,11 @@ def solve_qp_2d(u0: FloatArray, a: FloatArray, b: FloatArray) -> tuple[FloatArra
     feasible one of least cost kept; with none feasible, the first of least worst violation,
     then least cost.
     """
+
     def worst(points: FloatArray) -> FloatArray:
-        return (points[:, None, 0] * a[None, :, 0] + points[:, None, 1] * a[None, :, 1]
-                - b[None, :]).max(axis=1)
+        return (
+            points[:, None, 0] * a[None, :, 0] + points[:, None, 1] * a[None, :, 1] - b[None, :]
+        ).max(axis=1)
 
     if len(b) == 0 or worst(u0[None, :])[0] <= _FEASIBLE_TOL:
         return u0, True
@@ -478,8 +507,9 @@ def solve_qp_2d(u0: FloatArray, a: FloatArray, b: FloatArray) -> tuple[FloatArra
     det = a[k, 0] * a[j, 1] - a[k, 1] * a[j, 0]
     meet = np.abs(det) >= 1e-12  # parallel lines meet nowhere (or everywhere)
     k, j, det = k[meet], j[meet], det[meet]
-    vertices = np.stack(((b[k] * a[j, 1] - a[k, 1] * b[j]) / det,
-                         (a[k, 0] * b[j] - b[k] * a[j, 0]) / det), axis=1)
+    vertices = np.stack(
+        ((b[k] * a[j, 1] - a[k, 1] * b[j]) / det, (a[k, 0] * b[j] - b[k] * a[j, 0]) / det), axis=1
+    )
     candidates = np.vstack((np.zeros((1, 2)), projections, vertices))
     cost = (candidates[:, 0] - u0[0]) ** 2 + (candidates[:, 1] - u0[1]) ** 2
     violation = worst(candidates)
@@ -499,13 +529,21 @@ def clamp_norm(x: FloatArray, y: FloatArray, limit: float) -> tuple[FloatArray, 
     return x * scale, y * scale
 
 
-def blimp_step(p: FloatArray, v: FloatArray, yaw: FloatArray, u: FloatArray, *,
-               vehicle: BlimpVehicle, dt: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+def blimp_step(
+    p: FloatArray,
+    v: FloatArray,
+    yaw: FloatArray,
+    u: FloatArray,
+    *,
+    vehicle: BlimpVehicle,
+    dt: float,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     """(positions, velocities, yaw) after dt of dv/dt = (sat(u) − v)/T with |dv| ≤ a_max dt."""
     response = 1.0 - math.exp(-dt / vehicle.time_constant_s)
     tx, ty = clamp_norm(u[:, 0], u[:, 1], vehicle.max_speed_mps)
-    dvx, dvy = clamp_norm((tx - v[:, 0]) * response, (ty - v[:, 1]) * response,
-                          vehicle.max_accel_mps2 * dt)
+    dvx, dvy = clamp_norm(
+        (tx - v[:, 0]) * response, (ty - v[:, 1]) * response, vehicle.max_accel_mps2 * dt
+    )
     v_new = np.stack((v[:, 0] + dvx, v[:, 1] + dvy), axis=1)
     p_new = p + 0.5 * dt * (v + v_new)  # the step's mean velocity
     vx, vy = v_new[:, 0], v_new[:, 1]
@@ -535,8 +573,12 @@ class NumpyLockstep:
         self._v = np.zeros((count, 2))
         self._yaw = np.full(count, initial_yaw_rad(scenario))
         self.dt = scenario.run.dt_s
-        self.core = Core(count, scenario.controller.core_params(),
-                         np.array(scenario.swarm.initial_heading), self.dt)
+        self.core = Core(
+            count,
+            scenario.controller.core_params(),
+            np.array(scenario.swarm.initial_heading),
+            self.dt,
+        )
         self.fence = Fence(params) if params is not None else None
         graph = scenario.graph
         self._k = graph.k if isinstance(graph, NearestGraph) else 0
@@ -570,8 +612,9 @@ class NumpyLockstep:
             offsets += sensing.position_noise_m * self.rng.standard_normal(offsets.shape)
         reading = light_intensity(positions, self.field)
         if sensing.light_noise_relative > 0.0:
-            reading = reading * (1.0 + sensing.light_noise_relative
-                                 * self.rng.standard_normal(self.count))
+            reading = reading * (
+                1.0 + sensing.light_noise_relative * self.rng.standard_normal(self.count)
+            )
         if sensing.saturation is not None:
             reading = np.minimum(reading, sensing.saturation)
         if sensing.dropout_probability > 0.0:
@@ -581,11 +624,14 @@ class NumpyLockstep:
         setpoint = out.setpoint
         if self.fence is not None:
             setpoint, _ = self.fence.apply(setpoint, positions, self._v)
-        self._p, self._v, self._yaw = blimp_step(positions, self._v, self._yaw, setpoint,
-                                                 vehicle=self.vehicle, dt=self.dt)
+        self._p, self._v, self._yaw = blimp_step(
+            positions, self._v, self._yaw, setpoint, vehicle=self.vehicle, dt=self.dt
+        )
         self.step_index += 1
-        escaped = ~((np.abs(self._p[:, 0]) < DIVERGENCE_LIMIT_M)
-                    & (np.abs(self._p[:, 1]) < DIVERGENCE_LIMIT_M))
+        escaped = ~(
+            (np.abs(self._p[:, 0]) < DIVERGENCE_LIMIT_M)
+            & (np.abs(self._p[:, 1]) < DIVERGENCE_LIMIT_M)
+        )
         if escaped.any():
             raise DivergenceError(self.step_index, int(np.argmax(escaped)))
         return positions, out.q_hat, out.n_hat, setpoint

@@ -61,8 +61,14 @@ def main() -> None:
     args = parser.parse_args()
     k = args.neighbours
     rng = np.random.default_rng(1)
-    params = SafetyParams(min_separation_m=0.5, fence=ROOM, fence_margin_m=0.3,
-                          barrier_rate_hz=3.0, max_speed_mps=0.3, response_time_s=1.5)
+    params = SafetyParams(
+        min_separation_m=0.5,
+        fence=ROOM,
+        fence_margin_m=0.3,
+        barrier_rate_hz=3.0,
+        max_speed_mps=0.3,
+        response_time_s=1.5,
+    )
     f = SafetyFilter(params)
     valid = np.ones((1, k), dtype=bool)
     others_v = np.zeros((1, k, 2))  # the neighbours' velocities, from their poses
@@ -80,20 +86,48 @@ def main() -> None:
         own_v = 0.8 * u  # moving, as its last setpoint said
         apply_p50, apply_p99 = timed(
             lambda u=u, p=p, o=offsets, v=own_v: f.apply(
-                u, p, o, valid, velocities_mps=v, others_velocities_mps=others_v), args.ticks)
+                u, p, o, valid, velocities_mps=v, others_velocities_mps=others_v
+            ),
+            args.ticks,
+        )
         solve_p50, solve_p99 = timed(
             lambda u=u, p=p, o=offsets, v=own_v: safe_velocity_of(
-                u[0, 0], u[0, 1], p[0, 0], p[0, 1], v[0, 0], v[0, 1], o, others_v, valid, 0,
-                edges, 0.5, 0.3, 3.0, 0.3, 0, 0.1, 1.5, 0.4, own_band, others_band), args.ticks)
-        flags = f.apply(u, p, offsets, valid, velocities_mps=own_v,
-                        others_velocities_mps=others_v).flags[0]
-        print(f"  {name:<10}{apply_p50:>9.1f}us{apply_p99:>6.1f}us{solve_p50:>9.1f}us"
-              f"{solve_p99:>6.1f}us  {','.join(safety_flag_names(int(flags))) or '-'}")
-    core = ActivePerception(1, CoreParams(k1=1.0, max_speed_mps=0.3, filter=FilterParams()),
-                            np.array([1.0, 0.0]))
+                u[0, 0],
+                u[0, 1],
+                p[0, 0],
+                p[0, 1],
+                v[0, 0],
+                v[0, 1],
+                o,
+                others_v,
+                valid,
+                0,
+                edges,
+                0.5,
+                0.3,
+                3.0,
+                0.3,
+                0,
+                0.1,
+                1.5,
+                0.4,
+                own_band,
+                others_band,
+            ),
+            args.ticks,
+        )
+        flags = f.apply(
+            u, p, offsets, valid, velocities_mps=own_v, others_velocities_mps=others_v
+        ).flags[0]
+        print(
+            f"  {name:<10}{apply_p50:>9.1f}us{apply_p99:>6.1f}us{solve_p50:>9.1f}us"
+            f"{solve_p99:>6.1f}us  {','.join(safety_flag_names(int(flags))) or '-'}"
+        )
+    core = ActivePerception(
+        1, CoreParams(k1=1.0, max_speed_mps=0.3, filter=FilterParams()), np.array([1.0, 0.0])
+    )
     offsets = ring(k, 0.5, 2.0, rng)
-    core_p50, core_p99 = timed(lambda: core.step(np.array([1.0]), offsets, valid, 0.05),
-                               args.ticks)
+    core_p50, core_p99 = timed(lambda: core.step(np.array([1.0]), offsets, valid, 0.05), args.ticks)
     print(f"  core tick (reference): p50 {core_p50:.1f}us, p99 {core_p99:.1f}us")
 
 

@@ -47,8 +47,9 @@ class RunResult:
     wall_s: float
 
 
-def run_one(scenario_path: str, seed: int, filter_on: bool,
-            extra: tuple[str, ...] = ()) -> RunResult:
+def run_one(
+    scenario_path: str, seed: int, filter_on: bool, extra: tuple[str, ...] = ()
+) -> RunResult:
     from sim_hil.lockstep import run_lockstep
     from sim_hil.scenario import load_scenario
 
@@ -58,28 +59,39 @@ def run_one(scenario_path: str, seed: int, filter_on: bool,
     result = run_lockstep(scenario, record_every=50)
     wall = time.perf_counter() - start
     m = result.metrics
-    return RunResult(seed, filter_on, m.success, m.time_to_goal_s is not None,
-                     m.separation_violations, m.fence_violations,
-                     m.min_separation_m if m.min_separation_m is not None else float("inf"), wall)
+    return RunResult(
+        seed,
+        filter_on,
+        m.success,
+        m.time_to_goal_s is not None,
+        m.separation_violations,
+        m.fence_violations,
+        m.min_separation_m if m.min_separation_m is not None else float("inf"),
+        wall,
+    )
 
 
 def summarise(name: str, results: list[RunResult]) -> bool:
     """Print one scenario's table; True if the filter let no violation through."""
     print(f"\n{name}: {len(results) // 2} seeds")
-    print(f"  {'filter':<7}{'success':>9}{'reached':>9}{'runs sep!':>11}{'runs fence!':>13}"
-          f"{'sep total':>11}{'fence total':>13}{'closest m':>11}{'s/run':>8}")
+    print(
+        f"  {'filter':<7}{'success':>9}{'reached':>9}{'runs sep!':>11}{'runs fence!':>13}"
+        f"{'sep total':>11}{'fence total':>13}{'closest m':>11}{'s/run':>8}"
+    )
     clean = True
     for on in (True, False):
         rows = [r for r in results if r.filter_on is on]
         n = len(rows)
         sep_runs = sum(r.separation_violations > 0 for r in rows)
         fence_runs = sum(r.fence_violations > 0 for r in rows)
-        print(f"  {'on' if on else 'off':<7}{sum(r.success for r in rows) / n:>8.1%}"
-              f"{sum(r.reached for r in rows) / n:>9.1%}{sep_runs:>11}{fence_runs:>13}"
-              f"{sum(r.separation_violations for r in rows):>11}"
-              f"{sum(r.fence_violations for r in rows):>13}"
-              f"{min(r.min_separation_m for r in rows):>11.3f}"
-              f"{sum(r.wall_s for r in rows) / n:>8.2f}")
+        print(
+            f"  {'on' if on else 'off':<7}{sum(r.success for r in rows) / n:>8.1%}"
+            f"{sum(r.reached for r in rows) / n:>9.1%}{sep_runs:>11}{fence_runs:>13}"
+            f"{sum(r.separation_violations for r in rows):>11}"
+            f"{sum(r.fence_violations for r in rows):>13}"
+            f"{min(r.min_separation_m for r in rows):>11.3f}"
+            f"{sum(r.wall_s for r in rows) / n:>8.2f}"
+        )
         if on and (sep_runs or fence_runs):
             clean = False
             bad = [r.seed for r in rows if r.separation_violations or r.fence_violations]
@@ -96,22 +108,33 @@ def main() -> int:
     parser.add_argument("--seeds", type=int, default=500)
     parser.add_argument("--first-seed", type=int, default=0)
     parser.add_argument("--jobs", type=int, default=2, help="worker processes")
-    parser.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE",
-                        help="override a scenario key for every run, as swarm sim --set")
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY.PATH=VALUE",
+        help="override a scenario key for every run, as swarm sim --set",
+    )
     args = parser.parse_args()
     scenarios = args.scenario or [str(REPO / s) for s in DEFAULT_SCENARIOS]
     clean = True
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         for path in scenarios:
             seeds = range(args.first_seed, args.first_seed + args.seeds)
-            futures = [pool.submit(run_one, path, s, on, tuple(args.set))
-                       for s in seeds for on in (True, False)]
+            futures = [
+                pool.submit(run_one, path, s, on, tuple(args.set))
+                for s in seeds
+                for on in (True, False)
+            ]
             results = []
             for done, future in enumerate(futures, 1):
                 results.append(future.result())
                 if done % 50 == 0 or done == len(futures):
-                    print(f"  {Path(path).stem}: {done}/{len(futures)} runs", file=sys.stderr,
-                          flush=True)
+                    print(
+                        f"  {Path(path).stem}: {done}/{len(futures)} runs",
+                        file=sys.stderr,
+                        flush=True,
+                    )
             clean &= summarise(Path(path).stem, results)
     return 0 if clean else 1
 

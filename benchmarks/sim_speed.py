@@ -49,7 +49,13 @@ DT_S = 0.01
 KNN: dict[str, object] = {"kind": "knn", "k": 6}
 COMPLETE: dict[str, object] = {"kind": "complete"}
 SCENARIOS: list[tuple[int, dict[str, object]]] = [
-    (10, KNN), (100, KNN), (1000, KNN), (10000, KNN), (10, COMPLETE), (100, COMPLETE)]
+    (10, KNN),
+    (100, KNN),
+    (1000, KNN),
+    (10000, KNN),
+    (10, COMPLETE),
+    (100, COMPLETE),
+]
 # The check's bound on rounding, after 200 steps about 1e-13 (positions near 20 m, 1 ulp 4e-15).
 ROUNDING = 1e-9
 
@@ -69,8 +75,11 @@ def scenario(count: int, graph: dict[str, object]) -> dict[str, object]:
             "formation": {"gain": 0.2, "spacing_m": 0.5, "axes": ["q", "n"]},
             "speed_limit": {"max_speed_mps": 1.0, "profile": "tanh"},
         },
-        "sensing": {"light_noise_relative": 0.05, "dropout_probability": 0.1,
-                    "position_noise_m": 0.01},
+        "sensing": {
+            "light_noise_relative": 0.05,
+            "dropout_probability": 0.1,
+            "position_noise_m": 0.01,
+        },
         "run": {"dt_s": DT_S, "duration_s": 1000.0},
         "criteria": {"kind": "source_seeking", "goal_radius_m": 0.5},
     }
@@ -98,8 +107,7 @@ def steps_per_second(sim: Stepper, seconds: float) -> float | None:
     return steps / (time.perf_counter() - start)
 
 
-def same_step_difference(compiled: Stepper, reference: Stepper,
-                         steps: int) -> tuple[float, float]:
+def same_step_difference(compiled: Stepper, reference: Stepper, steps: int) -> tuple[float, float]:
     """Largest |Δ| of positions [m] and setpoints [m/s] over ``steps`` steps of both, from
     the same scenario (so the same start and the same random draws)."""
     position = setpoint = 0.0
@@ -118,22 +126,38 @@ def unreached_parts_difference() -> tuple[float, int, bool]:
     equal distances abound, and with coincident agents are the same)."""
     rng = np.random.default_rng(1)
     largest, solves = 0.0, 0
-    fences = (((0.0, 0.0), (10.0, 0.0), (10.0, 10.0), (0.0, 10.0)),
-              ((0.0, 0.0), (8.0, -2.0), (12.0, 6.0), (5.0, 11.0), (-1.0, 6.0)),
-              ((0.0, 0.0), (10.0, 0.0), (10.0, 0.4), (0.0, 0.4)))  # too thin: infeasible
+    fences = (
+        ((0.0, 0.0), (10.0, 0.0), (10.0, 10.0), (0.0, 10.0)),
+        ((0.0, 0.0), (8.0, -2.0), (12.0, 6.0), (5.0, 11.0), (-1.0, 6.0)),
+        ((0.0, 0.0), (10.0, 0.0), (10.0, 0.4), (0.0, 0.4)),
+    )  # too thin: infeasible
     for polygon in fences:
         for action in ("hold", "return"):
-            params = SafetyParams(fence=polygon, fence_margin_m=0.3, barrier_rate_hz=3.0,
-                                  max_speed_mps=1.0, breach_action=action,
-                                  return_speed_mps=0.1, response_time_s=1.5)
+            params = SafetyParams(
+                fence=polygon,
+                fence_margin_m=0.3,
+                barrier_rate_hz=3.0,
+                max_speed_mps=1.0,
+                breach_action=action,
+                return_speed_mps=0.1,
+                response_time_s=1.5,
+            )
             count = 2000
             positions = rng.uniform(-1.0, 13.0, (count, 2))
             setpoints = rng.normal(size=(count, 2))
             velocities = 0.5 * rng.normal(size=(count, 2))
             velocities[::50] = np.nan  # unknown velocity: no drift term
-            expected = SafetyFilter(params).apply(
-                setpoints, positions, np.zeros((count, 0, 2)), np.zeros((count, 0), dtype=bool),
-                velocities_mps=velocities).setpoint
+            expected = (
+                SafetyFilter(params)
+                .apply(
+                    setpoints,
+                    positions,
+                    np.zeros((count, 0, 2)),
+                    np.zeros((count, 0), dtype=bool),
+                    velocities_mps=velocities,
+                )
+                .setpoint
+            )
             fence = Fence(params)
             got, _ = fence.apply(setpoints, positions, velocities)
             largest = max(largest, float(np.abs(got - expected).max()))
@@ -142,15 +166,23 @@ def unreached_parts_difference() -> tuple[float, int, bool]:
     same = True
     for points in (lattice, np.repeat(lattice[:30], 5, axis=0)):
         for k in (1, 4, 6, 8):
-            same &= bool((NearestNeighbours(len(points), k).neighbours(points).ids
-                          == k_nearest(points, k)).all())
+            same &= bool(
+                (
+                    NearestNeighbours(len(points), k).neighbours(points).ids == k_nearest(points, k)
+                ).all()
+            )
     return largest, solves, same
 
 
 def one_agent_core(neighbours: int) -> tuple[ActivePerception, tuple[np.ndarray, ...]]:
-    params = CoreParams(k1=1.0, formation_gain=0.5, formation_axes=("q", "n"),
-                        max_speed_mps=0.3, measurement="inverse_intensity",
-                        filter=FilterParams())
+    params = CoreParams(
+        k1=1.0,
+        formation_gain=0.5,
+        formation_axes=("q", "n"),
+        max_speed_mps=0.3,
+        measurement="inverse_intensity",
+        filter=FilterParams(),
+    )
     core = ActivePerception(1, params, np.array([1.0, 0.0]))
     rng = np.random.default_rng(0)
     offsets = rng.normal(size=(1, neighbours, 2))
@@ -189,16 +221,22 @@ def compile_costs_s() -> tuple[tuple[float, float], tuple[float, float]]:
     with tempfile.TemporaryDirectory() as cache_dir:
         env = {**os.environ, "NUMBA_CACHE_DIR": cache_dir}
         runs = [
-            subprocess.run(command, env=env, capture_output=True, text=True, check=True,
-                           timeout=600, cwd=Path(__file__).parent.parent)
+            subprocess.run(
+                command,
+                env=env,
+                capture_output=True,
+                text=True,
+                check=True,
+                timeout=600,
+                cwd=Path(__file__).parent.parent,
+            )
             for _ in range(2)
         ]
     cold, warm = (tuple(float(v) for v in r.stdout.split()) for r in runs)
     return (cold[0], cold[1]), (warm[0], warm[1])
 
 
-def growth(rates: dict[tuple[int, str], float | None], graph: str, small: int,
-           large: int) -> str:
+def growth(rates: dict[tuple[int, str], float | None], graph: str, small: int, large: int) -> str:
     """a of step cost ~ N^a between two sizes (a = 1: linear in N, 2: quadratic)."""
     fast, slow = rates.get((small, graph)), rates.get((large, graph))
     if fast is None or slow is None:
@@ -216,13 +254,21 @@ def rate_columns(rate: float | None, count: int) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     parser.add_argument("--seconds", type=float, default=2.0, help="per measurement")
-    parser.add_argument("--no-compile", action="store_true",
-                        help="skip measuring the compile and cache-load cost")
-    parser.add_argument("--no-check", action="store_true",
-                        help="skip comparing the compiled step with the numpy reference")
+    parser.add_argument(
+        "--no-compile", action="store_true", help="skip measuring the compile and cache-load cost"
+    )
+    parser.add_argument(
+        "--no-check",
+        action="store_true",
+        help="skip comparing the compiled step with the numpy reference",
+    )
     parser.add_argument("--check-steps", type=int, default=200, help="steps of the check")
-    parser.add_argument("--check-max-agents", type=int, default=1000,
-                        help="check the scenarios of at most this many agents")
+    parser.add_argument(
+        "--check-max-agents",
+        type=int,
+        default=1000,
+        help="check the scenarios of at most this many agents",
+    )
     parser.add_argument("--first-use", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.first_use:
@@ -230,16 +276,23 @@ def main() -> None:
         return
     if not args.no_compile:
         (cold_tick, cold_step), (warm_tick, warm_step) = compile_costs_s()
-        print(f"first use, compiling (empty numba cache): core {cold_tick:.1f} s, "
-              f"simulator step {cold_step:.1f} s more")
-        print(f"first use, numba cache warm:              core {warm_tick:.2f} s, "
-              f"simulator step {warm_step:.2f} s more")
+        print(
+            f"first use, compiling (empty numba cache): core {cold_tick:.1f} s, "
+            f"simulator step {cold_step:.1f} s more"
+        )
+        print(
+            f"first use, numba cache warm:              core {warm_tick:.2f} s, "
+            f"simulator step {warm_step:.2f} s more"
+        )
     columns = f"{'steps/s':>9} {'real-time x':>11} {'us/agent-step':>13}"
     check = "" if args.no_check else f"same step, {args.check_steps} steps"
-    print(f"{'':18} | {'compiled (numba)':^35} | {'numpy reference':^35} | {'compiled':>8} | "
-          f"{check}")
-    print(f"{'agents':>7} {'graph':>10} | {columns} | {columns} | {'/ numpy':>8} | "
-          + ("" if args.no_check else f"{'max|dr| m':>10} {'max|du| m/s':>11}"))
+    print(
+        f"{'':18} | {'compiled (numba)':^35} | {'numpy reference':^35} | {'compiled':>8} | {check}"
+    )
+    print(
+        f"{'agents':>7} {'graph':>10} | {columns} | {columns} | {'/ numpy':>8} | "
+        + ("" if args.no_check else f"{'max|dr| m':>10} {'max|du| m/s':>11}")
+    )
     rates: dict[tuple[int, str], float | None] = {}
     numpy_rates: dict[tuple[int, str], float | None] = {}
     for count, graph in SCENARIOS:
@@ -256,19 +309,25 @@ def main() -> None:
         rate = rates[count, name] = steps_per_second(compiled, args.seconds)
         numpy_rate = numpy_rates[count, name] = steps_per_second(reference, args.seconds)
         ratio = "-" if rate is None or numpy_rate is None else f"{rate / numpy_rate:.1f}"
-        print(f"{count:>7} {name:>10} | {rate_columns(rate, count)} | "
-              f"{rate_columns(numpy_rate, count)} | {ratio:>8} | {difference}")
+        print(
+            f"{count:>7} {name:>10} | {rate_columns(rate, count)} | "
+            f"{rate_columns(numpy_rate, count)} | {ratio:>8} | {difference}"
+        )
     for label, table in (("compiled", rates), ("numpy", numpy_rates)):
-        print(f"step cost ~ N^a, {label:>8}: 6-nearest a = "
-              f"{growth(table, '6-nearest', 10, 100)} (N 10 -> 100), "
-              f"{growth(table, '6-nearest', 100, 1000)} (100 -> 1000), "
-              f"{growth(table, '6-nearest', 1000, 10000)} (1000 -> 10000); "
-              f"complete a = {growth(table, 'complete', 10, 100)} (10 -> 100)")
+        print(
+            f"step cost ~ N^a, {label:>8}: 6-nearest a = "
+            f"{growth(table, '6-nearest', 10, 100)} (N 10 -> 100), "
+            f"{growth(table, '6-nearest', 100, 1000)} (100 -> 1000), "
+            f"{growth(table, '6-nearest', 1000, 10000)} (1000 -> 10000); "
+            f"complete a = {growth(table, 'complete', 10, 100)} (10 -> 100)"
+        )
     if not args.no_check:
         fence, solves, same = unreached_parts_difference()
-        print(f"numpy reference's parts the scenarios do not reach: fence filter max|du| "
-              f"{fence:.1e} m/s ({solves} per-agent solves), k-nearest ties "
-              f"{'the same' if same else 'DIFFERENT'}")
+        print(
+            f"numpy reference's parts the scenarios do not reach: fence filter max|du| "
+            f"{fence:.1e} m/s ({solves} per-agent solves), k-nearest ties "
+            f"{'the same' if same else 'DIFFERENT'}"
+        )
     print(f"one agent's core tick, 10 neighbours: {core_tick_us(10, args.seconds):.1f} us")
 
 

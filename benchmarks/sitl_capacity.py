@@ -68,39 +68,75 @@ MISSED_LIMIT = 0.01
 TARGET_ROBOTS = 20
 
 
-def capacity_scenario(count: int, graph: str, pose_hz: float = CONTROL_HZ,
-                      zenoh_mode: str = "peer", security: str = "mtls") -> Scenario:
+def capacity_scenario(
+    count: int,
+    graph: str,
+    pose_hz: float = CONTROL_HZ,
+    zenoh_mode: str = "peer",
+    security: str = "mtls",
+) -> Scenario:
     """N blimps seeking a lamp 6 m away: seeking throughout, never stopping at the goal."""
-    return parse_scenario({
-        "name": f"capacity_{count}",
-        "description": f"{count} blimps, light field, {graph} graph (sitl_capacity benchmark)",
-        "seed": 5,
-        "field": {"kind": "light", "source_m": [6.0, 0.0], "power": 200.0, "height_m": 1.0,
-                  "ambient": 20.0},
-        "swarm": {"random": {"count": count, "center_m": [0.0, 0.0],
-                             "radius_m": 0.45 * math.sqrt(count), "min_separation_m": 0.3},
-                  "initial_heading": [1.0, 0.0]},
-        # 4 nearest of 4 robots would be everyone: the complete graph is the same thing
-        "graph": {"kind": "knn", "k": 4} if graph == "knn" and count > 4 else {"kind": "complete"},
-        "vehicle": {"kind": "blimp", "time_constant_s": 1.5, "max_speed_mps": 0.3,
-                    "max_accel_mps2": 0.2},
-        "controller": {
-            "mission": {"kind": "source_seeking", "k1": 12.0},
-            "perception": {"epsilon": 0.01},
-            "measurement": {"kind": "inverse_intensity", "saturation": 60000.0},
-            "filter": {"kind": "kalman", "process_accel_std": 0.002, "relative_noise": 0.05,
-                       "noise_floor": 0.0001, "max_prediction_s": 1.0},
-            "speed_limit": {"max_speed_mps": 0.3, "profile": "tanh"},
-            "formation": {"gain": 0.3, "spacing_m": 0.6, "axes": ["q", "n"]},
-        },
-        "sensing": {"light_noise_relative": 0.05, "dropout_probability": 0.2,
-                    "position_noise_m": 0.02},
-        "run": {"dt_s": 1.0 / CONTROL_HZ, "duration_s": 600.0},
-        "criteria": {"kind": "source_seeking", "goal_radius_m": 0.4},
-        "process": {"control_rate_hz": CONTROL_HZ, "pose_rate_hz": pose_hz,
-                    "zenoh_mode": zenoh_mode, "autopilot_profile": "ardupilot_copter",
-                    "security": security},
-    })
+    return parse_scenario(
+        {
+            "name": f"capacity_{count}",
+            "description": f"{count} blimps, light field, {graph} graph (sitl_capacity benchmark)",
+            "seed": 5,
+            "field": {
+                "kind": "light",
+                "source_m": [6.0, 0.0],
+                "power": 200.0,
+                "height_m": 1.0,
+                "ambient": 20.0,
+            },
+            "swarm": {
+                "random": {
+                    "count": count,
+                    "center_m": [0.0, 0.0],
+                    "radius_m": 0.45 * math.sqrt(count),
+                    "min_separation_m": 0.3,
+                },
+                "initial_heading": [1.0, 0.0],
+            },
+            # 4 nearest of 4 robots would be everyone: the complete graph is the same thing
+            "graph": {"kind": "knn", "k": 4}
+            if graph == "knn" and count > 4
+            else {"kind": "complete"},
+            "vehicle": {
+                "kind": "blimp",
+                "time_constant_s": 1.5,
+                "max_speed_mps": 0.3,
+                "max_accel_mps2": 0.2,
+            },
+            "controller": {
+                "mission": {"kind": "source_seeking", "k1": 12.0},
+                "perception": {"epsilon": 0.01},
+                "measurement": {"kind": "inverse_intensity", "saturation": 60000.0},
+                "filter": {
+                    "kind": "kalman",
+                    "process_accel_std": 0.002,
+                    "relative_noise": 0.05,
+                    "noise_floor": 0.0001,
+                    "max_prediction_s": 1.0,
+                },
+                "speed_limit": {"max_speed_mps": 0.3, "profile": "tanh"},
+                "formation": {"gain": 0.3, "spacing_m": 0.6, "axes": ["q", "n"]},
+            },
+            "sensing": {
+                "light_noise_relative": 0.05,
+                "dropout_probability": 0.2,
+                "position_noise_m": 0.02,
+            },
+            "run": {"dt_s": 1.0 / CONTROL_HZ, "duration_s": 600.0},
+            "criteria": {"kind": "source_seeking", "goal_radius_m": 0.4},
+            "process": {
+                "control_rate_hz": CONTROL_HZ,
+                "pose_rate_hz": pose_hz,
+                "zenoh_mode": zenoh_mode,
+                "autopilot_profile": "ardupilot_copter",
+                "security": security,
+            },
+        }
+    )
 
 
 # ---------------------------------------------------------------- CPU and memory of the children
@@ -177,8 +213,11 @@ class Sampler:
     def __call__(self, progress: Progress) -> None:
         if self.start is None and progress.elapsed_s >= self.warmup_s:
             self.start = self.snapshot()
-        elif (self.start is not None and self.end is None
-              and progress.elapsed_s >= self.warmup_s + self.steady_s):
+        elif (
+            self.start is not None
+            and self.end is None
+            and progress.elapsed_s >= self.warmup_s + self.steady_s
+        ):
             self.end = self.snapshot()
             for child in psutil.Process().children():
                 try:  # a child that died is skipped here; the runner reports it
@@ -201,8 +240,9 @@ class Sampler:
                 continue
         me = psutil.Process().cpu_times()
         cpu["runner"] = me.user + me.system
-        return Snapshot(time.time(), time.monotonic(), cpu, machine_busy_s(), os.getloadavg(),
-                        threads)
+        return Snapshot(
+            time.time(), time.monotonic(), cpu, machine_busy_s(), os.getloadavg(), threads
+        )
 
     def thread_breakdown(self, role: str, top: int = 6) -> str:
         """The busiest threads of one process over the window, in % of one core."""
@@ -210,8 +250,10 @@ class Sampler:
         assert self.end is not None
         wall = self.end.monotonic_s - self.start.monotonic_s
         before = self.start.threads_s.get(role, {})
-        used = {label: 100.0 * (t - before.get(label, 0.0)) / wall
-                for label, t in self.end.threads_s.get(role, {}).items()}
+        used = {
+            label: 100.0 * (t - before.get(label, 0.0)) / wall
+            for label, t in self.end.threads_s.get(role, {}).items()
+        }
         busiest = sorted(used.items(), key=lambda kv: -kv[1])[:top]
         return ", ".join(f"{label} {pct:.1f}" for label, pct in busiest)
 
@@ -237,8 +279,7 @@ class RobotDeadlines:
         return self.missed / max(1, self.ticks + self.missed)
 
 
-def robot_deadlines(blackbox_dir: Path, robot_id: str, t0_s: float, t1_s: float
-                    ) -> RobotDeadlines:
+def robot_deadlines(blackbox_dir: Path, robot_id: str, t0_s: float, t1_s: float) -> RobotDeadlines:
     """The robot's ticks whose start (agent monotonic clock = ours) lies in [t0, t1]."""
     records = []
     for path in sorted(blackbox_dir.glob(f"blackbox-{robot_id}_*.mcap")):
@@ -253,8 +294,9 @@ def robot_deadlines(blackbox_dir: Path, robot_id: str, t0_s: float, t1_s: float
     times = np.array([d["t_s"] for d in records])
     late = int(np.count_nonzero(np.diff(times) > 1.5 / CONTROL_HZ))
     missed = records[-1]["deadline_overruns"] - records[0]["deadline_overruns"]
-    return RobotDeadlines(robot_id, len(records) - 1, missed, late,
-                          [d["loop_rate_hz"] for d in records])
+    return RobotDeadlines(
+        robot_id, len(records) - 1, missed, late, [d["loop_rate_hz"] for d in records]
+    )
 
 
 # ---------------------------------------------------------------- one swarm size
@@ -281,23 +323,58 @@ class Row:
     threads: dict[str, str] = field(default_factory=dict)
 
 
-def measure(count: int, graph: str, warmup_s: float, steady_s: float, out: Path, *,
-            pose_hz: float = CONTROL_HZ, zenoh_mode: str = "peer", security: str = "mtls") -> Row:
+def measure(
+    count: int,
+    graph: str,
+    warmup_s: float,
+    steady_s: float,
+    out: Path,
+    *,
+    pose_hz: float = CONTROL_HZ,
+    zenoh_mode: str = "peer",
+    security: str = "mtls",
+) -> Row:
     scenario = capacity_scenario(count, graph, pose_hz, zenoh_mode, security)
     sampler = Sampler(warmup_s, steady_s)
-    result = run_sitl(scenario, out, duration_s=warmup_s + steady_s + 1.0, stop_at_goal=False,
-                      on_progress=sampler, ready_timeout_s=240.0)
+    result = run_sitl(
+        scenario,
+        out,
+        duration_s=warmup_s + steady_s + 1.0,
+        stop_at_goal=False,
+        on_progress=sampler,
+        ready_timeout_s=240.0,
+    )
     nan = math.nan
     if result.failure is not None or sampler.start is None or sampler.end is None:
         why = result.stopped_because
         if result.failure is not None:
             last = (result.failure.log_tail.strip().splitlines() or [""])[-1]
             why = f"{result.failure.name} exit {result.failure.returncode}: {last[-160:]}"
-        return Row(count, nan, nan, "-", nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan,
-                   load_start=nan, load_end=os.getloadavg()[0], note=f"FAILED: {why}")
+        return Row(
+            count,
+            nan,
+            nan,
+            "-",
+            nan,
+            nan,
+            nan,
+            nan,
+            nan,
+            nan,
+            nan,
+            nan,
+            nan,
+            nan,
+            nan,
+            load_start=nan,
+            load_end=os.getloadavg()[0],
+            note=f"FAILED: {why}",
+        )
     start, end = sampler.start, sampler.end
-    robots = [robot_deadlines(out / "blackbox", f"r{i + 1}", start.monotonic_s, end.monotonic_s)
-              for i in range(count)]
+    robots = [
+        robot_deadlines(out / "blackbox", f"r{i + 1}", start.monotonic_s, end.monotonic_s)
+        for i in range(count)
+    ]
     ticks = sum(r.ticks for r in robots)
     missed = sum(r.missed for r in robots)
     worst = max(robots, key=lambda r: r.missed_fraction)
@@ -310,16 +387,21 @@ def measure(count: int, graph: str, warmup_s: float, steady_s: float, out: Path,
     return Row(
         count=count,
         missed_pct=100.0 * missed / max(1, ticks + missed),
-        worst_pct=100.0 * worst.missed_fraction, worst_robot=worst.robot_id,
+        worst_pct=100.0 * worst.missed_fraction,
+        worst_robot=worst.robot_id,
         late_pct=100.0 * sum(r.late for r in robots) / max(1, ticks),
-        rate_p50_hz=float(np.percentile(rates, 50)), rate_p5_hz=float(np.percentile(rates, 5)),
+        rate_p50_hz=float(np.percentile(rates, 50)),
+        rate_p5_hz=float(np.percentile(rates, 5)),
         agent_cpu_pct=float(np.mean([sampler.cpu_percent(a) for a in agents])),
         agent_rss_mb=float(np.mean([sampler.rss_mb.get(a, nan) for a in agents])),
         agent_uss_mb=float(np.mean([sampler.uss_mb.get(a, nan) for a in agents])),
-        fleet_cpu_pct=sampler.cpu_percent("vehicles"), gcs_cpu_pct=sampler.cpu_percent("gcs"),
+        fleet_cpu_pct=sampler.cpu_percent("vehicles"),
+        gcs_cpu_pct=sampler.cpu_percent("gcs"),
         runner_cpu_pct=sampler.cpu_percent("runner"),
-        machine_cpu_pct=machine, others_cpu_pct=machine - ours,
-        load_start=start.loadavg[0], load_end=end.loadavg[0],
+        machine_cpu_pct=machine,
+        others_cpu_pct=machine - ours,
+        load_start=start.loadavg[0],
+        load_end=end.loadavg[0],
         note=f"no ticks from {silent}" if silent else "",
         threads={role: sampler.thread_breakdown(role) for role in THREAD_ROLES},
     )
@@ -359,7 +441,8 @@ def enable_profile(robot_id: str, scratch: Path) -> Path:
     stats = scratch / f"agent-{robot_id}.prof"
     stats.unlink(missing_ok=True)
     os.environ["PYTHONPATH"] = os.pathsep.join(
-        [str(folder), *filter(None, [os.environ.get("PYTHONPATH")])])
+        [str(folder), *filter(None, [os.environ.get("PYTHONPATH")])]
+    )
     os.environ["SITL_CAPACITY_PROFILE_ROBOT"] = robot_id
     os.environ["SITL_CAPACITY_PROFILE_OUT"] = str(stats)
     return stats
@@ -388,8 +471,10 @@ def print_profile(stats_path: Path, top: int) -> None:
         where = key[0].split("/work/main/")[-1].split("site-packages/")[-1]
         return f"{key[2]} ({where}:{key[1]})" if key[0] != "~" else key[2]
 
-    print(f"Agent.tick under cProfile: {calls} ticks, {1e3 * cumulative / calls:.3f} ms each "
-          f"(cProfile inflates Python-heavy code; compare the shares)")
+    print(
+        f"Agent.tick under cProfile: {calls} ticks, {1e3 * cumulative / calls:.3f} ms each "
+        f"(cProfile inflates Python-heavy code; compare the shares)"
+    )
     for seconds, key in callees(tick)[:top]:
         print(f"  {1e3 * seconds / calls:7.3f} ms {100 * seconds / cumulative:5.1f} %  {name(key)}")
         for inner, sub in callees(key)[:3]:
@@ -408,18 +493,22 @@ def print_cpu_budget(rows: list[Row]) -> None:
     good = [r for r in rows if math.isfinite(r.machine_cpu_pct)]
     for row in good:
         ours = row.machine_cpu_pct - row.others_cpu_pct
-        print(f"  N = {row.count:>2}: our CPU {ours:6.1f} % of one core, "
-              f"{ours / row.count:5.2f} % per robot (agent {row.agent_cpu_pct:.2f} + shares "
-              f"of fleet, gcs, runner {(ours / row.count) - row.agent_cpu_pct:.2f})"
-              + ("" if row.missed_pct < 100 * MISSED_LIMIT else "  (not real time: capped)"))
+        print(
+            f"  N = {row.count:>2}: our CPU {ours:6.1f} % of one core, "
+            f"{ours / row.count:5.2f} % per robot (agent {row.agent_cpu_pct:.2f} + shares "
+            f"of fleet, gcs, runner {(ours / row.count) - row.agent_cpu_pct:.2f})"
+            + ("" if row.missed_pct < 100 * MISSED_LIMIT else "  (not real time: capped)")
+        )
     real_time = [r for r in good if r.missed_pct < 100 * MISSED_LIMIT]
     if len({r.count for r in real_time}) < 2:
         return
     counts = np.array([r.count for r in real_time], dtype=float)
     demand = np.array([r.machine_cpu_pct - r.others_cpu_pct for r in real_time])
     slope, intercept = (float(c) for c in np.polyfit(counts, demand, 1))
-    print(f"real-time rows: our CPU ≈ {intercept:.1f} + {slope:.2f} N % of one core; "
-          f"it alone fills both cores (200 %) at N ≈ {(200.0 - intercept) / slope:.1f}")
+    print(
+        f"real-time rows: our CPU ≈ {intercept:.1f} + {slope:.2f} N % of one core; "
+        f"it alone fills both cores (200 %) at N ≈ {(200.0 - intercept) / slope:.1f}"
+    )
 
 
 def crossing(rows: list[Row], value: str) -> tuple[int, int | None]:
@@ -433,18 +522,22 @@ def crossing(rows: list[Row], value: str) -> tuple[int, int | None]:
     return under, None
 
 
-HEADER = (f"{'N':>3} {'missed%':>8} {'worst%':>12} {'late%':>6} {'rate p50/p5 Hz':>15} "
-          f"{'CPU%/agent':>10} {'RSS MB/ag':>9} {'USS MB/ag':>9} {'fleet CPU%':>10} "
-          f"{'gcs CPU%':>8} {'runner%':>7} {'machine%':>8} {'others%':>7} {'load1 s/e':>11}")
+HEADER = (
+    f"{'N':>3} {'missed%':>8} {'worst%':>12} {'late%':>6} {'rate p50/p5 Hz':>15} "
+    f"{'CPU%/agent':>10} {'RSS MB/ag':>9} {'USS MB/ag':>9} {'fleet CPU%':>10} "
+    f"{'gcs CPU%':>8} {'runner%':>7} {'machine%':>8} {'others%':>7} {'load1 s/e':>11}"
+)
 
 
 def format_row(row: Row) -> str:
-    return (f"{row.count:>3} {row.missed_pct:>8.2f} {row.worst_pct:>6.2f} {row.worst_robot:>5} "
-            f"{row.late_pct:>6.2f} {row.rate_p50_hz:>7.2f}/{row.rate_p5_hz:<7.2f} "
-            f"{row.agent_cpu_pct:>10.1f} {row.agent_rss_mb:>9.1f} {row.agent_uss_mb:>9.1f} "
-            f"{row.fleet_cpu_pct:>10.1f} {row.gcs_cpu_pct:>8.1f} {row.runner_cpu_pct:>7.1f} "
-            f"{row.machine_cpu_pct:>8.0f} {row.others_cpu_pct:>7.0f} "
-            f"{row.load_start:>5.2f}/{row.load_end:<5.2f} {row.note}")
+    return (
+        f"{row.count:>3} {row.missed_pct:>8.2f} {row.worst_pct:>6.2f} {row.worst_robot:>5} "
+        f"{row.late_pct:>6.2f} {row.rate_p50_hz:>7.2f}/{row.rate_p5_hz:<7.2f} "
+        f"{row.agent_cpu_pct:>10.1f} {row.agent_rss_mb:>9.1f} {row.agent_uss_mb:>9.1f} "
+        f"{row.fleet_cpu_pct:>10.1f} {row.gcs_cpu_pct:>8.1f} {row.runner_cpu_pct:>7.1f} "
+        f"{row.machine_cpu_pct:>8.0f} {row.others_cpu_pct:>7.0f} "
+        f"{row.load_start:>5.2f}/{row.load_end:<5.2f} {row.note}"
+    )
 
 
 def code_version() -> str:
@@ -452,63 +545,102 @@ def code_version() -> str:
     import subprocess
 
     def git(*args: str) -> str:
-        return subprocess.run(["git", *args], capture_output=True, text=True, check=False,
-                              cwd=Path(__file__).resolve().parents[1]).stdout.strip()
+        return subprocess.run(
+            ["git", *args],
+            capture_output=True,
+            text=True,
+            check=False,
+            cwd=Path(__file__).resolve().parents[1],
+        ).stdout.strip()
 
-    dirty = [line for line in git("status", "--porcelain", "--untracked-files=no").splitlines()
-             if line]
+    dirty = [
+        line for line in git("status", "--porcelain", "--untracked-files=no").splitlines() if line
+    ]
     return f"{git('rev-parse', '--short', 'HEAD')} + {len(dirty)} modified files"
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--counts", default="4,8,12,16,20,24",
-                        help="swarm sizes, comma-separated")
-    parser.add_argument("--warmup-s", type=float, default=8.0,
-                        help="after every agent is ready, before the window [s]")
+    parser.add_argument("--counts", default="4,8,12,16,20,24", help="swarm sizes, comma-separated")
+    parser.add_argument(
+        "--warmup-s",
+        type=float,
+        default=8.0,
+        help="after every agent is ready, before the window [s]",
+    )
     parser.add_argument("--steady-s", type=float, default=35.0, help="measured window [s]")
     parser.add_argument("--graph", choices=["knn", "complete"], default="knn")
-    parser.add_argument("--pose-hz", type=float, default=CONTROL_HZ,
-                        help="rate each robot publishes its pose to the others (the N² "
-                        "traffic; the own pose is read every control tick regardless)")
-    parser.add_argument("--zenoh-mode", choices=["peer", "router"], default="peer",
-                        help="process.zenoh_mode: the embedded peer mesh, or a router in the "
-                        "runner with every process its client")
-    parser.add_argument("--security", choices=["mtls", "none"], default="mtls",
-                        help="process.security: mutual TLS and access control (the default, "
-                        "as deployed), or the open network, to see what security costs")
-    parser.add_argument("--out", type=Path, default=None,
-                        help="keep each run's directory here (default: a temporary one)")
+    parser.add_argument(
+        "--pose-hz",
+        type=float,
+        default=CONTROL_HZ,
+        help="rate each robot publishes its pose to the others (the N² "
+        "traffic; the own pose is read every control tick regardless)",
+    )
+    parser.add_argument(
+        "--zenoh-mode",
+        choices=["peer", "router"],
+        default="peer",
+        help="process.zenoh_mode: the embedded peer mesh, or a router in the "
+        "runner with every process its client",
+    )
+    parser.add_argument(
+        "--security",
+        choices=["mtls", "none"],
+        default="mtls",
+        help="process.security: mutual TLS and access control (the default, "
+        "as deployed), or the open network, to see what security costs",
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="keep each run's directory here (default: a temporary one)",
+    )
     parser.add_argument("--json", type=Path, default=None, help="also write the rows here")
-    parser.add_argument("--profile-robot", default=None, metavar="ROBOT_ID",
-                        help="profile this robot's control loop with cProfile (e.g. r1) and "
-                        "print where its tick time goes; use with one --counts value")
+    parser.add_argument(
+        "--profile-robot",
+        default=None,
+        metavar="ROBOT_ID",
+        help="profile this robot's control loop with cProfile (e.g. r1) and "
+        "print where its tick time goes; use with one --counts value",
+    )
     args = parser.parse_args()
     counts = [int(c) for c in args.counts.split(",")]
     graph = "4-nearest" if args.graph == "knn" else "complete"
-    print(f"SITL capacity at {CONTROL_HZ:.0f} Hz control, poses exchanged at "
-          f"{min(args.pose_hz, CONTROL_HZ):g} Hz over Zenoh {args.zenoh_mode} "
-          f"({'mutual TLS' if args.security == 'mtls' else 'OPEN network'}), {graph} graph, "
-          "blimps on "
-          f"ardupilot_copter SITL, light field; window {args.steady_s:.0f} s after "
-          f"{args.warmup_s:.0f} s warm-up; {psutil.cpu_count()} CPUs, load average at start "
-          f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}; code {code_version()}")
+    print(
+        f"SITL capacity at {CONTROL_HZ:.0f} Hz control, poses exchanged at "
+        f"{min(args.pose_hz, CONTROL_HZ):g} Hz over Zenoh {args.zenoh_mode} "
+        f"({'mutual TLS' if args.security == 'mtls' else 'OPEN network'}), {graph} graph, "
+        "blimps on "
+        f"ardupilot_copter SITL, light field; window {args.steady_s:.0f} s after "
+        f"{args.warmup_s:.0f} s warm-up; {psutil.cpu_count()} CPUs, load average at start "
+        f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}; code {code_version()}"
+    )
     print("CPU in % of one core (machine = 200 when both cores are busy); memory in MiB")
     print(HEADER, flush=True)
     rows: list[Row] = []
     with tempfile.TemporaryDirectory(prefix="sitl_capacity_") as scratch:
         base = args.out or Path(scratch)
         base.mkdir(parents=True, exist_ok=True)
-        profile = None if args.profile_robot is None else enable_profile(args.profile_robot,
-                                                                          base)
+        profile = None if args.profile_robot is None else enable_profile(args.profile_robot, base)
         for count in counts:
-            row = measure(count, args.graph, args.warmup_s, args.steady_s,
-                          base / f"n{count:02d}-{args.graph}", pose_hz=args.pose_hz,
-                          zenoh_mode=args.zenoh_mode, security=args.security)
+            row = measure(
+                count,
+                args.graph,
+                args.warmup_s,
+                args.steady_s,
+                base / f"n{count:02d}-{args.graph}",
+                pose_hz=args.pose_hz,
+                zenoh_mode=args.zenoh_mode,
+                security=args.security,
+            )
             rows.append(row)
             print(format_row(row), flush=True)
-        print("busiest threads over the window, % of one core (main = the agent's control "
-              "loop; tx/rx/net/acc/app = Zenoh; py-<tid> = other Python threads):")
+        print(
+            "busiest threads over the window, % of one core (main = the agent's control "
+            "loop; tx/rx/net/acc/app = Zenoh; py-<tid> = other Python threads):"
+        )
         for row in rows:
             for role, text in row.threads.items():
                 print(f"  N = {row.count:>2} {role:>9}: {text}")
@@ -519,14 +651,19 @@ def main() -> None:
     largest = 0
     for label, value in (("swarm", "missed_pct"), ("worst robot", "worst_pct")):
         under, crossed = crossing(rows, value)
-        where = ("not crossed up to the largest N measured" if crossed is None
-                 else f"crosses 1 % between N = {under} and N = {crossed}")
+        where = (
+            "not crossed up to the largest N measured"
+            if crossed is None
+            else f"crosses 1 % between N = {under} and N = {crossed}"
+        )
         print(f"missed deadlines ({label}): under 1 % up to N = {under}; {where}")
         largest = under if label == "swarm" else largest
     print_cpu_budget(rows)
-    print(f"target {TARGET_ROBOTS} robots under 1 % (swarm): "
-          f"{'met' if largest >= TARGET_ROBOTS else 'MISSED'}; load average at end "
-          f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    print(
+        f"target {TARGET_ROBOTS} robots under 1 % (swarm): "
+        f"{'met' if largest >= TARGET_ROBOTS else 'MISSED'}; load average at end "
+        f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}"
+    )
     raise SystemExit(0 if largest >= TARGET_ROBOTS else 1)
 
 

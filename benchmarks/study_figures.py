@@ -50,10 +50,23 @@ from sim_hil.sweep.report import wilson_interval
 
 RESULTS = "results.csv"
 SUCCESS_TARGET = 0.95
-LIGHT, DROPOUT, POSITION = ("sensing.light_noise_relative", "sensing.dropout_probability",
-                            "sensing.position_noise_m")
-PAPER_ORDER = ("sim1_left", "sim1_right", "sim2_left", "sim2_right", "sim3_left",
-               "sim3_right", "lct7_left", "lct7_right", "lctrandom_left", "lctrandom_right")
+LIGHT, DROPOUT, POSITION = (
+    "sensing.light_noise_relative",
+    "sensing.dropout_probability",
+    "sensing.position_noise_m",
+)
+PAPER_ORDER = (
+    "sim1_left",
+    "sim1_right",
+    "sim2_left",
+    "sim2_right",
+    "sim3_left",
+    "sim3_right",
+    "lct7_left",
+    "lct7_right",
+    "lctrandom_left",
+    "lctrandom_right",
+)
 
 Row = dict[str, str]
 
@@ -72,8 +85,9 @@ def times_to_goal_s(rows: Iterable[Row]) -> list[float]:
     return [float(row["time_to_goal_s"]) for row in rows if row["time_to_goal_s"]]
 
 
-def group(rows: list[Row], key: Callable[[Row], tuple[object, ...]]
-          ) -> dict[tuple[object, ...], list[Row]]:
+def group(
+    rows: list[Row], key: Callable[[Row], tuple[object, ...]]
+) -> dict[tuple[object, ...], list[Row]]:
     groups: dict[tuple[object, ...], list[Row]] = defaultdict(list)
     for row in rows:
         groups[key(row)].append(row)
@@ -102,14 +116,21 @@ def start_label(swarm_yaml: str) -> str:
 
 def robustness(directory: Path) -> None:
     rows = read_rows(directory)
-    cells = group(rows, lambda r: (start_label(r["swarm"]), float(r[POSITION]),
-                                   float(r[DROPOUT]), float(r[LIGHT])))
+    cells = group(
+        rows,
+        lambda r: (start_label(r["swarm"]), float(r[POSITION]), float(r[DROPOUT]), float(r[LIGHT])),
+    )
     starts = sorted({start_label(r["swarm"]) for r in rows}, reverse=True)  # scenario's first
     positions = sorted({float(r[POSITION]) for r in rows})
     dropouts = sorted({float(r[DROPOUT]) for r in rows})
     lights = sorted({float(r[LIGHT]) for r in rows})
-    fig, axes = plt.subplots(len(starts), len(positions), squeeze=False, layout="constrained",
-                             figsize=(4.2 * len(positions), 3.6 * len(starts)))
+    fig, axes = plt.subplots(
+        len(starts),
+        len(positions),
+        squeeze=False,
+        layout="constrained",
+        figsize=(4.2 * len(positions), 3.6 * len(starts)),
+    )
     image = None
     for i, start in enumerate(starts):
         print(f"{directory.name}, {start}: cells with success >= {SUCCESS_TARGET:.0%}")
@@ -124,32 +145,44 @@ def robustness(directory: Path) -> None:
                         continue
                     grid[y, x] = ok / runs
                     low, high = wilson_interval(ok, runs)
-                    ax.text(x, y, f"{ok}/{runs}\n[{low:.2f}, {high:.2f}]", ha="center",
-                            va="center", fontsize=7)
+                    ax.text(
+                        x,
+                        y,
+                        f"{ok}/{runs}\n[{low:.2f}, {high:.2f}]",
+                        ha="center",
+                        va="center",
+                        fontsize=7,
+                    )
                     if ok / runs >= SUCCESS_TARGET:
-                        ax.add_patch(Rectangle((x - 0.5, y - 0.5), 1, 1, fill=False, lw=2.0,
-                                               ec="black"))
+                        ax.add_patch(
+                            Rectangle((x - 0.5, y - 0.5), 1, 1, fill=False, lw=2.0, ec="black")
+                        )
                     line.append(f"{light:.0%}:{ok}/{runs}")
-                print(f"  position {position * 100:.1f} cm, dropouts {dropout:.0%}: "
-                      + "  ".join(line))
-            image = ax.imshow(grid, origin="lower", cmap="RdYlGn", vmin=0.0, vmax=1.0,
-                              aspect="auto")
+                print(
+                    f"  position {position * 100:.1f} cm, dropouts {dropout:.0%}: "
+                    + "  ".join(line)
+                )
+            image = ax.imshow(
+                grid, origin="lower", cmap="RdYlGn", vmin=0.0, vmax=1.0, aspect="auto"
+            )
             ax.set_xticks(range(len(lights)), [f"{v:.0%}" for v in lights])
             ax.set_yticks(range(len(dropouts)), [f"{v:.0%}" for v in dropouts])
             ax.set_xlabel("light noise (relative)")
             ax.set_ylabel("dropout probability")
             ax.set_title(f"{start}, position noise {position * 100:g} cm", fontsize="medium")
     if image is not None:
-        fig.colorbar(image, ax=axes, label="success rate (cells: successes/runs, 95 % CI)",
-                     shrink=0.8)
+        fig.colorbar(
+            image, ax=axes, label="success rate (cells: successes/runs, 95 % CI)", shrink=0.8
+        )
     fig.suptitle(f"{directory.name}: success rate; framed: >= {SUCCESS_TARGET:.0%}")
     out = directory / "success_map.png"
     save_figure(out, fig)
     print(f"-> {out}")
 
 
-def initial_angle_deg(positions_m: np.ndarray, heading: tuple[float, float],
-                      source_m: np.ndarray) -> float:
+def initial_angle_deg(
+    positions_m: np.ndarray, heading: tuple[float, float], source_m: np.ndarray
+) -> float:
     """The angle between n̂(0) and the source, seen from the swarm's centre [deg, 0-180].
 
     n̂(0) = R q̂(0), q̂(0) the principal axis of the start's covariance with R q̂(0) · heading
@@ -185,27 +218,39 @@ def starts(directory: Path) -> None:
         seed = int(row["seed"])  # the seed draws the start
         if seed not in angles:
             overrides = runs[row["run_id"]].overrides(plan.spec.fixed)
-            scenario = validate_document(Scenario, apply_overrides(plan.document, overrides),
-                                         row["run_id"])
+            scenario = validate_document(
+                Scenario, apply_overrides(plan.document, overrides), row["run_id"]
+            )
             sim = LockstepSimulation(scenario)
-            angles[seed] = initial_angle_deg(sim.vehicles.positions_m,
-                                             scenario.swarm.initial_heading, sim.field.source_m)
+            angles[seed] = initial_angle_deg(
+                sim.vehicles.positions_m, scenario.swarm.initial_heading, sim.field.source_m
+            )
         outcomes[seed].append(row["success"] == "True")
     fig, ax = plt.subplots(figsize=(7, 4.5), layout="constrained")
     order = sorted(angles, key=angles.__getitem__)
     values = [rate_with_interval(sum(outcomes[s]), len(outcomes[s])) for s in order]
-    ax.errorbar([angles[s] for s in order], [v[0] for v in values],
-                yerr=[[v[1] for v in values], [v[2] for v in values]], fmt="o", capsize=4)
+    ax.errorbar(
+        [angles[s] for s in order],
+        [v[0] for v in values],
+        yerr=[[v[1] for v in values], [v[2] for v in values]],
+        fmt="o",
+        capsize=4,
+    )
     for seed in order:
-        print(f"seed {seed}: angle {angles[seed]:.0f} deg, {sum(outcomes[seed])}/"
-              f"{len(outcomes[seed])} noise points met the criteria")
+        print(
+            f"seed {seed}: angle {angles[seed]:.0f} deg, {sum(outcomes[seed])}/"
+            f"{len(outcomes[seed])} noise points met the criteria"
+        )
     ax.set_xlim(0, 180)
     ax.set_xticks(range(0, 181, 30))
     ax.set_ylim(-0.03, 1.03)
     ax.set_xlabel("angle between n̂(0) and the source, from the swarm centre [deg]")
     ax.set_ylabel("success rate over the noise levels (95 % Wilson CI)")
-    ax.set_title(f"{directory.name}: each of the {len(order)} random starts (one dot each, "
-                 f"{len(outcomes[order[0]])} noise levels)", fontsize="medium")
+    ax.set_title(
+        f"{directory.name}: each of the {len(order)} random starts (one dot each, "
+        f"{len(outcomes[order[0]])} noise levels)",
+        fontsize="medium",
+    )
     ax.grid(alpha=0.3)
     out = directory / "start_angle.png"
     save_figure(out, fig)
@@ -220,8 +265,14 @@ def baselines(directory: Path) -> None:
     noises = sorted({float(r[LIGHT]) for r in rows})
     counts = sorted({int(r[count_key]) for r in rows})
     cells = group(rows, lambda r: (r[strategy_key], int(r[count_key]), float(r[LIGHT])))
-    fig, axes = plt.subplots(2, len(counts), squeeze=False, sharey="row", layout="constrained",
-                             figsize=(4.0 * len(counts), 6.4))
+    fig, axes = plt.subplots(
+        2,
+        len(counts),
+        squeeze=False,
+        sharey="row",
+        layout="constrained",
+        figsize=(4.0 * len(counts), 6.4),
+    )
     step = 0.004  # strategies side by side at each noise level
     for j, count in enumerate(counts):
         rate_ax: Axes = axes[0][j]
@@ -229,17 +280,31 @@ def baselines(directory: Path) -> None:
         for k, strategy in enumerate(strategies):
             x = [100 * (n + (k - (len(strategies) - 1) / 2) * step) for n in noises]
             rates = [rate_with_interval(*successes(cells[(strategy, count, n)])) for n in noises]
-            rate_ax.errorbar(x, [r[0] for r in rates], yerr=[[r[1] for r in rates],
-                             [r[2] for r in rates]], fmt="o-", capsize=3, label=strategy)
+            rate_ax.errorbar(
+                x,
+                [r[0] for r in rates],
+                yerr=[[r[1] for r in rates], [r[2] for r in rates]],
+                fmt="o-",
+                capsize=3,
+                label=strategy,
+            )
             times = [quartiles(times_to_goal_s(cells[(strategy, count, n)])) for n in noises]
-            time_ax.errorbar(x, [t[0] for t in times], yerr=[[t[1] for t in times],
-                             [t[2] for t in times]], fmt="o-", capsize=3, label=strategy)
+            time_ax.errorbar(
+                x,
+                [t[0] for t in times],
+                yerr=[[t[1] for t in times], [t[2] for t in times]],
+                fmt="o-",
+                capsize=3,
+                label=strategy,
+            )
             for n in noises:
                 ok, runs = successes(cells[(strategy, count, n)])
                 ttg = times_to_goal_s(cells[(strategy, count, n)])
                 median = f"{statistics.median(ttg):.2f} s" if ttg else "-"
-                print(f"{count} agents, noise {n:.0%}, {strategy}: {ok}/{runs}, "
-                      f"median time to goal {median} ({len(ttg)} reached)")
+                print(
+                    f"{count} agents, noise {n:.0%}, {strategy}: {ok}/{runs}, "
+                    f"median time to goal {median} ({len(ttg)} reached)"
+                )
         rate_ax.set_ylim(-0.03, 1.03)
         rate_ax.set_title(f"{count} agents")
         rate_ax.set_xlabel("reading noise (relative) [%]")
@@ -250,8 +315,10 @@ def baselines(directory: Path) -> None:
         for ax in (rate_ax, time_ax):
             ax.grid(alpha=0.3)
     axes[0][0].legend(fontsize="small", loc="lower left")
-    fig.suptitle(f"{directory.name}: strategy against the baselines "
-                 f"({successes(next(iter(cells.values())))[1]} seeds per point)")
+    fig.suptitle(
+        f"{directory.name}: strategy against the baselines "
+        f"({successes(next(iter(cells.values())))[1]} seeds per point)"
+    )
     out = directory / "baselines.png"
     save_figure(out, fig)
     print(f"-> {out}")
@@ -268,17 +335,31 @@ def sensitivity(directory: Path) -> None:
     for k, dt in enumerate(dts):
         x = [e * (1 + 0.06 * (k - (len(dts) - 1) / 2)) for e in epsilons]  # side by side
         times = [quartiles(times_to_goal_s(cells[(dt, e)])) for e in epsilons]
-        time_ax.errorbar(x, [t[0] for t in times], yerr=[[t[1] for t in times],
-                         [t[2] for t in times]], fmt="o-", capsize=3, label=f"dt = {dt:g} s")
+        time_ax.errorbar(
+            x,
+            [t[0] for t in times],
+            yerr=[[t[1] for t in times], [t[2] for t in times]],
+            fmt="o-",
+            capsize=3,
+            label=f"dt = {dt:g} s",
+        )
         rates = [rate_with_interval(*successes(cells[(dt, e)])) for e in epsilons]
-        rate_ax.errorbar(x, [r[0] for r in rates], yerr=[[r[1] for r in rates],
-                         [r[2] for r in rates]], fmt="o-", capsize=3, label=f"dt = {dt:g} s")
+        rate_ax.errorbar(
+            x,
+            [r[0] for r in rates],
+            yerr=[[r[1] for r in rates], [r[2] for r in rates]],
+            fmt="o-",
+            capsize=3,
+            label=f"dt = {dt:g} s",
+        )
         for e in epsilons:
             ok, runs = successes(cells[(dt, e)])
             median, below, above = quartiles(times_to_goal_s(cells[(dt, e)]))
-            print(f"dt {dt:g} s, epsilon {e:g} (tau = dt/epsilon {dt / e:g}): {ok}/{runs}, "
-                  f"median time to goal {median:.2f} s [q1 {median - below:.2f}, "
-                  f"q3 {median + above:.2f}]")
+            print(
+                f"dt {dt:g} s, epsilon {e:g} (tau = dt/epsilon {dt / e:g}): {ok}/{runs}, "
+                f"median time to goal {median:.2f} s [q1 {median - below:.2f}, "
+                f"q3 {median + above:.2f}]"
+            )
     time_ax.set_ylabel("time to goal [s] (median, quartiles)")
     rate_ax.set_ylabel("success rate (95 % Wilson CI)")
     rate_ax.set_ylim(-0.03, 1.03)
@@ -295,15 +376,23 @@ def sensitivity(directory: Path) -> None:
 
 # ---------------------------------------------------------------- paper figures
 def paper(root: Path) -> None:
-    panels = [(name, read_rows(root / f"paper_{name}")) for name in PAPER_ORDER
-              if (root / f"paper_{name}" / RESULTS).exists()]
+    panels = [
+        (name, read_rows(root / f"paper_{name}"))
+        for name in PAPER_ORDER
+        if (root / f"paper_{name}" / RESULTS).exists()
+    ]
     fig, (rate_ax, time_ax, mae_ax) = plt.subplots(
-        1, 3, figsize=(15, 4.8), layout="constrained", width_ratios=[10, 6, 4])
+        1, 3, figsize=(15, 4.8), layout="constrained", width_ratios=[10, 6, 4]
+    )
     rates = [rate_with_interval(*successes(rows)) for _, rows in panels]
-    rate_ax.errorbar(range(len(panels)), [r[0] for r in rates],
-                     yerr=[[r[1] for r in rates], [r[2] for r in rates]], fmt="o", capsize=4)
-    rate_ax.set_xticks(range(len(panels)), [name for name, _ in panels], rotation=30,
-                       ha="right")
+    rate_ax.errorbar(
+        range(len(panels)),
+        [r[0] for r in rates],
+        yerr=[[r[1] for r in rates], [r[2] for r in rates]],
+        fmt="o",
+        capsize=4,
+    )
+    rate_ax.set_xticks(range(len(panels)), [name for name, _ in panels], rotation=30, ha="right")
     rate_ax.set_ylim(-0.03, 1.03)
     rate_ax.set_xlabel("paper panel (scenario)")
     rate_ax.set_ylabel("success rate (95 % Wilson CI)")
@@ -311,8 +400,13 @@ def paper(root: Path) -> None:
     tracking = [(n, r) for n, r in panels if n.startswith("lct")]
     _dots(time_ax, [(n, times_to_goal_s(r)) for n, r in seeking])
     time_ax.set_ylabel("time to goal [s] (runs that reached it)")
-    _dots(mae_ax, [(n, [float(row["level_curve_mae"]) for row in r if row["level_curve_mae"]])
-                   for n, r in tracking])
+    _dots(
+        mae_ax,
+        [
+            (n, [float(row["level_curve_mae"]) for row in r if row["level_curve_mae"]])
+            for n, r in tracking
+        ],
+    )
     mae_ax.set_yscale("log")  # from 0.01 on the curve to 30 for an agent thrown off it
     mae_ax.set_ylabel("level-curve error |z - z_d| (mean, 2nd half)")
     limits = {_criterion(n, "max_level_curve_mae") for n, _ in tracking} - {None}
@@ -323,17 +417,24 @@ def paper(root: Path) -> None:
     for ax in (rate_ax, time_ax, mae_ax):
         ax.grid(alpha=0.3)
     runs = {len(rows) for _, rows in panels}
-    fig.suptitle("The paper's simulations from random headings and, but for sim2_left and "
-                 f"lct7_*, random positions ({'/'.join(map(str, sorted(runs)))} seeds per panel)")
+    fig.suptitle(
+        "The paper's simulations from random headings and, but for sim2_left and "
+        f"lct7_*, random positions ({'/'.join(map(str, sorted(runs)))} seeds per panel)"
+    )
     for name, rows in panels:
         ok, count = successes(rows)
         low, high = wilson_interval(ok, count)
         ttg = times_to_goal_s(rows)
         mae = [float(row["level_curve_mae"]) for row in rows if row["level_curve_mae"]]
-        extra = (f"time to goal median {statistics.median(ttg):.2f} s "
-                 f"[{min(ttg):.2f}, {max(ttg):.2f}] ({len(ttg)} reached)" if ttg else
-                 f"level-curve error median {statistics.median(mae):.3f} "
-                 f"[{min(mae):.3f}, {max(mae):.3f}]" if mae else "")
+        extra = (
+            f"time to goal median {statistics.median(ttg):.2f} s "
+            f"[{min(ttg):.2f}, {max(ttg):.2f}] ({len(ttg)} reached)"
+            if ttg
+            else f"level-curve error median {statistics.median(mae):.3f} "
+            f"[{min(mae):.3f}, {max(mae):.3f}]"
+            if mae
+            else ""
+        )
         print(f"{name}: {ok}/{count} [{low:.2f}, {high:.2f}]; {extra}")
     out_dir = root / "paper_figures"
     out_dir.mkdir(exist_ok=True)
@@ -363,15 +464,20 @@ def _criterion(scenario: str, key: str) -> float | None:
 
 
 STUDIES: dict[str, Callable[[Path], None]] = {
-    "robustness": robustness, "starts": starts, "baselines": baselines, "sensitivity": sensitivity,
-    "paper": paper}
+    "robustness": robustness,
+    "starts": starts,
+    "baselines": baselines,
+    "sensitivity": sensitivity,
+    "paper": paper,
+}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("study", choices=sorted(STUDIES))
-    parser.add_argument("directory", type=Path,
-                        help="the sweep's --out (paper: the folder holding every paper_*)")
+    parser.add_argument(
+        "directory", type=Path, help="the sweep's --out (paper: the folder holding every paper_*)"
+    )
     args = parser.parse_args()
     STUDIES[args.study](args.directory)
 

@@ -67,39 +67,50 @@ def sweep_once(scenario_path: Path, runs: int, workers: int) -> dict[str, float]
             in_worker_s.append(outcome.worker_s - outcome.sim_s)
 
         started = time.perf_counter()
-        summary = run_sweep(plan_sweep(spec), Path(folder) / "out", LocalExecutor(workers),
-                            on_outcome=record)
+        summary = run_sweep(
+            plan_sweep(spec), Path(folder) / "out", LocalExecutor(workers), on_outcome=record
+        )
         total_s = time.perf_counter() - started
     assert summary.ran == runs, summary
     # From the workers-th finished run on: the first of each worker ends at about one time.
     steady_s = (finished[-1] - finished[workers - 1]) / (len(finished) - workers)
     simulation_s = statistics.mean(sim_s)
-    return {"total_rate": runs / total_s, "steady_rate": 1.0 / steady_s,
-            "sim_s": simulation_s, "overhead_s": steady_s * workers - simulation_s,
-            "in_worker_s": statistics.mean(in_worker_s),
-            "total_s": total_s, "succeeded": summary.succeeded}
+    return {
+        "total_rate": runs / total_s,
+        "steady_rate": 1.0 / steady_s,
+        "sim_s": simulation_s,
+        "overhead_s": steady_s * workers - simulation_s,
+        "in_worker_s": statistics.mean(in_worker_s),
+        "total_s": total_s,
+        "succeeded": summary.succeeded,
+    }
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--runs", type=int, default=200)
     parser.add_argument("--workers", default="1,2", help="comma-separated worker counts")
-    parser.add_argument("--scenario", type=Path,
-                        default=ROOT / "configs" / "scenarios" / "blimp_room.yaml")
+    parser.add_argument(
+        "--scenario", type=Path, default=ROOT / "configs" / "scenarios" / "blimp_room.yaml"
+    )
     args = parser.parse_args()
     counts = [int(w) for w in args.workers.split(",")]
     alone_s = simulation_alone(args.scenario, min(20, args.runs))
     print(f"{args.scenario.name}: {args.runs} runs per sweep")
-    print(f"  run_lockstep alone, in this process: {alone_s * 1e3:.0f} ms per run "
-          f"({1 / alone_s:.2f} runs/s)")
+    print(
+        f"  run_lockstep alone, in this process: {alone_s * 1e3:.0f} ms per run "
+        f"({1 / alone_s:.2f} runs/s)"
+    )
     for workers in counts:
         r = sweep_once(args.scenario, args.runs, workers)
-        print(f"  {workers} worker{'s' if workers > 1 else ''}: {r['total_rate']:.2f} runs/s "
-              f"overall ({r['total_s']:.1f} s, workers' start and report included), "
-              f"{r['steady_rate']:.2f} runs/s steady; simulation {r['sim_s'] * 1e3:.0f} ms "
-              f"per run, overhead {r['overhead_s'] * 1e3:.1f} ms per run (in the worker: "
-              f"{r['in_worker_s'] * 1e3:.1f} ms); "
-              f"{r['succeeded']}/{args.runs} met the criteria")
+        print(
+            f"  {workers} worker{'s' if workers > 1 else ''}: {r['total_rate']:.2f} runs/s "
+            f"overall ({r['total_s']:.1f} s, workers' start and report included), "
+            f"{r['steady_rate']:.2f} runs/s steady; simulation {r['sim_s'] * 1e3:.0f} ms "
+            f"per run, overhead {r['overhead_s'] * 1e3:.1f} ms per run (in the worker: "
+            f"{r['in_worker_s'] * 1e3:.1f} ms); "
+            f"{r['succeeded']}/{args.runs} met the criteria"
+        )
 
 
 if __name__ == "__main__":

@@ -36,17 +36,27 @@ from groundstation.web_view import WebViewOptions, free_port
 
 SWARM_ID = "bench"  # the gcs_ingest publisher's
 PUBLISHER = Path(__file__).with_name("gcs_ingest.py")
-CHROMIUM_ARGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
-                 "--no-first-run", "--disable-background-networking",
-                 "--disable-component-update", "--disable-sync")
+CHROMIUM_ARGS = (
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+)
 
 
 @contextlib.contextmanager
 def browser_on(url: str, profile: Path) -> Iterator[None]:
     chromium = shutil.which("chromium") or shutil.which("chromium-browser")
     assert chromium is not None
-    child = subprocess.Popen([chromium, *CHROMIUM_ARGS, f"--user-data-dir={profile}", url],
-                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    child = subprocess.Popen(
+        [chromium, *CHROMIUM_ARGS, f"--user-data-dir={profile}", url],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     try:
         yield
     finally:
@@ -54,12 +64,14 @@ def browser_on(url: str, profile: Path) -> Iterator[None]:
         child.wait()
 
 
-def one_round(directory: Path, robots: int, rate_hz: float, seconds: float, *, web: bool,
-              browser: bool) -> float:
+def one_round(
+    directory: Path, robots: int, rate_hz: float, seconds: float, *, web: bool, browser: bool
+) -> float:
     """The station's CPU over the publishing window, as a share of one core."""
     port = free_port()
-    config = ZenohConfig(swarm_id=SWARM_ID,
-                         session=PeerSession(listen=(f"tcp/127.0.0.1:{port}",), gossip=False))
+    config = ZenohConfig(
+        swarm_id=SWARM_ID, session=PeerSession(listen=(f"tcp/127.0.0.1:{port}",), gossip=False)
+    )
     out = directory / f"round-{web}-{browser}"
     with contextlib.ExitStack() as stack:
         session = stack.enter_context(open_session(config))
@@ -67,19 +79,31 @@ def one_round(directory: Path, robots: int, rate_hz: float, seconds: float, *, w
         view = None
         if web:
             output = stack.enter_context(
-                rerun_recording("bench", None, False, WebViewOptions(port=0)))
+                rerun_recording("bench", None, False, WebViewOptions(port=0))
+            )
             view = SwarmRerunView(output.recording)
             if browser and output.web_url is not None:
                 stack.enter_context(browser_on(output.web_url, out / "chromium"))
                 time.sleep(20.0)  # the page loads and starts reading before the window opens
-        station = GroundStation(StationSettings(swarm_id=SWARM_ID), session, recording,
-                                rerun_view=view)
+        station = GroundStation(
+            StationSettings(swarm_id=SWARM_ID), session, recording, rerun_view=view
+        )
         runner = threading.Thread(target=station.run, daemon=True)
         runner.start()
         station.ready.wait(30)
-        child = subprocess.Popen([sys.executable, str(PUBLISHER), "--publisher", str(port),
-                                  str(robots), str(rate_hz), str(seconds)],
-                                 stdout=subprocess.PIPE, text=True)
+        child = subprocess.Popen(
+            [
+                sys.executable,
+                str(PUBLISHER),
+                "--publisher",
+                str(port),
+                str(robots),
+                str(rate_hz),
+                str(seconds),
+            ],
+            stdout=subprocess.PIPE,
+            text=True,
+        )
         try:
             assert child.stdout is not None
             for line in child.stdout:
@@ -115,11 +139,15 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as folder:
         base = None
         for name, web, browser in rounds:
-            share = one_round(Path(folder), args.robots, args.rate_hz, args.seconds, web=web,
-                              browser=browser)
+            share = one_round(
+                Path(folder), args.robots, args.rate_hz, args.seconds, web=web, browser=browser
+            )
             base = share if base is None else base
-            extra = "" if share is base else (f", extra {100 * (share - base):+.1f} % of a "
-                                              f"core ({share / base:.2f}x)")
+            extra = (
+                ""
+                if share is base
+                else (f", extra {100 * (share - base):+.1f} % of a core ({share / base:.2f}x)")
+            )
             print(f"{name:32s} station CPU {100 * share:5.1f} % of a core{extra}", flush=True)
     if not have_browser:
         print("(no Chromium here: the round with a browser was skipped)")

@@ -48,13 +48,23 @@ def free_port() -> int:
 
 
 def config(port: int, security: dict[str, Any]) -> ZenohConfig:
-    return ZenohConfig.model_validate({
-        "swarm_id": SWARM, "session": EmbeddedSession(rendezvous_port=port).model_dump(),
-        "security": security})
+    return ZenohConfig.model_validate(
+        {
+            "swarm_id": SWARM,
+            "session": EmbeddedSession(rendezvous_port=port).model_dump(),
+            "security": security,
+        }
+    )
 
 
-def publisher(port: int, security: dict[str, Any], samples: int, rate_hz: float,  # noqa: PLR0917
-              ready: Any, go: Any) -> None:
+def publisher(  # noqa: PLR0917
+    port: int,
+    security: dict[str, Any],
+    samples: int,
+    rate_hz: float,
+    ready: Any,
+    go: Any,
+) -> None:
     with open_session(config(port, security)) as session:
         publisher = session.declare_publisher(pose_key(SWARM, "r1"))
         ready.set()
@@ -65,18 +75,28 @@ def publisher(port: int, security: dict[str, Any], samples: int, rate_hz: float,
             due_s = start_s + seq * period_s
             if (delay_s := due_s - time.monotonic()) > 0:
                 time.sleep(delay_s)
-            message = PoseMessage(robot_id="r1", seq=seq, timestamp_s=time.monotonic(),
-                                  wall_time_s=time.time(), frame_id="swarm", north_m=1.0,
-                                  east_m=2.0, vn_mps=0.1, ve_mps=0.0)
+            message = PoseMessage(
+                robot_id="r1",
+                seq=seq,
+                timestamp_s=time.monotonic(),
+                wall_time_s=time.time(),
+                frame_id="swarm",
+                north_m=1.0,
+                east_m=2.0,
+                vn_mps=0.1,
+                ve_mps=0.0,
+            )
             publisher.put(message.encode())
         time.sleep(0.5)
 
 
-def measure(security_r1: dict[str, Any], security_r2: dict[str, Any], samples: int,
-            rate_hz: float) -> tuple[list[float], float]:
+def measure(
+    security_r1: dict[str, Any], security_r2: dict[str, Any], samples: int, rate_hz: float
+) -> tuple[list[float], float]:
     port = free_port()
     latencies_ms: list[float] = []
     with open_session(config(port, security_r2)) as session:
+
         def on_sample(sample: Any) -> None:
             message = PoseMessage.decode(sample.payload.to_bytes(), str(sample.key_expr))
             latencies_ms.append((time.monotonic() - message.timestamp_s) * 1e3)
@@ -84,8 +104,9 @@ def measure(security_r1: dict[str, Any], security_r2: dict[str, Any], samples: i
         subscriber = session.declare_subscriber(pose_key(SWARM, "r1"), on_sample)
         spawn = mp.get_context("spawn")  # never fork a process with a Zenoh runtime in it
         ready, go = spawn.Event(), spawn.Event()
-        child = spawn.Process(target=publisher,
-                           args=(port, security_r1, samples, rate_hz, ready, go))
+        child = spawn.Process(
+            target=publisher, args=(port, security_r1, samples, rate_hz, ready, go)
+        )
         child.start()
         ready.wait(60)
         time.sleep(1.0)  # the subscription reaches the publisher
@@ -115,29 +136,44 @@ def main() -> None:
 
         def secure(robot_id: str) -> dict[str, Any]:
             c = credentials[robot_id]
-            return MutualTls(ca_certificate=c.ca_certificate, certificate=c.certificate,
-                             private_key=c.private_key, roster=roster).model_dump(mode="json")
+            return MutualTls(
+                ca_certificate=c.ca_certificate,
+                certificate=c.certificate,
+                private_key=c.private_key,
+                roster=roster,
+            ).model_dump(mode="json")
 
         plain = OpenNetwork().model_dump()
         results: dict[str, list[tuple[list[float], float]]] = {"plain": [], "mtls+acl": []}
         for _ in range(args.rounds):
             results["plain"].append(measure(plain, plain, args.samples, args.rate_hz))
-            results["mtls+acl"].append(measure(secure("r1"), secure("r2"), args.samples,
-                                               args.rate_hz))
+            results["mtls+acl"].append(
+                measure(secure("r1"), secure("r2"), args.samples, args.rate_hz)
+            )
     summary = {}
     for name, runs in results.items():
         latencies = [x for run, _ in runs for x in run]
         cpu_us = statistics.mean(cpu for _, cpu in runs) * 1e6
-        summary[name] = {"received": len(latencies), "p50_ms": percentile(latencies, 50),
-                         "p99_ms": percentile(latencies, 99), "cpu_us_per_msg": cpu_us}
-        print(f"{name:9s} received {len(latencies):6d}  latency p50 "
-              f"{summary[name]['p50_ms']:.3f} ms  p99 {summary[name]['p99_ms']:.3f} ms  "
-              f"subscriber CPU {cpu_us:.0f} us/msg")
-    ratio = {key: summary["mtls+acl"][key] / summary["plain"][key]
-             for key in ("p50_ms", "p99_ms", "cpu_us_per_msg")}
-    print(f"secure/plain: p50 {ratio['p50_ms']:.2f}x  p99 {ratio['p99_ms']:.2f}x  "
-          f"CPU per message {ratio['cpu_us_per_msg']:.2f}x "
-          f"({args.samples} samples x {args.rounds} rounds at {args.rate_hz:g} Hz)")
+        summary[name] = {
+            "received": len(latencies),
+            "p50_ms": percentile(latencies, 50),
+            "p99_ms": percentile(latencies, 99),
+            "cpu_us_per_msg": cpu_us,
+        }
+        print(
+            f"{name:9s} received {len(latencies):6d}  latency p50 "
+            f"{summary[name]['p50_ms']:.3f} ms  p99 {summary[name]['p99_ms']:.3f} ms  "
+            f"subscriber CPU {cpu_us:.0f} us/msg"
+        )
+    ratio = {
+        key: summary["mtls+acl"][key] / summary["plain"][key]
+        for key in ("p50_ms", "p99_ms", "cpu_us_per_msg")
+    }
+    print(
+        f"secure/plain: p50 {ratio['p50_ms']:.2f}x  p99 {ratio['p99_ms']:.2f}x  "
+        f"CPU per message {ratio['cpu_us_per_msg']:.2f}x "
+        f"({args.samples} samples x {args.rounds} rounds at {args.rate_hz:g} Hz)"
+    )
     print(json.dumps({"summary": summary, "ratio": ratio}))
 
 

@@ -145,8 +145,10 @@ class MotionCaptureNeighbours:
         connection = self._open()
         self._stop.clear()
         self._reader = threading.Thread(
-            target=self._read_until_stopped, args=(connection,),
-            name=f"mocap-{self.config.system}", daemon=True,
+            target=self._read_until_stopped,
+            args=(connection,),
+            name=f"mocap-{self.config.system}",
+            daemon=True,
         )
         self._reader.start()
         return self
@@ -207,8 +209,11 @@ class MotionCaptureNeighbours:
 
     def _fresh(self, now_s: float) -> dict[str, BodyFix]:
         with self._lock:
-            stale = [rid for rid, fix in self._fixes.items()
-                     if now_s - fix.received_s > self.config.max_pose_age_s]
+            stale = [
+                rid
+                for rid, fix in self._fixes.items()
+                if now_s - fix.received_s > self.config.max_pose_age_s
+            ]
             for robot_id in stale:
                 del self._fixes[robot_id]
                 self._velocity_reference.pop(robot_id, None)
@@ -228,9 +233,11 @@ class MotionCaptureNeighbours:
                 import motioncapture
             except ImportError as exc:
                 raise MotionCaptureError(
-                    config.system, config.hostname,
+                    config.system,
+                    config.hostname,
                     "the motioncapture package is not installed (pip install "
-                    "'.[hardware]' in the checkout, or the wheelhouse's)") from exc
+                    "'.[hardware]' in the checkout, or the wheelhouse's)",
+                ) from exc
             connect = motioncapture.connect
         try:
             return connect(config.system, options)
@@ -248,9 +255,10 @@ class MotionCaptureNeighbours:
                 pass
         except OSError as exc:
             raise MotionCaptureError(
-                self.config.system, hostname,
-                f"nothing answers on TCP port {port} ({exc}); is the server running and "
-                "reachable?") from exc
+                self.config.system,
+                hostname,
+                f"nothing answers on TCP port {port} ({exc}); is the server running and reachable?",
+            ) from exc
 
     def _read_until_stopped(self, connection: Any) -> None:
         while not self._stop.is_set():
@@ -288,9 +296,14 @@ class MotionCaptureNeighbours:
                 self._velocity_reference[robot_id] = fix
             elif received_s - reference.received_s >= VELOCITY_BASELINE_S:
                 dt = received_s - reference.received_s
-                fix = BodyFix(robot_id, north_m, east_m, received_s,
-                              (north_m - reference.north_m) / dt,
-                              (east_m - reference.east_m) / dt)
+                fix = BodyFix(
+                    robot_id,
+                    north_m,
+                    east_m,
+                    received_s,
+                    (north_m - reference.north_m) / dt,
+                    (east_m - reference.east_m) / dt,
+                )
                 self._velocity_reference[robot_id] = fix
             self._fixes[robot_id] = fix
 

@@ -135,8 +135,11 @@ def duplicate_id(status: RobotStatus, now_s: float) -> Alarm | None:
     senders = status.duplicate_senders(now_s)
     if not senders:
         return None
-    return Alarm(AlarmKind.DUPLICATE_ID, status.robot_id,
-                 f"{len(senders)} processes publish as {status.robot_id}")
+    return Alarm(
+        AlarmKind.DUPLICATE_ID,
+        status.robot_id,
+        f"{len(senders)} processes publish as {status.robot_id}",
+    )
 
 
 def poses_refused(status: RobotStatus, now_s: float, thresholds: AlarmThresholds) -> Alarm | None:
@@ -145,8 +148,11 @@ def poses_refused(status: RobotStatus, now_s: float, thresholds: AlarmThresholds
     if rose_s is None or now_s - rose_s > thresholds.refusals_memory_s:
         return None
     worst = max(status.pose_refusals, key=status.pose_refusals.__getitem__)
-    return Alarm(AlarmKind.POSES_REFUSED, status.robot_id,
-                 f"{sum(status.pose_refusals.values())} refused, most {worst}")
+    return Alarm(
+        AlarmKind.POSES_REFUSED,
+        status.robot_id,
+        f"{sum(status.pose_refusals.values())} refused, most {worst}",
+    )
 
 
 # The agent's safety flags an operator must see (telemetry ``flags``), in the words shown.
@@ -173,9 +179,13 @@ def robot_alarms(
     silent = silent_robot(status, now_s, thresholds)
     if silent is not None:
         return (silent,)
-    found = (low_loop_rate(status, thresholds), autopilot_link_lost(status, now_s, thresholds),
-             duplicate_id(status, now_s), poses_refused(status, now_s, thresholds),
-             safety_filter(status))
+    found = (
+        low_loop_rate(status, thresholds),
+        autopilot_link_lost(status, now_s, thresholds),
+        duplicate_id(status, now_s),
+        poses_refused(status, now_s, thresholds),
+        safety_filter(status),
+    )
     return tuple(alarm for alarm in found if alarm is not None)
 
 
@@ -186,23 +196,30 @@ def fence_breach(status: RobotStatus, fence: Arena | None) -> Alarm | None:
     if fence.inside_polygon(np.array([status.position_m]))[0]:
         return None
     north, east = status.position_m
-    return Alarm(AlarmKind.FENCE_BREACH, status.robot_id,
-                 f"at ({north:.2f}, {east:.2f}) m, outside the fence")
+    return Alarm(
+        AlarmKind.FENCE_BREACH,
+        status.robot_id,
+        f"at ({north:.2f}, {east:.2f}) m, outside the fence",
+    )
 
 
-def close_approaches(statuses: list[RobotStatus], now_s: float,
-                     thresholds: AlarmThresholds) -> dict[str, Alarm]:
+def close_approaches(
+    statuses: list[RobotStatus], now_s: float, thresholds: AlarmThresholds
+) -> dict[str, Alarm]:
     """For each robot of a pair closer than min_separation_m (both not silent, their altitude
     bands not known to be apart: a blimp over a ground robot is no close approach), the alarm
     naming its nearest such neighbour."""
     limit = thresholds.min_separation_m
     if limit is None:
         return {}
-    placed = [s for s in statuses if s.position_m is not None
-              and silent_robot(s, now_s, thresholds) is None]
+    placed = [
+        s
+        for s in statuses
+        if s.position_m is not None and silent_robot(s, now_s, thresholds) is None
+    ]
     nearest: dict[str, tuple[float, str]] = {}
     for i, a in enumerate(placed):
-        for b in placed[i + 1:]:
+        for b in placed[i + 1 :]:
             if bands_apart(a.altitude_band_m, b.altitude_band_m):
                 continue
             gap = math.dist(a.position_m, b.position_m)  # type: ignore[arg-type]
@@ -210,9 +227,12 @@ def close_approaches(statuses: list[RobotStatus], now_s: float,
                 for one, other in ((a, b), (b, a)):
                     if one.robot_id not in nearest or gap < nearest[one.robot_id][0]:
                         nearest[one.robot_id] = (gap, other.robot_id)
-    return {robot_id: Alarm(AlarmKind.CLOSE_APPROACH, robot_id,
-                            f"{gap:.2f} m from {other} (minimum {limit:.2f} m)")
-            for robot_id, (gap, other) in nearest.items()}
+    return {
+        robot_id: Alarm(
+            AlarmKind.CLOSE_APPROACH, robot_id, f"{gap:.2f} m from {other} (minimum {limit:.2f} m)"
+        )
+        for robot_id, (gap, other) in nearest.items()
+    }
 
 
 def bands_apart(a: tuple[float, float] | None, b: tuple[float, float] | None) -> bool:

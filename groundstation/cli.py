@@ -76,8 +76,9 @@ def load_zenoh_config(path: Path | None, swarm_id: str | None) -> ZenohConfig:
     try:
         return ZenohConfig.model_validate(document)
     except ValidationError as exc:
-        raise ConfigError(str(path or "--swarm-id"),
-                          format_validation_error(exc, document)) from exc
+        raise ConfigError(
+            str(path or "--swarm-id"), format_validation_error(exc, document)
+        ) from exc
 
 
 ATTACH_FILE = "attach.yaml"  # written by sim_hil.sitl.runner.write_attach_config
@@ -126,9 +127,14 @@ def resolve_attach(
         fence_text = fence
     source = station.get("source")
     stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%SZ")
-    return AttachedRun(path, robots, min_separation_m, fence_text,
-                       out_dir or run_dir / f"gcs-attached-{stamp}",
-                       source if isinstance(source, str) else None)
+    return AttachedRun(
+        path,
+        robots,
+        min_separation_m,
+        fence_text,
+        out_dir or run_dir / f"gcs-attached-{stamp}",
+        source if isinstance(source, str) else None,
+    )
 
 
 def default_out_dir() -> Path:
@@ -158,8 +164,9 @@ def stop_on_signals(station: GroundStation) -> Iterator[None]:
 def parse_fence(text: str) -> Arena:
     """'N,E N,E N,E ...' (metres, north and east) as a polygon; ValueError saying why not."""
     try:
-        vertices = tuple((float(n), float(e)) for n, e in
-                         (point.split(",") for point in text.split()))
+        vertices = tuple(
+            (float(n), float(e)) for n, e in (point.split(",") for point in text.split())
+        )
     except ValueError:
         raise ValueError(f"{text!r} is not a list of N,E points") from None
     return Arena(vertices)
@@ -354,15 +361,24 @@ def gcs_command(
     """Monitor and record the swarm (never sends a command)."""
     if attach_dir is not None:
         try:
-            attached = resolve_attach(attach_dir, zenoh_config_path=zenoh_config_path,
-                                      robots=robots, min_separation_m=min_separation_m,
-                                      fence_text=fence_text, out_dir=out_dir)
+            attached = resolve_attach(
+                attach_dir,
+                zenoh_config_path=zenoh_config_path,
+                robots=robots,
+                min_separation_m=min_separation_m,
+                fence_text=fence_text,
+                out_dir=out_dir,
+            )
         except ConfigError as exc:
             click.echo(f"swarm gcs: --attach: {exc}", err=True)
             sys.exit(EXIT_BAD_START)
         zenoh_config_path, robots, min_separation_m, fence_text, out_dir = (
-            attached.zenoh_config_path, attached.robots, attached.min_separation_m,
-            attached.fence_text, attached.out_dir)
+            attached.zenoh_config_path,
+            attached.robots,
+            attached.min_separation_m,
+            attached.fence_text,
+            attached.out_dir,
+        )
         source_text = source_text or attached.source_text
     try:
         zenoh_config = load_zenoh_config(zenoh_config_path, swarm_id)
@@ -393,21 +409,45 @@ def gcs_command(
         open_network=not zenoh_config.secured,
         roster=roster or None,
         thresholds=AlarmThresholds(
-            silent_after_s=silent_after_s, min_loop_rate_hz=min_loop_rate_hz,
-            min_separation_m=min_separation_m, fence=fence,
+            silent_after_s=silent_after_s,
+            min_loop_rate_hz=min_loop_rate_hz,
+            min_separation_m=min_separation_m,
+            fence=fence,
         ),
     )
-    _record(zenoh_config, settings, out_dir or default_out_dir(), rrd_path=rrd_path,
-            tui=not no_tui, spawn_rerun=spawn_rerun, max_file_bytes=max_file_mb * 1024 * 1024,
-            foxglove=FoxgloveOptions(record=record_foxglove, serve=serve_foxglove,
-                                     host=foxglove_host, port=foxglove_port, origin=origin),
-            web=web, source_m=source_m)
+    _record(
+        zenoh_config,
+        settings,
+        out_dir or default_out_dir(),
+        rrd_path=rrd_path,
+        tui=not no_tui,
+        spawn_rerun=spawn_rerun,
+        max_file_bytes=max_file_mb * 1024 * 1024,
+        foxglove=FoxgloveOptions(
+            record=record_foxglove,
+            serve=serve_foxglove,
+            host=foxglove_host,
+            port=foxglove_port,
+            origin=origin,
+        ),
+        web=web,
+        source_m=source_m,
+    )
 
 
-def _record(zenoh_config: ZenohConfig, settings: StationSettings, out_dir: Path, *,
-            rrd_path: Path | None, tui: bool, spawn_rerun: bool, max_file_bytes: int,
-            foxglove: FoxgloveOptions, web: WebViewOptions | None,
-            source_m: tuple[float, float] | None) -> None:
+def _record(
+    zenoh_config: ZenohConfig,
+    settings: StationSettings,
+    out_dir: Path,
+    *,
+    rrd_path: Path | None,
+    tui: bool,
+    spawn_rerun: bool,
+    max_file_bytes: int,
+    foxglove: FoxgloveOptions,
+    web: WebViewOptions | None,
+    source_m: tuple[float, float] | None,
+) -> None:
     """Run the station into ``out_dir``; every failure to start or to record exits."""
     created = not out_dir.exists()
     try:
@@ -416,10 +456,18 @@ def _record(zenoh_config: ZenohConfig, settings: StationSettings, out_dir: Path,
         click.echo(f"swarm gcs: {exc}", err=True)
         sys.exit(EXIT_BAD_START)
     try:
-        recording = run_station(zenoh_config, settings, out_dir=out_dir, rrd_path=rrd_path,
-                                tui=tui, spawn_rerun=spawn_rerun,
-                                max_file_bytes=max_file_bytes, foxglove=foxglove, web=web,
-                                source_m=source_m)
+        recording = run_station(
+            zenoh_config,
+            settings,
+            out_dir=out_dir,
+            rrd_path=rrd_path,
+            tui=tui,
+            spawn_rerun=spawn_rerun,
+            max_file_bytes=max_file_bytes,
+            foxglove=foxglove,
+            web=web,
+            source_m=source_m,
+        )
     except ZenohLinkError as exc:
         if created and out_dir.is_dir() and not any(out_dir.iterdir()):
             out_dir.rmdir()  # a start that fails on the network leaves nothing behind
@@ -436,9 +484,13 @@ def _record(zenoh_config: ZenohConfig, settings: StationSettings, out_dir: Path,
         sys.exit(EXIT_RECORDING_INCOMPLETE)
 
 
-def _open_foxglove(stack: contextlib.ExitStack, options: FoxgloveOptions, out_dir: Path,
-                   settings: StationSettings,
-                   source_m: tuple[float, float] | None) -> FoxgloveView:
+def _open_foxglove(
+    stack: contextlib.ExitStack,
+    options: FoxgloveOptions,
+    out_dir: Path,
+    settings: StationSettings,
+    source_m: tuple[float, float] | None,
+) -> FoxgloveView:
     """The Foxglove sinks (file and/or server) on ``stack``, and the view logging to them."""
     from groundstation.foxglove_view import FoxgloveView, foxglove_sinks
 
@@ -447,20 +499,28 @@ def _open_foxglove(stack: contextlib.ExitStack, options: FoxgloveOptions, out_di
         stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%SZ")
         # A folder of its own: the typed recording's readers glob <out>/*.mcap.
         path = out_dir / FOXGLOVE_DIR / f"{FOXGLOVE_FILE_PREFIX}{stamp}.mcap"
-    sinks = stack.enter_context(foxglove_sinks(path, options.serve, host=options.host,
-                                               port=options.port))
+    sinks = stack.enter_context(
+        foxglove_sinks(path, options.serve, host=options.host, port=options.port)
+    )
     if sinks.server is not None:
         # On stdout with the other status lines: a script (or swarm sitl) can read the port.
         print(f"gcs: foxglove live at ws://{options.host}:{sinks.port}", flush=True)
-    return FoxgloveView(sinks.context, fence=settings.thresholds.fence, origin=options.origin,
-                        source_m=source_m, time_origin_s=sinks.opened_at_s)
+    return FoxgloveView(
+        sinks.context,
+        fence=settings.thresholds.fence,
+        origin=options.origin,
+        source_m=source_m,
+        time_origin_s=sinks.opened_at_s,
+    )
 
 
 def report_incomplete(failure: StreamFailedError, recording: GcsRecording) -> None:
     """The last word of a recording that lost data, on stdout (the status log) and stderr."""
     summary = recording.summary_path or "not written (the disk refused it too)"
-    text = (f"swarm gcs: RECORDING INCOMPLETE: {failure}; what was written before the failure "
-            f"is readable; summary: {summary}")
+    text = (
+        f"swarm gcs: RECORDING INCOMPLETE: {failure}; what was written before the failure "
+        f"is readable; summary: {summary}"
+    )
     click.echo(text)
     click.echo(text, err=True)
 

@@ -53,9 +53,11 @@ class NewsTracker:
     def update(self, statuses: list[RobotStatus], now_s: float) -> News:
         """Alarms raised and cleared, and warnings newly heard (the robots' events of
         severity warning or worse, their flags), since the last snapshot."""
-        raised = {(a.robot_id, str(a.kind)): a
-                  for robot in swarm_alarms(statuses, now_s, self._thresholds).values()
-                  for a in robot}
+        raised = {
+            (a.robot_id, str(a.kind)): a
+            for robot in swarm_alarms(statuses, now_s, self._thresholds).values()
+            for a in robot
+        }
         news = News(
             raised=[raised[key] for key in sorted(raised.keys() - self._logged_alarms)],
             cleared=sorted(self._logged_alarms - raised.keys()),
@@ -63,7 +65,8 @@ class NewsTracker:
         self._logged_alarms = set(raised)
         for status in statuses:
             before = self._logged_warnings.get(status.robot_id, ())
-            news.warnings += [(status.robot_id, text) for text in status.warnings
-                              if text not in before]
+            news.warnings += [
+                (status.robot_id, text) for text in status.warnings if text not in before
+            ]
             self._logged_warnings[status.robot_id] = status.warnings
         return news

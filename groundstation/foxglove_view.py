@@ -170,25 +170,26 @@ class FoxgloveView:
             ids_now.add(robot_id)
             entities.append(self._robot_entity(frame, i, enu[i], colours[i], stamp))
             if with_trails and i < len(frame.trails_m):
-                entities.append(self._trail_entity(robot_id, frame.trails_m[i], colours[i],
-                                                   stamp))
+                entities.append(self._trail_entity(robot_id, frame.trails_m[i], colours[i], stamp))
             transforms.append(self._robot_transform(robot_id, enu[i], frame.q_hat[i], stamp))
             if self._origin is not None:
-                self._log_location(robot_id, frame.positions_m[i], colours[i], stamp,
-                                   log_time_ns)
+                self._log_location(robot_id, frame.positions_m[i], colours[i], stamp, log_time_ns)
         entities.append(self._graph_entity(frame.edges, enu, placed, stamp))
         entities.extend(self._fixed_entities(stamp))
         # A robot no longer in the frame (its position forgotten, or gone from the roster)
         # must not stay drawn where it last was.
         gone = sorted(self._drawn_ids - ids_now)
         deletions = [
-            fm.SceneEntityDeletion(timestamp=stamp, type=fm.SceneEntityDeletionType.MatchingId,
-                                   id=f"{kind}/{robot_id}")
-            for robot_id in gone for kind in ("robot", "trail")
+            fm.SceneEntityDeletion(
+                timestamp=stamp, type=fm.SceneEntityDeletionType.MatchingId, id=f"{kind}/{robot_id}"
+            )
+            for robot_id in gone
+            for kind in ("robot", "trail")
         ]
         self._drawn_ids = ids_now
-        self._scene.log(fm.SceneUpdate(deletions=deletions, entities=entities),
-                        log_time=log_time_ns)
+        self._scene.log(
+            fm.SceneUpdate(deletions=deletions, entities=entities), log_time=log_time_ns
+        )
         self._transforms.log(fm.FrameTransforms(transforms=transforms), log_time=log_time_ns)
         self._z.log(_z_summary(frame.z[placed]), log_time=log_time_ns)
         self.frames_logged += 1
@@ -201,8 +202,12 @@ class FoxgloveView:
 
         message = f"{code}: {text}" if code else text
         self._log.log(
-            fm.Log(timestamp=self._timestamp(time_s), level=getattr(fm.LogLevel,
-                   LOG_LEVELS[severity]), message=message, name=robot_id),
+            fm.Log(
+                timestamp=self._timestamp(time_s),
+                level=getattr(fm.LogLevel, LOG_LEVELS[severity]),
+                message=message,
+                name=robot_id,
+            ),
             log_time=self._log_time_ns(time_s),
         )
 
@@ -215,8 +220,9 @@ class FoxgloveView:
         """An alarm the ground station raised on a robot, as a warning on /swarm/log."""
         self.log_event(time_s, alarm.robot_id, "warning", alarm.detail, code=str(alarm.kind))
 
-    def _robot_entity(self, frame: SwarmFrame, i: int, xy: FloatArray, colour: fm.Color,
-                      stamp: fm.Timestamp) -> fm.SceneEntity:
+    def _robot_entity(
+        self, frame: SwarmFrame, i: int, xy: FloatArray, colour: fm.Color, stamp: fm.Timestamp
+    ) -> fm.SceneEntity:
         from foxglove import messages as fm
 
         robot_id = frame.robot_ids[i]
@@ -224,29 +230,38 @@ class FoxgloveView:
         arrows = []
         for vector, rgb in ((frame.n_hat[i], N_HAT_RGB), (frame.q_hat[i], Q_HAT_RGB)):
             if np.isfinite(vector).all():
-                arrows.append(fm.ArrowPrimitive(
-                    pose=_pose(xy, yaw_enu_rad(vector)),
-                    shaft_length=0.7 * self._arrow_length_m,
-                    shaft_diameter=0.02,
-                    head_length=0.3 * self._arrow_length_m,
-                    head_diameter=0.06,
-                    color=_colour(rgb),
-                ))
+                arrows.append(
+                    fm.ArrowPrimitive(
+                        pose=_pose(xy, yaw_enu_rad(vector)),
+                        shaft_length=0.7 * self._arrow_length_m,
+                        shaft_diameter=0.02,
+                        head_length=0.3 * self._arrow_length_m,
+                        head_diameter=0.06,
+                        color=_colour(rgb),
+                    )
+                )
         return fm.SceneEntity(
             timestamp=stamp,
             frame_id=WORLD_FRAME,
             id=f"robot/{robot_id}",
-            spheres=[fm.SpherePrimitive(pose=centre, size=_size(ROBOT_DIAMETER_M),
-                                        color=colour)],
+            spheres=[fm.SpherePrimitive(pose=centre, size=_size(ROBOT_DIAMETER_M), color=colour)],
             arrows=arrows,
-            texts=[fm.TextPrimitive(pose=_pose(xy, z_m=ROBOT_DIAMETER_M), billboard=True,
-                                    font_size=14.0, scale_invariant=True,
-                                    color=_colour((255, 255, 255)), text=robot_id)],
+            texts=[
+                fm.TextPrimitive(
+                    pose=_pose(xy, z_m=ROBOT_DIAMETER_M),
+                    billboard=True,
+                    font_size=14.0,
+                    scale_invariant=True,
+                    color=_colour((255, 255, 255)),
+                    text=robot_id,
+                )
+            ],
             metadata=[fm.KeyValuePair(key="z", value=f"{frame.z[i]:.6g}")],
         )
 
-    def _trail_entity(self, robot_id: str, trail_m: FloatArray, colour: fm.Color,
-                      stamp: fm.Timestamp) -> fm.SceneEntity:
+    def _trail_entity(
+        self, robot_id: str, trail_m: FloatArray, colour: fm.Color, stamp: fm.Timestamp
+    ) -> fm.SceneEntity:
         from foxglove import messages as fm
 
         path = to_enu(decimate(trail_m, self._max_trail_points))
@@ -255,12 +270,23 @@ class FoxgloveView:
             timestamp=stamp,
             frame_id=WORLD_FRAME,
             id=f"trail/{robot_id}",
-            lines=[fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineStrip, thickness=0.02,
-                                    points=[_point(p) for p in path], color=colour)],
+            lines=[
+                fm.LinePrimitive(
+                    type=fm.LinePrimitiveLineType.LineStrip,
+                    thickness=0.02,
+                    points=[_point(p) for p in path],
+                    color=colour,
+                )
+            ],
         )
 
-    def _graph_entity(self, edges: tuple[tuple[int, int], ...], enu: FloatArray,
-                      placed: npt.NDArray[np.bool_], stamp: fm.Timestamp) -> fm.SceneEntity:
+    def _graph_entity(
+        self,
+        edges: tuple[tuple[int, int], ...],
+        enu: FloatArray,
+        placed: npt.NDArray[np.bool_],
+        stamp: fm.Timestamp,
+    ) -> fm.SceneEntity:
         from foxglove import messages as fm
 
         points = [_point(enu[k]) for i, j in edges if placed[i] and placed[j] for k in (i, j)]
@@ -268,8 +294,14 @@ class FoxgloveView:
             timestamp=stamp,
             frame_id=WORLD_FRAME,
             id="graph",
-            lines=[fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineList, thickness=0.01,
-                                    points=points, color=_colour(GRAPH_RGB))],
+            lines=[
+                fm.LinePrimitive(
+                    type=fm.LinePrimitiveLineType.LineList,
+                    thickness=0.01,
+                    points=points,
+                    color=_colour(GRAPH_RGB),
+                )
+            ],
         )
 
     def _fixed_entities(self, stamp: fm.Timestamp) -> list[fm.SceneEntity]:
@@ -280,37 +312,69 @@ class FoxgloveView:
         fixed = []
         if self._fence is not None:
             corners = to_enu(np.array(self._fence.vertices, dtype=np.float64))
-            fixed.append(fm.SceneEntity(
-                timestamp=stamp, frame_id=WORLD_FRAME, id="fence",
-                lines=[fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineLoop, thickness=0.03,
-                                        points=[_point(c) for c in corners],
-                                        color=_colour(FENCE_RGB))],
-            ))
+            fixed.append(
+                fm.SceneEntity(
+                    timestamp=stamp,
+                    frame_id=WORLD_FRAME,
+                    id="fence",
+                    lines=[
+                        fm.LinePrimitive(
+                            type=fm.LinePrimitiveLineType.LineLoop,
+                            thickness=0.03,
+                            points=[_point(c) for c in corners],
+                            color=_colour(FENCE_RGB),
+                        )
+                    ],
+                )
+            )
         if self._source_m is not None:
             xy = to_enu(np.array([self._source_m], dtype=np.float64))[0]
-            fixed.append(fm.SceneEntity(
-                timestamp=stamp, frame_id=WORLD_FRAME, id="source",
-                cubes=[fm.CubePrimitive(pose=_pose(xy), size=_size(0.2),
-                                        color=_colour(SOURCE_RGB))],
-                texts=[fm.TextPrimitive(pose=_pose(xy, z_m=0.2), billboard=True,
-                                        font_size=14.0, scale_invariant=True,
-                                        color=_colour((255, 255, 255)), text="source")],
-            ))
+            fixed.append(
+                fm.SceneEntity(
+                    timestamp=stamp,
+                    frame_id=WORLD_FRAME,
+                    id="source",
+                    cubes=[
+                        fm.CubePrimitive(pose=_pose(xy), size=_size(0.2), color=_colour(SOURCE_RGB))
+                    ],
+                    texts=[
+                        fm.TextPrimitive(
+                            pose=_pose(xy, z_m=0.2),
+                            billboard=True,
+                            font_size=14.0,
+                            scale_invariant=True,
+                            color=_colour((255, 255, 255)),
+                            text="source",
+                        )
+                    ],
+                )
+            )
         return fixed
 
-    def _robot_transform(self, robot_id: str, xy: FloatArray, q_hat: FloatArray,
-                         stamp: fm.Timestamp) -> fm.FrameTransform:
+    def _robot_transform(
+        self, robot_id: str, xy: FloatArray, q_hat: FloatArray, stamp: fm.Timestamp
+    ) -> fm.FrameTransform:
         from foxglove import messages as fm
 
         # The robot's frame has x along q̂ when it is known; before its first telemetry, the
         # world's axes (the transform still places it).
         yaw = yaw_enu_rad(q_hat) if np.isfinite(q_hat).all() else 0.0
-        return fm.FrameTransform(timestamp=stamp, parent_frame_id=WORLD_FRAME,
-                                 child_frame_id=robot_id, translation=_vector3(xy),
-                                 rotation=_yaw_quaternion(yaw))
+        return fm.FrameTransform(
+            timestamp=stamp,
+            parent_frame_id=WORLD_FRAME,
+            child_frame_id=robot_id,
+            translation=_vector3(xy),
+            rotation=_yaw_quaternion(yaw),
+        )
 
-    def _log_location(self, robot_id: str, north_east_m: FloatArray, colour: fm.Color,
-                      stamp: fm.Timestamp, log_time_ns: int) -> None:
+    def _log_location(
+        self,
+        robot_id: str,
+        north_east_m: FloatArray,
+        colour: fm.Color,
+        stamp: fm.Timestamp,
+        log_time_ns: int,
+    ) -> None:
         from foxglove import messages as fm
         from foxglove.channels import LocationFixChannel
 
@@ -322,9 +386,16 @@ class FoxgloveView:
         latitude_deg, longitude_deg = local_ne_to_geodetic(
             float(north_east_m[0]), float(north_east_m[1]), self._origin
         )
-        channel.log(fm.LocationFix(timestamp=stamp, frame_id=robot_id, latitude=latitude_deg,
-                                   longitude=longitude_deg, color=colour),
-                    log_time=log_time_ns)
+        channel.log(
+            fm.LocationFix(
+                timestamp=stamp,
+                frame_id=robot_id,
+                latitude=latitude_deg,
+                longitude=longitude_deg,
+                color=colour,
+            ),
+            log_time=log_time_ns,
+        )
 
     def _log_time_ns(self, time_s: float) -> int:
         return round((self._time_origin_s + time_s) * 1e9)
@@ -340,8 +411,11 @@ def _z_summary(z: FloatArray) -> dict[str, Any]:
     known = z[np.isfinite(z)]
     summary: dict[str, Any] = {"robots": len(z)}
     if known.size:  # JSON has no NaN: an unknown statistic is left out
-        summary |= {"z_min": float(known.min()), "z_median": float(np.median(known)),
-                    "z_max": float(known.max())}
+        summary |= {
+            "z_min": float(known.min()),
+            "z_median": float(np.median(known)),
+            "z_max": float(known.max()),
+        }
     return summary
 
 
@@ -422,12 +496,12 @@ def foxglove_sinks(
     with ExitStack() as stack:
         if mcap_path is not None:
             mcap_path.parent.mkdir(parents=True, exist_ok=True)
-            writer = foxglove.open_mcap(mcap_path, allow_overwrite=allow_overwrite,
-                                        context=context)
+            writer = foxglove.open_mcap(mcap_path, allow_overwrite=allow_overwrite, context=context)
             stack.callback(writer.close)
         server = None
         if serve:
             server = foxglove.start_server(name=name, host=host, port=port, context=context)
             stack.callback(server.stop)
-        yield FoxgloveSinks(context=context, opened_at_s=time.time(), mcap_path=mcap_path,
-                            server=server)
+        yield FoxgloveSinks(
+            context=context, opened_at_s=time.time(), mcap_path=mcap_path, server=server
+        )

@@ -106,7 +106,9 @@ class GcsRecording:
             "complete": failure is None,
             "files": [path.name for path in self._log.paths],
             "messages_accepted": self._log.message_count,
-            "failure": None if failure is None else {
+            "failure": None
+            if failure is None
+            else {
                 "file": None if failed_path is None else failed_path.name,
                 "reason": failure.reason,
                 "messages_kept_at_least": failure.kept_at_least,

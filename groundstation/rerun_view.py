@@ -65,8 +65,13 @@ if TYPE_CHECKING:
 FloatArray = npt.NDArray[np.float64]
 NAN2 = (math.nan, math.nan)
 SOURCE_MARK_RGB = (255, 255, 255)  # the figures' black source, on rerun's dark background
-TEXT_LOG_LEVELS: dict[Severity, str] = {"debug": "DEBUG", "info": "INFO", "warning": "WARN",
-                                         "error": "ERROR", "critical": "CRITICAL"}
+TEXT_LOG_LEVELS: dict[Severity, str] = {
+    "debug": "DEBUG",
+    "info": "INFO",
+    "warning": "WARN",
+    "error": "ERROR",
+    "critical": "CRITICAL",
+}
 WEB_RELAY_MEMORY = "512MiB"
 """What the web view's Relay keeps for late browsers; beyond it the oldest data goes first."""
 
@@ -230,12 +235,22 @@ class SwarmRerunView:
         rec = self._recording
         if fence is not None:
             corners = np.array(fence.vertices + fence.vertices[:1], dtype=np.float64)
-            rec.log("swarm/fence", rr.LineStrips2D([to_screen(corners)], colors=FENCE_RGB,
-                                                   radii=0.02), static=True)
+            rec.log(
+                "swarm/fence",
+                rr.LineStrips2D([to_screen(corners)], colors=FENCE_RGB, radii=0.02),
+                static=True,
+            )
         if source_m is not None:
-            rec.log("swarm/source", rr.Points2D(to_screen(np.array([source_m], dtype=float)),
-                                                colors=SOURCE_MARK_RGB, radii=0.1,
-                                                labels=["source"]), static=True)
+            rec.log(
+                "swarm/source",
+                rr.Points2D(
+                    to_screen(np.array([source_m], dtype=float)),
+                    colors=SOURCE_MARK_RGB,
+                    radii=0.1,
+                    labels=["source"],
+                ),
+                static=True,
+            )
 
     def log_alarm(self, time_s: float, alarm: Alarm) -> None:
         """An alarm the ground station raised on a robot, as an error on the alarms log."""
@@ -246,8 +261,9 @@ class SwarmRerunView:
         import rerun as rr
 
         self._recording.set_time("time", duration=time_s)
-        self._recording.log("alarms", rr.TextLog(f"{robot_id}: {text}",
-                                                 level=TEXT_LOG_LEVELS[severity]))
+        self._recording.log(
+            "alarms", rr.TextLog(f"{robot_id}: {text}", level=TEXT_LOG_LEVELS[severity])
+        )
 
 
 def swarm_blueprint() -> rrb.Blueprint:
@@ -305,8 +321,7 @@ def rerun_recording(
     if web is not None:
         # Loopback only: browsers reach it through the read-only gateway.
         relay_port = free_port()
-        sinks.append(rr.RelayServerSink(LOOPBACK, relay_port,
-                                        server_memory_limit=WEB_RELAY_MEMORY))
+        sinks.append(rr.RelayServerSink(LOOPBACK, relay_port, server_memory_limit=WEB_RELAY_MEMORY))
     if sinks:
         recording.set_sinks(*sinks, default_blueprint=swarm_blueprint())
     with contextlib.ExitStack() as stack:
@@ -315,7 +330,8 @@ def rerun_recording(
             viewer_port = free_port()
             rr.serve_web_viewer(bind_ip=LOOPBACK, web_port=viewer_port, open_browser=False)
             output.gateway = stack.enter_context(
-                serve_gateway(web, viewer_port=viewer_port, relay_port=relay_port))
+                serve_gateway(web, viewer_port=viewer_port, relay_port=relay_port)
+            )
             output.web_url = web_url(page_host(web.bind), output.gateway.port)
         try:
             yield output

@@ -98,8 +98,13 @@ class RobotStatus:
 
     def duplicate_senders(self, now_s: float) -> tuple[str, ...]:
         """Session ids heard for this id within the last DUPLICATE_WINDOW_S, when two or more."""
-        recent = tuple(sorted(sid for sid, heard_s in self.pose_sessions.items()
-                              if now_s - heard_s <= DUPLICATE_WINDOW_S))
+        recent = tuple(
+            sorted(
+                sid
+                for sid, heard_s in self.pose_sessions.items()
+                if now_s - heard_s <= DUPLICATE_WINDOW_S
+            )
+        )
         return recent if len(recent) > 1 else ()
 
     def snapshot(self, trail: bool = True) -> RobotStatus:
@@ -109,8 +114,12 @@ class RobotStatus:
         most of a snapshot's cost, wasted on a view that does not draw trails.
         """
         copied = deque(self.trail_m if trail else (), maxlen=TRAIL_LENGTH)
-        return replace(self, trail_m=copied, pose_refusals=dict(self.pose_refusals),
-                       pose_sessions=dict(self.pose_sessions))
+        return replace(
+            self,
+            trail_m=copied,
+            pose_refusals=dict(self.pose_refusals),
+            pose_sessions=dict(self.pose_sessions),
+        )
 
 
 def natural_sort_key(robot_id: str) -> tuple[object, ...]:

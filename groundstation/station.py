@@ -102,8 +102,10 @@ class GroundStation:
                 if not loss_reported and self.ingest.counters.record_failures:
                     # At once, not at the next status line: the operator may free the disk.
                     loss_reported = True
-                    self._say("gcs: RECORDING STOPPED, messages are no longer recorded: "
-                              f"{self.ingest.counters.last_record_failure} (monitoring goes on)")
+                    self._say(
+                        "gcs: RECORDING STOPPED, messages are no longer recorded: "
+                        f"{self.ingest.counters.last_record_failure} (monitoring goes on)"
+                    )
                 if self.settings.duration_s is not None and (
                     now_s - started_s >= self.settings.duration_s
                 ):
@@ -153,16 +155,16 @@ class GroundStation:
                 self._rerun_view.log_frame(frame)
                 news.log_to(self._rerun_view, elapsed_s)
             except Exception as exc:
-                self._say(f"gcs: rerun view stopped ({type(exc).__name__}: {exc}); "
-                          "still recording")
+                self._say(f"gcs: rerun view stopped ({type(exc).__name__}: {exc}); still recording")
                 self._rerun_view = None
         if self._foxglove_view is not None:
             try:
                 self._foxglove_view.log_frame(frame)
                 news.log_to(self._foxglove_view, elapsed_s)
             except Exception as exc:
-                self._say(f"gcs: foxglove view stopped ({type(exc).__name__}: {exc}); "
-                          "still recording")
+                self._say(
+                    f"gcs: foxglove view stopped ({type(exc).__name__}: {exc}); still recording"
+                )
                 self._foxglove_view = None
 
     def _update_rate(self, now_s: float) -> None:

@@ -46,8 +46,13 @@ class SwarmState:
     counted in ``ignored_ids``. Without one, at most ``max_robots`` ids are kept.
     """
 
-    def __init__(self, event_memory_s: float = 10.0, *, roster: tuple[str, ...] | None = None,
-                 max_robots: int = MAX_ROBOTS) -> None:
+    def __init__(
+        self,
+        event_memory_s: float = 10.0,
+        *,
+        roster: tuple[str, ...] | None = None,
+        max_robots: int = MAX_ROBOTS,
+    ) -> None:
         self._lock = threading.Lock()
         self._robots: dict[str, RobotStatus] = {}
         self._events: dict[str, deque[RecentEvent]] = {}
@@ -62,7 +67,8 @@ class SwarmState:
         status = self._robots.get(robot_id)
         if status is None:
             if (self._roster is not None and robot_id not in self._roster) or (
-                    len(self._robots) >= self._max_robots):
+                len(self._robots) >= self._max_robots
+            ):
                 self.ignored_ids += 1
                 return None
             status = RobotStatus(robot_id=robot_id, first_heard_s=now_s, last_heard_s=now_s)

@@ -116,11 +116,12 @@ def nearest_robot_m(statuses: Sequence[RobotStatus]) -> dict[str, float]:
     those whose altitude bands may overlap (a blimp passing over a ground robot is not near)."""
     # Every pair, at each refresh: plain tuples and math.hypot of the differences (what
     # math.dist computes, bit for bit) keep 100 robots' 4950 pairs to a few milliseconds.
-    placed = [(s.robot_id, s.position_m, s.altitude_band_m) for s in statuses
-              if s.position_m is not None]
+    placed = [
+        (s.robot_id, s.position_m, s.altitude_band_m) for s in statuses if s.position_m is not None
+    ]
     nearest: dict[str, float] = {}
     for i, (a, (a_north, a_east), a_band) in enumerate(placed):
-        for b, (b_north, b_east), b_band in placed[i + 1:]:
+        for b, (b_north, b_east), b_band in placed[i + 1 :]:
             if bands_apart(a_band, b_band):
                 continue
             gap = math.hypot(a_north - b_north, a_east - b_east)
@@ -170,8 +171,15 @@ def render_swarm(
     lines = [Text(header + "  warnings", style="bold"), Text("─" * (len(header) + 10))]
     nearest = nearest_robot_m(statuses)
     for status in shown:
-        lines.append(_row(status, alarms.get(status.robot_id, ()), now_s, id_width,
-                          nearest.get(status.robot_id)))
+        lines.append(
+            _row(
+                status,
+                alarms.get(status.robot_id, ()),
+                now_s,
+                id_width,
+                nearest.get(status.robot_id),
+            )
+        )
     hidden = len(robots) - len(shown)
     if hidden:
         lines.append(Text(f"... and {hidden} more robots without alarms", style="dim"))
@@ -192,8 +200,13 @@ def render_swarm(
     return view
 
 
-def _row(status: RobotStatus, robot_alarms: Sequence[Alarm], now_s: float, id_width: int,
-         nearest_m: float | None) -> Text:
+def _row(
+    status: RobotStatus,
+    robot_alarms: Sequence[Alarm],
+    now_s: float,
+    id_width: int,
+    nearest_m: float | None,
+) -> Text:
     notes = [f"{a.kind}: {a.detail}" for a in robot_alarms] + list(status.warnings)
     silent = any(a.kind is AlarmKind.SILENT for a in robot_alarms)
     armed = _armed_text(status.armed)
@@ -222,8 +235,9 @@ def _row(status: RobotStatus, robot_alarms: Sequence[Alarm], now_s: float, id_wi
         cells.append(" " + _cell(value, width, right))
     armed_end = armed_start + COLUMN_WIDTHS["armed"]
     spans = [Span(armed_start, armed_end, armed.style)] if armed.style else []
-    return Text("".join(cells) + "  " + "; ".join(notes), style=_row_style(robot_alarms),
-                spans=spans)
+    return Text(
+        "".join(cells) + "  " + "; ".join(notes), style=_row_style(robot_alarms), spans=spans
+    )
 
 
 def summary_line(

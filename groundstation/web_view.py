@@ -41,10 +41,21 @@ MAX_BROWSERS = 16
 CHUNK_BYTES = 64 * 1024
 WILDCARD_BINDS = frozenset({"0.0.0.0", "::", ""})  # noqa: S104 (names them, binds nothing)
 # Hop-by-hop headers (RFC 9110 section 7.6.1) and the ones the gateway sets itself.
-_NOT_FORWARDED = frozenset({
-    "connection", "keep-alive", "proxy-connection", "te", "trailer", "transfer-encoding",
-    "upgrade", "host", "content-length", "origin", "referer",
-})
+_NOT_FORWARDED = frozenset(
+    {
+        "connection",
+        "keep-alive",
+        "proxy-connection",
+        "te",
+        "trailer",
+        "transfer-encoding",
+        "upgrade",
+        "host",
+        "content-length",
+        "origin",
+        "referer",
+    }
+)
 
 
 class WebViewError(RuntimeError):
@@ -132,7 +143,8 @@ class _GatewayHandler(BaseHTTPRequestHandler):
             self.send_response(response.status, response.reason)
             for key, value in response.getheaders():
                 if key.lower() not in _NOT_FORWARDED and not key.lower().startswith(
-                        "access-control-"):
+                    "access-control-"
+                ):
                     self.send_header(key, value)
             if self.command == "HEAD":  # no body follows, whatever the length says
                 length_said = response.getheader("Content-Length")
@@ -173,14 +185,16 @@ class ReadOnlyGateway(ThreadingHTTPServer):
 
 
 @contextlib.contextmanager
-def serve_gateway(options: WebViewOptions, *, viewer_port: int,
-                  relay_port: int) -> Iterator[ReadOnlyGateway]:
+def serve_gateway(
+    options: WebViewOptions, *, viewer_port: int, relay_port: int
+) -> Iterator[ReadOnlyGateway]:
     """The gateway serving on a thread of its own until the block ends."""
     try:
         gateway = ReadOnlyGateway(options, viewer_port=viewer_port, relay_port=relay_port)
     except OSError as exc:
-        raise WebViewError(f"cannot serve the web view on {options.bind}:{options.port}: "
-                           f"{exc.strerror or exc}") from exc
+        raise WebViewError(
+            f"cannot serve the web view on {options.bind}:{options.port}: {exc.strerror or exc}"
+        ) from exc
     thread = threading.Thread(target=gateway.serve_forever, name="web-view", daemon=True)
     thread.start()
     try:

@@ -270,8 +270,10 @@ class Agent:
         status = self.autopilot.status()
 
         starting = False
-        if not status.in_control and status.link_state == "connected" and self.take_control_when(
-            status
+        if (
+            not status.in_control
+            and status.link_state == "connected"
+            and self.take_control_when(status)
         ):
             self._take_control(now_s)
             status = self.autopilot.status()
@@ -295,40 +297,68 @@ class Agent:
         if sent != "velocity":
             stats.holds[sent] = stats.holds.get(sent, 0) + 1
         if pose is not None:
-            self.outputs.pose(pose if self.altitude_band_m is None else replace(
-                pose, altitude_band_m=self.altitude_band_m), now_s)
+            self.outputs.pose(
+                pose
+                if self.altitude_band_m is None
+                else replace(pose, altitude_band_m=self.altitude_band_m),
+                now_s,
+            )
         record = TickRecord(
-            t_s=now_s, dt_s=dt, reading=reading, own_pose=pose, neighbours=tuple(neighbours),
-            output=out, sent=sent, setpoint_sent=setpoint, autopilot=status,
-            loop_rate_hz=stats.rate_hz, deadline_overruns=stats.overruns,
-            core_started=core_started, safety=safety, safety_filter=self.safety is not None,
+            t_s=now_s,
+            dt_s=dt,
+            reading=reading,
+            own_pose=pose,
+            neighbours=tuple(neighbours),
+            output=out,
+            sent=sent,
+            setpoint_sent=setpoint,
+            autopilot=status,
+            loop_rate_hz=stats.rate_hz,
+            deadline_overruns=stats.overruns,
+            core_started=core_started,
+            safety=safety,
+            safety_filter=self.safety is not None,
         )
         self.outputs.tick(record)
         return record
 
     def _filter(
-        self, sent: str, setpoint: tuple[float, float], pose: Pose2D,
-        neighbours: list[NeighbourOffset], now_s: float,
+        self,
+        sent: str,
+        setpoint: tuple[float, float],
+        pose: Pose2D,
+        neighbours: list[NeighbourOffset],
+        now_s: float,
     ) -> tuple[str, tuple[float, float], SafetyRecord]:
         """The safety filter on this step's decision (a core hold is a zero setpoint)."""
         assert self.safety is not None
         robots = neighbours if self.robots is None else self.robots.all_offsets(now_s)
-        offsets = np.array([[(r.north_m, r.east_m) for r in robots]],
-                           dtype=np.float64).reshape(1, len(robots), 2)
-        velocities = np.array([[(r.vn_mps, r.ve_mps) for r in robots]],
-                              dtype=np.float64).reshape(1, len(robots), 2)
-        bands = np.array([[r.altitude_band_m or (math.nan, math.nan) for r in robots]],
-                         dtype=np.float64).reshape(1, len(robots), 2)
-        out = self.safety.apply(np.array([setpoint], dtype=np.float64),
-                                np.array([[pose.north_m, pose.east_m]]), offsets,
-                                np.ones((1, len(robots)), dtype=bool),
-                                velocities_mps=np.array([[pose.vn_mps, pose.ve_mps]]),
-                                others_velocities_mps=velocities,
-                                others_altitude_bands_m=bands)
+        offsets = np.array([[(r.north_m, r.east_m) for r in robots]], dtype=np.float64).reshape(
+            1, len(robots), 2
+        )
+        velocities = np.array([[(r.vn_mps, r.ve_mps) for r in robots]], dtype=np.float64).reshape(
+            1, len(robots), 2
+        )
+        bands = np.array(
+            [[r.altitude_band_m or (math.nan, math.nan) for r in robots]], dtype=np.float64
+        ).reshape(1, len(robots), 2)
+        out = self.safety.apply(
+            np.array([setpoint], dtype=np.float64),
+            np.array([[pose.north_m, pose.east_m]]),
+            offsets,
+            np.ones((1, len(robots)), dtype=bool),
+            velocities_mps=np.array([[pose.vn_mps, pose.ve_mps]]),
+            others_velocities_mps=velocities,
+            others_altitude_bands_m=bands,
+        )
         flags = tuple(safety_flag_names(int(out.flags[0])))
         nearest, clearance = float(out.nearest_neighbour_m[0]), float(out.fence_clearance_m[0])
-        record = SafetyRecord(flags, nearest if math.isfinite(nearest) else None,
-                              clearance if math.isfinite(clearance) else None, len(robots))
+        record = SafetyRecord(
+            flags,
+            nearest if math.isfinite(nearest) else None,
+            clearance if math.isfinite(clearance) else None,
+            len(robots),
+        )
         safe = (float(out.setpoint[0, 0]), float(out.setpoint[0, 1]))
         if "fence_breach" in flags:
             sent = "velocity" if safe != (0.0, 0.0) else "hold:fence_breach"
@@ -338,13 +368,18 @@ class Agent:
             started = sorted(record.alarming - self._safety_alarms)
             ended = sorted(self._safety_alarms - record.alarming)
             self._safety_alarms = record.alarming
-            text = (f"{self.robot_id}: safety {' '.join(started) or '-'} started, "
-                    f"{' '.join(ended) or '-'} ended; nearest robot "
-                    f"{'-' if record.nearest_robot_m is None else f'{nearest:.2f} m'}, fence "
-                    f"{'-' if record.fence_clearance_m is None else f'{clearance:.2f} m'}")
-            self.outputs.event("warning" if started else "info",
-                               "fence_breach" if "fence_breach" in started else "safety",
-                               text, now_s)
+            text = (
+                f"{self.robot_id}: safety {' '.join(started) or '-'} started, "
+                f"{' '.join(ended) or '-'} ended; nearest robot "
+                f"{'-' if record.nearest_robot_m is None else f'{nearest:.2f} m'}, fence "
+                f"{'-' if record.fence_clearance_m is None else f'{clearance:.2f} m'}"
+            )
+            self.outputs.event(
+                "warning" if started else "info",
+                "fence_breach" if "fence_breach" in started else "safety",
+                text,
+                now_s,
+            )
         return sent, safe if sent == "velocity" else (0.0, 0.0), record
 
     def _decide(
@@ -356,8 +391,11 @@ class Agent:
         if pose is None:
             return "hold:no_own_pose", (0.0, 0.0)
         if out.holding[0]:
-            reasons = [n for n in flag_names(int(out.flags[0])) if n in
-                       ("no_neighbours", "no_estimate", "goal_reached")]
+            reasons = [
+                n
+                for n in flag_names(int(out.flags[0]))
+                if n in ("no_neighbours", "no_estimate", "goal_reached")
+            ]
             return "hold:" + "+".join(reasons), (0.0, 0.0)
         return "velocity", (float(out.setpoint[0, 0]), float(out.setpoint[0, 1]))
 

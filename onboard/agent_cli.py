@@ -30,17 +30,35 @@ EXIT_BAD_CONFIG, EXIT_START_FAILED = 2, 3
 
 
 @click.command("agent")
-@click.option("--config", "config_path", required=True, type=click.Path(path_type=Path),
-              help="The robot's agent config (YAML).")
-@click.option("--set", "overrides", multiple=True, metavar="KEY.PATH=VALUE",
-              help="Override a config key; the value is parsed as YAML. Repeatable.")
+@click.option(
+    "--config",
+    "config_path",
+    required=True,
+    type=click.Path(path_type=Path),
+    help="The robot's agent config (YAML).",
+)
+@click.option(
+    "--set",
+    "overrides",
+    multiple=True,
+    metavar="KEY.PATH=VALUE",
+    help="Override a config key; the value is parsed as YAML. Repeatable.",
+)
 @click.option("--duration", type=float, default=None, help="Stop after this many seconds.")
-@click.option("--go", is_flag=True,
-              help="The crew's go for start.trigger: flag (required with it, refused without).")
-@click.option("--log-level", default="INFO", show_default=True,
-              type=click.Choice(["DEBUG", "INFO", "WARNING", "ERROR"]))
-def agent_command(config_path: Path, overrides: tuple[str, ...], duration: float | None,
-                  go: bool, log_level: str) -> None:
+@click.option(
+    "--go",
+    is_flag=True,
+    help="The crew's go for start.trigger: flag (required with it, refused without).",
+)
+@click.option(
+    "--log-level",
+    default="INFO",
+    show_default=True,
+    type=click.Choice(["DEBUG", "INFO", "WARNING", "ERROR"]),
+)
+def agent_command(
+    config_path: Path, overrides: tuple[str, ...], duration: float | None, go: bool, log_level: str
+) -> None:
     """Run the onboard agent of one robot."""
     logging.basicConfig(level=log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     from onboard.agent_config import load_agent_config
@@ -55,9 +73,11 @@ def agent_command(config_path: Path, overrides: tuple[str, ...], duration: float
     if go != (config.start.trigger == "flag"):
         # The go and the trigger must agree: a --go that a config ignores, or a flag-trigger
         # agent started without one (e.g. by a service), would hide whose go started it.
-        click.echo(f"error: --go {'given' if go else 'missing'}: it is the go of "
-                   f"start.trigger flag, and this config's trigger is {config.start.trigger}",
-                   err=True)
+        click.echo(
+            f"error: --go {'given' if go else 'missing'}: it is the go of "
+            f"start.trigger flag, and this config's trigger is {config.start.trigger}",
+            err=True,
+        )
         sys.exit(EXIT_BAD_CONFIG)
 
     stop = threading.Event()
@@ -72,7 +92,9 @@ def agent_command(config_path: Path, overrides: tuple[str, ...], duration: float
         if config.start.trigger != "signal":
             logging.getLogger("onboard.agent").warning(
                 "SIGUSR1 ignored: it is the go of start.trigger signal, and this config's "
-                "trigger is %s", config.start.trigger)
+                "trigger is %s",
+                config.start.trigger,
+            )
             return
         logging.getLogger("onboard.agent").info("SIGUSR1: the crew's go")
         crew_go.set()
@@ -93,9 +115,12 @@ def agent_command(config_path: Path, overrides: tuple[str, ...], duration: float
             sys.stdout.flush()
             stats = running.agent.run(stop, duration)
     except Exception as exc:
-        click.echo(f"error: agent {config.robot_id} could not run: {type(exc).__name__}: {exc}",
-                   err=True)
+        click.echo(
+            f"error: agent {config.robot_id} could not run: {type(exc).__name__}: {exc}", err=True
+        )
         sys.exit(EXIT_START_FAILED)
-    click.echo(f"agent {config.robot_id}: {stats.ticks} ticks, {stats.overruns} overruns, "
-               f"holds {stats.holds}")
+    click.echo(
+        f"agent {config.robot_id}: {stats.ticks} ticks, {stats.overruns} overruns, "
+        f"holds {stats.holds}"
+    )
     # The process leaves without the interpreter's slow teardown: see onboard.cli.run.

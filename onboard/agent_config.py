@@ -164,13 +164,17 @@ class AgentConfig(StrictModel):
     )
     controller: ControllerConfig = Field(default_factory=ControllerConfig)
     arena: ArenaConfig | None = Field(
-        None, description="the room, in the shared frame: neighbour poses outside it (plus "
-        "its margin) are refused; without one the agent warns at every start")
+        None,
+        description="the room, in the shared frame: neighbour poses outside it (plus "
+        "its margin) are refused; without one the agent warns at every start",
+    )
     safety: SafetyConfig = Field(
-        default_factory=SafetyConfig, description="the safety filter between the core and the "
+        default_factory=SafetyConfig,
+        description="the safety filter between the core and the "
         "autopilot: keeps min_separation_m (+ buffer) from every tracked robot and the robot "
         "fence_margin_m inside the arena (the fence); on by default, and the agent warns at "
-        "every start about what it cannot keep (no arena, no min_separation_m)")
+        "every start about what it cannot keep (no arena, no min_separation_m)",
+    )
     rates: Rates = Field(default_factory=Rates)
     zenoh: ZenohConfig = Field(default_factory=ZenohConfig)
     blackbox: BlackBoxConfig = Field(default_factory=BlackBoxConfig)
@@ -210,8 +214,10 @@ class AgentConfig(StrictModel):
         field data of other robots (or of the whole field), which it does not have."""
         why = OFFBOARD_STRATEGIES.get(controller.strategy)
         if why is not None:
-            raise ValueError(f"strategy: {controller.strategy} cannot run on a robot: {why}; "
-                             "a robot runs active_perception (docs/baselines.md)")
+            raise ValueError(
+                f"strategy: {controller.strategy} cannot run on a robot: {why}; "
+                "a robot runs active_perception (docs/baselines.md)"
+            )
         return controller
 
     @field_validator("zenoh")
@@ -221,7 +227,8 @@ class AgentConfig(StrictModel):
             raise ValueError(
                 "security: say how the swarm network is secured: {kind: mtls, ca_certificate, "
                 "certificate, private_key, roster} (swarm deploy issues them; "
-                "drivers/zenoh_link/security.py), or {kind: none} for an open network")
+                "drivers/zenoh_link/security.py), or {kind: none} for an open network"
+            )
         return zenoh
 
     @field_validator("initial_heading")

@@ -36,8 +36,9 @@ class Arena:
             raise ValueError("arena vertices enclose no area")
 
     @classmethod
-    def box(cls, north_m: tuple[float, float], east_m: tuple[float, float],
-            margin_m: float = 0.0) -> Arena:
+    def box(
+        cls, north_m: tuple[float, float], east_m: tuple[float, float], margin_m: float = 0.0
+    ) -> Arena:
         """The axis-aligned rectangle [north_min, north_max] x [east_min, east_max]."""
         (n0, n1), (e0, e1) = sorted(north_m), sorted(east_m)
         return cls(((n0, e0), (n1, e0), (n1, e1), (n0, e1)), margin_m)
@@ -58,8 +59,9 @@ class Arena:
         points = np.asarray(points_m, dtype=np.float64).reshape(-1, 2)
         x, y = points[:, 0], points[:, 1]
         inside = np.zeros(len(points), dtype=bool)
-        for (x0, y0), (x1, y1) in zip(self.vertices, self.vertices[1:] + self.vertices[:1],
-                                      strict=True):
+        for (x0, y0), (x1, y1) in zip(
+            self.vertices, self.vertices[1:] + self.vertices[:1], strict=True
+        ):
             straddles = (x0 > x) != (x1 > x)
             with np.errstate(divide="ignore", invalid="ignore"):
                 y_cross = y0 + (x - x0) * (y1 - y0) / (x1 - x0)
@@ -95,13 +97,18 @@ def point_in_polygon(point: Point, vertices: tuple[Point, ...]) -> bool:
 
 def boundary_distance(point: Point, vertices: tuple[Point, ...]) -> float:
     """Distance from ``point`` to the nearest edge of the polygon."""
-    return min(_segment_distance(point, a, b)
-               for a, b in zip(vertices, vertices[1:] + vertices[:1], strict=True))
+    return min(
+        _segment_distance(point, a, b)
+        for a, b in zip(vertices, vertices[1:] + vertices[:1], strict=True)
+    )
 
 
 def _segment_distance(p: Point, a: Point, b: Point) -> float:
     dx, dy = b[0] - a[0], b[1] - a[1]
     length2 = dx * dx + dy * dy
-    t = 0.0 if length2 == 0 else max(0.0, min(1.0, ((p[0] - a[0]) * dx + (p[1] - a[1]) * dy)
-                                                / length2))
+    t = (
+        0.0
+        if length2 == 0
+        else max(0.0, min(1.0, ((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / length2))
+    )
     return math.hypot(p[0] - (a[0] + t * dx), p[1] - (a[1] + t * dy))

@@ -53,40 +53,59 @@ TICK_SCHEMA: Final[dict[str, Any]] = {
         "dt_s": {"type": "number", "description": "control period the core used [s]"},
         "reading": {
             "type": "object",
-            "properties": {"lux": _NUMBER, "status": {"type": "string"},
-                           "timestamp_s": {"type": "number"}},
+            "properties": {
+                "lux": _NUMBER,
+                "status": {"type": "string"},
+                "timestamp_s": {"type": "number"},
+            },
         },
         "own_pose": {"type": ["object", "null"]},
         "neighbours": {
             "type": "array",
             "items": {
                 "type": "object",
-                "properties": {"robot_id": {"type": "string"}, "north_m": {"type": "number"},
-                               "east_m": {"type": "number"}, "age_s": {"type": "number"}},
+                "properties": {
+                    "robot_id": {"type": "string"},
+                    "north_m": {"type": "number"},
+                    "east_m": {"type": "number"},
+                    "age_s": {"type": "number"},
+                },
             },
         },
         "core": {
             "type": "object",
             "description": "TickOutput of onboard.core for this agent",
-            "properties": {"setpoint": _PAIR, "z_measured": _NUMBER, "z_estimate": _NUMBER,
-                           "q_hat": _PAIR, "n_hat": _PAIR, "lambda_q": _NUMBER,
-                           "lambda_n": _NUMBER, "flags": {"type": "array"}},
+            "properties": {
+                "setpoint": _PAIR,
+                "z_measured": _NUMBER,
+                "z_estimate": _NUMBER,
+                "q_hat": _PAIR,
+                "n_hat": _PAIR,
+                "lambda_q": _NUMBER,
+                "lambda_n": _NUMBER,
+                "flags": {"type": "array"},
+            },
         },
         "sent": {"type": "string"},
         "setpoint_sent": _PAIR,
         "autopilot": {"type": "object"},
         "loop_rate_hz": {"type": "number"},
         "deadline_overruns": {"type": "integer"},
-        "core_started": {"type": "boolean",
-                         "description": "the mission's fresh core began with this step"},
+        "core_started": {
+            "type": "boolean",
+            "description": "the mission's fresh core began with this step",
+        },
         "safety": {
             "type": ["object", "null"],
             "description": "the safety filter's view (onboard.safety): flags in force, the "
-                           "nearest tracked robot, the fence clearance (negative outside), "
-                           "robots considered; null without a filter",
-            "properties": {"flags": {"type": "array"}, "nearest_robot_m": _NUMBER,
-                           "fence_clearance_m": _NUMBER, "robots_considered": {
-                               "type": "integer"}},
+            "nearest tracked robot, the fence clearance (negative outside), "
+            "robots considered; null without a filter",
+            "properties": {
+                "flags": {"type": "array"},
+                "nearest_robot_m": _NUMBER,
+                "fence_clearance_m": _NUMBER,
+                "robots_considered": {"type": "integer"},
+            },
         },
     },
 }
@@ -114,19 +133,26 @@ def core_params_from_json(document: dict[str, Any]) -> CoreParams:
     values = dict(document)
     missing = sorted({f.name for f in fields(CoreParams)} - values.keys())
     if missing:
-        raise ValueError(f"core_params lacks {', '.join(missing)} (an older black box?): "
-                         "the parameters the robot ran with are not all known")
+        raise ValueError(
+            f"core_params lacks {', '.join(missing)} (an older black box?): "
+            "the parameters the robot ran with are not all known"
+        )
     if values["filter"] is not None:
         values["filter"] = FilterParams(**values["filter"])
     values["formation_axes"] = tuple(values["formation_axes"])
     return CoreParams(**values)
 
 
-def config_record(robot_id: str, params: CoreParams, heading: tuple[float, float],
-                  control_hz: float) -> dict[str, Any]:
-    return {"version": BLACKBOX_VERSION, "robot_id": robot_id,
-            "core_params": core_params_to_json(params),
-            "initial_heading": list(heading), "control_hz": control_hz}
+def config_record(
+    robot_id: str, params: CoreParams, heading: tuple[float, float], control_hz: float
+) -> dict[str, Any]:
+    return {
+        "version": BLACKBOX_VERSION,
+        "robot_id": robot_id,
+        "core_params": core_params_to_json(params),
+        "initial_heading": list(heading),
+        "control_hz": control_hz,
+    }
 
 
 def tick_record(robot_id: str, record: TickRecord) -> dict[str, Any]:
@@ -137,14 +163,25 @@ def tick_record(robot_id: str, record: TickRecord) -> dict[str, Any]:
         "robot_id": robot_id,
         "t_s": record.t_s,
         "dt_s": record.dt_s,
-        "reading": {"lux": _num(record.reading.lux), "status": record.reading.status,
-                    "timestamp_s": record.reading.timestamp_s},
+        "reading": {
+            "lux": _num(record.reading.lux),
+            "status": record.reading.status,
+            "timestamp_s": record.reading.timestamp_s,
+        },
         # Explicit dicts, not dataclasses.asdict (a deep copy): this runs every control tick.
-        "own_pose": None if pose is None else {
-            "north_m": pose.north_m, "east_m": pose.east_m, "vn_mps": pose.vn_mps,
-            "ve_mps": pose.ve_mps, "timestamp_s": pose.timestamp_s},
-        "neighbours": [{"robot_id": n.robot_id, "north_m": n.north_m, "east_m": n.east_m,
-                        "age_s": n.age_s} for n in record.neighbours],
+        "own_pose": None
+        if pose is None
+        else {
+            "north_m": pose.north_m,
+            "east_m": pose.east_m,
+            "vn_mps": pose.vn_mps,
+            "ve_mps": pose.ve_mps,
+            "timestamp_s": pose.timestamp_s,
+        },
+        "neighbours": [
+            {"robot_id": n.robot_id, "north_m": n.north_m, "east_m": n.east_m, "age_s": n.age_s}
+            for n in record.neighbours
+        ],
         "core": {
             "setpoint": [float(out.setpoint[0, 0]), float(out.setpoint[0, 1])],
             "z_measured": _num(float(out.z_measured[0])),
@@ -157,12 +194,19 @@ def tick_record(robot_id: str, record: TickRecord) -> dict[str, Any]:
         },
         "sent": record.sent,
         "setpoint_sent": list(record.setpoint_sent),
-        "autopilot": {"link_state": ap.link_state, "link_age_s": ap.link_age_s,
-                      "mode": ap.mode, "armed": ap.armed, "in_control": ap.in_control},
+        "autopilot": {
+            "link_state": ap.link_state,
+            "link_age_s": ap.link_age_s,
+            "mode": ap.mode,
+            "armed": ap.armed,
+            "in_control": ap.in_control,
+        },
         "loop_rate_hz": record.loop_rate_hz,
         "deadline_overruns": record.deadline_overruns,
         "core_started": record.core_started,
-        "safety": None if record.safety is None else {
+        "safety": None
+        if record.safety is None
+        else {
             "flags": list(record.safety.flags),
             "nearest_robot_m": record.safety.nearest_robot_m,
             "fence_clearance_m": record.safety.fence_clearance_m,

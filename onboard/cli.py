@@ -17,7 +17,7 @@ import click
 COMMAND_SUMMARIES: dict[str, str] = {
     "agent": "Run the onboard agent of one robot.",
     "calibrate": "Record the light sensor's dark level and noise and write them to the robot "
-                 "config.",
+    "config.",
     "deploy": "Render configs and the systemd unit; push releases to the robots; roll back.",
     "doctor": "Preflight checks on this robot: each prints PASS/WARN/FAIL with the fix.",
     "fc-check": "Check the flight-controller link described by a robot config.",
@@ -26,7 +26,7 @@ COMMAND_SUMMARIES: dict[str, str] = {
     "sim": "Run SCENARIO.yaml in the deterministic lockstep simulator.",
     "sitl": "Run a scenario with real agent processes, SITL vehicles and the ground station.",
     "sitl-vehicle": "Run SITL MAVLink vehicles (ArduPilot Rover/Copter/Blimp or PX4) until "
-                    "stopped.",
+    "stopped.",
     "sweep": "Run a parameter sweep of lockstep simulations; resumable.",
     "warmup": "Compile the core, the safety filter and the simulator ahead of their first use.",
 }

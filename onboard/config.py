@@ -140,8 +140,9 @@ class SpeedLimitConfig(StrictModel):
     profile: Literal["clamp", "tanh"] = CoreParams.speed_limit_profile
 
 
-Strategy = Literal["active_perception", "oracle_gradient", "cooperative_gradient",
-                   "extremum_seeking"]
+Strategy = Literal[
+    "active_perception", "oracle_gradient", "cooperative_gradient", "extremum_seeking"
+]
 """What steers the robots: the paper's strategy, or one of the baselines it is compared
 against (sim_hil.baselines, docs/baselines.md), which only the lockstep simulator runs."""
 
@@ -174,10 +175,15 @@ class OracleGradientConfig(DescentLaw):
 class CooperativeGradientConfig(DescentLaw):
     """Least-squares plane z ≈ a + g·(r_j − r_i) over the robot and its graph neighbours."""
 
-    min_points: int = Field(3, ge=3, description="the robot and its neighbours with a usable "
-                            "z; fewer: the robot holds")
-    min_spread_m2: float = Field(1e-6, gt=0, description="a direction of the points' "
-                                 "covariance with less variance is left out of the fit")
+    min_points: int = Field(
+        3, ge=3, description="the robot and its neighbours with a usable z; fewer: the robot holds"
+    )
+    min_spread_m2: float = Field(
+        1e-6,
+        gt=0,
+        description="a direction of the points' "
+        "covariance with less variance is left out of the fit",
+    )
 
 
 class ExtremumSeekingConfig(StrictModel):
@@ -195,7 +201,8 @@ class BaselineConfig(StrictModel):
 
     oracle_gradient: OracleGradientConfig = Field(default_factory=OracleGradientConfig)
     cooperative_gradient: CooperativeGradientConfig = Field(
-        default_factory=CooperativeGradientConfig)
+        default_factory=CooperativeGradientConfig
+    )
     extremum_seeking: ExtremumSeekingConfig = Field(default_factory=ExtremumSeekingConfig)
 
 
@@ -209,15 +216,19 @@ class ControllerConfig(StrictModel):
     filter: FilterConfig = Field(default_factory=NoFilter)
     speed_limit: SpeedLimitConfig = Field(default_factory=SpeedLimitConfig)
     strategy: Strategy = Field(
-        "active_perception", description="the paper's strategy, or a simulation-only "
-        "baseline (docs/baselines.md), source seeking only")
+        "active_perception",
+        description="the paper's strategy, or a simulation-only "
+        "baseline (docs/baselines.md), source seeking only",
+    )
     baseline: BaselineConfig = Field(default_factory=BaselineConfig)
 
     @model_validator(mode="after")
     def _baseline_seeks_the_source(self) -> ControllerConfig:
         if self.strategy != "active_perception" and isinstance(self.mission, LevelCurve):
-            raise ValueError(f"strategy: {self.strategy} seeks the source only; level curve "
-                             "tracking needs active_perception")
+            raise ValueError(
+                f"strategy: {self.strategy} seeks the source only; level curve "
+                "tracking needs active_perception"
+            )
         return self
 
     @property
@@ -302,47 +313,78 @@ class SafetyConfig(StrictModel):
     """
 
     filter: bool = Field(
-        True, description="run the safety filter between the core's setpoint and the autopilot "
-        "(off only to measure what it prevents)")
+        True,
+        description="run the safety filter between the core's setpoint and the autopilot "
+        "(off only to measure what it prevents)",
+    )
     min_separation_m: float | None = Field(
-        None, gt=0, le=100, description="centre-to-centre distance closer than which two robots "
+        None,
+        gt=0,
+        le=100,
+        description="centre-to-centre distance closer than which two robots "
         "violate separation; None: the filter keeps no separation and nothing is counted "
-        "(min_separation_m is still reported)")
+        "(min_separation_m is still reported)",
+    )
     separation_buffer_m: float = Field(0.1, ge=0, le=100)
     fence_margin_m: float = Field(
-        0.3, ge=0, le=100, description="how far inside the arena polygon the filter keeps the "
-        "robot's centre (its radius plus room to brake)")
+        0.3,
+        ge=0,
+        le=100,
+        description="how far inside the arena polygon the filter keeps the "
+        "robot's centre (its radius plus room to brake)",
+    )
     barrier_rate_hz: float = Field(
-        3.0, gt=0, le=50, description="γ: the approach speed allowed per metre of remaining "
-        "gap; lower is gentler (and needed for slow velocity loops, γ below 1/time constant)")
+        3.0,
+        gt=0,
+        le=50,
+        description="γ: the approach speed allowed per metre of remaining "
+        "gap; lower is gentler (and needed for slow velocity loops, γ below 1/time constant)",
+    )
     breach_action: BreachAction = Field(
-        "hold", description="outside the fence polygon: hold (zero velocity) or return "
-        "(towards the nearest fence point at return_speed_mps)")
+        "hold",
+        description="outside the fence polygon: hold (zero velocity) or return "
+        "(towards the nearest fence point at return_speed_mps)",
+    )
     return_speed_mps: float = Field(0.1, ge=0, le=10)
     response_time_s: float | None = Field(
-        None, ge=0, le=30, description="the vehicle's velocity time constant: each barrier "
+        None,
+        ge=0,
+        le=30,
+        description="the vehicle's velocity time constant: each barrier "
         "is shortened by what the robot still coasts towards it (this times its closing "
-        "speed); None: the vehicle's own (a scenario's blimp time_constant_s), else 0")
+        "speed); None: the vehicle's own (a scenario's blimp time_constant_s), else 0",
+    )
     altitude_band_m: AltitudeBand | None = Field(
-        None, description="[low, high] heights [m] this robot's body occupies: two robots "
+        None,
+        description="[low, high] heights [m] this robot's body occupies: two robots "
         "whose bands do not overlap pass over one another and keep no separation; None: the "
-        "vehicle kind's (DEFAULT_ALTITUDE_BANDS_M; an agent config fills it in at load)")
+        "vehicle kind's (DEFAULT_ALTITUDE_BANDS_M; an agent config fills it in at load)",
+    )
 
-    def params(self, fence: Arena | None, max_speed_mps: float | None,
-               response_time_s: float = 0.0) -> SafetyParams | None:
+    def params(
+        self, fence: Arena | None, max_speed_mps: float | None, response_time_s: float = 0.0
+    ) -> SafetyParams | None:
         """The filter's parameters, or None when it is off or has nothing to keep."""
         if not self.filter or (self.min_separation_m is None and fence is None):
             return None
-        keep = (None if self.min_separation_m is None
-                else self.min_separation_m + self.separation_buffer_m)
+        keep = (
+            None
+            if self.min_separation_m is None
+            else self.min_separation_m + self.separation_buffer_m
+        )
         return SafetyParams(
-            min_separation_m=keep, fence=None if fence is None else fence.vertices,
-            fence_margin_m=self.fence_margin_m, barrier_rate_hz=self.barrier_rate_hz,
-            max_speed_mps=max_speed_mps, breach_action=self.breach_action,
+            min_separation_m=keep,
+            fence=None if fence is None else fence.vertices,
+            fence_margin_m=self.fence_margin_m,
+            barrier_rate_hz=self.barrier_rate_hz,
+            max_speed_mps=max_speed_mps,
+            breach_action=self.breach_action,
             return_speed_mps=self.return_speed_mps,
-            response_time_s=(response_time_s if self.response_time_s is None
-                             else self.response_time_s),
-            too_close_m=self.min_separation_m, altitude_band_m=self.altitude_band_m,
+            response_time_s=(
+                response_time_s if self.response_time_s is None else self.response_time_s
+            ),
+            too_close_m=self.min_separation_m,
+            altitude_band_m=self.altitude_band_m,
         )
 
 
@@ -418,8 +460,10 @@ def _key_path(loc: tuple[int | str, ...], document: object) -> list[str]:
         keys.append(str(segment))
         if isinstance(node, dict):
             node = node.get(segment)
-        elif isinstance(node, (list, tuple)) and isinstance(segment, int) and (
-            -len(node) <= segment < len(node)
+        elif (
+            isinstance(node, (list, tuple))
+            and isinstance(segment, int)
+            and (-len(node) <= segment < len(node))
         ):
             node = node[segment]
         else:

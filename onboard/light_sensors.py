@@ -29,8 +29,7 @@ class LightSensorKind:
     validate: Callable[[Any], Any]
     """A ``light_sensor:`` mapping of this kind -> its config model (pydantic's
     ValidationError when it is bad, so problems keep their key paths)."""
-    open: Callable[[Any, OwnPoseSource, Callable[[], float]],
-                   AbstractContextManager[LightSensor]]
+    open: Callable[[Any, OwnPoseSource, Callable[[], float]], AbstractContextManager[LightSensor]]
     """(validated config, the robot's own pose source, monotonic clock) -> the sensor, as a
     context manager that closes it."""
 
@@ -40,8 +39,9 @@ def light_sensor_kind(kind: str) -> LightSensorKind | None:
     for entry in entry_points(group=ENTRY_POINT_GROUP, name=kind):
         found = entry.load()
         if not isinstance(found, LightSensorKind):
-            raise TypeError(f"entry point {entry.value} of {ENTRY_POINT_GROUP} is not a "
-                            "LightSensorKind")
+            raise TypeError(
+                f"entry point {entry.value} of {ENTRY_POINT_GROUP} is not a LightSensorKind"
+            )
         return found
     return None
 

@@ -59,8 +59,12 @@ def reexecute(
             raw = tick["reading"]
             lux = math.nan if raw["lux"] is None else float(raw["lux"])
             reading = LightReading(lux, raw["status"], float(raw["timestamp_s"]))
-            neighbours = [NeighbourOffset(n["robot_id"], float(n["north_m"]), float(n["east_m"]),
-                                          float(n["age_s"])) for n in tick["neighbours"]]
+            neighbours = [
+                NeighbourOffset(
+                    n["robot_id"], float(n["north_m"]), float(n["east_m"]), float(n["age_s"])
+                )
+                for n in tick["neighbours"]
+            ]
             logged = [float(tick["core"]["setpoint"][0]), float(tick["core"]["setpoint"][1])]
             dt = float(tick["dt_s"])
         except (KeyError, TypeError, ValueError, IndexError) as exc:
@@ -69,8 +73,10 @@ def reexecute(
         if not all(math.isfinite(v) for v in (*logged, dt)):
             raise ReexecutionError(f"{robot_id}: tick {count} has a non-finite setpoint or dt")
         if not 0.0 < dt <= MAX_LOGGED_DT_S:
-            raise ReexecutionError(f"{robot_id}: tick {count} has dt = {dt:g} s, which no agent "
-                                   f"logs (it keeps dt within [1e-4 s, 10 control periods])")
+            raise ReexecutionError(
+                f"{robot_id}: tick {count} has dt = {dt:g} s, which no agent "
+                f"logs (it keeps dt within [1e-4 s, 10 control periods])"
+            )
         if tick.get("core_started"):  # the agent's mission start (onboard.agent.Agent.tick)
             core = ActivePerception(1, params, heading)
             last_sample_s = None

@@ -89,8 +89,12 @@ def registered(names: Iterable[str] | None = None) -> dict[str, CompiledCode]:
     return units
 
 
-def warm_up(names: Iterable[str] | None = None, report: Callable[[str], None] = print,
-            *, quiet_when_warm: bool = True) -> list[WarmupResult]:
+def warm_up(
+    names: Iterable[str] | None = None,
+    report: Callable[[str], None] = print,
+    *,
+    quiet_when_warm: bool = True,
+) -> list[WarmupResult]:
     """Compile (or load from the cache) each unit, telling ``report`` before a cold one."""
     results = []
     for name, unit in registered(names).items():
@@ -102,8 +106,7 @@ def warm_up(names: Iterable[str] | None = None, report: Callable[[str], None] = 
         unit.exercise()
         seconds = time.perf_counter() - start
         if state != "warm" or not quiet_when_warm:
-            report(f"{unit.title}: {'compiled' if state == 'cold' else 'ready'} in "
-                   f"{seconds:.1f} s")
+            report(f"{unit.title}: {'compiled' if state == 'cold' else 'ready'} in {seconds:.1f} s")
         results.append(WarmupResult(name, unit.title, state, seconds))
     return results
 
@@ -130,9 +133,12 @@ def _exercise_core() -> None:
 
     offsets = np.array([[[1.0, 0.0], [0.0, 1.0]]])
     valid = np.ones((1, 2), dtype=bool)
-    for params in (CoreParams(k1=1.0), CoreParams(k1=1.0, filter=FilterParams(),
-                                                   measurement="inverse_intensity",
-                                                   max_speed_mps=0.3)):
+    for params in (
+        CoreParams(k1=1.0),
+        CoreParams(
+            k1=1.0, filter=FilterParams(), measurement="inverse_intensity", max_speed_mps=0.3
+        ),
+    ):
         core = ActivePerception(1, params, np.array([1.0, 0.0]))
         core.step(np.array([2.0]), offsets, valid, 0.05)
         core.step(np.array([2.0]), offsets, valid, 0.05)
@@ -154,20 +160,47 @@ def _exercise_safety() -> None:
     from onboard.safety import SafetyFilter, SafetyParams, near_offsets
 
     room = ((-2.0, -2.0), (2.0, -2.0), (2.0, 2.0), (-2.0, 2.0))
-    safety = SafetyFilter(SafetyParams(min_separation_m=0.5, fence=room, fence_margin_m=0.3,
-                                       max_speed_mps=0.3))
+    safety = SafetyFilter(
+        SafetyParams(min_separation_m=0.5, fence=room, fence_margin_m=0.3, max_speed_mps=0.3)
+    )
     positions = np.array([[0.0, 0.0], [0.6, 0.0]])
     offsets, valid, ids = near_offsets(positions, 2.0)
     velocities = np.zeros((2, 2))
-    safety.apply(np.array([[0.3, 0.0], [-0.3, 0.0]]), positions, offsets, valid,
-                 velocities_mps=velocities, others_velocities_mps=velocities[ids])
+    safety.apply(
+        np.array([[0.3, 0.0], [-0.3, 0.0]]),
+        positions,
+        offsets,
+        valid,
+        velocities_mps=velocities,
+        others_velocities_mps=velocities[ids],
+    )
     # One robot's solve on its own, as benchmarks/safety_filter.py times it.
     from onboard.safety.compiled import safe_velocity_of
 
     bands = np.full((2, 2), np.nan)
-    safe_velocity_of(0.3, 0.0, 0.0, 0.0, 0.0, 0.0, offsets, velocities[ids], valid, 0,
-                     safety.edges, 0.5, 0.3, 3.0, 0.3, 0, 0.1, 1.5, 0.4, bands,
-                     np.full(offsets.shape, np.nan))
+    safe_velocity_of(
+        0.3,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        offsets,
+        velocities[ids],
+        valid,
+        0,
+        safety.edges,
+        0.5,
+        0.3,
+        3.0,
+        0.3,
+        0,
+        0.1,
+        1.5,
+        0.4,
+        bands,
+        np.full(offsets.shape, np.nan),
+    )
 
 
 CORE = CompiledCode("the strategy's core", ("onboard.core.per_agent",), _exercise_core)

@@ -6,8 +6,13 @@ import click
 
 
 @click.command("warmup")
-@click.option("--only", "only", multiple=True, metavar="UNIT",
-              help="warm only this unit (core, safety, simulator); repeatable")
+@click.option(
+    "--only",
+    "only",
+    multiple=True,
+    metavar="UNIT",
+    help="warm only this unit (core, safety, simulator); repeatable",
+)
 def warmup_command(only: tuple[str, ...]) -> None:
     """Compile the core, the safety filter and the simulator ahead of their first use."""
     from onboard.warmup import registered, warm_up
@@ -15,9 +20,12 @@ def warmup_command(only: tuple[str, ...]) -> None:
     known = registered()
     unknown = sorted(set(only) - set(known))
     if unknown:
-        raise click.UsageError(f"unknown unit(s) {', '.join(unknown)}; installed: "
-                               f"{', '.join(known)}")
+        raise click.UsageError(
+            f"unknown unit(s) {', '.join(unknown)}; installed: {', '.join(known)}"
+        )
     results = warm_up(only or None, report=click.echo, quiet_when_warm=False)
     cold = [r for r in results if r.state_before != "warm"]
-    click.echo(f"{len(results)} units ready ({len(cold)} compiled now): the next runs start "
-               "without compiling")
+    click.echo(
+        f"{len(results)} units ready ({len(cold)} compiled now): the next runs start "
+        "without compiling"
+    )

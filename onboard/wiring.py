@@ -149,8 +149,14 @@ class AgentRecorder:
     ``tlog_lost`` telemetry flag from then on.
     """
 
-    def __init__(self, robot_id: str, poses: PosePublisher, monitoring: MonitoringPublisher,
-                 blackbox: RotatingMcapLog, telemetry_hz: float) -> None:
+    def __init__(
+        self,
+        robot_id: str,
+        poses: PosePublisher,
+        monitoring: MonitoringPublisher,
+        blackbox: RotatingMcapLog,
+        telemetry_hz: float,
+    ) -> None:
         self.robot_id = robot_id
         self.poses = poses
         self.monitoring = monitoring
@@ -176,14 +182,24 @@ class AgentRecorder:
             # without its record. Said once as an event (it still reaches the ground station)
             # and as a telemetry flag for as long as the agent runs.
             self.blackbox_lost = f"{type(exc).__name__}: {exc}"
-            self.event("error", BLACKBOX_FLAG, f"{self.robot_id}: black box stopped, "
-                       f"nothing more is logged onboard: {self.blackbox_lost}", time.monotonic())
+            self.event(
+                "error",
+                BLACKBOX_FLAG,
+                f"{self.robot_id}: black box stopped, "
+                f"nothing more is logged onboard: {self.blackbox_lost}",
+                time.monotonic(),
+            )
 
     def log_config(self, record: dict[str, Any]) -> None:
         now = time.time()
-        self.blackbox.write(self.robot_id, CONFIG_TOPIC, _CONFIG_SCHEMA,
-                            json.dumps(record).encode(), log_time_ns=round(now * 1e9),
-                            publish_time_ns=round(now * 1e9))
+        self.blackbox.write(
+            self.robot_id,
+            CONFIG_TOPIC,
+            _CONFIG_SCHEMA,
+            json.dumps(record).encode(),
+            log_time_ns=round(now * 1e9),
+            publish_time_ns=round(now * 1e9),
+        )
 
     def pose(self, pose: Pose2D, now_s: float) -> None:
         try:
@@ -198,16 +214,27 @@ class AgentRecorder:
         if failure is None or self.tlog_lost is not None:
             return
         self.tlog_lost = str(failure)
-        self.event("error", TLOG_FLAG, f"{self.robot_id}: MAVLink log stopped, the traffic "
-                   f"with the autopilot is no longer recorded: {self.tlog_lost}", now_s)
+        self.event(
+            "error",
+            TLOG_FLAG,
+            f"{self.robot_id}: MAVLink log stopped, the traffic "
+            f"with the autopilot is no longer recorded: {self.tlog_lost}",
+            now_s,
+        )
 
     def tick(self, record: TickRecord) -> None:
         now = time.time()
         self._watch_tlog(record.t_s)
         try:
             payload = json.dumps(tick_record(self.robot_id, record)).encode()
-            self.blackbox.write(self.robot_id, TICK_TOPIC, _TICK_SCHEMA, payload,
-                                log_time_ns=round(now * 1e9), publish_time_ns=round(now * 1e9))
+            self.blackbox.write(
+                self.robot_id,
+                TICK_TOPIC,
+                _TICK_SCHEMA,
+                payload,
+                log_time_ns=round(now * 1e9),
+                publish_time_ns=round(now * 1e9),
+            )
         except (McapLogError, ValueError) as exc:
             self._failed("black box", exc)
         if self._next_telemetry_s is not None and record.t_s < self._next_telemetry_s:
@@ -224,8 +251,13 @@ class AgentRecorder:
             return None, frozenset()
         duplicates = self.neighbour_health.duplicate_ids(now_s)
         for robot_id in sorted(duplicates - self._duplicates_said):
-            self.event("error", DUPLICATE_FLAG, f"{self.robot_id}: two senders claim robot id "
-                       f"{robot_id}; only the first one's poses are used", now_s)
+            self.event(
+                "error",
+                DUPLICATE_FLAG,
+                f"{self.robot_id}: two senders claim robot id "
+                f"{robot_id}; only the first one's poses are used",
+                now_s,
+            )
         self._duplicates_said = duplicates
         return self.neighbour_health.refusal_counts(), duplicates
 
@@ -233,22 +265,30 @@ class AgentRecorder:
         out, ap = record.output, record.autopilot
         link_age = None if ap.link_age_s is None else max(0.0, ap.link_age_s)
         refusals, duplicates = self._neighbour_health(record.t_s)
-        flags = (_telemetry_flags(record) + ((DUPLICATE_FLAG,) if duplicates else ())
-                 + ((BLACKBOX_FLAG,) if self.blackbox_lost is not None else ())
-                 + ((TLOG_FLAG,) if self.tlog_lost is not None else ()))
+        flags = (
+            _telemetry_flags(record)
+            + ((DUPLICATE_FLAG,) if duplicates else ())
+            + ((BLACKBOX_FLAG,) if self.blackbox_lost is not None else ())
+            + ((TLOG_FLAG,) if self.tlog_lost is not None else ())
+        )
         message = self.monitoring.telemetry(
             timestamp_s=record.t_s,
             z_measured=_finite(out.z_measured[0]) if record.reading.usable else None,
             z_filtered=out.estimate(0),  # null until the filter has an estimate
             q=(float(out.q_hat[0, 0]), float(out.q_hat[0, 1])),
             n=(float(out.n_hat[0, 0]), float(out.n_hat[0, 1])),
-            lambda_q=_finite(out.lambda_q[0]), lambda_n=_finite(out.lambda_n[0]),
-            setpoint_vn_mps=record.setpoint_sent[0], setpoint_ve_mps=record.setpoint_sent[1],
+            lambda_q=_finite(out.lambda_q[0]),
+            lambda_n=_finite(out.lambda_n[0]),
+            setpoint_vn_mps=record.setpoint_sent[0],
+            setpoint_ve_mps=record.setpoint_sent[1],
             neighbour_ids=tuple(n.robot_id for n in record.neighbours),
             flags=flags,
-            loop_rate_hz=record.loop_rate_hz, deadline_overruns=record.deadline_overruns,
-            autopilot_mode=ap.mode, armed=ap.armed,
-            autopilot_link_state=_link_state(ap.link_state), autopilot_link_age_s=link_age,
+            loop_rate_hz=record.loop_rate_hz,
+            deadline_overruns=record.deadline_overruns,
+            autopilot_mode=ap.mode,
+            armed=ap.armed,
+            autopilot_link_state=_link_state(ap.link_state),
+            autopilot_link_age_s=link_age,
             pose_refusals=refusals,
         )
         self.blackbox.write_message(message, log_time_s=message.wall_time_s)
@@ -256,8 +296,11 @@ class AgentRecorder:
     def event(self, severity: str, code: str, text: str, now_s: float) -> None:
         try:
             message = self.monitoring.event(
-                timestamp_s=now_s, severity=severity,  # type: ignore[arg-type]
-                code=code, text=text[:500])
+                timestamp_s=now_s,
+                severity=severity,  # type: ignore[arg-type]
+                code=code,
+                text=text[:500],
+            )
             self.blackbox.write_message(message, log_time_s=message.wall_time_s)
         except (WireError, ZenohLinkError, McapLogError) as exc:
             self._failed("event", exc)
@@ -266,8 +309,10 @@ class AgentRecorder:
 def _telemetry_flags(record: TickRecord) -> tuple[str, ...]:
     """The core's flags, plus the agent's own hold reason (e.g. hold_autopilot_lost)."""
     flags = flag_names(int(record.output.flags[0]))
-    if record.sent.startswith("hold:autopilot") or record.sent in ("hold:no_own_pose",
-                                                                   "hold:fence_breach"):
+    if record.sent.startswith("hold:autopilot") or record.sent in (
+        "hold:no_own_pose",
+        "hold:fence_breach",
+    ):
         flags.append(record.sent.replace(":", "_"))
     if record.safety is not None:
         flags.extend(f"safety_{name}" for name in record.safety.flags)
@@ -296,8 +341,9 @@ class RunningAgent:
     """The .tlog files of this run (more than one after a rotation); empty when off."""
 
 
-def open_tlog(config: AgentConfig, stack: contextlib.ExitStack
-              ) -> tuple[TlogWriter | None, list[Path]]:
+def open_tlog(
+    config: AgentConfig, stack: contextlib.ExitStack
+) -> tuple[TlogWriter | None, list[Path]]:
     """The robot's .tlog writer and its files, closed by ``stack``; (None, []) when off.
 
     Rotated at the black box's file size and flushed at its chunk age, so the loss on a kill
@@ -306,31 +352,41 @@ def open_tlog(config: AgentConfig, stack: contextlib.ExitStack
     """
     directory = config.blackbox.tlog_directory
     if directory is None:
-        log.warning("%s: blackbox.tlog.record is false: the MAVLink traffic with the "
-                    "autopilot is not recorded", config.robot_id)
+        log.warning(
+            "%s: blackbox.tlog.record is false: the MAVLink traffic with the "
+            "autopilot is not recorded",
+            config.robot_id,
+        )
         return None, []
-    files = stack.enter_context(TlogFiles(
-        directory, tlog_stem(config.robot_id),
-        max_file_bytes=int(config.blackbox.max_file_mb * 1024 * 1024)))
+    files = stack.enter_context(
+        TlogFiles(
+            directory,
+            tlog_stem(config.robot_id),
+            max_file_bytes=int(config.blackbox.max_file_mb * 1024 * 1024),
+        )
+    )
     writer = stack.enter_context(TlogWriter(files, max_age_s=config.blackbox.max_chunk_age_s))
     log.info("%s: MAVLink traffic recorded in %s", config.robot_id, files.paths[-1])
     return writer, files.paths
 
 
-def open_light_sensor_for(config: AgentConfig, own_pose: OwnPoseSource,
-                          clock: SystemClock) -> contextlib.AbstractContextManager[LightSensor]:
+def open_light_sensor_for(
+    config: AgentConfig, own_pose: OwnPoseSource, clock: SystemClock
+) -> contextlib.AbstractContextManager[LightSensor]:
     """The configured sensor, opened by the package that registers its kind."""
     kind = config.light_sensor.kind
     registered = light_sensor_kind(kind)
     if registered is None:  # validated with it moments ago: only an uninstall gets here
-        raise LookupError(f"light_sensor.kind {kind!r}: no installed package registers it "
-                          f"(registered: {', '.join(installed_kinds()) or 'none'})")
+        raise LookupError(
+            f"light_sensor.kind {kind!r}: no installed package registers it "
+            f"(registered: {', '.join(installed_kinds()) or 'none'})"
+        )
     return registered.open(config.light_sensor, own_pose, clock.monotonic)
 
 
-def open_relative_positions(config: AgentConfig, session: zenoh.Session,
-                            own_pose: OwnPoseSource
-                            ) -> contextlib.AbstractContextManager[NeighbourSource]:
+def open_relative_positions(
+    config: AgentConfig, session: zenoh.Session, own_pose: OwnPoseSource
+) -> contextlib.AbstractContextManager[NeighbourSource]:
     source = config.relative_positions
     if isinstance(source, MotionCapture):
         from drivers.mocap import MotionCaptureNeighbours
@@ -341,17 +397,27 @@ def open_relative_positions(config: AgentConfig, session: zenoh.Session,
     roster = config.zenoh.robot_roster()
     checks = source.plausibility
     if config.arena is None:
-        log.warning("no arena in the config: neighbour poses are not checked against the "
-                    "room's bounds (give arena: {polygon: [[n, e], ...], margin_m: ...})")
+        log.warning(
+            "no arena in the config: neighbour poses are not checked against the "
+            "room's bounds (give arena: {polygon: [[n, e], ...], margin_m: ...})"
+        )
     plausibility = Plausibility(
         arena=config.arena.arena() if config.arena is not None else None,
-        max_speed_mps=checks.max_speed_mps, position_jitter_m=checks.position_jitter_m,
-        latency_allowance_s=checks.latency_allowance_s)
+        max_speed_mps=checks.max_speed_mps,
+        position_jitter_m=checks.position_jitter_m,
+        latency_allowance_s=checks.latency_allowance_s,
+    )
     return NeighbourTracker(
-        session, swarm_id=config.zenoh.swarm_id, own_robot_id=config.robot_id,
-        own_pose=own_pose, frame_id=source.frame_id, max_pose_age_s=source.max_pose_age_s,
-        policy=source.neighbours, require_liveliness=source.require_liveliness,
-        roster=roster, plausibility=plausibility,
+        session,
+        swarm_id=config.zenoh.swarm_id,
+        own_robot_id=config.robot_id,
+        own_pose=own_pose,
+        frame_id=source.frame_id,
+        max_pose_age_s=source.max_pose_age_s,
+        policy=source.neighbours,
+        require_liveliness=source.require_liveliness,
+        roster=roster,
+        plausibility=plausibility,
     )
 
 
@@ -359,12 +425,15 @@ def safety_filter_for(config: AgentConfig) -> SafetyFilter | None:
     """The robot's safety filter, saying in the log what it cannot keep."""
     fence = config.arena.arena() if config.arena is not None else None
     if not config.safety.filter:
-        log.warning("safety filter off (safety.filter: false): nothing keeps this robot apart "
-                    "from the others or inside the room")
+        log.warning(
+            "safety filter off (safety.filter: false): nothing keeps this robot apart "
+            "from the others or inside the room"
+        )
         return None
     if config.safety.min_separation_m is None:
-        log.warning("no safety.min_separation_m: the safety filter keeps no distance from the "
-                    "other robots")
+        log.warning(
+            "no safety.min_separation_m: the safety filter keeps no distance from the other robots"
+        )
     if fence is None:
         log.warning("no arena: the safety filter has no fence to keep the robot inside")
     params = config.safety.params(fence, config.controller.speed_limit.max_speed_mps)
@@ -381,31 +450,41 @@ def upload_autopilot_fence(config: AgentConfig, driver: MavlinkDriver) -> None:
     """
     profile = config.autopilot.autopilot_profile
     if profile.fence is None:
-        log.info("%s: no autopilot fence (%s); the onboard safety filter is the only fence",
-                 config.robot_id, profile.no_fence_reason)
+        log.info(
+            "%s: no autopilot fence (%s); the onboard safety filter is the only fence",
+            config.robot_id,
+            profile.no_fence_reason,
+        )
         return
     if config.arena is None:
         log.warning("%s: no arena, so no autopilot fence is uploaded", config.robot_id)
         return
     fence = config.autopilot.fence
     if not fence.upload:
-        log.warning("%s: autopilot.fence.upload is false: the autopilot's own fence is not "
-                    "set; the onboard safety filter is the only fence", config.robot_id)
+        log.warning(
+            "%s: autopilot.fence.upload is false: the autopilot's own fence is not "
+            "set; the onboard safety filter is the only fence",
+            config.robot_id,
+        )
         return
     try:
         verified = driver.upload_fence(config.arena.polygon, fence.altitude_max_m, fence.action)
     except FenceUploadError as exc:
         log.error("%s: refusing to start: %s", config.robot_id, exc)
         raise
-    log.info("%s: autopilot fence verified: %d vertices about (%.7f, %.7f), action %s, %s",
-             config.robot_id, len(verified.vertices), verified.origin.latitude_deg,
-             verified.origin.longitude_deg, verified.action,
-             ", ".join(f"{k}={v:g}" for k, v in verified.parameters.items()))
+    log.info(
+        "%s: autopilot fence verified: %d vertices about (%.7f, %.7f), action %s, %s",
+        config.robot_id,
+        len(verified.vertices),
+        verified.origin.latitude_deg,
+        verified.origin.longitude_deg,
+        verified.action,
+        ", ".join(f"{k}={v:g}" for k, v in verified.parameters.items()),
+    )
 
 
 @contextlib.contextmanager
-def open_agent(config: AgentConfig, go: threading.Event | None = None
-               ) -> Iterator[RunningAgent]:
+def open_agent(config: AgentConfig, go: threading.Event | None = None) -> Iterator[RunningAgent]:
     """Open every part of one robot's agent; yields it ready to ``run``; closes all on exit.
 
     ``go``: the crew's go for ``start.trigger: signal`` (see start_trigger).
@@ -413,24 +492,35 @@ def open_agent(config: AgentConfig, go: threading.Event | None = None
     clock = SystemClock()
     with contextlib.ExitStack() as stack:
         config.blackbox.directory.mkdir(parents=True, exist_ok=True)
-        blackbox = stack.enter_context(RotatingMcapLog(
-            config.blackbox.directory, blackbox_stem(config.robot_id),
-            max_file_bytes=int(config.blackbox.max_file_mb * 1024 * 1024),
-            max_chunk_age_s=config.blackbox.max_chunk_age_s,
-            metadata={"robot_id": config.robot_id},
-        ))
+        blackbox = stack.enter_context(
+            RotatingMcapLog(
+                config.blackbox.directory,
+                blackbox_stem(config.robot_id),
+                max_file_bytes=int(config.blackbox.max_file_mb * 1024 * 1024),
+                max_chunk_age_s=config.blackbox.max_chunk_age_s,
+                metadata={"robot_id": config.robot_id},
+            )
+        )
         tlog, tlog_paths = open_tlog(config, stack)
         session = stack.enter_context(open_session(config.zenoh))
-        stack.enter_context(Presence(session, swarm_id=config.zenoh.swarm_id,
-                                     robot_id=config.robot_id))
-        poses = stack.enter_context(PosePublisher(
-            session, swarm_id=config.zenoh.swarm_id, robot_id=config.robot_id,
-            frame_id=getattr(config.relative_positions, "frame_id", "swarm"),
-            rate_hz=config.rates.pose_hz))
-        monitoring = stack.enter_context(MonitoringPublisher(
-            session, swarm_id=config.zenoh.swarm_id, robot_id=config.robot_id))
-        recorder = AgentRecorder(config.robot_id, poses, monitoring, blackbox,
-                                 config.rates.telemetry_hz)
+        stack.enter_context(
+            Presence(session, swarm_id=config.zenoh.swarm_id, robot_id=config.robot_id)
+        )
+        poses = stack.enter_context(
+            PosePublisher(
+                session,
+                swarm_id=config.zenoh.swarm_id,
+                robot_id=config.robot_id,
+                frame_id=getattr(config.relative_positions, "frame_id", "swarm"),
+                rate_hz=config.rates.pose_hz,
+            )
+        )
+        monitoring = stack.enter_context(
+            MonitoringPublisher(session, swarm_id=config.zenoh.swarm_id, robot_id=config.robot_id)
+        )
+        recorder = AgentRecorder(
+            config.robot_id, poses, monitoring, blackbox, config.rates.telemetry_hz
+        )
         recorder.tlog = tlog
         driver = stack.enter_context(MavlinkDriver(config.autopilot, clock, traffic_log=tlog))
         upload_autopilot_fence(config, driver)
@@ -440,14 +530,24 @@ def open_agent(config: AgentConfig, go: threading.Event | None = None
         recorder.neighbour_health = source  # both kinds count what they refuse
         params = config.controller.core_params()
         safety = safety_filter_for(config)
-        recorder.log_config(config_record(config.robot_id, params, config.initial_heading,
-                                          config.rates.control_hz))
+        recorder.log_config(
+            config_record(config.robot_id, params, config.initial_heading, config.rates.control_hz)
+        )
         agent = Agent(
-            robot_id=config.robot_id, params=params, initial_heading=config.initial_heading,
-            control_hz=config.rates.control_hz, light=light, own_pose=driver,
-            neighbours=neighbours, autopilot=MavlinkAutopilot(driver), clock=clock,
-            outputs=recorder, take_control_when=start_trigger(config.start, go),
-            safety=safety, robots=source, altitude_band_m=config.safety.altitude_band_m,
+            robot_id=config.robot_id,
+            params=params,
+            initial_heading=config.initial_heading,
+            control_hz=config.rates.control_hz,
+            light=light,
+            own_pose=driver,
+            neighbours=neighbours,
+            autopilot=MavlinkAutopilot(driver),
+            clock=clock,
+            outputs=recorder,
+            take_control_when=start_trigger(config.start, go),
+            safety=safety,
+            robots=source,
+            altitude_band_m=config.safety.altitude_band_m,
         )
         try:
             yield RunningAgent(agent, recorder, blackbox.paths, tlog_paths)

@@ -68,34 +68,53 @@ def write_outputs(result: object, out: Path) -> None:
     scenario = result.scenario
     level = isinstance(scenario.criteria, LevelCurveCriteria)
     bands = np.array(scenario.altitude_bands_m())
-    save_figure(out / "plot.png", trajectory_figure(
-        result.trajectory.positions_m,
-        n_hat=result.trajectory.n_hat,
-        source_m=result.field.source_m,
-        field_z=result.field.z,
-        edges=result.final_edges,
-        title=f"{scenario.name}: {scenario.description}",
-        z_desired=scenario.controller.z_desired if level else None,
-        fence=scenario.arena.arena() if scenario.arena is not None else None,
-        closest_approach=closest_approach(result.trajectory.positions_m, bands),
-        robot_ids=[f"agent {i}" for i in range(result.trajectory.positions_m.shape[1])],
-        times_s=result.trajectory.times_s,
-        z=result.trajectory.z,
-        min_separation_m=scenario.safety.min_separation_m,
-        altitude_bands_m=bands,
-    ))
+    save_figure(
+        out / "plot.png",
+        trajectory_figure(
+            result.trajectory.positions_m,
+            n_hat=result.trajectory.n_hat,
+            source_m=result.field.source_m,
+            field_z=result.field.z,
+            edges=result.final_edges,
+            title=f"{scenario.name}: {scenario.description}",
+            z_desired=scenario.controller.z_desired if level else None,
+            fence=scenario.arena.arena() if scenario.arena is not None else None,
+            closest_approach=closest_approach(result.trajectory.positions_m, bands),
+            robot_ids=[f"agent {i}" for i in range(result.trajectory.positions_m.shape[1])],
+            times_s=result.trajectory.times_s,
+            z=result.trajectory.z,
+            min_separation_m=scenario.safety.min_separation_m,
+            altitude_bands_m=bands,
+        ),
+    )
 
 
 @click.command("sim")
 @click.argument("scenario_path", metavar="SCENARIO.yaml", type=click.Path(path_type=Path))
-@click.option("--out", "out", required=True, type=click.Path(path_type=Path, file_okay=False),
-              help="Directory for metrics.json, trajectory.csv and plot.png.")
-@click.option("--set", "overrides", multiple=True, metavar="KEY.PATH=VALUE",
-              help="Override a scenario key; the value is parsed as YAML. Repeatable.")
-@click.option("--record-every", default=1, show_default=True, type=click.IntRange(min=1),
-              help="Record every K-th step in trajectory.csv (thins long runs).")
-def sim_command(scenario_path: Path, out: Path, overrides: tuple[str, ...],
-                record_every: int) -> None:
+@click.option(
+    "--out",
+    "out",
+    required=True,
+    type=click.Path(path_type=Path, file_okay=False),
+    help="Directory for metrics.json, trajectory.csv and plot.png.",
+)
+@click.option(
+    "--set",
+    "overrides",
+    multiple=True,
+    metavar="KEY.PATH=VALUE",
+    help="Override a scenario key; the value is parsed as YAML. Repeatable.",
+)
+@click.option(
+    "--record-every",
+    default=1,
+    show_default=True,
+    type=click.IntRange(min=1),
+    help="Record every K-th step in trajectory.csv (thins long runs).",
+)
+def sim_command(
+    scenario_path: Path, out: Path, overrides: tuple[str, ...], record_every: int
+) -> None:
     """Run SCENARIO.yaml in the deterministic lockstep simulator."""
     from sim_hil.lockstep import run_lockstep
 
@@ -115,8 +134,7 @@ def sim_command(scenario_path: Path, out: Path, overrides: tuple[str, ...],
             click.echo(f"error: bad scenario {scenario_path}: {exc}", err=True)
             sys.exit(EXIT_BAD_INPUT)
     except KeyboardInterrupt:  # Ctrl-C: no verdict on a run that did not finish
-        click.echo(f"{scenario.name}: interrupted: no verdict, nothing written to {out}",
-                   err=True)
+        click.echo(f"{scenario.name}: interrupted: no verdict, nothing written to {out}", err=True)
         sys.exit(EXIT_INTERRUPTED)
     write_outputs(result, out)
     m = result.metrics

@@ -121,8 +121,11 @@ class Nonconvex(_DirectField):
         qb = np.einsum("...i,ij,...j->...", db, _M2, db)
         norm = np.hypot(r[..., 0], r[..., 1])[..., None]
         cone = np.divide(r, norm, out=np.zeros_like(r), where=norm > 0.0)
-        return (2.0 * np.exp(-qa)[..., None] * (da @ _S1)
-                + 2.0 * np.exp(-qb)[..., None] * (db @ _M2) + cone)
+        return (
+            2.0 * np.exp(-qa)[..., None] * (da @ _S1)
+            + 2.0 * np.exp(-qb)[..., None] * (db @ _M2)
+            + cone
+        )
 
 
 class Light(_LightFieldBase):
@@ -140,7 +143,10 @@ class Light(_LightFieldBase):
         positions_m = np.asarray(positions_m, dtype=np.float64)
         flat = positions_m.reshape(-1, 2)
         return _inverse_square_each(
-            flat, self._source, power=self.power, height_sq=self.height_sq,
+            flat,
+            self._source,
+            power=self.power,
+            height_sq=self.height_sq,
             ambient=self.ambient,
         ).reshape(positions_m.shape[:-1])
 
@@ -154,7 +160,11 @@ class Light(_LightFieldBase):
 
 @njit(cache=True)
 def _inverse_square_each(
-    positions_m: FloatArray, source_m: FloatArray, *, power: float, height_sq: float,
+    positions_m: FloatArray,
+    source_m: FloatArray,
+    *,
+    power: float,
+    height_sq: float,
     ambient: float,
 ) -> FloatArray:
     """I = P/(‖r − s‖² + h²) + I_a at each (N, 2) position: the simulator reads the lamp
@@ -174,8 +184,12 @@ class GaussianSources(_LightFieldBase):
         self.ambient = config.ambient
         # The brightest point is near, not always at, the strongest centre when sources overlap.
         start = self.centres[int(np.argmax(self.peaks))]
-        best = minimize(lambda r: -float(self.reading(r[None, :])[0]), start, method="Nelder-Mead",
-                        options={"xatol": 1e-9, "fatol": 1e-12})
+        best = minimize(
+            lambda r: -float(self.reading(r[None, :])[0]),
+            start,
+            method="Nelder-Mead",
+            options={"xatol": 1e-9, "fatol": 1e-12},
+        )
         self._source = np.asarray(best.x, dtype=np.float64)
 
     @property

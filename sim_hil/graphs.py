@@ -325,7 +325,8 @@ def near_others(
                     if j == i or not d_sq <= limit_sq:
                         continue
                     if found == capacity and not _precedes(
-                            d_sq, j, best_sq[capacity - 1], best_j[capacity - 1]):
+                        d_sq, j, best_sq[capacity - 1], best_j[capacity - 1]
+                    ):
                         continue
                     found = _insert(best_sq, best_j, found, d_sq, j)
         for s in range(found):

@@ -73,8 +73,12 @@ def random_positions(placement: RandomPlacement, rng: np.random.Generator) -> Fl
                 cx, cy = math.floor(p[0] / separation), math.floor(p[1] / separation)
                 # Two rings of cells: a point farther out is more than one cell away in x or
                 # y, beyond any rounding of the cell it was put in.
-                near = (q for gx in range(cx - 2, cx + 3) for gy in range(cy - 2, cy + 3)
-                        for q in cells.get((gx, gy), ()))
+                near = (
+                    q
+                    for gx in range(cx - 2, cx + 3)
+                    for gy in range(cy - 2, cy + 3)
+                    for q in cells.get((gx, gy), ())
+                )
                 if not all(math.dist(p, q) >= separation for q in near):
                     continue
                 cells.setdefault((cx, cy), []).append(p)
@@ -112,10 +116,12 @@ def make_vehicles(scenario: Scenario, positions_m: FloatArray) -> VehicleModel:
         groups.setdefault(scenario.vehicle_of(i), []).append(i)
     if len(groups) == 1:
         return vehicle_model(next(iter(groups)), positions_m, yaw)
-    return MixedVehicles([
-        (vehicle_model(config, positions_m[members], yaw[members]), np.array(members))
-        for config, members in groups.items()
-    ])
+    return MixedVehicles(
+        [
+            (vehicle_model(config, positions_m[members], yaw[members]), np.array(members))
+            for config, members in groups.items()
+        ]
+    )
 
 
 def vehicle_model(v: VehicleConfig, positions_m: FloatArray, yaw: FloatArray) -> VehicleModel:
@@ -169,9 +175,15 @@ class Trajectory:
         t = np.repeat(self.times_s, count)
         agent = np.tile(np.arange(count), steps)
         cols = [
-            self.positions_m[..., 0], self.positions_m[..., 1], self.z,
-            self.q_hat[..., 0], self.q_hat[..., 1], self.n_hat[..., 0], self.n_hat[..., 1],
-            self.setpoints_mps[..., 0], self.setpoints_mps[..., 1],
+            self.positions_m[..., 0],
+            self.positions_m[..., 1],
+            self.z,
+            self.q_hat[..., 0],
+            self.q_hat[..., 1],
+            self.n_hat[..., 0],
+            self.n_hat[..., 1],
+            self.setpoints_mps[..., 0],
+            self.setpoints_mps[..., 1],
         ]
         table = np.column_stack([c.reshape(-1) for c in cols])
         lines = [",".join(TRAJECTORY_COLUMNS)]
@@ -207,7 +219,8 @@ class LockstepSimulation:
             self.count, scenario.controller.core_params(), np.array(scenario.swarm.initial_heading)
         )
         self.baseline: Baseline | None = make_baseline(
-            scenario, self.field, self.count, initial_yaw_rad(scenario))
+            scenario, self.field, self.count, initial_yaw_rad(scenario)
+        )
         self.dt = scenario.run.dt_s
         self.step_index = 0
         params = scenario.safety_params()
@@ -220,8 +233,12 @@ class LockstepSimulation:
             for i in range(self.count):
                 groups.setdefault(scenario.safety_response_time_s(i), []).append(i)
             self.safety_groups = [
-                (SafetyFilter(replace(self.safety.params, response_time_s=response_s)),
-                 np.array(members)) for response_s, members in groups.items()]
+                (
+                    SafetyFilter(replace(self.safety.params, response_time_s=response_s)),
+                    np.array(members),
+                )
+                for response_s, members in groups.items()
+            ]
         self.altitude_bands_m = np.array(scenario.altitude_bands_m(), dtype=np.float64)
         self.last_safety: SafetyOutput | None = None
 
@@ -232,8 +249,10 @@ class LockstepSimulation:
         offsets = self.sensing.offsets(positions, table)
         readings = self.sensing.readings(self.field.reading(positions))
         out: TickOutput | BaselineOutput = (
-            self.core.step(readings, offsets, table.valid, self.dt) if self.baseline is None
-            else self.baseline.step(positions, readings, offsets, table, self.dt))
+            self.core.step(readings, offsets, table.valid, self.dt)
+            if self.baseline is None
+            else self.baseline.step(positions, readings, offsets, table, self.dt)
+        )
         setpoint = out.setpoint
         if self.safety is not None:
             self.last_safety = self.safe_setpoints(setpoint, positions)
@@ -264,20 +283,38 @@ class LockstepSimulation:
         velocities = self.vehicles.velocities_mps
         bands = self.altitude_bands_m
         if len(self.safety_groups) == 1:
-            return self.safety.apply(setpoint, positions, others, valid,
-                                     velocities_mps=velocities,
-                                     others_velocities_mps=velocities[ids],
-                                     altitude_bands_m=bands, others_altitude_bands_m=bands[ids])
-        out = SafetyOutput(np.empty_like(setpoint), np.zeros(self.count, dtype=np.uint8),
-                           np.empty(self.count), np.empty(self.count))
+            return self.safety.apply(
+                setpoint,
+                positions,
+                others,
+                valid,
+                velocities_mps=velocities,
+                others_velocities_mps=velocities[ids],
+                altitude_bands_m=bands,
+                others_altitude_bands_m=bands[ids],
+            )
+        out = SafetyOutput(
+            np.empty_like(setpoint),
+            np.zeros(self.count, dtype=np.uint8),
+            np.empty(self.count),
+            np.empty(self.count),
+        )
         for safety, i in self.safety_groups:
-            part = safety.apply(setpoint[i], positions[i], others[i], valid[i],
-                                velocities_mps=velocities[i],
-                                others_velocities_mps=velocities[ids[i]],
-                                altitude_bands_m=bands[i], others_altitude_bands_m=bands[ids[i]])
+            part = safety.apply(
+                setpoint[i],
+                positions[i],
+                others[i],
+                valid[i],
+                velocities_mps=velocities[i],
+                others_velocities_mps=velocities[ids[i]],
+                altitude_bands_m=bands[i],
+                others_altitude_bands_m=bands[ids[i]],
+            )
             out.setpoint[i], out.flags[i] = part.setpoint, part.flags
-            out.nearest_neighbour_m[i], out.fence_clearance_m[i] = (part.nearest_neighbour_m,
-                                                                    part.fence_clearance_m)
+            out.nearest_neighbour_m[i], out.fence_clearance_m[i] = (
+                part.nearest_neighbour_m,
+                part.fence_clearance_m,
+            )
         return out
 
     def edges(self) -> list[tuple[int, int]]:
@@ -323,7 +360,11 @@ def run_lockstep(
         if k % record_every == 0:
             times[row] = k * dt
             pos[row], z_rec[row], q_rec[row], n_rec[row], u_rec[row] = (
-                positions, sim.field.z(positions), q_hat, n_hat, u
+                positions,
+                sim.field.z(positions),
+                q_hat,
+                n_hat,
+                u,
             )
             row += 1
         after = sim.vehicles.positions_m

@@ -86,8 +86,12 @@ class MissionMetrics:
     def with_recording(self, problems: Iterable[str]) -> MissionMetrics:
         """These metrics judged with their recording: any problem means no success."""
         problems = tuple(problems)
-        return replace(self, success=self.success and not problems,
-                       recording_complete=not problems, recording_problems=problems)
+        return replace(
+            self,
+            success=self.success and not problems,
+            recording_complete=not problems,
+            recording_problems=problems,
+        )
 
     def interrupted_run(self) -> MissionMetrics:
         """These metrics of a run stopped before its end: no success, the verdict says why."""
@@ -96,8 +100,9 @@ class MissionMetrics:
     def to_json(self) -> dict[str, Any]:
         """metrics.json's document: floats to JSON_DIGITS significant digits (non-finite:
         null)."""
-        document = {k: (_json_float(v) if isinstance(v, float) else v)
-                    for k, v in asdict(self).items()}
+        document = {
+            k: (_json_float(v) if isinstance(v, float) else v) for k, v in asdict(self).items()
+        }
         document["recording_problems"] = list(self.recording_problems)
         document["verdict"] = self.verdict
         return document
@@ -119,14 +124,22 @@ def _json_float(value: float) -> float | None:
 class MetricsAccumulator:
     """Feed states in time order with ``add``; ``result`` evaluates the criteria."""
 
-    def __init__(self, criteria: CriteriaConfig, source_m: FloatArray, z_desired: float, *,
-                 fence: Arena | None = None, min_separation_m: float | None = None,
-                 altitude_bands_m: FloatArray | None = None) -> None:
+    def __init__(
+        self,
+        criteria: CriteriaConfig,
+        source_m: FloatArray,
+        z_desired: float,
+        *,
+        fence: Arena | None = None,
+        min_separation_m: float | None = None,
+        altitude_bands_m: FloatArray | None = None,
+    ) -> None:
         """altitude_bands_m: (N, 2) each robot's [low, high]; only pairs whose bands overlap
         count for separation (None: every pair)."""
         self.criteria = criteria
-        self.altitude_bands_m = (None if altitude_bands_m is None
-                                 else np.asarray(altitude_bands_m, dtype=np.float64))
+        self.altitude_bands_m = (
+            None if altitude_bands_m is None else np.asarray(altitude_bands_m, dtype=np.float64)
+        )
         self._pairs: tuple[NDArray[np.intp], NDArray[np.intp]] | None = None
         self._pairs_count = 0
         self.fence = fence
@@ -150,8 +163,9 @@ class MetricsAccumulator:
         self._times: list[float] = []
         self._level_errors: list[float] = []
 
-    def add(self, t_s: float, positions_m: FloatArray, z_true: FloatArray,
-            speeds_mps: FloatArray) -> None:
+    def add(
+        self, t_s: float, positions_m: FloatArray, z_true: FloatArray, speeds_mps: FloatArray
+    ) -> None:
         """One swarm state at time t: positions (N, 2), true z (N,), speeds (N,)."""
         centre = positions_m.mean(axis=0)
         distance = float(math.hypot(*(centre - self.source_m)))
@@ -177,16 +191,21 @@ class MetricsAccumulator:
     @classmethod
     def for_scenario(cls, scenario: Scenario, source_m: FloatArray) -> MetricsAccumulator:
         """The scenario's criteria, with its fence (arena) and minimum separation."""
-        return cls(scenario.criteria, source_m, scenario.controller.z_desired,
-                   fence=scenario.fence().arena(),
-                   min_separation_m=scenario.safety.min_separation_m,
-                   altitude_bands_m=np.array(scenario.altitude_bands_m()))
+        return cls(
+            scenario.criteria,
+            source_m,
+            scenario.controller.z_desired,
+            fence=scenario.fence().arena(),
+            min_separation_m=scenario.safety.min_separation_m,
+            altitude_bands_m=np.array(scenario.altitude_bands_m()),
+        )
 
     def _separation_pairs(self, count: int) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
         if self._pairs is None or self._pairs_count != count:
             if self.altitude_bands_m is not None and len(self.altitude_bands_m) != count:
-                raise ValueError(f"altitude bands of {len(self.altitude_bands_m)} robots, a "
-                                 f"state of {count}")
+                raise ValueError(
+                    f"altitude bands of {len(self.altitude_bands_m)} robots, a state of {count}"
+                )
             self._pairs, self._pairs_count = overlapping_pairs(count, self.altitude_bands_m), count
         return self._pairs
 
@@ -202,8 +221,7 @@ class MetricsAccumulator:
                 if self.min_separation_m is None or closest < self.min_separation_m:
                     self.min_separation_m = closest
             if self.min_separation_limit_m is not None:
-                self.separation_violations += int((distances < self.min_separation_limit_m)
-                                                  .sum())
+                self.separation_violations += int((distances < self.min_separation_limit_m).sum())
         if self.fence is not None:
             outside = int((~self.fence.inside_polygon(positions_m)).sum())
             self.fence_violations += outside
@@ -224,10 +242,13 @@ class MetricsAccumulator:
     def safety_holds(self) -> bool:
         """The criteria's bounds on separation and fence violations, if any, hold."""
         c = self.criteria
-        separation_ok = (c.max_separation_violations is None
-                         or self.separation_violations <= c.max_separation_violations)
+        separation_ok = (
+            c.max_separation_violations is None
+            or self.separation_violations <= c.max_separation_violations
+        )
         fence_ok = c.max_fence_violations is None or self.fence_violations <= (
-            c.max_fence_violations)
+            c.max_fence_violations
+        )
         return separation_ok and fence_ok
 
     def success_now(self) -> bool:
@@ -266,8 +287,10 @@ class MetricsAccumulator:
         )
 
 
-def closest_approach(positions_m: FloatArray, altitude_bands_m: FloatArray | None = None,
-                     ) -> tuple[FloatArray, FloatArray] | None:
+def closest_approach(
+    positions_m: FloatArray,
+    altitude_bands_m: FloatArray | None = None,
+) -> tuple[FloatArray, FloatArray] | None:
     """The two positions of the closest pair of robots over (T, N, 2) states, for the plot
     (of the pairs whose altitude bands, (N, 2), overlap; None: every pair)."""
     states, count = positions_m.shape[:2]
@@ -284,8 +307,10 @@ def closest_approach(positions_m: FloatArray, altitude_bands_m: FloatArray | Non
     return positions_m[t, rows[k]], positions_m[t, cols[k]]
 
 
-def overlapping_pairs(count: int, altitude_bands_m: FloatArray | None,
-                      ) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+def overlapping_pairs(
+    count: int,
+    altitude_bands_m: FloatArray | None,
+) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
     """(rows, cols) of the pairs i < j of ``count`` robots whose altitude bands (N, 2) overlap
     (touching counts; None: every pair), the pairs that can collide."""
     rows, cols = np.triu_indices(count, k=1)

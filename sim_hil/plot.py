@@ -84,18 +84,24 @@ def trajectory_figure(
     if field_z is not None:
         _draw_field(fig, ax, field_z, lo=lo, hi=hi, z_desired=z_desired)
     for i in range(count):
-        ax.plot(positions_m[:, i, 0], positions_m[:, i, 1], color=colours[i], lw=1.2,
-                zorder=2, label=ids[i])
+        ax.plot(
+            positions_m[:, i, 0],
+            positions_m[:, i, 1],
+            color=colours[i],
+            lw=1.2,
+            zorder=2,
+            label=ids[i],
+        )
     if edges:
         end = positions_m[-1]
         for i, j in edges:
-            ax.plot(*zip(end[i], end[j], strict=True), color="0.35", lw=0.6, alpha=0.6,
-                    zorder=2)
+            ax.plot(*zip(end[i], end[j], strict=True), color="0.35", lw=0.6, alpha=0.6, zorder=2)
     _draw_robots(ax, positions_m, n_hat, colours, float((hi - lo).max()))
     _draw_safety(ax, fence, closest_approach)
     if source_m is not None:
-        ax.scatter([source_m[0]], [source_m[1]], marker="D", s=60, color=SOURCE, zorder=6,
-                   label="source")
+        ax.scatter(
+            [source_m[0]], [source_m[1]], marker="D", s=60, color=SOURCE, zorder=6, label="source"
+        )
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
     ax.set_aspect("equal")
@@ -104,11 +110,23 @@ def trajectory_figure(
     _legend(ax)
     if series:
         assert times_s is not None
-        values = z if z is not None else (_field_at(field_z, positions_m)
-                                          if field_z is not None else None)
-        _draw_series(panels, times_s, positions_m, z=values, source_m=source_m,
-                     z_desired=z_desired, min_separation_m=min_separation_m, ids=ids,
-                     colours=colours, altitude_bands_m=altitude_bands_m)
+        values = (
+            z
+            if z is not None
+            else (_field_at(field_z, positions_m) if field_z is not None else None)
+        )
+        _draw_series(
+            panels,
+            times_s,
+            positions_m,
+            z=values,
+            source_m=source_m,
+            z_desired=z_desired,
+            min_separation_m=min_separation_m,
+            ids=ids,
+            colours=colours,
+            altitude_bands_m=altitude_bands_m,
+        )
     if title:
         fig.suptitle(textwrap.fill(title, TITLE_WIDTH), fontsize=10)
     fig.tight_layout()
@@ -122,8 +140,9 @@ def robot_colours(count: int) -> list[tuple[float, float, float, float]]:
     return [cmap(i % size) for i in range(count)]
 
 
-def _view(positions_m: FloatArray, source_m: FloatArray | None,
-          fence: Arena | None) -> tuple[FloatArray, FloatArray]:
+def _view(
+    positions_m: FloatArray, source_m: FloatArray | None, fence: Arena | None
+) -> tuple[FloatArray, FloatArray]:
     xy = positions_m.reshape(-1, 2)
     points = [xy[np.isfinite(xy).all(axis=1)]]
     if source_m is not None:
@@ -136,8 +155,15 @@ def _view(positions_m: FloatArray, source_m: FloatArray | None,
     return lo - pad, hi + pad
 
 
-def _draw_field(fig: Figure, ax: Axes, field_z: Callable[[FloatArray], FloatArray], *,
-                lo: FloatArray, hi: FloatArray, z_desired: float | None) -> None:
+def _draw_field(
+    fig: Figure,
+    ax: Axes,
+    field_z: Callable[[FloatArray], FloatArray],
+    *,
+    lo: FloatArray,
+    hi: FloatArray,
+    z_desired: float | None,
+) -> None:
     gx, gy = np.meshgrid(np.linspace(lo[0], hi[0], 160), np.linspace(lo[1], hi[1], 160))
     gz = np.asarray(field_z(np.column_stack((gx.ravel(), gy.ravel())))).reshape(gx.shape)
     levels = np.unique(np.quantile(gz, np.linspace(0.0, 1.0, 15)))
@@ -146,32 +172,55 @@ def _draw_field(fig: Figure, ax: Axes, field_z: Callable[[FloatArray], FloatArra
     bar = fig.colorbar(filled, ax=ax, shrink=0.8, pad=0.02)
     bar.set_label("field z")
     if z_desired is not None:
-        ax.contour(gx, gy, gz, levels=[z_desired], colors="tab:green", linewidths=1.8,
-                   zorder=1)
+        ax.contour(gx, gy, gz, levels=[z_desired], colors="tab:green", linewidths=1.8, zorder=1)
         ax.plot([], [], color="tab:green", lw=1.8, label=f"level curve z = {z_desired:g}")
 
 
-def _draw_robots(ax: Axes, positions_m: FloatArray, n_hat: FloatArray | None,
-                 colours: list[tuple[float, float, float, float]], extent_m: float) -> None:
+def _draw_robots(
+    ax: Axes,
+    positions_m: FloatArray,
+    n_hat: FloatArray | None,
+    colours: list[tuple[float, float, float, float]],
+    extent_m: float,
+) -> None:
     """Start discs and end squares for every robot, n̂ arrows (red) at both."""
     for k, marker in ((0, "o"), (-1, "s")):
         p = positions_m[k]
         for i in range(p.shape[0]):
-            ax.plot(p[i, 0], p[i, 1], marker=marker, ms=7, color=colours[i], mec="k",
-                    ls="none", zorder=4)
+            ax.plot(
+                p[i, 0],
+                p[i, 1],
+                marker=marker,
+                ms=7,
+                color=colours[i],
+                mec="k",
+                ls="none",
+                zorder=4,
+            )
         if n_hat is not None:
             scale = 0.06 * extent_m
-            ax.quiver(p[:, 0], p[:, 1], n_hat[k][:, 0], n_hat[k][:, 1], color=N_HAT,
-                      alpha=0.5 if k == 0 else 1.0, angles="xy", scale_units="xy",
-                      scale=1.0 / scale, width=0.005, zorder=5)
+            ax.quiver(
+                p[:, 0],
+                p[:, 1],
+                n_hat[k][:, 0],
+                n_hat[k][:, 1],
+                color=N_HAT,
+                alpha=0.5 if k == 0 else 1.0,
+                angles="xy",
+                scale_units="xy",
+                scale=1.0 / scale,
+                width=0.005,
+                zorder=5,
+            )
     ax.plot([], [], marker="o", ms=7, color="w", mec="k", ls="none", label="start")
     ax.plot([], [], marker="s", ms=7, color="w", mec="k", ls="none", label="end")
     if n_hat is not None:
         ax.plot([], [], color=N_HAT, lw=2, label="n̂ (start faint, end)")
 
 
-def _draw_safety(ax: Axes, fence: Arena | None,
-                 closest_approach: tuple[FloatArray, FloatArray] | None) -> None:
+def _draw_safety(
+    ax: Axes, fence: Arena | None, closest_approach: tuple[FloatArray, FloatArray] | None
+) -> None:
     """The fence as a dashed polygon, the closest approach as a marked segment."""
     if fence is not None:
         ring = np.asarray((*fence.vertices, fence.vertices[0]), dtype=np.float64)
@@ -179,8 +228,15 @@ def _draw_safety(ax: Axes, fence: Arena | None,
     if closest_approach is not None:
         a, b = closest_approach
         gap = float(np.hypot(*(np.asarray(a) - np.asarray(b))))
-        ax.plot(*zip(a, b, strict=True), color="tab:orange", lw=2.0, marker="x",
-                ms=7, zorder=6, label=f"closest approach {gap:.2f} m")
+        ax.plot(
+            *zip(a, b, strict=True),
+            color="tab:orange",
+            lw=2.0,
+            marker="x",
+            ms=7,
+            zorder=6,
+            label=f"closest approach {gap:.2f} m",
+        )
 
 
 def _legend(ax: Axes) -> None:
@@ -189,17 +245,24 @@ def _legend(ax: Axes) -> None:
     ax.legend(handles, labels, loc="best", fontsize=7, ncol=columns, framealpha=0.85)
 
 
-def _field_at(field_z: Callable[[FloatArray], FloatArray], positions_m: FloatArray
-              ) -> FloatArray:
+def _field_at(field_z: Callable[[FloatArray], FloatArray], positions_m: FloatArray) -> FloatArray:
     steps, count = positions_m.shape[:2]
     return np.asarray(field_z(positions_m.reshape(-1, 2))).reshape(steps, count)
 
 
-def _draw_series(panels: list[Axes], times_s: FloatArray, positions_m: FloatArray, *,
-                 z: FloatArray | None, source_m: FloatArray | None, z_desired: float | None,
-                 min_separation_m: float | None, ids: list[str],
-                 colours: list[tuple[float, float, float, float]],
-                 altitude_bands_m: FloatArray | None) -> None:
+def _draw_series(
+    panels: list[Axes],
+    times_s: FloatArray,
+    positions_m: FloatArray,
+    *,
+    z: FloatArray | None,
+    source_m: FloatArray | None,
+    z_desired: float | None,
+    min_separation_m: float | None,
+    ids: list[str],
+    colours: list[tuple[float, float, float, float]],
+    altitude_bands_m: FloatArray | None,
+) -> None:
     """z per robot; centre distance or level-curve error; the closest pair's distance."""
     z_ax, goal_ax, sep_ax = panels
     if z is not None:
@@ -217,11 +280,21 @@ def _draw_series(panels: list[Axes], times_s: FloatArray, positions_m: FloatArra
         centre = np.nanmean(positions_m, axis=1)
         goal_ax.plot(times_s, np.hypot(*(centre - np.asarray(source_m)).T), color="k", lw=1.0)
         goal_ax.set_ylabel("centre to source [m]")
-    sep_ax.plot(times_s, closest_pair_distance(positions_m, altitude_bands_m),
-                color="tab:orange", lw=1.0, label="closest pair")
+    sep_ax.plot(
+        times_s,
+        closest_pair_distance(positions_m, altitude_bands_m),
+        color="tab:orange",
+        lw=1.0,
+        label="closest pair",
+    )
     if min_separation_m is not None:
-        sep_ax.axhline(min_separation_m, color="tab:red", lw=1.2, ls="--",
-                       label=f"limit {min_separation_m:g} m")
+        sep_ax.axhline(
+            min_separation_m,
+            color="tab:red",
+            lw=1.2,
+            ls="--",
+            label=f"limit {min_separation_m:g} m",
+        )
         sep_ax.legend(fontsize=7, loc="upper right")
     sep_ax.set_ylabel("closest pair [m]")
     sep_ax.set_xlabel("t [s]")
@@ -230,8 +303,9 @@ def _draw_series(panels: list[Axes], times_s: FloatArray, positions_m: FloatArra
         axis.tick_params(labelsize=8)
 
 
-def closest_pair_distance(positions_m: FloatArray, altitude_bands_m: FloatArray | None = None
-                          ) -> FloatArray:
+def closest_pair_distance(
+    positions_m: FloatArray, altitude_bands_m: FloatArray | None = None
+) -> FloatArray:
     """(T,) the smallest distance between two robots at each state, of the pairs whose
     altitude bands overlap (NaN with no such pair)."""
     from sim_hil.metrics import overlapping_pairs
@@ -243,4 +317,3 @@ def closest_pair_distance(positions_m: FloatArray, altitude_bands_m: FloatArray 
     gaps = positions_m[:, rows, :] - positions_m[:, cols, :]
     with np.errstate(invalid="ignore"):
         return np.nanmin(np.hypot(gaps[..., 0], gaps[..., 1]), axis=1)
-

@@ -120,17 +120,21 @@ class SwarmConfig(StrictModel):
         None, description="vehicle yaw at t = 0 (unicycles); default: along initial_heading"
     )
     initial_heading_random: bool = Field(
-        False, description="draw initial_heading uniformly on the circle from the scenario's "
+        False,
+        description="draw initial_heading uniformly on the circle from the scenario's "
         "seed (Scenario._draw_start_heading), so runs over seeds cover headings as swarm.random "
-        "covers positions; initial_heading may then be left out")
+        "covers positions; initial_heading may then be left out",
+    )
 
     @model_validator(mode="after")
     def _one_placement(self) -> SwarmConfig:
         if (self.positions_m is None) == (self.random is None):
             raise ValueError("give exactly one of positions_m and random")
         if self.initial_heading_random and self.initial_yaw_rad is not None:
-            raise ValueError("initial_yaw_rad: give none with initial_heading_random (the yaw "
-                             "follows the drawn heading)")
+            raise ValueError(
+                "initial_yaw_rad: give none with initial_heading_random (the yaw "
+                "follows the drawn heading)"
+            )
         if self.positions_m is not None and len(self.positions_m) < 1:
             raise ValueError("positions_m needs at least one agent")
         if math.hypot(*self.initial_heading) == 0.0:
@@ -237,9 +241,11 @@ class RunConfig(StrictModel):
     dt_s: float = Field(0.01, gt=0)
     duration_s: float = Field(gt=0)
     stop_at_goal: bool | None = Field(
-        None, description="end the run once the criteria are met; false runs on to duration_s "
+        None,
+        description="end the run once the criteria are met; false runs on to duration_s "
         "in every runner; unset: swarm sim runs on, swarm sitl stops (sim_hil.sitl.runner."
-        "goal_ends_run)")
+        "goal_ends_run)",
+    )
 
     @property
     def steps(self) -> int:
@@ -250,9 +256,11 @@ class SafetyCriteria(StrictModel):
     """What either mission may also require: robots apart and inside the arena (metrics.py)."""
 
     max_separation_violations: int | None = Field(
-        None, ge=0, description="samples x pairs closer than safety.min_separation_m")
+        None, ge=0, description="samples x pairs closer than safety.min_separation_m"
+    )
     max_fence_violations: int | None = Field(
-        None, ge=0, description="samples x robots outside the arena polygon")
+        None, ge=0, description="samples x robots outside the arena polygon"
+    )
 
 
 class SourceSeekingCriteria(SafetyCriteria):
@@ -271,9 +279,7 @@ class LevelCurveCriteria(SafetyCriteria):
     max_level_curve_mae: float = Field(gt=0)
 
 
-CriteriaConfig = Annotated[
-    SourceSeekingCriteria | LevelCurveCriteria, Field(discriminator="kind")
-]
+CriteriaConfig = Annotated[SourceSeekingCriteria | LevelCurveCriteria, Field(discriminator="kind")]
 
 
 class ProcessConfig(StrictModel):
@@ -281,12 +287,14 @@ class ProcessConfig(StrictModel):
 
     control_rate_hz: float = Field(20.0, gt=0)
     pose_rate_hz: float = Field(
-        20.0, gt=0,
+        20.0,
+        gt=0,
         description="rate each robot publishes its pose to the others (at most once per "
         "control tick); the own pose is read from the autopilot every tick regardless",
     )
     autopilot_profile: AutopilotProfile = Field(
-        "ardupilot_copter", description="every robot's, unless its robots: entry gives its own")
+        "ardupilot_copter", description="every robot's, unless its robots: entry gives its own"
+    )
     zenoh_mode: Literal["peer", "router"] = Field(
         "peer",
         description="peer: the embedded default, every process a peer on loopback, no router; "
@@ -294,7 +302,9 @@ class ProcessConfig(StrictModel):
         "client (a deployment with a router, rehearsed)",
     )
     base_port: int = Field(
-        0, ge=0, le=65535,
+        0,
+        ge=0,
+        le=65535,
         description="0: free ports; else Zenoh on base_port and vehicle i (0-based) on "
         "base_port + 1 + i, all on 127.0.0.1 (fixed ports, e.g. for a firewall or a second "
         "tool that attaches to the vehicles)",
@@ -307,7 +317,8 @@ class ProcessConfig(StrictModel):
         "that any local process can join and steer (swarm sitl --insecure)",
     )
     ready_timeout_s: float | None = Field(
-        None, gt=0,
+        None,
+        gt=0,
         description="how long each start phase (vehicles, ground station, each agent, the "
         "whole swarm on Zenoh) may take before the start counts as failed; default 60 s plus "
         "5 s per robot, since every agent is a fresh interpreter importing and loading "
@@ -326,10 +337,13 @@ class RobotConfig(StrictModel):
 
     vehicle: VehicleConfig | None = Field(None, description="default: the scenario's vehicle")
     autopilot_profile: AutopilotProfile | None = Field(
-        None, description="process mode; default: process.autopilot_profile")
+        None, description="process mode; default: process.autopilot_profile"
+    )
     altitude_band_m: AltitudeBand | None = Field(
-        None, description="[low, high] heights [m] its body occupies; default: "
-        "safety.altitude_band_m, else its vehicle kind's (onboard.config)")
+        None,
+        description="[low, high] heights [m] its body occupies; default: "
+        "safety.altitude_band_m, else its vehicle kind's (onboard.config)",
+    )
 
 
 # ---------------------------------------------------------------- the scenario
@@ -343,29 +357,36 @@ class Scenario(StrictModel):
     graph: GraphConfig = Field(default_factory=CompleteGraph)
     vehicle: VehicleConfig = Field(default_factory=IntegratorVehicle)
     robots: tuple[RobotConfig, ...] | None = Field(
-        None, description="one entry per robot, in the swarm's order: its own vehicle, "
-        "autopilot profile and altitude band (a mixed swarm); None: the scenario's for all")
+        None,
+        description="one entry per robot, in the swarm's order: its own vehicle, "
+        "autopilot profile and altitude band (a mixed swarm); None: the scenario's for all",
+    )
     controller: ControllerConfig = Field(default_factory=ControllerConfig)
     sensing: SensingConfig = Field(default_factory=SensingConfig)
     run: RunConfig
     criteria: CriteriaConfig
     arena: ArenaConfig | None = Field(
-        None, description="the room or field (polygon in the swarm frame); process mode refuses "
+        None,
+        description="the room or field (polygon in the swarm frame); process mode refuses "
         "neighbour poses outside it plus its margin. Default: a box 20 times the size of the "
         "start and the source around them (default_arena), for the paper's open plane",
     )
     safety: SafetyConfig = Field(
-        default_factory=SafetyConfig, description="the safety filter every robot runs between "
+        default_factory=SafetyConfig,
+        description="the safety filter every robot runs between "
         "its core and its autopilot (in every mode), against this scenario's fence (arena, or "
-        "the default one) and min_separation_m")
+        "the default one) and min_separation_m",
+    )
     process: ProcessConfig = Field(default_factory=ProcessConfig)
 
     def safety_params(self, robot: int = 0) -> SafetyParams | None:
         """The safety filter robot ``robot`` runs (None: off, or nothing to keep). The robots
         of a mixed swarm differ only in their response time and altitude band."""
-        params = self.safety.params(self.fence().arena(),
-                                    self.controller.speed_limit.max_speed_mps,
-                                    self.vehicle_response_time_s(robot))
+        params = self.safety.params(
+            self.fence().arena(),
+            self.controller.speed_limit.max_speed_mps,
+            self.vehicle_response_time_s(robot),
+        )
         if params is None:
             return None
         return replace(params, altitude_band_m=self.altitude_band_m(robot))
@@ -421,29 +442,36 @@ class Scenario(StrictModel):
 
     @model_validator(mode="wrap")
     @classmethod
-    def _draw_start_heading(cls, data: Any,
-                            handler: ModelWrapValidatorHandler[Scenario]) -> Scenario:
+    def _draw_start_heading(
+        cls, data: Any, handler: ModelWrapValidatorHandler[Scenario]
+    ) -> Scenario:
         """swarm.initial_heading_random: the drawn heading is written into initial_heading,
         so every mode (lockstep, SITL plans, the agents' configs) starts from the same one.
         The draw depends on the seed alone, from its own stream (the sensing noise a seed
         gives is unchanged), so validating a dumped scenario again gives the same heading."""
         swarm = data.get("swarm") if isinstance(data, dict) else None
-        if (isinstance(swarm, dict) and swarm.get("initial_heading_random") is True
-                and "initial_heading" not in swarm):
+        if (
+            isinstance(swarm, dict)
+            and swarm.get("initial_heading_random") is True
+            and "initial_heading" not in swarm
+        ):
             data = {**data, "swarm": {**swarm, "initial_heading": (1.0, 0.0)}}  # drawn below
         scenario = handler(data)
         if not scenario.swarm.initial_heading_random:
             return scenario
         if scenario.seed < 0:
-            raise ValueError(f"seed: {scenario.seed}: must be >= 0 to draw "
-                             "swarm.initial_heading_random")
+            raise ValueError(
+                f"seed: {scenario.seed}: must be >= 0 to draw swarm.initial_heading_random"
+            )
         import numpy as np
 
-        angle_rad = 2.0 * math.pi * np.random.default_rng(
-            [scenario.seed, START_HEADING_STREAM]).random()
+        angle_rad = (
+            2.0 * math.pi * np.random.default_rng([scenario.seed, START_HEADING_STREAM]).random()
+        )
         heading = (math.cos(angle_rad), math.sin(angle_rad))
-        return scenario.model_copy(update={
-            "swarm": scenario.swarm.model_copy(update={"initial_heading": heading})})
+        return scenario.model_copy(
+            update={"swarm": scenario.swarm.model_copy(update={"initial_heading": heading})}
+        )
 
     @model_validator(mode="after")
     def _consistent(self) -> Scenario:
@@ -491,7 +519,8 @@ class Scenario(StrictModel):
             raise ValueError(  # fewer than about 8 steps per dither period alias the dither
                 "controller.baseline.extremum_seeking.dither_frequency_rps: "
                 f"{dither} rad/s is {dither * self.run.dt_s:.2f} rad per step of "
-                f"run.dt_s {self.run.dt_s} s; keep it at most 0.8 (8 steps a period)")
+                f"run.dt_s {self.run.dt_s} s; keep it at most 0.8 (8 steps a period)"
+            )
         return self
 
 
@@ -506,8 +535,12 @@ def default_arena(start_m: Any, source_m: Any) -> ArenaConfig:
     swarms roam up to 16 times that extent (sim3_left, non-convex field) but never 1 km."""
     import numpy as np
 
-    points = np.vstack([np.asarray(start_m, dtype=float).reshape(-1, 2),
-                        np.asarray(source_m, dtype=float).reshape(1, 2)])
+    points = np.vstack(
+        [
+            np.asarray(start_m, dtype=float).reshape(-1, 2),
+            np.asarray(source_m, dtype=float).reshape(1, 2),
+        ]
+    )
     low, high = points.min(axis=0), points.max(axis=0)
     grow = max(DEFAULT_ARENA_MIN_GROWTH_M, DEFAULT_ARENA_GROWTH * float((high - low).max()))
     (n0, e0), (n1, e1) = low - grow, high + grow

@@ -40,12 +40,12 @@ class SimulatedSensing:
         true_reading = np.asarray(true_reading, dtype=np.float64)
         shape = true_reading.shape
         # Drawn in this order, only when enabled, so a seed keeps meaning the same run.
-        noise = (
-            self.rng.standard_normal(shape) if c.light_noise_relative > 0.0 else _NO_DRAWS
-        )
+        noise = self.rng.standard_normal(shape) if c.light_noise_relative > 0.0 else _NO_DRAWS
         uniform = self.rng.random(shape) if c.dropout_probability > 0.0 else _NO_DRAWS
         return _sense_each_reading(
-            true_reading.reshape(-1), noise.reshape(-1), uniform.reshape(-1),
+            true_reading.reshape(-1),
+            noise.reshape(-1),
+            uniform.reshape(-1),
             relative_noise=float(c.light_noise_relative),
             saturation=math.inf if c.saturation is None else float(c.saturation),
             dropout_probability=float(c.dropout_probability),
@@ -71,8 +71,13 @@ _NO_OFFSETS = np.zeros((0, 0, 2))
 
 @njit(cache=True, error_model="numpy")
 def _sense_each_reading(
-    true_reading: FloatArray, noise: FloatArray, uniform: FloatArray, *,
-    relative_noise: float, saturation: float, dropout_probability: float,
+    true_reading: FloatArray,
+    noise: FloatArray,
+    uniform: FloatArray,
+    *,
+    relative_noise: float,
+    saturation: float,
+    dropout_probability: float,
 ) -> FloatArray:
     """r (1 + σ_rel ξ), clipped at saturation (inf: none), NaN with probability p_drop."""
     out = true_reading.copy()

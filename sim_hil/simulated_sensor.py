@@ -67,8 +67,9 @@ class SimulatedLightSensor:
         return None
 
 
-def _open(config: SimulatedLightSensorConfig, own_pose: OwnPoseSource,
-          clock: Callable[[], float]) -> contextlib.AbstractContextManager[LightSensor]:
+def _open(
+    config: SimulatedLightSensorConfig, own_pose: OwnPoseSource, clock: Callable[[], float]
+) -> contextlib.AbstractContextManager[LightSensor]:
     return contextlib.nullcontext(SimulatedLightSensor(config, own_pose, clock))
 
 

@@ -139,9 +139,14 @@ class BlimpVehicles:
 
     def step(self, setpoints_mps: FloatArray, dt: float) -> None:
         self._p, self._v, self._yaw = _blimp_step(
-            self._p, self._v, self._yaw, np.asarray(setpoints_mps, dtype=np.float64),
-            dt=float(dt), response=1.0 - math.exp(-dt / self.time_constant_s),
-            max_speed_mps=float(self.max_speed_mps), max_dv_mps=float(self.max_accel_mps2 * dt),
+            self._p,
+            self._v,
+            self._yaw,
+            np.asarray(setpoints_mps, dtype=np.float64),
+            dt=float(dt),
+            response=1.0 - math.exp(-dt / self.time_constant_s),
+            max_speed_mps=float(self.max_speed_mps),
+            max_dv_mps=float(self.max_accel_mps2 * dt),
         )
 
 
@@ -188,8 +193,12 @@ class UnicycleVehicles:
 
     def step(self, setpoints_mps: FloatArray, dt: float) -> None:
         self._axle, self._yaw, self._sensed, self._v_point = _unicycle_step(
-            self._axle, self._yaw, self._sensed, np.asarray(setpoints_mps, dtype=np.float64),
-            dt=float(dt), projection_m=float(self.projection_distance_m),
+            self._axle,
+            self._yaw,
+            self._sensed,
+            np.asarray(setpoints_mps, dtype=np.float64),
+            dt=float(dt),
+            projection_m=float(self.projection_distance_m),
             max_speed_mps=float(self.max_speed_mps),
             max_turn_rate_rps=float(self.max_turn_rate_rps),
         )
@@ -211,8 +220,15 @@ def _integrator_step(
 
 @njit(cache=True, error_model="numpy")
 def _blimp_step(
-    p: FloatArray, v: FloatArray, yaw: FloatArray, u: FloatArray, *, dt: float,
-    response: float, max_speed_mps: float, max_dv_mps: float,
+    p: FloatArray,
+    v: FloatArray,
+    yaw: FloatArray,
+    u: FloatArray,
+    *,
+    dt: float,
+    response: float,
+    max_speed_mps: float,
+    max_dv_mps: float,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """(positions, velocities, yaw) after dt; response = 1 − e^{−dt/T}, max_dv = a_max·dt."""
     p_new, v_new, yaw_new = np.empty_like(p), np.empty_like(v), yaw.copy()
@@ -230,8 +246,15 @@ def _blimp_step(
 
 @njit(cache=True, error_model="numpy")
 def _unicycle_step(
-    axle: FloatArray, yaw: FloatArray, sensed: FloatArray, u: FloatArray, *, dt: float,
-    projection_m: float, max_speed_mps: float, max_turn_rate_rps: float,
+    axle: FloatArray,
+    yaw: FloatArray,
+    sensed: FloatArray,
+    u: FloatArray,
+    *,
+    dt: float,
+    projection_m: float,
+    max_speed_mps: float,
+    max_turn_rate_rps: float,
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     """(axle positions, yaw, sensed points, sensed-point velocities) after dt."""
     axle_new, yaw_new = np.empty_like(axle), np.empty_like(yaw)
@@ -240,8 +263,9 @@ def _unicycle_step(
         c, s = math.cos(yaw[i]), math.sin(yaw[i])
         # The near-identity map, then the robot's limits.
         v = min(max(c * u[i, 0] + s * u[i, 1], -max_speed_mps), max_speed_mps)
-        w = min(max((-s * u[i, 0] + c * u[i, 1]) / projection_m, -max_turn_rate_rps),
-                max_turn_rate_rps)
+        w = min(
+            max((-s * u[i, 0] + c * u[i, 1]) / projection_m, -max_turn_rate_rps), max_turn_rate_rps
+        )
         # Exact arc: Δx = v/ω (sin(θ+ωdt) − sin θ), Δy = v/ω (cos θ − cos(θ+ωdt)).
         turned = yaw[i] + w * dt
         if abs(w * dt) < 1e-9:
@@ -282,8 +306,10 @@ class MixedVehicles:
             raise ValueError("mixed vehicles: the groups must hold every robot 0..N-1 once")
         for (model, _), i in zip(groups, indices, strict=True):
             if model.positions_m.shape != (len(i), 2):
-                raise ValueError(f"mixed vehicles: a model of {model.positions_m.shape[0]} "
-                                 f"vehicles for {len(i)} robots")
+                raise ValueError(
+                    f"mixed vehicles: a model of {model.positions_m.shape[0]} "
+                    f"vehicles for {len(i)} robots"
+                )
         self.groups = [(model, i) for (model, _), i in zip(groups, indices, strict=True)]
         self.count = count
 

@@ -14,26 +14,36 @@ from onboard.warmup import CompiledCode
 
 _COMMON: dict[str, Any] = {
     "name": "warmup",
-    "swarm": {"positions_m": [[0.0, 0.0], [0.6, 0.1], [0.1, 0.7], [0.7, 0.8]],
-              "initial_heading": [1.0, 0.0]},
-    "sensing": {"light_noise_relative": 0.05, "dropout_probability": 0.2,
-                "position_noise_m": 0.02},
+    "swarm": {
+        "positions_m": [[0.0, 0.0], [0.6, 0.1], [0.1, 0.7], [0.7, 0.8]],
+        "initial_heading": [1.0, 0.0],
+    },
+    "sensing": {"light_noise_relative": 0.05, "dropout_probability": 0.2, "position_noise_m": 0.02},
     "run": {"dt_s": 0.05, "duration_s": 0.2},
     "criteria": {"kind": "source_seeking", "goal_radius_m": 0.1},
 }
 _VARIANTS: tuple[dict[str, Any], ...] = (
-    {"field": {"kind": "light", "source_m": [2.0, 2.0]}, "graph": {"kind": "complete"},
-     "vehicle": {"kind": "blimp"},
-     "controller": {"measurement": {"kind": "inverse_intensity"},
-                    "filter": {"kind": "kalman"}},
-     "safety": {"min_separation_m": 0.3}},  # the separation's neighbour search
-    {"field": {"kind": "convex", "source_m": [2.0, 2.0]}, "graph": {"kind": "knn", "k": 2},
-     "vehicle": {"kind": "unicycle"}},
+    {
+        "field": {"kind": "light", "source_m": [2.0, 2.0]},
+        "graph": {"kind": "complete"},
+        "vehicle": {"kind": "blimp"},
+        "controller": {"measurement": {"kind": "inverse_intensity"}, "filter": {"kind": "kalman"}},
+        "safety": {"min_separation_m": 0.3},
+    },  # the separation's neighbour search
+    {
+        "field": {"kind": "convex", "source_m": [2.0, 2.0]},
+        "graph": {"kind": "knn", "k": 2},
+        "vehicle": {"kind": "unicycle"},
+    },
     {"field": {"kind": "nonconvex"}, "graph": {"kind": "range", "radius_m": 2.0}},
-    {"field": {"kind": "gaussian_sources", "sources": [
-        {"position_m": [2.0, 2.0], "peak": 10.0, "sigma_m": 1.0}]},
-     "graph": {"kind": "line"},
-     "controller": {"measurement": {"kind": "inverse_intensity"}}},
+    {
+        "field": {
+            "kind": "gaussian_sources",
+            "sources": [{"position_m": [2.0, 2.0], "peak": 10.0, "sigma_m": 1.0}],
+        },
+        "graph": {"kind": "line"},
+        "controller": {"measurement": {"kind": "inverse_intensity"}},
+    },
 )
 
 
@@ -46,5 +56,7 @@ def _exercise_simulator() -> None:
 
 
 SIMULATOR = CompiledCode(
-    "the simulator", ("sim_hil.lockstep", "sim_hil.vehicles", "sim_hil.fields",
-                      "sim_hil.graphs", "sim_hil.sensing"), _exercise_simulator)
+    "the simulator",
+    ("sim_hil.lockstep", "sim_hil.vehicles", "sim_hil.fields", "sim_hil.graphs", "sim_hil.sensing"),
+    _exercise_simulator,
+)

@@ -29,8 +29,13 @@ from waiting import scaled
 # The probe's flags: headless, no sandbox (root), no GPU (SwiftShader renders), and none of
 # Chromium's own calls home, which this machine's closed network refuses.
 CHROMIUM_ARGS = (
-    "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-    "--disable-background-networking", "--disable-component-update", "--disable-sync",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
 )
 SAVE_RECORDING_JS = """() => {
     if (window._handle === undefined) { return null; }
@@ -45,8 +50,11 @@ SAVE_RECORDING_JS = """() => {
 
 
 def chromium_path() -> str | None:
-    return os.environ.get("SWARM_TEST_BROWSER") or shutil.which("chromium") or shutil.which(
-        "chromium-browser")
+    return (
+        os.environ.get("SWARM_TEST_BROWSER")
+        or shutil.which("chromium")
+        or shutil.which("chromium-browser")
+    )
 
 
 def require_browser() -> str:
@@ -96,8 +104,11 @@ def decode_rrd(data: bytes) -> ViewerContents:
                     for row in batch.column(name).to_pylist():
                         found.update(row or ())
                 elif name == "time":  # the timeline: a duration in nanoseconds
-                    values = [v / 1e9 for v in batch.column(name).cast("int64").to_pylist()
-                              if v is not None]
+                    values = [
+                        v / 1e9
+                        for v in batch.column(name).cast("int64").to_pylist()
+                        if v is not None
+                    ]
                     if values:
                         low, high = min(low, *values), max(high, *values)
         if high >= low:
@@ -140,8 +151,9 @@ def headless_chromium() -> Iterator[Browser]:
 
     executable = require_browser()
     with sync_playwright() as playwright:
-        browser = playwright.chromium.launch(executable_path=executable, headless=True,
-                                             args=list(CHROMIUM_ARGS))
+        browser = playwright.chromium.launch(
+            executable_path=executable, headless=True, args=list(CHROMIUM_ARGS)
+        )
         try:
             yield Browser(browser)
         finally:

@@ -88,8 +88,9 @@ def open_i2c_bus(bus: int) -> SMBus2Bus:
         import smbus2
     except ImportError as exc:
         raise BusUnavailableError(
-            bus, f"smbus2 is not installed ({exc}); install the hardware extra: pip install "
-            "'.[hardware]' in the checkout, or the release's wheelhouse"
+            bus,
+            f"smbus2 is not installed ({exc}); install the hardware extra: pip install "
+            "'.[hardware]' in the checkout, or the release's wheelhouse",
         ) from exc
     try:
         smbus = smbus2.SMBus(bus)

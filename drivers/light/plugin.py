@@ -11,8 +11,9 @@ from onboard.interfaces import LightSensor, OwnPoseSource
 from onboard.light_sensors import LightSensorKind
 
 
-def _open(config: Any, own_pose: OwnPoseSource,
-          clock: Callable[[], float]) -> AbstractContextManager[LightSensor]:
+def _open(
+    config: Any, own_pose: OwnPoseSource, clock: Callable[[], float]
+) -> AbstractContextManager[LightSensor]:
     from drivers.light.factory import open_light_sensor  # the chip drivers, only to open one
 
     return open_light_sensor(config, clock)

@@ -414,8 +414,9 @@ class MavlinkDriver:
             timeouts.command_attempts,
         )
 
-    def set_parameter(self, name: str, value: float, param_type: int = MAV_PARAM_TYPE_REAL32
-                      ) -> float:
+    def set_parameter(
+        self, name: str, value: float, param_type: int = MAV_PARAM_TYPE_REAL32
+    ) -> float:
         """PARAM_SET until the vehicle's PARAM_VALUE echo; returns the value it now holds
         (which may differ: the vehicle refuses out-of-range values by echoing the old one)."""
         self._require_connected()
@@ -424,8 +425,11 @@ class MavlinkDriver:
             name,
             lambda: self._send(
                 lambda c: c.param_set_send(
-                    self._target(), self.config.target_component, name.encode("ascii"),
-                    float(value), param_type,
+                    self._target(),
+                    self.config.target_component,
+                    name.encode("ascii"),
+                    float(value),
+                    param_type,
                 )
             ),
             timeouts.parameter_s,
@@ -453,15 +457,23 @@ class MavlinkDriver:
         vertices = polygon_to_vertices(polygon_ne_m, origin)
         fence = self.config.fence
         client = FenceClient(
-            self._send, self._vehicle.mission, self._clock.monotonic,
-            target_system=self._target(), target_component=self.config.target_component,
-            own_system=self.config.system_id, own_component=self.config.component_id,
-            item_timeout_s=fence.item_timeout_s, transfer_timeout_s=fence.transfer_timeout_s,
+            self._send,
+            self._vehicle.mission,
+            self._clock.monotonic,
+            target_system=self._target(),
+            target_component=self.config.target_component,
+            own_system=self.config.system_id,
+            own_component=self.config.component_id,
+            item_timeout_s=fence.item_timeout_s,
+            transfer_timeout_s=fence.transfer_timeout_s,
         )
         client.upload_and_enable(vertices, parameters, self.set_parameter)
         return VerifiedFence(
-            tuple((float(n), float(e)) for n, e in polygon_ne_m), vertices, origin,
-            parameters, action_name,
+            tuple((float(n), float(e)) for n, e in polygon_ne_m),
+            vertices,
+            origin,
+            parameters,
+            action_name,
         )
 
     def _fence_origin(self) -> GeodeticOrigin:
@@ -471,8 +483,11 @@ class MavlinkDriver:
             return self._origin
         if self._vehicle.ekf_origin is None:
             try:
-                self._command("REQUEST_MESSAGE GPS_GLOBAL_ORIGIN", MAV_CMD_REQUEST_MESSAGE,
-                              float(message_id("GPS_GLOBAL_ORIGIN")))
+                self._command(
+                    "REQUEST_MESSAGE GPS_GLOBAL_ORIGIN",
+                    MAV_CMD_REQUEST_MESSAGE,
+                    float(message_id("GPS_GLOBAL_ORIGIN")),
+                )
             except MavlinkError as exc:
                 raise FenceUploadError("origin", f"vehicle has no EKF origin: {exc}") from None
         deadline_s = self._clock.monotonic() + self.config.timeouts.parameter_s

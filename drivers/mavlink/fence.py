@@ -94,9 +94,7 @@ def polygon_to_vertices(
     return tuple(vertices)
 
 
-def mismatch(
-    sent: Sequence[FenceVertex], read_back: Sequence[FenceVertex]
-) -> str | None:
+def mismatch(sent: Sequence[FenceVertex], read_back: Sequence[FenceVertex]) -> str | None:
     """Why the read-back polygon differs from the one sent, None if they agree."""
     if len(sent) != len(read_back):
         return f"sent {len(sent)} vertices, vehicle holds {len(read_back)}"
@@ -222,8 +220,10 @@ class FenceClient:
                     f"({len(requested)} of {count} items requested)",
                 )
             message = self._inbox.take(
-                lambda m: self._for_us(m)
-                and m.get_type() in ("MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"),
+                lambda m: (
+                    self._for_us(m)
+                    and m.get_type() in ("MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK")
+                ),
                 min(deadline_s, now_s + self._item_timeout_s),
             )
             if message is None:

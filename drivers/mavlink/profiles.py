@@ -279,8 +279,13 @@ ARDUPILOT_ROVER = AutopilotProfile(
     # (a Copter/Sub/Plane-only parameter); FENCE_TYPE default circle | polygon.
     fence=FenceSupport(
         actions=_modes(
-            report_only=0, rtl_or_hold=1, hold=2, smart_rtl_or_rtl_or_hold=3,
-            smart_rtl_or_hold=4, terminate=5, loiter_or_hold=6,
+            report_only=0,
+            rtl_or_hold=1,
+            hold=2,
+            smart_rtl_or_rtl_or_hold=3,
+            smart_rtl_or_hold=4,
+            terminate=5,
+            loiter_or_hold=6,
         ),
         default_action="hold",
         action_modes=MappingProxyType(
@@ -342,8 +347,12 @@ ARDUPILOT_COPTER = AutopilotProfile(
     # max altitude | circle | polygon.
     fence=FenceSupport(
         actions=_modes(
-            report_only=0, rtl_or_land=1, land=2, smart_rtl_or_rtl_or_land=3,
-            brake_or_land=4, smart_rtl_or_land=5,
+            report_only=0,
+            rtl_or_land=1,
+            land=2,
+            smart_rtl_or_rtl_or_land=3,
+            brake_or_land=4,
+            smart_rtl_or_land=5,
         ),
         default_action="brake_or_land",
         action_modes=MappingProxyType(

@@ -60,8 +60,10 @@ def _send_key(
     with MavlinkDriver(unsigned) as driver:
         heartbeat = driver.telemetry.heartbeat
         if heartbeat is not None and heartbeat.armed:
-            return False, ["the vehicle is ARMED: ArduPilot refuses SETUP_SIGNING while "
-                           "armed; disarm and run again"]
+            return False, [
+                "the vehicle is ARMED: ArduPilot refuses SETUP_SIGNING while "
+                "armed; disarm and run again"
+            ]
         if driver.health().vehicle_signs and _verify_signed(config) is None:
             return True, []
         for _ in range(SETUP_SIGNING_REPEATS):
@@ -95,7 +97,9 @@ def install_signing_key(
         return problems
     why = _verify_signed(config)
     if why is not None:
-        return [f"the vehicle did not take the key ({why}); if it already had another key, "
-                "install over USB or sign SETUP_SIGNING with the old key (docs/security.md)"]
+        return [
+            f"the vehicle did not take the key ({why}); if it already had another key, "
+            "install over USB or sign SETUP_SIGNING with the old key (docs/security.md)"
+        ]
     echo("signing key installed: a signed command was ACKed")
     return []

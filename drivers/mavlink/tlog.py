@@ -98,8 +98,10 @@ class TlogWriteError(Exception):
         self.reason = reason
         self.packets_written = packets_written
         self.packets_lost = packets_lost
-        super().__init__(f"the MAVLink log stopped: {reason} ({packets_written} packets "
-                         f"written, {packets_lost} lost with the failing write)")
+        super().__init__(
+            f"the MAVLink log stopped: {reason} ({packets_written} packets "
+            f"written, {packets_lost} lost with the failing write)"
+        )
 
 
 class TlogWriter:
@@ -245,8 +247,11 @@ class TlogWriter:
                 self._lost += 1
                 self._overflowed += 1
                 if self._overflowed == 1 or self._overflowed % 1000 == 0:  # said, not flooded
-                    _LOG.error("MAVLink log %s: the disk is not keeping up, %d packets lost",
-                               _stream_name(self._stream), self._overflowed)
+                    _LOG.error(
+                        "MAVLink log %s: the disk is not keeping up, %d packets lost",
+                        _stream_name(self._stream),
+                        self._overflowed,
+                    )
                 return
             # Read under the lock: records of both directions go in in the order of their times.
             now_s = self._monotonic()
@@ -280,7 +285,8 @@ class TlogWriter:
                 with self._lock:
                     self._failure = TlogWriteError(
                         f"{type(exc).__name__}: {exc}",
-                        packets_written=self._written, packets_lost=count,
+                        packets_written=self._written,
+                        packets_lost=count,
                     )
                     self._lost += count
                 _LOG.error("MAVLink log %s: %s", _stream_name(self._stream), self._failure)
@@ -413,8 +419,9 @@ def tlog_stem(robot_id: str) -> str:
 
 def robot_of_tlog(path: Path) -> str | None:
     """The robot id in an agent's .tlog file name, None for any other name."""
-    match = re.fullmatch(rf"{re.escape(TLOG_PREFIX)}(.+)_\d{{4,}}{re.escape(TLOG_SUFFIX)}",
-                         path.name)
+    match = re.fullmatch(
+        rf"{re.escape(TLOG_PREFIX)}(.+)_\d{{4,}}{re.escape(TLOG_SUFFIX)}", path.name
+    )
     return match.group(1) if match else None
 
 
@@ -461,8 +468,9 @@ def summarise_tlog(path: Path | str) -> TlogSummary:
         size = path.stat().st_size
         log = mavutil().mavlink_connection(str(path))
     except OSError as exc:
-        return TlogSummary(str(path), 0, 0, None, None, problem=f"cannot open: "
-                           f"{exc.strerror or exc}")
+        return TlogSummary(
+            str(path), 0, 0, None, None, problem=f"cannot open: {exc.strerror or exc}"
+        )
     counts: Counter[str] = Counter()
     received = sent = 0
     decoded_bytes = bad_bytes = 0

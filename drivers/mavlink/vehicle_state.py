@@ -204,8 +204,9 @@ class VehicleState:
             return False
         return message_type == "HEARTBEAT"
 
-    def on_foreign_datagrams(self, dropped: int, source: tuple[str, int] | None,
-                             now_s: float) -> None:
+    def on_foreign_datagrams(
+        self, dropped: int, source: tuple[str, int] | None, now_s: float
+    ) -> None:
         """The transport dropped datagrams from an address other than the vehicle's."""
         self.counts["foreign_address"] += dropped
         self.last_foreign_source = source

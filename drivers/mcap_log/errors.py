@@ -37,8 +37,10 @@ class StreamFailedError(LogWriteError):
         self.reason = reason
         self.kept_at_least = kept_at_least
         self.lost_at_most = lost_at_most
-        super().__init__(f"the log stopped: {reason} (at least {kept_at_least} messages kept, "
-                         f"at most {lost_at_most} lost with the chunk being written)")
+        super().__init__(
+            f"the log stopped: {reason} (at least {kept_at_least} messages kept, "
+            f"at most {lost_at_most} lost with the chunk being written)"
+        )
 
 
 class LogReadError(McapLogError):

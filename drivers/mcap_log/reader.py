@@ -191,7 +191,6 @@ class McapLogReader:
             raise CorruptLogError(self.source, f"damaged record: {exc}", recovered) from exc
         # A file that ends cleanly after its records but has no summary is complete.
 
-
     def _at_end(self) -> bool:
         """True when reading has consumed the whole stream (a failure there is a cut)."""
         try:

@@ -204,7 +204,8 @@ class RotatingMcapLog:
         except OSError as exc:
             if self.paths:  # a rotation: the session's log stops at the previous file
                 self._failure = StreamFailedError(
-                    f"cannot create {path}: {exc}", kept_at_least=0, lost_at_most=0)
+                    f"cannot create {path}: {exc}", kept_at_least=0, lost_at_most=0
+                )
                 self._failed_path = path
                 raise self._failure from exc
             raise LogWriteError(f"cannot create {path}: {exc}") from exc

@@ -253,8 +253,9 @@ class McapLogWriter:
                 )
             except (OSError, ValueError) as exc:
                 # The message went into the chunk before the chunk (full) failed to go out.
-                raise self._fail_locked("could not write to the MCAP stream", exc,
-                                        in_flight=1) from exc
+                raise self._fail_locked(
+                    "could not write to the MCAP stream", exc, in_flight=1
+                ) from exc
             self._message_count += 1
             now_s = self._monotonic()
             if self._chunk_opened_s is None:
@@ -299,8 +300,12 @@ class McapLogWriter:
     def flush_if_due(self) -> bool:
         """Close the open chunk if its oldest message is max_chunk_age_s old; True if it did."""
         with self._lock:
-            if (self._writer is None or self._closed or self._failure is not None
-                    or self._chunk_opened_s is None):
+            if (
+                self._writer is None
+                or self._closed
+                or self._failure is not None
+                or self._chunk_opened_s is None
+            ):
                 return False
             if self._monotonic() - self._chunk_opened_s < self._max_chunk_age_s:
                 return False
@@ -360,8 +365,7 @@ class McapLogWriter:
                 kept_at_least=self._durable_count,
                 lost_at_most=self._message_count - self._durable_count + in_flight,
             )
-            _LOG.error("MCAP log %s: %s", getattr(self._stream, "name", "<stream>"),
-                       self._failure)
+            _LOG.error("MCAP log %s: %s", getattr(self._stream, "name", "<stream>"), self._failure)
         return self._failure
 
     def _sync_locked(self) -> None:

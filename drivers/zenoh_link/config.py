@@ -149,13 +149,16 @@ class ZenohConfig(StrictModel):
         if not isinstance(self.security, MutualTls):
             return self
         if isinstance(self.session, FileSession):
-            raise ValueError("security: mtls cannot be combined with a raw Zenoh file "
-                             "session (configure TLS in that file, or use another session kind)")
+            raise ValueError(
+                "security: mtls cannot be combined with a raw Zenoh file "
+                "session (configure TLS in that file, or use another session kind)"
+            )
         endpoints = [*getattr(self.session, "listen", ()), *getattr(self.session, "connect", ())]
         plain = [e for e in endpoints if not e.startswith("tls/")]
         if plain:
-            raise ValueError(f"session: with security mtls every endpoint is tls/..., not "
-                             f"{', '.join(plain)}")
+            raise ValueError(
+                f"session: with security mtls every endpoint is tls/..., not {', '.join(plain)}"
+            )
         return self
 
     @property

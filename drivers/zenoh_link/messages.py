@@ -295,12 +295,24 @@ class PoseMessage(WireMessage):
 
     def to_pose2d(self) -> Pose2D:
         """The pose as the agent's interfaces see it (timestamp on the sender's clock)."""
-        return Pose2D(self.north_m, self.east_m, self.vn_mps, self.ve_mps, self.timestamp_s,
-                      self.altitude_band_m)
+        return Pose2D(
+            self.north_m,
+            self.east_m,
+            self.vn_mps,
+            self.ve_mps,
+            self.timestamp_s,
+            self.altitude_band_m,
+        )
 
     @classmethod
     def from_pose2d(
-        cls, pose: Pose2D, *, robot_id: str, seq: int, wall_time_s: float, frame_id: str,
+        cls,
+        pose: Pose2D,
+        *,
+        robot_id: str,
+        seq: int,
+        wall_time_s: float,
+        frame_id: str,
         session_id: str | None = None,
     ) -> PoseMessage:
         return cls(
@@ -335,8 +347,12 @@ class TelemetryMessage(WireMessage):
             "Field value z measured this step (1/I for light).",
             nullable=True,
         ),
-        FieldSpec("z_filtered", "float", "Filtered z used by the control law; null until the "
-                  "filter has an estimate.", nullable=True),
+        FieldSpec(
+            "z_filtered",
+            "float",
+            "Filtered z used by the control law; null until the filter has an estimate.",
+            nullable=True,
+        ),
         FieldSpec(
             "z_filter_variance",
             "float",
@@ -536,8 +552,11 @@ class _DecodePlan:
     def of(cls, message_type: type[WireMessage]) -> _DecodePlan:
         specs = message_type.all_fields()
         # strict: schema_version 1, never true (bool is an int to Python, not to the wire).
-        fields = {"schema_version": core_schema.typed_dict_field(
-            core_schema.int_schema(strict=True, ge=SCHEMA_VERSION, le=SCHEMA_VERSION))}
+        fields = {
+            "schema_version": core_schema.typed_dict_field(
+                core_schema.int_schema(strict=True, ge=SCHEMA_VERSION, le=SCHEMA_VERSION)
+            )
+        }
         fields.update({spec.name: field_core_schema(spec) for spec in specs})
         schema = core_schema.typed_dict_schema(fields, extra_behavior="forbid", strict=True)
         counts = tuple(spec.name for spec in specs if spec.kind == "counts")
@@ -573,8 +592,9 @@ def field_core_schema(spec: FieldSpec) -> core_schema.TypedDictField:
     accepts with the same value (in the same canonical type: an int for a float becomes that
     float, a list of ids a tuple). It may refuse more (an int too large for a float, which
     spec.check does not refuse as a WireError), never accept more."""
-    number = core_schema.float_schema(strict=True, allow_inf_nan=False, ge=spec.minimum,
-                                      le=spec.maximum)
+    number = core_schema.float_schema(
+        strict=True, allow_inf_nan=False, ge=spec.minimum, le=spec.maximum
+    )
     # An integer n >= minimum is n >= ceil(minimum), and n <= maximum is n <= floor(maximum).
     int_ge = None if spec.minimum is None else math.ceil(spec.minimum)
     int_le = None if spec.maximum is None else math.floor(spec.maximum)
@@ -594,8 +614,9 @@ def field_core_schema(spec: FieldSpec) -> core_schema.TypedDictField:
     elif kind == "vec2":
         schema = core_schema.tuple_schema([number, number], strict=True)
     elif kind == "id_list":
-        schema = core_schema.tuple_schema([an_id], variadic_item_index=0,
-                                          max_length=spec.max_length, strict=True)
+        schema = core_schema.tuple_schema(
+            [an_id], variadic_item_index=0, max_length=spec.max_length, strict=True
+        )
     elif kind == "enum":
         schema = core_schema.literal_schema(list(spec.choices))
     elif kind == "counts":

@@ -88,7 +88,8 @@ class Plausibility:
 
     def reachable_m(self, dt_s: float) -> float:
         return self.max_speed_mps * (max(0.0, dt_s) + self.latency_allowance_s) + (
-            self.position_jitter_m)
+            self.position_jitter_m
+        )
 
 
 @dataclass
@@ -111,8 +112,13 @@ class PoseBook:
     """
 
     def __init__(
-        self, *, own_robot_id: str, frame_id: str, max_pose_age_s: float,
-        require_liveliness: bool, roster: tuple[str, ...] | None = None,
+        self,
+        *,
+        own_robot_id: str,
+        frame_id: str,
+        max_pose_age_s: float,
+        require_liveliness: bool,
+        roster: tuple[str, ...] | None = None,
         plausibility: Plausibility | None = None,
     ) -> None:
         if not max_pose_age_s > 0:
@@ -148,8 +154,12 @@ class PoseBook:
             return False
         arena = self.plausibility.arena
         if arena is not None and not arena.contains(message.north_m, message.east_m):
-            self._refuse("outside_arena", f"{robot_id}: at ({message.north_m:.1f}, "
-                         f"{message.east_m:.1f}) m, outside the arena", received_s)
+            self._refuse(
+                "outside_arena",
+                f"{robot_id}: at ({message.north_m:.1f}, "
+                f"{message.east_m:.1f}) m, outside the arena",
+                received_s,
+            )
             return False
         with self._lock:
             held = self._poses.get(robot_id)
@@ -164,27 +174,37 @@ class PoseBook:
             self._poses[robot_id] = ReceivedPose(message, received_s)
         return True
 
-    def _judge_against_held(self, message: PoseMessage, held: ReceivedPose,
-                            received_s: float) -> tuple[str, str] | None:
+    def _judge_against_held(
+        self, message: PoseMessage, held: ReceivedPose, received_s: float
+    ) -> tuple[str, str] | None:
         """Why ``message`` cannot follow the live ``held`` pose, or None if it can."""
         robot_id = message.robot_id
         if message.session_id != held.message.session_id:
             contender = self._contenders.get(robot_id)
-            if (contender is None or contender.session_id != message.session_id
-                    or received_s - contender.last_s > self.max_pose_age_s):
+            if (
+                contender is None
+                or contender.session_id != message.session_id
+                or received_s - contender.last_s > self.max_pose_age_s
+            ):
                 contender = _Contender(message.session_id, received_s, received_s)
                 self._contenders[robot_id] = contender
             contender.last_s = received_s
             if contender.last_s - contender.first_s >= self.duplicate_after_s:
                 self._duplicates[robot_id] = received_s
-                return ("duplicate_source", f"{robot_id}: two senders at once (sessions "
-                        f"{held.message.session_id} and {message.session_id})")
-            return ("other_source", f"{robot_id}: session {message.session_id} while "
-                    f"{held.message.session_id} is live")
+                return (
+                    "duplicate_source",
+                    f"{robot_id}: two senders at once (sessions "
+                    f"{held.message.session_id} and {message.session_id})",
+                )
+            return (
+                "other_source",
+                f"{robot_id}: session {message.session_id} while {held.message.session_id} is live",
+            )
         if message.seq <= held.message.seq:
             return ("out_of_order", f"{robot_id}: seq {message.seq} after {held.message.seq}")
-        moved_m = math.hypot(message.north_m - held.message.north_m,
-                             message.east_m - held.message.east_m)
+        moved_m = math.hypot(
+            message.north_m - held.message.north_m, message.east_m - held.message.east_m
+        )
         dt_s = received_s - held.received_s
         if moved_m > self.plausibility.reachable_m(dt_s):
             return ("implausible_speed", f"{robot_id}: moved {moved_m:.2f} m in {dt_s:.2f} s")
@@ -195,8 +215,7 @@ class PoseBook:
 
     def appeared(self, robot_id: str, now_s: float | None = None) -> None:
         if self.roster is not None and robot_id not in self.roster:
-            self._refuse("unknown_robot", f"{robot_id}: liveliness token, not in the roster",
-                         now_s)
+            self._refuse("unknown_robot", f"{robot_id}: liveliness token, not in the roster", now_s)
             return
         with self._lock:
             self._alive.add(robot_id)
@@ -269,8 +288,14 @@ class PoseBook:
         elif now_s is not None and now_s - logged[0] >= REFUSAL_LOG_PERIOD_S:
             # Bounded: a flood of bad poses is one line per reason per period, not one each.
             self._logged[reason] = (now_s, count)
-            _LOG.warning("%d neighbour poses refused (%s) in the last %.0f s, %d in all; "
-                         "last: %s", count - logged[1], reason, now_s - logged[0], count, detail)
+            _LOG.warning(
+                "%d neighbour poses refused (%s) in the last %.0f s, %d in all; last: %s",
+                count - logged[1],
+                reason,
+                now_s - logged[0],
+                count,
+                detail,
+            )
 
 
 class NeighbourTracker:

@@ -105,10 +105,12 @@ def _key_bytes(key: ec.EllipticCurvePrivateKey) -> bytes:
 
 
 def _name(cn: str, swarm_id: str) -> x509.Name:
-    return x509.Name([
-        x509.NameAttribute(NameOID.ORGANIZATION_NAME, f"swarm {swarm_id}"),
-        x509.NameAttribute(NameOID.COMMON_NAME, cn),
-    ])
+    return x509.Name(
+        [
+            x509.NameAttribute(NameOID.ORGANIZATION_NAME, f"swarm {swarm_id}"),
+            x509.NameAttribute(NameOID.COMMON_NAME, cn),
+        ]
+    )
 
 
 class CertificateAuthority:
@@ -126,8 +128,14 @@ class CertificateAuthority:
 
     # ---------------------------------------------------------------- creation
     @classmethod
-    def create(cls, directory: Path, swarm_id: str, *, now: dt.datetime | None = None,
-               validity_days: int = CA_VALIDITY_DAYS) -> CertificateAuthority:
+    def create(
+        cls,
+        directory: Path,
+        swarm_id: str,
+        *,
+        now: dt.datetime | None = None,
+        validity_days: int = CA_VALIDITY_DAYS,
+    ) -> CertificateAuthority:
         """A new CA in ``directory``; refuses to overwrite one that exists."""
         directory = Path(directory)
         _check_name(swarm_id)
@@ -145,12 +153,23 @@ class CertificateAuthority:
             .not_valid_before(now - dt.timedelta(minutes=5))
             .not_valid_after(now + dt.timedelta(days=validity_days))
             .add_extension(x509.BasicConstraints(ca=True, path_length=0), critical=True)
-            .add_extension(x509.KeyUsage(
-                digital_signature=True, content_commitment=False, key_encipherment=False,
-                data_encipherment=False, key_agreement=False, key_cert_sign=True, crl_sign=True,
-                encipher_only=False, decipher_only=False), critical=True)
-            .add_extension(x509.SubjectKeyIdentifier.from_public_key(key.public_key()),
-                           critical=False)
+            .add_extension(
+                x509.KeyUsage(
+                    digital_signature=True,
+                    content_commitment=False,
+                    key_encipherment=False,
+                    data_encipherment=False,
+                    key_agreement=False,
+                    key_cert_sign=True,
+                    crl_sign=True,
+                    encipher_only=False,
+                    decipher_only=False,
+                ),
+                critical=True,
+            )
+            .add_extension(
+                x509.SubjectKeyIdentifier.from_public_key(key.public_key()), critical=False
+            )
             .sign(key, hashes.SHA256())
         )
         directory.mkdir(parents=True, exist_ok=True)
@@ -170,9 +189,15 @@ class CertificateAuthority:
         return self.directory / "ca.pem"
 
     # ---------------------------------------------------------------- issuing
-    def issue(self, role: Role, name: str, *, hosts: tuple[str, ...] = (),
-              now: dt.datetime | None = None, validity_days: int = LEAF_VALIDITY_DAYS,
-              ) -> Credential:
+    def issue(
+        self,
+        role: Role,
+        name: str,
+        *,
+        hosts: tuple[str, ...] = (),
+        now: dt.datetime | None = None,
+        validity_days: int = LEAF_VALIDITY_DAYS,
+    ) -> Credential:
         """The current credential of ``role``/``name``, issuing generation 1 if none exists.
 
         ``hosts``: addresses other machines reach this one at (subject alternative names,
@@ -186,20 +211,28 @@ class CertificateAuthority:
             return self._credential(current["common_name"], int(current["serial"]))
         # Never generation 1 again after a revocation: that name stays revoked.
         generation = 1 if current is None else int(current["generation"]) + 1
-        return self._issue(role, name, generation, hosts=hosts, now=now or _now(),
-                           validity_days=validity_days)
+        return self._issue(
+            role, name, generation, hosts=hosts, now=now or _now(), validity_days=validity_days
+        )
 
-    def rotate(self, role: Role, name: str, *, hosts: tuple[str, ...] = (),
-               now: dt.datetime | None = None, validity_days: int = LEAF_VALIDITY_DAYS,
-               ) -> Credential:
+    def rotate(
+        self,
+        role: Role,
+        name: str,
+        *,
+        hosts: tuple[str, ...] = (),
+        now: dt.datetime | None = None,
+        validity_days: int = LEAF_VALIDITY_DAYS,
+    ) -> Credential:
         """A new generation for ``role``/``name``; the one it replaces is revoked."""
         now = now or _now()
         current = self._index()["issued"].get(f"{role}.{name}")
         generation = 1 if current is None else int(current["generation"]) + 1
         if current is not None and not current.get("revoked"):
             self._add_revoked(current["common_name"], int(current["serial"]), now, "rotated")
-        return self._issue(role, name, generation, hosts=hosts, now=now,
-                           validity_days=validity_days)
+        return self._issue(
+            role, name, generation, hosts=hosts, now=now, validity_days=validity_days
+        )
 
     def revoke(self, role: Role, name: str, *, now: dt.datetime | None = None) -> str:
         """Revoke the current credential of ``role``/``name``; returns its common name."""
@@ -208,21 +241,31 @@ class CertificateAuthority:
         if current is None or current.get("revoked"):
             raise PkiError(f"no current credential for {role} {name} to revoke")
         current["revoked"] = True
-        self._add_revoked(current["common_name"], int(current["serial"]), now or _now(),
-                          "revoked")
+        self._add_revoked(current["common_name"], int(current["serial"]), now or _now(), "revoked")
         self._write_index(index)
         return str(current["common_name"])
 
     def current_common_names(self) -> dict[str, str]:
         """``<role>.<name>`` -> the common name of its current (unrevoked) credential."""
-        return {key: str(entry["common_name"]) for key, entry in self._index()["issued"].items()
-                if not entry.get("revoked")}
+        return {
+            key: str(entry["common_name"])
+            for key, entry in self._index()["issued"].items()
+            if not entry.get("revoked")
+        }
 
     def revoked_common_names(self) -> frozenset[str]:
         return frozenset(entry["common_name"] for entry in _revoked(self.directory))
 
-    def _issue(self, role: Role, name: str, generation: int, *, hosts: tuple[str, ...],
-               now: dt.datetime, validity_days: int) -> Credential:
+    def _issue(
+        self,
+        role: Role,
+        name: str,
+        generation: int,
+        *,
+        hosts: tuple[str, ...],
+        now: dt.datetime,
+        validity_days: int,
+    ) -> Credential:
         cn = common_name(role, name, generation)
         key = ec.generate_private_key(ec.SECP256R1())
         serial = x509.random_serial_number()
@@ -237,11 +280,16 @@ class CertificateAuthority:
             .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
             .add_extension(x509.SubjectAlternativeName(_alternative_names(hosts)), critical=False)
             # Every peer is a TLS server (it listens) and a client (it connects).
-            .add_extension(x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH,
-                                                  ExtendedKeyUsageOID.CLIENT_AUTH]),
-                           critical=False)
-            .add_extension(x509.AuthorityKeyIdentifier.from_issuer_public_key(
-                self._key.public_key()), critical=False)
+            .add_extension(
+                x509.ExtendedKeyUsage(
+                    [ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH]
+                ),
+                critical=False,
+            )
+            .add_extension(
+                x509.AuthorityKeyIdentifier.from_issuer_public_key(self._key.public_key()),
+                critical=False,
+            )
             .sign(self._key, hashes.SHA256())
         )
         issued = self.directory / "issued"
@@ -249,8 +297,11 @@ class CertificateAuthority:
         (issued / f"{cn}.pem").write_bytes(certificate.public_bytes(serialization.Encoding.PEM))
         index = self._index()
         index["issued"][f"{role}.{name}"] = {
-            "common_name": cn, "serial": str(serial), "generation": generation,
-            "not_after": certificate.not_valid_after_utc.isoformat()}
+            "common_name": cn,
+            "serial": str(serial),
+            "generation": generation,
+            "not_after": certificate.not_valid_after_utc.isoformat(),
+        }
         self._write_index(index)
         return self._credential(cn, serial)
 
@@ -266,14 +317,17 @@ class CertificateAuthority:
 
     def _add_revoked(self, cn: str, serial: int, now: dt.datetime, why: str) -> None:
         entries = _revoked(self.directory)
-        entries.append({"common_name": cn, "serial": str(serial), "when": now.isoformat(),
-                        "why": why})
+        entries.append(
+            {"common_name": cn, "serial": str(serial), "when": now.isoformat(), "why": why}
+        )
         (self.directory / "revoked.json").write_text(json.dumps({"revoked": entries}, indent=1))
 
 
 def _alternative_names(hosts: tuple[str, ...]) -> list[x509.GeneralName]:
-    names: list[x509.GeneralName] = [x509.DNSName("localhost"),
-                                     x509.IPAddress(ipaddress.ip_address("127.0.0.1"))]
+    names: list[x509.GeneralName] = [
+        x509.DNSName("localhost"),
+        x509.IPAddress(ipaddress.ip_address("127.0.0.1")),
+    ]
     for host in hosts:
         try:
             names.append(x509.IPAddress(ipaddress.ip_address(host)))
@@ -300,9 +354,14 @@ def load_revoked(path: Path) -> frozenset[str]:
         raise PkiError(f"{path} is not a revocation list: {exc}") from None
 
 
-def verify_credential(ca_certificate: Path, certificate: Path, private_key: Path, *,
-                      revoked: frozenset[str] = frozenset(),
-                      now: dt.datetime | None = None) -> str:
+def verify_credential(
+    ca_certificate: Path,
+    certificate: Path,
+    private_key: Path,
+    *,
+    revoked: frozenset[str] = frozenset(),
+    now: dt.datetime | None = None,
+) -> str:
     """Check a credential before use; its common name, or CredentialError naming it.
 
     The same checks the TLS peers make (signed by the swarm CA, inside its validity period)
@@ -324,14 +383,17 @@ def verify_credential(ca_certificate: Path, certificate: Path, private_key: Path
     except (ValueError, TypeError, InvalidSignature):
         ca_names = ca.subject.get_attributes_for_oid(NameOID.COMMON_NAME)
         ca_cn = str(ca_names[0].value) if ca_names else str(ca.subject)
-        raise CredentialError(cn, Path(certificate),
-                              f"not issued by this swarm's CA ({ca_cn})") from None
+        raise CredentialError(
+            cn, Path(certificate), f"not issued by this swarm's CA ({ca_cn})"
+        ) from None
     if now < cert.not_valid_before_utc:
-        raise CredentialError(cn, Path(certificate),
-                              f"not valid before {cert.not_valid_before_utc.isoformat()}")
+        raise CredentialError(
+            cn, Path(certificate), f"not valid before {cert.not_valid_before_utc.isoformat()}"
+        )
     if now > cert.not_valid_after_utc:
-        raise CredentialError(cn, Path(certificate),
-                              f"expired on {cert.not_valid_after_utc.isoformat()}")
+        raise CredentialError(
+            cn, Path(certificate), f"expired on {cert.not_valid_after_utc.isoformat()}"
+        )
     if cn in revoked:
         raise CredentialError(cn, Path(certificate), "revoked")
     try:
@@ -346,6 +408,7 @@ def verify_credential(ca_certificate: Path, certificate: Path, private_key: Path
         raise CredentialError(cn, Path(certificate), f"{private_key} is not its private key")
     mode = Path(private_key).stat().st_mode & 0o777
     if mode & 0o077:
-        raise CredentialError(cn, Path(certificate),
-                              f"{private_key} is readable by others (mode {mode:o}; chmod 600)")
+        raise CredentialError(
+            cn, Path(certificate), f"{private_key} is readable by others (mode {mode:o}; chmod 600)"
+        )
     return cn

@@ -50,9 +50,17 @@ from onboard.config import StrictModel
 # Every message kind Zenoh 1.10's access control knows; receivers allow the declarations the
 # swarm makes (a subscriber on poses, the ground station's on everything, liveliness).
 _DECLARATIONS: Final = ("declare_subscriber", "declare_liveliness_subscriber", "liveliness_query")
-_EVERYTHING: Final = ("put", "delete", "declare_subscriber", "query", "reply",
-                      "declare_queryable", "liveliness_token", "liveliness_query",
-                      "declare_liveliness_subscriber")
+_EVERYTHING: Final = (
+    "put",
+    "delete",
+    "declare_subscriber",
+    "query",
+    "reply",
+    "declare_queryable",
+    "liveliness_token",
+    "liveliness_query",
+    "declare_liveliness_subscriber",
+)
 
 
 class OpenNetwork(StrictModel):
@@ -130,29 +138,69 @@ def access_control_json(swarm_id: str, roster: Roster) -> dict[str, Any]:
     subjects: list[dict[str, Any]] = []
     policies: list[dict[str, Any]] = []
     for robot_id, cn in sorted(roster.robots.items()):
-        rules.append({
-            "id": f"publish-{robot_id}", "flows": ["ingress"], "permission": "allow",
-            "messages": ["put", "delete"],
-            "key_exprs": [topic_key(swarm_id, robot_id, topic) for topic in TOPICS]})
-        rules.append({
-            "id": f"alive-{robot_id}", "flows": ["ingress"], "permission": "allow",
-            "messages": ["liveliness_token"], "key_exprs": [liveliness_key(swarm_id, robot_id)]})
+        rules.append(
+            {
+                "id": f"publish-{robot_id}",
+                "flows": ["ingress"],
+                "permission": "allow",
+                "messages": ["put", "delete"],
+                "key_exprs": [topic_key(swarm_id, robot_id, topic) for topic in TOPICS],
+            }
+        )
+        rules.append(
+            {
+                "id": f"alive-{robot_id}",
+                "flows": ["ingress"],
+                "permission": "allow",
+                "messages": ["liveliness_token"],
+                "key_exprs": [liveliness_key(swarm_id, robot_id)],
+            }
+        )
         subjects.append({"id": f"robot-{robot_id}", "cert_common_names": [cn]})
-        policies.append({"subjects": [f"robot-{robot_id}"],
-                         "rules": [f"publish-{robot_id}", f"alive-{robot_id}"]})
+        policies.append(
+            {
+                "subjects": [f"robot-{robot_id}"],
+                "rules": [f"publish-{robot_id}", f"alive-{robot_id}"],
+            }
+        )
     swarm_keys = f"{ROOT}/{swarm_id}/**"
-    rules.append({"id": "declare", "flows": ["ingress"], "permission": "allow",
-                  "messages": list(_DECLARATIONS),
-                  "key_exprs": [swarm_keys, f"{ROOT}/{swarm_id}/{LIVELINESS_SEGMENT}/*"]})
-    rules.append({"id": "send", "flows": ["egress"], "permission": "allow",
-                  "messages": list(_EVERYTHING), "key_exprs": [swarm_keys]})
+    rules.append(
+        {
+            "id": "declare",
+            "flows": ["ingress"],
+            "permission": "allow",
+            "messages": list(_DECLARATIONS),
+            "key_exprs": [swarm_keys, f"{ROOT}/{swarm_id}/{LIVELINESS_SEGMENT}/*"],
+        }
+    )
+    rules.append(
+        {
+            "id": "send",
+            "flows": ["egress"],
+            "permission": "allow",
+            "messages": list(_EVERYTHING),
+            "key_exprs": [swarm_keys],
+        }
+    )
     subjects.append({"id": "members", "cert_common_names": list(roster.common_names())})
     policies.append({"subjects": ["members"], "rules": ["declare", "send"]})
     if roster.routers:
         # A client's only link is its router: the subject of every message it receives.
-        rules.append({"id": "forwarded", "flows": ["ingress"], "permission": "allow",
-                      "messages": list(_EVERYTHING), "key_exprs": [swarm_keys]})
+        rules.append(
+            {
+                "id": "forwarded",
+                "flows": ["ingress"],
+                "permission": "allow",
+                "messages": list(_EVERYTHING),
+                "key_exprs": [swarm_keys],
+            }
+        )
         subjects.append({"id": "routers", "cert_common_names": list(roster.routers)})
         policies.append({"subjects": ["routers"], "rules": ["forwarded"]})
-    return {"enabled": True, "default_permission": "deny", "rules": rules,
-            "subjects": subjects, "policies": policies}
+    return {
+        "enabled": True,
+        "default_permission": "deny",
+        "rules": rules,
+        "subjects": subjects,
+        "policies": policies,
+    }

@@ -75,8 +75,12 @@ def open_session(config: ZenohConfig) -> zenoh.Session:
         return _open(zenoh_config, str(session.path))
     if isinstance(session, EmbeddedSession):
         return _open_embedded(session, config)
-    document = zenoh_json(session, block_timeout_s=config.block_timeout_s,
-                          security=config.security, swarm_id=config.swarm_id)
+    document = zenoh_json(
+        session,
+        block_timeout_s=config.block_timeout_s,
+        security=config.security,
+        swarm_id=config.swarm_id,
+    )
     connect = list(document["connect"]["endpoints"])
     endpoints = ", ".join(connect + document["listen"]["endpoints"])
     opened = _open(_config_from(document), endpoints, probe=connect)
@@ -88,23 +92,29 @@ def open_session(config: ZenohConfig) -> zenoh.Session:
 def _check_security(config: ZenohConfig) -> None:
     security = config.security
     if isinstance(security, OpenNetwork):
-        _LOG.warning("zenoh: security none: this swarm network is OPEN, any process that "
-                     "reaches it can publish poses and steer the robots")
+        _LOG.warning(
+            "zenoh: security none: this swarm network is OPEN, any process that "
+            "reaches it can publish poses and steer the robots"
+        )
     if not isinstance(security, MutualTls):
         return
     from drivers.zenoh_link.pki import PkiError, load_revoked, verify_credential
 
     try:
         revoked = load_revoked(security.revoked) if security.revoked is not None else frozenset()
-        name = verify_credential(security.ca_certificate, security.certificate,
-                                 security.private_key, revoked=revoked)
+        name = verify_credential(
+            security.ca_certificate, security.certificate, security.private_key, revoked=revoked
+        )
     except PkiError as exc:
         raise ZenohLinkError(f"refusing to join the swarm: {exc}") from None
     if name not in security.roster.common_names():
-        raise ZenohLinkError(f"refusing to join the swarm: certificate {name} is not in the "
-                             "roster (revoked or rotated away?)")
-    _LOG.info("zenoh: mutual TLS as %s, access control for %d robots",
-              name, len(security.roster.robots))
+        raise ZenohLinkError(
+            f"refusing to join the swarm: certificate {name} is not in the "
+            "roster (revoked or rotated away?)"
+        )
+    _LOG.info(
+        "zenoh: mutual TLS as %s, access control for %d robots", name, len(security.roster.robots)
+    )
 
 
 def _open_embedded(session: EmbeddedSession, config: ZenohConfig) -> zenoh.Session:
@@ -115,8 +125,13 @@ def _open_embedded(session: EmbeddedSession, config: ZenohConfig) -> zenoh.Sessi
     protocol: Literal["tcp", "tls"] = "tls" if config.secured else "tcp"
     rendezvous = loopback_endpoint(session.rendezvous_port, protocol)
     try:
-        opened = zenoh.open(_config_from(zenoh_json(
-            session, block_timeout_s=block_timeout_s, security=security, swarm_id=swarm_id)))
+        opened = zenoh.open(
+            _config_from(
+                zenoh_json(
+                    session, block_timeout_s=block_timeout_s, security=security, swarm_id=swarm_id
+                )
+            )
+        )
     except zenoh.ZError as exc:
         # Most likely another process holds the rendezvous port: join it instead.
         _LOG.debug("rendezvous %s not bindable (%s); joining it", rendezvous, exc)
@@ -124,8 +139,11 @@ def _open_embedded(session: EmbeddedSession, config: ZenohConfig) -> zenoh.Sessi
         _LOG.info("zenoh: holding the rendezvous %s", rendezvous)
         return opened
     document = zenoh_json(
-        session, block_timeout_s=block_timeout_s,
-        listen_override=(loopback_endpoint(0, protocol),), security=security, swarm_id=swarm_id,
+        session,
+        block_timeout_s=block_timeout_s,
+        listen_override=(loopback_endpoint(0, protocol),),
+        security=security,
+        swarm_id=swarm_id,
     )
     document["connect"]["endpoints"].insert(0, rendezvous)
     _LOG.info("zenoh: joining the swarm through the rendezvous %s", rendezvous)
@@ -152,9 +170,10 @@ def _require_zenoh_answer(session: zenoh.Session, endpoints: list[str]) -> None:
         raise ZenohLinkError(
             f"{', '.join(held)} accepts connections but does not answer as Zenoh within "
             f"{ANSWER_TIMEOUT_S:.0f} s: another program holds the port (or its TLS "
-            "credentials are not this swarm's)", endpoint=held[0])
-    _LOG.warning("zenoh: nothing answered at %s; retrying in the background",
-                 ", ".join(endpoints))
+            "credentials are not this swarm's)",
+            endpoint=held[0],
+        )
+    _LOG.warning("zenoh: nothing answered at %s; retrying in the background", ", ".join(endpoints))
 
 
 def _connected(session: zenoh.Session) -> bool:
@@ -194,8 +213,9 @@ def _config_from(document: dict[str, Any]) -> zenoh.Config:
     return zenoh.Config.from_json5(json.dumps(document))
 
 
-def _open(zenoh_config: zenoh.Config, endpoint: str, probe: list[str] | None = None
-          ) -> zenoh.Session:
+def _open(
+    zenoh_config: zenoh.Config, endpoint: str, probe: list[str] | None = None
+) -> zenoh.Session:
     """``probe``: connect endpoints to check on failure, so the error can say which one is
     held by a program that is not Zenoh."""
     import zenoh
@@ -207,5 +227,7 @@ def _open(zenoh_config: zenoh.Config, endpoint: str, probe: list[str] | None = N
         if held:
             raise ZenohLinkError(
                 f"cannot open a Zenoh session: {', '.join(held)} accepts connections but does "
-                f"not answer as Zenoh ({exc})", endpoint=held[0]) from exc
+                f"not answer as Zenoh ({exc})",
+                endpoint=held[0],
+            ) from exc
         raise ZenohLinkError(f"cannot open a Zenoh session: {exc}", endpoint=endpoint) from exc

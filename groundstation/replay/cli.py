@@ -111,11 +111,19 @@ def render_tlogs(listings: list[TlogListing], console: Console) -> None:
     table.add_column("file", overflow="fold")  # the name is the one thing to copy: never cut
     for listing in listings:
         summary = listing.summary
-        start = ("-" if summary.first_time_s is None else dt.datetime.fromtimestamp(
-            summary.first_time_s, dt.UTC).strftime("%H:%M:%S"))
-        table.add_row(escape(listing.robot_id or "?"), str(summary.received),
-                      str(summary.sent), f"{summary.duration_s:.1f}", start,
-                      escape(Path(summary.path).name))
+        start = (
+            "-"
+            if summary.first_time_s is None
+            else dt.datetime.fromtimestamp(summary.first_time_s, dt.UTC).strftime("%H:%M:%S")
+        )
+        table.add_row(
+            escape(listing.robot_id or "?"),
+            str(summary.received),
+            str(summary.sent),
+            f"{summary.duration_s:.1f}",
+            start,
+            escape(Path(summary.path).name),
+        )
     console.print(table)
 
 
@@ -123,8 +131,11 @@ def report_tlogs(listings: list[TlogListing]) -> bool:
     """One warning per .tlog that could not be read to its end; True if all were."""
     for listing in listings:
         if not listing.summary.complete:
-            click.echo(f"warning: {listing.summary.path}: {listing.summary.packets} packets "
-                       f"read; PROBLEM: {listing.summary.problem}", err=True)
+            click.echo(
+                f"warning: {listing.summary.path}: {listing.summary.packets} packets "
+                f"read; PROBLEM: {listing.summary.problem}",
+                err=True,
+            )
     return all(listing.summary.complete for listing in listings)
 
 
@@ -164,13 +175,27 @@ def report_files(reports: list[FileReport]) -> bool:
     type=click.Path(path_type=Path, dir_okay=False),
     help="Export to a rerun .rrd file.",
 )
-@click.option("--web", "serve_web", is_flag=True,
-              help="Serve the run to browsers (rerun's web viewer, read-only) until Ctrl-C; "
-              "the URL is printed.")
-@click.option("--web-port", type=click.IntRange(min=0, max=65535), default=9090,
-              show_default=True, help="The web view's port (0: any free one).")
-@click.option("--web-bind", default="127.0.0.1", show_default=True, metavar="ADDRESS",
-              help="Address the web view listens on (see swarm gcs --web-bind).")
+@click.option(
+    "--web",
+    "serve_web",
+    is_flag=True,
+    help="Serve the run to browsers (rerun's web viewer, read-only) until Ctrl-C; "
+    "the URL is printed.",
+)
+@click.option(
+    "--web-port",
+    type=click.IntRange(min=0, max=65535),
+    default=9090,
+    show_default=True,
+    help="The web view's port (0: any free one).",
+)
+@click.option(
+    "--web-bind",
+    default="127.0.0.1",
+    show_default=True,
+    metavar="ADDRESS",
+    help="Address the web view listens on (see swarm gcs --web-bind).",
+)
 @click.option("--republish", is_flag=True, help="Publish the run on Zenoh again.")
 @click.option(
     "--speed",
@@ -262,18 +287,33 @@ def replay_command(
         render_summary(summary, Console(highlight=False))
         if tlogs:
             render_tlogs(tlogs, Console(highlight=False))
-    if not _act(recordings, summary, files, scenario_path or find_scenario(paths),
-                plot_path=plot_path, rrd_path=rrd_path, republish=(speed, swarm_id,
-                zenoh_config_path) if republish else None, reexecute=reexecute,
-                web=(web_bind, web_port) if serve_web else None):
+    if not _act(
+        recordings,
+        summary,
+        files,
+        scenario_path or find_scenario(paths),
+        plot_path=plot_path,
+        rrd_path=rrd_path,
+        republish=(speed, swarm_id, zenoh_config_path) if republish else None,
+        reexecute=reexecute,
+        web=(web_bind, web_port) if serve_web else None,
+    ):
         sys.exit(EXIT_DEVIATION)
     sys.exit(EXIT_OK if complete else EXIT_DAMAGED)
 
 
-def _act(recordings: RecordingSet, summary: RunSummary, files: tuple[Path, ...],
-         scenario_path: Path | None, *, plot_path: Path | None, rrd_path: Path | None,
-         republish: tuple[float, str | None, Path | None] | None, reexecute: bool,
-         web: tuple[str, int] | None) -> bool:
+def _act(
+    recordings: RecordingSet,
+    summary: RunSummary,
+    files: tuple[Path, ...],
+    scenario_path: Path | None,
+    *,
+    plot_path: Path | None,
+    rrd_path: Path | None,
+    republish: tuple[float, str | None, Path | None] | None,
+    reexecute: bool,
+    web: tuple[str, int] | None,
+) -> bool:
     """The actions asked for, in order; False when --reexecute found a deviation."""
     if plot_path is not None:
         _plot(plot_path, recordings, files, scenario_path)
@@ -292,8 +332,7 @@ def _act(recordings: RecordingSet, summary: RunSummary, files: tuple[Path, ...],
     return True
 
 
-def _serve_web(recordings: RecordingSet, bind: str, port: int,
-               scenario_path: Path | None) -> None:
+def _serve_web(recordings: RecordingSet, bind: str, port: int, scenario_path: Path | None) -> None:
     """The run in the web view until Ctrl-C or SIGTERM."""
     from groundstation.replay.rerun_export import serve_web
     from groundstation.web_view import WebViewError, WebViewOptions
@@ -329,14 +368,17 @@ def _room(scenario_path: Path | None) -> Room | None:
     try:
         scenario = load_scenario(scenario_path, [])
     except Exception as exc:  # a damaged file must not cost the view: draw it without
-        click.echo(f"warning: {scenario_path}: not a scenario ({exc}); no fence or source",
-                   err=True)
+        click.echo(
+            f"warning: {scenario_path}: not a scenario ({exc}); no fence or source", err=True
+        )
         return None
     fence = scenario.arena.arena() if scenario.arena is not None else None
     north, east = make_field(scenario.field).source_m
-    return Room(fence=fence, source_m=(float(north), float(east)),
-                thresholds=AlarmThresholds(min_separation_m=scenario.safety.min_separation_m,
-                                           fence=fence))
+    return Room(
+        fence=fence,
+        source_m=(float(north), float(east)),
+        thresholds=AlarmThresholds(min_separation_m=scenario.safety.min_separation_m, fence=fence),
+    )
 
 
 def _reexecute(recordings: RecordingSet) -> bool:
@@ -345,8 +387,10 @@ def _reexecute(recordings: RecordingSet) -> bool:
 
     results = reexecute_blackboxes(recordings.blackbox())
     if not results:
-        click.echo("re-execution: no black-box ticks in these files (pass the robots' "
-                   "blackbox-*.mcap)", err=True)
+        click.echo(
+            "re-execution: no black-box ticks in these files (pass the robots' blackbox-*.mcap)",
+            err=True,
+        )
         return False
     exact = True
     worst = 0.0
@@ -358,12 +402,17 @@ def _reexecute(recordings: RecordingSet) -> bool:
         r = item.result
         worst = max(worst, r.max_setpoint_deviation_mps)
         exact &= r.exact
-        where = ("" if r.first_deviation_t_s is None
-                 else f", first at t = {r.first_deviation_t_s:.3f} s")
-        click.echo(f"re-execution {r.robot_id}: {r.ticks} ticks, largest setpoint deviation "
-                   f"{r.max_setpoint_deviation_mps:.3g} m/s{where}")
-    click.echo(f"re-execution: largest deviation over all robots {worst:.3g} m/s"
-               + (" (exact)" if exact else ""))
+        where = (
+            "" if r.first_deviation_t_s is None else f", first at t = {r.first_deviation_t_s:.3f} s"
+        )
+        click.echo(
+            f"re-execution {r.robot_id}: {r.ticks} ticks, largest setpoint deviation "
+            f"{r.max_setpoint_deviation_mps:.3g} m/s{where}"
+        )
+    click.echo(
+        f"re-execution: largest deviation over all robots {worst:.3g} m/s"
+        + (" (exact)" if exact else "")
+    )
     return exact
 
 
@@ -381,8 +430,9 @@ def find_scenario(paths: tuple[Path, ...]) -> Path | None:
     return None
 
 
-def _plot(plot_path: Path, recordings: RecordingSet, files: tuple[Path, ...],
-          scenario_path: Path | None) -> None:
+def _plot(
+    plot_path: Path, recordings: RecordingSet, files: tuple[Path, ...], scenario_path: Path | None
+) -> None:
     from groundstation.replay.plot import NothingToPlotError, plot_recording
 
     scenario = None
@@ -392,11 +442,17 @@ def _plot(plot_path: Path, recordings: RecordingSet, files: tuple[Path, ...],
         try:
             scenario = load_scenario(scenario_path, [])
         except Exception as exc:  # a damaged file must not cost the plot: draw it without
-            click.echo(f"warning: {scenario_path}: not a scenario ({exc}); plotting the "
-                       "trajectories without the field", err=True)
+            click.echo(
+                f"warning: {scenario_path}: not a scenario ({exc}); plotting the "
+                "trajectories without the field",
+                err=True,
+            )
     try:
         robots = plot_recording(
-            plot_path, recordings.records(), recordings.metadata, title=_title(files),
+            plot_path,
+            recordings.records(),
+            recordings.metadata,
+            title=_title(files),
             scenario=scenario,
         )
     except NothingToPlotError as exc:

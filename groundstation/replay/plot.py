@@ -82,8 +82,13 @@ def sampled_trajectory(
                 positions[k, i] = position
             if n is not None:
                 n_hat[k, i] = n
-    return (tuple(ids), np.asarray(times, dtype=np.float64), _hold(positions), _hold(n_hat),
-            _edges(last, index))
+    return (
+        tuple(ids),
+        np.asarray(times, dtype=np.float64),
+        _hold(positions),
+        _hold(n_hat),
+        _edges(last, index),
+    )
 
 
 def _hold(values: FloatArray) -> FloatArray:
@@ -170,13 +175,19 @@ def recording_figure(
             title=title,
             robot_ids=ids,
         )
-    return ids, _scenario_figure(scenario, ids, times, positions, n_hat if has_n else None,
-                                 edges, title)
+    return ids, _scenario_figure(
+        scenario, ids, times, positions, n_hat if has_n else None, edges, title
+    )
 
 
 def _scenario_figure(  # noqa: PLR0917
-    scenario: Scenario, ids: tuple[str, ...], times: FloatArray, positions: FloatArray,
-    n_hat: FloatArray | None, edges: list[tuple[int, int]], title: str,
+    scenario: Scenario,
+    ids: tuple[str, ...],
+    times: FloatArray,
+    positions: FloatArray,
+    n_hat: FloatArray | None,
+    edges: list[tuple[int, int]],
+    title: str,
 ) -> Figure:
     """The figure swarm sitl draws (sim_hil.sitl.runner.write_outputs), from the replay."""
     from sim_hil.fields import make_field
@@ -188,13 +199,20 @@ def _scenario_figure(  # noqa: PLR0917
     bands = _bands_of(scenario, ids)
     level = isinstance(scenario.criteria, LevelCurveCriteria)
     return trajectory_figure(
-        positions, n_hat=n_hat, source_m=field.source_m, field_z=field.z, edges=edges,
+        positions,
+        n_hat=n_hat,
+        source_m=field.source_m,
+        field_z=field.z,
+        edges=edges,
         title=f"{title}: {scenario.name}, {scenario.description}".rstrip(", "),
         z_desired=scenario.controller.z_desired if level else None,
         fence=scenario.arena.arena() if scenario.arena is not None else None,
-        closest_approach=closest_approach(positions, bands), robot_ids=ids,
+        closest_approach=closest_approach(positions, bands),
+        robot_ids=ids,
         times_s=times - times[0] if len(times) else times,
-        min_separation_m=scenario.safety.min_separation_m, altitude_bands_m=bands)
+        min_separation_m=scenario.safety.min_separation_m,
+        altitude_bands_m=bands,
+    )
 
 
 def _bands_of(scenario: Scenario, ids: tuple[str, ...]) -> FloatArray | None:

@@ -49,8 +49,13 @@ def reexecute_blackboxes(messages: Iterable[LoggedMessage]) -> list[RobotReexecu
     for robot, robot_runs in sorted(runs.items()):
         for run in robot_runs:
             if run.config is None:
-                results.append(RobotReexecution(robot, None, "ticks without a config record "
-                                                "(the start of the black box is missing)"))
+                results.append(
+                    RobotReexecution(
+                        robot,
+                        None,
+                        "ticks without a config record (the start of the black box is missing)",
+                    )
+                )
                 continue
             try:
                 results.append(RobotReexecution(robot, reexecute(robot, run.config, run.ticks)))

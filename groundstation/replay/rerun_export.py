@@ -32,8 +32,9 @@ class Room:
     thresholds: AlarmThresholds = field(default_factory=AlarmThresholds)
 
 
-def log_run(view: SwarmRerunView, records: Iterable[ReplayRecord], room: Room,
-            period_s: float = 0.1) -> int:
+def log_run(
+    view: SwarmRerunView, records: Iterable[ReplayRecord], room: Room, period_s: float = 0.1
+) -> int:
     """Every sample of the run, with the alarms raised and cleared; returns the frames."""
     view.log_room(room.fence, room.source_m)
     news = NewsTracker(room.thresholds)
@@ -43,16 +44,23 @@ def log_run(view: SwarmRerunView, records: Iterable[ReplayRecord], room: Room,
     return view.frames_logged
 
 
-def export_rrd(path: Path, records: Iterable[ReplayRecord], period_s: float = 0.1,
-               room: Room | None = None) -> int:
+def export_rrd(
+    path: Path, records: Iterable[ReplayRecord], period_s: float = 0.1, room: Room | None = None
+) -> int:
     """Write the .rrd; returns the number of frames logged."""
     with rerun_recording("swarm-replay", path, spawn_viewer=False) as output:
         return log_run(SwarmRerunView(output.recording), records, room or Room(), period_s)
 
 
-def serve_web(records: Iterable[ReplayRecord], options: WebViewOptions, stop: threading.Event,
-              on_url: Callable[[str, int], None], *, room: Room | None = None,
-              period_s: float = 0.1) -> int:
+def serve_web(
+    records: Iterable[ReplayRecord],
+    options: WebViewOptions,
+    stop: threading.Event,
+    on_url: Callable[[str, int], None],
+    *,
+    room: Room | None = None,
+    period_s: float = 0.1,
+) -> int:
     """Serve the run to browsers until ``stop`` is set; ``on_url`` hears the page's URL and
     the number of frames once the whole run is in (a browser that opens it then gets all)."""
     with rerun_recording("swarm-replay", None, spawn_viewer=False, web=options) as output:

@@ -42,8 +42,11 @@ def run_files(paths: Iterable[Path]) -> RunFiles:
     for path in paths:
         if path.is_dir():
             # The Foxglove view's file draws the same swarm for the Foxglove app: not read.
-            found_mcap = sorted(p for p in path.rglob(f"*{MCAP_SUFFIX}")
-                                if p.is_file() and not is_foxglove_recording(p))
+            found_mcap = sorted(
+                p
+                for p in path.rglob(f"*{MCAP_SUFFIX}")
+                if p.is_file() and not is_foxglove_recording(p)
+            )
             found_tlogs = sorted(p for p in path.rglob(f"*{TLOG_SUFFIX}") if p.is_file())
             if not found_mcap and not found_tlogs:
                 empty.append(path)

@@ -54,7 +54,8 @@ def principal_axes(cov: Covariance2D) -> PrincipalAxes:
     f64 = np.float64
     return PrincipalAxes(
         *per_agent.principal_axes_each(
-            np.asarray(cov.xx, dtype=f64), np.asarray(cov.xy, dtype=f64),
+            np.asarray(cov.xx, dtype=f64),
+            np.asarray(cov.xy, dtype=f64),
             np.asarray(cov.yy, dtype=f64),
         )
     )
@@ -77,8 +78,11 @@ def oja_flow(q_hat: FloatArray, axes: PrincipalAxes, tau: float) -> FloatArray:
     """
     f64 = np.float64
     return per_agent.oja_flow_each(
-        np.asarray(q_hat, dtype=f64), np.asarray(axes.principal, dtype=f64),
-        np.asarray(axes.lambda_q, dtype=f64), np.asarray(axes.lambda_n, dtype=f64), float(tau),
+        np.asarray(q_hat, dtype=f64),
+        np.asarray(axes.principal, dtype=f64),
+        np.asarray(axes.lambda_q, dtype=f64),
+        np.asarray(axes.lambda_n, dtype=f64),
+        float(tau),
     )
 
 
@@ -103,7 +107,9 @@ def initial_principal_direction(
     """
     f64 = np.float64
     return per_agent.initial_direction_each(
-        np.asarray(axes.principal, dtype=f64), np.asarray(axes.lambda_q, dtype=f64),
+        np.asarray(axes.principal, dtype=f64),
+        np.asarray(axes.lambda_q, dtype=f64),
         np.asarray(axes.lambda_n, dtype=f64),
-        unit_headings(heading, len(axes.lambda_q)), float(min_gap),
+        unit_headings(heading, len(axes.lambda_q)),
+        float(min_gap),
     )

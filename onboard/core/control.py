@@ -45,8 +45,11 @@ def control_law(
 ) -> FloatArray:
     """u_i = k1 (z_i − z^d) n_i + k2 q_i (eq:controllaw). z: (N,), q_hat: (N, 2) → (N, 2)."""
     return per_agent.control_law_each(
-        np.asarray(z, dtype=np.float64), float(z_desired), np.asarray(q_hat, dtype=np.float64),
-        float(k1), float(k2),
+        np.asarray(z, dtype=np.float64),
+        float(z_desired),
+        np.asarray(q_hat, dtype=np.float64),
+        float(k1),
+        float(k2),
     )
 
 
@@ -59,8 +62,10 @@ def formation_term(
     vectors (q_i for v_i,q or n_i for v_i,n). Returns (N, 2).
     """
     return per_agent.formation_each(
-        np.asarray(offsets_m, dtype=np.float64), np.asarray(valid, dtype=np.bool_),
-        np.asarray(axis, dtype=np.float64), float(spacing_m),
+        np.asarray(offsets_m, dtype=np.float64),
+        np.asarray(valid, dtype=np.bool_),
+        np.asarray(axis, dtype=np.float64),
+        float(spacing_m),
     )
 
 
@@ -79,6 +84,4 @@ def limit_speed(
     u = np.asarray(u, dtype=np.float64)
     if max_speed_mps is None:
         return u, np.zeros(u.shape[0], dtype=bool)
-    return per_agent.limit_speed_each(
-        u, float(max_speed_mps), profile_code(max_speed_mps, profile)
-    )
+    return per_agent.limit_speed_each(u, float(max_speed_mps), profile_code(max_speed_mps, profile))

@@ -39,9 +39,7 @@ class Covariance2D(NamedTuple):
 
     def matrix(self) -> FloatArray:
         """The covariances as an (N, 2, 2) array."""
-        return np.stack(
-            (np.stack((self.xx, self.xy), -1), np.stack((self.xy, self.yy), -1)), -2
-        )
+        return np.stack((np.stack((self.xx, self.xy), -1), np.stack((self.xy, self.yy), -1)), -2)
 
 
 def local_covariance(offsets_m: FloatArray, valid: BoolArray) -> Covariance2D:

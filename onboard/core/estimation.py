@@ -127,12 +127,16 @@ class FieldFilter:
             prm, q = self.params, self._q_unit
             dt = float(dt)
             if not (0.0 < dt < 1e60):  # beyond, Q's dt**4 overflows a float
-                raise ValueError(f"filter step dt = {dt!r} s: must be > 0 and finite (and far "
-                                 "below 1e60)")
+                raise ValueError(
+                    f"filter step dt = {dt!r} s: must be > 0 and finite (and far below 1e60)"
+                )
             self._constants = per_agent.FilterConstants(
-                dt=dt, q00=float(q[0, 0]) * dt**4, q01=float(q[0, 1]) * dt**3,
+                dt=dt,
+                q00=float(q[0, 0]) * dt**4,
+                q01=float(q[0, 1]) * dt**3,
                 q11=float(q[1, 1]) * dt**2,
-                noise_floor=float(prm.noise_floor), relative_noise=float(prm.relative_noise),
+                noise_floor=float(prm.noise_floor),
+                relative_noise=float(prm.relative_noise),
                 initial_rate_var=float(prm.initial_rate_std) ** 2,
                 gate_sigma_sq=math.inf if prm.gate_sigma is None else float(prm.gate_sigma) ** 2,
                 max_rejections=int(prm.max_consecutive_rejections),
@@ -159,7 +163,9 @@ class FieldFilter:
         """
         return FilterStep(
             *per_agent.filter_each(
-                self.state, np.asarray(z_measured, dtype=np.float64),
-                np.asarray(usable, dtype=np.bool_), self.constants(float(dt)),
+                self.state,
+                np.asarray(z_measured, dtype=np.float64),
+                np.asarray(usable, dtype=np.bool_),
+                self.constants(float(dt)),
             )
         )

@@ -244,9 +244,7 @@ def filter_step_of(
         )
     rejections[i] = rejections[i] + 1 if outlier else 0
     # First sample, or persistent disagreement: then it is the filter that is wrong.
-    restart = (usable and not initialized[i]) or (
-        outlier and rejections[i] >= const.max_rejections
-    )
+    restart = (usable and not initialized[i]) or (outlier and rejections[i] >= const.max_rejections)
     if restart:
         x0, x1 = z_measured, 0.0
         p00 = measurement_variance(z_measured, const.noise_floor, const.relative_noise)
@@ -291,7 +289,10 @@ def principal_axes_each(
 
 @njit(cache=True, error_model="numpy")
 def oja_flow_each(
-    q_hat: FloatArray, principal: FloatArray, lambda_q: FloatArray, lambda_n: FloatArray,
+    q_hat: FloatArray,
+    principal: FloatArray,
+    lambda_q: FloatArray,
+    lambda_n: FloatArray,
     tau: float,
 ) -> FloatArray:
     out = np.empty_like(q_hat)
@@ -303,8 +304,11 @@ def oja_flow_each(
 
 @njit(cache=True, error_model="numpy")
 def initial_direction_each(
-    principal: FloatArray, lambda_q: FloatArray, lambda_n: FloatArray,
-    unit_heading: FloatArray, min_gap: float,
+    principal: FloatArray,
+    lambda_q: FloatArray,
+    lambda_n: FloatArray,
+    unit_heading: FloatArray,
+    min_gap: float,
 ) -> FloatArray:
     out = np.empty_like(principal)
     for i in range(principal.shape[0]):
@@ -349,8 +353,9 @@ def limit_speed_each(
     out = np.empty_like(u)
     limited = np.empty(u.shape[0], dtype=np.bool_)
     for i in range(u.shape[0]):
-        out[i, 0], out[i, 1], limited[i] = limit_speed_of((u[i, 0], u[i, 1]), max_speed_mps,
-                                                          profile)
+        out[i, 0], out[i, 1], limited[i] = limit_speed_of(
+            (u[i, 0], u[i, 1]), max_speed_mps, profile
+        )
     return out, limited
 
 
@@ -422,16 +427,29 @@ class TickConstants(NamedTuple):
 
 # Per agent: u (2), z measured, z estimate, q̂ (2), n̂ (2), λ^q, λ^n, neighbours, flags.
 TickArrays = tuple[
-    FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray,
-    NDArray[np.int64], NDArray[np.uint8],
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    NDArray[np.int64],
+    NDArray[np.uint8],
 ]
 
 
 @njit(cache=True, error_model="numpy")
 def tick_each(  # noqa: PLR0917
-    reading: FloatArray, offsets_m: FloatArray, valid: BoolArray, q_hat: FloatArray,
-    first_step: bool, unit_heading: FloatArray, state: FilterState,
-    filter_const: FilterConstants, const: TickConstants,
+    reading: FloatArray,
+    offsets_m: FloatArray,
+    valid: BoolArray,
+    q_hat: FloatArray,
+    first_step: bool,
+    unit_heading: FloatArray,
+    state: FilterState,
+    filter_const: FilterConstants,
+    const: TickConstants,
 ) -> TickArrays:
     """One control step of every agent (Algorithm alg:alg1; onboard.core.tick documents it).
 
@@ -455,8 +473,7 @@ def tick_each(  # noqa: PLR0917
         xx, xy, yy, _ = covariance_of(offsets_m, valid, i)
         axes = principal_axes_of(xx, xy, yy)
         if first_step:
-            q = initial_direction_of(axes, (unit_heading[i, 0], unit_heading[i, 1]),
-                                     const.min_gap)
+            q = initial_direction_of(axes, (unit_heading[i, 0], unit_heading[i, 1]), const.min_gap)
         else:
             q = oja_flow_of((q_hat[i, 0], q_hat[i, 1]), axes, tau)
         n = rotate_plus_90_of(q)
@@ -465,8 +482,9 @@ def tick_each(  # noqa: PLR0917
         ux, uy = control_law_of(max(z, 0.0), const.z_desired, q, const.k1, const.k2)
         if const.formation_gain != 0.0:
             for code in const.formation_axes:
-                vx, vy = formation_of(offsets_m, valid, i, q if code == 0 else n,
-                                      const.formation_spacing_m)
+                vx, vy = formation_of(
+                    offsets_m, valid, i, q if code == 0 else n, const.formation_spacing_m
+                )
                 ux += const.formation_gain * vx
                 uy += const.formation_gain * vy
         ux, uy, limited = limit_speed_of((ux, uy), const.max_speed_mps, const.profile)

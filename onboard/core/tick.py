@@ -108,15 +108,16 @@ class ActivePerception:
         self._filter = self.filter or FieldFilter(count, FilterParams())
         axes = {"q": 0, "n": 1}
         self._constants = per_agent.TickConstants(
-            k1=float(params.k1), k2=float(params.k2), z_desired=float(params.z_desired),
-            epsilon=float(params.epsilon), formation_gain=float(params.formation_gain),
+            k1=float(params.k1),
+            k2=float(params.k2),
+            z_desired=float(params.z_desired),
+            epsilon=float(params.epsilon),
+            formation_gain=float(params.formation_gain),
             formation_spacing_m=float(params.formation_spacing_m),
             formation_axes=np.array([axes[a] for a in params.formation_axes], dtype=np.int64),
-            max_speed_mps=math.nan if params.max_speed_mps is None else float(
-                params.max_speed_mps),
+            max_speed_mps=math.nan if params.max_speed_mps is None else float(params.max_speed_mps),
             profile=profile_code(params.max_speed_mps, params.speed_limit_profile),
-            stop_below_z=-math.inf if params.stop_below_z is None else float(
-                params.stop_below_z),
+            stop_below_z=-math.inf if params.stop_below_z is None else float(params.stop_below_z),
             inverse_intensity=params.measurement == "inverse_intensity",
             saturation=math.inf if params.saturation is None else float(params.saturation),
             filtered=self.filter is not None,
@@ -135,9 +136,14 @@ class ActivePerception:
         heading = unit_headings(self.initial_heading, self.count) if first_step else _NO_HEADING
         arrays = per_agent.tick_each(
             np.asarray(reading, dtype=np.float64).reshape(-1),
-            np.asarray(offsets_m, dtype=np.float64), np.asarray(valid, dtype=np.bool_),
-            _NO_HEADING if self.q_hat is None else self.q_hat, first_step, heading,
-            self._filter.state, self._filter.constants(float(dt)), self._constants,
+            np.asarray(offsets_m, dtype=np.float64),
+            np.asarray(valid, dtype=np.bool_),
+            _NO_HEADING if self.q_hat is None else self.q_hat,
+            first_step,
+            heading,
+            self._filter.state,
+            self._filter.constants(float(dt)),
+            self._constants,
         )
         output = TickOutput(*arrays)
         self.q_hat = output.q_hat

@@ -49,11 +49,20 @@ from onboard.deploy.push import (
 from onboard.deploy.release_script import SCRIPT_NAME
 from onboard.deploy.unit import render_unit, stop_timeout_s, unit_name
 
-_INVENTORY = click.option("--inventory", "inventory_path", required=True,
-                          type=click.Path(exists=True, dir_okay=False, path_type=Path),
-                          help="The swarm inventory (configs/inventory/example.yaml).")
-_ROBOTS = click.option("--robot", "robot_ids", multiple=True, metavar="ROBOT_ID",
-                       help="Only this robot (repeatable); default every robot.")
+_INVENTORY = click.option(
+    "--inventory",
+    "inventory_path",
+    required=True,
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    help="The swarm inventory (configs/inventory/example.yaml).",
+)
+_ROBOTS = click.option(
+    "--robot",
+    "robot_ids",
+    multiple=True,
+    metavar="ROBOT_ID",
+    help="Only this robot (repeatable); default every robot.",
+)
 
 
 def _load(path: Path) -> Inventory:
@@ -91,8 +100,10 @@ def unit_command(inventory_path: Path) -> None:
 
 
 def _report(plans: list[RobotPlan], report: PushReport, verb: str) -> None:
-    click.echo(f"{verb}: {len(report.done)} of {len(plans)} robots done"
-               + (f" ({', '.join(report.done)})" if report.done else ""))
+    click.echo(
+        f"{verb}: {len(report.done)} of {len(plans)} robots done"
+        + (f" ({', '.join(report.done)})" if report.done else "")
+    )
     for robot_id, why in report.failures.items():
         click.echo(f"FAILED {robot_id}: {why}", err=True)
     if report.failures:
@@ -107,26 +118,48 @@ def _dry_run(plans: list[RobotPlan]) -> None:
 
 @deploy_command.command("push")
 @_INVENTORY
-@click.option("--wheel", required=True, type=click.Path(exists=True, dir_okay=False,
-                                                         path_type=Path),
-              help="The swarm_seek wheel (python -m build / pip wheel . --no-deps).")
-@click.option("--wheelhouse", type=click.Path(exists=True, file_okay=False, path_type=Path),
-              help="Wheels of every dependency for the robots' platform: offline install.")
-@click.option("--version", "version", default=None,
-              help="Release label (default: the wheel's version).")
+@click.option(
+    "--wheel",
+    required=True,
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    help="The swarm_seek wheel (python -m build / pip wheel . --no-deps).",
+)
+@click.option(
+    "--wheelhouse",
+    type=click.Path(exists=True, file_okay=False, path_type=Path),
+    help="Wheels of every dependency for the robots' platform: offline install.",
+)
+@click.option(
+    "--version", "version", default=None, help="Release label (default: the wheel's version)."
+)
 @_ROBOTS
 @click.option("--restart", is_flag=True, help="Restart each agent on its new release.")
 @click.option("--dry-run", is_flag=True, help="Print the exact commands; run nothing.")
-def push_command(*, inventory_path: Path, wheel: Path, wheelhouse: Path | None,
-                 version: str | None, robot_ids: tuple[str, ...], restart: bool,
-                 dry_run: bool) -> None:
+def push_command(
+    *,
+    inventory_path: Path,
+    wheel: Path,
+    wheelhouse: Path | None,
+    version: str | None,
+    robot_ids: tuple[str, ...],
+    restart: bool,
+    dry_run: bool,
+) -> None:
     """Push a release and every robot's config; install it side by side and make it current."""
     inventory = _load(inventory_path)
     with tempfile.TemporaryDirectory(prefix="swarm-deploy-") as staging:
         try:
-            plans = plan_push(inventory, wheel, Path(staging), source=str(inventory_path),
-                              version=version, wheelhouse=wheelhouse, robot_ids=robot_ids,
-                              restart=restart, echo=click.echo)
+            plans = plan_push(
+                inventory,
+                wheel,
+                Path(staging),
+                source=str(inventory_path),
+                version=version,
+                wheelhouse=wheelhouse,
+                robot_ids=robot_ids,
+                restart=restart,
+                echo=click.echo,
+            )
         except DeployError as exc:
             raise click.ClickException(str(exc)) from exc
         if dry_run:
@@ -135,8 +168,10 @@ def push_command(*, inventory_path: Path, wheel: Path, wheelhouse: Path | None,
         report = execute(plans, click.echo)
     _report(plans, report, "push")
     if not restart and report.done:
-        click.echo("agents keep running their old release until restarted "
-                   f"(`systemctl restart {inventory.layout.service}@<robot>`, or --restart)")
+        click.echo(
+            "agents keep running their old release until restarted "
+            f"(`systemctl restart {inventory.layout.service}@<robot>`, or --restart)"
+        )
 
 
 @deploy_command.command("rollback")
@@ -145,13 +180,19 @@ def push_command(*, inventory_path: Path, wheel: Path, wheelhouse: Path | None,
 @_ROBOTS
 @click.option("--restart", is_flag=True, help="Restart each agent on the release flipped to.")
 @click.option("--dry-run", is_flag=True, help="Print the exact commands; run nothing.")
-def rollback_command(inventory_path: Path, to_version: str | None,
-                     robot_ids: tuple[str, ...], restart: bool, dry_run: bool) -> None:
+def rollback_command(
+    inventory_path: Path,
+    to_version: str | None,
+    robot_ids: tuple[str, ...],
+    restart: bool,
+    dry_run: bool,
+) -> None:
     """Flip each robot's current release back (to previous, or --to VERSION)."""
     inventory = _load(inventory_path)
     try:
-        plans = plan_rollback(inventory, to_version=to_version, robot_ids=robot_ids,
-                              restart=restart)
+        plans = plan_rollback(
+            inventory, to_version=to_version, robot_ids=robot_ids, restart=restart
+        )
     except DeployError as exc:
         raise click.ClickException(str(exc)) from exc
     if dry_run:
@@ -176,8 +217,9 @@ def install_steps_command(inventory_path: Path, robot_id: str, wheel: Path) -> N
     release = layout.release_dir(version)
     venv = release / "venv"
     q = shlex.quote
-    unit = render_unit(layout, stop_timeout_s([inventory.agent_config(e)
-                                                for e in inventory.robots]))
+    unit = render_unit(
+        layout, stop_timeout_s([inventory.agent_config(e) for e in inventory.robots])
+    )
     lines = [
         "# as root on the robot, with the wheel copied to it:",
         f"apt-get install -y python3-venv && mkdir -p {release}/etc",
@@ -186,9 +228,15 @@ def install_steps_command(inventory_path: Path, robot_id: str, wheel: Path) -> N
         f"ln -sfn releases/{version} {layout.root}/current",
         f"mkdir -p {layout.config_dir} && ln -sfn {layout.root}/current/etc/{robot_id}.yaml "
         f"{layout.config_dir}/{robot_id}.yaml",
-        *(["# once per flight controller (disarmed, agent stopped), its MAVLink signing key:",
-           f"{layout.root}/current/venv/bin/swarm fc-check {layout.config_dir}/{robot_id}.yaml "
-           "--install-signing-key"] if inventory.signing_key_dir is not None else []),
+        *(
+            [
+                "# once per flight controller (disarmed, agent stopped), its MAVLink signing key:",
+                f"{layout.root}/current/venv/bin/swarm fc-check "
+                f"{layout.config_dir}/{robot_id}.yaml --install-signing-key",
+            ]
+            if inventory.signing_key_dir is not None
+            else []
+        ),
         f"{layout.root}/current/venv/bin/swarm doctor --config {layout.config_dir}/{robot_id}.yaml",
         # The robot has no inventory to render the unit from: it is written out here.
         f"# the systemd unit, as `swarm deploy unit --inventory {q(str(inventory_path))}` "
@@ -205,8 +253,9 @@ def install_steps_command(inventory_path: Path, robot_id: str, wheel: Path) -> N
 def _credentials(inventory: Inventory) -> SwarmCredentials:
     credentials = inventory.credentials(click.echo)
     if credentials is None or credentials.ca is None:
-        raise click.ClickException("the inventory runs an open network (security: none): "
-                                   "there are no credentials")
+        raise click.ClickException(
+            "the inventory runs an open network (security: none): there are no credentials"
+        )
     return credentials
 
 
@@ -253,8 +302,14 @@ def pki_rotate_command(inventory_path: Path, robot_ids: tuple[str, ...]) -> None
 
 @pki_command.command("revoke")
 @_INVENTORY
-@click.option("--robot", "robot_ids", multiple=True, required=True, metavar="ROBOT_ID",
-              help="The robot whose credential is revoked (repeatable).")
+@click.option(
+    "--robot",
+    "robot_ids",
+    multiple=True,
+    required=True,
+    metavar="ROBOT_ID",
+    help="The robot whose credential is revoked (repeatable).",
+)
 def pki_revoke_command(inventory_path: Path, robot_ids: tuple[str, ...]) -> None:
     """Revoke a robot's credential (a lost or compromised robot): it leaves the roster."""
     _change(inventory_path, robot_ids, revoke=True)
@@ -262,10 +317,19 @@ def pki_revoke_command(inventory_path: Path, robot_ids: tuple[str, ...]) -> None
 
 @deploy_command.command("gcs-config")
 @_INVENTORY
-@click.option("--out", "out_dir", required=True, type=click.Path(path_type=Path),
-              help="Folder for zenoh.yaml and the ground station's credentials.")
-@click.option("--name", default="gcs", show_default=True,
-              help="One of the inventory's security.ground_stations.")
+@click.option(
+    "--out",
+    "out_dir",
+    required=True,
+    type=click.Path(path_type=Path),
+    help="Folder for zenoh.yaml and the ground station's credentials.",
+)
+@click.option(
+    "--name",
+    default="gcs",
+    show_default=True,
+    help="One of the inventory's security.ground_stations.",
+)
 def gcs_config_command(inventory_path: Path, out_dir: Path, name: str) -> None:
     """The ground station's Zenoh config (`swarm gcs --zenoh-config DIR/zenoh.yaml`)."""
     inventory = _load(inventory_path)
@@ -274,17 +338,27 @@ def gcs_config_command(inventory_path: Path, out_dir: Path, name: str) -> None:
     assert credentials.ca is not None
     assert isinstance(security, MtlsDeployment)
     if name not in security.ground_stations:
-        raise click.ClickException(f"{name!r} is not one of security.ground_stations "
-                                   f"({', '.join(security.ground_stations)})")
+        raise click.ClickException(
+            f"{name!r} is not one of security.ground_stations "
+            f"({', '.join(security.ground_stations)})"
+        )
     credential = credentials.ca.issue("gcs", name)
     pki = out_dir / "pki"
     copy_credential(credential, credentials.ca.directory / "revoked.json", pki)
     session = inventory.defaults.get("zenoh", {}).get("session", {"kind": "embedded"})
-    document = {"zenoh": {"swarm_id": inventory.swarm_id, "session": session, "security": {
-        "kind": "mtls", "ca_certificate": str((pki / "ca.pem").resolve()),
-        "certificate": str((pki / credential.certificate.name).resolve()),
-        "private_key": str((pki / credential.private_key.name).resolve()),
-        "revoked": str((pki / "revoked.json").resolve()),
-        "roster": credentials.roster.model_dump(mode="json")}}}
+    document = {
+        "zenoh": {
+            "swarm_id": inventory.swarm_id,
+            "session": session,
+            "security": {
+                "kind": "mtls",
+                "ca_certificate": str((pki / "ca.pem").resolve()),
+                "certificate": str((pki / credential.certificate.name).resolve()),
+                "private_key": str((pki / credential.private_key.name).resolve()),
+                "revoked": str((pki / "revoked.json").resolve()),
+                "roster": credentials.roster.model_dump(mode="json"),
+            },
+        }
+    }
     (out_dir / "zenoh.yaml").write_text(yaml.safe_dump(document, sort_keys=False))
     click.echo(f"wrote {out_dir / 'zenoh.yaml'}: swarm gcs --zenoh-config {out_dir / 'zenoh.yaml'}")

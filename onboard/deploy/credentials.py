@@ -48,9 +48,11 @@ DeploymentSecurity = Annotated[MtlsDeployment | OpenDeployment, Field(discrimina
 
 def provisional_roster(robot_ids: list[str], security: MtlsDeployment) -> Roster:
     """The roster with every name at generation 1: enough to validate configs before a CA."""
-    return Roster(robots={r: common_name("robot", r, 1) for r in robot_ids},
-                  observers=tuple(common_name("gcs", g, 1) for g in security.ground_stations),
-                  routers=tuple(common_name("router", r, 1) for r in security.routers))
+    return Roster(
+        robots={r: common_name("robot", r, 1) for r in robot_ids},
+        observers=tuple(common_name("gcs", g, 1) for g in security.ground_stations),
+        routers=tuple(common_name("router", r, 1) for r in security.routers),
+    )
 
 
 @dataclass(frozen=True)
@@ -71,10 +73,14 @@ class SwarmCredentials:
         """``zenoh.security`` of one robot, with the paths its credentials have on the robot."""
         pki = release_etc / PKI_SUBDIR
         cn = self.robots[robot_id]
-        return {"kind": "mtls", "ca_certificate": str(pki / "ca.pem"),
-                "certificate": str(pki / f"{cn}.pem"), "private_key": str(pki / f"{cn}.key"),
-                "revoked": str(pki / "revoked.json"),
-                "roster": self.roster.model_dump(mode="json")}
+        return {
+            "kind": "mtls",
+            "ca_certificate": str(pki / "ca.pem"),
+            "certificate": str(pki / f"{cn}.pem"),
+            "private_key": str(pki / f"{cn}.key"),
+            "revoked": str(pki / "revoked.json"),
+            "roster": self.roster.model_dump(mode="json"),
+        }
 
     def stage(self, robot_id: str, directory: Path) -> None:
         """What ``<release>/etc/pki/`` holds for this robot (pushed with 0700/0600)."""
@@ -93,9 +99,9 @@ def copy_credential(credential: Credential, revoked: Path, directory: Path) -> N
     write_private(directory / credential.private_key.name, credential.private_key.read_bytes())
 
 
-def issue_credentials(security: MtlsDeployment, swarm_id: str,
-                      robots: Mapping[str, tuple[str, ...]],
-                      echo: Any = None) -> SwarmCredentials:
+def issue_credentials(
+    security: MtlsDeployment, swarm_id: str, robots: Mapping[str, tuple[str, ...]], echo: Any = None
+) -> SwarmCredentials:
     """Open (or create, saying so) the CA and issue what is missing; robots: id -> hosts."""
     directory = security.pki_dir
     if not (directory / "ca.key").exists():
@@ -107,7 +113,11 @@ def issue_credentials(security: MtlsDeployment, swarm_id: str,
     credentials = {r: ca.issue("robot", r, hosts=hosts) for r, hosts in robots.items()}
     observers = tuple(ca.issue("gcs", g).common_name for g in security.ground_stations)
     routers = tuple(ca.issue("router", r).common_name for r in security.routers)
-    roster = Roster(robots={r: c.common_name for r, c in credentials.items()},
-                    observers=observers, routers=routers)
-    return SwarmCredentials(ca, {r: c.common_name for r, c in credentials.items()}, roster,
-                            credentials)
+    roster = Roster(
+        robots={r: c.common_name for r, c in credentials.items()},
+        observers=observers,
+        routers=routers,
+    )
+    return SwarmCredentials(
+        ca, {r: c.common_name for r, c in credentials.items()}, roster, credentials
+    )

@@ -163,19 +163,24 @@ class Inventory(StrictModel):
         for entry in self.robots:
             if entry.robot_id == robot_id:
                 return entry
-        raise KeyError(f"no robot {robot_id!r} in the inventory "
-                       f"({', '.join(r.robot_id for r in self.robots)})")
+        raise KeyError(
+            f"no robot {robot_id!r} in the inventory ({', '.join(r.robot_id for r in self.robots)})"
+        )
 
-    def agent_document(self, entry: RobotEntry,
-                       credentials: SwarmCredentials | None = None) -> dict[str, Any]:
+    def agent_document(
+        self, entry: RobotEntry, credentials: SwarmCredentials | None = None
+    ) -> dict[str, Any]:
         """The robot's agent config as a plain mapping (what is written to its YAML).
 
         ``zenoh.security`` comes from the inventory's ``security``: the robot's credentials
         as they lie on the robot (``credentials``; without them, generation-1 names, enough
         to validate), or the explicit open network.
         """
-        own = {"robot_id": entry.robot_id, "autopilot": entry.autopilot,
-               "light_sensor": entry.light_sensor}
+        own = {
+            "robot_id": entry.robot_id,
+            "autopilot": entry.autopilot,
+            "light_sensor": entry.light_sensor,
+        }
         document = deep_merge(deep_merge(self.defaults, own), entry.config)
         zenoh = document.setdefault("zenoh", {})
         zenoh["swarm_id"] = self.swarm_id
@@ -189,7 +194,8 @@ class Inventory(StrictModel):
         if credentials is None:
             credentials = SwarmCredentials.provisional(
                 [r.robot_id for r in self.robots],
-                provisional_roster([r.robot_id for r in self.robots], self.security))
+                provisional_roster([r.robot_id for r in self.robots], self.security),
+            )
         zenoh["security"] = credentials.security_document(entry.robot_id, release_etc)
         return document
 
@@ -217,8 +223,7 @@ class Inventory(StrictModel):
         inventory runs an open network."""
         if not isinstance(self.security, MtlsDeployment):
             return None
-        hosts = {r.robot_id: (() if r.local_root is not None else (r.host,))
-                 for r in self.robots}
+        hosts = {r.robot_id: (() if r.local_root is not None else (r.host,)) for r in self.robots}
         return issue_credentials(self.security, self.swarm_id, hosts, echo)
 
     def agent_config(self, entry: RobotEntry, source: str = "inventory") -> AgentConfig:
@@ -226,17 +231,23 @@ class Inventory(StrictModel):
         try:
             config = parse_agent_config(self.agent_document(entry), source)
         except ConfigError as exc:
-            raise ConfigError(source, [f"robots[{entry.robot_id}].{p}" for p in exc.problems]
-                              ) from None
+            raise ConfigError(
+                source, [f"robots[{entry.robot_id}].{p}" for p in exc.problems]
+            ) from None
         if config.start.trigger == "flag":
-            raise ConfigError(source, [
-                f"robots[{entry.robot_id}].start.trigger: flag needs `swarm agent --go` typed "
-                "by the crew, which the service cannot give; use armed or mode"])
+            raise ConfigError(
+                source,
+                [
+                    f"robots[{entry.robot_id}].start.trigger: flag needs `swarm agent --go` typed "
+                    "by the crew, which the service cannot give; use armed or mode"
+                ],
+            )
         return config
 
 
-def parse_inventory(document: dict[str, Any], source: str = "inventory",
-                    base_dir: Path | None = None) -> Inventory:
+def parse_inventory(
+    document: dict[str, Any], source: str = "inventory", base_dir: Path | None = None
+) -> Inventory:
     """Validate the inventory and every robot's generated config; all problems at once.
 
     ``base_dir``: what a relative ``security.pki_dir`` is relative to (the inventory's
@@ -247,18 +258,25 @@ def parse_inventory(document: dict[str, Any], source: str = "inventory",
     except ValidationError as exc:
         raise ConfigError(source, format_validation_error(exc, document)) from None
     security = inventory.security
-    if isinstance(security, MtlsDeployment) and base_dir is not None \
-            and not security.pki_dir.is_absolute():
-        inventory = inventory.model_copy(update={"security": security.model_copy(
-            update={"pki_dir": base_dir / security.pki_dir})})
+    if (
+        isinstance(security, MtlsDeployment)
+        and base_dir is not None
+        and not security.pki_dir.is_absolute()
+    ):
+        inventory = inventory.model_copy(
+            update={
+                "security": security.model_copy(update={"pki_dir": base_dir / security.pki_dir})
+            }
+        )
     signing = inventory.autopilot_signing
     if isinstance(signing, PerRobotSigning) and base_dir is not None:
         key_dir = inventory.signing_key_dir
         assert key_dir is not None
         if not key_dir.is_absolute():
             key_dir = base_dir / key_dir
-        inventory = inventory.model_copy(update={"autopilot_signing": signing.model_copy(
-            update={"key_dir": key_dir})})
+        inventory = inventory.model_copy(
+            update={"autopilot_signing": signing.model_copy(update={"key_dir": key_dir})}
+        )
     problems: list[str] = []
     for entry in inventory.robots:
         try:
@@ -274,17 +292,21 @@ def load_inventory(path: Path | str) -> Inventory:
     return parse_inventory(load_yaml_mapping(path), str(path), Path(path).parent)
 
 
-def render_agent_config(inventory: Inventory, entry: RobotEntry, source: str,
-                        credentials: SwarmCredentials | None = None) -> str:
+def render_agent_config(
+    inventory: Inventory,
+    entry: RobotEntry,
+    source: str,
+    credentials: SwarmCredentials | None = None,
+) -> str:
     """The YAML written to <config_dir>/<robot>.yaml, with a header saying where it came from."""
-    header = (f"# {entry.robot_id}: generated by `swarm deploy render` from {source}.\n"
-              "# Edit the inventory and push again; changes made here are overwritten.\n")
-    return header + yaml.safe_dump(inventory.agent_document(entry, credentials),
-                                   sort_keys=False)
+    header = (
+        f"# {entry.robot_id}: generated by `swarm deploy render` from {source}.\n"
+        "# Edit the inventory and push again; changes made here are overwritten.\n"
+    )
+    return header + yaml.safe_dump(inventory.agent_document(entry, credentials), sort_keys=False)
 
 
-def render_all(inventory: Inventory, out_dir: Path, source: str,
-               echo: Any = None) -> list[Path]:
+def render_all(inventory: Inventory, out_dir: Path, source: str, echo: Any = None) -> list[Path]:
     """Write every robot's config to out_dir/<robot>.yaml (issuing credentials the swarm CA
     has not issued yet); returns the paths."""
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -105,21 +105,38 @@ class Target:
     def remote(self, what: str, command: Sequence[str], *, sudo: bool = True) -> Step:
         """A command run on the robot (root for the release script and systemctl)."""
         if self.local_root is not None:
-            return Step(what, ("sh", "-c", shlex.join(command)),
-                        (("SWARM_PREFIX", str(self.local_root)),))
+            return Step(
+                what, ("sh", "-c", shlex.join(command)), (("SWARM_PREFIX", str(self.local_root)),)
+            )
         ssh = self.inventory.ssh
         line = shlex.join((("sudo", "-n") if sudo else ()) + tuple(command))
         return Step(what, ("ssh", "-p", str(ssh.port), *ssh.options, self.destination, line))
 
-    def rsync(self, what: str, source_dir: Path, dest: PurePosixPath,
-              options: tuple[str, ...] = RSYNC_OPTIONS) -> Step:
+    def rsync(
+        self,
+        what: str,
+        source_dir: Path,
+        dest: PurePosixPath,
+        options: tuple[str, ...] = RSYNC_OPTIONS,
+    ) -> Step:
         source = str(source_dir).rstrip("/") + "/"
         if self.local_root is not None:
             return Step(what, ("rsync", *options, source, self.path(dest) + "/"))
         ssh = self.inventory.ssh
         shell = shlex.join(("ssh", "-p", str(ssh.port), *ssh.options))
-        return Step(what, ("rsync", *options, "-e", shell, "--rsync-path", "sudo -n rsync",
-                           source, f"{self.destination}:{dest}/"))
+        return Step(
+            what,
+            (
+                "rsync",
+                *options,
+                "-e",
+                shell,
+                "--rsync-path",
+                "sudo -n rsync",
+                source,
+                f"{self.destination}:{dest}/",
+            ),
+        )
 
 
 def _selected(inventory: Inventory, robot_ids: Sequence[str]) -> list[RobotEntry]:
@@ -129,10 +146,17 @@ def _selected(inventory: Inventory, robot_ids: Sequence[str]) -> list[RobotEntry
         raise DeployError(str(exc.args[0])) from None
 
 
-def stage_release(inventory: Inventory, entry: RobotEntry, wheel: Path, *,
-                  wheelhouse: Path | None, staging: Path, source: str,
-                  credentials: SwarmCredentials | None = None,
-                  signing_key: Path | None = None) -> Path:
+def stage_release(
+    inventory: Inventory,
+    entry: RobotEntry,
+    wheel: Path,
+    *,
+    wheelhouse: Path | None,
+    staging: Path,
+    source: str,
+    credentials: SwarmCredentials | None = None,
+    signing_key: Path | None = None,
+) -> Path:
     """Lay out what releases/<V>/ must contain for this robot in a local directory (and,
     with ``credentials`` or a MAVLink ``signing_key``, what its etc/pki/ must contain,
     beside it: <robot>-pki/)."""
@@ -142,7 +166,8 @@ def stage_release(inventory: Inventory, entry: RobotEntry, wheel: Path, *,
     if wheelhouse is not None:
         shutil.copytree(wheelhouse, robot_dir / "wheels", dirs_exist_ok=True)
     (robot_dir / "etc" / f"{entry.robot_id}.yaml").write_text(
-        render_agent_config(inventory, entry, source, credentials))
+        render_agent_config(inventory, entry, source, credentials)
+    )
     if credentials is not None:
         credentials.stage(entry.robot_id, pki_staging(staging, entry.robot_id))
     if signing_key is not None:
@@ -160,10 +185,18 @@ def pki_staging(staging: Path, robot_id: str) -> Path:
     return staging / f"{robot_id}-pki"
 
 
-def plan_push(inventory: Inventory, wheel: Path, staging: Path, *, source: str,
-              version: str | None = None, wheelhouse: Path | None = None,
-              robot_ids: Sequence[str] = (), restart: bool = False,
-              echo: Callable[[str], None] | None = None) -> list[RobotPlan]:
+def plan_push(
+    inventory: Inventory,
+    wheel: Path,
+    staging: Path,
+    *,
+    source: str,
+    version: str | None = None,
+    wheelhouse: Path | None = None,
+    robot_ids: Sequence[str] = (),
+    restart: bool = False,
+    echo: Callable[[str], None] | None = None,
+) -> list[RobotPlan]:
     """Stage every selected robot's release and build its steps (nothing is run here)."""
     version = checked_version(version or version_of(wheel))
     layout = inventory.layout
@@ -174,9 +207,16 @@ def plan_push(inventory: Inventory, wheel: Path, staging: Path, *, source: str,
     for entry in _selected(inventory, robot_ids):
         target = Target(inventory, entry)
         signing_key = None if signing_keys is None else signing_keys[entry.robot_id]
-        robot_dir = stage_release(inventory, entry, wheel, wheelhouse=wheelhouse,
-                                  staging=staging, source=source, credentials=credentials,
-                                  signing_key=signing_key)
+        robot_dir = stage_release(
+            inventory,
+            entry,
+            wheel,
+            wheelhouse=wheelhouse,
+            staging=staging,
+            source=source,
+            credentials=credentials,
+            signing_key=signing_key,
+        )
         install = ["sh", target.path(release / SCRIPT_NAME), "install", version, entry.robot_id]
         if target.local_root is not None:
             install.append("--no-systemd")
@@ -185,19 +225,32 @@ def plan_push(inventory: Inventory, wheel: Path, staging: Path, *, source: str,
             target.rsync("copy the release (wheel, config, script, unit)", robot_dir, release),
         ]
         if credentials is not None or signing_key is not None:
-            steps.append(target.rsync("copy its credentials (0600)",
-                                      pki_staging(staging, entry.robot_id),
-                                      release / "etc" / PKI_SUBDIR, RSYNC_PRIVATE_OPTIONS))
+            steps.append(
+                target.rsync(
+                    "copy its credentials (0600)",
+                    pki_staging(staging, entry.robot_id),
+                    release / "etc" / PKI_SUBDIR,
+                    RSYNC_PRIVATE_OPTIONS,
+                )
+            )
         steps.append(target.remote("install and make current", install))
         if restart and target.local_root is None:
-            steps.append(target.remote("restart the agent", [
-                "systemctl", "restart", unit_name(layout, entry.robot_id)]))
+            steps.append(
+                target.remote(
+                    "restart the agent", ["systemctl", "restart", unit_name(layout, entry.robot_id)]
+                )
+            )
         plans.append(RobotPlan(entry.robot_id, tuple(steps), robot_dir))
     return plans
 
 
-def plan_rollback(inventory: Inventory, *, to_version: str | None = None,
-                  robot_ids: Sequence[str] = (), restart: bool = False) -> list[RobotPlan]:
+def plan_rollback(
+    inventory: Inventory,
+    *,
+    to_version: str | None = None,
+    robot_ids: Sequence[str] = (),
+    restart: bool = False,
+) -> list[RobotPlan]:
     layout = inventory.layout
     plans = []
     for entry in _selected(inventory, robot_ids):
@@ -207,8 +260,11 @@ def plan_rollback(inventory: Inventory, *, to_version: str | None = None,
             command.append(checked_version(to_version))
         steps = [target.remote("flip current back", command)]
         if restart and target.local_root is None:
-            steps.append(target.remote("restart the agent", [
-                "systemctl", "restart", unit_name(layout, entry.robot_id)]))
+            steps.append(
+                target.remote(
+                    "restart the agent", ["systemctl", "restart", unit_name(layout, entry.robot_id)]
+                )
+            )
         plans.append(RobotPlan(entry.robot_id, tuple(steps)))
     return plans
 
@@ -227,12 +283,19 @@ Runner = Callable[[Step], subprocess.CompletedProcess[str]]
 def run_step(step: Step) -> subprocess.CompletedProcess[str]:
     env = {**os.environ, **dict(step.env)}
     # argv comes from plan_push/plan_rollback, built from a validated inventory (no shell).
-    return subprocess.run(step.argv, env=env, capture_output=True, text=True,  # noqa: S603
-                          check=False, timeout=900)
+    return subprocess.run(  # noqa: S603
+        step.argv,
+        env=env,
+        capture_output=True,
+        text=True,
+        check=False,
+        timeout=900,
+    )
 
 
-def execute(plans: Sequence[RobotPlan], echo: Callable[[str], None],
-            runner: Runner = run_step) -> PushReport:
+def execute(
+    plans: Sequence[RobotPlan], echo: Callable[[str], None], runner: Runner = run_step
+) -> PushReport:
     """Run each robot's steps in order; a failed step ends that robot, not the others."""
     report = PushReport()
     for plan in plans:

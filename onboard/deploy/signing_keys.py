@@ -51,8 +51,7 @@ def robot_key_path(key_dir: Path, robot_id: str) -> Path:
     return key_dir / f"{robot_id}.key"
 
 
-def ensure_robot_keys(key_dir: Path, robot_ids: list[str],
-                      echo: Any = None) -> dict[str, Path]:
+def ensure_robot_keys(key_dir: Path, robot_ids: list[str], echo: Any = None) -> dict[str, Path]:
     """Every robot's key file, making the missing ones; a damaged one is a ConfigError."""
     key_dir.mkdir(parents=True, exist_ok=True)
     key_dir.chmod(0o700)
@@ -63,8 +62,10 @@ def ensure_robot_keys(key_dir: Path, robot_ids: list[str],
         if not path.exists():
             write_private(path, (secrets.token_hex(SIGNING_KEY_BYTES) + "\n").encode("ascii"))
             if echo is not None:
-                echo(f"made the MAVLink signing key of {robot_id}: {path} (install it into the "
-                     "flight controller: swarm fc-check --install-signing-key on the robot)")
+                echo(
+                    f"made the MAVLink signing key of {robot_id}: {path} (install it into the "
+                    "flight controller: swarm fc-check --install-signing-key on the robot)"
+                )
         else:
             try:
                 signing_key_from_file(str(path))

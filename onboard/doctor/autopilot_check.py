@@ -61,9 +61,11 @@ class AutopilotCheckOptions:
 
 def _fix_for(error: MavlinkError, connection: str) -> str:
     if isinstance(error, HeartbeatTimeoutError | ConnectionOpenError):
-        return (f"check autopilot.connection ({connection}) and baud_rate, the cable, that the "
-                "flight controller is powered, and that nothing else holds the port "
-                "(stop the agent first: `sudo systemctl stop swarm-agent`)")
+        return (
+            f"check autopilot.connection ({connection}) and baud_rate, the cable, that the "
+            "flight controller is powered, and that nothing else holds the port "
+            "(stop the agent first: `sudo systemctl stop swarm-agent`)"
+        )
     if isinstance(error, ProfileMismatchError):
         return "set autopilot.profile to the firmware really fitted (or flash the right one)"
     if isinstance(error, SigningKeyError):
@@ -73,8 +75,11 @@ def _fix_for(error: MavlinkError, connection: str) -> str:
     return "see the message; `swarm fc-check` shows the link in detail"
 
 
-def check_autopilot(config: AgentConfig, options: AutopilotCheckOptions | None = None,
-                    sleep: Callable[[float], None] = time.sleep) -> list[CheckResult]:
+def check_autopilot(
+    config: AgentConfig,
+    options: AutopilotCheckOptions | None = None,
+    sleep: Callable[[float], None] = time.sleep,
+) -> list[CheckResult]:
     """The flight-controller and setpoint-path results, in that order."""
     options = options or AutopilotCheckOptions()
     # Arming is never part of a preflight check, whatever the config says for flight.
@@ -90,8 +95,10 @@ def check_autopilot(config: AgentConfig, options: AutopilotCheckOptions | None =
                 return [first, skipped(CHECK_SETPOINT, "--read-only: nothing commanded")]
             return [first, _setpoint_path(driver, options, sleep)]
     except MavlinkError as exc:
-        return [failed(CHECK_FC, str(exc), _fix_for(exc, connection)),
-                skipped(CHECK_SETPOINT, "no flight controller")]
+        return [
+            failed(CHECK_FC, str(exc), _fix_for(exc, connection)),
+            skipped(CHECK_SETPOINT, "no flight controller"),
+        ]
 
 
 def _flight_control(driver: MavlinkDriver, config: AgentConfig) -> CheckResult:
@@ -102,8 +109,9 @@ def _flight_control(driver: MavlinkDriver, config: AgentConfig) -> CheckResult:
             problems = fc_check_report(driver, config.autopilot)
             if profile.velocity_command is VelocityCommand.RC_CHANNELS_OVERRIDE:
                 # As fc-check does: the Blimp ignores every override unless these agree.
-                bridge = bridge_from_vehicle(driver.read_parameter, config.autopilot.system_id,
-                                             config.autopilot.blimp, _LOG)
+                bridge = bridge_from_vehicle(
+                    driver.read_parameter, config.autopilot.system_id, config.autopilot.blimp, _LOG
+                )
                 click.echo(f"blimp bridge: {bridge}")  # captured into the details
         except MavlinkError as exc:
             problems = [str(exc)]
@@ -115,9 +123,13 @@ def _flight_control(driver: MavlinkDriver, config: AgentConfig) -> CheckResult:
         custom = None if heartbeat is None else heartbeat.custom_mode
         problems.append(f"heartbeat custom_mode {custom} is not a {profile.name} mode")
     if problems:
-        return failed(CHECK_FC, "; ".join(problems),
-                      "fix the flight controller's settings named above (`swarm fc-check` "
-                      "repeats this report)", details)
+        return failed(
+            CHECK_FC,
+            "; ".join(problems),
+            "fix the flight controller's settings named above (`swarm fc-check` "
+            "repeats this report)",
+            details,
+        )
     assert heartbeat is not None
     return passed(
         CHECK_FC,
@@ -128,18 +140,25 @@ def _flight_control(driver: MavlinkDriver, config: AgentConfig) -> CheckResult:
 
 
 def _complaints(driver: MavlinkDriver, since_s: float) -> list[str]:
-    return [t.log_line() for t in driver.status_texts()
-            if t.received_s >= since_s and t.severity <= MAV_SEVERITY_WARNING]
+    return [
+        t.log_line()
+        for t in driver.status_texts()
+        if t.received_s >= since_s and t.severity <= MAV_SEVERITY_WARNING
+    ]
 
 
-def _setpoint_path(driver: MavlinkDriver, options: AutopilotCheckOptions,
-                   sleep: Callable[[float], None]) -> CheckResult:
+def _setpoint_path(
+    driver: MavlinkDriver, options: AutopilotCheckOptions, sleep: Callable[[float], None]
+) -> CheckResult:
     heartbeat = driver.telemetry.heartbeat
     if heartbeat is None:
         return skipped(CHECK_SETPOINT, "no heartbeat")
     if heartbeat.armed:
-        return warned(CHECK_SETPOINT, "the vehicle is ARMED: the doctor commands only a "
-                      "disarmed vehicle", "disarm and run `swarm doctor` again")
+        return warned(
+            CHECK_SETPOINT,
+            "the vehicle is ARMED: the doctor commands only a disarmed vehicle",
+            "disarm and run `swarm doctor` again",
+        )
     found_mode = heartbeat.mode_name
     profile = driver.profile
     started_s = time.monotonic()
@@ -154,26 +173,37 @@ def _setpoint_path(driver: MavlinkDriver, options: AutopilotCheckOptions,
         in_control = in_control and driver.in_control
         sent = driver.health().sent_setpoints - sent_before
     except CommandRefusedError as exc:
-        return failed(CHECK_SETPOINT, f"{profile.velocity_mode} refused: {exc}",
-                      "fix what the autopilot says (pre-arm text, EKF origin, mode allowed)")
+        return failed(
+            CHECK_SETPOINT,
+            f"{profile.velocity_mode} refused: {exc}",
+            "fix what the autopilot says (pre-arm text, EKF origin, mode allowed)",
+        )
     except MavlinkError as exc:
         return failed(CHECK_SETPOINT, str(exc), _fix_for(exc, driver.config.connection))
     finally:
         restored = _hand_back(driver, found_mode)
-    summary = (f"{profile.velocity_mode} entered disarmed, {sent} zero setpoints streamed "
-               f"via {profile.velocity_command.name}; {restored}")
+    summary = (
+        f"{profile.velocity_mode} entered disarmed, {sent} zero setpoints streamed "
+        f"via {profile.velocity_command.name}; {restored}"
+    )
     return _stream_verdict(summary, _complaints(driver, started_s), in_control and sent > 0)
 
 
 def _stream_verdict(summary: str, complaints: list[str], stayed: bool) -> CheckResult:
     if complaints:
-        return failed(CHECK_SETPOINT, summary + "; the autopilot complained",
-                      "read the STATUSTEXT above: the setpoint message is not what this "
-                      "firmware takes", complaints)
+        return failed(
+            CHECK_SETPOINT,
+            summary + "; the autopilot complained",
+            "read the STATUSTEXT above: the setpoint message is not what this firmware takes",
+            complaints,
+        )
     if not stayed:
-        return failed(CHECK_SETPOINT, summary + "; the vehicle did not stay in the mode",
-                      "the vehicle left the velocity mode while streaming: check its "
-                      "guided/offboard timeout parameters")
+        return failed(
+            CHECK_SETPOINT,
+            summary + "; the vehicle did not stay in the mode",
+            "the vehicle left the velocity mode while streaming: check its "
+            "guided/offboard timeout parameters",
+        )
     return passed(CHECK_SETPOINT, summary)
 
 

@@ -30,8 +30,9 @@ def check_config(path: Path, overrides: list[str]) -> tuple[CheckResult, AgentCo
         ), None
     problems = consistency_problems(config)
     if problems:
-        return failed(CHECK, f"{path} loads but is inconsistent", "correct the key(s) named",
-                      problems), config
+        return failed(
+            CHECK, f"{path} loads but is inconsistent", "correct the key(s) named", problems
+        ), config
     profile = config.autopilot.autopilot_profile
     return passed(
         CHECK,

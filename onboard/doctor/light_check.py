@@ -55,8 +55,9 @@ class _Collected:
     errors: int = 0
 
 
-def _collect(read: Callable[[], LightSample], probe: LightProbe,
-             options: LightCheckOptions) -> _Collected:
+def _collect(
+    read: Callable[[], LightSample], probe: LightProbe, options: LightCheckOptions
+) -> _Collected:
     collected = _Collected()
     deadline = probe.clock() + options.timeout_s
     last_timestamp = -math.inf
@@ -74,8 +75,9 @@ def _collect(read: Callable[[], LightSample], probe: LightProbe,
     return collected
 
 
-def check_light_sensor(config: AgentConfig, probe: LightProbe | None = None,
-                       options: LightCheckOptions | None = None) -> CheckResult:
+def check_light_sensor(
+    config: AgentConfig, probe: LightProbe | None = None, options: LightCheckOptions | None = None
+) -> CheckResult:
     probe = probe or LightProbe()
     options = options or LightCheckOptions()
     sensor_config = config.light_sensor
@@ -88,7 +90,8 @@ def check_light_sensor(config: AgentConfig, probe: LightProbe | None = None,
             collected = _collect(sensor.sample, probe, options)
     except LightSensorError as exc:
         return failed(
-            CHECK, f"{where}: {exc}",
+            CHECK,
+            f"{where}: {exc}",
             "check the wiring (SDA, SCL, 3.3 V, GND), `i2cdetect -y "
             f"{sensor_config.bus}` shows 0x{sensor_config.address:02x}, and light_sensor.kind / "
             "address match the chip fitted",
@@ -96,17 +99,25 @@ def check_light_sensor(config: AgentConfig, probe: LightProbe | None = None,
     return _judge(where, collected, config, options)
 
 
-def _judge(where: str, collected: _Collected, config: AgentConfig,
-           options: LightCheckOptions) -> CheckResult:
+def _judge(
+    where: str, collected: _Collected, config: AgentConfig, options: LightCheckOptions
+) -> CheckResult:
     fresh = collected.fresh
-    counts = {status: sum(1 for s in fresh if s.status == status)
-              for status in ("ok", "dark", "saturated")}
-    tally = (f"{len(fresh)} samples: {counts['ok']} ok, {counts['dark']} dark, "
-             f"{counts['saturated']} saturated; {collected.errors} bus errors")
+    counts = {
+        status: sum(1 for s in fresh if s.status == status)
+        for status in ("ok", "dark", "saturated")
+    }
+    tally = (
+        f"{len(fresh)} samples: {counts['ok']} ok, {counts['dark']} dark, "
+        f"{counts['saturated']} saturated; {collected.errors} bus errors"
+    )
     if not fresh:
-        return failed(CHECK, f"{where}: no sample in {options.timeout_s:g} s ({tally})",
-                      "the chip answered at setup but not since: check for a loose wire or "
-                      "a second program using the bus")
+        return failed(
+            CHECK,
+            f"{where}: no sample in {options.timeout_s:g} s ({tally})",
+            "the chip answered at setup but not since: check for a loose wire or "
+            "a second program using the bus",
+        )
     if counts["ok"] == 0:
         return _unusable(where, tally, saturated=counts["saturated"] >= counts["dark"])
     values = [s.lux for s in fresh if s.status == "ok"]
@@ -114,25 +125,41 @@ def _judge(where: str, collected: _Collected, config: AgentConfig,
     spread = statistics.pstdev(values) / mean_lux if len(values) > 1 else 0.0
     summary = f"{where}: {mean_lux:.4g} lx, noise σ/μ {100 * spread:.2g} % ({tally})"
     if spread > options.max_relative_noise:
-        return warned(CHECK, summary,
-                      "the reading jumps: hold the robot still under steady light; a "
-                      "flickering lamp or a loose wire looks like this")
+        return warned(
+            CHECK,
+            summary,
+            "the reading jumps: hold the robot still under steady light; a "
+            "flickering lamp or a loose wire looks like this",
+        )
     configured = getattr(config.controller.filter, "relative_noise", None)
     if configured and spread > CALIBRATION_MISMATCH_FACTOR * configured and len(values) > 2:
-        return warned(CHECK, summary,
-                      f"controller.filter.relative_noise is {configured:g}: recalibrate "
-                      "this sensor with `swarm calibrate --config ...`")
+        return warned(
+            CHECK,
+            summary,
+            f"controller.filter.relative_noise is {configured:g}: recalibrate "
+            "this sensor with `swarm calibrate --config ...`",
+        )
     if counts["ok"] < len(fresh) or collected.errors:
-        return warned(CHECK, summary, "some samples were not usable: check the light level "
-                      "where the robot stands and the wiring")
+        return warned(
+            CHECK,
+            summary,
+            "some samples were not usable: check the light level "
+            "where the robot stands and the wiring",
+        )
     return passed(CHECK, summary)
 
 
 def _unusable(where: str, tally: str, *, saturated: bool) -> CheckResult:
     if saturated:
-        return failed(CHECK, f"{where}: only saturated readings ({tally})",
-                      "the light is above the sensor's range: move the lamp, or lower "
-                      "the gain / integration time (or set auto_range: true)")
-    return failed(CHECK, f"{where}: only dark readings ({tally})",
-                  "uncover the sensor window and switch the lamp on; if it stays dark, "
-                  "check light_sensor.dark_lux (rerun `swarm calibrate`)")
+        return failed(
+            CHECK,
+            f"{where}: only saturated readings ({tally})",
+            "the light is above the sensor's range: move the lamp, or lower "
+            "the gain / integration time (or set auto_range: true)",
+        )
+    return failed(
+        CHECK,
+        f"{where}: only dark readings ({tally})",
+        "uncover the sensor window and switch the lamp on; if it stays dark, "
+        "check light_sensor.dark_lux (rerun `swarm calibrate`)",
+    )

@@ -75,8 +75,11 @@ class _Heard:
             return {robot: list(values) for robot, values in self.offsets_s.items()}
 
 
-def check_network(config: AgentConfig, options: NetworkCheckOptions | None = None,
-                  wall_clock: Callable[[], float] = time.time) -> list[CheckResult]:
+def check_network(
+    config: AgentConfig,
+    options: NetworkCheckOptions | None = None,
+    wall_clock: Callable[[], float] = time.time,
+) -> list[CheckResult]:
     """The zenoh_robots, ground_station and clocks results, in that order."""
     import zenoh
 
@@ -107,14 +110,16 @@ def check_network(config: AgentConfig, options: NetworkCheckOptions | None = Non
             return
         with heard.lock:
             heard.offsets_s.setdefault(message.robot_id, []).append(
-                received_wall_s - message.wall_time_s)
+                received_wall_s - message.wall_time_s
+            )
 
     expected = set(options.expected_robots) - {own_id}
     try:
         with open_session(config.zenoh) as session:
             subscribers = [
                 session.liveliness().declare_subscriber(
-                    all_liveliness_key(swarm_id), on_liveliness, history=True),
+                    all_liveliness_key(swarm_id), on_liveliness, history=True
+                ),
                 session.declare_subscriber(all_poses_key(swarm_id), on_pose),
             ]
             probe = declare_publisher(session, event_key(swarm_id, own_id), MONITORING_DELIVERY)
@@ -125,10 +130,15 @@ def check_network(config: AgentConfig, options: NetworkCheckOptions | None = Non
                 for subscriber in subscribers:
                     subscriber.undeclare()
     except (ZenohLinkError, zenoh.ZError) as exc:
-        fix = ("check zenoh.session: the router or peers named there must be reachable from "
-               "this robot (ping them), and the port must be free")
-        return [failed(CHECK_ROBOTS, f"Zenoh session did not open: {exc}", fix),
-                skipped(CHECK_GCS, "no Zenoh session"), skipped(CHECK_CLOCKS, "no Zenoh session")]
+        fix = (
+            "check zenoh.session: the router or peers named there must be reachable from "
+            "this robot (ping them), and the port must be free"
+        )
+        return [
+            failed(CHECK_ROBOTS, f"Zenoh session did not open: {exc}", fix),
+            skipped(CHECK_GCS, "no Zenoh session"),
+            skipped(CHECK_CLOCKS, "no Zenoh session"),
+        ]
     with heard.lock:
         others = heard.alive - {own_id}
     return [
@@ -138,8 +148,9 @@ def check_network(config: AgentConfig, options: NetworkCheckOptions | None = Non
     ]
 
 
-def _listen(heard: _Heard, probe: Any, expected: set[str], own_id: str,
-            options: NetworkCheckOptions) -> bool:
+def _listen(
+    heard: _Heard, probe: Any, expected: set[str], own_id: str, options: NetworkCheckOptions
+) -> bool:
     """Wait until the robots, the ground station and enough poses are in, or the timeout.
 
     probe: the zenoh.Publisher on our event key, whose matching status reveals the station.
@@ -150,8 +161,9 @@ def _listen(heard: _Heard, probe: Any, expected: set[str], own_id: str,
         gcs_seen = gcs_seen or bool(probe.matching_status.matching)
         with heard.lock:
             others = heard.alive - {own_id}
-            enough_poses = all(len(heard.offsets_s.get(r, ())) >= MIN_POSES_FOR_CLOCK
-                               for r in others)
+            enough_poses = all(
+                len(heard.offsets_s.get(r, ())) >= MIN_POSES_FOR_CLOCK for r in others
+            )
         robots_in = expected <= others if expected else bool(others)
         if robots_in and enough_poses and (gcs_seen or not options.require_ground_station):
             break
@@ -159,46 +171,64 @@ def _listen(heard: _Heard, probe: Any, expected: set[str], own_id: str,
     return gcs_seen
 
 
-def _robots_result(others: set[str], expected: set[str], swarm_id: str,
-                   options: NetworkCheckOptions) -> CheckResult:
+def _robots_result(
+    others: set[str], expected: set[str], swarm_id: str, options: NetworkCheckOptions
+) -> CheckResult:
     seen = ", ".join(sorted(others)) or "none"
-    fix = (f"start the other robots' agents; check that they use zenoh.swarm_id {swarm_id!r} "
-           "and that their zenoh.session endpoints reach this robot")
+    fix = (
+        f"start the other robots' agents; check that they use zenoh.swarm_id {swarm_id!r} "
+        "and that their zenoh.session endpoints reach this robot"
+    )
     if expected:
         missing = sorted(expected - others)
         if missing:
-            return failed(CHECK_ROBOTS, f"missing {', '.join(missing)} after "
-                          f"{options.timeout_s:g} s (seen: {seen})", fix)
+            return failed(
+                CHECK_ROBOTS,
+                f"missing {', '.join(missing)} after {options.timeout_s:g} s (seen: {seen})",
+                fix,
+            )
         return passed(CHECK_ROBOTS, f"all {len(expected)} expected robots alive: {seen}")
     if not others:
-        return failed(CHECK_ROBOTS, f"no other robot's liveliness token in "
-                      f"{options.timeout_s:g} s on swarm {swarm_id!r}", fix)
+        return failed(
+            CHECK_ROBOTS,
+            f"no other robot's liveliness token in {options.timeout_s:g} s on swarm {swarm_id!r}",
+            fix,
+        )
     return passed(CHECK_ROBOTS, f"alive on swarm {swarm_id!r}: {seen}")
 
 
 def _gcs_result(seen: bool, swarm_id: str, options: NetworkCheckOptions) -> CheckResult:
     if seen:
-        return passed(CHECK_GCS, f"a monitoring subscriber (ground station) listens on swarm "
-                      f"{swarm_id!r}")
+        return passed(
+            CHECK_GCS, f"a monitoring subscriber (ground station) listens on swarm {swarm_id!r}"
+        )
     summary = f"no ground station subscribed on swarm {swarm_id!r} in {options.timeout_s:g} s"
-    fix = (f"start `swarm gcs` with the same swarm id ({swarm_id!r}) where it can reach this "
-           "robot's Zenoh network; nothing records this robot's telemetry until then")
+    fix = (
+        f"start `swarm gcs` with the same swarm id ({swarm_id!r}) where it can reach this "
+        "robot's Zenoh network; nothing records this robot's telemetry until then"
+    )
     if options.require_ground_station:
         return failed(CHECK_GCS, summary, fix)
     return warned(CHECK_GCS, summary, fix)
 
 
-def _clock_result(offsets: dict[str, list[float]], alive: Iterable[str],
-                  options: NetworkCheckOptions) -> CheckResult:
+def _clock_result(
+    offsets: dict[str, list[float]], alive: Iterable[str], options: NetworkCheckOptions
+) -> CheckResult:
     tolerance_ms = 1000 * options.clock_tolerance_s
-    method = (f"d_min = min(local time.time() at receipt - pose wall_time_s); "
-              f"|d_min| <= {tolerance_ms:g} ms")
+    method = (
+        f"d_min = min(local time.time() at receipt - pose wall_time_s); "
+        f"|d_min| <= {tolerance_ms:g} ms"
+    )
     heard = {robot: values for robot, values in offsets.items() if values}
     silent = sorted(set(alive) - set(heard))
     if not heard:
-        return warned(CHECK_CLOCKS, "no pose from any other robot: clocks not compared",
-                      "start the other agents (they publish poses once their flight "
-                      "controller gives a position); meanwhile check `chronyc tracking`")
+        return warned(
+            CHECK_CLOCKS,
+            "no pose from any other robot: clocks not compared",
+            "start the other agents (they publish poses once their flight "
+            "controller gives a position); meanwhile check `chronyc tracking`",
+        )
     details = [method]
     off = []
     for robot, values in sorted(heard.items()):
@@ -208,9 +238,11 @@ def _clock_result(offsets: dict[str, list[float]], alive: Iterable[str],
             off.append(f"{robot} {d_min_ms:+.0f} ms")
     details += [f"{robot}: alive but no pose heard" for robot in silent]
     if off:
-        return failed(CHECK_CLOCKS, f"clocks disagree beyond {tolerance_ms:g} ms: "
-                      f"{', '.join(off)}",
-                      "synchronise every robot to the same NTP server (chrony: `chronyc "
-                      "sources`, `timedatectl` shows 'System clock synchronized: yes')",
-                      details)
+        return failed(
+            CHECK_CLOCKS,
+            f"clocks disagree beyond {tolerance_ms:g} ms: {', '.join(off)}",
+            "synchronise every robot to the same NTP server (chrony: `chronyc "
+            "sources`, `timedatectl` shows 'System clock synchronized: yes')",
+            details,
+        )
     return passed(CHECK_CLOCKS, f"{len(heard)} robot(s) within {tolerance_ms:g} ms", details)

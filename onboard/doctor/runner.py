@@ -35,8 +35,16 @@ from onboard.doctor.safety_check import check_safety
 from onboard.doctor.storage_check import CHECK as CHECK_BLACKBOX
 from onboard.doctor.storage_check import check_blackbox
 
-CHECKS = (CHECK_SAFETY, CHECK_LIGHT, CHECK_BLACKBOX, CHECK_FC, CHECK_SETPOINT, CHECK_ROBOTS,
-          CHECK_GCS, CHECK_CLOCKS)
+CHECKS = (
+    CHECK_SAFETY,
+    CHECK_LIGHT,
+    CHECK_BLACKBOX,
+    CHECK_FC,
+    CHECK_SETPOINT,
+    CHECK_ROBOTS,
+    CHECK_GCS,
+    CHECK_CLOCKS,
+)
 """Every check after ``config``, by name (the names ``--skip`` takes)."""
 GROUPS = {
     CHECK_SAFETY: (CHECK_SAFETY,),
@@ -63,8 +71,13 @@ def _guarded(names: tuple[str, ...], run: Callable[[], list[CheckResult]]) -> li
     try:
         return run()
     except Exception as exc:  # a bug in one check must not hide the others
-        return [failed(names[0], f"the check itself crashed: {type(exc).__name__}: {exc}",
-                       "report this with the output of `swarm doctor --log-level DEBUG`")]
+        return [
+            failed(
+                names[0],
+                f"the check itself crashed: {type(exc).__name__}: {exc}",
+                "report this with the output of `swarm doctor --log-level DEBUG`",
+            )
+        ]
 
 
 def run_doctor(config_path: Path, options: DoctorOptions | None = None) -> list[CheckResult]:
@@ -84,8 +97,9 @@ def run_doctor(config_path: Path, options: DoctorOptions | None = None) -> list[
     return results
 
 
-def _run_group(head: str, names: tuple[str, ...], config: AgentConfig,
-               options: DoctorOptions) -> list[CheckResult]:
+def _run_group(
+    head: str, names: tuple[str, ...], config: AgentConfig, options: DoctorOptions
+) -> list[CheckResult]:
     wanted = [name for name in names if name not in options.skip]
     if not wanted:
         return [skipped(name, "--skip") for name in names]

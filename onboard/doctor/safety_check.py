@@ -18,9 +18,12 @@ CHECK = "safety_filter"
 def check_safety(config: AgentConfig) -> CheckResult:
     safety = config.safety
     if not safety.filter:
-        return warned(CHECK, "safety filter off (safety.filter: false): nothing keeps this "
-                      "robot apart from the others or inside the room",
-                      "remove safety.filter: false (it is for measuring, not for flying)")
+        return warned(
+            CHECK,
+            "safety filter off (safety.filter: false): nothing keeps this "
+            "robot apart from the others or inside the room",
+            "remove safety.filter: false (it is for measuring, not for flying)",
+        )
     missing: list[str] = []
     if safety.min_separation_m is None:
         missing.append("no safety.min_separation_m: it keeps no distance from other robots")
@@ -28,12 +31,21 @@ def check_safety(config: AgentConfig) -> CheckResult:
         missing.append("no arena: it has no fence to keep the robot inside")
     lag = safety.response_time_s
     if config.vehicle_kind == "blimp" and not lag:
-        missing.append("a blimp without safety.response_time_s: the barriers assume it stops "
-                       "at once (a blimp's velocity loop takes about 1.5 s)")
+        missing.append(
+            "a blimp without safety.response_time_s: the barriers assume it stops "
+            "at once (a blimp's velocity loop takes about 1.5 s)"
+        )
     if missing:
-        return warned(CHECK, "the safety filter runs with gaps", "set the keys named "
-                      "(docs/safety.md; `swarm deploy render` writes them from the inventory)",
-                      missing)
+        return warned(
+            CHECK,
+            "the safety filter runs with gaps",
+            "set the keys named "
+            "(docs/safety.md; `swarm deploy render` writes them from the inventory)",
+            missing,
+        )
     keep = safety.min_separation_m + safety.separation_buffer_m  # type: ignore[operator]
-    return passed(CHECK, f"keeps {keep:g} m from every robot, {safety.fence_margin_m:g} m "
-                  f"inside the arena, {safety.breach_action} on a breach")
+    return passed(
+        CHECK,
+        f"keeps {keep:g} m from every robot, {safety.fence_margin_m:g} m "
+        f"inside the arena, {safety.breach_action} on a breach",
+    )

@@ -29,8 +29,10 @@ MB = 1024 * 1024
 
 def check_blackbox(config: AgentConfig, min_free_mb: float = 512.0) -> CheckResult:
     directory = Path(config.blackbox.directory)
-    fix = (f"create it and give it to the agent's user (`sudo install -d -o swarm "
-           f"{directory}`), or set blackbox.directory to a writable path")
+    fix = (
+        f"create it and give it to the agent's user (`sudo install -d -o swarm "
+        f"{directory}`), or set blackbox.directory to a writable path"
+    )
     if directory.is_dir():
         try:
             handle, probe = tempfile.mkstemp(dir=directory, prefix=".doctor-probe-")
@@ -46,19 +48,26 @@ def check_blackbox(config: AgentConfig, min_free_mb: float = 512.0) -> CheckResu
     else:
         parent = nearest_existing(directory)
         if not parent.is_dir():
-            return failed(CHECK, f"{directory} cannot be created: {parent} is not a "
-                          "directory", fix)
+            return failed(CHECK, f"{directory} cannot be created: {parent} is not a directory", fix)
         if not os.access(parent, os.W_OK | os.X_OK):
-            return failed(CHECK, f"{directory} does not exist, and this user cannot create "
-                          f"it in {parent} (not writable)", fix)
+            return failed(
+                CHECK,
+                f"{directory} does not exist, and this user cannot create "
+                f"it in {parent} (not writable)",
+                fix,
+            )
         found = f"{directory}: does not exist yet; the agent can create it in {parent}"
         disk = parent
     free_mb = shutil.disk_usage(disk).free / MB
     needed_mb = max(min_free_mb, config.blackbox.max_file_mb)
     summary = f"{found}, {free_mb:,.0f} MB free (need {needed_mb:,.0f} MB)"
     if free_mb < needed_mb:
-        return failed(CHECK, summary, "free space on that disk (copy old black boxes off "
-                      "with rsync, then delete them) or lower --min-free-mb")
+        return failed(
+            CHECK,
+            summary,
+            "free space on that disk (copy old black boxes off "
+            "with rsync, then delete them) or lower --min-free-mb",
+        )
     return passed(CHECK, summary)
 
 

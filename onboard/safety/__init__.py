@@ -15,8 +15,16 @@ from typing import TYPE_CHECKING, Any
 from onboard.safety.params import BREACH_ACTIONS, BreachAction, SafetyParams
 
 _FILTER_NAMES = (
-    "FENCE_ACTIVE", "FENCE_BREACH", "INFEASIBLE", "MAX_CONSTRAINTS", "SAFETY_FLAG_NAMES",
-    "SEPARATION_ACTIVE", "TOO_CLOSE", "SafetyFilter", "SafetyOutput", "near_offsets",
+    "FENCE_ACTIVE",
+    "FENCE_BREACH",
+    "INFEASIBLE",
+    "MAX_CONSTRAINTS",
+    "SAFETY_FLAG_NAMES",
+    "SEPARATION_ACTIVE",
+    "TOO_CLOSE",
+    "SafetyFilter",
+    "SafetyOutput",
+    "near_offsets",
     "safety_flag_names",
 )
 

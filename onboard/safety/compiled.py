@@ -61,7 +61,13 @@ _BX, _BY, _BCOST, _LX, _LY, _LWORST, _LCOST = range(7)
 
 @njit(cache=True, error_model="numpy")
 def _consider(  # noqa: PLR0917
-    x: float, y: float, u0x: float, u0y: float, a: FloatArray, b: FloatArray, m: int,
+    x: float,
+    y: float,
+    u0x: float,
+    u0y: float,
+    a: FloatArray,
+    b: FloatArray,
+    m: int,
     state: FloatArray,
 ) -> None:
     """Keep candidate (x, y) in ``state`` if it is the best feasible or least violating."""
@@ -96,8 +102,16 @@ def solve_qp_2d(
         for j in range(k + 1, m):
             det = a[k, 0] * a[j, 1] - a[k, 1] * a[j, 0]
             if abs(det) >= 1e-12:  # parallel lines meet nowhere (or everywhere)
-                _consider((b[k] * a[j, 1] - a[k, 1] * b[j]) / det,
-                          (a[k, 0] * b[j] - b[k] * a[j, 0]) / det, u0x, u0y, a, b, m, state)
+                _consider(
+                    (b[k] * a[j, 1] - a[k, 1] * b[j]) / det,
+                    (a[k, 0] * b[j] - b[k] * a[j, 0]) / det,
+                    u0x,
+                    u0y,
+                    a,
+                    b,
+                    m,
+                    state,
+                )
     if state[_BCOST] < math.inf:
         return state[_BX], state[_BY], True
     return state[_LX], state[_LY], False
@@ -127,8 +141,16 @@ def _nearest_on_edge(px: float, py: float, edges: FloatArray, e: int) -> tuple[f
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _keep(a: FloatArray, b: FloatArray, kind: NDArray[np.int64], m: int,  # noqa: PLR0917
-          ax: float, ay: float, bk: float, which: int) -> int:
+def _keep(  # noqa: PLR0917
+    a: FloatArray,
+    b: FloatArray,
+    kind: NDArray[np.int64],
+    m: int,
+    ax: float,
+    ay: float,
+    bk: float,
+    which: int,
+) -> int:
     """Add a constraint, keeping the MAX_CONSTRAINTS with the smallest b (the most binding)."""
     if m < MAX_CONSTRAINTS:
         a[m, 0], a[m, 1], b[m], kind[m] = ax, ay, bk, which
@@ -152,10 +174,22 @@ def bands_apart(low_i: float, high_i: float, low_j: float, high_j: float) -> boo
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _separation_constraints(  # noqa: PLR0917
-    offsets: FloatArray, others_v: FloatArray, valid: BoolArray, i: int,
-    min_separation_m: float, rate: float, bound: float, a: FloatArray, b: FloatArray,
-    kind: NDArray[np.int64], vx: float, vy: float, response_time_s: float,
-    too_close_m: float, band: FloatArray, others_band: FloatArray,
+    offsets: FloatArray,
+    others_v: FloatArray,
+    valid: BoolArray,
+    i: int,
+    min_separation_m: float,
+    rate: float,
+    bound: float,
+    a: FloatArray,
+    b: FloatArray,
+    kind: NDArray[np.int64],
+    vx: float,
+    vy: float,
+    response_time_s: float,
+    too_close_m: float,
+    band: FloatArray,
+    others_band: FloatArray,
 ) -> tuple[int, int, float]:
     """One constraint per neighbour j (docs/safety.md, separation):
 
@@ -200,8 +234,17 @@ def _separation_constraints(  # noqa: PLR0917
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _fence_constraints(  # noqa: PLR0917
-    px: float, py: float, edges: FloatArray, margin_m: float, rate: float, bound: float,
-    a: FloatArray, b: FloatArray, kind: NDArray[np.int64], m: int, drift_x: float,
+    px: float,
+    py: float,
+    edges: FloatArray,
+    margin_m: float,
+    rate: float,
+    bound: float,
+    a: FloatArray,
+    b: FloatArray,
+    kind: NDArray[np.int64],
+    m: int,
+    drift_x: float,
     drift_y: float,
 ) -> tuple[int, float, float, float]:
     """h_e = |c_e − r| − margin − T max(0, ĉ_e·v) for each edge e (c_e its point nearest to
@@ -226,12 +269,27 @@ def _fence_constraints(  # noqa: PLR0917
 
 @njit(cache=True, error_model="numpy")
 def safe_velocity_of(  # noqa: PLR0917
-    u0x: float, u0y: float, px: float, py: float, vx: float, vy: float,
-    offsets: FloatArray, others_v: FloatArray, valid: BoolArray, i: int,
-    edges: FloatArray, min_separation_m: float, fence_margin_m: float,
-    barrier_rate_hz: float, speed_bound_mps: float, breach_action: int,
-    return_speed_mps: float, response_time_s: float, too_close_m: float,
-    band: FloatArray, others_band: FloatArray,
+    u0x: float,
+    u0y: float,
+    px: float,
+    py: float,
+    vx: float,
+    vy: float,
+    offsets: FloatArray,
+    others_v: FloatArray,
+    valid: BoolArray,
+    i: int,
+    edges: FloatArray,
+    min_separation_m: float,
+    fence_margin_m: float,
+    barrier_rate_hz: float,
+    speed_bound_mps: float,
+    breach_action: int,
+    return_speed_mps: float,
+    response_time_s: float,
+    too_close_m: float,
+    band: FloatArray,
+    others_band: FloatArray,
 ) -> tuple[float, float, int, float, float]:
     """(u_x, u_y, flags, nearest neighbour [m], fence clearance [m]) for agent i.
 
@@ -247,27 +305,69 @@ def safe_velocity_of(  # noqa: PLR0917
     """
     a, b, kind = _scratch()
     return _safe_velocity(
-        u0x, u0y, px, py, vx, vy, offsets, others_v, valid, i, edges, min_separation_m,
-        fence_margin_m, barrier_rate_hz, speed_bound_mps, breach_action, return_speed_mps,
-        response_time_s, too_close_m, band, others_band, a, b, kind)
+        u0x,
+        u0y,
+        px,
+        py,
+        vx,
+        vy,
+        offsets,
+        others_v,
+        valid,
+        i,
+        edges,
+        min_separation_m,
+        fence_margin_m,
+        barrier_rate_hz,
+        speed_bound_mps,
+        breach_action,
+        return_speed_mps,
+        response_time_s,
+        too_close_m,
+        band,
+        others_band,
+        a,
+        b,
+        kind,
+    )
 
 
 @njit(cache=True, error_model="numpy")
 def _scratch() -> tuple[FloatArray, FloatArray, NDArray[np.int64]]:
     """The constraint rows (a, b, kind) of one solve; reused across agents of a step, since
     an allocation costs more than a fence-only solve."""
-    return (np.empty((MAX_CONSTRAINTS, 2)), np.empty(MAX_CONSTRAINTS),
-            np.empty(MAX_CONSTRAINTS, dtype=np.int64))
+    return (
+        np.empty((MAX_CONSTRAINTS, 2)),
+        np.empty(MAX_CONSTRAINTS),
+        np.empty(MAX_CONSTRAINTS, dtype=np.int64),
+    )
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _safe_velocity(  # noqa: PLR0917
-    u0x: float, u0y: float, px: float, py: float, vx: float, vy: float,
-    offsets: FloatArray, others_v: FloatArray, valid: BoolArray, i: int,
-    edges: FloatArray, min_separation_m: float, fence_margin_m: float,
-    barrier_rate_hz: float, speed_bound_mps: float, breach_action: int,
-    return_speed_mps: float, response_time_s: float, too_close_m: float,
-    band: FloatArray, others_band: FloatArray, a: FloatArray, b: FloatArray,
+    u0x: float,
+    u0y: float,
+    px: float,
+    py: float,
+    vx: float,
+    vy: float,
+    offsets: FloatArray,
+    others_v: FloatArray,
+    valid: BoolArray,
+    i: int,
+    edges: FloatArray,
+    min_separation_m: float,
+    fence_margin_m: float,
+    barrier_rate_hz: float,
+    speed_bound_mps: float,
+    breach_action: int,
+    return_speed_mps: float,
+    response_time_s: float,
+    too_close_m: float,
+    band: FloatArray,
+    others_band: FloatArray,
+    a: FloatArray,
+    b: FloatArray,
     kind: NDArray[np.int64],
 ) -> tuple[float, float, int, float, float]:
     """safe_velocity_of with the scratch rows given (overwritten)."""
@@ -275,13 +375,39 @@ def _safe_velocity(  # noqa: PLR0917
     if not (math.isfinite(drift_x) and math.isfinite(drift_y)):
         drift_x = drift_y = 0.0  # no usable velocity: the fence as for an integrator
     m, flags, nearest = _separation_constraints(
-        offsets, others_v, valid, i, min_separation_m, barrier_rate_hz, speed_bound_mps, a, b,
-        kind, vx, vy, response_time_s, too_close_m, band, others_band)
+        offsets,
+        others_v,
+        valid,
+        i,
+        min_separation_m,
+        barrier_rate_hz,
+        speed_bound_mps,
+        a,
+        b,
+        kind,
+        vx,
+        vy,
+        response_time_s,
+        too_close_m,
+        band,
+        others_band,
+    )
     clearance = math.inf
     if edges.shape[0] > 0:
         m, clearance, near_x, near_y = _fence_constraints(
-            px, py, edges, fence_margin_m, barrier_rate_hz, speed_bound_mps, a, b, kind, m,
-            drift_x, drift_y)
+            px,
+            py,
+            edges,
+            fence_margin_m,
+            barrier_rate_hz,
+            speed_bound_mps,
+            a,
+            b,
+            kind,
+            m,
+            drift_x,
+            drift_y,
+        )
         if clearance < 0.0:  # outside the fence: the breach action, not the strategy
             flags |= FENCE_BREACH
             if breach_action == BREACH_RETURN and -clearance >= _COINCIDENT_M:
@@ -303,12 +429,23 @@ def _safe_velocity(  # noqa: PLR0917
 
 @njit(cache=True, error_model="numpy")
 def safe_velocity_each(  # noqa: PLR0917
-    u_nominal: FloatArray, positions_m: FloatArray, velocities_mps: FloatArray,
-    offsets: FloatArray, others_v: FloatArray, valid: BoolArray,
-    edges: FloatArray, min_separation_m: float, fence_margin_m: float,
-    barrier_rate_hz: float, max_speed_mps: float, breach_action: int,
-    return_speed_mps: float, response_time_s: float, too_close_m: float,
-    bands: FloatArray, others_bands: FloatArray,
+    u_nominal: FloatArray,
+    positions_m: FloatArray,
+    velocities_mps: FloatArray,
+    offsets: FloatArray,
+    others_v: FloatArray,
+    valid: BoolArray,
+    edges: FloatArray,
+    min_separation_m: float,
+    fence_margin_m: float,
+    barrier_rate_hz: float,
+    max_speed_mps: float,
+    breach_action: int,
+    return_speed_mps: float,
+    response_time_s: float,
+    too_close_m: float,
+    bands: FloatArray,
+    others_bands: FloatArray,
 ) -> tuple[FloatArray, NDArray[np.uint8], FloatArray, FloatArray]:
     """safe_velocity_of for every agent: (N, 2) setpoints, (N,) flags, nearest, clearance.
 
@@ -330,10 +467,30 @@ def safe_velocity_each(  # noqa: PLR0917
         if not math.isnan(max_speed_mps):
             bound = max(bound, max_speed_mps)
         ux, uy, f, near, clear = _safe_velocity(
-            u0x, u0y, positions_m[i, 0], positions_m[i, 1], velocities_mps[i, 0],
-            velocities_mps[i, 1], offsets, others_v, valid, i, edges, min_separation_m,
-            fence_margin_m, barrier_rate_hz, bound, breach_action, return_speed_mps,
-            response_time_s, too_close_m, bands, others_bands, a, b, kind,
+            u0x,
+            u0y,
+            positions_m[i, 0],
+            positions_m[i, 1],
+            velocities_mps[i, 0],
+            velocities_mps[i, 1],
+            offsets,
+            others_v,
+            valid,
+            i,
+            edges,
+            min_separation_m,
+            fence_margin_m,
+            barrier_rate_hz,
+            bound,
+            breach_action,
+            return_speed_mps,
+            response_time_s,
+            too_close_m,
+            bands,
+            others_bands,
+            a,
+            b,
+            kind,
         )
         out[i, 0], out[i, 1], flags[i], nearest[i], clearance[i] = ux, uy, f, near, clear
     return out, flags, nearest, clearance
@@ -367,8 +524,10 @@ def near_offsets(
             slot = kept if kept < capacity else capacity - 1
             while slot > 0 and dist2[slot - 1] > d2:  # insertion: nearest first
                 dist2[slot], ids[i, slot] = dist2[slot - 1], ids[i, slot - 1]
-                offsets[i, slot, 0], offsets[i, slot, 1] = offsets[i, slot - 1, 0], offsets[
-                    i, slot - 1, 1]
+                offsets[i, slot, 0], offsets[i, slot, 1] = (
+                    offsets[i, slot - 1, 0],
+                    offsets[i, slot - 1, 1],
+                )
                 slot -= 1
             dist2[slot], offsets[i, slot, 0], offsets[i, slot, 1] = d2, ox, oy
             ids[i, slot] = j

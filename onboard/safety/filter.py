@@ -101,18 +101,27 @@ class SafetyFilter:
             [(*fence[k], *fence[(k + 1) % len(fence)]) for k in range(len(fence))],
             dtype=np.float64,
         ).reshape(-1, 4)
-        self._min_separation = (math.nan if params.min_separation_m is None
-                                else float(params.min_separation_m))
-        self._too_close = (self._min_separation if params.too_close_m is None
-                           else float(params.too_close_m))
-        self._max_speed = math.nan if params.max_speed_mps is None else float(
-            params.max_speed_mps)
-        self._band = ((math.nan, math.nan) if params.altitude_band_m is None
-                      else tuple(float(h) for h in params.altitude_band_m))
+        self._min_separation = (
+            math.nan if params.min_separation_m is None else float(params.min_separation_m)
+        )
+        self._too_close = (
+            self._min_separation if params.too_close_m is None else float(params.too_close_m)
+        )
+        self._max_speed = math.nan if params.max_speed_mps is None else float(params.max_speed_mps)
+        self._band = (
+            (math.nan, math.nan)
+            if params.altitude_band_m is None
+            else tuple(float(h) for h in params.altitude_band_m)
+        )
 
     def apply(
-        self, u_nominal: FloatArray, positions_m: FloatArray, offsets_m: FloatArray,
-        valid: BoolArray, *, velocities_mps: FloatArray | None = None,
+        self,
+        u_nominal: FloatArray,
+        positions_m: FloatArray,
+        offsets_m: FloatArray,
+        valid: BoolArray,
+        *,
+        velocities_mps: FloatArray | None = None,
         others_velocities_mps: FloatArray | None = None,
         altitude_bands_m: FloatArray | None = None,
         others_altitude_bands_m: FloatArray | None = None,
@@ -129,24 +138,48 @@ class SafetyFilter:
         u = np.ascontiguousarray(u_nominal, dtype=np.float64).reshape(-1, 2)
         count = u.shape[0]
         offsets = np.ascontiguousarray(offsets_m, dtype=np.float64).reshape(count, -1, 2)
-        velocities = (np.full((count, 2), np.nan) if velocities_mps is None
-                      else np.ascontiguousarray(velocities_mps, dtype=np.float64).reshape(count, 2))
-        others = (np.full(offsets.shape, np.nan) if others_velocities_mps is None
-                  else np.ascontiguousarray(others_velocities_mps, dtype=np.float64).reshape(
-                      offsets.shape))
-        bands = (np.tile(np.array(self._band), (count, 1)) if altitude_bands_m is None
-                 else np.ascontiguousarray(altitude_bands_m, dtype=np.float64).reshape(count, 2))
-        others_bands = (np.full(offsets.shape, np.nan) if others_altitude_bands_m is None
-                        else np.ascontiguousarray(others_altitude_bands_m,
-                                                  dtype=np.float64).reshape(offsets.shape))
+        velocities = (
+            np.full((count, 2), np.nan)
+            if velocities_mps is None
+            else np.ascontiguousarray(velocities_mps, dtype=np.float64).reshape(count, 2)
+        )
+        others = (
+            np.full(offsets.shape, np.nan)
+            if others_velocities_mps is None
+            else np.ascontiguousarray(others_velocities_mps, dtype=np.float64).reshape(
+                offsets.shape
+            )
+        )
+        bands = (
+            np.tile(np.array(self._band), (count, 1))
+            if altitude_bands_m is None
+            else np.ascontiguousarray(altitude_bands_m, dtype=np.float64).reshape(count, 2)
+        )
+        others_bands = (
+            np.full(offsets.shape, np.nan)
+            if others_altitude_bands_m is None
+            else np.ascontiguousarray(others_altitude_bands_m, dtype=np.float64).reshape(
+                offsets.shape
+            )
+        )
         out = compiled.safe_velocity_each(
-            u, np.ascontiguousarray(positions_m, dtype=np.float64).reshape(count, 2),
-            velocities, offsets, others,
+            u,
+            np.ascontiguousarray(positions_m, dtype=np.float64).reshape(count, 2),
+            velocities,
+            offsets,
+            others,
             np.ascontiguousarray(valid, dtype=np.bool_).reshape(count, offsets.shape[1]),
-            self.edges, self._min_separation, float(self.params.fence_margin_m),
-            float(self.params.barrier_rate_hz), self._max_speed,
-            _BREACH_CODES[self.params.breach_action], float(self.params.return_speed_mps),
-            float(self.params.response_time_s), self._too_close, bands, others_bands,
+            self.edges,
+            self._min_separation,
+            float(self.params.fence_margin_m),
+            float(self.params.barrier_rate_hz),
+            self._max_speed,
+            _BREACH_CODES[self.params.breach_action],
+            float(self.params.return_speed_mps),
+            float(self.params.response_time_s),
+            self._too_close,
+            bands,
+            others_bands,
         )
         return SafetyOutput(*out)
 

@@ -61,8 +61,10 @@ class SafetyParams:
             and all(math.isfinite(h) for h in self.altitude_band_m)
             and self.altitude_band_m[0] <= self.altitude_band_m[1]
         ):
-            problems.append(f"altitude_band_m must be finite [low, high] with low <= high, got "
-                            f"{self.altitude_band_m}")
+            problems.append(
+                f"altitude_band_m must be finite [low, high] with low <= high, got "
+                f"{self.altitude_band_m}"
+            )
         if problems:
             raise ValueError("; ".join(problems))
 

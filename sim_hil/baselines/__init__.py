@@ -35,15 +35,22 @@ __all__ = ["Baseline", "BaselineOutput", "make_baseline"]
 
 
 class Baseline(Protocol):
-    def step(self, positions_m: FloatArray, readings: FloatArray, offsets_m: FloatArray,
-             table: NeighbourTable, dt: float) -> BaselineOutput:
+    def step(
+        self,
+        positions_m: FloatArray,
+        readings: FloatArray,
+        offsets_m: FloatArray,
+        table: NeighbourTable,
+        dt: float,
+    ) -> BaselineOutput:
         """One control step of every robot: true positions (N, 2) (the oracle's only),
         sensed readings (N,) and offsets (N, K, 2) with the table they fill."""
         ...
 
 
-def make_baseline(scenario: Scenario, field: ScalarField, count: int,
-                  initial_yaw_rad: float) -> Baseline | None:
+def make_baseline(
+    scenario: Scenario, field: ScalarField, count: int, initial_yaw_rad: float
+) -> Baseline | None:
     """The scenario's baseline, or None for active_perception (the strategy itself)."""
     controller = scenario.controller
     heading = np.asarray(scenario.swarm.initial_heading, dtype=np.float64)

@@ -44,8 +44,9 @@ class MeasuredField:
         params = controller.core_params()
         self.kind, self.saturation = params.measurement, params.saturation
         config = controller.filter
-        self.filter = (FieldFilter(count, config.params())
-                       if isinstance(config, KalmanFilterConfig) else None)
+        self.filter = (
+            FieldFilter(count, config.params()) if isinstance(config, KalmanFilterConfig) else None
+        )
 
     def step(self, readings: FloatArray, dt: float) -> tuple[FloatArray, BoolArray]:
         """(N,) z and (N,) whether it may be used, from (N,) readings (NaN: missing)."""
@@ -60,8 +61,9 @@ class Finish:
     """The strategy's speed limit and termination on a baseline's velocities, and the
     direction each robot last moved in (for BaselineOutput)."""
 
-    def __init__(self, count: int, controller: ControllerConfig,
-                 initial_heading: FloatArray) -> None:
+    def __init__(
+        self, count: int, controller: ControllerConfig, initial_heading: FloatArray
+    ) -> None:
         params = controller.core_params()
         self.max_speed_mps, self.profile = params.max_speed_mps, params.speed_limit_profile
         self.stop_below_z = params.stop_below_z
@@ -75,7 +77,8 @@ class Finish:
         u, _ = limit_speed(u, self.max_speed_mps, self.profile)
         speed = np.hypot(u[:, 0], u[:, 1])
         moving = speed > 1e-12
-        self.n_hat = np.where(moving[:, None], u / np.where(moving, speed, 1.0)[:, None],
-                              self.n_hat)
+        self.n_hat = np.where(
+            moving[:, None], u / np.where(moving, speed, 1.0)[:, None], self.n_hat
+        )
         q_hat = np.stack((self.n_hat[:, 1], -self.n_hat[:, 0]), axis=-1)
         return BaselineOutput(u, q_hat, self.n_hat.copy())

@@ -50,8 +50,9 @@ from sim_hil.graphs import NeighbourTable
 class TuningLaw:
     """The washout filter and the angular velocity Ω of N robots; pure, time as k·dt."""
 
-    def __init__(self, count: int, config: ExtremumSeekingConfig,
-                 initial_heading_rad: FloatArray) -> None:
+    def __init__(
+        self, count: int, config: ExtremumSeekingConfig, initial_heading_rad: FloatArray
+    ) -> None:
         self.config = config
         self.heading_rad = np.asarray(initial_heading_rad, dtype=np.float64).copy()
         self.low_pass = np.zeros(count)
@@ -65,15 +66,19 @@ class TuningLaw:
         self.low_pass = np.where(usable & ~self.started, objective, self.low_pass)
         self.started |= usable
         self.low_pass = np.where(
-            usable, self.low_pass + (1.0 - math.exp(-c.high_pass_rps * dt))
-            * (objective - self.low_pass), self.low_pass)
+            usable,
+            self.low_pass + (1.0 - math.exp(-c.high_pass_rps * dt)) * (objective - self.low_pass),
+            self.low_pass,
+        )
         xi = np.where(usable, objective - self.low_pass, 0.0)
         w = c.dither_frequency_rps
         turn_rate = c.dither_amplitude * w * math.cos(w * t) + c.gain * xi * math.sin(w * t)
         u = c.forward_speed_mps * np.stack(
-            (np.cos(self.heading_rad), np.sin(self.heading_rad)), axis=-1)
-        self.heading_rad = np.arctan2(np.sin(self.heading_rad + turn_rate * dt),
-                                      np.cos(self.heading_rad + turn_rate * dt))
+            (np.cos(self.heading_rad), np.sin(self.heading_rad)), axis=-1
+        )
+        self.heading_rad = np.arctan2(
+            np.sin(self.heading_rad + turn_rate * dt), np.cos(self.heading_rad + turn_rate * dt)
+        )
         self.step_index += 1
         return u
 
@@ -81,15 +86,27 @@ class TuningLaw:
 class ExtremumSeeking:
     """controller.strategy: extremum_seeking, for N robots (each on its own)."""
 
-    def __init__(self, count: int, controller: ControllerConfig, initial_heading: FloatArray,
-                 initial_yaw_rad: float) -> None:
+    def __init__(
+        self,
+        count: int,
+        controller: ControllerConfig,
+        initial_heading: FloatArray,
+        initial_yaw_rad: float,
+    ) -> None:
         self.measured = MeasuredField(count, controller)
-        self.law = TuningLaw(count, controller.baseline.extremum_seeking,
-                             np.full(count, initial_yaw_rad))
+        self.law = TuningLaw(
+            count, controller.baseline.extremum_seeking, np.full(count, initial_yaw_rad)
+        )
         self.finish = Finish(count, controller, initial_heading)
 
-    def step(self, positions_m: FloatArray, readings: FloatArray, offsets_m: FloatArray,
-             table: NeighbourTable, dt: float) -> BaselineOutput:
+    def step(
+        self,
+        positions_m: FloatArray,
+        readings: FloatArray,
+        offsets_m: FloatArray,
+        table: NeighbourTable,
+        dt: float,
+    ) -> BaselineOutput:
         """Each robot's own measured z only; positions and offsets are not used."""
         z, usable = self.measured.step(readings, dt)
         u = self.law.step(-z, usable, dt)

@@ -75,13 +75,19 @@ def field_gradient(field: ScalarField, positions_m: FloatArray, step_m: float) -
         shift = np.zeros(2)
         shift[axis] = step_m
         gradient[:, axis] = (field.z(positions_m + shift) - field.z(positions_m - shift)) / (
-            2.0 * step_m)
+            2.0 * step_m
+        )
     return gradient
 
 
 def plane_fit_gradient(
-    z: FloatArray, usable: BoolArray, offsets_m: FloatArray, table: NeighbourTable, *,
-    min_points: int, min_spread_m2: float,
+    z: FloatArray,
+    usable: BoolArray,
+    offsets_m: FloatArray,
+    table: NeighbourTable,
+    *,
+    min_points: int,
+    min_spread_m2: float,
 ) -> tuple[FloatArray, BoolArray]:
     """Each robot's least-squares gradient over H_i (module docstring) and whether it has one.
 
@@ -90,8 +96,7 @@ def plane_fit_gradient(
     """
     count = len(z)
     # Points: column 0 the robot itself at d = 0, then its neighbour slots.
-    d = np.concatenate((np.zeros((count, 1, 2)), np.asarray(offsets_m, dtype=np.float64)),
-                       axis=1)
+    d = np.concatenate((np.zeros((count, 1, 2)), np.asarray(offsets_m, dtype=np.float64)), axis=1)
     ids = np.concatenate((np.arange(count)[:, None], table.ids), axis=1)
     weight = np.concatenate((usable[:, None], table.valid & usable[table.ids]), axis=1)
     w = weight.astype(np.float64)
@@ -113,29 +118,47 @@ def plane_fit_gradient(
     return np.where(has[:, None], gradient, 0.0), has
 
 
-def descent_velocity(gradient: FloatArray, z: FloatArray, *,
-                     law: Literal["normalized", "gradient"], k1: float, gain: float,
-                     z_desired: float = 0.0) -> FloatArray:
+def descent_velocity(
+    gradient: FloatArray,
+    z: FloatArray,
+    *,
+    law: Literal["normalized", "gradient"],
+    k1: float,
+    gain: float,
+    z_desired: float = 0.0,
+) -> FloatArray:
     """(N, 2) u_i of the module docstring's laws; 0 where g_i = 0."""
     if law == "gradient":
         return -gain * gradient
     norm = np.hypot(gradient[:, 0], gradient[:, 1])
-    direction = np.divide(gradient, norm[:, None], out=np.zeros_like(gradient),
-                          where=norm[:, None] > 0.0)
+    direction = np.divide(
+        gradient, norm[:, None], out=np.zeros_like(gradient), where=norm[:, None] > 0.0
+    )
     return -k1 * (z - z_desired)[:, None] * direction
 
 
 class OracleGradient:
     """controller.strategy: oracle_gradient, for N robots."""
 
-    def __init__(self, count: int, controller: ControllerConfig, field: ScalarField,
-                 initial_heading: FloatArray) -> None:
+    def __init__(
+        self,
+        count: int,
+        controller: ControllerConfig,
+        field: ScalarField,
+        initial_heading: FloatArray,
+    ) -> None:
         self.config: OracleGradientConfig = controller.baseline.oracle_gradient
         self.k1, self.field = controller.mission.k1, field
         self.finish = Finish(count, controller, initial_heading)
 
-    def step(self, positions_m: FloatArray, readings: FloatArray, offsets_m: FloatArray,
-             table: NeighbourTable, dt: float) -> BaselineOutput:
+    def step(
+        self,
+        positions_m: FloatArray,
+        readings: FloatArray,
+        offsets_m: FloatArray,
+        table: NeighbourTable,
+        dt: float,
+    ) -> BaselineOutput:
         """The true z and ∇z at the robots' positions; readings and offsets are not used."""
         c = self.config
         z = self.field.z(positions_m)
@@ -147,21 +170,28 @@ class OracleGradient:
 class CooperativeGradient:
     """controller.strategy: cooperative_gradient, for N robots."""
 
-    def __init__(self, count: int, controller: ControllerConfig,
-                 initial_heading: FloatArray) -> None:
+    def __init__(
+        self, count: int, controller: ControllerConfig, initial_heading: FloatArray
+    ) -> None:
         self.config: CooperativeGradientConfig = controller.baseline.cooperative_gradient
         self.k1 = controller.mission.k1
         self.measured = MeasuredField(count, controller)
         self.finish = Finish(count, controller, initial_heading)
 
-    def step(self, positions_m: FloatArray, readings: FloatArray, offsets_m: FloatArray,
-             table: NeighbourTable, dt: float) -> BaselineOutput:
+    def step(
+        self,
+        positions_m: FloatArray,
+        readings: FloatArray,
+        offsets_m: FloatArray,
+        table: NeighbourTable,
+        dt: float,
+    ) -> BaselineOutput:
         """Every robot's measured z, shared with its neighbours; positions are not used."""
         c = self.config
         z, usable = self.measured.step(readings, dt)
-        gradient, has = plane_fit_gradient(z, usable, offsets_m, table,
-                                           min_points=c.min_points,
-                                           min_spread_m2=c.min_spread_m2)
+        gradient, has = plane_fit_gradient(
+            z, usable, offsets_m, table, min_points=c.min_points, min_spread_m2=c.min_spread_m2
+        )
         u = descent_velocity(gradient, z, law=c.law, k1=self.k1, gain=c.gain)
         u = np.where((has & usable)[:, None], u, 0.0)
         return self.finish(u, z, usable)

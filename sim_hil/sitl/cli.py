@@ -78,7 +78,8 @@ def load_for_processes(path: Path, overrides: list[str]) -> Scenario:
         Console(stderr=True).print(
             f"[red]error:[/red] {path}: controller.strategy: {scenario.controller.strategy} "
             f"cannot run on the robots' agents: {refused}; run it with `swarm sim`",
-            soft_wrap=True)
+            soft_wrap=True,
+        )
         sys.exit(EXIT_BAD_INPUT)
     return scenario
 
@@ -87,23 +88,33 @@ def say_what_runs(console: Console, scenario: Scenario, out: Path) -> None:
     """The first lines: what runs where, how the network is secured, what keeps robots safe."""
     console.print(f"swarm sitl: {scenario.name} ({scenario.swarm.count} robots) -> {out}")
     if scenario.process.security == "none":
-        console.print("[yellow]warning:[/yellow] security none: the swarm's Zenoh network is "
-                      "OPEN; any process on this machine can join it and steer the robots")
+        console.print(
+            "[yellow]warning:[/yellow] security none: the swarm's Zenoh network is "
+            "OPEN; any process on this machine can join it and steer the robots"
+        )
     else:
-        console.print(f"security: mutual TLS with a CA made for this run ({out / 'pki'}), "
-                      "per-robot access control")
+        console.print(
+            f"security: mutual TLS with a CA made for this run ({out / 'pki'}), "
+            "per-robot access control"
+        )
     safety = scenario.safety
     if not safety.filter:
-        console.print("[yellow]warning:[/yellow] safety filter off: nothing keeps the robots "
-                      "apart or inside the fence")
+        console.print(
+            "[yellow]warning:[/yellow] safety filter off: nothing keeps the robots "
+            "apart or inside the fence"
+        )
     else:
-        keep = ("no separation" if safety.min_separation_m is None else
-                f"{safety.min_separation_m + safety.separation_buffer_m:g} m apart")
+        keep = (
+            "no separation"
+            if safety.min_separation_m is None
+            else f"{safety.min_separation_m + safety.separation_buffer_m:g} m apart"
+        )
         console.print(f"safety filter: {keep}, {safety.fence_margin_m:g} m inside the fence")
 
 
-def exit_if_interrupted(console: Console, name: str, result: SitlResult, out: Path,
-                        signum: int | None) -> None:
+def exit_if_interrupted(
+    console: Console, name: str, result: SitlResult, out: Path, signum: int | None
+) -> None:
     """A run a signal stopped gets no verdict, whatever its part shows (criteria not met
     yet, a child the Ctrl-C reached too): say so, exit 128 + the signal's number."""
     if signum is None:
@@ -114,28 +125,65 @@ def exit_if_interrupted(console: Console, name: str, result: SitlResult, out: Pa
 
 
 @click.command("sitl")
-@click.argument("scenario_path", metavar="[SCENARIO.yaml]", required=False,
-                type=click.Path(path_type=Path))
-@click.option("--out", type=click.Path(path_type=Path, file_okay=False), default=None,
-              help="Output directory (default logs/<UTC time>-<scenario>/).")
+@click.argument(
+    "scenario_path", metavar="[SCENARIO.yaml]", required=False, type=click.Path(path_type=Path)
+)
+@click.option(
+    "--out",
+    type=click.Path(path_type=Path, file_okay=False),
+    default=None,
+    help="Output directory (default logs/<UTC time>-<scenario>/).",
+)
 @click.option("--duration", type=float, default=None, help="Run at most this long [s].")
 @click.option("--headless", is_flag=True, help="No live display: one progress line a second.")
-@click.option("--set", "overrides", multiple=True, metavar="KEY.PATH=VALUE",
-              help="Override a scenario key; the value is parsed as YAML. Repeatable.")
+@click.option(
+    "--set",
+    "overrides",
+    multiple=True,
+    metavar="KEY.PATH=VALUE",
+    help="Override a scenario key; the value is parsed as YAML. Repeatable.",
+)
 @click.option("--no-stop-at-goal", is_flag=True, help="Run the full duration even on success.")
-@click.option("--web", "serve_web", is_flag=True,
-              help="The ground station serves the live view to browsers (read-only); the URL "
-              "is printed with the progress line.")
-@click.option("--web-port", type=click.IntRange(min=0, max=65535), default=9090,
-              show_default=True, help="The web view's port (0: any free one).")
-@click.option("--web-bind", default="127.0.0.1", show_default=True, metavar="ADDRESS",
-              help="Address the web view listens on (see swarm gcs --web-bind).")
-@click.option("--insecure", is_flag=True,
-              help="An open Zenoh network (no TLS, no access control): any local process can "
-              "join and steer the swarm. Default: a CA for the run, mutual TLS, access rules.")
-def sitl_command(*, scenario_path: Path | None, out: Path | None, duration: float | None,
-                 headless: bool, overrides: tuple[str, ...], no_stop_at_goal: bool,
-                 serve_web: bool, web_port: int, web_bind: str, insecure: bool) -> None:
+@click.option(
+    "--web",
+    "serve_web",
+    is_flag=True,
+    help="The ground station serves the live view to browsers (read-only); the URL "
+    "is printed with the progress line.",
+)
+@click.option(
+    "--web-port",
+    type=click.IntRange(min=0, max=65535),
+    default=9090,
+    show_default=True,
+    help="The web view's port (0: any free one).",
+)
+@click.option(
+    "--web-bind",
+    default="127.0.0.1",
+    show_default=True,
+    metavar="ADDRESS",
+    help="Address the web view listens on (see swarm gcs --web-bind).",
+)
+@click.option(
+    "--insecure",
+    is_flag=True,
+    help="An open Zenoh network (no TLS, no access control): any local process can "
+    "join and steer the swarm. Default: a CA for the run, mutual TLS, access rules.",
+)
+def sitl_command(
+    *,
+    scenario_path: Path | None,
+    out: Path | None,
+    duration: float | None,
+    headless: bool,
+    overrides: tuple[str, ...],
+    no_stop_at_goal: bool,
+    serve_web: bool,
+    web_port: int,
+    web_bind: str,
+    insecure: bool,
+) -> None:
     """Run a scenario with real agent processes, SITL vehicles and the ground station."""
     path = scenario_path or default_scenario_path()
     if insecure:
@@ -170,20 +218,34 @@ def sitl_command(*, scenario_path: Path | None, out: Path | None, duration: floa
     last_line = [0.0]
 
     if headless or not console.is_terminal:
+
         def show(progress: Progress) -> None:
             if progress.elapsed_s - last_line[0] >= 1.0:
                 last_line[0] = progress.elapsed_s
                 console.print(describe(progress), soft_wrap=True)  # a URL stays whole
 
-        result = run_sitl(scenario, out, duration_s=duration, stop_at_goal=not no_stop_at_goal,
-                          on_progress=show, stop_event=stop, web=web,
-                          on_status=lambda line: console.print(line, soft_wrap=True))
+        result = run_sitl(
+            scenario,
+            out,
+            duration_s=duration,
+            stop_at_goal=not no_stop_at_goal,
+            on_progress=show,
+            stop_event=stop,
+            web=web,
+            on_status=lambda line: console.print(line, soft_wrap=True),
+        )
     else:
         with Live(Text("starting..."), console=console, refresh_per_second=4) as live:
-            result = run_sitl(scenario, out, duration_s=duration,
-                              stop_at_goal=not no_stop_at_goal,
-                              on_progress=lambda p: live.update(describe(p)), stop_event=stop,
-                              on_status=lambda line: live.update(Text(line)), web=web)
+            result = run_sitl(
+                scenario,
+                out,
+                duration_s=duration,
+                stop_at_goal=not no_stop_at_goal,
+                on_progress=lambda p: live.update(describe(p)),
+                stop_event=stop,
+                on_status=lambda line: live.update(Text(line)),
+                web=web,
+            )
     exit_if_interrupted(console, scenario.name, result, out, stop.signum)
     if result.failure is not None:
         console.print(f"[red]error:[/red] {result.failure}")
@@ -198,13 +260,23 @@ def sitl_command(*, scenario_path: Path | None, out: Path | None, duration: floa
     m = result.metrics
     ttg = "n/a" if m.time_to_goal_s is None else f"{m.time_to_goal_s:.1f} s"
     mae = "" if m.level_curve_mae is None else f", level-curve MAE {m.level_curve_mae:.3f}"
-    verdict = {"success": "success", "criteria_failed": "criteria FAILED",
-               "recording_incomplete": "NO VERDICT: the recording is incomplete"}[m.verdict]
-    console.print(f"{scenario.name}: {verdict} (stopped: {result.stopped_because}): time to "
-                  f"goal {ttg}, final centre distance {m.final_center_distance:.2f} m{mae} "
-                  f"-> {out}")
-    sys.exit({"success": EXIT_SUCCESS, "criteria_failed": EXIT_CRITERIA_FAILED,
-              "recording_incomplete": EXIT_RECORDING_INCOMPLETE}[m.verdict])
+    verdict = {
+        "success": "success",
+        "criteria_failed": "criteria FAILED",
+        "recording_incomplete": "NO VERDICT: the recording is incomplete",
+    }[m.verdict]
+    console.print(
+        f"{scenario.name}: {verdict} (stopped: {result.stopped_because}): time to "
+        f"goal {ttg}, final centre distance {m.final_center_distance:.2f} m{mae} "
+        f"-> {out}"
+    )
+    sys.exit(
+        {
+            "success": EXIT_SUCCESS,
+            "criteria_failed": EXIT_CRITERIA_FAILED,
+            "recording_incomplete": EXIT_RECORDING_INCOMPLETE,
+        }[m.verdict]
+    )
 
 
 EXIT_RECORDING_INCOMPLETE = 3

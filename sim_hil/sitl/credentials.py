@@ -46,8 +46,9 @@ class RunSecurity:
         return cls(dict.fromkeys(robot_ids, none), none, none)
 
     @classmethod
-    def provision(cls, directory: Path, swarm_id: str, robot_ids: list[str], *,
-                  runner_routes: bool = False) -> RunSecurity:
+    def provision(
+        cls, directory: Path, swarm_id: str, robot_ids: list[str], *, runner_routes: bool = False
+    ) -> RunSecurity:
         """A new CA in ``directory`` and a credential for every process of the run.
 
         ``runner_routes``: the runner's session is the swarm's Zenoh router (router mode),
@@ -57,23 +58,32 @@ class RunSecurity:
         robots = {robot_id: ca.issue("robot", robot_id) for robot_id in robot_ids}
         gcs = ca.issue("gcs", GCS_NAME)
         monitor = ca.issue("router" if runner_routes else "monitor", MONITOR_NAME)
-        observers = (gcs.common_name,) if runner_routes else (gcs.common_name,
-                                                              monitor.common_name)
-        roster = Roster(robots={r: c.common_name for r, c in robots.items()},
-                        observers=observers,
-                        routers=(monitor.common_name,) if runner_routes else (),
-                        ).model_dump(mode="json")
+        observers = (gcs.common_name,) if runner_routes else (gcs.common_name, monitor.common_name)
+        roster = Roster(
+            robots={r: c.common_name for r, c in robots.items()},
+            observers=observers,
+            routers=(monitor.common_name,) if runner_routes else (),
+        ).model_dump(mode="json")
         keys = {}
         for robot_id in robot_ids:
             keys[robot_id] = directory / f"mavlink-{robot_id}.key"
             descriptor = os.open(keys[robot_id], os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
             with os.fdopen(descriptor, "w") as key_file:
                 key_file.write(secrets.token_hex(32) + "\n")
-        return cls({r: _document(c, roster) for r, c in robots.items()},
-                   _document(gcs, roster), _document(monitor, roster), directory, keys)
+        return cls(
+            {r: _document(c, roster) for r, c in robots.items()},
+            _document(gcs, roster),
+            _document(monitor, roster),
+            directory,
+            keys,
+        )
 
 
 def _document(credential: Credential, roster: dict[str, Any]) -> dict[str, Any]:
-    return {"kind": "mtls", "ca_certificate": str(credential.ca_certificate),
-            "certificate": str(credential.certificate),
-            "private_key": str(credential.private_key), "roster": roster}
+    return {
+        "kind": "mtls",
+        "ca_certificate": str(credential.ca_certificate),
+        "certificate": str(credential.certificate),
+        "private_key": str(credential.private_key),
+        "roster": roster,
+    }

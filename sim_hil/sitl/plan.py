@@ -54,8 +54,7 @@ def neighbour_policy(scenario: Scenario, index: int, ids: list[str]) -> dict[str
     static = make_graph(graph, len(ids))
     assert isinstance(static, StaticGraph)
     table = static.neighbours(np.zeros((len(ids), 2)))
-    neighbours = [ids[j] for j, ok in zip(table.ids[index], table.valid[index], strict=True)
-                  if ok]
+    neighbours = [ids[j] for j, ok in zip(table.ids[index], table.valid[index], strict=True) if ok]
     return {"kind": "explicit", "robot_ids": neighbours} if neighbours else {"kind": "all"}
 
 
@@ -88,8 +87,14 @@ def vehicle_port(scenario: Scenario, index: int) -> int:
     return base + 1 + index if base else 0
 
 
-def plan_swarm(scenario: Scenario, *, swarm_id: str, zenoh_port: int,
-               blackbox_dir: str, security: RunSecurity | None = None) -> SwarmPlan:
+def plan_swarm(
+    scenario: Scenario,
+    *,
+    swarm_id: str,
+    zenoh_port: int,
+    blackbox_dir: str,
+    security: RunSecurity | None = None,
+) -> SwarmPlan:
     """Everything the runner starts, except the ports only known once vehicles are up.
 
     ``security``: every agent's ``zenoh.security`` (credentials.py); None plans an open
@@ -111,17 +116,21 @@ def plan_swarm(scenario: Scenario, *, swarm_id: str, zenoh_port: int,
     if proc.external_vehicles is None:
         yaw = initial_yaw_rad(scenario)
         keys = security.mavlink_keys
-        fleet = SitlFleetConfig(vehicles=tuple(
-            SitlVehicleConfig(
-                profile=scenario.autopilot_profile_of(i), system_id=i + 1,
-                port=vehicle_port(scenario, i),
-                signing_key_hex=keys[ids[i]].read_text().strip() if ids[i] in keys else None,
-                start_position_m=(float(p[0]), float(p[1])), start_yaw_rad=yaw,
-                model=scenario.vehicle_of(i),
-                telemetry=TelemetryRatesConfig(local_position_ned_hz=own_pose_hz),
+        fleet = SitlFleetConfig(
+            vehicles=tuple(
+                SitlVehicleConfig(
+                    profile=scenario.autopilot_profile_of(i),
+                    system_id=i + 1,
+                    port=vehicle_port(scenario, i),
+                    signing_key_hex=keys[ids[i]].read_text().strip() if ids[i] in keys else None,
+                    start_position_m=(float(p[0]), float(p[1])),
+                    start_yaw_rad=yaw,
+                    model=scenario.vehicle_of(i),
+                    telemetry=TelemetryRatesConfig(local_position_ned_hz=own_pose_hz),
+                )
+                for i, p in enumerate(positions)
             )
-            for i, p in enumerate(positions)
-        ))
+        )
     speed_limit = scenario.controller.speed_limit.max_speed_mps
     arena = scenario.arena or default_arena(positions, make_field(scenario.field).source_m)
     documents: list[dict[str, Any]] = []
@@ -134,45 +143,59 @@ def plan_swarm(scenario: Scenario, *, swarm_id: str, zenoh_port: int,
             "arm": True,  # every autopilot drives only when armed; SITL has no pilot to do it
             "max_speed_mps": speed_limit if speed_limit is not None else 1e3,
             "setpoint_rate_hz": control_hz,
-            "message_rates_hz": {"LOCAL_POSITION_NED": own_pose_hz, "SYS_STATUS": 1.0,
-                                 "ATTITUDE": 2.0, "GLOBAL_POSITION_INT": 1.0},
+            "message_rates_hz": {
+                "LOCAL_POSITION_NED": own_pose_hz,
+                "SYS_STATUS": 1.0,
+                "ATTITUDE": 2.0,
+                "GLOBAL_POSITION_INT": 1.0,
+            },
             "target_system": i + 1 if proc.external_vehicles is None else None,
         }
         if proc.external_vehicles is not None:
             autopilot["connection"] = proc.external_vehicles[i]
         elif robot_id in security.mavlink_keys:
             autopilot["signing"] = {"key_file": str(security.mavlink_keys[robot_id])}
-        documents.append({
-            "robot_id": robot_id,
-            "vehicle_kind": scenario.agent_vehicle_kind(i),
-            "initial_heading": list(scenario.swarm.initial_heading),
-            "autopilot": autopilot,
-            "light_sensor": {
-                "kind": "simulated",
-                "field": scenario.field.model_dump(mode="json"),
-                "sensing": scenario.sensing.model_dump(mode="json"),
-                "seed": scenario.seed * 1000 + i,
-            },
-            "relative_positions": {
-                "kind": "zenoh_poses",
-                "max_pose_age_s": proc.pose_timeout_s,
-                "neighbours": neighbour_policy(scenario, i, ids),
-                "plausibility": {"max_speed_mps": plausible_speed_mps(scenario)},
-            },
-            "arena": arena.model_dump(mode="json"),
-            "safety": scenario.safety.model_dump(mode="json") | {
-                "response_time_s": scenario.safety_response_time_s(i),
-                "altitude_band_m": list(scenario.altitude_band_m(i))},
-            "controller": scenario.controller.model_dump(mode="json"),
-            "rates": {"control_hz": control_hz, "pose_hz": published_pose_hz,
-                      "telemetry_hz": min(10.0, control_hz)},
-            "zenoh": {"swarm_id": swarm_id, "session": zenoh_sessions(scenario, zenoh_port)[1],
-                      "security": security.robots[robot_id]},
-            "blackbox": {"directory": blackbox_dir},
-            # Agents start one after another; they all wait for the runner's go (SIGUSR1),
-            # sent once every robot is up, so the swarm starts together as in lockstep mode.
-            "start": {"trigger": "signal"},
-        })
+        documents.append(
+            {
+                "robot_id": robot_id,
+                "vehicle_kind": scenario.agent_vehicle_kind(i),
+                "initial_heading": list(scenario.swarm.initial_heading),
+                "autopilot": autopilot,
+                "light_sensor": {
+                    "kind": "simulated",
+                    "field": scenario.field.model_dump(mode="json"),
+                    "sensing": scenario.sensing.model_dump(mode="json"),
+                    "seed": scenario.seed * 1000 + i,
+                },
+                "relative_positions": {
+                    "kind": "zenoh_poses",
+                    "max_pose_age_s": proc.pose_timeout_s,
+                    "neighbours": neighbour_policy(scenario, i, ids),
+                    "plausibility": {"max_speed_mps": plausible_speed_mps(scenario)},
+                },
+                "arena": arena.model_dump(mode="json"),
+                "safety": scenario.safety.model_dump(mode="json")
+                | {
+                    "response_time_s": scenario.safety_response_time_s(i),
+                    "altitude_band_m": list(scenario.altitude_band_m(i)),
+                },
+                "controller": scenario.controller.model_dump(mode="json"),
+                "rates": {
+                    "control_hz": control_hz,
+                    "pose_hz": published_pose_hz,
+                    "telemetry_hz": min(10.0, control_hz),
+                },
+                "zenoh": {
+                    "swarm_id": swarm_id,
+                    "session": zenoh_sessions(scenario, zenoh_port)[1],
+                    "security": security.robots[robot_id],
+                },
+                "blackbox": {"directory": blackbox_dir},
+                # Agents start one after another; they all wait for the runner's go (SIGUSR1),
+                # sent once every robot is up, so the swarm starts together as in lockstep mode.
+                "start": {"trigger": "signal"},
+            }
+        )
     return SwarmPlan(scenario, ids, positions, fleet, documents)
 
 
@@ -189,8 +212,11 @@ def plausible_speed_mps(scenario: Scenario) -> float:
     (a vehicle's transient overshoot, pose noise), or the schema's ceiling without one (the
     paper's integrators have no top speed)."""
     limit = scenario.controller.speed_limit.max_speed_mps
-    return PLAUSIBLE_SPEED_CEILING_MPS if limit is None else min(
-        PLAUSIBLE_SPEED_CEILING_MPS, max(1.0, 3.0 * limit))
+    return (
+        PLAUSIBLE_SPEED_CEILING_MPS
+        if limit is None
+        else min(PLAUSIBLE_SPEED_CEILING_MPS, max(1.0, 3.0 * limit))
+    )
 
 
 PLAUSIBLE_SPEED_CEILING_MPS = 100.0

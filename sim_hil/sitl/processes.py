@@ -50,8 +50,12 @@ class Child:
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
         self._log = self.log_path.open("wb")
         self.process = subprocess.Popen(  # noqa: S603 - argv built by swarm_argv
-            self.argv, stdout=self._log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-            start_new_session=True, env=env,
+            self.argv,
+            stdout=self._log,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            start_new_session=True,
+            env=env,
         )
 
     @property
@@ -79,11 +83,13 @@ class Child:
             if match:
                 return match
             if self.returncode() is not None:
-                raise ChildFailedError(self.name, self.returncode(), self.tail(), "exited "
-                                       "before it was ready")
+                raise ChildFailedError(
+                    self.name, self.returncode(), self.tail(), "exited before it was ready"
+                )
             if time.monotonic() > deadline:
-                raise ChildFailedError(self.name, None, self.tail(),
-                                       f"not ready after {timeout_s:.0f} s")
+                raise ChildFailedError(
+                    self.name, None, self.tail(), f"not ready after {timeout_s:.0f} s"
+                )
             time.sleep(0.05)
 
     def send_go(self) -> None:
@@ -158,6 +164,10 @@ class Supervisor:
     def __enter__(self) -> Self:
         return self
 
-    def __exit__(self, kind: type[BaseException] | None, error: BaseException | None,
-                 tb: TracebackType | None) -> None:
+    def __exit__(
+        self,
+        kind: type[BaseException] | None,
+        error: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
         self.stop_all()

@@ -96,22 +96,39 @@ def sample_recording(paths: list[Path], robot_ids: list[str], period_s: float) -
     problems.extend(
         f"{robot_ids[i]}: {n} poses from a second sender left out (the first sender of an id "
         "keeps it, as in every agent; a duplicate robot id, or an impostor with its "
-        "credentials)" for i, n in enumerate(impostor_poses) if n)
+        "credentials)"
+        for i, n in enumerate(impostor_poses)
+        if n
+    )
     if not times:
-        return RecordedSwarm(robot_ids, np.zeros(0), np.zeros((0, count, 2)),
-                             np.zeros((0, count)), np.zeros((0, count, 2)),
-                             [*problems, "no complete swarm state was recorded"], unreadable)
+        return RecordedSwarm(
+            robot_ids,
+            np.zeros(0),
+            np.zeros((0, count, 2)),
+            np.zeros((0, count)),
+            np.zeros((0, count, 2)),
+            [*problems, "no complete swarm state was recorded"],
+            unreadable,
+        )
     t0 = times[0]
-    return RecordedSwarm(robot_ids, np.array(times) - t0, np.array(rows_p), np.array(rows_v),
-                         np.array(rows_n), problems, unreadable)
+    return RecordedSwarm(
+        robot_ids,
+        np.array(times) - t0,
+        np.array(rows_p),
+        np.array(rows_v),
+        np.array(rows_n),
+        problems,
+        unreadable,
+    )
 
 
 RECORDING_SUMMARY = "recording.json"  # groundstation.recording.SUMMARY_NAME
 GCS_EXIT_RECORDING_INCOMPLETE = 3  # groundstation.cli.EXIT_RECORDING_INCOMPLETE
 
 
-def recording_incomplete(gcs_dir: Path, gcs_exit_code: int | None,
-                         swarm: RecordedSwarm) -> list[str]:
+def recording_incomplete(
+    gcs_dir: Path, gcs_exit_code: int | None, swarm: RecordedSwarm
+) -> list[str]:
     """Why the ground station's recording does not hold the whole run, or [] if it does.
 
     Three witnesses, any one enough, so a disk too full for one of them is still caught: the
@@ -124,28 +141,34 @@ def recording_incomplete(gcs_dir: Path, gcs_exit_code: int | None,
     try:
         summary = json.loads(summary_path.read_text())
     except (OSError, ValueError) as exc:
-        problems.append(f"no recording summary from the ground station ({summary_path}: "
-                        f"{type(exc).__name__})")
+        problems.append(
+            f"no recording summary from the ground station ({summary_path}: {type(exc).__name__})"
+        )
     else:
         if not isinstance(summary, dict) or summary.get("complete") is not True:
             failure = summary.get("failure") if isinstance(summary, dict) else None
             reason = failure.get("reason") if isinstance(failure, dict) else None
             where = failure.get("file") if isinstance(failure, dict) else None
-            problems.append(f"the ground station's recording stopped early"
-                            f"{f' in {where}' if where else ''}: {reason or 'no reason given'}")
+            problems.append(
+                f"the ground station's recording stopped early"
+                f"{f' in {where}' if where else ''}: {reason or 'no reason given'}"
+            )
     if gcs_exit_code == GCS_EXIT_RECORDING_INCOMPLETE:
         problems.append("the ground station exited 3: its recording is incomplete")
     elif gcs_exit_code != 0:
-        problems.append(f"the ground station exited {gcs_exit_code}: it did not close its "
-                        "recording cleanly")
+        problems.append(
+            f"the ground station exited {gcs_exit_code}: it did not close its recording cleanly"
+        )
     problems.extend(f"unreadable to its end: {problem}" for problem in swarm.unreadable)
     return problems
 
 
-def metrics_from_recording(scenario: Scenario, swarm: RecordedSwarm,
-                           field: ScalarField) -> MissionMetrics:
+def metrics_from_recording(
+    scenario: Scenario, swarm: RecordedSwarm, field: ScalarField
+) -> MissionMetrics:
     metrics = MetricsAccumulator.for_scenario(scenario, field.source_m)
-    for t, positions, speeds in zip(swarm.times_s, swarm.positions_m, swarm.speeds_mps,
-                                    strict=True):
+    for t, positions, speeds in zip(
+        swarm.times_s, swarm.positions_m, swarm.speeds_mps, strict=True
+    ):
         metrics.add(float(t), positions, field.z(positions), speeds)
     return metrics.result()

@@ -132,9 +132,14 @@ class LiveSwarm:
         import zenoh
 
         self._poses = session.declare_subscriber(
-            all_poses_key(swarm_id), zenoh.handlers.RingChannel(self.RING_CAPACITY))
-        return [self._poses, session.liveliness().declare_subscriber(
-            all_liveliness_key(swarm_id), self.on_liveliness, history=True)]
+            all_poses_key(swarm_id), zenoh.handlers.RingChannel(self.RING_CAPACITY)
+        )
+        return [
+            self._poses,
+            session.liveliness().declare_subscriber(
+                all_liveliness_key(swarm_id), self.on_liveliness, history=True
+            ),
+        ]
 
     def drain(self) -> None:
         """Fold every pose received since the last call into positions and speeds."""
@@ -184,34 +189,49 @@ def give_go(agents: list[Child], live: LiveSwarm, timeout_s: float) -> None:
     while not live.everyone_seen():
         for child in agents:
             if child.returncode() is not None:
-                raise ChildFailedError(child.name, child.returncode(), child.tail(),
-                                       "exited before the go")
+                raise ChildFailedError(
+                    child.name, child.returncode(), child.tail(), "exited before the go"
+                )
         if time.monotonic() > deadline:
             with live.lock:
                 missing = sorted(set(live.index) - live.alive)
-            raise ChildFailedError("agents", None, "", f"not every robot on Zenoh after "
-                                   f"{timeout_s:.0f} s (not alive: {', '.join(missing)})")
+            raise ChildFailedError(
+                "agents",
+                None,
+                "",
+                f"not every robot on Zenoh after "
+                f"{timeout_s:.0f} s (not alive: {', '.join(missing)})",
+            )
         time.sleep(0.05)
     for child in agents:
         child.send_go()
 
 
-def write_outputs(out: Path, scenario: Scenario, swarm: RecordedSwarm,
-                  metrics: MissionMetrics) -> None:
+def write_outputs(
+    out: Path, scenario: Scenario, swarm: RecordedSwarm, metrics: MissionMetrics
+) -> None:
     """metrics.json and plot.png of a run, from the swarm as the recording holds it."""
     field_model = make_field(scenario.field)
     if len(swarm.times_s) >= 2:
         level = isinstance(scenario.criteria, LevelCurveCriteria)
         bands = np.array(scenario.altitude_bands_m())
-        save_figure(out / "plot.png", trajectory_figure(swarm.positions_m, n_hat=swarm.n_hat,
-                          source_m=field_model.source_m, field_z=field_model.z,
-                          title=f"{scenario.name} (process mode): {scenario.description}",
-                          z_desired=scenario.controller.z_desired if level else None,
-                          fence=scenario.arena.arena() if scenario.arena is not None else None,
-                          closest_approach=closest_approach(swarm.positions_m, bands),
-                          robot_ids=swarm.robot_ids, times_s=swarm.times_s,
-                          min_separation_m=scenario.safety.min_separation_m,
-                          altitude_bands_m=bands))
+        save_figure(
+            out / "plot.png",
+            trajectory_figure(
+                swarm.positions_m,
+                n_hat=swarm.n_hat,
+                source_m=field_model.source_m,
+                field_z=field_model.z,
+                title=f"{scenario.name} (process mode): {scenario.description}",
+                z_desired=scenario.controller.z_desired if level else None,
+                fence=scenario.arena.arena() if scenario.arena is not None else None,
+                closest_approach=closest_approach(swarm.positions_m, bands),
+                robot_ids=swarm.robot_ids,
+                times_s=swarm.times_s,
+                min_separation_m=scenario.safety.min_separation_m,
+                altitude_bands_m=bands,
+            ),
+        )
     (out / "metrics.json").write_text(json.dumps(metrics.to_json(), indent=2) + "\n")
 
 
@@ -243,21 +263,26 @@ ATTACH_FILE = "attach.yaml"
 HOME = HomeConfig()
 
 
-def write_attach_config(out: Path, gcs_zenoh: ZenohConfig, robots: list[str],
-                        scenario: Scenario) -> Path:
+def write_attach_config(
+    out: Path, gcs_zenoh: ZenohConfig, robots: list[str], scenario: Scenario
+) -> Path:
     """``<out>/attach.yaml``: what ``swarm gcs --attach <out>`` (or ``--zenoh-config``)
     needs to join the running mission as a second ground station: the ground station's
     Zenoh session and credential (mutual TLS with the run's CA; the file names the key,
     it does not hold it) and, under ``station:``, the roster and the room's alarms the
     run's own ground station has (gcs_safety_args)."""
-    station: dict[str, Any] = {"robots": list(robots),
-                               "min_separation_m": scenario.safety.min_separation_m,
-                               "fence": None, "source": source_text(scenario)}
+    station: dict[str, Any] = {
+        "robots": list(robots),
+        "min_separation_m": scenario.safety.min_separation_m,
+        "fence": None,
+        "source": source_text(scenario),
+    }
     if scenario.arena is not None:
         station["fence"] = fence_text(scenario.arena.polygon)
     path = out / ATTACH_FILE
-    path.write_text(yaml.safe_dump({"zenoh": gcs_zenoh.model_dump(mode="json"),
-                                    "station": station}))
+    path.write_text(
+        yaml.safe_dump({"zenoh": gcs_zenoh.model_dump(mode="json"), "station": station})
+    )
     return path
 
 
@@ -269,8 +294,9 @@ def run_security(scenario: Scenario, out: Path, swarm_id: str) -> RunSecurity:
     directory = out / "pki"
     if directory.exists():
         shutil.rmtree(directory)  # a re-used output folder: never a previous run's CA
-    return RunSecurity.provision(directory, swarm_id, ids,
-                                 runner_routes=scenario.process.zenoh_mode == "router")
+    return RunSecurity.provision(
+        directory, swarm_id, ids, runner_routes=scenario.process.zenoh_mode == "router"
+    )
 
 
 READY_TIMEOUT_S = 60.0
@@ -283,11 +309,18 @@ def default_ready_timeout_s(robots: int) -> float:
     return READY_TIMEOUT_S + READY_TIMEOUT_PER_ROBOT_S * robots
 
 
-def run_sitl(scenario: Scenario, out: Path, *, duration_s: float | None = None,
-             stop_at_goal: bool = True, on_progress: Callable[[Progress], None] | None = None,
-             stop_event: threading.Event | None = None, ready_timeout_s: float | None = None,
-             on_status: Callable[[str], None] | None = None,
-             web: WebView | None = None) -> SitlResult:
+def run_sitl(
+    scenario: Scenario,
+    out: Path,
+    *,
+    duration_s: float | None = None,
+    stop_at_goal: bool = True,
+    on_progress: Callable[[Progress], None] | None = None,
+    stop_event: threading.Event | None = None,
+    ready_timeout_s: float | None = None,
+    on_status: Callable[[str], None] | None = None,
+    web: WebView | None = None,
+) -> SitlResult:
     """Run the scenario as processes; always leaves nothing running behind.
 
     ``ready_timeout_s`` (else the scenario's ``process.ready_timeout_s``, else
@@ -300,21 +333,29 @@ def run_sitl(scenario: Scenario, out: Path, *, duration_s: float | None = None,
     out.mkdir(parents=True, exist_ok=True)
     if ready_timeout_s is None:
         ready_timeout_s = scenario.process.ready_timeout_s or default_ready_timeout_s(
-            scenario.swarm.count)
+            scenario.swarm.count
+        )
     stop_event = stop_event or threading.Event()
     duration = duration_s if duration_s is not None else scenario.run.duration_s
     zenoh_port = scenario.process.base_port or free_tcp_port()
     swarm_id = "sitl"
     security = run_security(scenario, out, swarm_id)
-    plan = plan_swarm(scenario, swarm_id=swarm_id, zenoh_port=zenoh_port,
-                      blackbox_dir=str(out / "blackbox"), security=security)
+    plan = plan_swarm(
+        scenario,
+        swarm_id=swarm_id,
+        zenoh_port=zenoh_port,
+        blackbox_dir=str(out / "blackbox"),
+        security=security,
+    )
     field_model = make_field(scenario.field)
     (out / "scenario.yaml").write_text(yaml.safe_dump(scenario.model_dump(mode="json")))
     own_session, their_session = zenoh_sessions(scenario, zenoh_port)
     zenoh_cfg = ZenohConfig.model_validate(
-        {"swarm_id": swarm_id, "session": own_session, "security": security.monitor})
+        {"swarm_id": swarm_id, "session": own_session, "security": security.monitor}
+    )
     gcs_zenoh = ZenohConfig.model_validate(
-        {"swarm_id": swarm_id, "session": their_session, "security": security.gcs})
+        {"swarm_id": swarm_id, "session": their_session, "security": security.gcs}
+    )
     (out / "zenoh.yaml").write_text(yaml.safe_dump({"zenoh": gcs_zenoh.model_dump(mode="json")}))
     write_attach_config(out, gcs_zenoh, plan.robot_ids, scenario)
     live = LiveSwarm(plan.robot_ids)
@@ -331,12 +372,20 @@ def run_sitl(scenario: Scenario, out: Path, *, duration_s: float | None = None,
         with session_cm as session, Supervisor(out / "logs") as supervisor:
             subs = live.subscribe(session, swarm_id)
             try:
-                result.web_url = _start_swarm(plan, scenario, out, supervisor, live,
-                                              ready_timeout_s, say, web)
+                result.web_url = _start_swarm(
+                    plan, scenario, out, supervisor, live, ready_timeout_s, say, web
+                )
                 result.stopped_because = _follow(
-                    scenario=scenario, live=live, field_model=field_model, duration_s=duration,
-                    stop_at_goal=stop_at_goal, supervisor=supervisor, stop_event=stop_event,
-                    on_progress=on_progress, result=result)
+                    scenario=scenario,
+                    live=live,
+                    field_model=field_model,
+                    duration_s=duration,
+                    stop_at_goal=stop_at_goal,
+                    supervisor=supervisor,
+                    stop_event=stop_event,
+                    on_progress=on_progress,
+                    result=result,
+                )
             except ChildFailedError as exc:
                 result.failure = exc
                 result.stopped_because = "child_failed"
@@ -346,27 +395,48 @@ def run_sitl(scenario: Scenario, out: Path, *, duration_s: float | None = None,
                 result.exit_codes = supervisor.stop_all()
     if result.failure is None:
         judge_recording(scenario, plan.robot_ids, field_model, result)
-    result.security = security_report(out, scenario.process.security, plan.robot_ids,
-                                      runner_refusals=tap.tls_refusals)
+    result.security = security_report(
+        out, scenario.process.security, plan.robot_ids, runner_refusals=tap.tls_refusals
+    )
     write_security_report(out, result.security)
     return result
 
 
-def _start_swarm(plan: SwarmPlan, scenario: Scenario, out: Path,  # noqa: PLR0917
-                 supervisor: Supervisor, live: LiveSwarm, ready_timeout_s: float,
-                 say: Callable[[str], None], web: WebView | None) -> str | None:
+def _start_swarm(  # noqa: PLR0917
+    plan: SwarmPlan,
+    scenario: Scenario,
+    out: Path,
+    supervisor: Supervisor,
+    live: LiveSwarm,
+    ready_timeout_s: float,
+    say: Callable[[str], None],
+    web: WebView | None,
+) -> str | None:
     """Vehicles, then the ground station, then the agents; the go once all are up.
     Returns the ground station's web view URL, if it serves one."""
     say(f"starting the SITL vehicles ({len(plan.robot_ids)})...")
     ports = _start_vehicles(plan, out, supervisor, ready_timeout_s)
     say("starting the ground station...")
     gcs_dir = out / "gcs"
-    gcs = supervisor.start("gcs", swarm_argv(
-        "gcs", "--zenoh-config", str(out / "zenoh.yaml"), "--out", str(gcs_dir),
-        "--robots", ",".join(plan.robot_ids), *gcs_safety_args(scenario),
-        # The SITL vehicles' home is the swarm frame's origin: robots on the Foxglove map.
-        "--origin", f"{HOME.latitude_deg!r},{HOME.longitude_deg!r}",
-        "--no-tui", "--no-rerun", *gcs_web_args(web)))
+    gcs = supervisor.start(
+        "gcs",
+        swarm_argv(
+            "gcs",
+            "--zenoh-config",
+            str(out / "zenoh.yaml"),
+            "--out",
+            str(gcs_dir),
+            "--robots",
+            ",".join(plan.robot_ids),
+            *gcs_safety_args(scenario),
+            # The SITL vehicles' home is the swarm frame's origin: robots on the Foxglove map.
+            "--origin",
+            f"{HOME.latitude_deg!r},{HOME.longitude_deg!r}",
+            "--no-tui",
+            "--no-rerun",
+            *gcs_web_args(web),
+        ),
+    )
     web_url = None
     if web is not None:
         # Printed before it listens: the view is up from the first message.
@@ -392,8 +462,9 @@ def gcs_web_args(web: WebView | None) -> list[str]:
     return ["--web", "--web-port", str(web.port), "--web-bind", web.bind]
 
 
-def judge_recording(scenario: Scenario, robot_ids: list[str], field_model: Any,
-                    result: SitlResult) -> None:
+def judge_recording(
+    scenario: Scenario, robot_ids: list[str], field_model: Any, result: SitlResult
+) -> None:
     """The run's metrics, outputs and .rrd from the ground station's recording, if any.
 
     The verdict is only as good as the recording: one that lost data is no success."""
@@ -403,14 +474,15 @@ def judge_recording(scenario: Scenario, robot_ids: list[str], field_model: Any,
         return
     swarm = sample_recording(gcs_files, robot_ids, period_s=0.1)
     incomplete = recording_incomplete(out / "gcs", result.exit_codes.get("gcs"), swarm)
-    result.metrics = metrics_from_recording(scenario, swarm, field_model).with_recording(
-        incomplete)
+    result.metrics = metrics_from_recording(scenario, swarm, field_model).with_recording(incomplete)
     if result.stopped_because == "interrupted":
         result.metrics = result.metrics.interrupted_run()
     result.problems = swarm.problems
     if incomplete:
-        result.problems.insert(0, "recording INCOMPLETE, so the run cannot count as a "
-                               "success: " + "; ".join(incomplete))
+        result.problems.insert(
+            0,
+            "recording INCOMPLETE, so the run cannot count as a success: " + "; ".join(incomplete),
+        )
     write_outputs(out, scenario, swarm, result.metrics)
     problem = export_rrd(gcs_files, out / "swarm.rrd", out / "logs" / "rrd-export.log")
     if problem is not None:
@@ -432,8 +504,12 @@ def export_rrd(recordings: list[Path], rrd: Path, log: Path) -> str | None:
         try:
             code = subprocess.run(  # noqa: S603 - argv built by swarm_argv
                 swarm_argv("replay", *map(str, recordings), "--rrd", str(rrd)),
-                stdout=output, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                timeout=RRD_EXPORT_TIMEOUT_S, check=False).returncode
+                stdout=output,
+                stderr=subprocess.STDOUT,
+                stdin=subprocess.DEVNULL,
+                timeout=RRD_EXPORT_TIMEOUT_S,
+                check=False,
+            ).returncode
         except subprocess.TimeoutExpired:  # run() has killed it
             return f"no swarm.rrd: the export took over {RRD_EXPORT_TIMEOUT_S:.0f} s (see {log})"
     if code != 0 or not rrd.is_file():
@@ -441,21 +517,24 @@ def export_rrd(recordings: list[Path], rrd: Path, log: Path) -> str | None:
     return None
 
 
-def _start_agents(plan: SwarmPlan, ports: list[int] | None, out: Path,
-                  supervisor: Supervisor) -> list[Child]:
+def _start_agents(
+    plan: SwarmPlan, ports: list[int] | None, out: Path, supervisor: Supervisor
+) -> list[Child]:
     agents = []
     for i, document in enumerate(plan.agent_documents):
         config = agent_config_for(document, None if ports is None else ports[i])
         path = out / "configs" / f"{config.robot_id}.yaml"
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(yaml.safe_dump(config.model_dump(mode="json")))
-        agents.append(supervisor.start(f"agent-{config.robot_id}",
-                                       swarm_argv("agent", "--config", str(path))))
+        agents.append(
+            supervisor.start(f"agent-{config.robot_id}", swarm_argv("agent", "--config", str(path)))
+        )
     return agents
 
 
-def _start_vehicles(plan: SwarmPlan, out: Path, supervisor: Supervisor,
-                    timeout_s: float) -> list[int] | None:
+def _start_vehicles(
+    plan: SwarmPlan, out: Path, supervisor: Supervisor, timeout_s: float
+) -> list[int] | None:
     if plan.fleet is None:
         return None
     path = out / "configs" / "fleet.yaml"
@@ -475,8 +554,9 @@ def _start_vehicles(plan: SwarmPlan, out: Path, supervisor: Supervisor,
             ports[int(sysid)] = int(port)
         if len(ports) < len(plan.robot_ids):
             if time.monotonic() > deadline:
-                raise ChildFailedError("vehicles", fleet.returncode(), fleet.tail(),
-                                       "not every vehicle became ready")
+                raise ChildFailedError(
+                    "vehicles", fleet.returncode(), fleet.tail(), "not every vehicle became ready"
+                )
             time.sleep(0.05)
     return [ports[i + 1] for i in range(len(plan.robot_ids))]
 
@@ -486,11 +566,19 @@ def _wait_for_file(directory: Path, pattern: str, child: object, timeout_s: floa
     while not list(directory.glob(pattern)):
         code = child.returncode()  # type: ignore[attr-defined]
         if code is not None:
-            raise ChildFailedError(child.name, code, child.tail(),  # type: ignore[attr-defined]
-                                   "exited before it was recording")
+            raise ChildFailedError(
+                child.name,  # type: ignore[attr-defined]
+                code,
+                child.tail(),  # type: ignore[attr-defined]
+                "exited before it was recording",
+            )
         if time.monotonic() > deadline:
-            raise ChildFailedError(child.name, None, child.tail(),  # type: ignore[attr-defined]
-                                   "did not start recording")
+            raise ChildFailedError(
+                child.name,  # type: ignore[attr-defined]
+                None,
+                child.tail(),  # type: ignore[attr-defined]
+                "did not start recording",
+            )
         time.sleep(0.05)
 
 
@@ -502,13 +590,25 @@ def goal_ends_run(scenario: Scenario, stop_at_goal: bool = True) -> bool:
     (``run.stop_at_goal: false``, e.g. to watch the swarm hold at the source), nor for a
     level curve, whose criteria judge the whole run.
     """
-    return (stop_at_goal and scenario.run.stop_at_goal is not False
-            and not isinstance(scenario.criteria, LevelCurveCriteria))
+    return (
+        stop_at_goal
+        and scenario.run.stop_at_goal is not False
+        and not isinstance(scenario.criteria, LevelCurveCriteria)
+    )
 
 
-def _follow(*, scenario: Scenario, live: LiveSwarm, field_model: object, duration_s: float,
-            stop_at_goal: bool, supervisor: Supervisor, stop_event: threading.Event,
-            on_progress: Callable[[Progress], None] | None, result: SitlResult) -> str:
+def _follow(
+    *,
+    scenario: Scenario,
+    live: LiveSwarm,
+    field_model: object,
+    duration_s: float,
+    stop_at_goal: bool,
+    supervisor: Supervisor,
+    stop_event: threading.Event,
+    on_progress: Callable[[Progress], None] | None,
+    result: SitlResult,
+) -> str:
     source = field_model.source_m  # type: ignore[attr-defined]
     metrics = MetricsAccumulator.for_scenario(scenario, source)
     start = time.monotonic()
@@ -526,8 +626,9 @@ def _follow(*, scenario: Scenario, live: LiveSwarm, field_model: object, duratio
             positions = live.positions.copy()
             speeds = live.speeds.copy()
             alive = len(live.alive & set(live.index))
-        progress = Progress(elapsed_s=now, alive=alive, robots=len(live.index),
-                            web_url=result.web_url)
+        progress = Progress(
+            elapsed_s=now, alive=alive, robots=len(live.index), web_url=result.web_url
+        )
         if not np.isnan(positions).any():
             z = field_model.z(positions)  # type: ignore[attr-defined]
             metrics.add(now, positions, z, speeds)

@@ -47,17 +47,22 @@ class SecurityReport:
         return totals
 
     def to_json(self) -> dict[str, Any]:
-        return {"security": self.security, "transport_refusals": self.transport_refusals,
-                "transport_refusals_total": self.transport_total,
-                "pose_refusals": self.pose_refusals,
-                "pose_refusals_total": dict(sorted(self.pose_totals().items()))}
+        return {
+            "security": self.security,
+            "transport_refusals": self.transport_refusals,
+            "transport_refusals_total": self.transport_total,
+            "pose_refusals": self.pose_refusals,
+            "pose_refusals_total": dict(sorted(self.pose_totals().items())),
+        }
 
     def summary(self) -> str:
         poses = self.pose_totals()
         by_reason = ", ".join(f"{reason} {count}" for reason, count in poses.most_common())
-        return (f"{self.transport_total} connections refused at the transport (TLS); "
-                f"{sum(poses.values())} neighbour poses refused"
-                + (f" ({by_reason})" if by_reason else ""))
+        return (
+            f"{self.transport_total} connections refused at the transport (TLS); "
+            f"{sum(poses.values())} neighbour poses refused"
+            + (f" ({by_reason})" if by_reason else "")
+        )
 
 
 def tls_refusals(log: Path) -> int:
@@ -86,8 +91,9 @@ def last_pose_refusals(recordings: list[Path], robot_ids: list[str]) -> dict[str
     return dict(sorted(last.items()))
 
 
-def security_report(out: Path, security: str, robot_ids: list[str],
-                    runner_refusals: int = 0) -> SecurityReport:
+def security_report(
+    out: Path, security: str, robot_ids: list[str], runner_refusals: int = 0
+) -> SecurityReport:
     logs = sorted((out / "logs").glob("*.log"))
     transport = {log.stem: n for log in logs if (n := tls_refusals(log))}
     if runner_refusals:
@@ -135,12 +141,14 @@ class OutputTap:
         while chunk := os.read(self._read_end, 65536):
             view = memoryview(chunk)
             while view:
-                view = view[os.write(self._saved, view):]
+                view = view[os.write(self._saved, view) :]
             pending += chunk
             *lines, pending = pending.split(b"\n")
             self.tls_refusals += sum(
-                1 for line in lines
-                if _TLS_REFUSAL.search(_ANSI.sub("", line.decode("utf-8", "replace"))))
+                1
+                for line in lines
+                if _TLS_REFUSAL.search(_ANSI.sub("", line.decode("utf-8", "replace")))
+            )
 
     def __exit__(self, *exc: object) -> None:
         _flush_python_streams()

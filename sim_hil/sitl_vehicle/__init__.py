@@ -93,6 +93,7 @@ def __getattr__(name: str) -> Any:
         return SitlVehicle
     raise AttributeError(f"module 'sim_hil.sitl_vehicle' has no attribute {name!r}")
 
+
 __all__ = [
     "HomeConfig",
     "SitlFleet",

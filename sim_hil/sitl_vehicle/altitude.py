@@ -64,7 +64,9 @@ class AltitudeModel:
         self.hold_altitude_m = (
             0.0
             if self.ground
-            else DEFAULT_HOLD_ALTITUDE_M if hold_altitude_m is None else hold_altitude_m
+            else DEFAULT_HOLD_ALTITUDE_M
+            if hold_altitude_m is None
+            else hold_altitude_m
         )
         self.state = VerticalState()
 

@@ -245,8 +245,10 @@ class AutopilotRules:
             return CommandOutcome(MAV_RESULT_FAILED, text)
         if name == self.mode_name:
             return ACCEPTED
-        if self.is_px4 and name == self.profile.velocity_mode and not self.offboard_signal_valid(
-            now_s
+        if (
+            self.is_px4
+            and name == self.profile.velocity_mode
+            and not self.offboard_signal_valid(now_s)
         ):
             # OFFBOARD's mode requirement is offboard_control_signal_lost == false, nothing
             # more (offboardCheck.cpp); the hysteresis COM_OF_LOSS_T is on losing it.

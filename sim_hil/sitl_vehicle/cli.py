@@ -108,10 +108,19 @@ def fleet_from_flags(
 @click.option("--count", type=click.IntRange(1, 250), default=1)
 @click.option("--system-id", "first_system_id", type=click.IntRange(1, 250), default=1)
 @click.option("--port", type=click.IntRange(0, 65535), default=0, help="UDP; 0: free ports")
-@click.option("--tcp-port", type=click.IntRange(0, 65535), default=None,
-              help="also a TCP server (consecutive ports with --count); 0: free ports")
-@click.option("--bind", "bind_host", default="127.0.0.1", show_default=True,
-              help="address the UDP and TCP endpoints bind (0.0.0.0: every interface)")
+@click.option(
+    "--tcp-port",
+    type=click.IntRange(0, 65535),
+    default=None,
+    help="also a TCP server (consecutive ports with --count); 0: free ports",
+)
+@click.option(
+    "--bind",
+    "bind_host",
+    default="127.0.0.1",
+    show_default=True,
+    help="address the UDP and TCP endpoints bind (0.0.0.0: every interface)",
+)
 @click.option("--spacing-m", type=float, default=2.0, help="east spacing between vehicles")
 @click.option("--model", type=click.Choice(MODEL_KINDS), default="integrator")
 @click.option("--udpout", multiple=True, help="HOST:PORT of a listening client")

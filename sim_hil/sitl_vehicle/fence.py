@@ -161,19 +161,27 @@ class FenceStore:
             return self._start_upload(peer, int(message.count), now_s)
         if kind in ("MISSION_ITEM_INT", "MISSION_ITEM"):
             return self._receive_item(peer, message, now_s)
-        if kind in ("MISSION_REQUEST_LIST", "MISSION_REQUEST_INT", "MISSION_REQUEST",
-                    "MISSION_CLEAR_ALL"):
+        if kind in (
+            "MISSION_REQUEST_LIST",
+            "MISSION_REQUEST_INT",
+            "MISSION_REQUEST",
+            "MISSION_CLEAR_ALL",
+        ):
             # MissionItemProtocol.cpp: no download or clear while an upload is under way.
             if self._upload is not None:
                 return [_ack(peer, MAV_MISSION_DENIED)]
             return self._answer_idle(kind, peer, message)
         return []  # MISSION_ACK ending a download needs no answer
 
-    def _answer_idle(self, kind: str, peer: tuple[int, int], message: MavlinkMessage
-                     ) -> list[MavlinkMessage]:
+    def _answer_idle(
+        self, kind: str, peer: tuple[int, int], message: MavlinkMessage
+    ) -> list[MavlinkMessage]:
         if kind == "MISSION_REQUEST_LIST":
-            return [mavlink2.MAVLink_mission_count_message(*peer, len(self.items),
-                                                           MAV_MISSION_TYPE_FENCE)]
+            return [
+                mavlink2.MAVLink_mission_count_message(
+                    *peer, len(self.items), MAV_MISSION_TYPE_FENCE
+                )
+            ]
         if kind == "MISSION_CLEAR_ALL":
             self.items = ()
             return [_ack(peer, MAV_MISSION_ACCEPTED)]
@@ -190,8 +198,9 @@ class FenceStore:
             return self._request(upload, now_s)
         return []
 
-    def _start_upload(self, peer: tuple[int, int], count: int, now_s: float
-                      ) -> list[MavlinkMessage]:
+    def _start_upload(
+        self, peer: tuple[int, int], count: int, now_s: float
+    ) -> list[MavlinkMessage]:
         if self._upload is not None and self._upload.peer != peer:
             return [_ack(peer, MAV_MISSION_DENIED)]
         if count == 0:
@@ -208,11 +217,15 @@ class FenceStore:
             self.drop_requests -= 1
             self.requests_dropped += 1
             return []
-        return [mavlink2.MAVLink_mission_request_int_message(
-            *upload.peer, len(upload.items), MAV_MISSION_TYPE_FENCE)]
+        return [
+            mavlink2.MAVLink_mission_request_int_message(
+                *upload.peer, len(upload.items), MAV_MISSION_TYPE_FENCE
+            )
+        ]
 
-    def _receive_item(self, peer: tuple[int, int], message: MavlinkMessage, now_s: float
-                      ) -> list[MavlinkMessage]:
+    def _receive_item(
+        self, peer: tuple[int, int], message: MavlinkMessage, now_s: float
+    ) -> list[MavlinkMessage]:
         upload = self._upload
         if upload is None or upload.peer != peer:
             return [_ack(peer, MAV_MISSION_DENIED)]
@@ -220,15 +233,24 @@ class FenceStore:
             return [_ack(peer, MAV_MISSION_INVALID_SEQUENCE)]
         if message.get_type() == "MISSION_ITEM":
             # MISSION_ITEM carries degrees as floats; store them as MISSION_ITEM_INT would.
-            item = FenceItem(int(message.command), int(message.frame), float(message.param1),
-                             float(message.param2), float(message.param3),
-                             float(message.param4), round(message.x * 1e7),
-                             round(message.y * 1e7), float(message.z))
+            item = FenceItem(
+                int(message.command),
+                int(message.frame),
+                float(message.param1),
+                float(message.param2),
+                float(message.param3),
+                float(message.param4),
+                round(message.x * 1e7),
+                round(message.y * 1e7),
+                float(message.z),
+            )
         else:
             item = FenceItem.from_message(message)
         refusal = (
-            MAV_MISSION_UNSUPPORTED_FRAME if item.frame not in FENCE_FRAMES
-            else MAV_MISSION_UNSUPPORTED if item.command not in FENCE_COMMANDS
+            MAV_MISSION_UNSUPPORTED_FRAME
+            if item.frame not in FENCE_FRAMES
+            else MAV_MISSION_UNSUPPORTED
+            if item.command not in FENCE_COMMANDS
             else None
         )
         if refusal is not None:
@@ -243,19 +265,47 @@ class FenceStore:
             return [_ack(peer, MAV_MISSION_ACCEPTED)]
         return self._request(upload, now_s)
 
-    def _serve_item(self, peer: tuple[int, int], seq: int, as_float: bool
-                    ) -> list[MavlinkMessage]:
+    def _serve_item(self, peer: tuple[int, int], seq: int, as_float: bool) -> list[MavlinkMessage]:
         if not 0 <= seq < len(self.items):
             return [_ack(peer, MAV_MISSION_INVALID_SEQUENCE)]
         item = self.items[seq]
         if as_float:
-            return [mavlink2.MAVLink_mission_item_message(
-                *peer, seq, item.frame, item.command, 0, 1, item.param1, item.param2,
-                item.param3, item.param4, item.x / 1e7, item.y / 1e7, item.z,
-                MAV_MISSION_TYPE_FENCE)]
-        return [mavlink2.MAVLink_mission_item_int_message(
-            *peer, seq, item.frame, item.command, 0, 1, item.param1, item.param2, item.param3,
-            item.param4, item.x, item.y, item.z, MAV_MISSION_TYPE_FENCE)]
+            return [
+                mavlink2.MAVLink_mission_item_message(
+                    *peer,
+                    seq,
+                    item.frame,
+                    item.command,
+                    0,
+                    1,
+                    item.param1,
+                    item.param2,
+                    item.param3,
+                    item.param4,
+                    item.x / 1e7,
+                    item.y / 1e7,
+                    item.z,
+                    MAV_MISSION_TYPE_FENCE,
+                )
+            ]
+        return [
+            mavlink2.MAVLink_mission_item_int_message(
+                *peer,
+                seq,
+                item.frame,
+                item.command,
+                0,
+                1,
+                item.param1,
+                item.param2,
+                item.param3,
+                item.param4,
+                item.x,
+                item.y,
+                item.z,
+                MAV_MISSION_TYPE_FENCE,
+            )
+        ]
 
 
 def _ack(peer: tuple[int, int], result: int) -> MavlinkMessage:
@@ -280,9 +330,13 @@ class FenceMonitor:
         self.breach_count = 0
         self.breach_time_ms = 0
 
-    def check(self, position_deg: tuple[float, float],
-              polygons: Sequence[Sequence[tuple[float, float]]], active: bool,
-              time_boot_ms: int) -> bool:
+    def check(
+        self,
+        position_deg: tuple[float, float],
+        polygons: Sequence[Sequence[tuple[float, float]]],
+        active: bool,
+        time_boot_ms: int,
+    ) -> bool:
         """Update the breach state; True on a new breach (outside every inclusion polygon's
         intersection: AC_PolyFence_loader::breached is outside any inclusion polygon)."""
         if not active or not polygons:

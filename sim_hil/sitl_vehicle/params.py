@@ -146,8 +146,9 @@ def profile_parameters(
         specs += [
             ParameterSpec("FENCE_ENABLE", MAV_PARAM_TYPE_INT8, 0, 0, 1),
             ParameterSpec("FENCE_TYPE", MAV_PARAM_TYPE_INT8, profile.fence.type_default, 0, 15),
-            ParameterSpec("FENCE_ACTION", MAV_PARAM_TYPE_INT8, 1, 0,
-                          max(profile.fence.actions.values())),
+            ParameterSpec(
+                "FENCE_ACTION", MAV_PARAM_TYPE_INT8, 1, 0, max(profile.fence.actions.values())
+            ),
         ]
         if profile.fence.has_altitude_max:
             specs.append(_real("FENCE_ALT_MAX", 100.0, 10.0, 1000.0))

@@ -33,18 +33,40 @@ def _fail(message: str, problems: list[str] | None = None, code: int = EXIT_BAD_
 
 @click.command("sweep")
 @click.argument("spec_path", metavar="SPEC.yaml", type=click.Path(path_type=Path))
-@click.option("--out", "out", required=True, type=click.Path(path_type=Path, file_okay=False),
-              help="Directory for results.csv, report.md and the figures (resumes a sweep "
-              "already there).")
-@click.option("--workers", type=click.IntRange(min=1), default=None,
-              help="Local worker processes [default: every core].")
-@click.option("--scheduler", metavar="tcp://HOST:PORT", default=None,
-              help="Run on the Dask cluster of this scheduler instead of locally.")
-@click.option("--set", "overrides", multiple=True, metavar="KEY.PATH=VALUE",
-              help="Override a key of the base scenario for every run (as swarm sim --set); "
-              "part of what a resume checks.")
-def sweep_command(spec_path: Path, out: Path, workers: int | None, scheduler: str | None,
-                  overrides: tuple[str, ...]) -> None:
+@click.option(
+    "--out",
+    "out",
+    required=True,
+    type=click.Path(path_type=Path, file_okay=False),
+    help="Directory for results.csv, report.md and the figures (resumes a sweep already there).",
+)
+@click.option(
+    "--workers",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Local worker processes [default: every core].",
+)
+@click.option(
+    "--scheduler",
+    metavar="tcp://HOST:PORT",
+    default=None,
+    help="Run on the Dask cluster of this scheduler instead of locally.",
+)
+@click.option(
+    "--set",
+    "overrides",
+    multiple=True,
+    metavar="KEY.PATH=VALUE",
+    help="Override a key of the base scenario for every run (as swarm sim --set); "
+    "part of what a resume checks.",
+)
+def sweep_command(
+    spec_path: Path,
+    out: Path,
+    workers: int | None,
+    scheduler: str | None,
+    overrides: tuple[str, ...],
+) -> None:
     """Run a parameter sweep of lockstep simulations; resumable."""
     from onboard.config import ConfigError
     from onboard.output import OutputDirError, writable_directory
@@ -77,15 +99,18 @@ def sweep_command(spec_path: Path, out: Path, workers: int | None, scheduler: st
 
     progress = _Progress()
     try:
-        summary = run_sweep(plan, out, executor, on_start=progress.start,
-                            on_outcome=progress.advance)
+        summary = run_sweep(
+            plan, out, executor, on_start=progress.start, on_outcome=progress.advance
+        )
     except JournalError as exc:
         _fail(str(exc))
     except ExecutorError as exc:
         _fail(str(exc), code=EXIT_RUNS_FAILED)
     except KeyboardInterrupt:
-        _fail(f"interrupted: the finished runs are in {out}; run again to resume",
-              code=EXIT_RUNS_FAILED)
+        _fail(
+            f"interrupted: the finished runs are in {out}; run again to resume",
+            code=EXIT_RUNS_FAILED,
+        )
     finally:
         progress.stop()
     where = f"Dask at {scheduler}" if scheduler else f"{executor.workers} local workers"
@@ -120,9 +145,15 @@ class _Progress:
             TimeRemainingColumn,
         )
 
-        self._bar = Progress(TextColumn("sweep"), BarColumn(), MofNCompleteColumn(),
-                             TextColumn("{task.fields[succeeded]} ok"), TimeElapsedColumn(),
-                             TimeRemainingColumn(), console=console)
+        self._bar = Progress(
+            TextColumn("sweep"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("{task.fields[succeeded]} ok"),
+            TimeElapsedColumn(),
+            TimeRemainingColumn(),
+            console=console,
+        )
         self._bar.start()
         self._task = self._bar.add_task("sweep", total=total, completed=done, succeeded=0)
 

@@ -42,8 +42,12 @@ class Executor(Protocol):
 
     def __enter__(self) -> Executor: ...
 
-    def __exit__(self, kind: type[BaseException] | None, error: BaseException | None,
-                 trace: TracebackType | None) -> None: ...
+    def __exit__(
+        self,
+        kind: type[BaseException] | None,
+        error: BaseException | None,
+        trace: TracebackType | None,
+    ) -> None: ...
 
     def outcomes(self, tasks: Iterable[RunTask]) -> Iterator[RunOutcome]: ...
 
@@ -85,12 +89,17 @@ class LocalExecutor:
         # 'spawn': each worker is the sweep's own child, so the kernel's parent-death signal
         # reaches it when the sweep is killed (a fork server would outlive the sweep).
         context = multiprocessing.get_context("spawn")
-        self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=context,
-                                         initializer=_initialize_local_worker)
+        self._pool = ProcessPoolExecutor(
+            max_workers=self.workers, mp_context=context, initializer=_initialize_local_worker
+        )
         return self
 
-    def __exit__(self, kind: type[BaseException] | None, error: BaseException | None,
-                 trace: TracebackType | None) -> None:
+    def __exit__(
+        self,
+        kind: type[BaseException] | None,
+        error: BaseException | None,
+        trace: TracebackType | None,
+    ) -> None:
         if self._pool is not None:
             # Interrupted: drop the queued runs, do not wait for them (they run again).
             self._pool.shutdown(wait=error is None, cancel_futures=True)
@@ -116,8 +125,10 @@ class LocalExecutor:
                 for future in finished:
                     yield future.result()
         except BrokenProcessPool as exc:
-            raise ExecutorError(f"a worker process died ({exc}); the finished runs are "
-                                "kept: run the sweep again to resume") from exc
+            raise ExecutorError(
+                f"a worker process died ({exc}); the finished runs are "
+                "kept: run the sweep again to resume"
+            ) from exc
 
 
 class DaskExecutor:
@@ -141,8 +152,9 @@ class DaskExecutor:
         try:
             self._client = Client(self.address, timeout=self.connect_timeout_s)
         except (OSError, TimeoutError) as exc:
-            raise ExecutorError(f"cannot reach the Dask scheduler at {self.address}: {exc}"
-                                ) from exc
+            raise ExecutorError(
+                f"cannot reach the Dask scheduler at {self.address}: {exc}"
+            ) from exc
         threads = self._client.nthreads()
         self.workers = max(1, sum(threads.values()))
         try:
@@ -150,13 +162,18 @@ class DaskExecutor:
             self._client.run(prepare_worker)
         except Exception as exc:
             self.__exit__(type(exc), exc, None)
-            raise ExecutorError(f"the Dask workers at {self.address} cannot import the "
-                                f"simulator (is this project installed there?): {exc}"
-                                ) from exc
+            raise ExecutorError(
+                f"the Dask workers at {self.address} cannot import the "
+                f"simulator (is this project installed there?): {exc}"
+            ) from exc
         return self
 
-    def __exit__(self, kind: type[BaseException] | None, error: BaseException | None,
-                 trace: TracebackType | None) -> None:
+    def __exit__(
+        self,
+        kind: type[BaseException] | None,
+        error: BaseException | None,
+        trace: TracebackType | None,
+    ) -> None:
         if self._client is not None:
             self._client.close()
             self._client = None
@@ -170,8 +187,7 @@ class DaskExecutor:
         # Workers that join later are counted as their tasks finish: at least one per worker.
         limit = IN_FLIGHT_PER_WORKER * self.workers
         # pure=False: two runs with equal inputs are still two runs (no result sharing).
-        first = [client.submit(execute, task, pure=False)
-                 for task in _take(queue, limit)]
+        first = [client.submit(execute, task, pure=False) for task in _take(queue, limit)]
         if not first:
             return
         flowing = as_completed(first)
@@ -183,9 +199,10 @@ class DaskExecutor:
                 for task in _take(queue, 1):
                     flowing.add(client.submit(execute, task, pure=False))
         except (OSError, TimeoutError) as exc:
-            raise ExecutorError(f"lost the Dask scheduler at {self.address}: {exc}; the "
-                                "finished runs are kept: run the sweep again to resume"
-                                ) from exc
+            raise ExecutorError(
+                f"lost the Dask scheduler at {self.address}: {exc}; the "
+                "finished runs are kept: run the sweep again to resume"
+            ) from exc
 
 
 def _take(queue: Iterator[RunTask], count: int) -> list[RunTask]:

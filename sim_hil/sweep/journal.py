@@ -62,8 +62,13 @@ def cell(value: Any) -> str:
 
 def row_of(outcome: RunOutcome, header: list[str]) -> list[str]:
     run = outcome.run
-    values: dict[str, Any] = {"run_id": run.run_id, "point": run.point, "sample": run.sample,
-                              "seed": run.seed, **dict(run.values)}
+    values: dict[str, Any] = {
+        "run_id": run.run_id,
+        "point": run.point,
+        "sample": run.sample,
+        "seed": run.seed,
+        **dict(run.values),
+    }
     if outcome.metrics is not None:
         values.update(outcome.metrics)
     values["error"] = outcome.error
@@ -74,8 +79,9 @@ def row_of(outcome: RunOutcome, header: list[str]) -> list[str]:
 class Journal:
     """The output folder of one sweep: its manifest and its rows, opened for appending."""
 
-    def __init__(self, out: Path, spec: SweepSpec, digest: dict[str, str],
-                 runs: list[SweepRun]) -> None:
+    def __init__(
+        self, out: Path, spec: SweepSpec, digest: dict[str, str], runs: list[SweepRun]
+    ) -> None:
         self.out = out
         self.path = out / RESULTS_FILE
         self.header = columns(spec)
@@ -95,7 +101,8 @@ class Journal:
         elif self.path.exists():
             raise JournalError(
                 f"{self.path} exists but {manifest} does not: not the output of a sweep, or "
-                "of one this version cannot check; use another --out")
+                "of one this version cannot check; use another --out"
+            )
         else:
             self._write_manifest(manifest)
         done = self._finished_ids() if self.path.exists() else set()
@@ -146,19 +153,26 @@ class Journal:
             raise JournalError(
                 f"{self.out} holds the results of a different sweep spec (seeds, grid, random, "
                 "samples, sampling_seed or set differ); use another --out, or delete "
-                f"{self.path} and {manifest} to start over")
+                f"{self.path} and {manifest} to start over"
+            )
         if stored.get("scenario_sha256") != self.digest["scenario_sha256"]:
             raise JournalError(
                 f"{self.out} holds results of this spec run on a different base scenario (its "
                 "file or the --set overrides changed since); use another --out, or delete "
-                f"{self.path} and {manifest} to start over")
+                f"{self.path} and {manifest} to start over"
+            )
         if stored.get("columns") != self.header:
-            raise JournalError(f"{manifest}: its columns differ from this version's; use "
-                               "another --out")
+            raise JournalError(
+                f"{manifest}: its columns differ from this version's; use another --out"
+            )
 
     def _write_manifest(self, manifest: Path) -> None:
-        document = {**self.digest, "spec": self.spec.model_dump(mode="json", by_alias=True),
-                    "runs": len(self.runs), "columns": self.header}
+        document = {
+            **self.digest,
+            "spec": self.spec.model_dump(mode="json", by_alias=True),
+            "runs": len(self.runs),
+            "columns": self.header,
+        }
         _replace(manifest, json.dumps(document, indent=2) + "\n")
 
     def _finished_ids(self) -> set[str]:
@@ -174,14 +188,16 @@ class Journal:
             if header is None:
                 return set()
             if header != self.header:
-                raise JournalError(f"{self.path}: its header differs from this spec's columns; "
-                                   "use another --out")
+                raise JournalError(
+                    f"{self.path}: its header differs from this spec's columns; use another --out"
+                )
             known = {run.run_id for run in self.runs}
             done = set()
             for line, row in enumerate(reader, start=2):
                 if len(row) != len(self.header) or row[0] not in known:
-                    raise JournalError(f"{self.path}:{line}: not a row of this sweep; use "
-                                       "another --out")
+                    raise JournalError(
+                        f"{self.path}:{line}: not a row of this sweep; use another --out"
+                    )
                 done.add(row[0])
         return done
 

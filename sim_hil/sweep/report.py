@@ -79,21 +79,29 @@ def summarise(spec: SweepSpec, rows: list[dict[str, str]]) -> list[PointSummary]
     for point, members in sorted(by_point.items()):
         values = tuple(members[0][key] for key in spec.grid)
         label = ", ".join(f"{k}={v}" for k, v in zip(spec.grid, values, strict=True))
-        summaries.append(PointSummary(
-            point, label or "all runs", values, len(members),
-            sum(row["success"] == "True" for row in members),
-            sum(bool(row["error"]) for row in members),
-            tuple(float(row["time_to_goal_s"]) for row in members if row["time_to_goal_s"]),
-        ))
+        summaries.append(
+            PointSummary(
+                point,
+                label or "all runs",
+                values,
+                len(members),
+                sum(row["success"] == "True" for row in members),
+                sum(bool(row["error"]) for row in members),
+                tuple(float(row["time_to_goal_s"]) for row in members if row["time_to_goal_s"]),
+            )
+        )
     return summaries
 
 
-def write_report(spec: SweepSpec, rows: list[dict[str, str]], out: Path, *,
-                 title: str, planned_runs: int) -> Path:
+def write_report(
+    spec: SweepSpec, rows: list[dict[str, str]], out: Path, *, title: str, planned_runs: int
+) -> Path:
     """DIR/report.md and its figures; returns the report's path."""
     summaries = summarise(spec, rows)
-    figures = [success_rate_figure(spec, summaries, out / "success_rate.png"),
-               time_to_goal_figure(summaries, out / "time_to_goal.png")]
+    figures = [
+        success_rate_figure(spec, summaries, out / "success_rate.png"),
+        time_to_goal_figure(summaries, out / "time_to_goal.png"),
+    ]
     figures += [random_key_figure(key, rows, out / f"random_{key}.png") for key in spec.random]
     succeeded = sum(s.successes for s in summaries)
     errors = sum(s.errors for s in summaries)
@@ -103,8 +111,11 @@ def write_report(spec: SweepSpec, rows: list[dict[str, str]], out: Path, *,
         f"- base scenario: `{spec.scenario}`",
         f"- seeds: {', '.join(map(str, spec.seed_list))}",
         *(f"- grid `{key}`: {', '.join(map(str, values))}" for key, values in spec.grid.items()),
-        *(f"- random `{key}`: uniform in [{r.low}, {r.high}], {spec.samples} draws "
-          f"(sampling_seed {spec.sampling_seed})" for key, r in spec.random.items()),
+        *(
+            f"- random `{key}`: uniform in [{r.low}, {r.high}], {spec.samples} draws "
+            f"(sampling_seed {spec.sampling_seed})"
+            for key, r in spec.random.items()
+        ),
         *(f"- set `{key}`: {value}" for key, value in spec.fixed.items()),
         f"- runs: {len(rows)} of {planned_runs} finished; {succeeded} met the criteria; "
         f"{errors} could not run",
@@ -119,9 +130,11 @@ def write_report(spec: SweepSpec, rows: list[dict[str, str]], out: Path, *,
     for s in summaries:
         low, high = s.interval
         ttg = f"{statistics.median(s.times_to_goal_s):.2f}" if s.times_to_goal_s else "n/a"
-        lines.append(f"| {s.point} | {s.label} | {s.runs} | {s.successes} | {s.rate:.2f} "
-                     f"| [{low:.2f}, {high:.2f}] | {ttg} | {len(s.times_to_goal_s)} "
-                     f"| {s.errors} |")
+        lines.append(
+            f"| {s.point} | {s.label} | {s.runs} | {s.successes} | {s.rate:.2f} "
+            f"| [{low:.2f}, {high:.2f}] | {ttg} | {len(s.times_to_goal_s)} "
+            f"| {s.errors} |"
+        )
     lines += ["", *(f"![{path.stem}]({path.name})" for path in figures), ""]
     report = out / REPORT_FILE
     report.write_text("\n".join(lines))
@@ -140,17 +153,25 @@ MAX_LABEL_CHARS = 40
 
 
 def _label_points(ax: Axes, summaries: list[PointSummary], xlabel: str) -> None:
-    if (len(summaries) > MAX_LABELLED_POINTS
-            or any(len(s.label) > MAX_LABEL_CHARS for s in summaries)):
+    if len(summaries) > MAX_LABELLED_POINTS or any(
+        len(s.label) > MAX_LABEL_CHARS for s in summaries
+    ):
         # Values that would not fit under the axis: the report's table names each point.
         every = math.ceil(len(summaries) / 24)  # at most 24 numbers under the axis
-        ax.set_xticks(range(0, len(summaries), every),
-                      [str(s.point) for s in summaries[::every]], fontsize="small")
+        ax.set_xticks(
+            range(0, len(summaries), every),
+            [str(s.point) for s in summaries[::every]],
+            fontsize="small",
+        )
         ax.set_xlabel(f"{xlabel} (its values: the table of report.md)")
         return
-    ax.set_xticks(range(len(summaries)), [s.label for s in summaries],
-                  rotation=30 if len(summaries) > 3 else 0, ha="right" if len(summaries) > 3
-                  else "center", fontsize="small")
+    ax.set_xticks(
+        range(len(summaries)),
+        [s.label for s in summaries],
+        rotation=30 if len(summaries) > 3 else 0,
+        ha="right" if len(summaries) > 3 else "center",
+        fontsize="small",
+    )
     ax.set_xlabel(xlabel)
 
 
@@ -168,8 +189,11 @@ def success_rate_figure(spec: SweepSpec, summaries: list[PointSummary], path: Pa
         _label_points(ax, summaries, "grid point")
     ax.set_ylim(-0.03, 1.03)
     ax.set_ylabel("success rate (95 % Wilson CI)")
-    ax.set_title(f"Success rate per grid point ({summaries[0].runs if summaries else 0} runs "
-                 "each)" if len({s.runs for s in summaries}) == 1 else "Success rate")
+    ax.set_title(
+        f"Success rate per grid point ({summaries[0].runs if summaries else 0} runs each)"
+        if len({s.runs for s in summaries}) == 1
+        else "Success rate"
+    )
     ax.grid(alpha=0.3)
     save_figure(path, fig)
     return path
@@ -187,8 +211,14 @@ def time_to_goal_figure(summaries: list[PointSummary], path: Path) -> Path:
         _label_points(ax, summaries, "grid point")
         ax.set_title("Time to goal (runs that reached the goal)")
     else:
-        ax.text(0.5, 0.5, "no run reached the goal\n(or a level-curve mission)",
-                ha="center", va="center", transform=ax.transAxes)
+        ax.text(
+            0.5,
+            0.5,
+            "no run reached the goal\n(or a level-curve mission)",
+            ha="center",
+            va="center",
+            transform=ax.transAxes,
+        )
         ax.set_xlabel("grid point")
         ax.set_title("Time to goal")
     ax.set_ylabel("time to goal [s]")

@@ -75,7 +75,9 @@ def execute(task: RunTask) -> RunOutcome:
         result = run_lockstep(scenario, record_every=scenario.run.steps + 1)
         sim_s = time.perf_counter() - sim_started
     except Exception as exc:  # any run's failure is its row, not the sweep's end
-        return RunOutcome(task.run, None, f"{type(exc).__name__}: {exc}", sim_s,
-                          time.perf_counter() - started)
-    return RunOutcome(task.run, result.metrics.to_json(), None, sim_s,
-                      time.perf_counter() - started)
+        return RunOutcome(
+            task.run, None, f"{type(exc).__name__}: {exc}", sim_s, time.perf_counter() - started
+        )
+    return RunOutcome(
+        task.run, result.metrics.to_json(), None, sim_s, time.perf_counter() - started
+    )

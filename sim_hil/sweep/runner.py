@@ -53,13 +53,19 @@ def plan_sweep(spec_path: Path, overrides: list[str] | None = None) -> PlannedSw
     document = base_document(spec, overrides)
     runs = expand_runs(spec)
     check_against_scenario(spec, document, runs)
-    return PlannedSweep(spec, spec.name or spec_path.stem, document, runs,
-                        spec_digest(spec, document))
+    return PlannedSweep(
+        spec, spec.name or spec_path.stem, document, runs, spec_digest(spec, document)
+    )
 
 
-def run_sweep(plan: PlannedSweep, out: Path, executor: Executor, *,
-              on_start: Callable[[int, int], None] | None = None,
-              on_outcome: Callable[[RunOutcome], None] | None = None) -> SweepSummary:
+def run_sweep(
+    plan: PlannedSweep,
+    out: Path,
+    executor: Executor,
+    *,
+    on_start: Callable[[int, int], None] | None = None,
+    on_outcome: Callable[[RunOutcome], None] | None = None,
+) -> SweepSummary:
     """Run what is left of the sweep into ``out``; ``on_start(done, total)`` once before the
     first run, ``on_outcome`` after each run is journalled. JournalError if ``out`` holds
     another sweep; ExecutorError if the executor fails (finished rows are kept)."""
@@ -70,8 +76,9 @@ def run_sweep(plan: PlannedSweep, out: Path, executor: Executor, *,
         todo = pending(plan.runs, done)
         if on_start is not None:
             on_start(len(plan.runs) - len(todo), len(plan.runs))
-        tasks = (RunTask(run, plan.document, plan.spec.fixed, str(plan.spec.scenario))
-                 for run in todo)
+        tasks = (
+            RunTask(run, plan.document, plan.spec.fixed, str(plan.spec.scenario)) for run in todo
+        )
         ran = 0
         if todo:
             with executor:
@@ -83,8 +90,11 @@ def run_sweep(plan: PlannedSweep, out: Path, executor: Executor, *,
         rows = journal.finish()
     report = write_report(plan.spec, rows, out, title=plan.title, planned_runs=len(plan.runs))
     return SweepSummary(
-        planned=len(plan.runs), resumed=len(done), ran=ran,
+        planned=len(plan.runs),
+        resumed=len(done),
+        ran=ran,
         succeeded=sum(row["success"] == "True" for row in rows),
         errors=sum(bool(row["error"]) for row in rows),
-        seconds=time.perf_counter() - started, report=report,
+        seconds=time.perf_counter() - started,
+        report=report,
     )

@@ -67,18 +67,24 @@ class UniformRange(StrictModel):
 
 class SweepSpec(StrictModel):
     name: str | None = Field(None, min_length=1, description="the report's title")
-    scenario: Path = Field(description="the base scenario YAML (relative: to the current "
-                           "directory, as swarm sim's argument)")
+    scenario: Path = Field(
+        description="the base scenario YAML (relative: to the current "
+        "directory, as swarm sim's argument)"
+    )
     seeds: int | tuple[int, ...] = Field(
-        description="N: seeds 0..N-1 for every point; or the list of seeds")
+        description="N: seeds 0..N-1 for every point; or the list of seeds"
+    )
     grid: dict[str, tuple[Any, ...]] = Field(
-        default_factory=dict, description="key path -> the values it takes")
+        default_factory=dict, description="key path -> the values it takes"
+    )
     random: dict[str, UniformRange] = Field(
-        default_factory=dict, description="key path -> a uniform range, drawn samples times")
+        default_factory=dict, description="key path -> a uniform range, drawn samples times"
+    )
     samples: int | None = Field(None, ge=1, description="draws of random: (required with it)")
     sampling_seed: int = Field(0, ge=0, description="seeds the draws of random:")
     fixed: dict[str, Any] = Field(
-        default_factory=dict, alias="set", description="key path -> value for every run")
+        default_factory=dict, alias="set", description="key path -> value for every run"
+    )
 
     @field_validator("grid", mode="before")
     @classmethod
@@ -86,8 +92,9 @@ class SweepSpec(StrictModel):
         if isinstance(grid, dict):
             for key, values in grid.items():
                 if not isinstance(values, list | tuple):
-                    raise ValueError(f"{key}: give the list of values it takes, e.g. "
-                                     f"[{yaml_text(values)}]")
+                    raise ValueError(
+                        f"{key}: give the list of values it takes, e.g. [{yaml_text(values)}]"
+                    )
         return grid
 
     @model_validator(mode="after")
@@ -115,20 +122,27 @@ class SweepSpec(StrictModel):
 
     def _key_problems(self) -> list[str]:
         problems = []
-        sections = (("grid", list(self.grid)), ("random", list(self.random)),
-                    ("set", list(self.fixed)))
+        sections = (
+            ("grid", list(self.grid)),
+            ("random", list(self.random)),
+            ("set", list(self.fixed)),
+        )
         for section, names in sections:
             for key in names:
                 if not KEY_PATH.fullmatch(key):
-                    problems.append(f"{section}.{key}: not a key path (names joined by dots, "
-                                    "as swarm sim --set takes)")
+                    problems.append(
+                        f"{section}.{key}: not a key path (names joined by dots, "
+                        "as swarm sim --set takes)"
+                    )
                 elif key == SEED_KEY:
                     problems.append(f"{section}.{key}: each run's seed comes from seeds:")
         every = [key for _, names in sections for key in names]
         for a, b in itertools.combinations(every, 2):
             if a == b or a.startswith(b + ".") or b.startswith(a + "."):
-                problems.append(f"{a} and {b}: the same key, or one inside the other; give "
-                                "each key path in one section only")
+                problems.append(
+                    f"{a} and {b}: the same key, or one inside the other; give "
+                    "each key path in one section only"
+                )
         return problems
 
     @property
@@ -179,8 +193,10 @@ def expand_runs(spec: SweepSpec) -> list[SweepRun]:
     if spec.random:
         assert spec.samples is not None
         rng = np.random.default_rng(spec.sampling_seed)
-        draws = [tuple((key, float(rng.uniform(r.low, r.high)))
-                       for key, r in spec.random.items()) for _ in range(spec.samples)]
+        draws = [
+            tuple((key, float(rng.uniform(r.low, r.high))) for key, r in spec.random.items())
+            for _ in range(spec.samples)
+        ]
     grid_points = itertools.product(*spec.grid.values())
     runs: list[SweepRun] = []
     for point, combination in enumerate(grid_points):
@@ -202,8 +218,7 @@ def base_document(spec: SweepSpec, extra_overrides: list[str] | None = None) -> 
     return apply_overrides(document, extra_overrides) if extra_overrides else document
 
 
-def check_against_scenario(spec: SweepSpec, document: dict[str, Any],
-                           runs: list[SweepRun]) -> None:
+def check_against_scenario(spec: SweepSpec, document: dict[str, Any], runs: list[SweepRun]) -> None:
     """Validate each distinct point (grid values and draws) and each seed against the
     scenario schema; ConfigError lists the problems, each naming the run's key paths."""
     from sim_hil.scenario import Scenario
@@ -219,8 +234,9 @@ def check_against_scenario(spec: SweepSpec, document: dict[str, Any],
         checked.add(key)
         seeds_checked.add(run.seed)
         try:
-            validate_document(Scenario, apply_overrides(document, run.overrides(spec.fixed)),
-                              str(spec.scenario))
+            validate_document(
+                Scenario, apply_overrides(document, run.overrides(spec.fixed)), str(spec.scenario)
+            )
         except ConfigError as exc:
             where = ", ".join(f"{k}={yaml_text(v)}" for k, v in run.values) or "the base"
             # A key the scenario lacks fails every run alike: say each problem once.

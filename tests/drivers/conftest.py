@@ -34,8 +34,7 @@ def _mavlink_config(vehicle: SitlVehicle, **overrides: Any) -> MavlinkConfig:
         "profile": vehicle.config.profile,
         "setpoint_rate_hz": 20.0,
         "max_speed_mps": 0.5,
-        "timeouts": {"heartbeat_wait_s": waiting.scaled(5.0),
-                     "command_ack_s": waiting.scaled(0.5)},
+        "timeouts": {"heartbeat_wait_s": waiting.scaled(5.0), "command_ack_s": waiting.scaled(0.5)},
     }
     timeouts = overrides.pop("timeouts", {})
     document.update(overrides)

@@ -87,7 +87,10 @@ def test_importing_the_drivers_does_not_import_smbus2() -> None:
     # A fresh interpreter: this process may already hold smbus2 from another test.
     probe = "import sys, drivers.light, drivers.light.cli; print('smbus2' in sys.modules)"
     result = subprocess.run(
-        [sys.executable, "-c", probe], capture_output=True, text=True, check=True,
+        [sys.executable, "-c", probe],
+        capture_output=True,
+        text=True,
+        check=True,
         timeout=scaled(60.0),
     )
     assert result.stdout.strip() == "False"

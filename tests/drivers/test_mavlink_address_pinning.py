@@ -61,15 +61,22 @@ def _flood_until_counted(driver, attacker, target, wait_for, minimum: int = 20) 
         assert not _forged_pose_seen(driver), "a forged LOCAL_POSITION_NED became the pose"
         return driver.health().foreign_address_rejected >= minimum
 
-    wait_for(sent_and_counted, 5.0, "forged datagrams counted",
-             last_seen=lambda: driver.health().foreign_address_rejected)
+    wait_for(
+        sent_and_counted,
+        5.0,
+        "forged datagrams counted",
+        last_seen=lambda: driver.health().foreign_address_rejected,
+    )
 
 
 def _vehicle_data_still_flows(driver, wait_for) -> None:
     first = driver.telemetry.local_position
     assert first is not None
-    wait_for(lambda: driver.telemetry.local_position.received_s > first.received_s, 2.0,
-             "the vehicle's LOCAL_POSITION_NED after the attack")
+    wait_for(
+        lambda: driver.telemetry.local_position.received_s > first.received_s,
+        2.0,
+        "the vehicle's LOCAL_POSITION_NED after the attack",
+    )
     assert driver.link_state is LinkState.CONNECTED
     assert not _forged_pose_seen(driver)
     assert driver.io_errors == 0
@@ -100,9 +107,15 @@ def test_udpin_driver_pins_the_vehicle_at_its_first_heartbeat(
 
 def _vehicle_state() -> VehicleState:
     profile = PROFILES["ardupilot_rover"]
-    return VehicleState(profile, CommandTracker(lambda: 0.0), logging.getLogger("test"),
-                        connection="test", target_system=None, target_component=1,
-                        loss_heartbeats=3)
+    return VehicleState(
+        profile,
+        CommandTracker(lambda: 0.0),
+        logging.getLogger("test"),
+        connection="test",
+        target_system=None,
+        target_component=1,
+        loss_heartbeats=3,
+    )
 
 
 def test_frames_from_another_system_id_are_refused_and_counted():

@@ -58,12 +58,12 @@ def test_fc_check_fails_when_the_blimp_would_ignore_our_override(sitl, tmp_path)
     assert "PROBLEM: MAV_GCS_SYSID is 200 on the vehicle" in result.output
 
 
-def test_fc_check_without_the_key_fails_against_a_vehicle_that_requires_signing(
-    sitl, tmp_path
-):
+def test_fc_check_without_the_key_fails_against_a_vehicle_that_requires_signing(sitl, tmp_path):
     vehicle = sitl("ardupilot_rover", signing_key_hex="ab" * 32)
     config = _config_file(
-        tmp_path, vehicle, "ardupilot_rover",
+        tmp_path,
+        vehicle,
+        "ardupilot_rover",
         "  message_rates_hz: {LOCAL_POSITION_NED: 10.0}\n"
         "  timeouts: {heartbeat_wait_s: 3.0, command_ack_s: 0.3}\n",
     )

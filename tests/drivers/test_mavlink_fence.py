@@ -157,7 +157,8 @@ def test_fence_parameters_per_profile() -> None:
     assert copter is not None
     assert rover is not None
     assert fence_parameters(copter, None, None) == (
-        "brake_or_land", {"FENCE_TYPE": 4.0, "FENCE_ACTION": 4.0, "FENCE_ENABLE": 1.0}
+        "brake_or_land",
+        {"FENCE_TYPE": 4.0, "FENCE_ACTION": 4.0, "FENCE_ENABLE": 1.0},
     )
     assert fence_parameters(rover, "rtl_or_hold", None)[1]["FENCE_ACTION"] == 1.0
     with pytest.raises(FenceUploadError, match="FENCE_ALT_MAX"):
@@ -183,8 +184,12 @@ class _FakeDriver:
         self.uploads.append((polygon, altitude_max_m, action))
         if self.error is not None:
             raise self.error
-        return SimpleNamespace(vertices=polygon, origin=GeodeticOrigin(0.0, 0.0),
-                               action="hold", parameters={"FENCE_ENABLE": 1.0})
+        return SimpleNamespace(
+            vertices=polygon,
+            origin=GeodeticOrigin(0.0, 0.0),
+            action="hold",
+            parameters={"FENCE_ENABLE": 1.0},
+        )
 
 
 def _agent(make_config: Any, profile: str, arena: bool = True, **fence: Any) -> Any:

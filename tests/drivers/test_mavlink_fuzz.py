@@ -37,8 +37,15 @@ i32 = st.integers(-0x80000000, 0x7FFFFFFF)
 
 def _locked_state() -> tuple[VehicleState, wire.Codec, CommandTracker]:
     commands = CommandTracker(lambda: 0.0)
-    state = VehicleState(PROFILES["ardupilot_rover"], commands, LOG, connection="fuzz",
-                         target_system=None, target_component=1, loss_heartbeats=3)
+    state = VehicleState(
+        PROFILES["ardupilot_rover"],
+        commands,
+        LOG,
+        connection="fuzz",
+        target_system=None,
+        target_component=1,
+        loss_heartbeats=3,
+    )
     receiver, _sink = wire.new_codec(255, 191)
     vehicle, _sink = wire.new_codec(1, 1)
     heartbeat = bytes(vehicle.heartbeat_encode(10, 3, 0x81, 15, 4).pack(vehicle))
@@ -70,17 +77,41 @@ def _message(draw: st.DrawFn, codec: wire.Codec) -> object:
         "LOCAL_POSITION_NED": lambda: codec.local_position_ned_encode(draw(u32), *floats),
         "ATTITUDE": lambda: codec.attitude_encode(draw(u32), *floats),
         "GLOBAL_POSITION_INT": lambda: codec.global_position_int_encode(
-            draw(u32), draw(i32), draw(i32), draw(i32), draw(i32), draw(i16), draw(i16),
-            draw(i16), draw(u16)),
+            draw(u32),
+            draw(i32),
+            draw(i32),
+            draw(i32),
+            draw(i32),
+            draw(i16),
+            draw(i16),
+            draw(i16),
+            draw(u16),
+        ),
         "SYS_STATUS": lambda: codec.sys_status_encode(
-            draw(u32), draw(u32), draw(u32), draw(u16), draw(u16), draw(i16),
-            draw(st.integers(-128, 127)), draw(u16), draw(u16), draw(u16), draw(u16),
-            draw(u16), draw(u16)),
+            draw(u32),
+            draw(u32),
+            draw(u32),
+            draw(u16),
+            draw(u16),
+            draw(i16),
+            draw(st.integers(-128, 127)),
+            draw(u16),
+            draw(u16),
+            draw(u16),
+            draw(u16),
+            draw(u16),
+            draw(u16),
+        ),
         "HEARTBEAT": lambda: codec.heartbeat_encode(
-            draw(u8), draw(u8), draw(u8), draw(u32), draw(u8)),
+            draw(u8), draw(u8), draw(u8), draw(u32), draw(u8)
+        ),
         "PARAM_VALUE": lambda: codec.param_value_encode(
-            draw(st.text(st.characters(codec="ascii"), max_size=16)).encode(), floats[0],
-            draw(u8), draw(u16), draw(u16)),
+            draw(st.text(st.characters(codec="ascii"), max_size=16)).encode(),
+            floats[0],
+            draw(u8),
+            draw(u16),
+            draw(u16),
+        ),
         "COMMAND_ACK": lambda: codec.command_ack_encode(draw(u16), draw(u8)),
         "STATUSTEXT": lambda: codec.statustext_encode(draw(u8), draw(st.binary(max_size=50))),
     }
@@ -91,8 +122,9 @@ def _message(draw: st.DrawFn, codec: wire.Codec) -> object:
 def mavlink_frames(draw: st.DrawFn) -> tuple[bytes, bool]:
     """Valid frames from vehicle 1, then perhaps mutated; and whether they were mutated."""
     codec, _sink = wire.new_codec(1, draw(st.sampled_from([1, 1, 1, 100])))
-    frames = b"".join(bytes(_message(draw, codec).pack(codec))
-                      for _ in range(draw(st.integers(1, 4))))
+    frames = b"".join(
+        bytes(_message(draw, codec).pack(codec)) for _ in range(draw(st.integers(1, 4)))
+    )
     mutation = draw(st.sampled_from(["none", "flip", "truncate", "splice"]))
     if mutation == "flip":
         data = bytearray(frames)
@@ -127,10 +159,15 @@ def test_mutated_mavlink_never_raises_and_never_reaches_the_state_non_finite(
 
 
 @settings(max_examples=60, deadline=None)
-@given(st.sampled_from(["LOCAL_POSITION_NED", "ATTITUDE", "PARAM_VALUE"]),
-       st.sampled_from([math.nan, math.inf, -math.inf]), st.integers(0, 5))
+@given(
+    st.sampled_from(["LOCAL_POSITION_NED", "ATTITUDE", "PARAM_VALUE"]),
+    st.sampled_from([math.nan, math.inf, -math.inf]),
+    st.integers(0, 5),
+)
 def test_a_non_finite_field_refuses_the_message_and_counts_it(
-    kind: str, bad: float, field_index: int,
+    kind: str,
+    bad: float,
+    field_index: int,
 ) -> None:
     state, receiver, commands = _locked_state()
     codec, _sink = wire.new_codec(1, 1)

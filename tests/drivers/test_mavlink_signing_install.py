@@ -34,22 +34,28 @@ def _config(tmp_path, vehicle, key_hex: str | None, heartbeat_wait_s: float = 3.
 
 
 @pytest.mark.slow
-def test_the_key_is_installed_and_a_signed_command_is_acked(sitl, tmp_path, make_config,
-                                                             open_driver):
+def test_the_key_is_installed_and_a_signed_command_is_acked(
+    sitl, tmp_path, make_config, open_driver
+):
     vehicle = sitl("ardupilot_rover")
     key_hex = secrets.token_hex(32)
-    result = CliRunner().invoke(fc_check_command,
-                                [_config(tmp_path, vehicle, key_hex), "--install-signing-key"])
+    result = CliRunner().invoke(
+        fc_check_command, [_config(tmp_path, vehicle, key_hex), "--install-signing-key"]
+    )
     assert result.exit_code == 0, result.output
     assert "signing key installed: a signed command was ACKed" in result.output
     assert vehicle.codec.signing_key == bytes.fromhex(key_hex)
-    again = CliRunner().invoke(fc_check_command,
-                               [_config(tmp_path, vehicle, key_hex), "--install-signing-key"])
+    again = CliRunner().invoke(
+        fc_check_command, [_config(tmp_path, vehicle, key_hex), "--install-signing-key"]
+    )
     assert again.exit_code == 0, again.output
     assert "already signs with this key" in again.output
     # Without the key, the vehicle now drops our commands.
-    driver = open_driver(make_config(vehicle, message_rates_hz={},
-                                     timeouts={"command_ack_s": 0.3, "command_attempts": 1}))
+    driver = open_driver(
+        make_config(
+            vehicle, message_rates_hz={}, timeouts={"command_ack_s": 0.3, "command_attempts": 1}
+        )
+    )
     try:
         driver.set_message_interval("SYS_STATUS", 1.0)
     except CommandTimeoutError:
@@ -62,8 +68,10 @@ def test_the_key_is_installed_and_a_signed_command_is_acked(sitl, tmp_path, make
 def test_an_armed_vehicle_is_refused_and_keeps_running_unsigned(sitl, tmp_path):
     vehicle = sitl("ardupilot_rover")
     vehicle.rules.armed = True
-    result = CliRunner().invoke(fc_check_command, [
-        _config(tmp_path, vehicle, secrets.token_hex(32)), "--install-signing-key"])
+    result = CliRunner().invoke(
+        fc_check_command,
+        [_config(tmp_path, vehicle, secrets.token_hex(32)), "--install-signing-key"],
+    )
     assert result.exit_code == 1
     assert "the vehicle is ARMED" in result.output
     assert vehicle.codec.signing_key is None
@@ -84,7 +92,8 @@ def test_a_vehicle_keyed_otherwise_is_reported_not_overwritten(sitl, tmp_path):
 
 def test_a_config_without_a_key_has_nothing_to_install(sitl, tmp_path):
     vehicle = sitl("ardupilot_rover")
-    result = CliRunner().invoke(fc_check_command,
-                                [_config(tmp_path, vehicle, None), "--install-signing-key"])
+    result = CliRunner().invoke(
+        fc_check_command, [_config(tmp_path, vehicle, None), "--install-signing-key"]
+    )
     assert result.exit_code == 1
     assert "autopilot.signing names no key" in result.output

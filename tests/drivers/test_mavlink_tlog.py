@@ -58,8 +58,9 @@ def frames(count: int) -> list[bytes]:
 
 
 def writer(stream: io.BytesIO | TlogFiles, clock: Clock, **options: object) -> TlogWriter:
-    tlog = TlogWriter(stream, flush_period_s=None, wall_time_s=lambda: WALL_S,
-                      monotonic=clock, **options)  # type: ignore[arg-type]
+    tlog = TlogWriter(
+        stream, flush_period_s=None, wall_time_s=lambda: WALL_S, monotonic=clock, **options
+    )  # type: ignore[arg-type]
     tlog.open()
     return tlog
 
@@ -88,13 +89,13 @@ def test_each_record_is_a_big_endian_microsecond_stamp_with_the_link_then_the_fr
     data = stream.getvalue()
     assert len(data) == 8 + len(heartbeat) + 8 + len(command)
     (first,) = struct.unpack(">Q", data[:8])
-    (second,) = struct.unpack(">Q", data[8 + len(heartbeat):16 + len(heartbeat)])
+    (second,) = struct.unpack(">Q", data[8 + len(heartbeat) : 16 + len(heartbeat)])
     wall_us = round(WALL_S * 1e6)
     # MAVProxy's link numbers in the two low bits: 0 came in, 3 went out.
     assert first == ((wall_us + 250_000) & ~3) | LINK_RECEIVED
     assert second == ((wall_us + 251_000) & ~3) | LINK_SENT
-    assert data[8:8 + len(heartbeat)] == heartbeat
-    assert data[16 + len(heartbeat):] == command
+    assert data[8 : 8 + len(heartbeat)] == heartbeat
+    assert data[16 + len(heartbeat) :] == command
 
 
 def test_pymavlink_reads_the_file_with_directions_and_times(tmp_path: Path) -> None:
@@ -107,8 +108,7 @@ def test_pymavlink_reads_the_file_with_directions_and_times(tmp_path: Path) -> N
     path = tmp_path / "mavlink-b1_0000.tlog"
     path.write_bytes(stream.getvalue())
     read = read_back(path)
-    assert [(kind, link) for kind, link, _ in read] == [
-        ("HEARTBEAT", 0), ("COMMAND_LONG", 3)] * 3
+    assert [(kind, link) for kind, link, _ in read] == [("HEARTBEAT", 0), ("COMMAND_LONG", 3)] * 3
     times = [t for _, _, t in read]
     assert times == pytest.approx([WALL_S + 0.1 * (k + 1) for k in range(6)], abs=1e-5)
     summary = summarise_tlog(path)
@@ -127,7 +127,7 @@ def test_times_never_decrease_even_within_one_link_step() -> None:
     tlog.close()
     data = stream.getvalue()
     (first,) = struct.unpack(">Q", data[:8])
-    (second,) = struct.unpack(">Q", data[8 + len(command):16 + len(command)])
+    (second,) = struct.unpack(">Q", data[8 + len(command) : 16 + len(command)])
     assert first & 3 == LINK_SENT
     assert second & 3 == LINK_RECEIVED
     assert second > first
@@ -212,7 +212,10 @@ def test_files_are_numbered_after_the_last_run_and_rotate_at_whole_records(
     files.close()
     parts = tlog_parts(tmp_path, "mavlink-b1")
     assert [p.name for p in parts][:3] == [
-        "mavlink-b1_0003.tlog", "mavlink-b1_0004.tlog", "mavlink-b1_0005.tlog"]
+        "mavlink-b1_0003.tlog",
+        "mavlink-b1_0004.tlog",
+        "mavlink-b1_0005.tlog",
+    ]
     assert files.paths == parts[1:]
     assert len(files.paths) >= 3
     assert parts[0].read_bytes() == b""
@@ -311,16 +314,20 @@ def test_the_link_records_both_directions_readable_by_pymavlink(
         assert checked.get_signed() == signed
         if message._link == LINK_SENT:
             assert (message.get_srcSystem(), message.get_srcComponent()) == (
-                config.system_id, config.component_id)
+                config.system_id,
+                config.component_id,
+            )
         else:
             assert message._link == LINK_RECEIVED
             assert message.get_srcSystem() == vehicle.config.system_id
     log.close()
 
     # Ours: heartbeat, the commands of take_control and release_control, the setpoints.
-    setpoint = ("RC_CHANNELS_OVERRIDE"
-                if PROFILES[profile].velocity_command is VelocityCommand.RC_CHANNELS_OVERRIDE
-                else "SET_POSITION_TARGET_LOCAL_NED")
+    setpoint = (
+        "RC_CHANNELS_OVERRIDE"
+        if PROFILES[profile].velocity_command is VelocityCommand.RC_CHANNELS_OVERRIDE
+        else "SET_POSITION_TARGET_LOCAL_NED"
+    )
     assert {"HEARTBEAT", "COMMAND_LONG", setpoint} <= set(sent)
     if setpoint == "SET_POSITION_TARGET_LOCAL_NED":
         # Every setpoint the driver streamed went through the log (a healthy UDP link).
@@ -338,8 +345,7 @@ def test_frames_refused_for_their_signature_are_not_logged(sitl, make_config, tm
     # As MAVProxy: what does not decode (here, every frame of a vehicle signing with another
     # key) is counted by the link, not written; what we sent is.
     vehicle = sitl("ardupilot_rover", signing_key_hex="17" * 32)
-    config = make_config(vehicle, signing={"key_hex": KEY_HEX},
-                         timeouts={"heartbeat_wait_s": 1.5})
+    config = make_config(vehicle, signing={"key_hex": KEY_HEX}, timeouts={"heartbeat_wait_s": 1.5})
     files = TlogFiles(tmp_path, "mavlink-r1", max_file_bytes=1 << 20)
     with files, TlogWriter(files) as tlog:
         driver = MavlinkDriver(config, traffic_log=tlog)

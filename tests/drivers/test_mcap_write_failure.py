@@ -21,9 +21,17 @@ from drivers.zenoh_link.messages import PoseMessage
 
 
 def pose(seq: int) -> PoseMessage:
-    return PoseMessage(robot_id="b1", seq=seq, timestamp_s=seq * 0.1,
-                       wall_time_s=1.8e9 + seq * 0.1, frame_id="local_ned",
-                       north_m=float(seq), east_m=0.0, vn_mps=0.0, ve_mps=0.0)
+    return PoseMessage(
+        robot_id="b1",
+        seq=seq,
+        timestamp_s=seq * 0.1,
+        wall_time_s=1.8e9 + seq * 0.1,
+        frame_id="local_ned",
+        north_m=float(seq),
+        east_m=0.0,
+        vn_mps=0.0,
+        ve_mps=0.0,
+    )
 
 
 class SizeLimitedStream(io.BytesIO):
@@ -100,8 +108,13 @@ def test_a_stream_failing_at_close_is_a_stream_failure_too() -> None:
 def test_the_flusher_thread_meeting_the_failure_leaves_it_for_the_owner() -> None:
     stream = SizeLimitedStream(limit_bytes=2000)
     now = [0.0]
-    writer = McapLogWriter(stream, flush_period_s=None, max_chunk_age_s=0.5,
-                           compression="none", monotonic=lambda: now[0])
+    writer = McapLogWriter(
+        stream,
+        flush_period_s=None,
+        max_chunk_age_s=0.5,
+        compression="none",
+        monotonic=lambda: now[0],
+    )
     writer.open()
     for seq in range(40):
         writer.write_message(pose(seq), log_time_s=1.8e9 + seq)
@@ -126,8 +139,9 @@ def test_a_rotating_log_stops_at_the_failed_file_and_names_it(
         return stream
 
     monkeypatch.setattr(Path, "open", open_limited)
-    with RotatingMcapLog(tmp_path, "gcs", max_file_bytes=64 * 1024, flush_period_s=None,
-                         compression="none") as log:
+    with RotatingMcapLog(
+        tmp_path, "gcs", max_file_bytes=64 * 1024, flush_period_s=None, compression="none"
+    ) as log:
         for seq in range(500):
             try:
                 log.write_message(pose(seq), log_time_s=1.8e9 + seq)

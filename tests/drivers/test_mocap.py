@@ -46,7 +46,8 @@ def wait_until(condition: Callable[[], Any], timeout_s: float = 5.0) -> Any:
 
 def mock_config(**fields: Any) -> MotionCapture:
     return MotionCapture.model_validate(
-        {"system": "mock", "options": {"rigid_bodies": MOCK_BODIES}, **fields})
+        {"system": "mock", "options": {"rigid_bodies": MOCK_BODIES}, **fields}
+    )
 
 
 def offsets_by_id(offsets: list[NeighbourOffset]) -> dict[str, tuple[float, float]]:
@@ -55,14 +56,19 @@ def offsets_by_id(offsets: list[NeighbourOffset]) -> dict[str, tuple[float, floa
 
 # --- the motioncapture package's mock system -------------------------------------------
 
-@pytest.mark.parametrize(("frame", "expected"), [
-    # ENU: north = y, east = x. r1 is at (n 2, e 1); r2 at (n 5, e 3); r3 at (n 0.5, e -1).
-    ("enu", {"r2": (3.0, 2.0), "r3": (-1.5, -2.0)}),
-    # NED: north = x, east = y. r1 (n 1, e 2); r2 (n 3, e 5); r3 (n -1, e 0.5).
-    ("ned", {"r2": (2.0, 3.0), "r3": (-2.0, -1.5)}),
-])
+
+@pytest.mark.parametrize(
+    ("frame", "expected"),
+    [
+        # ENU: north = y, east = x. r1 is at (n 2, e 1); r2 at (n 5, e 3); r3 at (n 0.5, e -1).
+        ("enu", {"r2": (3.0, 2.0), "r3": (-1.5, -2.0)}),
+        # NED: north = x, east = y. r1 (n 1, e 2); r2 (n 3, e 5); r3 (n -1, e 0.5).
+        ("ned", {"r2": (2.0, 3.0), "r3": (-2.0, -1.5)}),
+    ],
+)
 def test_mock_system_gives_offsets_from_own_body_in_the_configured_frame(
-        frame: str, expected: dict[str, tuple[float, float]]) -> None:
+    frame: str, expected: dict[str, tuple[float, float]]
+) -> None:
     pytest.importorskip("motioncapture")
     with MotionCaptureNeighbours(mock_config(frame=frame), own_robot_id="r1") as mocap:
         offsets = wait_until(lambda: mocap.neighbour_offsets(time.monotonic()))
@@ -83,10 +89,13 @@ def test_mock_system_gives_the_own_pose_in_the_shared_frame() -> None:
         assert (pose.vn_mps, pose.ve_mps) == (0.0, 0.0)  # the mock's bodies stand still
 
 
-@pytest.mark.parametrize(("policy", "expected"), [
-    (KNearest(k=1), ["r3"]),  # r3 is 2.5 m away, r2 3.6 m
-    (ExplicitIds(robot_ids=("r2",)), ["r2"]),
-])
+@pytest.mark.parametrize(
+    ("policy", "expected"),
+    [
+        (KNearest(k=1), ["r3"]),  # r3 is 2.5 m away, r2 3.6 m
+        (ExplicitIds(robot_ids=("r2",)), ["r2"]),
+    ],
+)
 def test_neighbour_policy_picks_from_the_bodies(policy: Any, expected: list[str]) -> None:
     pytest.importorskip("motioncapture")
     with MotionCaptureNeighbours(mock_config(neighbours=policy), own_robot_id="r1") as mocap:
@@ -124,6 +133,7 @@ def test_the_agent_wiring_builds_it_from_a_robot_config() -> None:
 
 # --- a scripted connection with an explicit clock ----------------------------------------
 
+
 class ScriptedMocap:
     """A motioncapture connection whose frames the test hands over, one at a time."""
 
@@ -159,7 +169,10 @@ class Scripted:
         self.connect_calls: list[tuple[str, dict[str, str]]] = []
         self.mocap = MotionCaptureNeighbours(
             MotionCapture.model_validate({"system": "mock", "max_pose_age_s": 0.5, **config}),
-            own_robot_id="r1", monotonic=lambda: self.clock[0], connect=self._connect)
+            own_robot_id="r1",
+            monotonic=lambda: self.clock[0],
+            connect=self._connect,
+        )
 
     def _connect(self, system: str, options: dict[str, str]) -> ScriptedMocap:
         self.connect_calls.append((system, options))
@@ -186,8 +199,7 @@ def test_constructing_connects_to_nothing() -> None:
     assert harness.mocap.latest_pose() is None
 
 
-def test_a_body_that_leaves_the_frames_is_dropped_after_max_pose_age(
-        scripted: Scripted) -> None:
+def test_a_body_that_leaves_the_frames_is_dropped_after_max_pose_age(scripted: Scripted) -> None:
     mocap = scripted.mocap
     scripted.frame(10.0, {"r1": body(0, 0), "r2": body(1, 1), "r3": body(2, 2)})
     assert [o.robot_id for o in mocap.neighbour_offsets(10.0)] == ["r2", "r3"]
@@ -225,8 +237,9 @@ def test_own_velocity_is_differenced_over_the_baseline(scripted: Scripted) -> No
 
 def test_bodies_with_foreign_names_or_bad_positions_are_refused(scripted: Scripted) -> None:
     mocap = scripted.mocap
-    scripted.frame(1.0, {"r1": body(0, 0), "lamp/1": body(1, 1), "r2": body(math.nan, 1),
-                         "r3": body(1, 2)})
+    scripted.frame(
+        1.0, {"r1": body(0, 0), "lamp/1": body(1, 1), "r2": body(math.nan, 1), "r3": body(1, 2)}
+    )
     assert [o.robot_id for o in mocap.neighbour_offsets(1.0)] == ["r3"]
     assert mocap.refusals == {"name": 1, "not_finite": 1}
 
@@ -280,8 +293,7 @@ def test_hostname_and_options_reach_the_connection() -> None:
 
 def test_a_networked_system_needs_a_hostname() -> None:
     with pytest.raises(MotionCaptureError, match="hostname is required"):
-        MotionCaptureNeighbours(MotionCapture(system="optitrack"),
-                                own_robot_id="r1").__enter__()
+        MotionCaptureNeighbours(MotionCapture(system="optitrack"), own_robot_id="r1").__enter__()
 
 
 def test_frame_conversion_and_host_parsing_by_hand() -> None:

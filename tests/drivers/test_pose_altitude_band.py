@@ -22,8 +22,15 @@ BAND = (0.8, 2.5)
 
 def pose(**overrides: object) -> PoseMessage:
     values: dict[str, object] = {
-        "robot_id": "b1", "seq": 3, "timestamp_s": 1.0, "wall_time_s": 1.8e9,
-        "frame_id": "ned", "north_m": 1.0, "east_m": -0.5, "vn_mps": 0.1, "ve_mps": 0.0,
+        "robot_id": "b1",
+        "seq": 3,
+        "timestamp_s": 1.0,
+        "wall_time_s": 1.8e9,
+        "frame_id": "ned",
+        "north_m": 1.0,
+        "east_m": -0.5,
+        "vn_mps": 0.1,
+        "ve_mps": 0.0,
     }
     values.update(overrides)
     return PoseMessage(**values)  # type: ignore[arg-type]
@@ -63,18 +70,17 @@ def test_a_bad_band_is_refused_naming_the_field(band: object) -> None:
 
 def test_the_published_pose_carries_the_band_of_the_pose_it_is_made_from() -> None:
     own = Pose2D(1.0, -0.5, 0.1, 0.0, 1.0, altitude_band_m=BAND)
-    message = PoseMessage.from_pose2d(own, robot_id="b1", seq=0, wall_time_s=1.8e9,
-                                      frame_id="ned")
+    message = PoseMessage.from_pose2d(own, robot_id="b1", seq=0, wall_time_s=1.8e9, frame_id="ned")
     assert message.altitude_band_m == BAND
     assert message.to_pose2d() == own
-    plain = PoseMessage.from_pose2d(Pose2D(1.0, -0.5, 0.1, 0.0, 1.0), robot_id="b1", seq=0,
-                                    wall_time_s=1.8e9, frame_id="ned")
+    plain = PoseMessage.from_pose2d(
+        Pose2D(1.0, -0.5, 0.1, 0.0, 1.0), robot_id="b1", seq=0, wall_time_s=1.8e9, frame_id="ned"
+    )
     assert plain.altitude_band_m is None
 
 
 def test_a_neighbours_band_reaches_its_offset() -> None:
-    book = PoseBook(own_robot_id="me", frame_id="ned", max_pose_age_s=1.0,
-                    require_liveliness=False)
+    book = PoseBook(own_robot_id="me", frame_id="ned", max_pose_age_s=1.0, require_liveliness=False)
     book.offer(pose(robot_id="b1", altitude_band_m=BAND), 0.0)
     book.offer(pose(robot_id="g1"), 0.0)
     b1, g1 = book.offsets_from(Pose2D(0.0, 0.0, 0.0, 0.0, 0.0), now_s=0.1)

@@ -23,17 +23,35 @@ from onboard.config import ArenaConfig
 ROOM = Arena.box((-2.0, 2.0), (-2.0, 2.0), margin_m=1.0)
 
 
-def pose(robot_id: str = "b1", seq: int = 0, north_m: float = 0.0, east_m: float = 0.0,
-         session_id: str | None = "s1") -> PoseMessage:
-    return PoseMessage(robot_id=robot_id, seq=seq, timestamp_s=0.0, wall_time_s=0.0,
-                       frame_id="ned", north_m=north_m, east_m=east_m, vn_mps=0.0, ve_mps=0.0,
-                       session_id=session_id)
+def pose(
+    robot_id: str = "b1",
+    seq: int = 0,
+    north_m: float = 0.0,
+    east_m: float = 0.0,
+    session_id: str | None = "s1",
+) -> PoseMessage:
+    return PoseMessage(
+        robot_id=robot_id,
+        seq=seq,
+        timestamp_s=0.0,
+        wall_time_s=0.0,
+        frame_id="ned",
+        north_m=north_m,
+        east_m=east_m,
+        vn_mps=0.0,
+        ve_mps=0.0,
+        session_id=session_id,
+    )
 
 
 def book(**plausibility: float) -> PoseBook:
-    return PoseBook(own_robot_id="me", frame_id="ned", max_pose_age_s=0.5,
-                    require_liveliness=False,
-                    plausibility=Plausibility(arena=ROOM, **plausibility))
+    return PoseBook(
+        own_robot_id="me",
+        frame_id="ned",
+        max_pose_age_s=0.5,
+        require_liveliness=False,
+        plausibility=Plausibility(arena=ROOM, **plausibility),
+    )
 
 
 # -- the arena ------------------------------------------------------------------------------
@@ -55,11 +73,14 @@ def test_an_l_shaped_arena_refuses_the_missing_corner() -> None:
     assert Arena(arena.vertices, margin_m=1.5).contains(3.0, 3.0)  # 1 m from both edges
 
 
-@pytest.mark.parametrize("polygon", [
-    [[0, 0], [1, 1]],  # two vertices
-    [[0, 0], [1, 1], [2, 2]],  # no area
-    [[0, 0], [1, 0], [1, float("nan")]],
-])
+@pytest.mark.parametrize(
+    "polygon",
+    [
+        [[0, 0], [1, 1]],  # two vertices
+        [[0, 0], [1, 1], [2, 2]],  # no area
+        [[0, 0], [1, 0], [1, float("nan")]],
+    ],
+)
 def test_a_degenerate_arena_is_refused_at_load(polygon: list[list[float]]) -> None:
     with pytest.raises(ValidationError):
         ArenaConfig.model_validate({"polygon": polygon})
@@ -138,7 +159,8 @@ def test_two_senders_for_one_id_raise_the_duplicate_alarm_and_the_first_keeps_it
 
 
 def test_refusals_are_logged_once_then_summed_at_a_bounded_rate(
-        caplog: pytest.LogCaptureFixture) -> None:
+    caplog: pytest.LogCaptureFixture,
+) -> None:
     b = book()
     with caplog.at_level(logging.WARNING, logger="drivers.zenoh_link.neighbours"):
         for k in range(10_000):  # a flood: 1000 per second for 10 s
@@ -153,24 +175,49 @@ def test_refusals_are_logged_once_then_summed_at_a_bounded_rate(
 
 # -- on the wire ------------------------------------------------------------------------------
 def test_refusal_counters_travel_in_the_telemetry() -> None:
-    message = TelemetryMessage(robot_id="b1", seq=0, timestamp_s=0.0, wall_time_s=0.0,
-                               neighbour_ids=(), flags=(), loop_rate_hz=20.0,
-                               deadline_overruns=0, autopilot_link_state="ok",
-                               pose_refusals={"outside_arena": 3, "duplicate_source": 1})
+    message = TelemetryMessage(
+        robot_id="b1",
+        seq=0,
+        timestamp_s=0.0,
+        wall_time_s=0.0,
+        neighbour_ids=(),
+        flags=(),
+        loop_rate_hz=20.0,
+        deadline_overruns=0,
+        autopilot_link_state="ok",
+        pose_refusals={"outside_arena": 3, "duplicate_source": 1},
+    )
     decoded = TelemetryMessage.decode(message.encode(), "swarm/lab/b1/telemetry")
     assert decoded.pose_refusals == {"duplicate_source": 1, "outside_arena": 3}
     schema = TelemetryMessage.json_schema()["properties"]["pose_refusals"]
     assert schema["anyOf"][0]["type"] == "object"
 
 
-@pytest.mark.parametrize("bad", [{"x": -1}, {"x": 1.5}, {"x": True}, {"not an id!": 1},
-                                 [1, 2], {f"r{i}": 1 for i in range(33)}])
+@pytest.mark.parametrize(
+    "bad",
+    [
+        {"x": -1},
+        {"x": 1.5},
+        {"x": True},
+        {"not an id!": 1},
+        [1, 2],
+        {f"r{i}": 1 for i in range(33)},
+    ],
+)
 def test_bad_refusal_counters_are_a_wire_error(bad: object) -> None:
     from drivers.zenoh_link.errors import WireError
 
-    document = TelemetryMessage(robot_id="b1", seq=0, timestamp_s=0.0, wall_time_s=0.0,
-                                neighbour_ids=(), flags=(), loop_rate_hz=20.0,
-                                deadline_overruns=0, autopilot_link_state="ok").to_json_dict()
+    document = TelemetryMessage(
+        robot_id="b1",
+        seq=0,
+        timestamp_s=0.0,
+        wall_time_s=0.0,
+        neighbour_ids=(),
+        flags=(),
+        loop_rate_hz=20.0,
+        deadline_overruns=0,
+        autopilot_link_state="ok",
+    ).to_json_dict()
     document["pose_refusals"] = bad
     with pytest.raises(WireError):
         TelemetryMessage.from_json_dict(document)

@@ -59,8 +59,13 @@ def book(require_liveliness: bool = False) -> PoseBook:
 
 # -- PoseBook ------------------------------------------------------------------------------
 def test_ids_outside_the_roster_are_refused_and_counted() -> None:
-    b = PoseBook(own_robot_id="me", frame_id="ned", max_pose_age_s=1.0,
-                 require_liveliness=True, roster=("me", "r1"))
+    b = PoseBook(
+        own_robot_id="me",
+        frame_id="ned",
+        max_pose_age_s=1.0,
+        require_liveliness=True,
+        roster=("me", "r1"),
+    )
     b.appeared("r1")
     b.appeared("r9")  # an outsider's token
     assert b.offer(pose("r1", 1), 0.0)
@@ -68,7 +73,6 @@ def test_ids_outside_the_roster_are_refused_and_counted() -> None:
     assert b.refusals["unknown_robot"] == 2
     assert b.alive_ids() == frozenset({"r1"})
     assert [held.message.robot_id for held in b.visible(0.1)] == ["r1"]
-
 
 
 def test_a_pose_older_than_the_max_age_is_dropped() -> None:
@@ -121,8 +125,9 @@ def test_offsets_are_neighbour_minus_own_with_receive_age() -> None:
     poses.offer(pose("b1", north_m=3.0), 10.0)
     (offset,) = poses.offsets_from(Pose2D(1.0, 2.0, 0.0, 0.0, 0.0), now_s=10.25)
     # With the neighbour's own velocity from its pose (for the safety filter).
-    assert offset == NeighbourOffset("b1", north_m=2.0, east_m=-2.0, age_s=0.25, vn_mps=0.0,
-                                     ve_mps=0.0)
+    assert offset == NeighbourOffset(
+        "b1", north_m=2.0, east_m=-2.0, age_s=0.25, vn_mps=0.0, ve_mps=0.0
+    )
 
 
 # -- policies ------------------------------------------------------------------------------
@@ -273,8 +278,10 @@ def test_a_rendezvous_held_by_something_else_is_a_clear_error() -> None:
         squatter.listen()
         port = int(squatter.getsockname()[1])
         config = ZenohConfig(session=EmbeddedSession(rendezvous_port=port))
-        with pytest.raises(ZenohLinkError, match=f"127.0.0.1:{port} accepts connections but "
-                           "does not answer as Zenoh"):
+        with pytest.raises(
+            ZenohLinkError,
+            match=f"127.0.0.1:{port} accepts connections but does not answer as Zenoh",
+        ):
             open_session(config)
     finally:
         squatter.close()

@@ -56,17 +56,24 @@ def not_zenoh(request: pytest.FixtureRequest) -> Iterator[int]:
         server.close()
 
 
-@pytest.mark.parametrize("session", [
-    lambda port: {"kind": "embedded", "rendezvous_port": port},
-    lambda port: {"kind": "client", "connect": [f"tcp/127.0.0.1:{port}"]},
-    lambda port: {"kind": "peer", "connect": [f"tcp/127.0.0.1:{port}"],
-                  "listen": ["tcp/127.0.0.1:0"], "gossip": False},
-], ids=["embedded-rendezvous", "client", "peer"])
+@pytest.mark.parametrize(
+    "session",
+    [
+        lambda port: {"kind": "embedded", "rendezvous_port": port},
+        lambda port: {"kind": "client", "connect": [f"tcp/127.0.0.1:{port}"]},
+        lambda port: {
+            "kind": "peer",
+            "connect": [f"tcp/127.0.0.1:{port}"],
+            "listen": ["tcp/127.0.0.1:0"],
+            "gossip": False,
+        },
+    ],
+    ids=["embedded-rendezvous", "client", "peer"],
+)
 def test_a_port_held_by_another_program_fails_the_open_fast_and_by_name(
     not_zenoh: int, session: object
 ) -> None:
-    config = ZenohConfig.model_validate(
-        {"swarm_id": "test", "session": session(not_zenoh)})  # type: ignore[operator]
+    config = ZenohConfig.model_validate({"swarm_id": "test", "session": session(not_zenoh)})  # type: ignore[operator]
     started = time.monotonic()
     with pytest.raises(ZenohLinkError) as failed:
         open_session(config).close()
@@ -92,12 +99,15 @@ def unused_tcp_port() -> int:
         return int(probe.getsockname()[1])
 
 
-@pytest.mark.parametrize(("endpoint", "address"), [
-    ("tcp/127.0.0.1:7447", ("127.0.0.1", 7447)),
-    ("tls/localhost:7448#iface=lo", ("localhost", 7448)),
-    ("tcp/[::1]:7449", ("::1", 7449)),
-    ("udp/127.0.0.1:7447", None),
-    ("tcp/127.0.0.1", None),
-])
+@pytest.mark.parametrize(
+    ("endpoint", "address"),
+    [
+        ("tcp/127.0.0.1:7447", ("127.0.0.1", 7447)),
+        ("tls/localhost:7448#iface=lo", ("localhost", 7448)),
+        ("tcp/[::1]:7449", ("::1", 7449)),
+        ("udp/127.0.0.1:7447", None),
+        ("tcp/127.0.0.1", None),
+    ],
+)
 def test_tcp_address_of_an_endpoint(endpoint: str, address: tuple[str, int] | None) -> None:
     assert tcp_address(endpoint) == address

@@ -53,10 +53,15 @@ class Swarm:
     def config(self, who: str) -> ZenohConfig:
         credential = self.credentials[who]
         return ZenohConfig(
-            swarm_id=SWARM, session=EmbeddedSession(rendezvous_port=self.port),
-            security=MutualTls(ca_certificate=credential.ca_certificate,
-                               certificate=credential.certificate,
-                               private_key=credential.private_key, roster=self.roster))
+            swarm_id=SWARM,
+            session=EmbeddedSession(rendezvous_port=self.port),
+            security=MutualTls(
+                ca_certificate=credential.ca_certificate,
+                certificate=credential.certificate,
+                private_key=credential.private_key,
+                roster=self.roster,
+            ),
+        )
 
 
 @pytest.fixture
@@ -64,8 +69,10 @@ def swarm(tmp_path: Path) -> Swarm:
     ca = CertificateAuthority.create(tmp_path / "ca", SWARM)
     credentials = {name: ca.issue("robot", name) for name in ("r1", "r2")}
     credentials["gcs"] = ca.issue("gcs", "gcs")
-    roster = Roster(robots={n: credentials[n].common_name for n in ("r1", "r2")},
-                    observers=(credentials["gcs"].common_name,))
+    roster = Roster(
+        robots={n: credentials[n].common_name for n in ("r1", "r2")},
+        observers=(credentials["gcs"].common_name,),
+    )
     return Swarm(ca, credentials, roster, free_port())
 
 
@@ -78,10 +85,13 @@ class Inbox:
         self._subscribers = [
             session.declare_subscriber(
                 f"swarm/{SWARM}/**",
-                lambda s: self.samples.append((str(s.key_expr), s.payload.to_bytes()))),
+                lambda s: self.samples.append((str(s.key_expr), s.payload.to_bytes())),
+            ),
             session.liveliness().declare_subscriber(
-                keys.all_liveliness_key(SWARM), lambda s: self.alive.append(str(s.key_expr)),
-                history=True),
+                keys.all_liveliness_key(SWARM),
+                lambda s: self.alive.append(str(s.key_expr)),
+                history=True,
+            ),
         ]
 
     def payloads(self, key: str) -> list[bytes]:
@@ -97,8 +107,12 @@ def honest(swarm: Swarm) -> Iterator[dict[str, tuple[zenoh.Session, Inbox]]]:
             session = open_session(swarm.config(who))
             opened[who] = (session, Inbox(session))
         r1 = opened["r1"][0]
-        wait_for(lambda: len(list(r1.info.peers_zid())) == 2, 20.0, "r1 meshed with r2 and gcs",
-                 last_seen=lambda: list(r1.info.peers_zid()))
+        wait_for(
+            lambda: len(list(r1.info.peers_zid())) == 2,
+            20.0,
+            "r1 meshed with r2 and gcs",
+            last_seen=lambda: list(r1.info.peers_zid()),
+        )
         yield opened
     finally:
         for session, _ in opened.values():
@@ -127,29 +141,36 @@ def raw_session(swarm: Swarm, tls: dict[str, Any] | None, protocol: str = "tls")
 
 
 def tls_of(credential: Credential) -> dict[str, Any]:
-    return {"root_ca_certificate": str(credential.ca_certificate), "enable_mtls": True,
-            "connect_certificate": str(credential.certificate),
-            "connect_private_key": str(credential.private_key),
-            "listen_certificate": str(credential.certificate),
-            "listen_private_key": str(credential.private_key)}
+    return {
+        "root_ca_certificate": str(credential.ca_certificate),
+        "enable_mtls": True,
+        "connect_certificate": str(credential.certificate),
+        "connect_private_key": str(credential.private_key),
+        "listen_certificate": str(credential.certificate),
+        "listen_private_key": str(credential.private_key),
+    }
 
 
 def test_members_exchange_poses_and_liveliness_over_mutual_tls(
-        honest: dict[str, tuple[zenoh.Session, Inbox]]) -> None:
+    honest: dict[str, tuple[zenoh.Session, Inbox]],
+) -> None:
     r1 = honest["r1"][0]
     token = r1.liveliness().declare_token(keys.liveliness_key(SWARM, "r1"))
     try:
         deliver(r1, keys.pose_key(SWARM, "r1"), b"r1 pose", [honest["r2"][1], honest["gcs"][1]])
-        wait_for(lambda: keys.liveliness_key(SWARM, "r1") in honest["gcs"][1].alive, 10.0,
-                 "r1's liveliness token at the ground station")
+        wait_for(
+            lambda: keys.liveliness_key(SWARM, "r1") in honest["gcs"][1].alive,
+            10.0,
+            "r1's liveliness token at the ground station",
+        )
     finally:
         token.undeclare()
 
 
 @pytest.mark.parametrize("how", ["plain tcp", "tls without a certificate", "another CA"])
 def test_an_outsider_cannot_join_or_be_heard(
-        swarm: Swarm, honest: dict[str, tuple[zenoh.Session, Inbox]], tmp_path: Path,
-        how: str) -> None:
+    swarm: Swarm, honest: dict[str, tuple[zenoh.Session, Inbox]], tmp_path: Path, how: str
+) -> None:
     if how == "plain tcp":
         outsider = raw_session(swarm, None, protocol="tcp")
     elif how == "tls without a certificate":
@@ -171,7 +192,8 @@ def test_an_outsider_cannot_join_or_be_heard(
 
 
 def test_an_insider_cannot_speak_for_another_robot(
-        swarm: Swarm, honest: dict[str, tuple[zenoh.Session, Inbox]]) -> None:
+    swarm: Swarm, honest: dict[str, tuple[zenoh.Session, Inbox]]
+) -> None:
     """r1's valid certificate, in a raw session with no rules of its own: it joins, but no
     honest process accepts its pose for r2 or its liveliness token for a robot r9."""
     insider = raw_session(swarm, tls_of(swarm.credentials["r1"]))
@@ -195,7 +217,8 @@ def test_an_insider_cannot_speak_for_another_robot(
 
 
 def test_the_ground_station_may_subscribe_but_never_publish(
-        honest: dict[str, tuple[zenoh.Session, Inbox]]) -> None:
+    honest: dict[str, tuple[zenoh.Session, Inbox]],
+) -> None:
     gcs, r1 = honest["gcs"][0], honest["r1"][0]
     deliver(r1, keys.pose_key(SWARM, "r1"), b"r1 pose", [honest["gcs"][1]])
     deadline = time.monotonic() + ATTACK_WINDOW_S
@@ -207,9 +230,9 @@ def test_the_ground_station_may_subscribe_but_never_publish(
 
 
 def test_expired_revoked_foreign_and_unlisted_credentials_are_refused_by_name(
-        swarm: Swarm, tmp_path: Path) -> None:
-    old = swarm.ca.issue("robot", "r3", now=dt.datetime(2020, 1, 1, tzinfo=dt.UTC),
-                         validity_days=1)
+    swarm: Swarm, tmp_path: Path
+) -> None:
+    old = swarm.ca.issue("robot", "r3", now=dt.datetime(2020, 1, 1, tzinfo=dt.UTC), validity_days=1)
     with pytest.raises(ZenohLinkError, match=r"robot\.r3\.g1 .*expired on 2020-01-02"):
         open_session(config_for(swarm, old))
 
@@ -220,8 +243,9 @@ def test_expired_revoked_foreign_and_unlisted_credentials_are_refused_by_name(
         open_session(config_for(swarm, revoked, revoked=swarm.ca.directory / "revoked.json"))
 
     other = CertificateAuthority.create(tmp_path / "other", SWARM).issue("robot", "r1")
-    foreign = Credential(other.common_name, other.certificate, other.private_key,
-                         swarm.ca.ca_path, other.serial)
+    foreign = Credential(
+        other.common_name, other.certificate, other.private_key, swarm.ca.ca_path, other.serial
+    )
     with pytest.raises(ZenohLinkError, match=r"robot\.r1\.g1 .*not issued by this swarm's CA"):
         open_session(config_for(swarm, foreign))
 
@@ -232,11 +256,16 @@ def test_expired_revoked_foreign_and_unlisted_credentials_are_refused_by_name(
 
 def config_for(swarm: Swarm, credential: Credential, revoked: Path | None = None) -> ZenohConfig:
     return ZenohConfig(
-        swarm_id=SWARM, session=EmbeddedSession(rendezvous_port=swarm.port),
-        security=MutualTls(ca_certificate=credential.ca_certificate,
-                           certificate=credential.certificate,
-                           private_key=credential.private_key, revoked=revoked,
-                           roster=swarm.roster))
+        swarm_id=SWARM,
+        session=EmbeddedSession(rendezvous_port=swarm.port),
+        security=MutualTls(
+            ca_certificate=credential.ca_certificate,
+            certificate=credential.certificate,
+            private_key=credential.private_key,
+            revoked=revoked,
+            roster=swarm.roster,
+        ),
+    )
 
 
 def test_private_keys_are_written_0600_and_a_readable_key_is_refused(swarm: Swarm) -> None:
@@ -247,31 +276,45 @@ def test_private_keys_are_written_0600_and_a_readable_key_is_refused(swarm: Swar
     from drivers.zenoh_link.pki import verify_credential
 
     with pytest.raises(CredentialError, match="readable by others"):
-        verify_credential(credential.ca_certificate, credential.certificate,
-                          credential.private_key)
+        verify_credential(credential.ca_certificate, credential.certificate, credential.private_key)
 
 
 def test_mtls_needs_tls_endpoints_and_cannot_wrap_a_raw_zenoh_file(swarm: Swarm) -> None:
     credential = swarm.credentials["r1"]
-    security = {"kind": "mtls", "ca_certificate": str(credential.ca_certificate),
-                "certificate": str(credential.certificate),
-                "private_key": str(credential.private_key),
-                "roster": swarm.roster.model_dump()}
+    security = {
+        "kind": "mtls",
+        "ca_certificate": str(credential.ca_certificate),
+        "certificate": str(credential.certificate),
+        "private_key": str(credential.private_key),
+        "roster": swarm.roster.model_dump(),
+    }
     with pytest.raises(ValueError, match=r"every endpoint is tls/\.\.\., not tcp/127\.0\.0\.1:1"):
-        ZenohConfig.model_validate({"swarm_id": SWARM, "security": security,
-                                    "session": {"kind": "peer", "connect": ["tcp/127.0.0.1:1"]}})
-    ZenohConfig(swarm_id=SWARM, session=PeerSession(connect=("tls/127.0.0.1:1",)),
-                security=MutualTls.model_validate(security))
+        ZenohConfig.model_validate(
+            {
+                "swarm_id": SWARM,
+                "security": security,
+                "session": {"kind": "peer", "connect": ["tcp/127.0.0.1:1"]},
+            }
+        )
+    ZenohConfig(
+        swarm_id=SWARM,
+        session=PeerSession(connect=("tls/127.0.0.1:1",)),
+        security=MutualTls.model_validate(security),
+    )
     assert ConfigError is not None
 
 
 def test_access_rules_give_each_robot_only_its_own_keys() -> None:
-    rules = access_control_json("s", Roster(robots={"r1": "robot.r1.g1", "r2": "robot.r2.g1"},
-                                            observers=("gcs.gcs.g1",)))
+    rules = access_control_json(
+        "s", Roster(robots={"r1": "robot.r1.g1", "r2": "robot.r2.g1"}, observers=("gcs.gcs.g1",))
+    )
     assert rules["default_permission"] == "deny"
     by_id = {rule["id"]: rule for rule in rules["rules"]}
-    assert by_id["publish-r1"]["key_exprs"] == ["swarm/s/r1/pose", "swarm/s/r1/telemetry",
-                                                "swarm/s/r1/event"]
+    assert by_id["publish-r1"]["key_exprs"] == [
+        "swarm/s/r1/pose",
+        "swarm/s/r1/telemetry",
+        "swarm/s/r1/event",
+    ]
     assert by_id["alive-r1"]["key_exprs"] == ["swarm/s/alive/r1"]
     subjects = {s["id"]: s["cert_common_names"] for s in rules["subjects"]}
     assert subjects["robot-r1"] == ["robot.r1.g1"]

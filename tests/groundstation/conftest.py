@@ -60,8 +60,11 @@ class Loopback:
         """
         publisher = session.declare_publisher(key_expr)
         try:
-            wait_for(lambda: publisher.matching_status.matching, timeout_s,
-                     f"a subscriber to match {key_expr}")
+            wait_for(
+                lambda: publisher.matching_status.matching,
+                timeout_s,
+                f"a subscriber to match {key_expr}",
+            )
         finally:
             publisher.undeclare()
 

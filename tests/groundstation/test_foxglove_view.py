@@ -101,14 +101,28 @@ def read_mcap(path: Path) -> dict[str, list[tuple[str, int, Any]]]:
 def recorded(tmp_path: Path) -> dict[str, list[tuple[str, int, Any]]]:
     path = tmp_path / "fox" / "swarm.mcap"
     with foxglove_sinks(path, serve=False) as sinks:
-        view = FoxgloveView(sinks.context, origin=ORIGIN, fence=FENCE, source_m=SOURCE_M,
-                            time_origin_s=TIME_ORIGIN_S)
+        view = FoxgloveView(
+            sinks.context,
+            origin=ORIGIN,
+            fence=FENCE,
+            source_m=SOURCE_M,
+            time_origin_s=TIME_ORIGIN_S,
+        )
         view.log_frame(frame(1.0))
         view.log_event(1.5, "b1", "warning", "sensor reads dark", code="light_dark")
         view.log_alarm(2.0, Alarm(AlarmKind.SILENT, "b2", "nothing heard for 2.0 s"))
-        view.log_event_message(2.5, EventMessage(
-            robot_id="b1", seq=3, timestamp_s=12.0, wall_time_s=TIME_ORIGIN_S + 2.4,
-            severity="critical", code="autopilot_link_lost", text="no heartbeat for 3 s"))
+        view.log_event_message(
+            2.5,
+            EventMessage(
+                robot_id="b1",
+                seq=3,
+                timestamp_s=12.0,
+                wall_time_s=TIME_ORIGIN_S + 2.4,
+                severity="critical",
+                code="autopilot_link_lost",
+                text="no heartbeat for 3 s",
+            ),
+        )
         view.log_frame(frame(2.0, robot_ids=("b1",)))
     return read_mcap(path)
 
@@ -181,12 +195,18 @@ def test_events_and_alarms_are_logs_named_by_robot(
 ) -> None:
     (_, event_time_ns, event), (_, _, alarm), (_, _, published) = recorded[LOG_TOPIC]
     assert (event.name, event.message, event.level) == (
-        "b1", "light_dark: sensor reads dark", 3)  # WARNING
+        "b1",
+        "light_dark: sensor reads dark",
+        3,
+    )  # WARNING
     assert event_time_ns == round((TIME_ORIGIN_S + 1.5) * 1e9)
     assert (event.timestamp.seconds, event.timestamp.nanos) == (1_700_000_001, 500_000_000)
     assert (alarm.name, alarm.message) == ("b2", "silent: nothing heard for 2.0 s")
     assert (published.name, published.message, published.level) == (
-        "b1", "autopilot_link_lost: no heartbeat for 3 s", 5)  # FATAL
+        "b1",
+        "autopilot_link_lost: no heartbeat for 3 s",
+        5,
+    )  # FATAL
 
 
 def test_fixes_transforms_and_z_summary(recorded: dict[str, list[tuple[str, int, Any]]]) -> None:
@@ -200,8 +220,10 @@ def test_fixes_transforms_and_z_summary(recorded: dict[str, list[tuple[str, int,
     assert by_child["b1"].parent_frame_id == "world"
     assert (by_child["b1"].translation.x, by_child["b1"].translation.y) == (2.0, 1.0)
     summaries = [value for _, _, value in recorded[Z_TOPIC]]
-    assert summaries == [{"robots": 2, "z_min": 0.5, "z_median": 1.25, "z_max": 2.0},
-                         {"robots": 1, "z_min": 0.5, "z_median": 0.5, "z_max": 0.5}]
+    assert summaries == [
+        {"robots": 2, "z_min": 0.5, "z_median": 1.25, "z_max": 2.0},
+        {"robots": 1, "z_min": 0.5, "z_median": 0.5, "z_max": 0.5},
+    ]
 
 
 def test_without_an_origin_there_are_no_location_fixes(tmp_path: Path) -> None:
@@ -219,8 +241,9 @@ def test_frame_mapping_is_east_north_up() -> None:
 
 
 def test_sinks_need_a_file_or_a_server() -> None:
-    with pytest.raises(ValueError, match="MCAP path, a live server"), foxglove_sinks(
-        None, serve=False
+    with (
+        pytest.raises(ValueError, match="MCAP path, a live server"),
+        foxglove_sinks(None, serve=False),
     ):
         pass
 
@@ -244,7 +267,8 @@ def test_layout_shows_the_topics_the_view_publishes() -> None:
 
     plotted = {path["value"] for path in panels["Plot!z"]["paths"]}
     assert plotted == {f"{Z_TOPIC}.{name}" for name in Z_SCHEMA["properties"]} - {
-        f"{Z_TOPIC}.robots"}
+        f"{Z_TOPIC}.robots"
+    }
 
 
 # ------------------------------------------------------------------------------ live
@@ -264,8 +288,12 @@ def test_a_websocket_client_receives_the_scene_live() -> None:
     with foxglove_sinks(None, serve=True, port=0) as sinks:
         assert sinks.port
         view = FoxgloveView(sinks.context, time_origin_s=TIME_ORIGIN_S)
-        with connect(f"ws://127.0.0.1:{sinks.port}", subprotocols=[Subprotocol(SUBPROTOCOL)],
-                     open_timeout=scaled(10.0), close_timeout=scaled(5.0)) as ws:
+        with connect(
+            f"ws://127.0.0.1:{sinks.port}",
+            subprotocols=[Subprotocol(SUBPROTOCOL)],
+            open_timeout=scaled(10.0),
+            close_timeout=scaled(5.0),
+        ) as ws:
             assert ws.subprotocol == SUBPROTOCOL
             ops: list[str] = []
             channels: dict[str, dict[str, Any]] = {}
@@ -279,14 +307,15 @@ def test_a_websocket_client_receives_the_scene_live() -> None:
                         channels.update({c["topic"]: c for c in message["channels"]})
                 return SCENE_TOPIC in channels
 
-            wait_for(scene_advertised, 10.0, "the scene channel advertised",
-                     last_seen=lambda: ops)
+            wait_for(scene_advertised, 10.0, "the scene channel advertised", last_seen=lambda: ops)
             assert ops[0] == "serverInfo"
             scene = channels[SCENE_TOPIC]
-            assert (scene["schemaName"], scene["encoding"]) == ("foxglove.SceneUpdate",
-                                                                "protobuf")
-            ws.send(json.dumps({"op": "subscribe",
-                                "subscriptions": [{"id": 7, "channelId": scene["id"]}]}))
+            assert (scene["schemaName"], scene["encoding"]) == ("foxglove.SceneUpdate", "protobuf")
+            ws.send(
+                json.dumps(
+                    {"op": "subscribe", "subscriptions": [{"id": 7, "channelId": scene["id"]}]}
+                )
+            )
             tick = iter(range(1_000_000))
 
             def scene_message() -> bytes | None:

@@ -60,10 +60,12 @@ def test_bad_swarm_id_is_refused_before_anything_opens(tmp_path: Path) -> None:
     assert not (tmp_path / "o").exists()
 
 
-@pytest.mark.parametrize(("origin", "said"), [("91,0", "not usable"), ("north", "LAT,LON"),
-                                               ("1,2,3", "LAT,LON")])
-def test_a_bad_origin_is_refused_before_anything_opens(tmp_path: Path, origin: str,
-                                                       said: str) -> None:
+@pytest.mark.parametrize(
+    ("origin", "said"), [("91,0", "not usable"), ("north", "LAT,LON"), ("1,2,3", "LAT,LON")]
+)
+def test_a_bad_origin_is_refused_before_anything_opens(
+    tmp_path: Path, origin: str, said: str
+) -> None:
     result = CliRunner().invoke(gcs_command, ["--origin", origin, "--out", str(tmp_path / "o")])
     assert result.exit_code == 2
     assert "--origin" in result.output

@@ -85,8 +85,9 @@ def test_robots_already_alive_when_the_station_starts_are_seen(
         state = SwarmState()
         ingest = SwarmIngest(state, None)
         with ingest, SwarmListener(gcs_session, "test", ingest):
-            wait_for(lambda: [s for s in state.snapshot(0.0) if s.alive], 10.0,
-                     "the early robot's token")
+            wait_for(
+                lambda: [s for s in state.snapshot(0.0) if s.alive], 10.0, "the early robot's token"
+            )
     finally:
         token.undeclare()
     assert [s.robot_id for s in state.snapshot(0.0)] == ["early"]

@@ -8,15 +8,33 @@ from groundstation.swarm_state import MAX_ROBOTS, SwarmState
 
 
 def pose(robot_id: str, seq: int = 0, session_id: str | None = "s1") -> PoseMessage:
-    return PoseMessage(robot_id=robot_id, seq=seq, timestamp_s=0.0, wall_time_s=0.0,
-                       frame_id="swarm", north_m=0.0, east_m=0.0, vn_mps=0.0, ve_mps=0.0,
-                       session_id=session_id)
+    return PoseMessage(
+        robot_id=robot_id,
+        seq=seq,
+        timestamp_s=0.0,
+        wall_time_s=0.0,
+        frame_id="swarm",
+        north_m=0.0,
+        east_m=0.0,
+        vn_mps=0.0,
+        ve_mps=0.0,
+        session_id=session_id,
+    )
 
 
 def telemetry(robot_id: str, refusals: dict[str, int]) -> TelemetryMessage:
-    return TelemetryMessage(robot_id=robot_id, seq=0, timestamp_s=0.0, wall_time_s=0.0,
-                            neighbour_ids=(), flags=(), loop_rate_hz=20.0, deadline_overruns=0,
-                            autopilot_link_state="ok", pose_refusals=refusals)
+    return TelemetryMessage(
+        robot_id=robot_id,
+        seq=0,
+        timestamp_s=0.0,
+        wall_time_s=0.0,
+        neighbour_ids=(),
+        flags=(),
+        loop_rate_hz=20.0,
+        deadline_overruns=0,
+        autopilot_link_state="ok",
+        pose_refusals=refusals,
+    )
 
 
 def test_a_flood_of_new_ids_is_capped_and_the_real_robots_are_kept() -> None:

@@ -281,8 +281,9 @@ def test_a_recording_past_the_file_size_limit_is_reported_incomplete_and_stays_r
                 robot.send()
             return said("RECORDING STOPPED")
 
-        wait_for(stopped_after_a_burst, 30, "the station to report the failed recording",
-                 poll_s=0.05)
+        wait_for(
+            stopped_after_a_burst, 30, "the station to report the failed recording", poll_s=0.05
+        )
         assert gcs.poll() is None  # monitoring goes on
         # The status line comes every 5 s.
         wait_for(lambda: said("NOT RECORDED"), 12, "a status line counting the loss")
@@ -333,12 +334,25 @@ def test_swarm_gcs_serves_the_foxglove_view_live_and_records_it(
         seq = iter(range(1_000_000))
 
         def send_pose() -> None:
-            publisher.put(PoseMessage(robot_id="b1", seq=next(seq), timestamp_s=time.monotonic(),
-                                      wall_time_s=time.time(), frame_id="swarm", north_m=1.0,
-                                      east_m=2.0, vn_mps=0.0, ve_mps=0.0).encode())
+            publisher.put(
+                PoseMessage(
+                    robot_id="b1",
+                    seq=next(seq),
+                    timestamp_s=time.monotonic(),
+                    wall_time_s=time.time(),
+                    frame_id="swarm",
+                    north_m=1.0,
+                    east_m=2.0,
+                    vn_mps=0.0,
+                    ve_mps=0.0,
+                ).encode()
+            )
 
-        with connect(f"ws://127.0.0.1:{port}", subprotocols=[Subprotocol("foxglove.sdk.v1")],
-                     open_timeout=scaled(10.0)) as ws:
+        with connect(
+            f"ws://127.0.0.1:{port}",
+            subprotocols=[Subprotocol("foxglove.sdk.v1")],
+            open_timeout=scaled(10.0),
+        ) as ws:
             channels: dict[str, Any] = {}
 
             def advertised() -> bool:
@@ -353,8 +367,14 @@ def test_swarm_gcs_serves_the_foxglove_view_live_and_records_it(
 
             wait_for(advertised, 30.0, "the scene channel advertised", last_seen=lambda: channels)
             assert channels["/swarm/scene"]["schemaName"] == "foxglove.SceneUpdate"
-            ws.send(json.dumps({"op": "subscribe", "subscriptions": [
-                {"id": 1, "channelId": channels["/swarm/scene"]["id"]}]}))
+            ws.send(
+                json.dumps(
+                    {
+                        "op": "subscribe",
+                        "subscriptions": [{"id": 1, "channelId": channels["/swarm/scene"]["id"]}],
+                    }
+                )
+            )
 
             def scene_received() -> bool:
                 send_pose()

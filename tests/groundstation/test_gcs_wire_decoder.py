@@ -49,18 +49,21 @@ def outcome(decode: Any, key_expr: str, payload: Any) -> tuple[object, ...]:
 
 def assert_same_as_reference(key_expr: str, payload: Any) -> None:
     assert outcome(WireDecoder().decode, key_expr, payload) == outcome(
-        decode_for_key, key_expr, payload)
+        decode_for_key, key_expr, payload
+    )
 
 
 # ------------------------------------------------------------------ documents, valid and not
+
 
 def spec_values(spec: FieldSpec) -> st.SearchStrategy[Any]:
     """Values ``spec`` accepts, as a conforming sender writes them (and ints for floats)."""
     low = -1e300 if spec.minimum is None else spec.minimum
     high = 1e300 if spec.maximum is None else spec.maximum
     number = st.floats(low, high, allow_nan=False) | st.integers(
-        math.ceil(low) if spec.minimum is not None else -2**70,
-        math.floor(high) if spec.maximum is not None else 2**70)
+        math.ceil(low) if spec.minimum is not None else -(2**70),
+        math.floor(high) if spec.maximum is not None else 2**70,
+    )
     ids = st.from_regex(ID_PATTERN, fullmatch=True)
     longest = spec.max_length or 30
     by_kind: dict[str, st.SearchStrategy[Any]] = {
@@ -80,8 +83,9 @@ def spec_values(spec: FieldSpec) -> st.SearchStrategy[Any]:
 
 json_values = st.recursive(
     st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=20),
-    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner,
-                                                                  max_size=4),
+    lambda inner: (
+        st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner, max_size=4)
+    ),
     max_leaves=12,
 )
 
@@ -102,15 +106,17 @@ def to_json(document: dict[str, Any]) -> bytes:
 
 @settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(data=st.data(), kind=st.sampled_from(KINDS))
-def test_a_valid_message_decodes_to_the_same_message(data: st.DataObject,
-                                                     kind: type[WireMessage]) -> None:
+def test_a_valid_message_decodes_to_the_same_message(
+    data: st.DataObject, kind: type[WireMessage]
+) -> None:
     assert_same_as_reference(KEY_OF[kind]("s", "r1"), to_json(data.draw(documents(kind))))
 
 
 @settings(max_examples=600, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(data=st.data(), kind=st.sampled_from(KINDS), value=json_values)
 def test_one_mutated_field_gets_the_same_verdict_and_reason(
-        data: st.DataObject, kind: type[WireMessage], value: Any) -> None:
+    data: st.DataObject, kind: type[WireMessage], value: Any
+) -> None:
     document = data.draw(documents(kind))
     field = data.draw(st.sampled_from([*document, "extra_field"]))
     if data.draw(st.booleans()):
@@ -129,7 +135,8 @@ def test_arbitrary_bytes_get_the_same_verdict(kind: type[WireMessage], payload: 
 @settings(max_examples=300, deadline=None)
 @given(kind=st.sampled_from(KINDS), data=st.data())
 def test_bytes_cut_or_flipped_in_a_valid_payload_get_the_same_verdict(
-        kind: type[WireMessage], data: st.DataObject) -> None:
+    kind: type[WireMessage], data: st.DataObject
+) -> None:
     payload = bytearray(to_json(data.draw(documents(kind))))
     at = data.draw(st.integers(0, len(payload) - 1))
     if data.draw(st.booleans()):
@@ -139,9 +146,16 @@ def test_bytes_cut_or_flipped_in_a_valid_payload_get_the_same_verdict(
     assert_same_as_reference(KEY_OF[kind]("s", "r1"), bytes(payload))
 
 
-TELEMETRY = TelemetryMessage(robot_id="r1", seq=1, timestamp_s=1.0, wall_time_s=2.0,
-                             loop_rate_hz=50.0, neighbour_ids=("r2",), q=(0.6, 0.8),
-                             pose_refusals={"outside_arena": 2, "duplicate_source": 1})
+TELEMETRY = TelemetryMessage(
+    robot_id="r1",
+    seq=1,
+    timestamp_s=1.0,
+    wall_time_s=2.0,
+    loop_rate_hz=50.0,
+    neighbour_ids=("r2",),
+    q=(0.6, 0.8),
+    pose_refusals={"outside_arena": 2, "duplicate_source": 1},
+)
 GOOD = TELEMETRY.encode().decode()
 
 
@@ -156,79 +170,139 @@ GOOD = TELEMETRY.encode().decode()
         pytest.param("swarm/s/r1/nonsense", GOOD.encode(), id="an unknown topic"),
         pytest.param("swarm/s/r*/telemetry", GOOD.encode(), id="a wildcard id"),
         pytest.param("swarm/s/alive/telemetry", GOOD.encode(), id="a reserved id"),
-        pytest.param("swarm/s/r1/telemetry", GOOD.replace('"seq":1', '"seq":1.0').encode(),
-                     id="a float seq"),
-        pytest.param("swarm/s/r1/telemetry",
-                     GOOD.replace('"loop_rate_hz":50.0', '"loop_rate_hz":50').encode(),
-                     id="an int for a float"),
-        pytest.param("swarm/s/r1/telemetry",
-                     GOOD.replace('"schema_version":1', '"schema_version":1.0').encode(),
-                     id="schema_version 1.0"),
-        pytest.param("swarm/s/r1/telemetry",
-                     GOOD.replace('"schema_version":1', '"schema_version":true').encode(),
-                     id="schema_version true"),
-        pytest.param("swarm/s/r1/telemetry",
-                     GOOD.replace('"loop_rate_hz":50.0', '"loop_rate_hz":NaN').encode(),
-                     id="NaN"),
-        pytest.param("swarm/s/r1/telemetry",
-                     GOOD.replace('"loop_rate_hz":50.0', '"loop_rate_hz":-Infinity').encode(),
-                     id="-Infinity"),
-        pytest.param("swarm/s/r1/telemetry",
-                     GOOD.replace('"loop_rate_hz":50.0', '"loop_rate_hz":1e999').encode(),
-                     id="1e999"),
-        pytest.param("swarm/s/r1/telemetry",
-                     GOOD.replace('"seq":1', '"seq":1' + "0" * 5000).encode(),
-                     id="an int of 5001 digits"),
-        pytest.param("swarm/s/r1/telemetry",
-                     GOOD.replace('"autopilot_mode":null', '"autopilot_mode":"\\ud800"').encode(),
-                     id="an escaped lone surrogate"),
-        pytest.param("swarm/s/r1/telemetry",
-                     GOOD.replace('"autopilot_mode":null', '"autopilot_mode":"\x01"').encode(),
-                     id="a raw control character"),
-        pytest.param("swarm/s/r1/telemetry",
-                     GOOD.replace('"seq":1', '"seq":1,"seq":2').encode(), id="a repeated key"),
-        pytest.param("swarm/s/r1/telemetry",
-                     GOOD.replace('"seq":1', '"seq":1,"seq":"x"').encode(),
-                     id="a repeated key, the last one bad"),
-        pytest.param("swarm/s/r1/telemetry",
-                     GOOD.replace('"seq":1', '"seq":"x","seq":1').encode(),
-                     id="a repeated key, the first one bad"),
-        pytest.param("swarm/s/r1/telemetry",
-                     GOOD.replace('"robot_id":"r1"', '"robot_id":"r1","robot_id":"r2"').encode(),
-                     id="a repeated robot_id, the last another robot's"),
+        pytest.param(
+            "swarm/s/r1/telemetry", GOOD.replace('"seq":1', '"seq":1.0').encode(), id="a float seq"
+        ),
+        pytest.param(
+            "swarm/s/r1/telemetry",
+            GOOD.replace('"loop_rate_hz":50.0', '"loop_rate_hz":50').encode(),
+            id="an int for a float",
+        ),
+        pytest.param(
+            "swarm/s/r1/telemetry",
+            GOOD.replace('"schema_version":1', '"schema_version":1.0').encode(),
+            id="schema_version 1.0",
+        ),
+        pytest.param(
+            "swarm/s/r1/telemetry",
+            GOOD.replace('"schema_version":1', '"schema_version":true').encode(),
+            id="schema_version true",
+        ),
+        pytest.param(
+            "swarm/s/r1/telemetry",
+            GOOD.replace('"loop_rate_hz":50.0', '"loop_rate_hz":NaN').encode(),
+            id="NaN",
+        ),
+        pytest.param(
+            "swarm/s/r1/telemetry",
+            GOOD.replace('"loop_rate_hz":50.0', '"loop_rate_hz":-Infinity').encode(),
+            id="-Infinity",
+        ),
+        pytest.param(
+            "swarm/s/r1/telemetry",
+            GOOD.replace('"loop_rate_hz":50.0', '"loop_rate_hz":1e999').encode(),
+            id="1e999",
+        ),
+        pytest.param(
+            "swarm/s/r1/telemetry",
+            GOOD.replace('"seq":1', '"seq":1' + "0" * 5000).encode(),
+            id="an int of 5001 digits",
+        ),
+        pytest.param(
+            "swarm/s/r1/telemetry",
+            GOOD.replace('"autopilot_mode":null', '"autopilot_mode":"\\ud800"').encode(),
+            id="an escaped lone surrogate",
+        ),
+        pytest.param(
+            "swarm/s/r1/telemetry",
+            GOOD.replace('"autopilot_mode":null', '"autopilot_mode":"\x01"').encode(),
+            id="a raw control character",
+        ),
+        pytest.param(
+            "swarm/s/r1/telemetry",
+            GOOD.replace('"seq":1', '"seq":1,"seq":2').encode(),
+            id="a repeated key",
+        ),
+        pytest.param(
+            "swarm/s/r1/telemetry",
+            GOOD.replace('"seq":1', '"seq":1,"seq":"x"').encode(),
+            id="a repeated key, the last one bad",
+        ),
+        pytest.param(
+            "swarm/s/r1/telemetry",
+            GOOD.replace('"seq":1', '"seq":"x","seq":1').encode(),
+            id="a repeated key, the first one bad",
+        ),
+        pytest.param(
+            "swarm/s/r1/telemetry",
+            GOOD.replace('"robot_id":"r1"', '"robot_id":"r1","robot_id":"r2"').encode(),
+            id="a repeated robot_id, the last another robot's",
+        ),
         pytest.param("swarm/s/r1/telemetry", b"\xef\xbb\xbf" + GOOD.encode(), id="a BOM"),
-        pytest.param("swarm/s/r1/telemetry",
-                     GOOD.replace('"r2"', '"r2\\n"').encode(), id="an id with a newline"),
-        pytest.param("swarm/s/r1/telemetry",
-                     GOOD.replace('"outside_arena":2', '"outside_arena":-2').encode(),
-                     id="a negative count"),
-        pytest.param("swarm/s/r1/telemetry",
-                     GOOD.replace('"q":[0.6,0.8]', '"q":[0.6,0.8,0.0]').encode(),
-                     id="a vec2 of three"),
-        pytest.param("swarm/s/r1/telemetry", GOOD.replace('"flags":[],', "").encode(),
-                     id="a missing field"),
-        pytest.param("swarm/s/r1/telemetry",
-                     GOOD.replace('"seq":1', '"seq":1,"extra":0').encode(), id="an extra field"),
+        pytest.param(
+            "swarm/s/r1/telemetry",
+            GOOD.replace('"r2"', '"r2\\n"').encode(),
+            id="an id with a newline",
+        ),
+        pytest.param(
+            "swarm/s/r1/telemetry",
+            GOOD.replace('"outside_arena":2', '"outside_arena":-2').encode(),
+            id="a negative count",
+        ),
+        pytest.param(
+            "swarm/s/r1/telemetry",
+            GOOD.replace('"q":[0.6,0.8]', '"q":[0.6,0.8,0.0]').encode(),
+            id="a vec2 of three",
+        ),
+        pytest.param(
+            "swarm/s/r1/telemetry", GOOD.replace('"flags":[],', "").encode(), id="a missing field"
+        ),
+        pytest.param(
+            "swarm/s/r1/telemetry",
+            GOOD.replace('"seq":1', '"seq":1,"extra":0').encode(),
+            id="an extra field",
+        ),
         pytest.param("swarm/s/r1/telemetry", b"[" * 100_000 + b"]" * 100_000, id="deep nesting"),
-        pytest.param("swarm/s/r1/telemetry",
-                     GOOD.replace('"autopilot_mode":null',
-                                  '"autopilot_mode":' + "[" * 20_000 + "]" * 20_000).encode(),
-                     id="deep nesting within the size bound"),
-        pytest.param("swarm/s/r1/telemetry",
-                     GOOD.replace('"loop_rate_hz":50.0',
-                                  '"loop_rate_hz":9007199254740993').encode(),
-                     id="an int a float cannot hold exactly"),
-        pytest.param("swarm/s/r1/telemetry",
-                     GOOD.replace('"seq":1', '"seq":9223372036854775808').encode(),
-                     id="seq past 2**63-1"),
-        pytest.param("swarm/s/r1/telemetry",
-                     GOOD.encode() + b" " * MAX_PAYLOAD_BYTES, id="over the size bound"),
-        pytest.param("swarm/s/r1/pose",
-                     PoseMessage(robot_id="r1", seq=0, timestamp_s=0.0, wall_time_s=0.0,
-                                 frame_id="f", north_m=0.0, east_m=0.0, vn_mps=0.0, ve_mps=0.0,
-                                 altitude_band_m=(0.0, 1.0)).encode().replace(b"[0.0,1.0]",
-                                                                              b"[1.0,0.0]"),
-                     id="an upside-down altitude band"),
+        pytest.param(
+            "swarm/s/r1/telemetry",
+            GOOD.replace(
+                '"autopilot_mode":null', '"autopilot_mode":' + "[" * 20_000 + "]" * 20_000
+            ).encode(),
+            id="deep nesting within the size bound",
+        ),
+        pytest.param(
+            "swarm/s/r1/telemetry",
+            GOOD.replace('"loop_rate_hz":50.0', '"loop_rate_hz":9007199254740993').encode(),
+            id="an int a float cannot hold exactly",
+        ),
+        pytest.param(
+            "swarm/s/r1/telemetry",
+            GOOD.replace('"seq":1', '"seq":9223372036854775808').encode(),
+            id="seq past 2**63-1",
+        ),
+        pytest.param(
+            "swarm/s/r1/telemetry",
+            GOOD.encode() + b" " * MAX_PAYLOAD_BYTES,
+            id="over the size bound",
+        ),
+        pytest.param(
+            "swarm/s/r1/pose",
+            PoseMessage(
+                robot_id="r1",
+                seq=0,
+                timestamp_s=0.0,
+                wall_time_s=0.0,
+                frame_id="f",
+                north_m=0.0,
+                east_m=0.0,
+                vn_mps=0.0,
+                ve_mps=0.0,
+                altitude_band_m=(0.0, 1.0),
+            )
+            .encode()
+            .replace(b"[0.0,1.0]", b"[1.0,0.0]"),
+            id="an upside-down altitude band",
+        ),
     ],
 )
 def test_hostile_and_unusual_payloads_get_the_same_verdict(key_expr: str, payload: Any) -> None:
@@ -236,12 +310,18 @@ def test_hostile_and_unusual_payloads_get_the_same_verdict(key_expr: str, payloa
 
 
 @settings(max_examples=800, deadline=None)
-@given(spec=st.sampled_from([s for kind in KINDS for s in kind.all_fields()]),
-       value=json_values | st.integers(-2**1100, 2**1100))
+@given(
+    spec=st.sampled_from([s for kind in KINDS for s in kind.all_fields()]),
+    value=json_values | st.integers(-(2**1100), 2**1100),
+)
 def test_what_a_fields_core_schema_accepts_its_check_accepts_with_the_same_value(
-        spec: FieldSpec, value: Any) -> None:
-    validator = SchemaValidator(core_schema.typed_dict_schema(
-        {spec.name: field_core_schema(spec)}, extra_behavior="forbid", strict=True))
+    spec: FieldSpec, value: Any
+) -> None:
+    validator = SchemaValidator(
+        core_schema.typed_dict_schema(
+            {spec.name: field_core_schema(spec)}, extra_behavior="forbid", strict=True
+        )
+    )
     try:
         fast = validator.validate_json(json.dumps({spec.name: value}, allow_nan=True))
     except ValueError:
@@ -262,6 +342,7 @@ def test_a_flood_of_invented_keys_is_still_decoded_right_with_bounded_memory() -
 
 # ------------------------------------------------------------------ the ingest built on it
 
+
 class ListRecorder:
     def __init__(self) -> None:
         self.recorded: list[tuple[str, bytes, int]] = []
@@ -276,20 +357,43 @@ def swarm_traffic() -> list[tuple[str, float, int, str, bytes]]:
     for step in range(60):
         now_s = 100.0 + 0.05 * step
         for robot in ("r1", "r2", "r10"):
-            header = {"robot_id": robot, "seq": step, "timestamp_s": step * 0.05,
-                      "wall_time_s": 1.8e9 + step}
-            pose = PoseMessage(**header, frame_id="f", north_m=0.1 * step, east_m=1.0,
-                               vn_mps=2.0, ve_mps=0.0, session_id=f"s{step // 40}{robot}",
-                               altitude_band_m=(0.0, 0.5))
+            header = {
+                "robot_id": robot,
+                "seq": step,
+                "timestamp_s": step * 0.05,
+                "wall_time_s": 1.8e9 + step,
+            }
+            pose = PoseMessage(
+                **header,
+                frame_id="f",
+                north_m=0.1 * step,
+                east_m=1.0,
+                vn_mps=2.0,
+                ve_mps=0.0,
+                session_id=f"s{step // 40}{robot}",
+                altitude_band_m=(0.0, 0.5),
+            )
             telemetry = TelemetryMessage(
-                **header, z_measured=0.5, z_filtered=0.4 + step * 1e-3, q=(1.0, 0.0),
-                n=(0.0, 1.0), neighbour_ids=("r1", "r2"), flags=("goal_reached",) * (step > 50),
-                loop_rate_hz=50.0 - (step > 30) * 30, deadline_overruns=step,
-                autopilot_mode="GUIDED", armed=True,
+                **header,
+                z_measured=0.5,
+                z_filtered=0.4 + step * 1e-3,
+                q=(1.0, 0.0),
+                n=(0.0, 1.0),
+                neighbour_ids=("r1", "r2"),
+                flags=("goal_reached",) * (step > 50),
+                loop_rate_hz=50.0 - (step > 30) * 30,
+                deadline_overruns=step,
+                autopilot_mode="GUIDED",
+                armed=True,
                 autopilot_link_state="ok" if step < 45 else "lost",
-                pose_refusals={"outside_arena": step // 10})
-            event = EventMessage(**header, severity="warning" if step % 7 else "info",
-                                 code="dark_sensor", text=f"dark at {step}")
+                pose_refusals={"outside_arena": step // 10},
+            )
+            event = EventMessage(
+                **header,
+                severity="warning" if step % 7 else "info",
+                code="dark_sensor",
+                text=f"dark at {step}",
+            )
             for message in (pose, telemetry, event):
                 key = KEY_OF[type(message)]("s", robot)
                 items.append(("sample", now_s, step, key, message.encode()))
@@ -301,14 +405,13 @@ def swarm_traffic() -> list[tuple[str, float, int, str, bytes]]:
 
 
 @pytest.mark.parametrize("batch_size", [1, 7, BATCH_SIZE, 10_000])
-def test_the_ingest_folds_records_and_shows_what_the_reference_path_does(
-        batch_size: int) -> None:
+def test_the_ingest_folds_records_and_shows_what_the_reference_path_does(batch_size: int) -> None:
     """In batches of any size (decoded, folded, recorded in phases, liveliness in between)."""
     items = swarm_traffic()
     fast_recorder, reference_recorder = ListRecorder(), ListRecorder()
     fast = SwarmIngest(SwarmState(), fast_recorder)
     for start in range(0, len(items), batch_size):
-        fast.process_batch(items[start:start + batch_size])
+        fast.process_batch(items[start : start + batch_size])
     reference_state = SwarmState()
     bad_kinds = []
     for item in items:
@@ -340,6 +443,7 @@ def test_the_ingest_folds_records_and_shows_what_the_reference_path_does(
     assert any(alarms.values())  # the traffic raises alarms, so the comparison says something
     summary = IngestSummary(messages_received=fast.counters.received)
     shown = render_swarm(statuses, alarms, now_s, summary, max_lines=40, width=160)
-    expected = render_swarm(reference_state.snapshot(now_s), alarms, now_s, summary,
-                            max_lines=40, width=160)
+    expected = render_swarm(
+        reference_state.snapshot(now_s), alarms, now_s, summary, max_lines=40, width=160
+    )
     assert shown.plain == expected.plain  # type: ignore[union-attr]

@@ -349,12 +349,17 @@ def test_a_recording_set_reads_again_on_every_pass(flight_file: Path, tmp_path: 
 
 
 def legend_texts(fig: Figure) -> list[str]:
-    return [text.get_text() for ax in fig.axes if (legend := ax.get_legend()) is not None
-            for text in legend.get_texts()]
+    return [
+        text.get_text()
+        for ax in fig.axes
+        if (legend := ax.get_legend()) is not None
+        for text in legend.get_texts()
+    ]
 
 
 def test_the_replay_plot_draws_the_field_and_room_of_the_run_scenario(
-        flight_file: Path, tmp_path: Path) -> None:
+    flight_file: Path, tmp_path: Path
+) -> None:
     """With the run's scenario (swarm sitl writes scenario.yaml beside its recordings), the
     replay's figure is swarm sitl's: field with its colour bar, source, fence, robot ids and
     the time series; without it, the trajectories and the robot ids alone."""
@@ -390,14 +395,16 @@ def test_swarm_replay_plot_finds_the_run_scenario(flight_file: Path, tmp_path: P
     from groundstation.replay.cli import replay_command
 
     run = flight_file.parent.parent
-    shutil.copy(Path(__file__).parents[2] / "configs/scenarios/blimp_room.yaml",
-                run / "scenario.yaml")
+    shutil.copy(
+        Path(__file__).parents[2] / "configs/scenarios/blimp_room.yaml", run / "scenario.yaml"
+    )
     result = CliRunner().invoke(replay_command, [str(run), "--plot", str(tmp_path / "a.png")])
     assert result.exit_code == 0, result.output
     assert "field and room of" in result.output
     (run / "scenario.yaml").write_text("name: [not a scenario\n")
-    result = CliRunner().invoke(replay_command, [str(flight_file), "--plot",
-                                                 str(tmp_path / "b.png")])
+    result = CliRunner().invoke(
+        replay_command, [str(flight_file), "--plot", str(tmp_path / "b.png")]
+    )
     assert result.exit_code == 0, result.output
     assert "not a scenario" in result.output
     assert (tmp_path / "b.png").read_bytes()[:4] == b"\x89PNG"

@@ -14,8 +14,14 @@ from onboard.blackbox import CONFIG_SCHEMA, TICK_SCHEMA, config_record, schema_b
 from onboard.core import CoreParams, FilterParams
 from onboard.interfaces import LightReading, NeighbourOffset, Pose2D
 
-PARAMS = CoreParams(k1=2.0, filter=FilterParams(), formation_gain=0.3,
-                    measurement="inverse_intensity", max_speed_mps=0.3, speed_limit_profile="tanh")
+PARAMS = CoreParams(
+    k1=2.0,
+    filter=FilterParams(),
+    formation_gain=0.3,
+    measurement="inverse_intensity",
+    max_speed_mps=0.3,
+    speed_limit_profile="tanh",
+)
 
 
 class Parts:
@@ -36,8 +42,10 @@ class Parts:
         return Pose2D(0.0, 0.0, 0.0, 0.0, 0.0)
 
     def neighbour_offsets(self, now_s: float) -> list[NeighbourOffset]:
-        return [NeighbourOffset("b", 1.0 + 0.01 * self.k, 0.2, 0.0),
-                NeighbourOffset("c", -0.8, 0.5 - 0.01 * self.k, 0.0)]
+        return [
+            NeighbourOffset("b", 1.0 + 0.01 * self.k, 0.2, 0.0),
+            NeighbourOffset("c", -0.8, 0.5 - 0.01 * self.k, 0.0),
+        ]
 
     def status(self) -> AutopilotStatus:
         return AutopilotStatus("connected", 0.1, "GUIDED", True, True)
@@ -46,7 +54,9 @@ class Parts:
     def release_control(self) -> None: ...
     def send_velocity(self, vn: float, ve: float) -> None: ...
     def hold(self) -> None: ...
-    def monotonic(self) -> float: return 0.0
+    def monotonic(self) -> float:
+        return 0.0
+
     def sleep_until(self, deadline_s: float) -> None: ...
     def pose(self, pose: Pose2D, now_s: float) -> None: ...
     def event(self, severity: str, code: str, text: str, now_s: float) -> None: ...
@@ -57,9 +67,18 @@ class Parts:
 
 def write_blackbox(path: Path, *, doctor: bool = False) -> None:
     parts = Parts()
-    agent = Agent(robot_id="a", params=PARAMS, initial_heading=(1.0, 0.0), control_hz=20.0,
-                  light=parts, own_pose=parts, neighbours=parts, autopilot=parts, clock=parts,
-                  outputs=parts)
+    agent = Agent(
+        robot_id="a",
+        params=PARAMS,
+        initial_heading=(1.0, 0.0),
+        control_hz=20.0,
+        light=parts,
+        own_pose=parts,
+        neighbours=parts,
+        autopilot=parts,
+        clock=parts,
+        outputs=parts,
+    )
     for k in range(200):
         agent.tick(0.05 * k + 0.003 * (k % 4))
     ticks = [tick_record("a", r) for r in parts.records]
@@ -67,18 +86,34 @@ def write_blackbox(path: Path, *, doctor: bool = False) -> None:
         ticks[120]["core"]["setpoint"][0] += 1e-9  # not what the core computed
     with path.open("wb") as stream, McapLogWriter(stream, flush_period_s=None) as writer:
         config = config_record("a", PARAMS, (1.0, 0.0), 20.0)
-        writer.write("a", "config", ChannelSchema("swarm_seek.BlackBoxConfig",
-                                                  schema_bytes(CONFIG_SCHEMA)),
-                     json.dumps(config).encode(), log_time_ns=1, publish_time_ns=1)
+        writer.write(
+            "a",
+            "config",
+            ChannelSchema("swarm_seek.BlackBoxConfig", schema_bytes(CONFIG_SCHEMA)),
+            json.dumps(config).encode(),
+            log_time_ns=1,
+            publish_time_ns=1,
+        )
         schema = ChannelSchema("swarm_seek.BlackBoxTick", schema_bytes(TICK_SCHEMA))
         for k, tick in enumerate(ticks):
-            writer.write("a", "tick", schema, json.dumps(tick).encode(),
-                         log_time_ns=2 + k, publish_time_ns=2 + k)
+            writer.write(
+                "a",
+                "tick",
+                schema,
+                json.dumps(tick).encode(),
+                log_time_ns=2 + k,
+                publish_time_ns=2 + k,
+            )
 
 
 def replay(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "onboard.cli", "replay", *args],
-                          capture_output=True, text=True, timeout=scaled(120.0), check=False)
+    return subprocess.run(
+        [sys.executable, "-m", "onboard.cli", "replay", *args],
+        capture_output=True,
+        text=True,
+        timeout=scaled(120.0),
+        check=False,
+    )
 
 
 def test_reexecution_is_exact_and_a_doctored_log_is_caught(tmp_path: Path) -> None:
@@ -97,7 +132,8 @@ def test_reexecution_is_exact_and_a_doctored_log_is_caught(tmp_path: Path) -> No
 def test_reexecute_without_black_box_says_so(tmp_path: Path) -> None:
     empty = tmp_path / "empty.mcap"
     with empty.open("wb") as stream, McapLogWriter(stream, flush_period_s=None) as writer:
-        writer.write("a", "other", ChannelSchema("x", b"{}"), b"{}", log_time_ns=1,
-                     publish_time_ns=1)
+        writer.write(
+            "a", "other", ChannelSchema("x", b"{}"), b"{}", log_time_ns=1, publish_time_ns=1
+        )
     result = replay(str(empty), "--reexecute")
     assert result.returncode != 0

@@ -92,8 +92,12 @@ def test_republish_refuses_a_swarm_with_live_robots(
     live_side, replayer = peer_pair
     token = live_side.liveliness().declare_token(liveliness_key("field", "b7"))
     try:
-        wait_for(lambda: live_robots(replayer, "field") == ["b7"], 10.0, "the live robot b7",
-                 last_seen=lambda: live_robots(replayer, "field"))
+        wait_for(
+            lambda: live_robots(replayer, "field") == ["b7"],
+            10.0,
+            "the live robot b7",
+            last_seen=lambda: live_robots(replayer, "field"),
+        )
         republisher = Republisher(replayer, "field")
         with pytest.raises(LiveSwarmError, match="refusing"):
             republisher.run(load_recordings([two_second_run]).records)
@@ -120,13 +124,19 @@ def test_ground_station_watches_a_republished_run_as_if_live(
             Republisher(replayer, "replay", speed=8.0).run(
                 load_recordings([two_second_run]).records
             )
-            wait_for(lambda: station.ingest.counters.recorded >= 80, 10.0,
-                     "the station to record the whole run (80 messages)",
-                     last_seen=lambda: station.ingest.counters.recorded)
+            wait_for(
+                lambda: station.ingest.counters.recorded >= 80,
+                10.0,
+                "the station to record the whole run (80 messages)",
+                last_seen=lambda: station.ingest.counters.recorded,
+            )
             # The replayed robots held tokens, dropped at the end as when agents stop.
-            wait_for(lambda: all(s.alive is False for s in station.state.snapshot(0.0)), 10.0,
-                     "the replayed robots to go away",
-                     last_seen=lambda: station.state.snapshot(0.0))
+            wait_for(
+                lambda: all(s.alive is False for s in station.state.snapshot(0.0)),
+                10.0,
+                "the replayed robots to go away",
+                last_seen=lambda: station.state.snapshot(0.0),
+            )
         finally:
             station.stop()
             thread.join(10)
@@ -161,7 +171,11 @@ def test_replay_command_republishes(loopback: Any, two_second_run: Path, tmp_pat
             )
             assert result.exit_code == 0, result.output
             assert "republished 80 messages" in result.output
-            wait_for(lambda: len(received) >= 80, 10.0, "80 republished messages",
-                     last_seen=lambda: len(received))
+            wait_for(
+                lambda: len(received) >= 80,
+                10.0,
+                "80 republished messages",
+                last_seen=lambda: len(received),
+            )
         finally:
             subscriber.undeclare()

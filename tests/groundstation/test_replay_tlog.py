@@ -53,10 +53,19 @@ def write_gcs(path: Path) -> None:
         for seq in range(20):
             t_s = seq * 0.1
             writer.write_message(
-                PoseMessage(robot_id="b1", seq=seq, timestamp_s=t_s, wall_time_s=WALL_S + t_s,
-                            frame_id="local_ned", north_m=0.1 * seq, east_m=0.0, vn_mps=1.0,
-                            ve_mps=0.0),
-                log_time_s=WALL_S + t_s)
+                PoseMessage(
+                    robot_id="b1",
+                    seq=seq,
+                    timestamp_s=t_s,
+                    wall_time_s=WALL_S + t_s,
+                    frame_id="local_ned",
+                    north_m=0.1 * seq,
+                    east_m=0.0,
+                    vn_mps=1.0,
+                    ve_mps=0.0,
+                ),
+                log_time_s=WALL_S + t_s,
+            )
 
 
 def a_run(root: Path) -> Path:
@@ -80,11 +89,12 @@ def test_replay_of_a_run_lists_its_tlogs_beside_the_summary(tmp_path: Path) -> N
     assert result.exit_code == 0, result.output
     assert "messages per topic" in result.output  # what it listed before
     assert "MAVLink logs (2 .tlog)" in result.output
-    rows = [line.split() for line in result.output.splitlines()
-            if line.strip().endswith(".tlog")]
+    rows = [line.split() for line in result.output.splitlines() if line.strip().endswith(".tlog")]
     # robot, packets in, packets out, duration s, start UTC, file
-    assert rows == [["b1", "11", "11", "10.0", "08:00:00", "mavlink-b1_0000.tlog"],
-                    ["b2", "4", "4", "3.0", "08:00:00", "mavlink-b2_0000.tlog"]]
+    assert rows == [
+        ["b1", "11", "11", "10.0", "08:00:00", "mavlink-b1_0000.tlog"],
+        ["b2", "4", "4", "3.0", "08:00:00", "mavlink-b2_0000.tlog"],
+    ]
 
 
 def test_tlogs_alone_are_listed(tmp_path: Path) -> None:

@@ -43,11 +43,11 @@ EMPTY_REQUEST = struct.pack(">BI", 0, 0)  # a gRPC-web frame: flags, length, no 
 
 @pytest.fixture
 def served(tmp_path: Path) -> Iterator[RerunOutput]:
-    with rerun_recording("web-test", tmp_path / "v.rrd", False,
-                         WebViewOptions(port=0)) as output:
+    with rerun_recording("web-test", tmp_path / "v.rrd", False, WebViewOptions(port=0)) as output:
         view = SwarmRerunView(output.recording)
-        view.log_frame(frame_from_statuses(0.0, [RobotStatus("r1", 0.0, 1.0,
-                                                             position_m=(1.0, 2.0), z=0.5)]))
+        view.log_frame(
+            frame_from_statuses(0.0, [RobotStatus("r1", 0.0, 1.0, position_m=(1.0, 2.0), z=0.5)])
+        )
         output.recording.flush()
         yield output
 
@@ -57,22 +57,29 @@ def port_of(output: RerunOutput) -> int:
     return output.gateway.port
 
 
-def request(port: int, method: str, path: str, body: bytes | None = None,
-            headers: dict[str, str] | None = None) -> tuple[int, bytes, Any]:
+def request(
+    port: int,
+    method: str,
+    path: str,
+    body: bytes | None = None,
+    headers: dict[str, str] | None = None,
+) -> tuple[int, bytes, Any]:
     connection = http.client.HTTPConnection("127.0.0.1", port, timeout=scaled(20.0))
     try:
         connection.request(method, path, body=body, headers=headers or {})
         response = connection.getresponse()
         # A stream never ends by itself: the first bytes of it are enough.
-        data = response.read1(65536) if method == "POST" and response.status == 200 else (
-            response.read())
+        data = (
+            response.read1(65536)
+            if method == "POST" and response.status == 200
+            else (response.read())
+        )
         return response.status, data, response
     finally:
         connection.close()
 
 
-def test_the_page_is_the_viewer_told_to_read_from_the_same_origin(
-        served: RerunOutput) -> None:
+def test_the_page_is_the_viewer_told_to_read_from_the_same_origin(served: RerunOutput) -> None:
     port = port_of(served)
     assert served.web_url == web_url("127.0.0.1", port)
     assert served.web_url.endswith(f"?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{port}%2Frelay")
@@ -99,8 +106,9 @@ def test_the_stream_is_read_through_the_gateway(served: RerunOutput) -> None:
 
 @pytest.mark.parametrize("call", ["WriteMessages", "WriteTable", "NoSuchCall"])
 def test_every_write_is_refused(served: RerunOutput, call: str) -> None:
-    status, body, _ = request(port_of(served), "POST", RELAY_SERVICE + call, EMPTY_REQUEST,
-                              GRPC_WEB)
+    status, body, _ = request(
+        port_of(served), "POST", RELAY_SERVICE + call, EMPTY_REQUEST, GRPC_WEB
+    )
     assert status == 403
     assert b"read-only" in body
     assert served.gateway is not None
@@ -127,8 +135,10 @@ def test_a_taken_port_is_a_clear_error() -> None:
         taken.bind(("127.0.0.1", 0))
         taken.listen()
         port = taken.getsockname()[1]
-        with pytest.raises(WebViewError, match=f"127.0.0.1:{port}"), serve_gateway(
-                WebViewOptions(port=port), viewer_port=1, relay_port=1):
+        with (
+            pytest.raises(WebViewError, match=f"127.0.0.1:{port}"),
+            serve_gateway(WebViewOptions(port=port), viewer_port=1, relay_port=1),
+        ):
             pass
 
 
@@ -146,8 +156,9 @@ def test_source_is_read_as_north_east(text: str, point: tuple[float, float]) -> 
 
 @pytest.mark.parametrize("source", ["1", "north,east", "1,2,3", "nan,1"])
 def test_a_bad_source_is_refused_before_anything_opens(tmp_path: Path, source: str) -> None:
-    result = CliRunner().invoke(gcs_command, ["--source", source, "--web",
-                                              "--out", str(tmp_path / "o")])
+    result = CliRunner().invoke(
+        gcs_command, ["--source", source, "--web", "--out", str(tmp_path / "o")]
+    )
     assert result.exit_code == 2
     assert "--source" in result.output
     assert not (tmp_path / "o").exists()

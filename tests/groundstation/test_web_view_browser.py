@@ -38,8 +38,9 @@ class Started:
     def __init__(self, argv: list[str], log: Path) -> None:
         self.log = log
         self._file = log.open("w")
-        self.process = subprocess.Popen(argv, stdout=self._file, stderr=subprocess.STDOUT,
-                                        text=True)
+        self.process = subprocess.Popen(
+            argv, stdout=self._file, stderr=subprocess.STDOUT, text=True
+        )
 
     def text(self) -> str:
         return self.log.read_text(errors="replace")
@@ -48,12 +49,12 @@ class Started:
         def found() -> str | None:
             match = pattern.search(self.text())
             if match is None and self.process.poll() is not None:
-                raise AssertionError(f"{what}: the process exited {self.process.returncode}:"
-                                     f"\n{self.text()[-3000:]}")
+                raise AssertionError(
+                    f"{what}: the process exited {self.process.returncode}:\n{self.text()[-3000:]}"
+                )
             return match[1] if match else None
 
-        return wait_for(found, timeout_s, what, last_seen=lambda: self.text()[-800:],
-                        poll_s=0.2)
+        return wait_for(found, timeout_s, what, last_seen=lambda: self.text()[-800:], poll_s=0.2)
 
     def stop(self, timeout_s: float = 60.0) -> int:
         if self.process.poll() is None:
@@ -82,12 +83,18 @@ def started(argv: list[str], log: Path) -> Iterator[Started]:
         child.kill()  # a no-op after a clean stop
 
 
-def received(browser: Browser, url: str, robots: list[str], screenshot: Path, *,
-             timeout_s: float = 120.0) -> ViewerContents:
+def received(
+    browser: Browser, url: str, robots: list[str], screenshot: Path, *, timeout_s: float = 120.0
+) -> ViewerContents:
     """Open ``url``; wait until the viewer holds every robot's entities; screenshot it."""
     page = browser.open(url)
-    wanted = {"/swarm/robots", "/swarm/graph", "/swarm/fence", "/swarm/source",
-              *(f"/robots/{r}/z" for r in robots)}
+    wanted = {
+        "/swarm/robots",
+        "/swarm/graph",
+        "/swarm/fence",
+        "/swarm/source",
+        *(f"/robots/{r}/z" for r in robots),
+    }
     last: list[ViewerContents | None] = [None]
 
     def holds_all() -> ViewerContents | None:
@@ -98,8 +105,13 @@ def received(browser: Browser, url: str, robots: list[str], screenshot: Path, *,
             return None
         return contents
 
-    contents = wait_for(holds_all, timeout_s, f"the viewer at {url} to hold every robot",
-                        last_seen=lambda: last[0] and sorted(last[0].entity_paths), poll_s=0.5)
+    contents = wait_for(
+        holds_all,
+        timeout_s,
+        f"the viewer at {url} to hold every robot",
+        last_seen=lambda: last[0] and sorted(last[0].entity_paths),
+        poll_s=0.5,
+    )
     png = page.screenshot(screenshot)
     assert png.startswith(b"\x89PNG\r\n\x1a\n")
     assert len(png) > 20_000, "a blank screenshot"  # the loading page alone is about 10 kB
@@ -125,22 +137,52 @@ def test_live_and_replayed_web_views_in_a_real_browser(tmp_path: Path) -> None:
     out = tmp_path / "run"
     with contextlib.ExitStack() as stack:
         browser = stack.enter_context(headless_chromium())
-        mission = stack.enter_context(started(
-            swarm("sitl", "--headless", "--out", str(out), "--no-stop-at-goal",
-                  "--duration", "600", "--web", "--web-port", "0"), tmp_path / "sitl.log"))
+        mission = stack.enter_context(
+            started(
+                swarm(
+                    "sitl",
+                    "--headless",
+                    "--out",
+                    str(out),
+                    "--no-stop-at-goal",
+                    "--duration",
+                    "600",
+                    "--web",
+                    "--web-port",
+                    "0",
+                ),
+                tmp_path / "sitl.log",
+            )
+        )
         sitl_url = mission.wait_for_line(WEB_URL, 300.0, "swarm sitl's web view URL")
-        mission.wait_for_line(re.compile(r"(swarm gcs --attach \S+)"), 300.0,
-                              "the attach hint")
+        mission.wait_for_line(re.compile(r"(swarm gcs --attach \S+)"), 300.0, "the attach hint")
         robots = yaml.safe_load((out / "attach.yaml").read_text())["station"]["robots"]
-        attached = stack.enter_context(started(
-            swarm("gcs", "--attach", str(out), "--web", "--web-port", "0", "--no-tui",
-                  "--no-rerun", "--no-foxglove-mcap", "--out", str(tmp_path / "gcs2")),
-            tmp_path / "gcs.log"))
+        attached = stack.enter_context(
+            started(
+                swarm(
+                    "gcs",
+                    "--attach",
+                    str(out),
+                    "--web",
+                    "--web-port",
+                    "0",
+                    "--no-tui",
+                    "--no-rerun",
+                    "--no-foxglove-mcap",
+                    "--out",
+                    str(tmp_path / "gcs2"),
+                ),
+                tmp_path / "gcs.log",
+            )
+        )
         gcs_url = attached.wait_for_line(WEB_URL, 120.0, "swarm gcs's web view URL")
         assert gcs_url.startswith("http://127.0.0.1:"), "bound to loopback by default"
         # The progress line carries the URL, once the robots fly.
-        mission.wait_for_line(re.compile(r"robots alive \d+/\d+ .*web view (http://\S+)"),
-                              300.0, "a progress line with the web view")
+        mission.wait_for_line(
+            re.compile(r"robots alive \d+/\d+ .*web view (http://\S+)"),
+            300.0,
+            "a progress line with the web view",
+        )
 
         try_to_write(gcs_url)
         live = received(browser, gcs_url, robots, tmp_path / "gcs_web_view.png")
@@ -152,10 +194,12 @@ def test_live_and_replayed_web_views_in_a_real_browser(tmp_path: Path) -> None:
         mission.stop()
         assert (out / "gcs").is_dir()
 
-        replay = stack.enter_context(started(
-            swarm("replay", str(out), "--web", "--web-port", "0"), tmp_path / "replay.log"))
-        replay_url = replay.wait_for_line(re.compile(r"replay: web view at (\S+)"), 180.0,
-                                          "swarm replay's web view URL")
+        replay = stack.enter_context(
+            started(swarm("replay", str(out), "--web", "--web-port", "0"), tmp_path / "replay.log")
+        )
+        replay_url = replay.wait_for_line(
+            re.compile(r"replay: web view at (\S+)"), 180.0, "swarm replay's web view URL"
+        )
         replayed = received(browser, replay_url, robots, tmp_path / "replay_web_view.png")
         assert replayed.application_id == "swarm-replay"
         # The whole run, on its timeline: more than the first seconds.

@@ -25,8 +25,11 @@ def test_there_is_an_example_for_a_blimp_and_a_ground_robot() -> None:
 def minimal(**changes: object) -> dict[str, object]:
     doc: dict[str, object] = {
         "robot_id": "r1",
-        "autopilot": {"kind": "mavlink", "connection": "udpout:127.0.0.1:14550",
-                      "profile": "ardupilot_rover"},
+        "autopilot": {
+            "kind": "mavlink",
+            "connection": "udpout:127.0.0.1:14550",
+            "profile": "ardupilot_rover",
+        },
         "light_sensor": {"kind": "simulated", "field": {"kind": "convex"}},
         "zenoh": {"security": {"kind": "none"}},
     }
@@ -35,8 +38,11 @@ def minimal(**changes: object) -> dict[str, object]:
 
 
 def test_a_robot_config_must_say_how_its_network_is_secured() -> None:
-    with pytest.raises(ConfigError, match=r"zenoh: .*security: say how the swarm network is "
-                                          r"secured.*\{kind: none\} for an open network"):
+    with pytest.raises(
+        ConfigError,
+        match=r"zenoh: .*security: say how the swarm network is "
+        r"secured.*\{kind: none\} for an open network",
+    ):
         parse_agent_config(minimal(zenoh={"swarm_id": "lab"}))
     assert parse_agent_config(minimal()).zenoh.security.kind == "none"
 
@@ -56,8 +62,16 @@ def test_simulated_sensor_kind_is_validated_by_the_simulator_schema() -> None:
         ({"rates": {"control_hz": -1}}, "rates.control_hz"),
         ({"light_sensor": {"kind": "bh1750", "bus": 1, "adress": 35}}, "light_sensor"),
         ({"start": {"trigger": "mode"}}, "start"),
-        ({"autopilot": {"kind": "mavlink", "connection": "carrier-pigeon",
-                        "profile": "ardupilot_rover"}}, "autopilot.connection"),
+        (
+            {
+                "autopilot": {
+                    "kind": "mavlink",
+                    "connection": "carrier-pigeon",
+                    "profile": "ardupilot_rover",
+                }
+            },
+            "autopilot.connection",
+        ),
         ({"controler": {}}, "controler"),
     ],
 )
@@ -72,20 +86,32 @@ def test_bad_config_names_the_key(changes: dict[str, object], key: str) -> None:
     [
         # The tagged union's member (source_seeking, kalman, bh1750...) is
         # not a key: the path is the one written in the file.
-        ({"controller": {"mission": {"kind": "source_seeking", "k2": 0.5}}},
-         "controller.mission.k2: unknown key"),
-        ({"controller": {"mission": {"kind": "level_curve"}}},
-         "controller.mission.z_desired: required key is missing"),
-        ({"controller": {"filter": {"kind": "kalman", "gate_sigma": -1}}},
-         "controller.filter.gate_sigma: Input should be greater than 0"),
-        ({"controller": {"mission": {"kind": "seek"}}},
-         "controller.mission.kind: Input tag 'seek' found using 'kind' does not match"),
+        (
+            {"controller": {"mission": {"kind": "source_seeking", "k2": 0.5}}},
+            "controller.mission.k2: unknown key",
+        ),
+        (
+            {"controller": {"mission": {"kind": "level_curve"}}},
+            "controller.mission.z_desired: required key is missing",
+        ),
+        (
+            {"controller": {"filter": {"kind": "kalman", "gate_sigma": -1}}},
+            "controller.filter.gate_sigma: Input should be greater than 0",
+        ),
+        (
+            {"controller": {"mission": {"kind": "seek"}}},
+            "controller.mission.kind: Input tag 'seek' found using 'kind' does not match",
+        ),
         ({"controller": {"mission": {"k1": 2.0}}}, "controller.mission.kind: required key"),
         # Our validators' messages, without pydantic's "Value error, " in front.
-        ({"controller": {"formation": {"axes": ["q", "q"]}}},
-         "controller.formation: axes must name q, n or both, each once"),
-        ({"light_sensor": {"kind": "bh1750", "bus": 1, "adress": 35}},
-         "light_sensor.adress: unknown key"),
+        (
+            {"controller": {"formation": {"axes": ["q", "q"]}}},
+            "controller.formation: axes must name q, n or both, each once",
+        ),
+        (
+            {"light_sensor": {"kind": "bh1750", "bus": 1, "adress": 35}},
+            "light_sensor.adress: unknown key",
+        ),
     ],
 )
 def test_problems_name_the_key_path_written_in_the_file(

@@ -66,9 +66,17 @@ T0_S = 100.0
 FLOOD_TELEMETRY_PER_TICK = 50  # per neighbour
 FLOOD_EVENTS_PER_TICK = 2
 FLOOD_GARBAGE_PER_TICK = 1
-PARAMS = CoreParams(k1=2.0, epsilon=0.05, measurement="inverse_intensity",
-                    filter=FilterParams(), max_speed_mps=0.5, speed_limit_profile="tanh",
-                    formation_gain=0.3, formation_spacing_m=0.8, formation_axes=("q", "n"))
+PARAMS = CoreParams(
+    k1=2.0,
+    epsilon=0.05,
+    measurement="inverse_intensity",
+    filter=FilterParams(),
+    max_speed_mps=0.5,
+    speed_limit_profile="tanh",
+    formation_gain=0.3,
+    formation_spacing_m=0.8,
+    formation_axes=("q", "n"),
+)
 
 Flood = Literal["none", "monitoring", "spoofed_pose"]
 
@@ -238,27 +246,36 @@ class Mission:
 def peers() -> Iterator[tuple[zenoh.Session, zenoh.Session]]:
     """The agent's session and the rest of the swarm's, on loopback with scouting off."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    agent_config = ZenohConfig(swarm_id=SWARM, session=PeerSession(
-        listen=(endpoint,), gossip=False, multicast=False))
-    swarm_config = ZenohConfig(swarm_id=SWARM, session=PeerSession(
-        connect=(endpoint,), gossip=False, multicast=False))
+    agent_config = ZenohConfig(
+        swarm_id=SWARM, session=PeerSession(listen=(endpoint,), gossip=False, multicast=False)
+    )
+    swarm_config = ZenohConfig(
+        swarm_id=SWARM, session=PeerSession(connect=(endpoint,), gossip=False, multicast=False)
+    )
     with open_session(agent_config) as agent_session, open_session(swarm_config) as swarm:
         wait_until(lambda: bool(list(swarm.info.peers_zid())), "the peers connect")
         yield agent_session, swarm
 
 
-def random_telemetry(monitoring: MonitoringPublisher, rng: np.random.Generator,
-                     now_s: float) -> None:
+def random_telemetry(
+    monitoring: MonitoringPublisher, rng: np.random.Generator, now_s: float
+) -> None:
     angle = rng.uniform(0.0, 2.0 * math.pi)
     monitoring.telemetry(
         timestamp_s=now_s,
-        z_measured=float(rng.lognormal(-4.0, 2.0)), z_filtered=float(rng.normal(0.0, 1e3)),
+        z_measured=float(rng.lognormal(-4.0, 2.0)),
+        z_filtered=float(rng.normal(0.0, 1e3)),
         z_filter_variance=float(rng.exponential(1.0)),
-        q=(math.cos(angle), math.sin(angle)), n=(-math.sin(angle), math.cos(angle)),
-        lambda_q=float(rng.normal()), lambda_n=float(rng.normal()),
-        setpoint_vn_mps=float(rng.normal(0.0, 5.0)), setpoint_ve_mps=float(rng.normal(0.0, 5.0)),
-        neighbour_ids=(OWN_ID,), flags=("holding",) if rng.random() < 0.5 else (),
-        loop_rate_hz=float(rng.uniform(0.0, 100.0)), deadline_overruns=int(rng.integers(0, 99)),
+        q=(math.cos(angle), math.sin(angle)),
+        n=(-math.sin(angle), math.cos(angle)),
+        lambda_q=float(rng.normal()),
+        lambda_n=float(rng.normal()),
+        setpoint_vn_mps=float(rng.normal(0.0, 5.0)),
+        setpoint_ve_mps=float(rng.normal(0.0, 5.0)),
+        neighbour_ids=(OWN_ID,),
+        flags=("holding",) if rng.random() < 0.5 else (),
+        loop_rate_hz=float(rng.uniform(0.0, 100.0)),
+        deadline_overruns=int(rng.integers(0, 99)),
     )
 
 
@@ -274,36 +291,69 @@ def fly(peers: tuple[zenoh.Session, zenoh.Session], flood: Flood, seed: int = 4)
     flood_sent = 0
     pose_resends = 0
     with ExitStack() as stack:
-        tracker = stack.enter_context(NeighbourTracker(
-            agent_session, swarm_id=SWARM, own_robot_id=OWN_ID, own_pose=world, frame_id=FRAME,
-            max_pose_age_s=1.0, require_liveliness=True, monotonic=world.monotonic,
-            on_pose=poses.on_pose))
-        witness_sub = agent_session.declare_subscriber(keys.all_topics_key(SWARM),
-                                                       witness.on_sample)
+        tracker = stack.enter_context(
+            NeighbourTracker(
+                agent_session,
+                swarm_id=SWARM,
+                own_robot_id=OWN_ID,
+                own_pose=world,
+                frame_id=FRAME,
+                max_pose_age_s=1.0,
+                require_liveliness=True,
+                monotonic=world.monotonic,
+                on_pose=poses.on_pose,
+            )
+        )
+        witness_sub = agent_session.declare_subscriber(
+            keys.all_topics_key(SWARM), witness.on_sample
+        )
         stack.callback(witness_sub.undeclare)
-        publishers = {rid: stack.enter_context(PosePublisher(
-            swarm, swarm_id=SWARM, robot_id=rid, frame_id=FRAME, rate_hz=CONTROL_HZ))
-            for rid in NEIGHBOUR_IDS}
+        publishers = {
+            rid: stack.enter_context(
+                PosePublisher(
+                    swarm, swarm_id=SWARM, robot_id=rid, frame_id=FRAME, rate_hz=CONTROL_HZ
+                )
+            )
+            for rid in NEIGHBOUR_IDS
+        }
         for rid in NEIGHBOUR_IDS:
             stack.enter_context(Presence(swarm, swarm_id=SWARM, robot_id=rid))
-        monitoring = {rid: stack.enter_context(MonitoringPublisher(
-            swarm, swarm_id=SWARM, robot_id=rid, queue_size=10_000)) for rid in NEIGHBOUR_IDS}
-        garbage = {rid: declare_publisher(swarm, keys.telemetry_key(SWARM, rid),
-                                          MONITORING_DELIVERY) for rid in NEIGHBOUR_IDS}
+        monitoring = {
+            rid: stack.enter_context(
+                MonitoringPublisher(swarm, swarm_id=SWARM, robot_id=rid, queue_size=10_000)
+            )
+            for rid in NEIGHBOUR_IDS
+        }
+        garbage = {
+            rid: declare_publisher(swarm, keys.telemetry_key(SWARM, rid), MONITORING_DELIVERY)
+            for rid in NEIGHBOUR_IDS
+        }
         for publisher in garbage.values():
             stack.callback(publisher.undeclare)
         spoof: PosePublisher | None = None
         expected_alive = set(NEIGHBOUR_IDS)
         if flood == "spoofed_pose":
-            spoof = stack.enter_context(PosePublisher(
-                swarm, swarm_id=SWARM, robot_id=SPOOF_ID, frame_id=FRAME, rate_hz=CONTROL_HZ))
+            spoof = stack.enter_context(
+                PosePublisher(
+                    swarm, swarm_id=SWARM, robot_id=SPOOF_ID, frame_id=FRAME, rate_hz=CONTROL_HZ
+                )
+            )
             stack.enter_context(Presence(swarm, swarm_id=SWARM, robot_id=SPOOF_ID))
             expected_alive.add(SPOOF_ID)
         wait_until(lambda: tracker.book.alive_ids() >= expected_alive, "liveliness tokens seen")
 
-        agent = Agent(robot_id=OWN_ID, params=PARAMS, initial_heading=(1.0, 0.0),
-                      control_hz=CONTROL_HZ, light=world, own_pose=world, neighbours=tracker,
-                      autopilot=autopilot, clock=world, outputs=records)
+        agent = Agent(
+            robot_id=OWN_ID,
+            params=PARAMS,
+            initial_heading=(1.0, 0.0),
+            control_hz=CONTROL_HZ,
+            light=world,
+            own_pose=world,
+            neighbours=tracker,
+            autopilot=autopilot,
+            clock=world,
+            outputs=records,
+        )
         for k in range(TICKS):
             world.k = k
             if flood == "monitoring":
@@ -311,29 +361,45 @@ def fly(peers: tuple[zenoh.Session, zenoh.Session], flood: Flood, seed: int = 4)
                     for _ in range(FLOOD_TELEMETRY_PER_TICK):
                         random_telemetry(monitoring[rid], rng, world.now_s)
                     for _ in range(FLOOD_EVENTS_PER_TICK):
-                        monitoring[rid].event(timestamp_s=world.now_s, severity="warning",
-                                              code="z_spike", text=f"z={rng.normal():.6g}")
+                        monitoring[rid].event(
+                            timestamp_s=world.now_s,
+                            severity="warning",
+                            code="z_spike",
+                            text=f"z={rng.normal():.6g}",
+                        )
                     for _ in range(FLOOD_GARBAGE_PER_TICK):
                         garbage[rid].put(bytes(rng.integers(0, 256, 64, dtype=np.uint8)))
-                    flood_sent += (FLOOD_TELEMETRY_PER_TICK + FLOOD_EVENTS_PER_TICK
-                                   + FLOOD_GARBAGE_PER_TICK)
+                    flood_sent += (
+                        FLOOD_TELEMETRY_PER_TICK + FLOOD_EVENTS_PER_TICK + FLOOD_GARBAGE_PER_TICK
+                    )
             elif spoof is not None:
                 north_m, east_m = (float(v) for v in rng.normal(0.0, 2.0, 2))
                 pose_resends += deliver(
                     partial(spoof.publish, Pose2D(north_m, east_m, 0.0, 0.0, world.now_s)),
-                    partial(witness.has_seen_spoof, world.now_s), f"tick {k}: the spoof")
+                    partial(witness.has_seen_spoof, world.now_s),
+                    f"tick {k}: the spoof",
+                )
                 flood_sent += 1
             for rid in NEIGHBOUR_IDS:
                 pose = neighbour_pose_at(rid, k)
-                pose_resends += deliver(partial(publishers[rid].publish, pose),
-                                        partial(poses.holds, rid, pose.timestamp_s),
-                                        f"tick {k}: the tracker holds {rid}'s pose")
+                pose_resends += deliver(
+                    partial(publishers[rid].publish, pose),
+                    partial(poses.holds, rid, pose.timestamp_s),
+                    f"tick {k}: the tracker holds {rid}'s pose",
+                )
             wait_until(partial(witness.has_seen, flood_sent), f"tick {k}: the flood arrived")
             agent.tick(world.now_s)
         flood_seen = witness.count
         refusals = dict(tracker.book.refusals)
-    return Mission(autopilot.commands, records.ticks, flood_sent, flood_seen, poses.decoded,
-                   refusals, pose_resends)
+    return Mission(
+        autopilot.commands,
+        records.ticks,
+        flood_sent,
+        flood_seen,
+        poses.decoded,
+        refusals,
+        pose_resends,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -352,16 +418,19 @@ def test_the_scripted_mission_moves_the_agent(quiet: Mission) -> None:
 
 
 def test_flood_of_telemetry_with_random_field_values_leaves_setpoints_identical(
-        peers: tuple[zenoh.Session, zenoh.Session], quiet: Mission) -> None:
+    peers: tuple[zenoh.Session, zenoh.Session], quiet: Mission
+) -> None:
     flooded = fly(peers, "monitoring")
-    per_tick = len(NEIGHBOUR_IDS) * (FLOOD_TELEMETRY_PER_TICK + FLOOD_EVENTS_PER_TICK
-                                     + FLOOD_GARBAGE_PER_TICK)
+    per_tick = len(NEIGHBOUR_IDS) * (
+        FLOOD_TELEMETRY_PER_TICK + FLOOD_EVENTS_PER_TICK + FLOOD_GARBAGE_PER_TICK
+    )
     assert flooded.flood_sent == TICKS * per_tick
     assert flooded.flood_seen == flooded.flood_sent  # all of it reached the agent's session
     assert flooded.commands == quiet.commands  # exact: floats compared with ==
     assert [t.neighbours for t in flooded.ticks] == [t.neighbours for t in quiet.ticks]
     assert [t.output.z_estimate.tolist() for t in flooded.ticks] == [
-        t.output.z_estimate.tolist() for t in quiet.ticks]
+        t.output.z_estimate.tolist() for t in quiet.ticks
+    ]
     # Nothing but the neighbours' poses reached the tracker: no refusal, no extra decode
     # (a resent pose may be decoded twice when the first copy was late rather than lost).
     for mission in (quiet, flooded):
@@ -371,7 +440,8 @@ def test_flood_of_telemetry_with_random_field_values_leaves_setpoints_identical(
 
 
 def test_control_a_spoofed_pose_does_change_the_setpoints(
-        peers: tuple[zenoh.Session, zenoh.Session], quiet: Mission) -> None:
+    peers: tuple[zenoh.Session, zenoh.Session], quiet: Mission
+) -> None:
     """The harness is able to fail: input that does reach the agent shows up in its commands."""
     spoofed = fly(peers, "spoofed_pose")
     assert spoofed.flood_seen == spoofed.flood_sent == TICKS

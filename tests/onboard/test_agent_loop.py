@@ -64,8 +64,12 @@ class Pose:
 
 @dataclass
 class Neighbours:
-    offsets: list[NeighbourOffset] = field(default_factory=lambda: [
-        NeighbourOffset("b", 1.0, 0.0, 0.0), NeighbourOffset("c", -1.0, 0.2, 0.0)])
+    offsets: list[NeighbourOffset] = field(
+        default_factory=lambda: [
+            NeighbourOffset("b", 1.0, 0.0, 0.0),
+            NeighbourOffset("c", -1.0, 0.2, 0.0),
+        ]
+    )
 
     def neighbour_offsets(self, now_s: float) -> list[NeighbourOffset]:
         return list(self.offsets)
@@ -121,13 +125,24 @@ class Rig:
     outputs: Outputs = field(default_factory=Outputs)
 
 
-def make_agent(params: CoreParams = PARAMS, *, safety: SafetyFilter | None = None,
-               **parts: Any) -> tuple[Agent, Rig]:
+def make_agent(
+    params: CoreParams = PARAMS, *, safety: SafetyFilter | None = None, **parts: Any
+) -> tuple[Agent, Rig]:
     """A real Agent on the stand-ins; ``parts`` replace Rig's (by field name)."""
     rig = Rig(**parts)
-    agent = Agent(robot_id="a", params=params, initial_heading=(0.0, 1.0), control_hz=10.0,
-                  light=rig.light, own_pose=rig.own_pose, neighbours=rig.neighbours,
-                  autopilot=rig.autopilot, clock=rig.clock, outputs=rig.outputs, safety=safety)
+    agent = Agent(
+        robot_id="a",
+        params=params,
+        initial_heading=(0.0, 1.0),
+        control_hz=10.0,
+        light=rig.light,
+        own_pose=rig.own_pose,
+        neighbours=rig.neighbours,
+        autopilot=rig.autopilot,
+        clock=rig.clock,
+        outputs=rig.outputs,
+        safety=safety,
+    )
     return agent, rig
 
 
@@ -274,8 +289,15 @@ class Robots:
 def safe_agent(**parts: Any) -> tuple[Agent, Rig]:
     from onboard.safety import SafetyParams
 
-    safety = SafetyFilter(SafetyParams(min_separation_m=0.5, fence=ROOM, fence_margin_m=0.3,
-                                       barrier_rate_hz=2.0, max_speed_mps=1.0))
+    safety = SafetyFilter(
+        SafetyParams(
+            min_separation_m=0.5,
+            fence=ROOM,
+            fence_margin_m=0.3,
+            barrier_rate_hz=2.0,
+            max_speed_mps=1.0,
+        )
+    )
     return make_agent(safety=safety, **parts)
 
 
@@ -354,17 +376,25 @@ def test_the_agent_says_its_band_and_passes_under_a_robot_in_a_band_apart() -> N
     from onboard.safety import SafetyFilter, SafetyParams
 
     outputs = PublishedPoses()
-    safety = SafetyFilter(SafetyParams(min_separation_m=0.5, fence=ROOM, fence_margin_m=0.3,
-                                       barrier_rate_hz=2.0, max_speed_mps=1.0,
-                                       altitude_band_m=(0.0, 0.5)))
+    safety = SafetyFilter(
+        SafetyParams(
+            min_separation_m=0.5,
+            fence=ROOM,
+            fence_margin_m=0.3,
+            barrier_rate_hz=2.0,
+            max_speed_mps=1.0,
+            altitude_band_m=(0.0, 0.5),
+        )
+    )
     agent, _ = make_agent(safety=safety, outputs=outputs)
     agent.tick(0.0)
     free = agent.tick(0.1)
     assert outputs.published[-1].altitude_band_m == (0.0, 0.5)
     direction = np.array(free.setpoint_sent) / math.hypot(*free.setpoint_sent)
     for band, blocks in (((0.8, 2.5), False), ((0.0, 0.5), True), (None, True)):
-        other = NeighbourOffset("d", 0.55 * direction[0], 0.55 * direction[1], 0.0,
-                                altitude_band_m=band)
+        other = NeighbourOffset(
+            "d", 0.55 * direction[0], 0.55 * direction[1], 0.0, altitude_band_m=band
+        )
         agent.robots = Robots([*Neighbours().offsets, other])
         record = agent.tick(0.2)
         assert record.safety is not None

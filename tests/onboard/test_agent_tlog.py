@@ -50,8 +50,11 @@ with room for a loaded machine's scheduling."""
 def minimal_document(**blackbox: Any) -> dict[str, Any]:
     return {
         "robot_id": "r1",
-        "autopilot": {"kind": "mavlink", "connection": "udpout:127.0.0.1:14550",
-                      "profile": "ardupilot_rover"},
+        "autopilot": {
+            "kind": "mavlink",
+            "connection": "udpout:127.0.0.1:14550",
+            "profile": "ardupilot_rover",
+        },
         "light_sensor": {"kind": "simulated", "field": {"kind": "convex"}},
         "zenoh": {"swarm_id": "t", "security": {"kind": "none"}},
         "blackbox": {"directory": "/var/log/swarm/blackbox", **blackbox},
@@ -67,33 +70,41 @@ def test_the_tlog_is_on_by_default_beside_the_black_box() -> None:
     assert config.blackbox.tlog_directory == Path("/var/log/swarm/blackbox")
 
 
-@pytest.mark.parametrize(("tlog", "directory"), [
-    ({"record": False}, None),
-    (False, None),
-    ({"directory": "/data/tlog"}, Path("/data/tlog")),
-    ("/data/tlog", Path("/data/tlog")),
-    ({"record": False, "directory": "/data/tlog"}, None),
-])
+@pytest.mark.parametrize(
+    ("tlog", "directory"),
+    [
+        ({"record": False}, None),
+        (False, None),
+        ({"directory": "/data/tlog"}, Path("/data/tlog")),
+        ("/data/tlog", Path("/data/tlog")),
+        ({"record": False, "directory": "/data/tlog"}, None),
+    ],
+)
 def test_the_tlog_can_be_turned_off_or_put_elsewhere(tlog: Any, directory: Path | None) -> None:
     config = parse_agent_config(minimal_document(tlog=tlog))
     assert config.blackbox.tlog_directory == directory
 
 
-@pytest.mark.parametrize(("tlog", "named"), [
-    ({"directory": ""}, "blackbox.tlog.directory"),
-    ({"record": "sometimes"}, "blackbox.tlog.record"),
-    ({"recrod": False}, "blackbox.tlog.recrod"),
-    (3, "blackbox.tlog"),
-])
+@pytest.mark.parametrize(
+    ("tlog", "named"),
+    [
+        ({"directory": ""}, "blackbox.tlog.directory"),
+        ({"record": "sometimes"}, "blackbox.tlog.record"),
+        ({"recrod": False}, "blackbox.tlog.recrod"),
+        (3, "blackbox.tlog"),
+    ],
+)
 def test_a_bad_tlog_setting_names_the_key(tlog: Any, named: str) -> None:
     with pytest.raises(ConfigError) as error:
         parse_agent_config(minimal_document(tlog=tlog))
     assert any(problem.startswith(named + ":") for problem in error.value.problems), (
-        error.value.problems)
+        error.value.problems
+    )
 
 
-@pytest.mark.parametrize("path", sorted((REPO / "configs" / "agents").glob("*.yaml")),
-                         ids=lambda p: p.name)
+@pytest.mark.parametrize(
+    "path", sorted((REPO / "configs" / "agents").glob("*.yaml")), ids=lambda p: p.name
+)
 def test_every_example_robot_config_records_its_tlog(path: Path) -> None:
     config = load_agent_config(path)
     assert config.blackbox.tlog_directory == config.blackbox.directory
@@ -101,8 +112,9 @@ def test_every_example_robot_config_records_its_tlog(path: Path) -> None:
 
 def test_deploy_renders_configs_that_record_the_tlog(tmp_path: Path, example: Path) -> None:
     out = tmp_path / "configs"
-    result = CliRunner().invoke(deploy_command, ["render", "--inventory", str(example),
-                                                 "--out", str(out)])
+    result = CliRunner().invoke(
+        deploy_command, ["render", "--inventory", str(example), "--out", str(out)]
+    )
     assert result.exit_code == 0, result.output
     configs = [load_agent_config(p) for p in sorted(out.glob("*.yaml"))]
     assert configs
@@ -152,27 +164,47 @@ class FakeTlog:
 
 
 def tick(t_s: float) -> TickRecord:
-    output = TickOutput(setpoint=np.zeros((1, 2)), z_measured=np.ones(1), z_estimate=np.ones(1),
-                        q_hat=np.array([[1.0, 0.0]]), n_hat=np.array([[0.0, 1.0]]),
-                        lambda_q=np.ones(1), lambda_n=np.ones(1),
-                        neighbour_count=np.zeros(1, dtype=np.int64),
-                        flags=np.zeros(1, dtype=np.uint8))
-    return TickRecord(t_s=t_s, dt_s=0.05, reading=LightReading(100.0, "ok", t_s),
-                      own_pose=None, neighbours=(), output=output, sent="velocity",
-                      setpoint_sent=(0.0, 0.0),
-                      autopilot=AutopilotStatus("connected", 0.1, "GUIDED", True, True),
-                      loop_rate_hz=20.0, deadline_overruns=0)
+    output = TickOutput(
+        setpoint=np.zeros((1, 2)),
+        z_measured=np.ones(1),
+        z_estimate=np.ones(1),
+        q_hat=np.array([[1.0, 0.0]]),
+        n_hat=np.array([[0.0, 1.0]]),
+        lambda_q=np.ones(1),
+        lambda_n=np.ones(1),
+        neighbour_count=np.zeros(1, dtype=np.int64),
+        flags=np.zeros(1, dtype=np.uint8),
+    )
+    return TickRecord(
+        t_s=t_s,
+        dt_s=0.05,
+        reading=LightReading(100.0, "ok", t_s),
+        own_pose=None,
+        neighbours=(),
+        output=output,
+        sent="velocity",
+        setpoint_sent=(0.0, 0.0),
+        autopilot=AutopilotStatus("connected", 0.1, "GUIDED", True, True),
+        loop_rate_hz=20.0,
+        deadline_overruns=0,
+    )
 
 
 def test_a_stopped_tlog_is_an_event_once_and_a_flag_from_then_on() -> None:
     monitoring, tlog = FakeMonitoring(), FakeTlog()
-    recorder = AgentRecorder("r1", poses=None, monitoring=monitoring,  # type: ignore[arg-type]
-                             blackbox=FakeBlackBox(), telemetry_hz=1000.0)  # type: ignore[arg-type]
+    recorder = AgentRecorder(
+        "r1",
+        poses=None,
+        monitoring=monitoring,  # type: ignore[arg-type]
+        blackbox=FakeBlackBox(),
+        telemetry_hz=1000.0,
+    )  # type: ignore[arg-type]
     recorder.tlog = tlog
     recorder.tick(tick(0.0))
     assert TLOG_FLAG not in monitoring.flags[-1]
-    tlog.failure = TlogWriteError("OSError: [Errno 28] No space left on device",
-                                  packets_written=10, packets_lost=3)
+    tlog.failure = TlogWriteError(
+        "OSError: [Errno 28] No space left on device", packets_written=10, packets_lost=3
+    )
     for k in range(1, 20):
         recorder.tick(tick(k * 0.01))
     assert monitoring.events == [("error", TLOG_FLAG)]
@@ -202,11 +234,22 @@ def rover() -> Iterator[SitlVehicle]:
 
 @contextlib.contextmanager
 def agent_process(config: Path, stderr: Path) -> Iterator[subprocess.Popen[str]]:
-    argv = [sys.executable, "-c", "from onboard.cli import main; main()", "agent",
-            "--config", str(config)]
+    argv = [
+        sys.executable,
+        "-c",
+        "from onboard.cli import main; main()",
+        "agent",
+        "--config",
+        str(config),
+    ]
     with stderr.open("w") as errors:
-        process = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=errors, text=True,
-                                   env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        process = subprocess.Popen(
+            argv,
+            stdout=subprocess.PIPE,
+            stderr=errors,
+            text=True,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        )
     try:
         yield process
     finally:
@@ -226,9 +269,12 @@ def test_a_sigkilled_agent_leaves_a_tlog_readable_up_to_the_loss_bound(
     rover: SitlVehicle, tmp_path: Path
 ) -> None:
     document = minimal_document()
-    document["autopilot"] = {"kind": "mavlink", "connection": f"udpout:127.0.0.1:{rover.port}",
-                             "profile": "ardupilot_rover",
-                             "timeouts": {"heartbeat_wait_s": 5.0, "command_ack_s": 0.5}}
+    document["autopilot"] = {
+        "kind": "mavlink",
+        "connection": f"udpout:127.0.0.1:{rover.port}",
+        "profile": "ardupilot_rover",
+        "timeouts": {"heartbeat_wait_s": 5.0, "command_ack_s": 0.5},
+    }
     document["zenoh"]["session"] = {"kind": "embedded", "rendezvous_port": free_port()}
     document["blackbox"] = {"directory": str(tmp_path / "blackbox")}
     config = tmp_path / "r1.yaml"
@@ -263,8 +309,10 @@ def test_a_sigkilled_agent_leaves_a_tlog_readable_up_to_the_loss_bound(
     assert times == sorted(times)
     assert sent_setpoint_times, "no setpoint in the .tlog"
     newest_s = sent_setpoint_times[-1]
-    print(f"newest setpoint in the .tlog {last_sent_s - newest_s:.3f} s before the last one "
-          f"the vehicle received; {summary.packets} packets over {summary.duration_s:.1f} s")
+    print(
+        f"newest setpoint in the .tlog {last_sent_s - newest_s:.3f} s before the last one "
+        f"the vehicle received; {summary.packets} packets over {summary.duration_s:.1f} s"
+    )
     assert newest_s >= last_sent_s - LOSS_BOUND_S
     assert times[-1] <= killed_s  # stamped when it passed, not when it was flushed
 

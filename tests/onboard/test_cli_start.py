@@ -31,13 +31,19 @@ COMMANDS = sorted(COMMAND_SUMMARIES)
 
 
 def help_of(*args: str) -> dict[str, object]:
-    done = subprocess.run([sys.executable, "-c", PROBE, *args], capture_output=True,
-                          text=True, timeout=scaled(120.0), check=True)
+    done = subprocess.run(
+        [sys.executable, "-c", PROBE, *args],
+        capture_output=True,
+        text=True,
+        timeout=scaled(120.0),
+        check=True,
+    )
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
-@pytest.mark.parametrize("args", [("--help",), *((name, "--help") for name in COMMANDS)],
-                         ids=" ".join)
+@pytest.mark.parametrize(
+    "args", [("--help",), *((name, "--help") for name in COMMANDS)], ids=" ".join
+)
 def test_help_loads_none_of_the_heavy_libraries(args: tuple[str, ...]) -> None:
     probe = help_of(*args)
     assert probe["exit"] == 0, probe["output"]

@@ -19,8 +19,9 @@ def test_an_empty_controller_section_is_the_core_s_defaults() -> None:
 
 
 def test_a_black_box_record_round_trips() -> None:
-    params = CoreParams(k1=2.0, epsilon=0.05, filter=FilterParams(relative_noise=0.1),
-                        formation_axes=("q", "n"))
+    params = CoreParams(
+        k1=2.0, epsilon=0.05, filter=FilterParams(relative_noise=0.1), formation_axes=("q", "n")
+    )
     assert core_params_from_json(core_params_to_json(params)) == params
 
 
@@ -32,6 +33,5 @@ def test_an_older_black_box_lacking_a_key_is_refused_not_filled(lost: str) -> No
     del document[lost]
     with pytest.raises(ValueError, match=f"lacks {lost}"):
         core_params_from_json(document)
-    with pytest.raises(ReexecutionError, match=f"config record unusable: core_params lacks "
-                                                f"{lost}"):
+    with pytest.raises(ReexecutionError, match=f"config record unusable: core_params lacks {lost}"):
         reexecute("r1", {"core_params": document, "initial_heading": [1.0, 0.0]}, [])

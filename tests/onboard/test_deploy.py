@@ -39,8 +39,9 @@ def example_document() -> dict[str, Any]:
 
 def test_the_example_inventory_generates_a_valid_config_per_robot(tmp_path, example):
     out = tmp_path / "configs"
-    result = CliRunner().invoke(deploy_command, ["render", "--inventory", str(example),
-                                                 "--out", str(out)])
+    result = CliRunner().invoke(
+        deploy_command, ["render", "--inventory", str(example), "--out", str(out)]
+    )
     assert result.exit_code == 0, result.output
     assert "creating the swarm CA" in result.output
     configs = {p.stem: load_agent_config(p) for p in sorted(out.glob("*.yaml"))}
@@ -63,8 +64,9 @@ def test_the_example_inventory_generates_a_valid_config_per_robot(tmp_path, exam
     assert security.roster.robots == {f"blimp{i}": f"robot.blimp{i}.g1" for i in range(1, 5)}
     assert security.roster.observers == ("gcs.gcs.g1",)
     assert (example.parent / "pki" / "ca.key").stat().st_mode & 0o777 == 0o600
-    rendered_again = CliRunner().invoke(deploy_command, ["render", "--inventory", str(example),
-                                                         "--out", str(out)])
+    rendered_again = CliRunner().invoke(
+        deploy_command, ["render", "--inventory", str(example), "--out", str(out)]
+    )
     assert "creating the swarm CA" not in rendered_again.output  # one CA, kept
 
 
@@ -82,12 +84,14 @@ def test_an_inventory_without_security_is_mtls_and_an_open_one_says_so(tmp_path)
 def test_rotation_and_revocation_change_the_roster_every_robot_gets(tmp_path, example):
     out = tmp_path / "configs"
     runner = CliRunner()
-    rotated = runner.invoke(deploy_command, ["pki", "rotate", "--inventory", str(example),
-                                             "--robot", "blimp2"])
+    rotated = runner.invoke(
+        deploy_command, ["pki", "rotate", "--inventory", str(example), "--robot", "blimp2"]
+    )
     assert rotated.exit_code == 0, rotated.output
     assert "issued robot.blimp2.g2" in rotated.output
-    revoked = runner.invoke(deploy_command, ["pki", "revoke", "--inventory", str(example),
-                                             "--robot", "blimp4"])
+    revoked = runner.invoke(
+        deploy_command, ["pki", "revoke", "--inventory", str(example), "--robot", "blimp4"]
+    )
     assert "revoked robot.blimp4.g1" in revoked.output
     status = runner.invoke(deploy_command, ["pki", "status", "--inventory", str(example)])
     assert "revoked  robot.blimp2.g1" in status.output
@@ -102,8 +106,9 @@ def test_the_ground_station_config_carries_its_own_credential(tmp_path, example)
     from drivers.zenoh_link.config import ZenohConfig
 
     out = tmp_path / "gcs"
-    result = CliRunner().invoke(deploy_command, ["gcs-config", "--inventory", str(example),
-                                                 "--out", str(out)])
+    result = CliRunner().invoke(
+        deploy_command, ["gcs-config", "--inventory", str(example), "--out", str(out)]
+    )
     assert result.exit_code == 0, result.output
     config = ZenohConfig.model_validate(yaml.safe_load((out / "zenoh.yaml").read_text())["zenoh"])
     assert config.security is not None
@@ -112,18 +117,27 @@ def test_the_ground_station_config_carries_its_own_credential(tmp_path, example)
     assert config.session.kind == "client"
 
 
-@pytest.mark.parametrize(("change", "named"), [
-    (lambda d: d["robots"][1].update(robot_id="blimp1"), "robots: robot_id repeated: blimp1"),
-    (lambda d: d["robots"][2].update(host="192.168.1.21"), "host repeated: 192.168.1.21"),
-    (lambda d: d["robots"][1]["autopilot"].update(profile="ardupilot_sub"),
-     "robots[blimp2].autopilot.profile"),
-    (lambda d: d["robots"][0]["light_sensor"].update(address=0x99),
-     "robots[blimp1].light_sensor"),
-    (lambda d: d["robots"][3].update(colour="red"), "robots.3.colour"),
-    (lambda d: d["robots"][0].update(config={"start": {"trigger": "flag"}}),
-     "robots[blimp1].start.trigger: flag needs `swarm agent --go`"),
-    (lambda d: d["layout"].update(root="opt/swarm"), "layout.root"),
-])
+@pytest.mark.parametrize(
+    ("change", "named"),
+    [
+        (lambda d: d["robots"][1].update(robot_id="blimp1"), "robots: robot_id repeated: blimp1"),
+        (lambda d: d["robots"][2].update(host="192.168.1.21"), "host repeated: 192.168.1.21"),
+        (
+            lambda d: d["robots"][1]["autopilot"].update(profile="ardupilot_sub"),
+            "robots[blimp2].autopilot.profile",
+        ),
+        (
+            lambda d: d["robots"][0]["light_sensor"].update(address=0x99),
+            "robots[blimp1].light_sensor",
+        ),
+        (lambda d: d["robots"][3].update(colour="red"), "robots.3.colour"),
+        (
+            lambda d: d["robots"][0].update(config={"start": {"trigger": "flag"}}),
+            "robots[blimp1].start.trigger: flag needs `swarm agent --go`",
+        ),
+        (lambda d: d["layout"].update(root="opt/swarm"), "layout.root"),
+    ],
+)
 def test_a_bad_inventory_names_the_key(change, named):
     document = example_document()
     change(document)
@@ -139,10 +153,17 @@ def test_the_unit_restarts_on_failure_and_stops_with_time_to_hand_back(tmp_path)
     assert stop_timeout_s(configs) == 11
     unit = render_unit(inventory.layout, 11)
     lines = set(unit.splitlines())
-    for line in ("ExecStart=/opt/swarm/current/venv/bin/swarm agent --config "
-                 "/etc/swarm/%i.yaml", "Restart=on-failure", "RestartPreventExitStatus=2",
-                 "KillSignal=SIGTERM", "KillMode=mixed", "TimeoutStopSec=11",
-                 "StandardOutput=journal", "User=swarm", "WantedBy=multi-user.target"):
+    for line in (
+        "ExecStart=/opt/swarm/current/venv/bin/swarm agent --config /etc/swarm/%i.yaml",
+        "Restart=on-failure",
+        "RestartPreventExitStatus=2",
+        "KillSignal=SIGTERM",
+        "KillMode=mixed",
+        "TimeoutStopSec=11",
+        "StandardOutput=journal",
+        "User=swarm",
+        "WantedBy=multi-user.target",
+    ):
         assert line in lines, line
     if shutil.which("systemd-analyze") is None:
         return
@@ -155,50 +176,85 @@ def test_the_unit_restarts_on_failure_and_stops_with_time_to_hand_back(tmp_path)
     binary.chmod(0o755)
     path = tmp_path / "swarm-agent@blimp1.service"
     path.write_text(render_unit(layout, 11))
-    verify = subprocess.run(["systemd-analyze", "verify", str(path)], capture_output=True,
-                            text=True, timeout=scaled(60.0), check=False)
+    verify = subprocess.run(
+        ["systemd-analyze", "verify", str(path)],
+        capture_output=True,
+        text=True,
+        timeout=scaled(60.0),
+        check=False,
+    )
     assert verify.returncode == 0, verify.stderr
 
 
 def test_push_dry_run_prints_the_exact_ssh_and_rsync_commands(tmp_path, example):
     wheel = tmp_path / WHEEL_NAME
     wheel.write_bytes(b"not really a wheel")
-    result = CliRunner().invoke(deploy_command, [
-        "push", "--inventory", str(example), "--wheel", str(wheel), "--robot", "blimp1",
-        "--robot", "blimp4", "--restart", "--dry-run"])
+    result = CliRunner().invoke(
+        deploy_command,
+        [
+            "push",
+            "--inventory",
+            str(example),
+            "--wheel",
+            str(wheel),
+            "--robot",
+            "blimp1",
+            "--robot",
+            "blimp4",
+            "--restart",
+            "--dry-run",
+        ],
+    )
     assert result.exit_code == 0, result.output
     lines = [line for line in result.output.splitlines() if line.startswith("[")]
     ssh = "ssh -p 22 -o BatchMode=yes -o ConnectTimeout=10"
-    assert lines[0] == f"[blimp1] {ssh} swarm@192.168.1.21 'sudo -n mkdir -p " \
-                       "/opt/swarm/releases/0.1.0'"
-    assert lines[1].startswith(f"[blimp1] rsync -rlpt --chmod=D755,F644 --omit-dir-times -e "
-                               f"'{ssh}' --rsync-path 'sudo -n rsync' /")
+    assert (
+        lines[0] == f"[blimp1] {ssh} swarm@192.168.1.21 'sudo -n mkdir -p "
+        "/opt/swarm/releases/0.1.0'"
+    )
+    assert lines[1].startswith(
+        f"[blimp1] rsync -rlpt --chmod=D755,F644 --omit-dir-times -e "
+        f"'{ssh}' --rsync-path 'sudo -n rsync' /"
+    )
     assert lines[1].endswith("/blimp1/ swarm@192.168.1.21:/opt/swarm/releases/0.1.0/")
     # The credentials travel apart, private (0700/0600) from the first byte on the robot.
-    assert lines[2].startswith(f"[blimp1] rsync -rlpt --chmod=D700,F600 --omit-dir-times -e "
-                               f"'{ssh}' --rsync-path 'sudo -n rsync' /")
+    assert lines[2].startswith(
+        f"[blimp1] rsync -rlpt --chmod=D700,F600 --omit-dir-times -e "
+        f"'{ssh}' --rsync-path 'sudo -n rsync' /"
+    )
     assert lines[2].endswith("/blimp1-pki/ swarm@192.168.1.21:/opt/swarm/releases/0.1.0/etc/pki/")
-    assert lines[3] == f"[blimp1] {ssh} swarm@192.168.1.21 'sudo -n sh " \
-                       "/opt/swarm/releases/0.1.0/swarm-release.sh install 0.1.0 blimp1'"
-    assert lines[4] == f"[blimp1] {ssh} swarm@192.168.1.21 'sudo -n systemctl restart " \
-                       "swarm-agent@blimp1.service'"
+    assert (
+        lines[3] == f"[blimp1] {ssh} swarm@192.168.1.21 'sudo -n sh "
+        "/opt/swarm/releases/0.1.0/swarm-release.sh install 0.1.0 blimp1'"
+    )
+    assert (
+        lines[4] == f"[blimp1] {ssh} swarm@192.168.1.21 'sudo -n systemctl restart "
+        "swarm-agent@blimp1.service'"
+    )
     assert lines[5].startswith(f"[blimp4] {ssh} pi@blimp4.local ")  # its own ssh user
     assert len(lines) == 10
 
-    rollback = CliRunner().invoke(deploy_command, [
-        "rollback", "--inventory", str(EXAMPLE), "--to", "0.0.9", "--dry-run"])
+    rollback = CliRunner().invoke(
+        deploy_command, ["rollback", "--inventory", str(EXAMPLE), "--to", "0.0.9", "--dry-run"]
+    )
     assert rollback.exit_code == 0, rollback.output
     assert rollback.output.splitlines()[0] == (
         f"[blimp1] {ssh} swarm@192.168.1.21 'sudo -n sh /opt/swarm/current/swarm-release.sh "
-        "rollback 0.0.9'")
+        "rollback 0.0.9'"
+    )
 
 
 def local_inventory(tmp_path: Path, robots: tuple[str, ...] = ("r1", "r2")) -> Any:
     document = example_document()
     document["robots"] = [
-        {"robot_id": r, "host": f"local:{tmp_path / r}",
-         "autopilot": {"connection": "udpout:127.0.0.1:1"},
-         "light_sensor": {"kind": "bh1750"}} for r in robots]
+        {
+            "robot_id": r,
+            "host": f"local:{tmp_path / r}",
+            "autopilot": {"connection": "udpout:127.0.0.1:1"},
+            "light_sensor": {"kind": "bh1750"},
+        }
+        for r in robots
+    ]
     document["defaults"]["zenoh"] = {"session": {"kind": "embedded"}}
     document["defaults"]["blackbox"] = {"directory": str(tmp_path / "blackbox")}
     document["security"] = {"kind": "mtls", "pki_dir": str(tmp_path / "pki")}
@@ -229,8 +285,9 @@ def test_push_to_local_targets_and_roll_back(tmp_path):
         preinstall(tmp_path / robot, "0.2.0")
     log: list[str] = []
     for version in ("0.1.0", "0.2.0"):
-        plans = plan_push(inventory, wheel, tmp_path / f"staging-{version}", source="local.yaml",
-                          version=version)
+        plans = plan_push(
+            inventory, wheel, tmp_path / f"staging-{version}", source="local.yaml", version=version
+        )
         report = execute(plans, log.append)
         assert report.failures == {}, "\n".join(log)
     root = tmp_path / "r1" / "opt" / "swarm"
@@ -278,16 +335,28 @@ def test_one_robot_failing_does_not_stop_the_others(tmp_path):
 
 
 def test_install_steps_name_the_inventory_given_and_install_the_unit_it_renders(example):
-    result = CliRunner().invoke(deploy_command, [
-        "install-steps", "--inventory", str(example), "--robot", "blimp1",
-        "--wheel", f"dist/{WHEEL_NAME}"])
+    result = CliRunner().invoke(
+        deploy_command,
+        [
+            "install-steps",
+            "--inventory",
+            str(example),
+            "--robot",
+            "blimp1",
+            "--wheel",
+            f"dist/{WHEEL_NAME}",
+        ],
+    )
     assert result.exit_code == 0, result.output
     assert "--inventory ..." not in result.output
     assert f"swarm deploy unit --inventory {shlex.quote(str(example))}" in result.output
-    assert (f"swarm deploy push --inventory {shlex.quote(str(example))} --wheel "
-            f"dist/{WHEEL_NAME} --robot blimp1") in result.output
+    assert (
+        f"swarm deploy push --inventory {shlex.quote(str(example))} --wheel "
+        f"dist/{WHEEL_NAME} --robot blimp1"
+    ) in result.output
     # The unit itself, ready to paste on the robot (which has no inventory to render it).
     inventory = load_inventory(example)
-    unit = render_unit(inventory.layout, stop_timeout_s(
-        [inventory.agent_config(e) for e in inventory.robots]))
+    unit = render_unit(
+        inventory.layout, stop_timeout_s([inventory.agent_config(e) for e in inventory.robots])
+    )
     assert unit in result.output

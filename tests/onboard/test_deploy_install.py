@@ -44,49 +44,95 @@ def clean_env() -> dict[str, str]:
 def test_clean_venv_install_of_the_wheel_runs_help_and_doctor(tmp_path):
     # Built from a copy, so the build leaves nothing (build/, egg-info) in the work tree.
     source = tmp_path / "source"
-    shutil.copytree(REPO, source, ignore=shutil.ignore_patterns(
-        ".git", "logs", "build", "dist", "*.egg-info", "__pycache__", ".venv", "tests",
-        "benchmarks", ".mypy_cache", ".ruff_cache", ".pytest_cache"))
+    shutil.copytree(
+        REPO,
+        source,
+        ignore=shutil.ignore_patterns(
+            ".git",
+            "logs",
+            "build",
+            "dist",
+            "*.egg-info",
+            "__pycache__",
+            ".venv",
+            "tests",
+            "benchmarks",
+            ".mypy_cache",
+            ".ruff_cache",
+            ".pytest_cache",
+        ),
+    )
     dist = tmp_path / "dist"
-    subprocess.run([sys.executable, "-m", "pip", "wheel", str(source), "--no-deps",
-                    "-w", str(dist), "-q"], check=True, timeout=scaled(600.0), cwd=tmp_path)
+    subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", str(source), "--no-deps", "-w", str(dist), "-q"],
+        check=True,
+        timeout=scaled(600.0),
+        cwd=tmp_path,
+    )
     (wheel,) = dist.glob("swarm_seek-*.whl")
     robot_root = tmp_path / "robot"
     fleet = SitlFleet(SitlFleetConfig(vehicles=(SitlVehicleConfig(profile="ardupilot_rover"),)))
     with fleet:
         vehicle = fleet.vehicles[0]
-        inventory = parse_inventory({
-            "swarm_id": "inst",
-            "security": {"kind": "mtls", "pki_dir": str(tmp_path / "pki")},
-            # The rendered config names the robot's own /opt/swarm/current/etc/pki/mavlink.key,
-            # which is under robot_root here, and this SITL vehicle has no key: signing is
-            # provisioned and checked in test_deploy_signing.py and test_mavlink_signing*.py.
-            "autopilot_signing": {"kind": "none"},
-            "defaults": {"zenoh": {"session": {"kind": "embedded",
-                                               "rendezvous_port": free_port()}},
-                         "blackbox": {"directory": str(tmp_path / "blackbox")},
-                         "start": {"trigger": "armed"}},
-            "robots": [{"robot_id": "r1", "host": f"local:{robot_root}",
-                        "autopilot": {"profile": "ardupilot_rover",
-                                      "connection": f"udpout:127.0.0.1:{vehicle.port}"},
-                        "light_sensor": {"kind": "bh1750", "bus": 1}}],
-        }, "install-test")
+        inventory = parse_inventory(
+            {
+                "swarm_id": "inst",
+                "security": {"kind": "mtls", "pki_dir": str(tmp_path / "pki")},
+                # The rendered config names the robot's own /opt/swarm/current/etc/pki/mavlink.key,
+                # which is under robot_root here, and this SITL vehicle has no key: signing is
+                # provisioned and checked in test_deploy_signing.py and test_mavlink_signing*.py.
+                "autopilot_signing": {"kind": "none"},
+                "defaults": {
+                    "zenoh": {"session": {"kind": "embedded", "rendezvous_port": free_port()}},
+                    "blackbox": {"directory": str(tmp_path / "blackbox")},
+                    "start": {"trigger": "armed"},
+                },
+                "robots": [
+                    {
+                        "robot_id": "r1",
+                        "host": f"local:{robot_root}",
+                        "autopilot": {
+                            "profile": "ardupilot_rover",
+                            "connection": f"udpout:127.0.0.1:{vehicle.port}",
+                        },
+                        "light_sensor": {"kind": "bh1750", "bus": 1},
+                    }
+                ],
+            },
+            "install-test",
+        )
         log: list[str] = []
-        report = execute(plan_push(inventory, wheel, tmp_path / "staging",
-                                   source="install-test"), log.append)
+        report = execute(
+            plan_push(inventory, wheel, tmp_path / "staging", source="install-test"), log.append
+        )
         assert report.done == ["r1"], "\n".join(log)
 
         current = robot_root / "opt" / "swarm" / "current"
         swarm = current / "venv" / "bin" / "swarm"
         where = subprocess.run(
-            [str(current / "venv" / "bin" / "python"), "-c",
-             "import onboard, smbus2, serial, motioncapture; print(onboard.__file__)"],
-            capture_output=True, text=True, check=True, timeout=scaled(120.0), cwd=tmp_path,
-            env=clean_env())
+            [
+                str(current / "venv" / "bin" / "python"),
+                "-c",
+                "import onboard, smbus2, serial, motioncapture; print(onboard.__file__)",
+            ],
+            capture_output=True,
+            text=True,
+            check=True,
+            timeout=scaled(120.0),
+            cwd=tmp_path,
+            env=clean_env(),
+        )
         assert where.stdout.strip().startswith(str(robot_root)), where.stdout  # not the repo
 
-        helped = subprocess.run([str(swarm), "--help"], capture_output=True, text=True,
-                                timeout=scaled(300.0), cwd=tmp_path, env=clean_env(), check=False)
+        helped = subprocess.run(
+            [str(swarm), "--help"],
+            capture_output=True,
+            text=True,
+            timeout=scaled(300.0),
+            cwd=tmp_path,
+            env=clean_env(),
+            check=False,
+        )
         assert helped.returncode == 0, helped.stderr
         for command in ("agent", "doctor", "deploy", "fc-check", "calibrate"):
             assert f"  {command} " in helped.stdout
@@ -95,10 +141,27 @@ def test_clean_venv_install_of_the_wheel_runs_help_and_doctor(tmp_path):
         assert yaml.safe_load(config.read_text())["robot_id"] == "r1"
         # No I2C bus and no other robots here: those checks are skipped; the rest must pass.
         doctor = subprocess.run(
-            [str(swarm), "doctor", "--config", str(config), "--skip", "light_sensor",
-             "--skip", "zenoh_robots", "--skip", "ground_station", "--skip", "clocks"],
-            capture_output=True, text=True, timeout=scaled(300.0), cwd=tmp_path, env=clean_env(),
-            check=False)
+            [
+                str(swarm),
+                "doctor",
+                "--config",
+                str(config),
+                "--skip",
+                "light_sensor",
+                "--skip",
+                "zenoh_robots",
+                "--skip",
+                "ground_station",
+                "--skip",
+                "clocks",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=scaled(300.0),
+            cwd=tmp_path,
+            env=clean_env(),
+            check=False,
+        )
         assert doctor.returncode == 0, doctor.stdout + doctor.stderr
         for check in ("config", "blackbox", "flight_control", "setpoint_path"):
             assert f"PASS  {check}" in doctor.stdout, doctor.stdout

@@ -26,8 +26,9 @@ KEY_IN_RELEASE = "/opt/swarm/current/etc/pki/mavlink.key"
 
 
 def _render(example: Path, out: Path) -> Any:
-    return CliRunner().invoke(deploy_command, ["render", "--inventory", str(example),
-                                               "--out", str(out)])
+    return CliRunner().invoke(
+        deploy_command, ["render", "--inventory", str(example), "--out", str(out)]
+    )
 
 
 def test_render_makes_one_key_per_robot_once_and_names_it_in_every_config(tmp_path, example):
@@ -78,9 +79,14 @@ def test_a_damaged_key_is_refused_rather_than_replaced(tmp_path, example):
 @pytest.mark.skipif(shutil.which("rsync") is None, reason="rsync is not installed")
 def test_push_ships_the_key_0600_beside_the_zenoh_credentials(tmp_path, example):
     document = yaml.safe_load(example.read_text())
-    document["robots"] = [{"robot_id": "r1", "host": f"local:{tmp_path / 'r1'}",
-                           "autopilot": {"connection": "udpout:127.0.0.1:1"},
-                           "light_sensor": {"kind": "bh1750"}}]
+    document["robots"] = [
+        {
+            "robot_id": "r1",
+            "host": f"local:{tmp_path / 'r1'}",
+            "autopilot": {"connection": "udpout:127.0.0.1:1"},
+            "light_sensor": {"kind": "bh1750"},
+        }
+    ]
     document["defaults"]["zenoh"] = {"session": {"kind": "embedded"}}
     document["defaults"]["blackbox"] = {"directory": str(tmp_path / "blackbox")}
     example.write_text(yaml.safe_dump(document))

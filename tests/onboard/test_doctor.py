@@ -59,8 +59,11 @@ def sitl() -> Iterator[StartSitl]:
     fleets: list[SitlFleet] = []
 
     def start(profile: str, **options: Any) -> SitlVehicle:
-        fleet = SitlFleet(SitlFleetConfig(vehicles=(
-            SitlVehicleConfig.model_validate({"profile": profile, **options}),)))
+        fleet = SitlFleet(
+            SitlFleetConfig(
+                vehicles=(SitlVehicleConfig.model_validate({"profile": profile, **options}),)
+            )
+        )
         fleets.append(fleet.start())
         return fleet.vehicles[0]
 
@@ -76,8 +79,12 @@ def zenoh_port() -> int:
 
 def zenoh_config(port: int) -> ZenohConfig:
     return ZenohConfig.model_validate(
-        {"swarm_id": SWARM, "session": {"kind": "embedded", "rendezvous_port": port},
-         "security": {"kind": "none"}})
+        {
+            "swarm_id": SWARM,
+            "session": {"kind": "embedded", "rendezvous_port": port},
+            "security": {"kind": "none"},
+        }
+    )
 
 
 @dataclass
@@ -92,11 +99,18 @@ class OtherRobot:
 @contextlib.contextmanager
 def other_robot(port: int, robot: OtherRobot) -> Iterator[OtherRobot]:
     stop = threading.Event()
-    with open_session(zenoh_config(port)) as session, Presence(
-        session, swarm_id=SWARM, robot_id=robot.robot_id
-    ), PosePublisher(session, swarm_id=SWARM, robot_id=robot.robot_id, frame_id="swarm",
-                     rate_hz=20.0, wall_clock=lambda: time.time() + robot.clock_offset_s
-                     ) as poses:
+    with (
+        open_session(zenoh_config(port)) as session,
+        Presence(session, swarm_id=SWARM, robot_id=robot.robot_id),
+        PosePublisher(
+            session,
+            swarm_id=SWARM,
+            robot_id=robot.robot_id,
+            frame_id="swarm",
+            rate_hz=20.0,
+            wall_clock=lambda: time.time() + robot.clock_offset_s,
+        ) as poses,
+    ):
 
         def publish() -> None:
             while not stop.wait(0.05):
@@ -115,18 +129,25 @@ def other_robot(port: int, robot: OtherRobot) -> Iterator[OtherRobot]:
 @contextlib.contextmanager
 def ground_station(port: int) -> Iterator[SwarmIngest]:
     """The real ground-station subscriptions (nothing recorded)."""
-    with open_session(zenoh_config(port)) as session, SwarmIngest(SwarmState(), None) as ingest, \
-            SwarmListener(session, SWARM, ingest):
+    with (
+        open_session(zenoh_config(port)) as session,
+        SwarmIngest(SwarmState(), None) as ingest,
+        SwarmListener(session, SWARM, ingest),
+    ):
         yield ingest
 
 
-def robot_config(tmp_path: Path, vehicle_port: int, zenoh_port: int, profile: str,
-                 **extra: Any) -> Path:
+def robot_config(
+    tmp_path: Path, vehicle_port: int, zenoh_port: int, profile: str, **extra: Any
+) -> Path:
     document: dict[str, Any] = {
         "robot_id": "b1",
-        "autopilot": {"kind": "mavlink", "connection": f"udpout:127.0.0.1:{vehicle_port}",
-                      "profile": profile, "timeouts": {"heartbeat_wait_s": scaled(5.0),
-                                                       "command_ack_s": scaled(0.5)}},
+        "autopilot": {
+            "kind": "mavlink",
+            "connection": f"udpout:127.0.0.1:{vehicle_port}",
+            "profile": profile,
+            "timeouts": {"heartbeat_wait_s": scaled(5.0), "command_ack_s": scaled(0.5)},
+        },
         "light_sensor": {"kind": "bh1750", "bus": 1, "address": 0x23},
         "controller": {"filter": {"kind": "kalman", "relative_noise": 0.05}},
         "arena": {"polygon": [[-2, -2], [2, -2], [2, 2], [-2, 2]], "margin_m": 1.0},
@@ -163,11 +184,16 @@ def verdicts(results: list[Any]) -> dict[str, Verdict]:
     return {r.check: r.verdict for r in results}
 
 
-@pytest.mark.parametrize("profile", ["ardupilot_rover", "ardupilot_copter", "px4",
-                                     "ardupilot_blimp"])
+@pytest.mark.parametrize(
+    "profile", ["ardupilot_rover", "ardupilot_copter", "px4", "ardupilot_blimp"]
+)
 def test_healthy_robot_passes_every_check_and_the_vehicle_keeps_its_mode(
-        profile: str, sitl: StartSitl, zenoh_port: int, tmp_path: Path,
-        capsys: pytest.CaptureFixture[str]) -> None:
+    profile: str,
+    sitl: StartSitl,
+    zenoh_port: int,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
     vehicle = sitl(profile)
     mode_before = vehicle.mode_name
     probe, _chip = fake_light(300.0)
@@ -176,8 +202,7 @@ def test_healthy_robot_passes_every_check_and_the_vehicle_keeps_its_mode(
         # b2 shares our clock, so d_min is latency only; but the doctor stops at 5 poses, and
         # on a loaded machine all 5 may arrive behind one stalled callback. 200 ms allows
         # that; a real offset (seconds, or the broken setup's 500 ms) still fails.
-        results = run_doctor(config, options(probe, expected_robots=("b2",),
-                                             clock_tolerance_s=0.2))
+        results = run_doctor(config, options(probe, expected_robots=("b2",), clock_tolerance_s=0.2))
     out = capsys.readouterr().out
     assert all(v is Verdict.PASS for v in verdicts(results).values()), out
     assert exit_code(results) == 0
@@ -188,24 +213,33 @@ def test_healthy_robot_passes_every_check_and_the_vehicle_keeps_its_mode(
 
 
 def test_broken_setup_fails_each_check_with_its_fix(
-        sitl: StartSitl, zenoh_port: int, tmp_path: Path,
-        capsys: pytest.CaptureFixture[str]) -> None:
+    sitl: StartSitl, zenoh_port: int, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     # No vehicle answers at the port; the sensor reads darkness; b2's clock is 0.5 s ahead;
     # b3 is expected but absent; no ground station; the black-box path is a file.
     silent_port = free_port()
     probe, _chip = fake_light(0.0, noise=0.0)
     (tmp_path / "not-a-dir").write_text("")
-    config = robot_config(tmp_path, silent_port, zenoh_port, "ardupilot_rover",
-                          blackbox={"directory": str(tmp_path / "not-a-dir" / "bb")})
+    config = robot_config(
+        tmp_path,
+        silent_port,
+        zenoh_port,
+        "ardupilot_rover",
+        blackbox={"directory": str(tmp_path / "not-a-dir" / "bb")},
+    )
     with other_robot(zenoh_port, OtherRobot("b2", clock_offset_s=-0.5)):
-        results = run_doctor(config, options(probe, expected_robots=("b2", "b3"),
-                                             timeout_s=6.0))
+        results = run_doctor(config, options(probe, expected_robots=("b2", "b3"), timeout_s=6.0))
     out = capsys.readouterr().out
     assert verdicts(results) == {
-        "config": Verdict.PASS, "safety_filter": Verdict.PASS, "light_sensor": Verdict.FAIL,
+        "config": Verdict.PASS,
+        "safety_filter": Verdict.PASS,
+        "light_sensor": Verdict.FAIL,
         "blackbox": Verdict.FAIL,
-        "flight_control": Verdict.FAIL, "setpoint_path": Verdict.SKIP,
-        "zenoh_robots": Verdict.FAIL, "ground_station": Verdict.FAIL, "clocks": Verdict.FAIL,
+        "flight_control": Verdict.FAIL,
+        "setpoint_path": Verdict.SKIP,
+        "zenoh_robots": Verdict.FAIL,
+        "ground_station": Verdict.FAIL,
+        "clocks": Verdict.FAIL,
     }, out
     assert exit_code(results) == 1
     assert "only dark readings" in out
@@ -220,8 +254,8 @@ def test_broken_setup_fails_each_check_with_its_fix(
 
 
 def test_wrong_profile_and_a_blimp_that_ignores_our_override_fail_flight_control(
-        sitl: StartSitl, zenoh_port: int, tmp_path: Path,
-        capsys: pytest.CaptureFixture[str]) -> None:
+    sitl: StartSitl, zenoh_port: int, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     copter = sitl("ardupilot_copter")
     probe, _ = fake_light(300.0)
     config = robot_config(tmp_path, copter.port, zenoh_port, "ardupilot_rover")
@@ -240,8 +274,8 @@ def test_wrong_profile_and_a_blimp_that_ignores_our_override_fail_flight_control
 
 
 def test_a_vehicle_without_position_telemetry_fails_flight_control(
-        sitl: StartSitl, zenoh_port: int, tmp_path: Path,
-        capsys: pytest.CaptureFixture[str]) -> None:
+    sitl: StartSitl, zenoh_port: int, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     # No LOCAL_POSITION_NED streamed (no EKF origin, SRn_ rates off) and none requested.
     vehicle = sitl("ardupilot_rover", telemetry={"local_position_ned_hz": 0.0})
     probe, _ = fake_light(300.0)
@@ -258,8 +292,8 @@ def test_a_vehicle_without_position_telemetry_fails_flight_control(
 
 
 def test_an_armed_vehicle_is_not_commanded(
-        sitl: StartSitl, zenoh_port: int, tmp_path: Path,
-        capsys: pytest.CaptureFixture[str]) -> None:
+    sitl: StartSitl, zenoh_port: int, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     vehicle = sitl("ardupilot_rover")
     vehicle.rules.armed = True
     probe, _ = fake_light(300.0)
@@ -270,21 +304,31 @@ def test_an_armed_vehicle_is_not_commanded(
     assert vehicle.mode_name == "MANUAL"
 
 
-@pytest.mark.parametrize(("lux", "noise", "fail_always", "verdict", "words"), [
-    (300.0, 0.01, False, Verdict.PASS, "noise"),
-    (0.0, 0.0, False, Verdict.FAIL, "only dark"),
-    (1e6, 0.0, False, Verdict.FAIL, "only saturated"),
-    (300.0, 0.0, True, Verdict.FAIL, "does not respond"),
-    (300.0, 0.4, False, Verdict.WARN, "noise"),
-])
+@pytest.mark.parametrize(
+    ("lux", "noise", "fail_always", "verdict", "words"),
+    [
+        (300.0, 0.01, False, Verdict.PASS, "noise"),
+        (0.0, 0.0, False, Verdict.FAIL, "only dark"),
+        (1e6, 0.0, False, Verdict.FAIL, "only saturated"),
+        (300.0, 0.0, True, Verdict.FAIL, "does not respond"),
+        (300.0, 0.4, False, Verdict.WARN, "noise"),
+    ],
+)
 def test_light_sensor_plausibility(  # noqa: PLR0917 - parametrized
-        lux: float, noise: float, fail_always: bool, verdict: Verdict, words: str,
-        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    lux: float,
+    noise: float,
+    fail_always: bool,
+    verdict: Verdict,
+    words: str,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
     probe, chip = fake_light(lux, noise)
     chip.fail_always(fail_always)
     config = robot_config(tmp_path, 1, 1, "ardupilot_rover")
-    skip = frozenset({"blackbox", "flight_control", "setpoint_path", "zenoh_robots",
-                      "ground_station", "clocks"})
+    skip = frozenset(
+        {"blackbox", "flight_control", "setpoint_path", "zenoh_robots", "ground_station", "clocks"}
+    )
     results = run_doctor(config, DoctorOptions(light_probe=probe, skip=skip))
     out = capsys.readouterr().out
     assert verdicts(results)["light_sensor"] is verdict, out
@@ -293,10 +337,20 @@ def test_light_sensor_plausibility(  # noqa: PLR0917 - parametrized
 
 def test_a_bad_config_names_the_key_and_exits_1(tmp_path: Path) -> None:
     # Inconsistent (start.mode not a Rover mode): named, and the other checks still run.
-    config = robot_config(tmp_path, 1, 1, "ardupilot_rover", start={"trigger": "mode",
-                                                                     "mode": "VELOCITY"})
-    skip = [f"--skip={name}" for name in ("light_sensor", "flight_control", "setpoint_path",
-                                          "zenoh_robots", "ground_station", "clocks")]
+    config = robot_config(
+        tmp_path, 1, 1, "ardupilot_rover", start={"trigger": "mode", "mode": "VELOCITY"}
+    )
+    skip = [
+        f"--skip={name}"
+        for name in (
+            "light_sensor",
+            "flight_control",
+            "setpoint_path",
+            "zenoh_robots",
+            "ground_station",
+            "clocks",
+        )
+    ]
     result = CliRunner().invoke(doctor_command, ["--config", str(config), *skip])
     assert result.exit_code == 1
     assert "FAIL  config" in result.output
@@ -331,12 +385,17 @@ def test_the_inventory_gives_the_robots_to_expect() -> None:
 
     example = Path(__file__).resolve().parents[2] / "configs" / "inventory" / "example.yaml"
     assert _expected_robots(("x9", "blimp1"), example) == (
-        "x9", "blimp1", "blimp2", "blimp3", "blimp4")
+        "x9",
+        "blimp1",
+        "blimp2",
+        "blimp3",
+        "blimp4",
+    )
 
 
 def test_a_vehicle_that_requires_signing_fails_flight_control_without_the_key(
-        sitl: StartSitl, zenoh_port: int, tmp_path: Path,
-        capsys: pytest.CaptureFixture[str]) -> None:
+    sitl: StartSitl, zenoh_port: int, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     # Telemetry flows (signed frames parse without a key), but every command is dropped.
     vehicle = sitl("ardupilot_rover", signing_key_hex="cd" * 32)
     probe, _ = fake_light(300.0)
@@ -370,14 +429,19 @@ def test_the_safety_filter_check_names_every_gap(tmp_path: Path) -> None:
 
 
 def blackbox_config(directory: Path) -> AgentConfig:
-    return parse_agent_config({
-        "robot_id": "b1",
-        "autopilot": {"kind": "mavlink", "connection": "udpout:127.0.0.1:14550",
-                      "profile": "ardupilot_rover"},
-        "light_sensor": {"kind": "bh1750", "bus": 1},
-        "zenoh": {"security": {"kind": "none"}},
-        "blackbox": {"directory": str(directory)},
-    })
+    return parse_agent_config(
+        {
+            "robot_id": "b1",
+            "autopilot": {
+                "kind": "mavlink",
+                "connection": "udpout:127.0.0.1:14550",
+                "profile": "ardupilot_rover",
+            },
+            "light_sensor": {"kind": "bh1750", "bus": 1},
+            "zenoh": {"security": {"kind": "none"}},
+            "blackbox": {"directory": str(directory)},
+        }
+    )
 
 
 def test_the_blackbox_check_does_not_create_the_directory(tmp_path: Path) -> None:
@@ -388,11 +452,11 @@ def test_the_blackbox_check_does_not_create_the_directory(tmp_path: Path) -> Non
     assert result.verdict is Verdict.PASS, result
     assert not (tmp_path / "var").exists()
     assert f"{directory}: does not exist yet; the agent can create it in {tmp_path}" in (
-        result.summary)
+        result.summary
+    )
 
 
-def test_the_blackbox_check_of_an_existing_directory_leaves_it_as_it_was(
-        tmp_path: Path) -> None:
+def test_the_blackbox_check_of_an_existing_directory_leaves_it_as_it_was(tmp_path: Path) -> None:
     (tmp_path / "blackbox-b1_0000.mcap").write_bytes(b"")
     result = check_blackbox(blackbox_config(tmp_path), min_free_mb=1.0)
     assert result.verdict is Verdict.PASS, result
@@ -400,8 +464,7 @@ def test_the_blackbox_check_of_an_existing_directory_leaves_it_as_it_was(
     assert [p.name for p in tmp_path.iterdir()] == ["blackbox-b1_0000.mcap"]
 
 
-def test_the_blackbox_check_fails_where_the_directory_cannot_be_created(
-        tmp_path: Path) -> None:
+def test_the_blackbox_check_fails_where_the_directory_cannot_be_created(tmp_path: Path) -> None:
     (tmp_path / "a-file").write_text("")
     directory = tmp_path / "a-file" / "blackbox"
     result = check_blackbox(blackbox_config(directory), min_free_mb=1.0)
@@ -410,13 +473,17 @@ def test_the_blackbox_check_fails_where_the_directory_cannot_be_created(
 
 
 def test_the_blackbox_check_fails_under_a_parent_it_may_not_write(
-        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     parent = tmp_path / "var-log"
     parent.mkdir(mode=0o555)
     if os.geteuid() == 0:  # root may write anywhere: the parent as a service user sees it
         real_access = os.access
-        monkeypatch.setattr(os, "access", lambda path, mode, **kw: (
-            Path(path) != parent and real_access(path, mode, **kw)))
+        monkeypatch.setattr(
+            os,
+            "access",
+            lambda path, mode, **kw: Path(path) != parent and real_access(path, mode, **kw),
+        )
     try:
         result = check_blackbox(blackbox_config(parent / "swarm"), min_free_mb=1.0)
     finally:

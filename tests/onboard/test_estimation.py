@@ -49,8 +49,9 @@ def test_process_noise_is_filterpys_at_every_measured_dt() -> None:
     for dt in (1e-4, 0.0137, 0.05, 0.0502, 0.5, 3.0):
         ref = Q_discrete_white_noise(dim=2, dt=dt, var=params.process_accel_std**2)
         c = ours.constants(dt)
-        np.testing.assert_allclose([c.q00, c.q01, c.q11], [ref[0, 0], ref[0, 1], ref[1, 1]],
-                                   rtol=1e-12, atol=0)
+        np.testing.assert_allclose(
+            [c.q00, c.q01, c.q11], [ref[0, 0], ref[0, 1], ref[1, 1]], rtol=1e-12, atol=0
+        )
         assert c.dt == dt
 
 
@@ -83,8 +84,12 @@ def test_survives_every_bad_reading_and_flags_it() -> None:
 
 
 def test_outlier_gated_then_restart_after_persistent_disagreement() -> None:
-    f = FieldFilter(1, FilterParams(gate_sigma=4.0, max_consecutive_rejections=3, noise_floor=0.01,
-                                    relative_noise=0.01))
+    f = FieldFilter(
+        1,
+        FilterParams(
+            gate_sigma=4.0, max_consecutive_rejections=3, noise_floor=0.01, relative_noise=0.01
+        ),
+    )
     for _ in range(20):
         f.step(np.array([1.0]), np.array([True]), 0.05)
     glitch = f.step(np.array([50.0]), np.array([True]), 0.05)

@@ -35,4 +35,5 @@ def test_an_unregistered_kind_is_refused_naming_the_key() -> None:
     with pytest.raises(ConfigError) as raised:
         parse_agent_config(document)
     assert any(p.startswith("light_sensor.kind") for p in raised.value.problems), (
-        raised.value.problems)
+        raised.value.problems
+    )

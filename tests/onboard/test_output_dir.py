@@ -25,7 +25,11 @@ def test_an_unwritable_out_is_refused_before_any_work(tmp_path: Path, command: s
     out = blocker / "run"
     result = subprocess.run(
         [sys.executable, "-m", "onboard.cli", *COMMANDS[command], "--out", str(out)],
-        capture_output=True, text=True, timeout=scaled(120.0), check=False)
+        capture_output=True,
+        text=True,
+        timeout=scaled(120.0),
+        check=False,
+    )
     assert result.returncode == 2, result.stderr
     said = " ".join((result.stderr + result.stdout).split())
     assert f"cannot write {out}: Not a directory" in said

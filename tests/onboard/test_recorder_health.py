@@ -66,22 +66,41 @@ class FakeNeighbours:
 
 
 def tick(t_s: float) -> TickRecord:
-    output = TickOutput(setpoint=np.zeros((1, 2)), z_measured=np.ones(1), z_estimate=np.ones(1),
-                        q_hat=np.array([[1.0, 0.0]]), n_hat=np.array([[0.0, 1.0]]),
-                        lambda_q=np.ones(1), lambda_n=np.ones(1),
-                        neighbour_count=np.zeros(1, dtype=np.int64),
-                        flags=np.zeros(1, dtype=np.uint8))
-    return TickRecord(t_s=t_s, dt_s=0.05, reading=LightReading(100.0, "ok", t_s),
-                      own_pose=None, neighbours=(), output=output, sent="velocity",
-                      setpoint_sent=(0.0, 0.0),
-                      autopilot=AutopilotStatus("connected", 0.1, "GUIDED", True, True),
-                      loop_rate_hz=20.0, deadline_overruns=0)
+    output = TickOutput(
+        setpoint=np.zeros((1, 2)),
+        z_measured=np.ones(1),
+        z_estimate=np.ones(1),
+        q_hat=np.array([[1.0, 0.0]]),
+        n_hat=np.array([[0.0, 1.0]]),
+        lambda_q=np.ones(1),
+        lambda_n=np.ones(1),
+        neighbour_count=np.zeros(1, dtype=np.int64),
+        flags=np.zeros(1, dtype=np.uint8),
+    )
+    return TickRecord(
+        t_s=t_s,
+        dt_s=0.05,
+        reading=LightReading(100.0, "ok", t_s),
+        own_pose=None,
+        neighbours=(),
+        output=output,
+        sent="velocity",
+        setpoint_sent=(0.0, 0.0),
+        autopilot=AutopilotStatus("connected", 0.1, "GUIDED", True, True),
+        loop_rate_hz=20.0,
+        deadline_overruns=0,
+    )
 
 
 def recorder() -> tuple[AgentRecorder, FakeMonitoring, FakeBlackBox, FakeNeighbours]:
     monitoring, blackbox, neighbours = FakeMonitoring(), FakeBlackBox(), FakeNeighbours()
-    rec = AgentRecorder("r1", poses=None, monitoring=monitoring,  # type: ignore[arg-type]
-                        blackbox=blackbox, telemetry_hz=1000.0)  # type: ignore[arg-type]
+    rec = AgentRecorder(
+        "r1",
+        poses=None,
+        monitoring=monitoring,  # type: ignore[arg-type]
+        blackbox=blackbox,
+        telemetry_hz=1000.0,
+    )  # type: ignore[arg-type]
     rec.neighbour_health = neighbours
     return rec, monitoring, blackbox, neighbours
 
@@ -127,8 +146,10 @@ def test_z_filtered_is_null_until_the_filter_has_an_estimate() -> None:
     for k, reading in enumerate((np.nan, np.nan, 0.5, 0.5)):  # no sample yet, then z = 0.5
         light = LightReading(reading, "error" if np.isnan(reading) else "ok", k * 0.05)
         record = dataclasses.replace(
-            tick(k * 0.05), reading=light,
-            output=core.step(np.array([reading]), offsets, valid, 0.05))
+            tick(k * 0.05),
+            reading=light,
+            output=core.step(np.array([reading]), offsets, valid, 0.05),
+        )
         rec.tick(record)
         z_filtered.append(monitoring.telemetry_sent[-1]["z_filtered"])
         z_estimate.append(tick_record("r1", record)["core"]["z_estimate"])

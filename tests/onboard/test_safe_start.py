@@ -82,13 +82,18 @@ class ModeWatch:
 def agent_config(tmp_path: Path, vehicle: SitlVehicle, trigger: str = "immediate") -> Path:
     document = {
         "robot_id": "r1",
-        "autopilot": {"kind": "mavlink", "connection": f"udpout:127.0.0.1:{vehicle.port}",
-                      "profile": vehicle.config.profile,
-                      "timeouts": {"heartbeat_wait_s": 5.0, "command_ack_s": 0.5}},
+        "autopilot": {
+            "kind": "mavlink",
+            "connection": f"udpout:127.0.0.1:{vehicle.port}",
+            "profile": vehicle.config.profile,
+            "timeouts": {"heartbeat_wait_s": 5.0, "command_ack_s": 0.5},
+        },
         "light_sensor": {"kind": "simulated", "field": {"kind": "convex"}},
-        "zenoh": {"swarm_id": "safe", "session": {"kind": "embedded",
-                                                  "rendezvous_port": free_port()},
-                  "security": {"kind": "none"}},
+        "zenoh": {
+            "swarm_id": "safe",
+            "session": {"kind": "embedded", "rendezvous_port": free_port()},
+            "security": {"kind": "none"},
+        },
         "blackbox": {"directory": str(tmp_path / "blackbox")},
         "start": {"trigger": trigger},
     }
@@ -106,10 +111,22 @@ def handed_back(vehicle: SitlVehicle) -> bool:
 
 @contextlib.contextmanager
 def agent_process(config: Path, *extra: str) -> Iterator[subprocess.Popen[str]]:
-    argv = [sys.executable, "-c", "from onboard.cli import main; main()", "agent",
-            "--config", str(config), *extra]
-    process = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                               env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    argv = [
+        sys.executable,
+        "-c",
+        "from onboard.cli import main; main()",
+        "agent",
+        "--config",
+        str(config),
+        *extra,
+    ]
+    process = subprocess.Popen(
+        argv,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
     try:
         yield process
     finally:
@@ -120,15 +137,20 @@ def agent_process(config: Path, *extra: str) -> Iterator[subprocess.Popen[str]]:
 
 @pytest.mark.slow
 @pytest.mark.timeout(600)
-@pytest.mark.parametrize(("profile", "trigger", "extra"), [
-    ("ardupilot_rover", "immediate", ()),
-    ("ardupilot_blimp", "flag", ("--go",)),
-])
+@pytest.mark.parametrize(
+    ("profile", "trigger", "extra"),
+    [
+        ("ardupilot_rover", "immediate", ()),
+        ("ardupilot_blimp", "flag", ("--go",)),
+    ],
+)
 def test_sigterm_hands_the_vehicle_back(profile, trigger, extra, sitl, tmp_path):
     vehicle = sitl(profile)
     velocity_mode = PROFILES[profile].velocity_mode
-    with ModeWatch(vehicle) as watch, agent_process(agent_config(tmp_path, vehicle, trigger),
-                                                    *extra) as agent:
+    with (
+        ModeWatch(vehicle) as watch,
+        agent_process(agent_config(tmp_path, vehicle, trigger), *extra) as agent,
+    ):
         assert agent.stdout is not None
         ready = agent.stdout.readline()  # blocks until AGENT-READY (or the process ends)
         assert ready.startswith("AGENT-READY"), agent.stderr.read() if agent.stderr else ""
@@ -144,8 +166,10 @@ def test_normal_stop_hands_the_vehicle_back(sitl, tmp_path):
     # A process: after a clean stop `swarm agent` leaves with os._exit(0), which would end
     # an in-process caller (this test run) too.
     vehicle = sitl("px4")
-    with ModeWatch(vehicle) as watch, agent_process(agent_config(tmp_path, vehicle),
-                                                    "--duration", "12") as agent:
+    with (
+        ModeWatch(vehicle) as watch,
+        agent_process(agent_config(tmp_path, vehicle), "--duration", "12") as agent,
+    ):
         stdout, stderr = agent.communicate(timeout=scaled(300.0))
         assert agent.returncode == 0, stderr
     assert "agent r1: " in stdout
@@ -165,8 +189,9 @@ def test_a_crash_in_the_loop_hands_the_vehicle_back(sitl, tmp_path, monkeypatch)
 
     monkeypatch.setattr(Agent, "tick", crashing_tick)
     with ModeWatch(vehicle) as watch:
-        result = CliRunner().invoke(agent_command, ["--config", str(agent_config(
-            tmp_path, vehicle)), "--duration", "120"])
+        result = CliRunner().invoke(
+            agent_command, ["--config", str(agent_config(tmp_path, vehicle)), "--duration", "120"]
+        )
     assert result.exit_code == 3, result.output
     assert "RuntimeError: injected fault in the loop" in result.output
     assert "VELOCITY" in watch.seen, watch.seen
@@ -176,10 +201,12 @@ def test_a_crash_in_the_loop_hands_the_vehicle_back(sitl, tmp_path, monkeypatch)
 def test_the_flag_trigger_needs_go_and_go_needs_the_flag_trigger(sitl, tmp_path):
     vehicle = sitl("ardupilot_rover")
     with ModeWatch(vehicle) as watch:
-        no_go = CliRunner().invoke(agent_command, ["--config", str(agent_config(
-            tmp_path, vehicle, "flag"))])
-        stray_go = CliRunner().invoke(agent_command, ["--config", str(agent_config(
-            tmp_path, vehicle, "armed")), "--go"])
+        no_go = CliRunner().invoke(
+            agent_command, ["--config", str(agent_config(tmp_path, vehicle, "flag"))]
+        )
+        stray_go = CliRunner().invoke(
+            agent_command, ["--config", str(agent_config(tmp_path, vehicle, "armed")), "--go"]
+        )
     assert no_go.exit_code == 2
     assert "--go missing" in no_go.output
     assert stray_go.exit_code == 2
@@ -194,8 +221,10 @@ def test_the_signal_trigger_waits_for_sigusr1_then_takes_control(sitl, tmp_path)
     # crew's SIGUSR1 (swarm sitl sends it once every agent is up).
     vehicle = sitl("ardupilot_rover")
     velocity_mode = PROFILES["ardupilot_rover"].velocity_mode
-    with ModeWatch(vehicle) as watch, agent_process(agent_config(tmp_path, vehicle, "signal"),
-                                                    "--duration", "300") as agent:
+    with (
+        ModeWatch(vehicle) as watch,
+        agent_process(agent_config(tmp_path, vehicle, "signal"), "--duration", "300") as agent,
+    ):
         assert agent.stdout is not None
         ready = agent.stdout.readline()
         assert ready.startswith("AGENT-READY"), agent.stderr.read() if agent.stderr else ""

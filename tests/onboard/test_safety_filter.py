@@ -25,8 +25,12 @@ ROOM = ((-2.0, -2.0), (2.0, -2.0), (2.0, 2.0), (-2.0, 2.0))
 NONE = np.zeros((1, 0, 2)), np.zeros((1, 0), dtype=bool)
 
 
-def one(f: SafetyFilter, u: tuple[float, float], at: tuple[float, float],
-        others: list[tuple[float, float]] | None = None):
+def one(
+    f: SafetyFilter,
+    u: tuple[float, float],
+    at: tuple[float, float],
+    others: list[tuple[float, float]] | None = None,
+):
     others = others or []
     offsets = np.array([others], dtype=np.float64).reshape(1, len(others), 2)
     return f.apply(np.array([u]), np.array([at]), offsets, np.ones((1, len(others)), bool))
@@ -35,8 +39,12 @@ def one(f: SafetyFilter, u: tuple[float, float], at: tuple[float, float],
 def test_far_from_walls_and_robots_the_setpoint_passes_bit_for_bit():
     f = SafetyFilter(SafetyParams(min_separation_m=0.5, fence=ROOM, fence_margin_m=0.3))
     u = np.array([[0.123456789, -0.2987654321], [0.3, 0.0]])
-    out = f.apply(u, np.array([[0.0, 0.0], [0.5, 1.0]]),
-                  np.array([[[1.5, 0.0]], [[-1.5, 0.0]]]), np.ones((2, 1), bool))
+    out = f.apply(
+        u,
+        np.array([[0.0, 0.0], [0.5, 1.0]]),
+        np.array([[[1.5, 0.0]], [[-1.5, 0.0]]]),
+        np.ones((2, 1), bool),
+    )
     assert np.array_equal(out.setpoint, u)
     assert out.flags.tolist() == [0, 0]
     assert out.nearest_neighbour_m.tolist() == [1.5, 1.5]
@@ -170,8 +178,14 @@ def test_robots_moving_together_are_left_alone_reciprocally():
     ahead = np.array([[[0.55, 0.0]]])
     valid = np.ones((1, 1), bool)
     u = np.array([[0.3, 0.0]])
-    together = f.apply(u, np.zeros((1, 2)), ahead, valid, velocities_mps=u,
-                       others_velocities_mps=np.array([[[0.3, 0.0]]]))
+    together = f.apply(
+        u,
+        np.zeros((1, 2)),
+        ahead,
+        valid,
+        velocities_mps=u,
+        others_velocities_mps=np.array([[[0.3, 0.0]]]),
+    )
     assert together.setpoint[0].tolist() == [0.3, 0.0]
     unknown = f.apply(u, np.zeros((1, 2)), ahead, valid, velocities_mps=u)
     assert unknown.setpoint[0, 0] == pytest.approx(0.5 * 2.0 * 0.05)
@@ -179,13 +193,17 @@ def test_robots_moving_together_are_left_alone_reciprocally():
 
 def test_a_lagging_vehicle_brakes_earlier_by_what_it_still_coasts():
     d, gamma, lag = 0.5, 2.0, 1.5
-    f = SafetyFilter(SafetyParams(min_separation_m=d, barrier_rate_hz=gamma,
-                                  response_time_s=lag))
+    f = SafetyFilter(SafetyParams(min_separation_m=d, barrier_rate_hz=gamma, response_time_s=lag))
     # Closing at 0.1 m/s on a neighbour that stands still, 0.8 m away: the barrier is
     # 0.8 − 0.5 − 1.5 × 0.1 = 0.15 m, so i may close at 0.1/2 + γ/2 × 0.15 (reciprocal).
-    out = f.apply(np.array([[0.3, 0.0]]), np.zeros((1, 2)), np.array([[[0.8, 0.0]]]),
-                  np.ones((1, 1), bool), velocities_mps=np.array([[0.1, 0.0]]),
-                  others_velocities_mps=np.zeros((1, 1, 2)))
+    out = f.apply(
+        np.array([[0.3, 0.0]]),
+        np.zeros((1, 2)),
+        np.array([[[0.8, 0.0]]]),
+        np.ones((1, 1), bool),
+        velocities_mps=np.array([[0.1, 0.0]]),
+        others_velocities_mps=np.zeros((1, 1, 2)),
+    )
     assert out.setpoint[0, 0] == pytest.approx(0.05 + 0.5 * gamma * (0.8 - d - lag * 0.1))
 
 
@@ -194,19 +212,29 @@ def test_a_lagging_vehicle_brakes_earlier_by_what_it_still_coasts():
 BLIMP, GROUND = (0.8, 2.5), (0.0, 0.5)
 
 
-def banded(f: SafetyFilter, u: tuple[float, float], others: list[tuple[float, float]],
-           bands: list[tuple[float, float] | None], own: tuple[float, float] | None = None):
+def banded(
+    f: SafetyFilter,
+    u: tuple[float, float],
+    others: list[tuple[float, float]],
+    bands: list[tuple[float, float] | None],
+    own: tuple[float, float] | None = None,
+):
     offsets = np.array([others], dtype=np.float64).reshape(1, len(others), 2)
-    other_bands = np.array([[b or (math.nan, math.nan) for b in bands]]).reshape(
-        1, len(others), 2)
-    return f.apply(np.array([u]), np.array([[0.0, 0.0]]), offsets,
-                   np.ones((1, len(others)), bool), others_altitude_bands_m=other_bands,
-                   altitude_bands_m=None if own is None else np.array([own]))
+    other_bands = np.array([[b or (math.nan, math.nan) for b in bands]]).reshape(1, len(others), 2)
+    return f.apply(
+        np.array([u]),
+        np.array([[0.0, 0.0]]),
+        offsets,
+        np.ones((1, len(others)), bool),
+        others_altitude_bands_m=other_bands,
+        altitude_bands_m=None if own is None else np.array([own]),
+    )
 
 
 def test_a_robot_in_a_band_apart_is_no_obstacle_however_near():
-    f = SafetyFilter(SafetyParams(min_separation_m=0.5, barrier_rate_hz=2.0,
-                                  altitude_band_m=GROUND))
+    f = SafetyFilter(
+        SafetyParams(min_separation_m=0.5, barrier_rate_hz=2.0, altitude_band_m=GROUND)
+    )
     out = banded(f, (0.3, 0.0), [(0.1, 0.0)], [BLIMP])  # a blimp 0.1 m ahead, above
     assert out.setpoint[0].tolist() == [0.3, 0.0]  # bit for bit
     assert int(out.flags[0]) == 0  # neither separation_active nor too_close
@@ -223,20 +251,19 @@ def test_robots_whose_bands_overlap_or_touch_are_kept_apart():
 
 def test_a_neighbour_of_unknown_band_is_kept_apart():
     """A pose from a sender that says no band (an older release, motion capture)."""
-    f = SafetyFilter(SafetyParams(min_separation_m=0.5, barrier_rate_hz=2.0,
-                                  altitude_band_m=BLIMP))
+    f = SafetyFilter(SafetyParams(min_separation_m=0.5, barrier_rate_hz=2.0, altitude_band_m=BLIMP))
     out = banded(f, (0.3, 0.0), [(0.6, 0.0)], [None])
     assert int(out.flags[0]) == SEPARATION_ACTIVE
     # and so is everyone, from a robot that does not know its own band
     unknown = SafetyFilter(SafetyParams(min_separation_m=0.5, barrier_rate_hz=2.0))
-    assert int(banded(unknown, (0.3, 0.0), [(0.6, 0.0)], [GROUND]).flags[0]) == (
-        SEPARATION_ACTIVE)
+    assert int(banded(unknown, (0.3, 0.0), [(0.6, 0.0)], [GROUND]).flags[0]) == (SEPARATION_ACTIVE)
 
 
 def test_only_the_neighbours_in_an_overlapping_band_shape_the_setpoint():
     """A ground robot between a blimp overhead (ignored) and a ground robot ahead (kept)."""
-    f = SafetyFilter(SafetyParams(min_separation_m=0.5, barrier_rate_hz=2.0,
-                                  altitude_band_m=GROUND))
+    f = SafetyFilter(
+        SafetyParams(min_separation_m=0.5, barrier_rate_hz=2.0, altitude_band_m=GROUND)
+    )
     both = banded(f, (0.3, 0.0), [(0.2, 0.0), (0.6, 0.0)], [BLIMP, GROUND])
     ground_only = banded(f, (0.3, 0.0), [(0.6, 0.0)], [GROUND])
     assert both.setpoint.tolist() == ground_only.setpoint.tolist()
@@ -252,8 +279,14 @@ def test_the_bands_of_n_agents_are_each_their_own():
     offsets = np.array([[[0.3, 0.0]], [[-0.3, 0.0]]])
     for bands, acted in (([GROUND, GROUND], True), ([GROUND, BLIMP], False)):
         own = np.array(bands)
-        out = f.apply(u, positions, offsets, np.ones((2, 1), bool), altitude_bands_m=own,
-                      others_altitude_bands_m=own[::-1].reshape(2, 1, 2))
+        out = f.apply(
+            u,
+            positions,
+            offsets,
+            np.ones((2, 1), bool),
+            altitude_bands_m=own,
+            others_altitude_bands_m=own[::-1].reshape(2, 1, 2),
+        )
         assert out.acted.tolist() == [acted, acted]
 
 

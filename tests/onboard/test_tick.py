@@ -9,8 +9,15 @@ from onboard.core import (
     CoreParams,
 )
 
-PARAMS = CoreParams(k1=1.3, k2=0.4, z_desired=0.5, formation_gain=0.7, formation_spacing_m=0.4,
-                    formation_axes=("q", "n"), filter=None)
+PARAMS = CoreParams(
+    k1=1.3,
+    k2=0.4,
+    z_desired=0.5,
+    formation_gain=0.7,
+    formation_spacing_m=0.4,
+    formation_axes=("q", "n"),
+    filter=None,
+)
 
 
 def swarm_offsets(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -15,8 +15,14 @@ from onboard.warmup import ONBOARD_UNITS, cache_state, registered
 
 def warmup(cache: Path, *args: str) -> subprocess.CompletedProcess[str]:
     env = dict(os.environ, NUMBA_CACHE_DIR=str(cache))
-    return subprocess.run([sys.executable, "-m", "onboard.cli", "warmup", *args], env=env,
-                          capture_output=True, text=True, timeout=600, check=False)
+    return subprocess.run(
+        [sys.executable, "-m", "onboard.cli", "warmup", *args],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
+    )
 
 
 def test_a_cold_cache_is_compiled_and_said_then_found_warm(tmp_path: Path) -> None:

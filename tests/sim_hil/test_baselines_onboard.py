@@ -18,19 +18,25 @@ from onboard.config import ConfigError
 def robot(strategy: str) -> dict[str, object]:
     return {
         "robot_id": "r1",
-        "autopilot": {"kind": "mavlink", "connection": "udpout:127.0.0.1:14550",
-                      "profile": "ardupilot_rover"},
+        "autopilot": {
+            "kind": "mavlink",
+            "connection": "udpout:127.0.0.1:14550",
+            "profile": "ardupilot_rover",
+        },
         "light_sensor": {"kind": "simulated", "field": {"kind": "convex"}},
         "zenoh": {"security": {"kind": "none"}},
         "controller": {"strategy": strategy},
     }
 
 
-@pytest.mark.parametrize(("strategy", "why"), [
-    ("oracle_gradient", "true gradient, which no robot can measure"),
-    ("cooperative_gradient", "neighbours' field measurements, which robots do not share"),
-    ("extremum_seeking", "simulation-only baseline the onboard agent does not implement"),
-])
+@pytest.mark.parametrize(
+    ("strategy", "why"),
+    [
+        ("oracle_gradient", "true gradient, which no robot can measure"),
+        ("cooperative_gradient", "neighbours' field measurements, which robots do not share"),
+        ("extremum_seeking", "simulation-only baseline the onboard agent does not implement"),
+    ],
+)
 def test_the_agent_config_refuses_a_baseline_naming_it_and_why(strategy: str, why: str) -> None:
     with pytest.raises(ConfigError) as info:
         parse_agent_config(robot(strategy))
@@ -41,7 +47,8 @@ def test_the_agent_config_refuses_a_baseline_naming_it_and_why(strategy: str, wh
 
 def test_the_agent_config_accepts_the_strategy() -> None:
     assert parse_agent_config(robot("active_perception")).controller.strategy == (
-        "active_perception")
+        "active_perception"
+    )
 
 
 def test_swarm_agent_exits_with_the_bad_config_code(tmp_path: Path) -> None:
@@ -49,7 +56,11 @@ def test_swarm_agent_exits_with_the_bad_config_code(tmp_path: Path) -> None:
     path.write_text(yaml.safe_dump(robot("cooperative_gradient")))
     result = subprocess.run(
         [sys.executable, "-m", "onboard.cli", "agent", "--config", str(path)],
-        capture_output=True, text=True, timeout=scaled(120.0), check=False)
+        capture_output=True,
+        text=True,
+        timeout=scaled(120.0),
+        check=False,
+    )
     assert result.returncode == EXIT_BAD_CONFIG, result.stderr
     assert "strategy: cooperative_gradient cannot run on a robot" in result.stderr
     assert "AGENT-READY" not in result.stdout
@@ -60,9 +71,23 @@ def test_swarm_sitl_refuses_a_baseline_before_any_process_starts(tmp_path: Path)
     and nothing is started or written."""
     scenario = Path(__file__).resolve().parents[2] / "configs/scenarios/baseline_convex.yaml"
     result = subprocess.run(
-        [sys.executable, "-m", "onboard.cli", "sitl", str(scenario), "--headless", "--out",
-         str(tmp_path / "run"), "--set", "controller.strategy=cooperative_gradient"],
-        capture_output=True, text=True, timeout=scaled(60.0), check=False)
+        [
+            sys.executable,
+            "-m",
+            "onboard.cli",
+            "sitl",
+            str(scenario),
+            "--headless",
+            "--out",
+            str(tmp_path / "run"),
+            "--set",
+            "controller.strategy=cooperative_gradient",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=scaled(60.0),
+        check=False,
+    )
     assert result.returncode == 2
     assert "controller.strategy: cooperative_gradient" in result.stderr
     assert "swarm sim" in result.stderr

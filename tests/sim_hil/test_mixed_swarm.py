@@ -28,11 +28,16 @@ BLIMP = {"kind": "blimp", "time_constant_s": 1.5, "max_speed_mps": 0.3, "max_acc
 UNICYCLE = {"kind": "unicycle", "max_speed_mps": 0.2}
 
 
-def two_robots(robots: list[dict[str, Any]] | None, *, positions=((-1.0, 0.0), (1.0, 0.0)),
-               vehicle: dict[str, Any] | None = None) -> dict[str, Any]:
+def two_robots(
+    robots: list[dict[str, Any]] | None,
+    *,
+    positions=((-1.0, 0.0), (1.0, 0.0)),
+    vehicle: dict[str, Any] | None = None,
+) -> dict[str, Any]:
     """Two robots in a 6 m room, kept 0.4 m (+0.1 m) apart."""
     document: dict[str, Any] = {
-        "name": "crossing", "field": {"kind": "convex"},
+        "name": "crossing",
+        "field": {"kind": "convex"},
         "swarm": {"positions_m": [list(p) for p in positions], "initial_heading": [1.0, 0.0]},
         "vehicle": vehicle or {"kind": "integrator"},
         "arena": {"polygon": [[-3, -3], [3, -3], [3, 3], [-3, 3]]},
@@ -49,9 +54,12 @@ def two_robots(robots: list[dict[str, Any]] | None, *, positions=((-1.0, 0.0), (
 
 
 def test_each_robot_steps_with_its_own_vehicle_model() -> None:
-    scenario = parse_scenario(two_robots(
-        [{"vehicle": BLIMP}, {}, {"vehicle": UNICYCLE}],
-        positions=((0.0, 0.0), (1.0, 0.0), (2.0, 0.0))))
+    scenario = parse_scenario(
+        two_robots(
+            [{"vehicle": BLIMP}, {}, {"vehicle": UNICYCLE}],
+            positions=((0.0, 0.0), (1.0, 0.0), (2.0, 0.0)),
+        )
+    )
     start = np.array(scenario.swarm.positions_m)
     vehicles = make_vehicles(scenario, start)
     assert isinstance(vehicles, MixedVehicles)
@@ -123,8 +131,13 @@ def test_an_explicit_band_decides_over_the_kind() -> None:
 
 def test_the_metrics_count_only_pairs_whose_bands_overlap() -> None:
     bands = np.array([[0.8, 2.5], [0.0, 0.5], [0.0, 0.5]])
-    metrics = MetricsAccumulator(parse_scenario(two_robots(None)).criteria, np.zeros(2), 0.0,
-                                 min_separation_m=0.4, altitude_bands_m=bands)
+    metrics = MetricsAccumulator(
+        parse_scenario(two_robots(None)).criteria,
+        np.zeros(2),
+        0.0,
+        min_separation_m=0.4,
+        altitude_bands_m=bands,
+    )
     # robot 0 (a blimp) right over robot 1; robots 1 and 2 (ground) 0.3 m apart
     metrics.add(0.0, np.array([[0.0, 0.0], [0.0, 0.01], [0.3, 0.01]]), np.zeros(3), np.zeros(3))
     assert metrics.separation_violations == 1
@@ -146,8 +159,11 @@ def test_the_mixed_room_succeeds_with_no_violation_and_its_bands_in_use() -> Non
     positions = result.trajectory.positions_m
     blimps = [i for i, k in enumerate(kinds) if k == "blimp"]
     ground = [i for i, k in enumerate(kinds) if k == "unicycle"]
-    across = min(float(np.hypot(*(positions[:, b] - positions[:, g]).T).min())
-                 for b in blimps for g in ground)
+    across = min(
+        float(np.hypot(*(positions[:, b] - positions[:, g]).T).min())
+        for b in blimps
+        for g in ground
+    )
     assert across < 0.4
 
 
@@ -163,10 +179,12 @@ def test_a_robots_list_of_the_wrong_length_is_a_clear_error(entries: int) -> Non
 
 
 def test_a_bad_robot_entry_names_its_key() -> None:
-    for entry, key in (({"altitude_band_m": [2.0, 1.0]}, "robots.1.altitude_band_m"),
-                       ({"autopilot_profile": "ardupilot_sub"}, "robots.1.autopilot_profile"),
-                       ({"vehicle": {"kind": "boat"}}, "robots.1.vehicle"),
-                       ({"wheels": 4}, "robots.1.wheels")):
+    for entry, key in (
+        ({"altitude_band_m": [2.0, 1.0]}, "robots.1.altitude_band_m"),
+        ({"autopilot_profile": "ardupilot_sub"}, "robots.1.autopilot_profile"),
+        ({"vehicle": {"kind": "boat"}}, "robots.1.vehicle"),
+        ({"wheels": 4}, "robots.1.wheels"),
+    ):
         with pytest.raises(ConfigError) as caught:
             parse_scenario(two_robots([{}, entry]))
         assert any(p.startswith(key) for p in caught.value.problems), caught.value.problems
@@ -174,8 +192,10 @@ def test_a_bad_robot_entry_names_its_key() -> None:
 
 def test_bands_default_to_the_scenario_then_the_kind() -> None:
     scenario = parse_scenario(two_robots([{"vehicle": BLIMP}, {}]))
-    assert scenario.altitude_bands_m() == [DEFAULT_ALTITUDE_BANDS_M["blimp"],
-                                           DEFAULT_ALTITUDE_BANDS_M["ground_robot"]]
+    assert scenario.altitude_bands_m() == [
+        DEFAULT_ALTITUDE_BANDS_M["blimp"],
+        DEFAULT_ALTITUDE_BANDS_M["ground_robot"],
+    ]
     document = two_robots([{"vehicle": BLIMP}, {"altitude_band_m": [0.0, 0.3]}])
     document["safety"]["altitude_band_m"] = [1.0, 2.0]
     assert parse_scenario(document).altitude_bands_m() == [(1.0, 2.0), (0.0, 0.3)]
@@ -202,11 +222,13 @@ def test_process_mode_gives_each_robot_its_vehicle_profile_and_band() -> None:
 
 def test_a_swarm_of_one_kind_plans_as_before() -> None:
     document = load_yaml_mapping("configs/scenarios/blimp_room.yaml")
-    plain = plan_swarm(parse_scenario(document), swarm_id="lab", zenoh_port=7447,
-                       blackbox_dir="/tmp/bb")
+    plain = plan_swarm(
+        parse_scenario(document), swarm_id="lab", zenoh_port=7447, blackbox_dir="/tmp/bb"
+    )
     listed = copy.deepcopy(document) | {"robots": [{}] * 4}
-    same = plan_swarm(parse_scenario(listed), swarm_id="lab", zenoh_port=7447,
-                      blackbox_dir="/tmp/bb")
+    same = plan_swarm(
+        parse_scenario(listed), swarm_id="lab", zenoh_port=7447, blackbox_dir="/tmp/bb"
+    )
     assert plain.fleet == same.fleet
     assert plain.agent_documents == same.agent_documents
     assert {d["autopilot"]["profile"] for d in plain.agent_documents} == {"ardupilot_copter"}
@@ -214,8 +236,9 @@ def test_a_swarm_of_one_kind_plans_as_before() -> None:
 
 def test_an_agent_config_without_a_band_gets_its_vehicle_kinds() -> None:
     scenario = load_scenario(MIXED_ROOM)
-    document = plan_swarm(scenario, swarm_id="lab", zenoh_port=7447,
-                          blackbox_dir="/tmp/bb").agent_documents[1]
+    document = plan_swarm(
+        scenario, swarm_id="lab", zenoh_port=7447, blackbox_dir="/tmp/bb"
+    ).agent_documents[1]
     del document["safety"]["altitude_band_m"]
     document["autopilot"] = document["autopilot"] | {"connection": "udpout:127.0.0.1:14550"}
     for kind, band in DEFAULT_ALTITUDE_BANDS_M.items():

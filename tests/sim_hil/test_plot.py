@@ -20,30 +20,42 @@ def mission(steps: int = 50, count: int = 4) -> tuple[np.ndarray, np.ndarray, np
 
 
 def labels(fig) -> list[str]:
-    return [text.get_text() for ax in fig.axes if ax.get_legend() is not None
-            for text in ax.get_legend().get_texts()]
+    return [
+        text.get_text()
+        for ax in fig.axes
+        if ax.get_legend() is not None
+        for text in ax.get_legend().get_texts()
+    ]
 
 
 def test_the_map_names_every_robot_and_marks_its_start_and_end() -> None:
     t, positions, n_hat = mission()
     ids = ["r1", "r2", "r3", "r4"]
     fig = trajectory_figure(
-        positions, n_hat=n_hat, source_m=np.array([1.0, 0.9]),
+        positions,
+        n_hat=n_hat,
+        source_m=np.array([1.0, 0.9]),
         field_z=lambda p: np.hypot(*(p - np.array([1.0, 0.9])).T) ** 2,
         title="blimp_room: 4 blimps, 0.3 m/s, 4 m x 4 m room, lamp through 1/I, noisy light, "
-              "dropouts, and a description long enough to need wrapping",
-        fence=ROOM, closest_approach=(positions[0, 0], positions[0, 1]), robot_ids=ids,
-        times_s=t, min_separation_m=0.4)
+        "dropouts, and a description long enough to need wrapping",
+        fence=ROOM,
+        closest_approach=(positions[0, 0], positions[0, 1]),
+        robot_ids=ids,
+        times_s=t,
+        min_separation_m=0.4,
+    )
     try:
         shown = labels(fig)
         for name in [*ids, "start", "end", "fence", "source"]:
             assert name in shown, shown
         assert any(s.startswith("closest approach") for s in shown)
         the_map = fig.axes[0]
-        starts = [ln for ln in the_map.get_lines() if ln.get_marker() == "o"
-                  and len(ln.get_xdata()) == 1]
-        ends = [ln for ln in the_map.get_lines() if ln.get_marker() == "s"
-                and len(ln.get_xdata()) == 1]
+        starts = [
+            ln for ln in the_map.get_lines() if ln.get_marker() == "o" and len(ln.get_xdata()) == 1
+        ]
+        ends = [
+            ln for ln in the_map.get_lines() if ln.get_marker() == "s" and len(ln.get_xdata()) == 1
+        ]
         assert len(starts) == len(ends) == 4  # one each per robot
         assert starts[2].get_xdata()[0] == positions[0, 2, 0]
         assert ends[2].get_xdata()[0] == positions[-1, 2, 0]
@@ -64,8 +76,13 @@ def test_the_map_names_every_robot_and_marks_its_start_and_end() -> None:
 
 def test_without_times_only_the_map_and_a_level_curve_is_named() -> None:
     _, positions, _ = mission()
-    fig = trajectory_figure(positions, n_hat=None, source_m=None,
-                            field_z=lambda p: p[:, 0] ** 2 + p[:, 1] ** 2, z_desired=2.0)
+    fig = trajectory_figure(
+        positions,
+        n_hat=None,
+        source_m=None,
+        field_z=lambda p: p[:, 0] ** 2 + p[:, 1] ** 2,
+        z_desired=2.0,
+    )
     try:
         assert [ax.get_ylabel() for ax in fig.axes] == ["y (east) [m]", "field z"]
         assert "level curve z = 2" in labels(fig)
@@ -75,7 +92,8 @@ def test_without_times_only_the_map_and_a_level_curve_is_named() -> None:
 
 
 def test_closest_pair_distance_per_state() -> None:
-    positions = np.array([[[0.0, 0.0], [3.0, 0.0], [0.0, 1.0]], [[0.0, 0.0], [0.5, 0.0],
-                                                                [9.0, 9.0]]])
+    positions = np.array(
+        [[[0.0, 0.0], [3.0, 0.0], [0.0, 1.0]], [[0.0, 0.0], [0.5, 0.0], [9.0, 9.0]]]
+    )
     assert closest_pair_distance(positions).tolist() == [1.0, 0.5]
     assert np.isnan(closest_pair_distance(positions[:, :1])).all()

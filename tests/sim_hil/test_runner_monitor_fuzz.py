@@ -19,9 +19,18 @@ from hypothesis import strategies as st
 from sim_hil.sitl.runner import LiveSwarm
 
 ROBOTS = ["r1", "r2"]
-VALID = {"schema_version": 1, "robot_id": "r1", "seq": 3, "timestamp_s": 1.0,
-         "wall_time_s": 2.0, "frame_id": "swarm", "north_m": 1.0, "east_m": -2.0,
-         "vn_mps": 0.1, "ve_mps": 0.0}
+VALID = {
+    "schema_version": 1,
+    "robot_id": "r1",
+    "seq": 3,
+    "timestamp_s": 1.0,
+    "wall_time_s": 2.0,
+    "frame_id": "swarm",
+    "north_m": 1.0,
+    "east_m": -2.0,
+    "vn_mps": 0.1,
+    "ve_mps": 0.0,
+}
 FUZZ = settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
@@ -49,9 +58,14 @@ def test_arbitrary_keys_and_bytes_never_raise(key: str, payload: bytes) -> None:
 
 
 @FUZZ
-@given(field=st.sampled_from(sorted(VALID)),
-       value=st.none() | st.booleans() | st.integers() | st.text(max_size=5)
-       | st.floats(allow_nan=True, allow_infinity=True))
+@given(
+    field=st.sampled_from(sorted(VALID)),
+    value=st.none()
+    | st.booleans()
+    | st.integers()
+    | st.text(max_size=5)
+    | st.floats(allow_nan=True, allow_infinity=True),
+)
 def test_a_valid_pose_with_one_field_mutated_is_folded_or_skipped(field: str, value: Any) -> None:
     document = {**VALID, field: value}
     payload = json.dumps(document).encode()  # NaN and Infinity spelt the JSON-ish way too
@@ -75,7 +89,15 @@ class Broken:
         raise RuntimeError("a payload that cannot be read")
 
 
-@given(st.sampled_from([Sample(Broken(), b"{}"), Sample("swarm/sitl/r1/pose", Broken()),
-                        object(), Sample(None, None)]))
+@given(
+    st.sampled_from(
+        [
+            Sample(Broken(), b"{}"),
+            Sample("swarm/sitl/r1/pose", Broken()),
+            object(),
+            Sample(None, None),
+        ]
+    )
+)
 def test_a_sample_that_misbehaves_is_skipped(sample: object) -> None:
     folded(sample)

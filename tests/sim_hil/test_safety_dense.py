@@ -20,6 +20,7 @@ def test_dense_starts_keep_apart_and_inside_only_with_the_filter(name: str) -> N
         assert on.separation_violations == 0, (seed, on)
         assert on.fence_violations == 0, (seed, on)
         assert on.min_separation_m is not None
-        off = run_lockstep(load_scenario(path, [f"seed={seed}", "safety.filter=false"]),
-                           record_every=50).metrics
+        off = run_lockstep(
+            load_scenario(path, [f"seed={seed}", "safety.filter=false"]), record_every=50
+        ).metrics
         assert off.separation_violations > 0, (seed, off)

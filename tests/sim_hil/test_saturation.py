@@ -16,16 +16,20 @@ CLUSTER = "swarm.positions_m=[[-1.2, -0.3], [-1.0, -0.6], [-0.8, -0.4], [-1.1, -
 
 def test_saturated_clamp_loses_the_source_where_tanh_finds_it() -> None:
     tanh = run_lockstep(load_scenario(ARENA, [CLUSTER])).metrics
-    clamp = run_lockstep(load_scenario(ARENA, [CLUSTER, "controller.speed_limit.profile=clamp"]
-                                       )).metrics
+    clamp = run_lockstep(
+        load_scenario(ARENA, [CLUSTER, "controller.speed_limit.profile=clamp"])
+    ).metrics
     assert tanh.success
     assert not clamp.success
     # It drives straight on into the arena's edge, where the safety filter holds it ...
     assert clamp.final_center_distance > 1.5
     assert clamp.fence_violations == 0
     # ... and without the filter it leaves the 3 m x 2 m arena.
-    unfenced = run_lockstep(load_scenario(ARENA, [CLUSTER, "controller.speed_limit.profile=clamp",
-                                                  "safety.filter=false"])).metrics
+    unfenced = run_lockstep(
+        load_scenario(
+            ARENA, [CLUSTER, "controller.speed_limit.profile=clamp", "safety.filter=false"]
+        )
+    ).metrics
     assert unfenced.final_center_distance > 3.0
     assert unfenced.fence_violations > 0
 

@@ -15,14 +15,28 @@ from sim_hil.lockstep import run_lockstep
 from sim_hil.scenario import load_scenario
 
 SCENARIOS = sorted(Path("configs/scenarios").glob("*.yaml"))
-PAPER = {"Sim1 (left)", "Sim1 (right)", "Sim2 (left)", "Sim2 (right)", "Sim3 (left)",
-         "Sim3 (right)", "SimLCT7agents (left)", "SimLCT7agents (right)",
-         "SimLCTrandom (left)", "SimLCTrandom (right)"}
+PAPER = {
+    "Sim1 (left)",
+    "Sim1 (right)",
+    "Sim2 (left)",
+    "Sim2 (right)",
+    "Sim3 (left)",
+    "Sim3 (right)",
+    "SimLCT7agents (left)",
+    "SimLCT7agents (right)",
+    "SimLCTrandom (left)",
+    "SimLCTrandom (right)",
+}
 
 
 def swarm(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "onboard.cli", *args], capture_output=True,
-                          text=True, timeout=scaled(120.0), check=False)
+    return subprocess.run(
+        [sys.executable, "-m", "onboard.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=scaled(120.0),
+        check=False,
+    )
 
 
 def test_every_paper_figure_has_a_scenario() -> None:
@@ -59,12 +73,25 @@ def test_same_seed_gives_identical_trajectory_bytes(tmp_path: Path) -> None:
 
 
 def test_sim_command_writes_outputs_and_exit_codes(tmp_path: Path) -> None:
-    ok = swarm("sim", "configs/scenarios/sim1_left.yaml", "--out", str(tmp_path / "ok"),
-               "--record-every", "10")
+    ok = swarm(
+        "sim",
+        "configs/scenarios/sim1_left.yaml",
+        "--out",
+        str(tmp_path / "ok"),
+        "--record-every",
+        "10",
+    )
     assert ok.returncode == 0, ok.stderr
     metrics = json.loads((tmp_path / "ok" / "metrics.json").read_text())
-    for key in ("success", "time_to_goal_s", "final_center_distance", "min_center_distance",
-                "level_curve_mae", "max_speed", "steps"):
+    for key in (
+        "success",
+        "time_to_goal_s",
+        "final_center_distance",
+        "min_center_distance",
+        "level_curve_mae",
+        "max_speed",
+        "steps",
+    ):
         assert key in metrics
     assert metrics["success"] is True
     header, *rows = (tmp_path / "ok" / "trajectory.csv").read_text().splitlines()
@@ -72,8 +99,14 @@ def test_sim_command_writes_outputs_and_exit_codes(tmp_path: Path) -> None:
     assert len(rows) == 4 * (100 + 1)  # 1000 steps thinned by 10, plus the final state
     assert (tmp_path / "ok" / "plot.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # Criteria that cannot hold in 0.5 s: exit 1, outputs still written.
-    fail = swarm("sim", "configs/scenarios/sim1_left.yaml", "--out", str(tmp_path / "fail"),
-                 "--set", "run.duration_s=0.5")
+    fail = swarm(
+        "sim",
+        "configs/scenarios/sim1_left.yaml",
+        "--out",
+        str(tmp_path / "fail"),
+        "--set",
+        "run.duration_s=0.5",
+    )
     assert fail.returncode == 1
     assert json.loads((tmp_path / "fail" / "metrics.json").read_text())["success"] is False
 
@@ -90,8 +123,9 @@ def test_sim_command_writes_outputs_and_exit_codes(tmp_path: Path) -> None:
     ],
 )
 def test_bad_scenario_exits_2_naming_the_key(tmp_path: Path, override: str, key: str) -> None:
-    result = swarm("sim", "configs/scenarios/sim1_left.yaml", "--out", str(tmp_path), "--set",
-                   override)
+    result = swarm(
+        "sim", "configs/scenarios/sim1_left.yaml", "--out", str(tmp_path), "--set", override
+    )
     assert result.returncode == 2
     assert key in result.stderr, result.stderr
     assert "Traceback" not in result.stderr
@@ -111,23 +145,31 @@ def test_unreadable_and_non_mapping_files(tmp_path: Path) -> None:
 
 def test_the_terminal_and_metrics_json_count_the_same_steps(tmp_path: Path) -> None:
     # 0.5 s at dt 0.01: 50 steps taken, 51 states sampled (the initial one has no step).
-    result = swarm("sim", "configs/scenarios/sim1_left.yaml", "--out", str(tmp_path),
-                   "--set", "run.duration_s=0.5")
+    result = swarm(
+        "sim",
+        "configs/scenarios/sim1_left.yaml",
+        "--out",
+        str(tmp_path),
+        "--set",
+        "run.duration_s=0.5",
+    )
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert ", 50 steps -> " in result.stdout, result.stdout
     assert (metrics["steps"], metrics["samples"]) == (50, 51)
 
 
-def test_an_interrupted_sim_says_so_and_exits_130(tmp_path: Path,
-                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+def test_an_interrupted_sim_says_so_and_exits_130(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     # Ctrl-C arrives while the simulator runs: Python raises KeyboardInterrupt there.
     def interrupted(*_args: object, **_kwargs: object) -> None:
         raise KeyboardInterrupt
 
     monkeypatch.setattr("sim_hil.lockstep.run_lockstep", interrupted)
     monkeypatch.setattr("onboard.warmup.warm_up", lambda **_kwargs: [])
-    result = CliRunner().invoke(sim_command, ["configs/scenarios/sim1_left.yaml",
-                                              "--out", str(tmp_path)])
+    result = CliRunner().invoke(
+        sim_command, ["configs/scenarios/sim1_left.yaml", "--out", str(tmp_path)]
+    )
     assert result.exit_code == 130, result.output
     assert "sim1_left: interrupted" in result.stderr, result.stderr
     assert "FAILED" not in result.output

@@ -43,7 +43,8 @@ def test_attach_file_joins_the_secured_swarm_and_sees_its_poses(tmp_path: Path) 
 
     def config(document: dict[str, object]) -> ZenohConfig:
         return ZenohConfig.model_validate(
-            {"swarm_id": "sitl", "session": theirs, "security": document})
+            {"swarm_id": "sitl", "session": theirs, "security": document}
+        )
 
     write_attach_config(tmp_path, config(security.gcs), ids, scenario)
     attached = resolve_attach(tmp_path)
@@ -52,24 +53,27 @@ def test_attach_file_joins_the_secured_swarm_and_sees_its_poses(tmp_path: Path) 
     assert attached.fence_text is not None
     assert scenario.arena is not None
     assert parse_fence(attached.fence_text).vertices == tuple(
-        tuple(v) for v in scenario.arena.polygon)
+        tuple(v) for v in scenario.arena.polygon
+    )
     assert attached.out_dir.parent == tmp_path
     gcs_config = load_zenoh_config(attached.zenoh_config_path, None)
     assert gcs_config.secured  # mutual TLS with the run's CA, not an open network
 
     received: list[bytes] = []
-    with open_session(config(security.robots[ids[0]])) as robot, open_session(
-        gcs_config
-    ) as station:
+    with (
+        open_session(config(security.robots[ids[0]])) as robot,
+        open_session(gcs_config) as station,
+    ):
         subscriber = station.declare_subscriber(
-            all_poses_key("sitl"), lambda sample: received.append(bytes(sample.payload)))
+            all_poses_key("sitl"), lambda sample: received.append(bytes(sample.payload))
+        )
         try:
+
             def delivered() -> bool:
                 robot.put(pose_key("sitl", ids[0]), b"pose")
                 return bool(received)
 
-            wait_for(delivered, 30.0, "the attached station to receive a robot's pose",
-                     poll_s=0.1)
+            wait_for(delivered, 30.0, "the attached station to receive a robot's pose", poll_s=0.1)
         finally:
             subscriber.undeclare()
     assert received[0] == b"pose"
@@ -80,6 +84,7 @@ def test_attach_refuses_a_directory_that_is_no_running_mission(tmp_path: Path) -
     assert result.exit_code == 2
     assert "no attach file" in result.output
     both = CliRunner().invoke(
-        gcs_command, ["--attach", str(tmp_path), "--zenoh-config", str(tmp_path / "z.yaml")])
+        gcs_command, ["--attach", str(tmp_path), "--zenoh-config", str(tmp_path / "z.yaml")]
+    )
     assert both.exit_code == 2
     assert "exclude each other" in both.output

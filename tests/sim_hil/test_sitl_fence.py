@@ -48,9 +48,25 @@ def _message(message: Any) -> Any:
 
 
 def _item(seq: int, latitude_deg: float, longitude_deg: float, count: int = 4) -> Any:
-    return _message(mavlink2.MAVLink_mission_item_int_message(
-        1, 1, seq, 0, MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, 0, 1, float(count), 0, 0, 0,
-        round(latitude_deg * 1e7), round(longitude_deg * 1e7), 0.0, MAV_MISSION_TYPE_FENCE))
+    return _message(
+        mavlink2.MAVLink_mission_item_int_message(
+            1,
+            1,
+            seq,
+            0,
+            MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
+            0,
+            1,
+            float(count),
+            0,
+            0,
+            0,
+            round(latitude_deg * 1e7),
+            round(longitude_deg * 1e7),
+            0.0,
+            MAV_MISSION_TYPE_FENCE,
+        )
+    )
 
 
 def _count(count: int) -> Any:
@@ -69,16 +85,19 @@ def test_upload_is_stored_and_served_back() -> None:
     store = FenceStore()
     _upload(store, SQUARE_DEG)
     assert store.inclusion_polygons() == [SQUARE_DEG]
-    (count,) = store.handle(_message(mavlink2.MAVLink_mission_request_list_message(
-        1, 1, MAV_MISSION_TYPE_FENCE)), 0.0)
+    (count,) = store.handle(
+        _message(mavlink2.MAVLink_mission_request_list_message(1, 1, MAV_MISSION_TYPE_FENCE)), 0.0
+    )
     assert (count.get_type(), count.count, count.mission_type) == ("MISSION_COUNT", 4, 1)
-    (item,) = store.handle(_message(mavlink2.MAVLink_mission_request_int_message(
-        1, 1, 2, MAV_MISSION_TYPE_FENCE)), 0.0)
+    (item,) = store.handle(
+        _message(mavlink2.MAVLink_mission_request_int_message(1, 1, 2, MAV_MISSION_TYPE_FENCE)), 0.0
+    )
     assert (item.seq, item.command, item.param1) == (2, 5001, 4.0)
     assert (item.x, item.y) == (-349000000, 1491000000)
     assert (item.target_system, item.target_component) == GCS
-    (as_float,) = store.handle(_message(mavlink2.MAVLink_mission_request_message(
-        1, 1, 1, MAV_MISSION_TYPE_FENCE)), 0.0)
+    (as_float,) = store.handle(
+        _message(mavlink2.MAVLink_mission_request_message(1, 1, 1, MAV_MISSION_TYPE_FENCE)), 0.0
+    )
     assert as_float.get_type() == "MISSION_ITEM"
     assert (as_float.x, as_float.y) == pytest.approx((-35.0, 149.1))
 
@@ -86,8 +105,9 @@ def test_upload_is_stored_and_served_back() -> None:
 def test_clear_all_empties_the_fence() -> None:
     store = FenceStore()
     _upload(store, SQUARE_DEG)
-    (ack,) = store.handle(_message(mavlink2.MAVLink_mission_clear_all_message(
-        1, 1, MAV_MISSION_TYPE_FENCE)), 0.0)
+    (ack,) = store.handle(
+        _message(mavlink2.MAVLink_mission_clear_all_message(1, 1, MAV_MISSION_TYPE_FENCE)), 0.0
+    )
     assert ack.type == MAV_MISSION_ACCEPTED
     assert store.items == ()
 
@@ -100,8 +120,9 @@ def test_out_of_sequence_item_is_refused_and_the_upload_goes_on() -> None:
     (request,) = store.handle(_item(0, *SQUARE_DEG[0]), 0.2)
     assert request.seq == 1
     # No download and no clear while receiving.
-    (denied,) = store.handle(_message(mavlink2.MAVLink_mission_request_list_message(
-        1, 1, MAV_MISSION_TYPE_FENCE)), 0.3)
+    (denied,) = store.handle(
+        _message(mavlink2.MAVLink_mission_request_list_message(1, 1, MAV_MISSION_TYPE_FENCE)), 0.3
+    )
     assert denied.type == MAV_MISSION_DENIED
 
 
@@ -109,9 +130,25 @@ def test_item_in_a_local_frame_ends_the_upload_and_keeps_the_old_fence() -> None
     store = FenceStore()
     _upload(store, SQUARE_DEG)
     store.handle(_count(4), 1.0)
-    local = _message(mavlink2.MAVLink_mission_item_int_message(
-        1, 1, 0, 1, MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, 0, 1, 4.0, 0, 0, 0, 10, 20, 0.0,
-        MAV_MISSION_TYPE_FENCE))
+    local = _message(
+        mavlink2.MAVLink_mission_item_int_message(
+            1,
+            1,
+            0,
+            1,
+            MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
+            0,
+            1,
+            4.0,
+            0,
+            0,
+            0,
+            10,
+            20,
+            0.0,
+            MAV_MISSION_TYPE_FENCE,
+        )
+    )
     (ack,) = store.handle(local, 1.1)
     assert ack.type == mavlink2.MAV_MISSION_UNSUPPORTED_FRAME
     assert not store.receiving
@@ -198,11 +235,16 @@ def test_breach_switches_mode_reports_and_stops_the_setpoints(
     started.start()
     fleet.append(started)
     vehicle = started.vehicles[0]
-    config = MavlinkConfig.model_validate({
-        "connection": f"udpout:127.0.0.1:{vehicle.port}", "profile": profile, "arm": True,
-        "max_speed_mps": 0.5, "setpoint_rate_hz": 20.0,
-        "timeouts": {"heartbeat_wait_s": scaled(5.0), "command_ack_s": scaled(0.5)},
-    })
+    config = MavlinkConfig.model_validate(
+        {
+            "connection": f"udpout:127.0.0.1:{vehicle.port}",
+            "profile": profile,
+            "arm": True,
+            "max_speed_mps": 0.5,
+            "setpoint_rate_hz": 20.0,
+            "timeouts": {"heartbeat_wait_s": scaled(5.0), "command_ack_s": scaled(0.5)},
+        }
+    )
     ground = GroundStation(vehicle.port)
     try:
         with MavlinkDriver(config) as driver:
@@ -214,8 +256,12 @@ def test_breach_switches_mode_reports_and_stops_the_setpoints(
                 heartbeat = driver.telemetry.heartbeat
                 return heartbeat is not None and heartbeat.mode_name == fence_mode
 
-            wait_for(fence_took_over, 15.0, f"the fence to switch to {fence_mode}",
-                     last_seen=lambda: vehicle.position_ned_m)
+            wait_for(
+                fence_took_over,
+                15.0,
+                f"the fence to switch to {fence_mode}",
+                last_seen=lambda: vehicle.position_ned_m,
+            )
             north_m = vehicle.position_ned_m[0]
             assert 1.0 <= north_m < 1.2  # at the edge, not somewhere beyond it
 
@@ -225,14 +271,24 @@ def test_breach_switches_mode_reports_and_stops_the_setpoints(
 
             status = wait_for(breach_status, 5.0, "FENCE_STATUS with a breach")
             assert (status.breach_count, status.breach_type) == (1, mavlink2.FENCE_BREACH_BOUNDARY)
-            wait_for(lambda: any(t.text == BREACH_TEXT for t in driver.status_texts()), 5.0,
-                     "the breach STATUSTEXT")
+            wait_for(
+                lambda: any(t.text == BREACH_TEXT for t in driver.status_texts()),
+                5.0,
+                "the breach STATUSTEXT",
+            )
 
             def unhealthy_fence() -> bool:
                 sys_status = driver.telemetry.system_status
-                return sys_status is not None and (
-                    sys_status.sensors_present & sys_status.sensors_enabled
-                    & ~sys_status.sensors_health & MAV_SYS_STATUS_GEOFENCE) > 0
+                return (
+                    sys_status is not None
+                    and (
+                        sys_status.sensors_present
+                        & sys_status.sensors_enabled
+                        & ~sys_status.sensors_health
+                        & MAV_SYS_STATUS_GEOFENCE
+                    )
+                    > 0
+                )
 
             wait_for(unhealthy_fence, 5.0, "SYS_STATUS geofence present, enabled, unhealthy")
 

@@ -59,8 +59,9 @@ class Client:
                 return
             yield from (m for m in self.mav.parse_buffer(data) or () if m.get_type() != "BAD_DATA")
 
-    def recv(self, kind: str, timeout_s: float = 3.0,
-             where: Callable[[Any], bool] | None = None) -> Any:
+    def recv(
+        self, kind: str, timeout_s: float = 3.0, where: Callable[[Any], bool] | None = None
+    ) -> Any:
         timeout_s = scaled(timeout_s)
         for message in self.messages(timeout_s):
             if message.get_type() == kind and (where is None or where(message)):
@@ -78,10 +79,14 @@ class Client:
     def stream_rate(self, message_id: int, rate_hz: float) -> None:
         assert self.command(511, message_id, 1e6 / rate_hz).result == M.MAV_RESULT_ACCEPTED
 
-    def velocity(self, north: float, east: float, mask: int = VELOCITY_3D_TYPE_MASK,
-                 yaw: float = 0.0) -> None:
-        self.send(M.MAVLink_set_position_target_local_ned_message(
-            0, 1, 1, 1, mask, 0, 0, 0, north, east, 0, 0, 0, 0, yaw, 0))
+    def velocity(
+        self, north: float, east: float, mask: int = VELOCITY_3D_TYPE_MASK, yaw: float = 0.0
+    ) -> None:
+        self.send(
+            M.MAVLink_set_position_target_local_ned_message(
+                0, 1, 1, 1, mask, 0, 0, 0, north, east, 0, 0, 0, 0, yaw, 0
+            )
+        )
 
 
 @pytest.fixture
@@ -89,8 +94,9 @@ def fresh() -> Iterator[Callable[..., tuple[Any, Client]]]:
     started: list[tuple[SitlFleet, Client]] = []
 
     def start(profile: str, **overrides: Any) -> tuple[Any, Client]:
-        fleet = SitlFleet(SitlFleetConfig(
-            vehicles=(SitlVehicleConfig(profile=profile, **overrides),)))
+        fleet = SitlFleet(
+            SitlFleetConfig(vehicles=(SitlVehicleConfig(profile=profile, **overrides),))
+        )
         fleet.start()
         client = Client(fleet.vehicles[0].port)
         started.append((fleet, client))
@@ -147,8 +153,7 @@ def test_aerial_vehicle_reports_takeoff_in_air_landing_and_its_height(
     assert not vehicle.armed
 
 
-@pytest.mark.parametrize(("profile", "param7"), [("ardupilot_copter", 2.5),
-                                              ("px4", 584.0 + 2.5)])
+@pytest.mark.parametrize(("profile", "param7"), [("ardupilot_copter", 2.5), ("px4", 584.0 + 2.5)])
 def test_takeoff_command_sets_the_altitude_climbed_to(
     profile: str, param7: float, fresh: Any
 ) -> None:
@@ -157,9 +162,14 @@ def test_takeoff_command_sets_the_altitude_climbed_to(
     assert gcs.command(22, 0, 0, 0, 0, 0, 0, param7).result == M.MAV_RESULT_FAILED  # disarmed
     assert gcs.command(400, 1).result == M.MAV_RESULT_ACCEPTED
     assert gcs.command(22, 0, 0, 0, math.nan, math.nan, math.nan, param7).result == (
-        M.MAV_RESULT_ACCEPTED)
-    wait_for(lambda: vehicle.landed_state == M.MAV_LANDED_STATE_IN_AIR, 10.0, "in the air",
-             last_seen=lambda: vehicle.position_ned_m)
+        M.MAV_RESULT_ACCEPTED
+    )
+    wait_for(
+        lambda: vehicle.landed_state == M.MAV_LANDED_STATE_IN_AIR,
+        10.0,
+        "in the air",
+        last_seen=lambda: vehicle.position_ned_m,
+    )
     assert gcs.recv("GLOBAL_POSITION_INT", 3.0, lambda m: m.relative_alt == 2500)
     assert vehicle.position_ned_m[2] == -2.5
 
@@ -220,12 +230,17 @@ def test_copter_without_yaw_turns_along_the_velocity_only_when_fast(fresh: Any) 
         def check() -> bool:
             gcs.velocity(0.0, speed_mps)
             return vehicle.velocity_ned_mps[1] == pytest.approx(speed_mps)
+
         return check
 
     wait_for(flying_east(0.3), 10.0, "0.3 m/s east")
     assert vehicle.yaw_rad == 0.0  # below 5 % of WPNAV_SPEED (0.5 m/s): heading held
-    wait_for(lambda: flying_east(1.0)() and vehicle.yaw_rad == pytest.approx(math.pi / 2), 10.0,
-             "the heading along 1 m/s east", last_seen=lambda: vehicle.yaw_rad)
+    wait_for(
+        lambda: flying_east(1.0)() and vehicle.yaw_rad == pytest.approx(math.pi / 2),
+        10.0,
+        "the heading along 1 m/s east",
+        last_seen=lambda: vehicle.yaw_rad,
+    )
     assert gcs.recv("ATTITUDE", 3.0, lambda m: m.yaw == pytest.approx(math.pi / 2))
 
 
@@ -233,10 +248,14 @@ def test_copter_without_yaw_turns_along_the_velocity_only_when_fast(fresh: Any) 
 def test_tcp_server_serves_several_clients_beside_udp(fresh: Any) -> None:
     vehicle, udp = fresh("ardupilot_copter", tcp_port=0)
     assert vehicle.tcp_port is not None
-    assert vehicle.urls == {"url": f"udpout:127.0.0.1:{vehicle.port}",
-                            "tcp_url": f"tcp:127.0.0.1:{vehicle.tcp_port}"}
-    first, second = Client(vehicle.tcp_port, tcp=True), Client(vehicle.tcp_port, tcp=True,
-                                                               system_id=250)
+    assert vehicle.urls == {
+        "url": f"udpout:127.0.0.1:{vehicle.port}",
+        "tcp_url": f"tcp:127.0.0.1:{vehicle.tcp_port}",
+    }
+    first, second = (
+        Client(vehicle.tcp_port, tcp=True),
+        Client(vehicle.tcp_port, tcp=True, system_id=250),
+    )
     try:
         for client in (first, second, udp):
             beat = client.recv("HEARTBEAT", 5.0)  # 1 Hz
@@ -249,8 +268,12 @@ def test_tcp_server_serves_several_clients_beside_udp(fresh: Any) -> None:
         assert len({m.param_id for m in params}) == len(vehicle.params)  # a byte stream, whole
         assert len(vehicle.peers) == 3
         first.close()
-        wait_for(lambda: len(vehicle.peers) == 2, 10.0, "the closed client dropped",
-                 last_seen=lambda: vehicle.peers)
+        wait_for(
+            lambda: len(vehicle.peers) == 2,
+            10.0,
+            "the closed client dropped",
+            last_seen=lambda: vehicle.peers,
+        )
         assert second.recv("HEARTBEAT", 5.0)
     finally:
         first.close()

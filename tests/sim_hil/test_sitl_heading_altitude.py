@@ -69,9 +69,7 @@ def target(
     return PositionTarget(mask, frame, vx, vy, yaw, yaw_rate)
 
 
-def run(
-    model: HeadingModel, rules: AutopilotRules, start_s: float, seconds: float
-) -> float:
+def run(model: HeadingModel, rules: AutopilotRules, start_s: float, seconds: float) -> float:
     """Step the heading with the rules' target for ``seconds``; returns the end time."""
     steps = round(seconds / DT_S)
     now_s = start_s
@@ -93,8 +91,12 @@ def run(
         # ... and backwards when vx < 0 (speed_dir): facing north, driving south.
         (target(-0.3, 0.4, WITH_YAW, yaw=0.0), 0.0, (-0.5, 0.0), 0.0),
         # Body frame: the heading is relative to the rover's (facing east, forward is east).
-        (target(1.0, 0.0, VELOCITY_2D_TYPE_MASK, MAV_FRAME_BODY_NED), math.pi / 2, (0.0, 1.0),
-         math.pi / 2),
+        (
+            target(1.0, 0.0, VELOCITY_2D_TYPE_MASK, MAV_FRAME_BODY_NED),
+            math.pi / 2,
+            (0.0, 1.0),
+            math.pi / 2,
+        ),
     ],
 )
 def test_rover_turns_a_velocity_target_into_speed_and_heading(

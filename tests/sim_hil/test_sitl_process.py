@@ -151,8 +151,9 @@ def test_process_serves_several_vehicles_and_stops_cleanly_on_sigterm() -> None:
 def test_process_ready_lines_give_pasteable_udp_and_tcp_urls() -> None:
     """``--tcp-port 0 --bind 127.0.0.1``: each READY line ends with the URLs a client pastes
     (MAVProxy --master, pymavlink), the old prefix unchanged; both answer with MAVLink 2."""
-    process, _ = start("--profile", "ardupilot_copter", "--count", "2", "--tcp-port", "0",
-                       "--bind", "127.0.0.1")
+    process, _ = start(
+        "--profile", "ardupilot_copter", "--count", "2", "--tcp-port", "0", "--bind", "127.0.0.1"
+    )
     try:
         lines = wait_ready_lines(process, 2)
         for line in lines:
@@ -163,12 +164,16 @@ def test_process_ready_lines_give_pasteable_udp_and_tcp_urls() -> None:
             assert urls.group(3) == urls.group(5)  # tcp_url= is the TCP port
             assert heartbeats(int(urls.group(2)), 10.0, until_count=1)
             mav = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
-            with socket.create_connection((urls.group(4), int(urls.group(5))),
-                                          timeout=scaled(10.0)) as tcp:
+            with socket.create_connection(
+                (urls.group(4), int(urls.group(5))), timeout=scaled(10.0)
+            ) as tcp:
                 found: list[Any] = []
                 while not found:
-                    found = [m for m in mav.parse_buffer(tcp.recv(65535)) or ()
-                             if m.get_type() == "HEARTBEAT"]
+                    found = [
+                        m
+                        for m in mav.parse_buffer(tcp.recv(65535)) or ()
+                        if m.get_type() == "HEARTBEAT"
+                    ]
                 assert found[0].get_srcSystem() == int(ready.group(1))
         assert stop(process) == 0
     finally:

@@ -220,9 +220,12 @@ def test_mavproxy_signing_key_is_required_by_a_signing_vehicle(
                 assert int(received.group(1)) == len(vehicle.params)
                 assert vehicle.rejected_signature_count == 0
             else:
-                wait_for(lambda: vehicle.rejected_signature_count >= 5, 90.0,
-                         "five frames with a wrong signature rejected",
-                         last_seen=lambda: (vehicle.rejected_signature_count, output.lines))
+                wait_for(
+                    lambda: vehicle.rejected_signature_count >= 5,
+                    90.0,
+                    "five frames with a wrong signature rejected",
+                    last_seen=lambda: (vehicle.rejected_signature_count, output.lines),
+                )
                 assert vehicle.codec.counters.accepted == 0
                 assert not any("parameters" in line for line in output.lines)
         finally:
@@ -292,9 +295,12 @@ def test_mavsdk_standard_offboard_start_then_velocity_ned_body_and_yaw(
             system = sdk.first_autopilot(scaled(60.0))
             assert system is not None, "MAVSDK did not discover the vehicle"
             action, offboard, telemetry = Action(system), Offboard(system), Telemetry(system)
-            for set_rate in (telemetry.set_rate_position_velocity_ned,
-                             telemetry.set_rate_attitude_euler, telemetry.set_rate_position,
-                             telemetry.set_rate_landed_state):
+            for set_rate in (
+                telemetry.set_rate_position_velocity_ned,
+                telemetry.set_rate_attitude_euler,
+                telemetry.set_rate_position,
+                telemetry.set_rate_landed_state,
+            ):
                 set_rate(20.0)
             assert not telemetry.in_air()
             action.arm()
@@ -313,16 +319,23 @@ def test_mavsdk_standard_offboard_start_then_velocity_ned_body_and_yaw(
                 near = (v.north_m_s, v.east_m_s) == pytest.approx(expected, abs=0.02)
                 return v if near and abs(v.down_m_s) < 0.02 else None
 
-            wait_for(lambda: reported_velocity(velocity), 30.0,
-                     f"MAVSDK to report the commanded velocity {velocity}",
-                     last_seen=lambda: telemetry.position_velocity_ned().velocity)
+            wait_for(
+                lambda: reported_velocity(velocity),
+                30.0,
+                f"MAVSDK to report the commanded velocity {velocity}",
+                last_seen=lambda: telemetry.position_velocity_ned().velocity,
+            )
 
             def displacement() -> tuple[float, float]:
                 end = telemetry.position_velocity_ned().position
                 return (end.north_m - start.north_m, end.east_m - start.east_m)
 
-            moved = wait_for(lambda: (d := displacement())[0] >= 0.5 and d, 60.0,
-                             "MAVSDK's position to move 0.5 m north", last_seen=displacement)
+            moved = wait_for(
+                lambda: (d := displacement())[0] >= 0.5 and d,
+                60.0,
+                "MAVSDK's position to move 0.5 m north",
+                last_seen=displacement,
+            )
             assert moved[1] / moved[0] == pytest.approx(velocity[1] / velocity[0], abs=0.08)
             end = telemetry.position_velocity_ned().position
             assert end.north_m > 2.0  # positions are in the shared frame, from the start pose
@@ -331,48 +344,78 @@ def test_mavsdk_standard_offboard_start_then_velocity_ned_body_and_yaw(
             def heading_is(expected_deg: float) -> bool:
                 attitude = telemetry.attitude_euler().yaw_deg
                 heading = telemetry.heading().heading_deg
-                return (angle_error_deg(attitude, expected_deg) < 1.0
-                        and angle_error_deg(heading, expected_deg) < 1.0)
+                return (
+                    angle_error_deg(attitude, expected_deg) < 1.0
+                    and angle_error_deg(heading, expected_deg) < 1.0
+                )
 
             def headings() -> tuple[float, float]:
                 return telemetry.attitude_euler().yaw_deg, telemetry.heading().heading_deg
 
-            wait_for(lambda: heading_is(yaw_deg), 30.0, f"heading {yaw_deg:.1f} deg",
-                     last_seen=headings)
+            wait_for(
+                lambda: heading_is(yaw_deg), 30.0, f"heading {yaw_deg:.1f} deg", last_seen=headings
+            )
             # Flying, truthfully: in the air at the hold altitude (1 m), a rover on the ground.
-            wait_for(lambda: telemetry.in_air() == aerial, 30.0, f"in_air() == {aerial}",
-                     last_seen=telemetry.landed_state)
-            wait_for(lambda: telemetry.position().relative_altitude_m
-                     == pytest.approx(1.0 if aerial else 0.0, abs=0.01), 30.0,
-                     "the hold altitude in relative_alt",
-                     last_seen=lambda: telemetry.position().relative_altitude_m)
+            wait_for(
+                lambda: telemetry.in_air() == aerial,
+                30.0,
+                f"in_air() == {aerial}",
+                last_seen=telemetry.landed_state,
+            )
+            wait_for(
+                lambda: (
+                    telemetry.position().relative_altitude_m
+                    == pytest.approx(1.0 if aerial else 0.0, abs=0.01)
+                ),
+                30.0,
+                "the hold altitude in relative_alt",
+                last_seen=lambda: telemetry.position().relative_altitude_m,
+            )
 
             # A yaw alone: the vehicle stops and turns to face east.
             offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 90.0))
             wait_for(lambda: heading_is(90.0), 30.0, "heading 90 deg", last_seen=headings)
-            wait_for(lambda: reported_velocity((0.0, 0.0)), 30.0, "the vehicle at rest",
-                     last_seen=lambda: telemetry.position_velocity_ned().velocity)
+            wait_for(
+                lambda: reported_velocity((0.0, 0.0)),
+                30.0,
+                "the vehicle at rest",
+                last_seen=lambda: telemetry.position_velocity_ned().velocity,
+            )
 
             # Body frame: forward, facing east, is east.
             offboard.set_velocity_body(VelocityBodyYawspeed(0.4, 0.0, 0.0, 0.0))
-            wait_for(lambda: reported_velocity((0.0, 0.4)), 30.0,
-                     "forward at 0.4 m/s while facing east to be east",
-                     last_seen=lambda: telemetry.position_velocity_ned().velocity)
+            wait_for(
+                lambda: reported_velocity((0.0, 0.4)),
+                30.0,
+                "forward at 0.4 m/s while facing east to be east",
+                last_seen=lambda: telemetry.position_velocity_ned().velocity,
+            )
             assert heading_is(90.0)  # a yaw rate of 0 holds the heading
 
             # A yaw rate turns the vehicle: counter-clockwise at 30 deg/s, on the spot.
             offboard.set_velocity_body(VelocityBodyYawspeed(0.0, 0.0, 0.0, -30.0))
-            wait_for(lambda: angle_error_deg(telemetry.heading().heading_deg, 90.0) > 20.0
-                     and angle_error_deg(telemetry.heading().heading_deg, 50.0) < 20.0,
-                     30.0, "the heading to turn from 90 towards 50 deg", last_seen=headings)
+            wait_for(
+                lambda: (
+                    angle_error_deg(telemetry.heading().heading_deg, 90.0) > 20.0
+                    and angle_error_deg(telemetry.heading().heading_deg, 50.0) < 20.0
+                ),
+                30.0,
+                "the heading to turn from 90 towards 50 deg",
+                last_seen=headings,
+            )
             assert telemetry.attitude_angular_velocity_body().yaw_rad_s == pytest.approx(
-                math.radians(-30.0), abs=0.01)
+                math.radians(-30.0), abs=0.01
+            )
 
             offboard.stop()
             action.disarm()
             assert not vehicle.armed
-            wait_for(lambda: not telemetry.in_air(), 30.0, "on the ground once disarmed",
-                     last_seen=telemetry.landed_state)
+            wait_for(
+                lambda: not telemetry.in_air(),
+                30.0,
+                "on the ground once disarmed",
+                last_seen=telemetry.landed_state,
+            )
         finally:
             sdk.destroy()
 
@@ -403,6 +446,7 @@ def test_mavsdk_discovers_and_arms_a_blimp_but_cannot_fly_it_offboard() -> None:
             action, offboard, telemetry = Action(system), Offboard(system), Telemetry(system)
             action.arm()
             assert vehicle.armed
+
             # MAVSDK reports NaN until its first LOCAL_POSITION_NED.
             def first_position() -> Any:
                 position = telemetry.position_velocity_ned().position
@@ -442,10 +486,18 @@ def test_mavproxy_fence_list_shows_the_fence_our_driver_uploaded(
         # Interactive (commands on stdin), unlike start_mavproxy: `--cmd` runs before the
         # vehicle is detected, and MAVProxy drops that early fence listing.
         process = subprocess.Popen(
-            [mavproxy_executable(), f"--master=udpout:127.0.0.1:{vehicle.port}",
-             f"--state-basedir={tmp_path}", "--nowait"],
-            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.PIPE, text=True,
-            cwd=tmp_path, env={**os.environ, "PYTHONUNBUFFERED": "1"},
+            [
+                mavproxy_executable(),
+                f"--master=udpout:127.0.0.1:{vehicle.port}",
+                f"--state-basedir={tmp_path}",
+                "--nowait",
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.PIPE,
+            text=True,
+            cwd=tmp_path,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
         )
         try:
             output = LineReader(process)

@@ -36,10 +36,15 @@ def follow(overrides: list[str], *, stop_at_goal: bool = True, duration_s: float
     live.positions[:] = 0.0  # the convex field's source
     live.alive = set(ids)
     return runner._follow(
-        scenario=scenario, live=live, field_model=make_field(scenario.field),
-        duration_s=duration_s, stop_at_goal=stop_at_goal,
-        supervisor=NoFailures(), stop_event=threading.Event(),  # type: ignore[arg-type]
-        on_progress=None, result=SitlResult(None, "", None),  # type: ignore[arg-type]
+        scenario=scenario,
+        live=live,
+        field_model=make_field(scenario.field),
+        duration_s=duration_s,
+        stop_at_goal=stop_at_goal,
+        supervisor=NoFailures(),
+        stop_event=threading.Event(),  # type: ignore[arg-type]
+        on_progress=None,
+        result=SitlResult(None, "", None),  # type: ignore[arg-type]
     )
 
 
@@ -80,9 +85,16 @@ def test_an_interrupted_sitl_run_says_so_and_exits_128_plus_the_signal(
 ) -> None:
     # The run as run_sitl ends it on Ctrl-C: the signal handler's stop, then the metrics
     # of the part that ran, whose criteria (4 s into a 25 s approach) did not hold.
-    failed = MissionMetrics(success=False, time_to_goal_s=None, final_center_distance=3.0,
-                            min_center_distance=2.0, level_curve_mae=None, max_speed=0.2,
-                            steps=40, duration_s=4.0)
+    failed = MissionMetrics(
+        success=False,
+        time_to_goal_s=None,
+        final_center_distance=3.0,
+        min_center_distance=2.0,
+        level_curve_mae=None,
+        max_speed=0.2,
+        steps=40,
+        duration_s=4.0,
+    )
 
     def run_sitl(scenario: object, out: Path, **_kwargs: object) -> SitlResult:
         handler = signal.getsignal(sig)

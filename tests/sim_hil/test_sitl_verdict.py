@@ -24,9 +24,17 @@ ROBOTS = ["r1", "r2"]
 
 
 def pose(robot_id: str, seq: int) -> PoseMessage:
-    return PoseMessage(robot_id=robot_id, seq=seq, timestamp_s=seq * 0.1,
-                       wall_time_s=1.8e9 + seq * 0.1, frame_id="swarm",
-                       north_m=float(seq) * 0.01, east_m=0.0, vn_mps=0.1, ve_mps=0.0)
+    return PoseMessage(
+        robot_id=robot_id,
+        seq=seq,
+        timestamp_s=seq * 0.1,
+        wall_time_s=1.8e9 + seq * 0.1,
+        frame_id="swarm",
+        north_m=float(seq) * 0.01,
+        east_m=0.0,
+        vn_mps=0.1,
+        ve_mps=0.0,
+    )
 
 
 def record(gcs_dir: Path, count: int) -> None:
@@ -56,9 +64,16 @@ class FullDisk(io.FileIO):
 
 
 def metrics() -> MissionMetrics:
-    return MissionMetrics(success=True, time_to_goal_s=3.0, final_center_distance=0.1,
-                          min_center_distance=0.1, level_curve_mae=None, max_speed=0.2,
-                          steps=30, duration_s=3.0)
+    return MissionMetrics(
+        success=True,
+        time_to_goal_s=3.0,
+        final_center_distance=0.1,
+        min_center_distance=0.1,
+        level_curve_mae=None,
+        max_speed=0.2,
+        steps=30,
+        duration_s=3.0,
+    )
 
 
 def test_a_complete_recording_keeps_the_criteria_verdict(tmp_path: Path) -> None:
@@ -110,9 +125,16 @@ def test_a_station_that_left_no_summary_or_was_killed_is_not_trusted(tmp_path: P
 
 
 def test_criteria_that_failed_stay_failed_with_a_complete_recording() -> None:
-    failed = MissionMetrics(success=False, time_to_goal_s=None, final_center_distance=3.0,
-                            min_center_distance=2.0, level_curve_mae=None, max_speed=0.2,
-                            steps=30, duration_s=3.0)
+    failed = MissionMetrics(
+        success=False,
+        time_to_goal_s=None,
+        final_center_distance=3.0,
+        min_center_distance=2.0,
+        level_curve_mae=None,
+        max_speed=0.2,
+        steps=30,
+        duration_s=3.0,
+    )
     assert failed.with_recording([]).verdict == "criteria_failed"
     assert failed.to_json()["verdict"] == "criteria_failed"  # swarm sim: no recording
     assert failed.to_json()["recording_complete"] is None
@@ -128,8 +150,9 @@ def test_an_impostors_poses_for_a_robot_id_are_left_out_of_the_verdict(tmp_path:
                 message = dataclasses.replace(pose(robot_id, seq), session_id="real")
                 recording.record(message, message.encode(), round((1.8e9 + seq * 0.1) * 1e9))
             if seq >= 10:
-                fake = dataclasses.replace(pose("r1", 1000 + seq), session_id="impostor",
-                                           north_m=1e5, east_m=1e5)
+                fake = dataclasses.replace(
+                    pose("r1", 1000 + seq), session_id="impostor", north_m=1e5, east_m=1e5
+                )
                 recording.record(fake, fake.encode(), round((1.8e9 + seq * 0.1 + 0.05) * 1e9))
     swarm = sample_recording(sorted(tmp_path.glob("*.mcap")), ROBOTS, period_s=0.1)
     assert swarm.positions_m[:, 0, 0].max() < 1.0  # never the impostor's 100 km

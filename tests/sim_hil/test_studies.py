@@ -23,7 +23,8 @@ def test_there_are_studies() -> None:
 
 @pytest.mark.parametrize("path", STUDIES, ids=lambda p: p.stem)
 def test_a_study_is_a_valid_sweep_named_after_its_file_with_its_command(
-        path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     monkeypatch.chdir(ROOT)  # scenario paths are relative to the repository, as documented
     plan = plan_sweep(path.relative_to(ROOT))  # validates every run against the scenario
     assert plan.title == path.stem
@@ -33,7 +34,8 @@ def test_a_study_is_a_valid_sweep_named_after_its_file_with_its_command(
 
 @pytest.mark.parametrize("path", STUDIES, ids=lambda p: p.stem)
 def test_every_start_a_study_draws_can_be_placed(
-        path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     monkeypatch.chdir(ROOT)
     plan = plan_sweep(path.relative_to(ROOT))
     starts: dict[tuple[str, ...], list[str]] = {}

@@ -81,24 +81,39 @@ SCENARIO: dict[str, Any] = {
     "name": "three_blimps_gcs_killed",
     "description": "3 blimps head for a lamp while the ground station is killed",
     "seed": 11,
-    "field": {"kind": "light", "source_m": list(LAMP_M), "power": 200.0, "height_m": 1.0,
-              "ambient": 20.0},
-    "swarm": {"positions_m": [[-1.5, -0.7], [-1.3, -1.2], [-1.0, -1.6]],
-              "initial_heading": [1.0, 0.0]},
+    "field": {
+        "kind": "light",
+        "source_m": list(LAMP_M),
+        "power": 200.0,
+        "height_m": 1.0,
+        "ambient": 20.0,
+    },
+    "swarm": {
+        "positions_m": [[-1.5, -0.7], [-1.3, -1.2], [-1.0, -1.6]],
+        "initial_heading": [1.0, 0.0],
+    },
     "graph": {"kind": "complete"},
-    "vehicle": {"kind": "blimp", "time_constant_s": 1.5, "max_speed_mps": 0.3,
-                "max_accel_mps2": 0.2},
+    "vehicle": {
+        "kind": "blimp",
+        "time_constant_s": 1.5,
+        "max_speed_mps": 0.3,
+        "max_accel_mps2": 0.2,
+    },
     "controller": {
         "mission": {"kind": "source_seeking", "k1": 12.0},
         "perception": {"epsilon": 0.01},
         "measurement": {"kind": "inverse_intensity", "saturation": 60000.0},
-        "filter": {"kind": "kalman", "process_accel_std": 0.002, "relative_noise": 0.05,
-                   "noise_floor": 0.0001, "max_prediction_s": 1.0},
+        "filter": {
+            "kind": "kalman",
+            "process_accel_std": 0.002,
+            "relative_noise": 0.05,
+            "noise_floor": 0.0001,
+            "max_prediction_s": 1.0,
+        },
         "speed_limit": {"max_speed_mps": 0.3, "profile": "tanh"},
         "formation": {"gain": 0.3, "spacing_m": 0.6, "axes": ["q", "n"]},
     },
-    "sensing": {"light_noise_relative": 0.05, "dropout_probability": 0.2,
-                "position_noise_m": 0.02},
+    "sensing": {"light_noise_relative": 0.05, "dropout_probability": 0.2, "position_noise_m": 0.02},
     "run": {"dt_s": PERIOD_S, "duration_s": 60.0},
     "criteria": {"kind": "source_seeking", "goal_radius_m": 0.4},
     "process": {"control_rate_hz": CONTROL_HZ, "autopilot_profile": "ardupilot_copter"},
@@ -166,10 +181,12 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> Flight:
     out = tmp_path_factory.mktemp("swarm_processes")
     scenario: Scenario = parse_scenario(SCENARIO)
     rendezvous = free_tcp_port()
-    plan = plan_swarm(scenario, swarm_id=SWARM_ID, zenoh_port=rendezvous,
-                      blackbox_dir=str(out / "blackbox"))
+    plan = plan_swarm(
+        scenario, swarm_id=SWARM_ID, zenoh_port=rendezvous, blackbox_dir=str(out / "blackbox")
+    )
     zenoh_config = ZenohConfig.model_validate(
-        {"swarm_id": SWARM_ID, "session": {"kind": "embedded", "rendezvous_port": rendezvous}})
+        {"swarm_id": SWARM_ID, "session": {"kind": "embedded", "rendezvous_port": rendezvous}}
+    )
     zenoh_path = write_yaml(out / "zenoh.yaml", {"zenoh": zenoh_config.model_dump(mode="json")})
     live = LiveSwarm(plan.robot_ids)
     processes: list[psutil.Process] = []
@@ -179,17 +196,30 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> Flight:
             ports = _start_vehicles(plan, out, supervisor, READY_TIMEOUT_S)
             assert ports is not None
             vehicles = supervisor.children[0]
-            gcs = supervisor.start("gcs", swarm_argv(
-                "gcs", "--zenoh-config", str(zenoh_path), "--out", str(out / "gcs"),
-                "--no-tui", "--no-rerun"))
+            gcs = supervisor.start(
+                "gcs",
+                swarm_argv(
+                    "gcs",
+                    "--zenoh-config",
+                    str(zenoh_path),
+                    "--out",
+                    str(out / "gcs"),
+                    "--no-tui",
+                    "--no-rerun",
+                ),
+            )
             _wait_for_file(out / "gcs", "*.mcap", gcs, READY_TIMEOUT_S)
             agents = []
             for document, port in zip(plan.agent_documents, ports, strict=True):
                 config = agent_config_for(document, port)
-                path = write_yaml(out / "configs" / f"{config.robot_id}.yaml",
-                                  config.model_dump(mode="json"))
-                agents.append(supervisor.start(f"agent-{config.robot_id}",
-                                               swarm_argv("agent", "--config", str(path))))
+                path = write_yaml(
+                    out / "configs" / f"{config.robot_id}.yaml", config.model_dump(mode="json")
+                )
+                agents.append(
+                    supervisor.start(
+                        f"agent-{config.robot_id}", swarm_argv("agent", "--config", str(path))
+                    )
+                )
             for child in agents:
                 child.wait_for(r"AGENT-READY", READY_TIMEOUT_S)
             give_go(agents, live, READY_TIMEOUT_S)
@@ -220,8 +250,17 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> Flight:
             for subscriber in subscribers:
                 subscriber.undeclare()
             supervisor.stop_all()
-    return Flight(out, plan.robot_ids, moving_wall_s, kill_wall_s, stop_wall_s, agents_exit_s,
-                  exit_codes, processes, gcs_exit_code)
+    return Flight(
+        out,
+        plan.robot_ids,
+        moving_wall_s,
+        kill_wall_s,
+        stop_wall_s,
+        agents_exit_s,
+        exit_codes,
+        processes,
+        gcs_exit_code,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -270,8 +309,9 @@ def periods_run(window: list[dict[str, Any]]) -> int:
 
 def fully_informed(tick: dict[str, Any], others: list[str]) -> bool:
     """The tick commanded a velocity from both other robots' poses."""
-    return tick["sent"] == "velocity" and sorted(
-        n["robot_id"] for n in tick["neighbours"]) == others
+    return (
+        tick["sent"] == "velocity" and sorted(n["robot_id"] for n in tick["neighbours"]) == others
+    )
 
 
 @dataclass
@@ -288,9 +328,11 @@ class LoopTiming:
         span_s = float(times[-1] - times[0])
         gaps = np.diff(times)
         overruns = window[-1]["deadline_overruns"] - window[0]["deadline_overruns"]
-        return cls(rate_hz=(len(times) - 1) / span_s,
-                   late_per_s=int(np.count_nonzero(gaps >= 2 * PERIOD_S)) / span_s,
-                   overruns_per_s=overruns / span_s)
+        return cls(
+            rate_hz=(len(times) - 1) / span_s,
+            late_per_s=int(np.count_nonzero(gaps >= 2 * PERIOD_S)) / span_s,
+            overruns_per_s=overruns / span_s,
+        )
 
 
 def test_every_process_stopped_cleanly_and_nothing_is_left(flight: Flight) -> None:
@@ -308,12 +350,14 @@ def test_every_process_stopped_cleanly_and_nothing_is_left(flight: Flight) -> No
     def left() -> list[int]:
         return [p.pid for p in flight.processes if alive(p)]
 
-    wait_for(lambda: not left(), 20.0, "every process started to have exited",
-             last_seen=left, poll_s=0.1)
+    wait_for(
+        lambda: not left(), 20.0, "every process started to have exited", last_seen=left, poll_s=0.1
+    )
 
 
 def test_agents_exchange_poses_and_move_towards_the_lamp(
-        flight: Flight, black_boxes: dict[str, BlackBox]) -> None:
+    flight: Flight, black_boxes: dict[str, BlackBox]
+) -> None:
     centre_start, centre_end = [], []
     for robot_id, box in black_boxes.items():
         flying = before_kill(flight, box) + after_kill(flight, box)
@@ -333,18 +377,23 @@ def test_agents_exchange_poses_and_move_towards_the_lamp(
     # The swarm meanders while its body frame turns (lockstep does too), but it gains on the
     # lamp: measured 1.5 m and 2.3 m closer in 19 s.
     lamp = np.array(LAMP_M)
-    closer_m = (np.linalg.norm(np.mean(centre_start, axis=0) - lamp)
-                - np.linalg.norm(np.mean(centre_end, axis=0) - lamp))
+    closer_m = np.linalg.norm(np.mean(centre_start, axis=0) - lamp) - np.linalg.norm(
+        np.mean(centre_end, axis=0) - lamp
+    )
     assert closer_m > 0.5, closer_m
 
 
 def test_ground_station_recorded_every_robot_until_it_was_killed(
-        flight: Flight, gcs_log: RecoveredLog) -> None:
+    flight: Flight, gcs_log: RecoveredLog
+) -> None:
     assert isinstance(gcs_log.problem, TruncatedLogError)  # no summary: it was killed
     for robot_id in flight.robot_ids:
         for topic in ("pose", "telemetry"):
-            times = [m.log_time_s for m in gcs_log.messages
-                     if m.robot_id == robot_id and m.topic == topic]
+            times = [
+                m.log_time_s
+                for m in gcs_log.messages
+                if m.robot_id == robot_id and m.topic == topic
+            ]
             assert len(times) >= BEFORE_KILL_S * 5, (robot_id, topic)
             assert max(times) < flight.kill_wall_s
             # Bounded loss: the recording reaches to near the SIGKILL. The writer closes
@@ -354,24 +403,33 @@ def test_ground_station_recorded_every_robot_until_it_was_killed(
             # fills every ~8 s, and 3 s were lost in the run measured.
             assert flight.kill_wall_s - max(times) < 2.0, (robot_id, topic)
     poses = [m.json() for m in gcs_log.messages if m.topic == "pose" and m.robot_id == "r1"]
-    assert math.hypot(poses[-1]["north_m"] - poses[0]["north_m"],
-                      poses[-1]["east_m"] - poses[0]["east_m"]) > 1.0
+    assert (
+        math.hypot(
+            poses[-1]["north_m"] - poses[0]["north_m"], poses[-1]["east_m"] - poses[0]["east_m"]
+        )
+        > 1.0
+    )
 
 
 def test_every_black_box_reexecutes_with_zero_deviation(
-        flight: Flight, black_boxes: dict[str, BlackBox]) -> None:
+    flight: Flight, black_boxes: dict[str, BlackBox]
+) -> None:
     for robot_id, box in black_boxes.items():
         assert box.log.complete, box.log.problem  # the agent closed it on its way out
         result = reexecute(robot_id, box.config, box.tick_docs())
         # All of the run, the flight and more (counting the periods late ticks skipped).
         assert result.ticks == len(box.ticks)
         assert periods_run(box.tick_docs()) > (BEFORE_KILL_S + AFTER_KILL_S) * CONTROL_HZ
-        assert result.exact, (robot_id, result.max_setpoint_deviation_mps,
-                              result.first_deviation_t_s)
+        assert result.exact, (
+            robot_id,
+            result.max_setpoint_deviation_mps,
+            result.first_deviation_t_s,
+        )
 
 
 def test_killing_the_ground_station_does_not_disturb_the_control_loops(
-        flight: Flight, black_boxes: dict[str, BlackBox]) -> None:
+    flight: Flight, black_boxes: dict[str, BlackBox]
+) -> None:
     for robot_id, box in black_boxes.items():
         before, after = before_kill(flight, box), after_kill(flight, box)
         # The loop ran on to the end (late ticks skip periods, counted).
@@ -402,42 +460,55 @@ def test_killing_the_ground_station_does_not_disturb_the_control_loops(
         assert now.late_per_s <= was.late_per_s + 1.0, (robot_id, was, now)
         assert now.overruns_per_s <= was.overruns_per_s + 1.0, (robot_id, was, now)
         # And what it sent after the kill is still exactly what its logged inputs give.
-        kill_index = next(i for i, m in enumerate(box.ticks)
-                          if m.log_time_s >= flight.kill_wall_s)
-        through_kill = reexecute(robot_id, box.config, box.tick_docs()[:kill_index + len(after)])
+        kill_index = next(i for i, m in enumerate(box.ticks) if m.log_time_s >= flight.kill_wall_s)
+        through_kill = reexecute(robot_id, box.config, box.tick_docs()[: kill_index + len(after)])
         assert through_kill.exact, (robot_id, through_kill)
 
 
 def test_replay_summarises_the_killed_recording_and_the_black_boxes(flight: Flight) -> None:
-    files = [*sorted((flight.out / "gcs").glob("*.mcap")),
-             *sorted((flight.out / "blackbox").glob("*.mcap"))]
-    result = subprocess.run(swarm_argv("replay", *map(str, files), "--summary"),
-                            capture_output=True, text=True, timeout=scaled(120.0), check=False)
+    files = [
+        *sorted((flight.out / "gcs").glob("*.mcap")),
+        *sorted((flight.out / "blackbox").glob("*.mcap")),
+    ]
+    result = subprocess.run(
+        swarm_argv("replay", *map(str, files), "--summary"),
+        capture_output=True,
+        text=True,
+        timeout=scaled(120.0),
+        check=False,
+    )
     assert result.returncode == 1, result.stderr  # 1: a damaged file, the rest still used
     summary = result.stdout + result.stderr
     assert all(robot_id in summary for robot_id in flight.robot_ids), summary
 
 
-def test_flight_figures_for_the_record(flight: Flight, black_boxes: dict[str, BlackBox],
-                                       gcs_log: RecoveredLog) -> None:
+def test_flight_figures_for_the_record(
+    flight: Flight, black_boxes: dict[str, BlackBox], gcs_log: RecoveredLog
+) -> None:
     """Writes the measured figures next to the logs (for the issue notes)."""
-    figures: dict[str, Any] = {"before_kill_s": flight.kill_wall_s - flight.moving_wall_s,
-                               "after_kill_s": flight.stop_wall_s - flight.kill_wall_s,
-                               "agents_exit_after_sigterm_s": flight.agents_exit_s}
+    figures: dict[str, Any] = {
+        "before_kill_s": flight.kill_wall_s - flight.moving_wall_s,
+        "after_kill_s": flight.stop_wall_s - flight.kill_wall_s,
+        "agents_exit_after_sigterm_s": flight.agents_exit_s,
+    }
     for robot_id, box in black_boxes.items():
         row: dict[str, Any] = {"ticks": len(box.ticks)}
-        for name, window in (("before", before_kill(flight, box)),
-                             ("after", after_kill(flight, box))):
+        for name, window in (
+            ("before", before_kill(flight, box)),
+            ("after", after_kill(flight, box)),
+        ):
             times = np.array([t["t_s"] for t in window])
             row[f"rate_{name}_kill_hz"] = round((len(times) - 1) / (times[-1] - times[0]), 3)
             row[f"max_gap_{name}_kill_s"] = round(float(np.diff(times).max()), 4)
-            row[f"overruns_{name}_kill"] = window[-1]["deadline_overruns"] - window[0][
-                "deadline_overruns"]
+            row[f"overruns_{name}_kill"] = (
+                window[-1]["deadline_overruns"] - window[0]["deadline_overruns"]
+            )
         figures[robot_id] = row
     recorded_before_kill = [m.log_time_s for m in gcs_log.messages]
-    figures["gcs"] = {"messages_recovered": len(gcs_log.messages),
-                      "last_message_before_kill_s": round(
-                          flight.kill_wall_s - max(recorded_before_kill), 3)}
+    figures["gcs"] = {
+        "messages_recovered": len(gcs_log.messages),
+        "last_message_before_kill_s": round(flight.kill_wall_s - max(recorded_before_kill), 3),
+    }
     (flight.out / "figures.json").write_text(json.dumps(figures, indent=2))
     print(json.dumps(figures, indent=2), file=sys.stderr)
     assert len(gcs_log.messages) > 0

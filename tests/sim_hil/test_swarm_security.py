@@ -52,14 +52,25 @@ ATTACK_S = 8.0
 
 
 def pose(robot_id: str, north_m: float, east_m: float, seq: int) -> bytes:
-    return json.dumps({"schema_version": 1, "robot_id": robot_id, "seq": seq,
-                       "timestamp_s": time.monotonic(), "wall_time_s": time.time(),
-                       "frame_id": "swarm", "north_m": north_m, "east_m": east_m,
-                       "vn_mps": 0.0, "ve_mps": 0.0}).encode()
+    return json.dumps(
+        {
+            "schema_version": 1,
+            "robot_id": robot_id,
+            "seq": seq,
+            "timestamp_s": time.monotonic(),
+            "wall_time_s": time.time(),
+            "frame_id": "swarm",
+            "north_m": north_m,
+            "east_m": east_m,
+            "vn_mps": 0.0,
+            "ve_mps": 0.0,
+        }
+    ).encode()
 
 
-def raw_session(endpoint: str, tls: dict[str, Any] | None,
-                listen: tuple[str, ...] = ()) -> zenoh.Session:
+def raw_session(
+    endpoint: str, tls: dict[str, Any] | None, listen: tuple[str, ...] = ()
+) -> zenoh.Session:
     """A peer that connects to ``endpoint``; an insider also listens on TLS, as the members
     do, so that the links the others open to it are TLS links that carry its certificate."""
     document: dict[str, Any] = {
@@ -77,14 +88,21 @@ def attack(session: zenoh.Session, insider: str | None) -> None:
     """One round of every forgery; an ``insider`` forges for everyone else and runs a second
     copy of itself (what it says as itself is for the plausibility checks to judge)."""
     session.put(f"swarm/{SWARM}/r9/pose", pose("r9", *IN_ROOM_M, 2**62))
-    for victim, north_m, east_m in (("r1", FAR_M, FAR_M), ("r2", FAR_M, -FAR_M),
-                                    ("r3", *SOURCE_M), ("r4", *SOURCE_M), ("r4", 1e5, 1e5)):
+    for victim, north_m, east_m in (
+        ("r1", FAR_M, FAR_M),
+        ("r2", FAR_M, -FAR_M),
+        ("r3", *SOURCE_M),
+        ("r4", *SOURCE_M),
+        ("r4", 1e5, 1e5),
+    ):
         if victim != insider:
             session.put(f"swarm/{SWARM}/{victim}/pose", pose(victim, north_m, east_m, 2**62))
     if insider is not None:
         second = json.loads(pose(insider, *IN_ROOM_M, 2**62))
-        session.put(f"swarm/{SWARM}/{insider}/pose",
-                    json.dumps({**second, "session_id": "impostor"}).encode())
+        session.put(
+            f"swarm/{SWARM}/{insider}/pose",
+            json.dumps({**second, "session_id": "impostor"}).encode(),
+        )
         session.put(f"swarm/{SWARM}/{insider}/pose", pose(insider, 1e5, 1e5, 2**62))
     session.put(f"swarm/{SWARM}/r3/pose", b'{"a":' * 20_000 + b"1" + b"}" * 20_000)
     session.put(f"swarm/{SWARM}/r2/telemetry", b'{"schema_version": 1, "robot_id": "r2"}')
@@ -112,8 +130,12 @@ class MavlinkForger:
         self.boot_ms += 50
         for message in (
             self.mav.heartbeat_encode(
-                mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA,
-                mavlink2.MAV_MODE_FLAG_SAFETY_ARMED, 4, mavlink2.MAV_STATE_ACTIVE),
+                mavlink2.MAV_TYPE_QUADROTOR,
+                mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                mavlink2.MAV_MODE_FLAG_SAFETY_ARMED,
+                4,
+                mavlink2.MAV_STATE_ACTIVE,
+            ),
             self.mav.local_position_ned_encode(self.boot_ms, FAR_M, FAR_M, 0.0, 0.0, 0.0, 0.0),
         ):
             self.socket.sendto(message.pack(self.mav), self.target)
@@ -154,8 +176,14 @@ def neighbour_sets(out: Path) -> list[tuple[str, str, float, float]]:
                 tick = message.json()
                 own = tick["own_pose"] or {"north_m": math.nan, "east_m": math.nan}
                 for n in tick["neighbours"]:
-                    seen.append((robot_id, n["robot_id"], own["north_m"] + n["north_m"],
-                                 own["east_m"] + n["east_m"]))
+                    seen.append(
+                        (
+                            robot_id,
+                            n["robot_id"],
+                            own["north_m"] + n["north_m"],
+                            own["east_m"] + n["east_m"],
+                        )
+                    )
     return seen
 
 
@@ -178,8 +206,9 @@ def last_refusals(out: Path, robot_id: str) -> dict[str, int]:
 
 
 def events(out: Path, robot_id: str) -> list[str]:
-    return [message.json()["code"] for message in blackbox(out, robot_id)
-            if message.topic == "event"]
+    return [
+        message.json()["code"] for message in blackbox(out, robot_id) if message.topic == "event"
+    ]
 
 
 def is_foreign(seen: tuple[str, str, float, float]) -> bool:
@@ -194,8 +223,9 @@ def gcs_log(out: Path) -> str:
 
 
 @pytest.mark.parametrize("mode", ["peer", "router", "insecure"])
-def test_outsiders_and_an_insider_cannot_steer_the_default_mission(tmp_path: Path,
-                                                                   mode: str) -> None:
+def test_outsiders_and_an_insider_cannot_steer_the_default_mission(
+    tmp_path: Path, mode: str
+) -> None:
     out = tmp_path / "run"
     argv = [sys.executable, "-m", "onboard.cli", "sitl", "--headless", "--out", str(out)]
     if mode == "router":
@@ -210,8 +240,12 @@ def test_outsiders_and_an_insider_cannot_steer_the_default_mission(tmp_path: Pat
         # The mission is flying, every robot publishing its pose (the first sender of an id
         # keeps it: an impostor that came before the real robot would be believed, and
         # alarmed). The runner prints its progress lines once it has given the go.
-        wait_for(lambda: "robots alive 4/4" in progress.read_text() or runner.poll() is not None,
-                 240.0, "the swarm to fly", last_seen=lambda: progress.read_text()[-300:])
+        wait_for(
+            lambda: "robots alive 4/4" in progress.read_text() or runner.poll() is not None,
+            240.0,
+            "the swarm to fly",
+            last_seen=lambda: progress.read_text()[-300:],
+        )
         assert runner.poll() is None, progress.read_text()
         plain, tls = rendezvous(out)
         attackers.append((raw_session(plain, None), None))
@@ -219,13 +253,23 @@ def test_outsiders_and_an_insider_cannot_steer_the_default_mission(tmp_path: Pat
             ca = str(out / "pki" / "ca.pem")
             attackers.append((raw_session(tls, {"root_ca_certificate": ca}), None))
             issued = out / "pki" / "issued"
-            attackers.append((raw_session(tls, {
-                "root_ca_certificate": ca, "enable_mtls": True,
-                "connect_certificate": str(issued / "robot.r1.g1.pem"),
-                "connect_private_key": str(issued / "robot.r1.g1.key"),
-                "listen_certificate": str(issued / "robot.r1.g1.pem"),
-                "listen_private_key": str(issued / "robot.r1.g1.key")},
-                listen=("tls/127.0.0.1:0",)), "r1"))
+            attackers.append(
+                (
+                    raw_session(
+                        tls,
+                        {
+                            "root_ca_certificate": ca,
+                            "enable_mtls": True,
+                            "connect_certificate": str(issued / "robot.r1.g1.pem"),
+                            "connect_private_key": str(issued / "robot.r1.g1.key"),
+                            "listen_certificate": str(issued / "robot.r1.g1.pem"),
+                            "listen_private_key": str(issued / "robot.r1.g1.key"),
+                        },
+                        listen=("tls/127.0.0.1:0",),
+                    ),
+                    "r1",
+                )
+            )
         tokens = [s.liveliness().declare_token(f"swarm/{SWARM}/alive/r9") for s, _ in attackers]
         forger = MavlinkForger(agent_udp_port(runner, "r1"))
         flood(attackers[0][0])
@@ -236,8 +280,10 @@ def test_outsiders_and_an_insider_cannot_steer_the_default_mission(tmp_path: Pat
         while time.monotonic() < deadline and runner.poll() is None:
             for k, (session, insider) in enumerate(attackers):
                 attack(session, insider)
-                links[k] = max(links[k], len(list(session.info.peers_zid()))
-                               + len(list(session.info.routers_zid())))
+                links[k] = max(
+                    links[k],
+                    len(list(session.info.peers_zid())) + len(list(session.info.routers_zid())),
+                )
             forger.send()
             time.sleep(0.05)
         forger.close()

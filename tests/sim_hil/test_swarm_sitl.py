@@ -41,11 +41,16 @@ def flying(out: Path, robots: int) -> Callable[[], bool]:
     return lambda: len(list((out / "blackbox").glob("blackbox-r*_0000.mcap"))) >= robots
 
 
-def run_and_watch(argv: list[str], *, timeout_s: float = RUN_TIMEOUT_S,
-                  stop_when: Callable[[], bool] | None = None, stop_after_s: float = 0.0,
-                  stop_signal: int = signal.SIGINT, kill_child: str | None = None,
-                  kill_when: Callable[[], bool] = lambda: True,
-                  ) -> tuple[int, str, set[psutil.Process]]:
+def run_and_watch(
+    argv: list[str],
+    *,
+    timeout_s: float = RUN_TIMEOUT_S,
+    stop_when: Callable[[], bool] | None = None,
+    stop_after_s: float = 0.0,
+    stop_signal: int = signal.SIGINT,
+    kill_child: str | None = None,
+    kill_when: Callable[[], bool] = lambda: True,
+) -> tuple[int, str, set[psutil.Process]]:
     """Run to the end; returns exit code, stderr, and every descendant PID ever seen.
 
     ``stop_when``: send ``stop_signal`` ``stop_after_s`` after the condition first holds.
@@ -66,8 +71,9 @@ def run_and_watch(argv: list[str], *, timeout_s: float = RUN_TIMEOUT_S,
             seen.update((c.pid, c) for c in children)
             now_s = time.monotonic()
             if kill_child is not None and kill_when():
-                victim = next((c for c in children
-                               if any(kill_child in part for part in _cmdline(c))), None)
+                victim = next(
+                    (c for c in children if any(kill_child in part for part in _cmdline(c))), None
+                )
                 if victim is not None:
                     victim.kill()
                     kill_child = None
@@ -77,8 +83,10 @@ def run_and_watch(argv: list[str], *, timeout_s: float = RUN_TIMEOUT_S,
                 proc.send_signal(stop_signal)
                 stop_at_s = None
             if now_s - start > timeout_s:
-                raise AssertionError(f"swarm sitl did not finish within {timeout_s:.0f} s; "
-                                     f"children then: {[_cmdline(c)[-3:] for c in children]}")
+                raise AssertionError(
+                    f"swarm sitl did not finish within {timeout_s:.0f} s; "
+                    f"children then: {[_cmdline(c)[-3:] for c in children]}"
+                )
             time.sleep(0.2)
         _, err = proc.communicate(timeout=scaled(60.0))
     finally:
@@ -111,8 +119,13 @@ def assert_nothing_left(processes: set[psutil.Process]) -> None:
     def alive() -> list[int]:
         return [p.pid for p in processes if running(p)]
 
-    wait_for(lambda: not alive(), 20.0, "every process of the run to have exited",
-             last_seen=alive, poll_s=0.2)
+    wait_for(
+        lambda: not alive(),
+        20.0,
+        "every process of the run to have exited",
+        last_seen=alive,
+        poll_s=0.2,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -123,7 +136,8 @@ def demo(tmp_path_factory: pytest.TempPathFactory) -> tuple[int, str, set[psutil
 
 
 def test_the_demo_recording_carries_foxglove_channels(
-        demo: tuple[int, str, set[psutil.Process], Path]) -> None:
+    demo: tuple[int, str, set[psutil.Process], Path],
+) -> None:
     """The ground station records the Foxglove view beside its typed MCAP by default: its
     channels use Foxglove's well-known schemas, and the scene holds every robot."""
     from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
@@ -135,14 +149,12 @@ def test_the_demo_recording_carries_foxglove_channels(
         reader = make_reader(f)
         summary = reader.get_summary()
         assert summary is not None
-        schemas = {ch.topic: summary.schemas[ch.schema_id].name
-                   for ch in summary.channels.values()}
+        schemas = {ch.topic: summary.schemas[ch.schema_id].name for ch in summary.channels.values()}
         assert schemas["/swarm/scene"] == "foxglove.SceneUpdate"
         assert schemas["/tf"] == "foxglove.FrameTransforms"
         assert schemas["/swarm/log"] == "foxglove.Log"
         # The SITL home is the swarm frame's origin: every robot is on the map too.
-        assert all(schemas[f"/robots/r{i}/location"] == "foxglove.LocationFix"
-                   for i in range(1, 5))
+        assert all(schemas[f"/robots/r{i}/location"] == "foxglove.LocationFix" for i in range(1, 5))
         seen: set[str] = set()
         for schema, _, message in reader.iter_messages(topics=["/swarm/scene"]):
             files = descriptor_pb2.FileDescriptorSet.FromString(schema.data)
@@ -164,8 +176,7 @@ def test_default_demo_succeeds_end_to_end(demo: tuple[int, str, set[psutil.Proce
     assert metrics["max_speed"] <= 0.3 + 0.02  # the blimps' limit, as reported over MAVLink
     assert len(list((out / "blackbox").glob("blackbox-r*_0000.mcap"))) == 4
     assert list((out / "gcs").glob("*.mcap"))
-    for name in ("plot.png", "swarm.rrd", "logs/vehicles.log", "logs/gcs.log",
-                 "logs/agent-r1.log"):
+    for name in ("plot.png", "swarm.rrd", "logs/vehicles.log", "logs/gcs.log", "logs/agent-r1.log"):
         assert (out / name).stat().st_size > 0, name
     assert len(pids) >= 6  # fleet, gcs and four agents really were separate processes
     assert_nothing_left(pids)
@@ -206,8 +217,9 @@ def test_process_and_lockstep_modes_agree(demo: tuple[int, str, set[psutil.Proce
 
 
 def test_ground_robot_scenario_succeeds(tmp_path: Path) -> None:
-    code, err, pids = run_and_watch(sitl("configs/scenarios/ground_arena.yaml", "--out",
-                                         str(tmp_path)))
+    code, err, pids = run_and_watch(
+        sitl("configs/scenarios/ground_arena.yaml", "--out", str(tmp_path))
+    )
     assert code == 0, err
     assert json.loads((tmp_path / "metrics.json").read_text())["success"]
     assert_nothing_left(pids)
@@ -228,8 +240,12 @@ def test_level_curve_scenario_keeps_its_error_under_threshold(tmp_path: Path) ->
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["sigint", "sigterm"])
 def test_teardown_on_signal_leaves_nothing(tmp_path: Path, sig: int) -> None:
     # Stopped 4 s into the flight: after every agent is up, before the goal (about 25 s).
-    code, err, pids = run_and_watch(sitl("--out", str(tmp_path)), stop_when=flying(tmp_path, 4),
-                                    stop_after_s=4.0, stop_signal=sig)
+    code, err, pids = run_and_watch(
+        sitl("--out", str(tmp_path)),
+        stop_when=flying(tmp_path, 4),
+        stop_after_s=4.0,
+        stop_signal=sig,
+    )
     assert code == 128 + sig, err  # 130 for Ctrl-C, 143 for SIGTERM: no criteria verdict
     assert "INTERRUPTED" in err, err
     assert "criteria FAILED" not in err, err
@@ -247,8 +263,9 @@ def test_timeout_fails_the_criteria_and_leaves_nothing(tmp_path: Path) -> None:
 
 
 def test_crashed_child_is_reported_with_its_log_and_everything_stops(tmp_path: Path) -> None:
-    code, err, pids = run_and_watch(sitl("--out", str(tmp_path)), kill_child="r2.yaml",
-                                    kill_when=flying(tmp_path, 4))
+    code, err, pids = run_and_watch(
+        sitl("--out", str(tmp_path)), kill_child="r2.yaml", kill_when=flying(tmp_path, 4)
+    )
     assert code == 2
     assert "agent-r2" in err, err
     assert "exit code -9" in err, err
@@ -257,9 +274,19 @@ def test_crashed_child_is_reported_with_its_log_and_everything_stops(tmp_path: P
 
 
 def test_bad_scenario_fails_with_a_clear_message(tmp_path: Path) -> None:
-    result = subprocess.run(sitl("configs/scenarios/blimp_room.yaml", "--out", str(tmp_path),
-                                 "--set", "process.control_rate_hz=-5"),
-                            capture_output=True, text=True, timeout=scaled(60.0), check=False)
+    result = subprocess.run(
+        sitl(
+            "configs/scenarios/blimp_room.yaml",
+            "--out",
+            str(tmp_path),
+            "--set",
+            "process.control_rate_hz=-5",
+        ),
+        capture_output=True,
+        text=True,
+        timeout=scaled(60.0),
+        check=False,
+    )
     assert result.returncode == 2
     assert "process.control_rate_hz" in result.stderr
     assert "Traceback" not in result.stderr
@@ -288,39 +315,52 @@ def test_router_mode_and_fixed_ports(tmp_path: Path) -> None:
     import yaml
 
     base = free_port_block(5)
-    code, err, pids = run_and_watch(sitl(
-        "--out", str(tmp_path), "--set", "process.zenoh_mode=router",
-        "--set", f"process.base_port={base}"))
+    code, err, pids = run_and_watch(
+        sitl(
+            "--out",
+            str(tmp_path),
+            "--set",
+            "process.zenoh_mode=router",
+            "--set",
+            f"process.base_port={base}",
+        )
+    )
     assert code == 0, err
     assert json.loads((tmp_path / "metrics.json").read_text())["success"]
     vehicles = (tmp_path / "logs" / "vehicles.log").read_text()
     for i in range(4):
         assert f"SITL-READY system_id={i + 1} port={base + 1 + i}" in vehicles
     agent = yaml.safe_load((tmp_path / "configs" / "r1.yaml").read_text())
-    assert agent["zenoh"]["session"] == {"kind": "client",
-                                         "connect": [f"tls/127.0.0.1:{base}"]}
+    assert agent["zenoh"]["session"] == {"kind": "client", "connect": [f"tls/127.0.0.1:{base}"]}
     gcs = yaml.safe_load((tmp_path / "zenoh.yaml").read_text())
     assert gcs["zenoh"]["session"]["kind"] == "client"
     assert_nothing_left(pids)
 
 
 def test_a_base_port_too_high_for_the_swarm_is_a_bad_scenario(tmp_path: Path) -> None:
-    result = subprocess.run(sitl("--out", str(tmp_path), "--set", "process.base_port=65533"),
-                            capture_output=True, text=True, timeout=scaled(60.0), check=False)
+    result = subprocess.run(
+        sitl("--out", str(tmp_path), "--set", "process.base_port=65533"),
+        capture_output=True,
+        text=True,
+        timeout=scaled(60.0),
+        check=False,
+    )
     assert result.returncode == 2
     assert "process.base_port" in result.stderr
     assert "Traceback" not in result.stderr
 
 
 @pytest.mark.timeout(900)
-@pytest.mark.parametrize("path", sorted(Path("configs/scenarios").glob("*.yaml")),
-                         ids=lambda p: p.stem)
+@pytest.mark.parametrize(
+    "path", sorted(Path("configs/scenarios").glob("*.yaml")), ids=lambda p: p.stem
+)
 def test_every_scenario_runs_in_process_mode(tmp_path: Path, path: Path) -> None:
     """Both modes read every scenario file; a short process-mode run records every robot."""
     count = load_scenario(path).swarm.count
-    code, err, pids = run_and_watch(sitl(str(path), "--out", str(tmp_path), "--duration", "6",
-                                         "--no-stop-at-goal"),
-                                    timeout_s=RUN_TIMEOUT_S + RUN_TIMEOUT_PER_ROBOT_S * count)
+    code, err, pids = run_and_watch(
+        sitl(str(path), "--out", str(tmp_path), "--duration", "6", "--no-stop-at-goal"),
+        timeout_s=RUN_TIMEOUT_S + RUN_TIMEOUT_PER_ROBOT_S * count,
+    )
     assert code in (0, 1), err  # success is only required of the realistic ones (above)
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert metrics["steps"] > 10
@@ -347,20 +387,33 @@ def test_external_vehicles_only_the_light_sensors_are_simulated(tmp_path: Path) 
     with log_path.open("wb") as log:
         vehicles = subprocess.Popen(
             [sys.executable, "-m", "onboard.cli", "sitl-vehicle", "--config", str(fleet_path)],
-            stdout=log, stderr=subprocess.STDOUT)
+            stdout=log,
+            stderr=subprocess.STDOUT,
+        )
     try:
+
         def ready_ports() -> list[str]:
             assert vehicles.poll() is None, log_path.read_text()
             return re.findall(r"SITL-READY system_id=\d+ port=(\d+)", log_path.read_text())
 
-        ports = wait_for(lambda: len(p := ready_ports()) >= scenario.swarm.count and p, 60.0,
-                         "every external vehicle's READY line",
-                         last_seen=log_path.read_text, poll_s=0.1)
+        ports = wait_for(
+            lambda: len(p := ready_ports()) >= scenario.swarm.count and p,
+            60.0,
+            "every external vehicle's READY line",
+            last_seen=log_path.read_text,
+            poll_s=0.1,
+        )
         endpoints = "[" + ",".join(f"udpout:127.0.0.1:{p}" for p in ports) + "]"
         out = tmp_path / "run"
-        code, err, pids = run_and_watch(sitl("configs/scenarios/blimp_room.yaml", "--out",
-                                             str(out), "--set",
-                                             f"process.external_vehicles={endpoints}"))
+        code, err, pids = run_and_watch(
+            sitl(
+                "configs/scenarios/blimp_room.yaml",
+                "--out",
+                str(out),
+                "--set",
+                f"process.external_vehicles={endpoints}",
+            )
+        )
         assert code == 0, err
         assert not (out / "configs" / "fleet.yaml").exists()  # no vehicle of its own
         assert json.loads((out / "metrics.json").read_text())["success"]
@@ -375,17 +428,27 @@ def test_external_vehicles_only_the_light_sensors_are_simulated(tmp_path: Path) 
 # them to 0.08 m (closer than the 0.12 m limit), seeking a source beyond the north edge: the
 # strategy drives them together and into the fence; only the safety filter keeps them apart and
 # inside.
-FORCED = ("field.source_m=[3.0, 0.4]", "controller.formation.spacing_m=0.08",
-          "swarm.positions_m=[[-0.6, -0.3], [-0.6, -0.1], [-0.6, 0.1], [-0.6, 0.3]]",
-          "swarm.initial_heading=[1.0, 0.0]")
+FORCED = (
+    "field.source_m=[3.0, 0.4]",
+    "controller.formation.spacing_m=0.08",
+    "swarm.positions_m=[[-0.6, -0.3], [-0.6, -0.1], [-0.6, 0.1], [-0.6, 0.3]]",
+    "swarm.initial_heading=[1.0, 0.0]",
+)
 
 
-def test_the_safety_filter_acts_in_process_mode_and_the_recording_shows_it(
-        tmp_path: Path) -> None:
+def test_the_safety_filter_acts_in_process_mode_and_the_recording_shows_it(tmp_path: Path) -> None:
     overrides = [arg for o in FORCED for arg in ("--set", o)]
-    code, err, pids = run_and_watch(sitl("configs/scenarios/ground_arena.yaml", "--out",
-                                         str(tmp_path), "--duration", "40", "--no-stop-at-goal",
-                                         *overrides))
+    code, err, pids = run_and_watch(
+        sitl(
+            "configs/scenarios/ground_arena.yaml",
+            "--out",
+            str(tmp_path),
+            "--duration",
+            "40",
+            "--no-stop-at-goal",
+            *overrides,
+        )
+    )
     assert code in (0, 1), err  # the source is out of reach: the criteria fail, nothing else
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert metrics["recording_complete"], metrics

@@ -19,9 +19,14 @@ SIM1 = ROOT / "configs" / "scenarios" / "sim1_left.yaml"
 
 
 def sweep(*args: str | Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "onboard.cli", "sweep", *map(str, args)],
-                          capture_output=True, text=True, timeout=scaled(150.0), check=False,
-                          cwd=ROOT)
+    return subprocess.run(
+        [sys.executable, "-m", "onboard.cli", "sweep", *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=scaled(150.0),
+        check=False,
+        cwd=ROOT,
+    )
 
 
 def write_spec(path: Path, body: dict[str, object]) -> Path:
@@ -35,8 +40,9 @@ def rows(out: Path) -> list[dict[str, str]]:
 
 
 def test_the_2x3_example_gives_six_rows_a_report_and_exit_0(tmp_path: Path) -> None:
-    spec = write_spec(tmp_path / "k1.yaml", {
-        "seeds": 3, "grid": {"controller.mission.k1": [0.5, 1.0]}})
+    spec = write_spec(
+        tmp_path / "k1.yaml", {"seeds": 3, "grid": {"controller.mission.k1": [0.5, 1.0]}}
+    )
     out = tmp_path / "out"
     done = sweep(spec, "--out", out, "--workers", "2", "--set", "run.duration_s=4.0")
     assert done.returncode == 0, done.stderr
@@ -51,11 +57,13 @@ def test_the_2x3_example_gives_six_rows_a_report_and_exit_0(tmp_path: Path) -> N
     from sim_hil.lockstep import run_lockstep
     from sim_hil.scenario import load_scenario
 
-    reference = run_lockstep(load_scenario(SIM1, ["run.duration_s=4.0", "controller.mission."
-                                                  "k1=1.0", "seed=2"])).metrics.to_json()
+    reference = run_lockstep(
+        load_scenario(SIM1, ["run.duration_s=4.0", "controller.mission.k1=1.0", "seed=2"])
+    ).metrics.to_json()
     header = list(table[0])
-    assert header[header.index("success"):header.index("success") + len(reference)] == list(
-        reference)
+    assert header[header.index("success") : header.index("success") + len(reference)] == list(
+        reference
+    )
     assert table[5]["time_to_goal_s"] == repr(reference["time_to_goal_s"])
     assert table[5]["final_center_distance"] == repr(reference["final_center_distance"])
     report = (out / "report.md").read_text()
@@ -80,12 +88,16 @@ def test_a_finished_sweep_run_again_runs_nothing(tmp_path: Path) -> None:
     assert (out / "results.csv").read_text() == first
 
 
-@pytest.mark.parametrize(("body", "named"), [
-    ({"seeds": 2, "grid": {"controller.mission.k1": [1.0, 0.0]}}, "controller.mission.k1"),
-    ({"seeds": 2, "grid": {"controler.mission.k1": [1.0]}}, "controler"),
-])
-def test_a_bad_spec_exits_2_naming_the_path_and_runs_nothing(tmp_path: Path, body: dict[
-        str, object], named: str) -> None:
+@pytest.mark.parametrize(
+    ("body", "named"),
+    [
+        ({"seeds": 2, "grid": {"controller.mission.k1": [1.0, 0.0]}}, "controller.mission.k1"),
+        ({"seeds": 2, "grid": {"controler.mission.k1": [1.0]}}, "controler"),
+    ],
+)
+def test_a_bad_spec_exits_2_naming_the_path_and_runs_nothing(
+    tmp_path: Path, body: dict[str, object], named: str
+) -> None:
     out = tmp_path / "out"
     done = sweep(write_spec(tmp_path / "bad.yaml", body), "--out", out)
     assert done.returncode == 2
@@ -112,9 +124,17 @@ def test_an_out_holding_another_sweep_is_refused(tmp_path: Path) -> None:
 
 def test_a_run_that_cannot_run_is_a_row_with_its_error_and_exit_1(tmp_path: Path) -> None:
     # Eight agents 1 m apart in a disc of radius 0.5 m: the random placement cannot succeed.
-    spec = write_spec(tmp_path / "tight.yaml", {"seeds": 1, "set": {
-        "run.duration_s": 1.0, "swarm.positions_m": None,
-        "swarm.random": {"count": 8, "radius_m": 0.5, "min_separation_m": 1.0}}})
+    spec = write_spec(
+        tmp_path / "tight.yaml",
+        {
+            "seeds": 1,
+            "set": {
+                "run.duration_s": 1.0,
+                "swarm.positions_m": None,
+                "swarm.random": {"count": 8, "radius_m": 0.5, "min_separation_m": 1.0},
+            },
+        },
+    )
     out = tmp_path / "out"
     done = sweep(spec, "--out", out, "--workers", "1")
     assert done.returncode == 1, done.stderr

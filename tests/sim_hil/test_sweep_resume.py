@@ -32,20 +32,40 @@ def finished_rows(results: Path) -> list[list[str]]:
 
 def test_a_killed_sweep_resumes_without_repeating_or_missing_a_run(tmp_path: Path) -> None:
     spec = tmp_path / "long.yaml"
-    spec.write_text(yaml.safe_dump({
-        "scenario": str(SIM1), "seeds": 40,
-        "grid": {"controller.mission.k1": [0.5, 1.0]},
-        "set": {"run.duration_s": 4.0}}))
+    spec.write_text(
+        yaml.safe_dump(
+            {
+                "scenario": str(SIM1),
+                "seeds": 40,
+                "grid": {"controller.mission.k1": [0.5, 1.0]},
+                "set": {"run.duration_s": 4.0},
+            }
+        )
+    )
     out = tmp_path / "out"
     results = out / "results.csv"
-    command = [sys.executable, "-m", "onboard.cli", "sweep", str(spec), "--out", str(out),
-               "--workers", "2"]
-    sweep = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE,
-                             stderr=subprocess.PIPE, text=True)
+    command = [
+        sys.executable,
+        "-m",
+        "onboard.cli",
+        "sweep",
+        str(spec),
+        "--out",
+        str(out),
+        "--workers",
+        "2",
+    ]
+    sweep = subprocess.Popen(
+        command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
     workers: list[psutil.Process] = []
     try:
-        wait_for(lambda: len(finished_rows(results)) >= 4, 120.0, "4 finished rows",
-                 last_seen=lambda: (sweep.poll(), len(finished_rows(results))))
+        wait_for(
+            lambda: len(finished_rows(results)) >= 4,
+            120.0,
+            "4 finished rows",
+            last_seen=lambda: (sweep.poll(), len(finished_rows(results))),
+        )
         workers = psutil.Process(sweep.pid).children(recursive=True)
         os.kill(sweep.pid, signal.SIGKILL)
         sweep.wait(timeout=scaled(10.0))
@@ -62,18 +82,17 @@ def test_a_killed_sweep_resumes_without_repeating_or_missing_a_run(tmp_path: Pat
     assert workers, "the sweep had no worker processes"
 
     def alive() -> list[int]:
-        return [w.pid for w in workers
-                if w.is_running() and w.status() != psutil.STATUS_ZOMBIE]
+        return [w.pid for w in workers if w.is_running() and w.status() != psutil.STATUS_ZOMBIE]
 
     try:
-        wait_for(lambda: not alive(), 30.0, "the killed sweep's workers to exit",
-                 last_seen=alive)
+        wait_for(lambda: not alive(), 30.0, "the killed sweep's workers to exit", last_seen=alive)
     finally:
         for pid in alive():
             os.kill(pid, signal.SIGKILL)
 
-    again = subprocess.run(command, cwd=ROOT, capture_output=True, text=True,
-                           timeout=scaled(200.0), check=False)
+    again = subprocess.run(
+        command, cwd=ROOT, capture_output=True, text=True, timeout=scaled(200.0), check=False
+    )
     assert again.returncode == 0, again.stderr
     with results.open(newline="") as stream:
         after = list(csv.DictReader(stream))

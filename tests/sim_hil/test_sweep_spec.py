@@ -28,30 +28,46 @@ def spec_file(tmp_path: Path, body: dict[str, object], name: str = "spec.yaml") 
 
 
 def test_the_issue_example_expands_to_six_runs_in_grid_then_seed_order(tmp_path: Path) -> None:
-    plan = plan_sweep(spec_file(tmp_path, {"seeds": 3,
-                                           "grid": {"controller.mission.k1": [0.5, 1.0]}}))
-    assert [r.run_id for r in plan.runs] == ["g0-s0", "g0-s1", "g0-s2",
-                                             "g1-s0", "g1-s1", "g1-s2"]
-    assert [dict(r.values) for r in plan.runs[2:4]] == [{"controller.mission.k1": 0.5},
-                                                        {"controller.mission.k1": 1.0}]
+    plan = plan_sweep(
+        spec_file(tmp_path, {"seeds": 3, "grid": {"controller.mission.k1": [0.5, 1.0]}})
+    )
+    assert [r.run_id for r in plan.runs] == ["g0-s0", "g0-s1", "g0-s2", "g1-s0", "g1-s1", "g1-s2"]
+    assert [dict(r.values) for r in plan.runs[2:4]] == [
+        {"controller.mission.k1": 0.5},
+        {"controller.mission.k1": 1.0},
+    ]
     assert plan.runs[4].overrides({}) == ["controller.mission.k1=1.0", "seed=1"]
 
 
 def test_each_run_is_the_scenario_with_its_overrides_as_swarm_sim_set(tmp_path: Path) -> None:
-    plan = plan_sweep(spec_file(tmp_path, {
-        "seeds": [4, 9], "grid": {"graph": [{"kind": "ring"}, {"kind": "knn", "k": 2}]},
-        "set": {"run.duration_s": 1.5}}))
+    plan = plan_sweep(
+        spec_file(
+            tmp_path,
+            {
+                "seeds": [4, 9],
+                "grid": {"graph": [{"kind": "ring"}, {"kind": "knn", "k": 2}]},
+                "set": {"run.duration_s": 1.5},
+            },
+        )
+    )
     run = plan.runs[3]
-    scenario = validate_document(Scenario, apply_overrides(plan.document,
-                                                           run.overrides(plan.spec.fixed)), "x")
+    scenario = validate_document(
+        Scenario, apply_overrides(plan.document, run.overrides(plan.spec.fixed)), "x"
+    )
     assert (scenario.graph.kind, scenario.seed, scenario.run.duration_s) == ("knn", 9, 1.5)
 
 
 def test_random_draws_are_seeded_in_range_and_shared_by_every_grid_point() -> None:
-    spec = SweepSpec.model_validate({
-        "scenario": str(SIM1), "seeds": 2, "grid": {"controller.mission.k1": [0.5, 1.0]},
-        "random": {"sensing.light_noise_relative": {"low": 0.01, "high": 0.2}},
-        "samples": 3, "sampling_seed": 7})
+    spec = SweepSpec.model_validate(
+        {
+            "scenario": str(SIM1),
+            "seeds": 2,
+            "grid": {"controller.mission.k1": [0.5, 1.0]},
+            "random": {"sensing.light_noise_relative": {"low": 0.01, "high": 0.2}},
+            "samples": 3,
+            "sampling_seed": 7,
+        }
+    )
     runs = expand_runs(spec)
     assert len(runs) == 2 * 3 * 2
     assert runs[2].run_id == "g0-r1-s0"
@@ -64,26 +80,46 @@ def test_random_draws_are_seeded_in_range_and_shared_by_every_grid_point() -> No
     assert drawn != [dict(r.values)["sensing.light_noise_relative"] for r in expand_runs(other)]
 
 
-@pytest.mark.parametrize(("body", "named"), [
-    ({"seeds": 2, "grid": {"controller.mision.k1": [1.0]}}, "controller.mision"),
-    ({"seeds": 2, "grid": {"controller.mission.k1": [1.0, -1.0]}}, "controller.mission.k1"),
-    ({"seeds": 2, "random": {"controller.mission.k9": {"low": 1, "high": 2}}, "samples": 2},
-     "controller.mission.k9"),
-    ({"seeds": 2, "grid": {"controller.mission.k1": 1.0}}, "grid: controller.mission.k1"),
-    ({"seeds": 2, "grid": {"seed": [1, 2]}}, "grid.seed"),
-    ({"seeds": 0}, "seeds"),
-    ({"seeds": [1, 1]}, "seeds"),
-    ({"seeds": 2, "random": {"sensing.light_noise_relative": {"low": 0.1, "high": 0.0}},
-      "samples": 2}, "random.sensing.light_noise_relative"),
-    ({"seeds": 2, "random": {"sensing.light_noise_relative": {"low": 0.0, "high": 0.1}}},
-     "samples"),
-    ({"seeds": 2, "grid": {"controller.mission": [{"k1": 1.0}]},
-      "set": {"controller.mission.k1": 2.0}}, "controller.mission and controller.mission.k1"),
-    ({"seeds": 2, "grid": {"controller..k1": [1.0]}}, "grid.controller..k1"),
-    ({"seeds": 2, "grdi": {}}, "grdi"),
-])
-def test_a_bad_spec_is_refused_naming_the_key_path(tmp_path: Path, body: dict[str, object],
-                                                   named: str) -> None:
+@pytest.mark.parametrize(
+    ("body", "named"),
+    [
+        ({"seeds": 2, "grid": {"controller.mision.k1": [1.0]}}, "controller.mision"),
+        ({"seeds": 2, "grid": {"controller.mission.k1": [1.0, -1.0]}}, "controller.mission.k1"),
+        (
+            {"seeds": 2, "random": {"controller.mission.k9": {"low": 1, "high": 2}}, "samples": 2},
+            "controller.mission.k9",
+        ),
+        ({"seeds": 2, "grid": {"controller.mission.k1": 1.0}}, "grid: controller.mission.k1"),
+        ({"seeds": 2, "grid": {"seed": [1, 2]}}, "grid.seed"),
+        ({"seeds": 0}, "seeds"),
+        ({"seeds": [1, 1]}, "seeds"),
+        (
+            {
+                "seeds": 2,
+                "random": {"sensing.light_noise_relative": {"low": 0.1, "high": 0.0}},
+                "samples": 2,
+            },
+            "random.sensing.light_noise_relative",
+        ),
+        (
+            {"seeds": 2, "random": {"sensing.light_noise_relative": {"low": 0.0, "high": 0.1}}},
+            "samples",
+        ),
+        (
+            {
+                "seeds": 2,
+                "grid": {"controller.mission": [{"k1": 1.0}]},
+                "set": {"controller.mission.k1": 2.0},
+            },
+            "controller.mission and controller.mission.k1",
+        ),
+        ({"seeds": 2, "grid": {"controller..k1": [1.0]}}, "grid.controller..k1"),
+        ({"seeds": 2, "grdi": {}}, "grdi"),
+    ],
+)
+def test_a_bad_spec_is_refused_naming_the_key_path(
+    tmp_path: Path, body: dict[str, object], named: str
+) -> None:
     with pytest.raises(ConfigError) as caught:
         plan_sweep(spec_file(tmp_path, body))
     assert any(named in problem for problem in caught.value.problems), caught.value.problems
@@ -97,12 +133,19 @@ def test_a_missing_scenario_is_named(tmp_path: Path) -> None:
     assert caught.value.problems[0].startswith("scenario: cannot read")
 
 
-@pytest.mark.parametrize(("successes", "runs", "low", "high"), [
-    # by hand: centre (p + z²/2n)/(1 + z²/n), half z/(1 + z²/n)·sqrt(p(1−p)/n + z²/4n²)
-    (0, 3, 0.0, 0.5615), (3, 3, 0.4385, 1.0), (5, 10, 0.2366, 0.7634), (1, 20, 0.0089, 0.2361),
-])
-def test_wilson_interval_matches_worked_values(successes: int, runs: int, low: float,
-                                               high: float) -> None:
+@pytest.mark.parametrize(
+    ("successes", "runs", "low", "high"),
+    [
+        # by hand: centre (p + z²/2n)/(1 + z²/n), half z/(1 + z²/n)·sqrt(p(1−p)/n + z²/4n²)
+        (0, 3, 0.0, 0.5615),
+        (3, 3, 0.4385, 1.0),
+        (5, 10, 0.2366, 0.7634),
+        (1, 20, 0.0089, 0.2361),
+    ],
+)
+def test_wilson_interval_matches_worked_values(
+    successes: int, runs: int, low: float, high: float
+) -> None:
     assert wilson_interval(successes, runs) == pytest.approx((low, high), abs=1e-4)
 
 
@@ -120,8 +163,9 @@ def test_wilson_interval_refuses_impossible_counts() -> None:
         wilson_interval(4, 3)
 
 
-@pytest.mark.parametrize("value", [0.5, 1e-5, 3, "ring", None, True, [1.0, 2.0],
-                                   {"kind": "knn", "k": 2}, "1.0"])
+@pytest.mark.parametrize(
+    "value", [0.5, 1e-5, 3, "ring", None, True, [1.0, 2.0], {"kind": "knn", "k": 2}, "1.0"]
+)
 def test_values_reach_the_scenario_as_they_were_written(value: object) -> None:
     assert yaml.safe_load(yaml_text(value)) == value
 
@@ -150,8 +194,9 @@ def documented_specs() -> list[str]:
     return [b for b in blocks if b.lstrip().startswith("scenario:")]
 
 
-def test_the_documented_specs_are_valid_sweeps(tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-                                               ) -> None:
+def test_the_documented_specs_are_valid_sweeps(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     monkeypatch.chdir(ROOT)  # their scenario paths are relative to the repository
     specs = documented_specs()
     assert len(specs) >= 2

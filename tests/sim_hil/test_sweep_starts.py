@@ -16,10 +16,12 @@ from sim_hil.scenario import Scenario, load_scenario
 ROOT = Path(__file__).resolve().parents[2]
 SIM1 = ROOT / "configs" / "scenarios" / "sim1_left.yaml"
 SCENARIOS = sorted((ROOT / "configs" / "scenarios").glob("*.yaml"))
-RANDOM_START = ["swarm.positions_m=null",
-                "swarm.random={count: 4, center_m: [1.8, 1.9], radius_m: 0.6, "
-                "min_separation_m: 0.2}",
-                "swarm.initial_heading_random=true", "run.duration_s=0.5"]
+RANDOM_START = [
+    "swarm.positions_m=null",
+    "swarm.random={count: 4, center_m: [1.8, 1.9], radius_m: 0.6, min_separation_m: 0.2}",
+    "swarm.initial_heading_random=true",
+    "run.duration_s=0.5",
+]
 
 
 def start(seed: int) -> tuple[list[list[float]], tuple[float, float]]:
@@ -46,7 +48,8 @@ def test_the_drawn_heading_is_what_every_mode_reads_and_survives_a_dump() -> Non
     document["swarm"]["initial_heading_random"] = True
     document["seed"] = 5
     assert Scenario.model_validate(document).swarm.initial_heading == (
-        scenario.swarm.initial_heading)
+        scenario.swarm.initial_heading
+    )
 
 
 def test_the_heading_draw_leaves_the_seeds_noise_alone() -> None:
@@ -56,10 +59,13 @@ def test_the_heading_draw_leaves_the_seeds_noise_alone() -> None:
     assert plain.rng.random() == turned.rng.random()
 
 
-@pytest.mark.parametrize(("overrides", "named"), [
-    (["swarm.initial_heading_random=true", "swarm.initial_yaw_rad=0.5"], "initial_yaw_rad"),
-    (["swarm.initial_heading_random=true", "seed=-1"], "seed"),
-])
+@pytest.mark.parametrize(
+    ("overrides", "named"),
+    [
+        (["swarm.initial_heading_random=true", "swarm.initial_yaw_rad=0.5"], "initial_yaw_rad"),
+        (["swarm.initial_heading_random=true", "seed=-1"], "seed"),
+    ],
+)
 def test_contradictory_starts_are_refused(overrides: list[str], named: str) -> None:
     with pytest.raises(ConfigError) as caught:
         load_scenario(SIM1, overrides)
@@ -70,8 +76,9 @@ def test_contradictory_starts_are_refused(overrides: list[str], named: str) -> N
 def test_existing_scenarios_keep_their_start(path: Path) -> None:
     scenario = load_scenario(path)
     assert not scenario.swarm.initial_heading_random
-    assert list(scenario.swarm.initial_heading) == load_yaml_mapping(path)["swarm"][
-        "initial_heading"]
+    assert (
+        list(scenario.swarm.initial_heading) == load_yaml_mapping(path)["swarm"]["initial_heading"]
+    )
 
 
 def test_a_random_start_runs() -> None:
