@@ -50,7 +50,7 @@ from groundstation.alarms import AlarmThresholds
 from groundstation.foxglove_files import FOXGLOVE_DIR, FOXGLOVE_FILE_PREFIX
 from groundstation.recording import DEFAULT_MAX_FILE_BYTES, GcsRecording
 from groundstation.station import GroundStation, StationSettings
-from groundstation.web_view import DEFAULT_WEB_PORT, LOOPBACK, WebViewError, WebViewOptions
+from groundstation.web_view import WebViewError, WebViewOptions, web_view_options
 from onboard.arena import Arena
 from onboard.config import ConfigError, format_validation_error, load_yaml_mapping
 from onboard.output import OutputDirError, writable_directory
@@ -261,26 +261,8 @@ def parse_origin(text: str) -> GeodeticOrigin:
     "in the output directory, for the Foxglove app.",
 )
 @click.option("--no-tui", is_flag=True, help="No live table: print a status line instead.")
-@click.option(
-    "--web",
-    "serve_web",
-    is_flag=True,
-    help="Serve the live view to browsers (rerun's web viewer, read-only); the URL is printed.",
-)
-@click.option(
-    "--web-port",
-    type=click.IntRange(min=0, max=65535),
-    default=DEFAULT_WEB_PORT,
-    show_default=True,
-    help="The web view's one port: page and stream (0: any free one, printed).",
-)
-@click.option(
-    "--web-bind",
-    default=LOOPBACK,
-    show_default=True,
-    metavar="ADDRESS",
-    help="Address the web view listens on; this machine's address on the ground network "
-    "(or 0.0.0.0) lets other machines open it.",
+@web_view_options(
+    "Serve the live view to browsers (rerun's web viewer, read-only); the URL is printed."
 )
 @click.option(
     "--source",

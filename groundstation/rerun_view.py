@@ -324,17 +324,17 @@ def rerun_recording(
         sinks.append(rr.RelayServerSink(LOOPBACK, relay_port, server_memory_limit=WEB_RELAY_MEMORY))
     if sinks:
         recording.set_sinks(*sinks, default_blueprint=swarm_blueprint())
-    with contextlib.ExitStack() as stack:
-        output = RerunOutput(recording)
-        if web is not None and relay_port is not None:
-            viewer_port = free_port()
-            rr.serve_web_viewer(bind_ip=LOOPBACK, web_port=viewer_port, open_browser=False)
-            output.gateway = stack.enter_context(
-                serve_gateway(web, viewer_port=viewer_port, relay_port=relay_port)
-            )
-            output.web_url = web_url(page_host(web.bind), output.gateway.port)
-        try:
+    try:
+        with contextlib.ExitStack() as stack:
+            output = RerunOutput(recording)
+            if web is not None and relay_port is not None:
+                viewer_port = free_port()
+                rr.serve_web_viewer(bind_ip=LOOPBACK, web_port=viewer_port, open_browser=False)
+                output.gateway = stack.enter_context(
+                    serve_gateway(web, viewer_port=viewer_port, relay_port=relay_port)
+                )
+                output.web_url = web_url(page_host(web.bind), output.gateway.port)
             yield output
-        finally:
-            recording.flush()
-            recording.disconnect()
+    finally:  # also when the web view could not start: the sinks close, the .rrd is whole
+        recording.flush()
+        recording.disconnect()

@@ -25,11 +25,13 @@ import contextlib
 import http.client
 import socket
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
-from typing import ClassVar
+from typing import Any, ClassVar, TypeVar
 from urllib.parse import quote
+
+_Command = TypeVar("_Command", bound=Callable[..., Any])
 
 DEFAULT_WEB_PORT = 9090
 LOOPBACK = "127.0.0.1"
@@ -39,6 +41,8 @@ READ_CALLS = frozenset({RELAY_SERVICE + "ReadMessages", RELAY_SERVICE + "ReadTab
 MAX_BROWSERS = 16
 """Connections served at once: each open page holds one stream; more are refused (503)."""
 CHUNK_BYTES = 64 * 1024
+MAX_REQUEST_BYTES = 64 * 1024
+"""The largest request body forwarded: the viewer's read requests are a few bytes."""
 WILDCARD_BINDS = frozenset({"0.0.0.0", "::", ""})  # noqa: S104 (names them, binds nothing)
 # Hop-by-hop headers (RFC 9110 section 7.6.1) and the ones the gateway sets itself.
 _NOT_FORWARDED = frozenset(
@@ -56,6 +60,38 @@ _NOT_FORWARDED = frozenset(
         "referer",
     }
 )
+
+
+def web_view_options(web_help: str) -> Callable[[_Command], _Command]:
+    """``--web``, ``--web-port`` and ``--web-bind``, as ``swarm gcs`` and ``swarm replay`` take
+    them (``serve_web``, ``web_port``, ``web_bind``); ``web_help`` says what ``--web`` serves."""
+    import click
+
+    options = (
+        click.option("--web", "serve_web", is_flag=True, help=web_help),
+        click.option(
+            "--web-port",
+            type=click.IntRange(min=0, max=65535),
+            default=DEFAULT_WEB_PORT,
+            show_default=True,
+            help="The web view's one port: page and stream (0: any free one, printed).",
+        ),
+        click.option(
+            "--web-bind",
+            default=LOOPBACK,
+            show_default=True,
+            metavar="ADDRESS",
+            help="Address the web view listens on; this machine's address on the "
+            "ground network (or 0.0.0.0) lets other machines open it.",
+        ),
+    )
+
+    def decorate(command: _Command) -> _Command:
+        for option in reversed(options):
+            command = option(command)
+        return command
+
+    return decorate
 
 
 class WebViewError(RuntimeError):
@@ -101,6 +137,9 @@ class _GatewayHandler(BaseHTTPRequestHandler):
     error_content_type = "text/plain; charset=utf-8"
     error_message_format = "%(code)d %(message)s: %(explain)s\n"
     refusals: ClassVar[str] = "the swarm's web view is read-only"
+    # A client that opens a connection and says nothing is dropped, not given a thread for
+    # ever; an open page reads its stream continuously, well within this.
+    timeout = 60.0
 
     def do_GET(self) -> None:
         self._forward(self.server.viewer_port)
@@ -132,13 +171,31 @@ class _GatewayHandler(BaseHTTPRequestHandler):
         finally:
             self.server.slots.release()
 
+    def _request_body(self) -> bytes | None:
+        """The request's body, or None after refusing a length that is not one this gateway
+        forwards (a read call's request is a few bytes; reading more would let any client
+        fill the station's memory)."""
+        if self.headers.get("Transfer-Encoding"):
+            self._refuse(411, "send the body with a Content-Length")
+            return None
+        text = self.headers.get("Content-Length") or "0"
+        length = int(text) if text.isdigit() else -1
+        if length < 0:
+            self._refuse(400, f"Content-Length {text[:20]!r} is not a length")
+            return None
+        if length > MAX_REQUEST_BYTES:
+            self._refuse(413, f"a request body of at most {MAX_REQUEST_BYTES} bytes")
+            return None
+        return self.rfile.read(length)
+
     def _relay_exchange(self, port: int) -> None:
-        length = int(self.headers.get("Content-Length") or 0)
-        body = self.rfile.read(length) if length > 0 else None
+        body = self._request_body()
+        if body is None:
+            return
         upstream = http.client.HTTPConnection(LOOPBACK, port, timeout=None)
         try:
             headers = {k: v for k, v in self.headers.items() if k.lower() not in _NOT_FORWARDED}
-            upstream.request(self.command, self.path, body=body, headers=headers)
+            upstream.request(self.command, self.path, body=body or None, headers=headers)
             response = upstream.getresponse()
             self.send_response(response.status, response.reason)
             for key, value in response.getheaders():

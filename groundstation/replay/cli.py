@@ -40,6 +40,7 @@ from rich.table import Table
 from groundstation.replay.recording import FileReport, RecordingSet, describe
 from groundstation.replay.run_files import TlogListing, list_tlogs, run_files
 from groundstation.replay.summary import RunSummary, mission_metrics_beside, summarise
+from groundstation.web_view import web_view_options
 
 if TYPE_CHECKING:
     from groundstation.replay.rerun_export import Room
@@ -175,26 +176,8 @@ def report_files(reports: list[FileReport]) -> bool:
     type=click.Path(path_type=Path, dir_okay=False),
     help="Export to a rerun .rrd file.",
 )
-@click.option(
-    "--web",
-    "serve_web",
-    is_flag=True,
-    help="Serve the run to browsers (rerun's web viewer, read-only) until Ctrl-C; "
-    "the URL is printed.",
-)
-@click.option(
-    "--web-port",
-    type=click.IntRange(min=0, max=65535),
-    default=9090,
-    show_default=True,
-    help="The web view's port (0: any free one).",
-)
-@click.option(
-    "--web-bind",
-    default="127.0.0.1",
-    show_default=True,
-    metavar="ADDRESS",
-    help="Address the web view listens on (see swarm gcs --web-bind).",
+@web_view_options(
+    "Serve the run to browsers (rerun's web viewer, read-only) until Ctrl-C; the URL is printed."
 )
 @click.option("--republish", is_flag=True, help="Publish the run on Zenoh again.")
 @click.option(

@@ -144,6 +144,8 @@ def exit_if_interrupted(
     help="Override a scenario key; the value is parsed as YAML. Repeatable.",
 )
 @click.option("--no-stop-at-goal", is_flag=True, help="Run the full duration even on success.")
+# The ground station's web options (groundstation.web_view.web_view_options), written out
+# here: the simulator may not import the ground station (pyproject's contracts).
 @click.option(
     "--web",
     "serve_web",

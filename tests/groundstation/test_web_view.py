@@ -162,3 +162,25 @@ def test_a_bad_source_is_refused_before_anything_opens(tmp_path: Path, source: s
     assert result.exit_code == 2
     assert "--source" in result.output
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize(
+    ("header", "status"),
+    [
+        ("Content-Length: -5", b"400"),  # a negative length would read to the end
+        ("Content-Length: twelve", b"400"),
+        ("Content-Length: 1000000000", b"413"),  # a client must not fill the memory
+        ("Transfer-Encoding: chunked", b"411"),
+    ],
+)
+def test_a_read_call_with_a_body_it_cannot_bound_is_refused(
+    served: RerunOutput, header: str, status: bytes
+) -> None:
+    request_text = (
+        f"POST {RELAY_SERVICE}ReadMessages HTTP/1.1\r\nHost: 127.0.0.1\r\n"
+        f"Content-Type: application/grpc-web+proto\r\n{header}\r\n\r\n"
+    )
+    with socket.create_connection(("127.0.0.1", port_of(served)), timeout=scaled(20.0)) as sock:
+        sock.sendall(request_text.encode())
+        answer = sock.recv(200)
+    assert answer.split()[1] == status, answer

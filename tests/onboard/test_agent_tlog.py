@@ -21,21 +21,18 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pytest
 import yaml
 from click.testing import CliRunner
+from tick_records import plain_tick
 from waiting import scaled, wait_for
 
 from drivers.mavlink import wire
 from drivers.mavlink.tlog import LINK_SENT, TlogWriteError, summarise_tlog, tlog_parts
 from groundstation.replay.cli import replay_command
-from onboard.agent import AutopilotStatus, TickRecord
 from onboard.agent_config import load_agent_config, parse_agent_config
 from onboard.config import ConfigError
-from onboard.core.tick import TickOutput
 from onboard.deploy.cli import deploy_command
-from onboard.interfaces import LightReading
 from onboard.wiring import TLOG_FLAG, AgentRecorder
 from sim_hil.scenario import load_scenario
 from sim_hil.sitl.plan import agent_config_for, plan_swarm
@@ -163,33 +160,6 @@ class FakeTlog:
     failure: TlogWriteError | None = None
 
 
-def tick(t_s: float) -> TickRecord:
-    output = TickOutput(
-        setpoint=np.zeros((1, 2)),
-        z_measured=np.ones(1),
-        z_estimate=np.ones(1),
-        q_hat=np.array([[1.0, 0.0]]),
-        n_hat=np.array([[0.0, 1.0]]),
-        lambda_q=np.ones(1),
-        lambda_n=np.ones(1),
-        neighbour_count=np.zeros(1, dtype=np.int64),
-        flags=np.zeros(1, dtype=np.uint8),
-    )
-    return TickRecord(
-        t_s=t_s,
-        dt_s=0.05,
-        reading=LightReading(100.0, "ok", t_s),
-        own_pose=None,
-        neighbours=(),
-        output=output,
-        sent="velocity",
-        setpoint_sent=(0.0, 0.0),
-        autopilot=AutopilotStatus("connected", 0.1, "GUIDED", True, True),
-        loop_rate_hz=20.0,
-        deadline_overruns=0,
-    )
-
-
 def test_a_stopped_tlog_is_an_event_once_and_a_flag_from_then_on() -> None:
     monitoring, tlog = FakeMonitoring(), FakeTlog()
     recorder = AgentRecorder(
@@ -200,13 +170,13 @@ def test_a_stopped_tlog_is_an_event_once_and_a_flag_from_then_on() -> None:
         telemetry_hz=1000.0,
     )  # type: ignore[arg-type]
     recorder.tlog = tlog
-    recorder.tick(tick(0.0))
+    recorder.tick(plain_tick(0.0))
     assert TLOG_FLAG not in monitoring.flags[-1]
     tlog.failure = TlogWriteError(
         "OSError: [Errno 28] No space left on device", packets_written=10, packets_lost=3
     )
     for k in range(1, 20):
-        recorder.tick(tick(k * 0.01))
+        recorder.tick(plain_tick(k * 0.01))
     assert monitoring.events == [("error", TLOG_FLAG)]
     assert TLOG_FLAG in monitoring.flags[-1]
     assert recorder.tlog_lost is not None

@@ -13,10 +13,9 @@ from typing import Any
 
 import numpy as np
 import pytest
+from tick_records import plain_tick
 
 from drivers.mcap_log.errors import McapLogError
-from onboard.agent import AutopilotStatus, TickRecord
-from onboard.core.tick import TickOutput
 from onboard.interfaces import LightReading
 from onboard.wiring import BLACKBOX_FLAG, DUPLICATE_FLAG, AgentRecorder
 
@@ -65,33 +64,6 @@ class FakeNeighbours:
         return self.duplicates
 
 
-def tick(t_s: float) -> TickRecord:
-    output = TickOutput(
-        setpoint=np.zeros((1, 2)),
-        z_measured=np.ones(1),
-        z_estimate=np.ones(1),
-        q_hat=np.array([[1.0, 0.0]]),
-        n_hat=np.array([[0.0, 1.0]]),
-        lambda_q=np.ones(1),
-        lambda_n=np.ones(1),
-        neighbour_count=np.zeros(1, dtype=np.int64),
-        flags=np.zeros(1, dtype=np.uint8),
-    )
-    return TickRecord(
-        t_s=t_s,
-        dt_s=0.05,
-        reading=LightReading(100.0, "ok", t_s),
-        own_pose=None,
-        neighbours=(),
-        output=output,
-        sent="velocity",
-        setpoint_sent=(0.0, 0.0),
-        autopilot=AutopilotStatus("connected", 0.1, "GUIDED", True, True),
-        loop_rate_hz=20.0,
-        deadline_overruns=0,
-    )
-
-
 def recorder() -> tuple[AgentRecorder, FakeMonitoring, FakeBlackBox, FakeNeighbours]:
     monitoring, blackbox, neighbours = FakeMonitoring(), FakeBlackBox(), FakeNeighbours()
     rec = AgentRecorder(
@@ -107,27 +79,27 @@ def recorder() -> tuple[AgentRecorder, FakeMonitoring, FakeBlackBox, FakeNeighbo
 
 def test_refusals_travel_in_telemetry_and_a_duplicate_id_is_an_event_once() -> None:
     rec, monitoring, _, neighbours = recorder()
-    rec.tick(tick(0.0))
+    rec.tick(plain_tick(0.0))
     assert monitoring.telemetry_sent[-1]["pose_refusals"] == {}
     neighbours.refusals = {"outside_arena": 7}
     neighbours.duplicates = frozenset({"r3"})
     for k in range(1, 4):
-        rec.tick(tick(k * 0.01))
+        rec.tick(plain_tick(k * 0.01))
     assert monitoring.telemetry_sent[-1]["pose_refusals"] == {"outside_arena": 7}
     assert DUPLICATE_FLAG in monitoring.telemetry_sent[-1]["flags"]
     assert monitoring.events_sent == [("error", DUPLICATE_FLAG)]  # once, not every tick
     neighbours.duplicates = frozenset()
-    rec.tick(tick(0.1))
+    rec.tick(plain_tick(0.1))
     assert DUPLICATE_FLAG not in monitoring.telemetry_sent[-1]["flags"]
 
 
 def test_a_full_disk_is_an_event_and_a_flag_and_never_stops_the_loop() -> None:
     rec, monitoring, blackbox, _ = recorder()
-    rec.tick(tick(0.0))
+    rec.tick(plain_tick(0.0))
     assert BLACKBOX_FLAG not in monitoring.telemetry_sent[-1]["flags"]
     blackbox.full = True
     for k in range(1, 50):
-        rec.tick(tick(k * 0.01))  # raises nothing
+        rec.tick(plain_tick(k * 0.01))  # raises nothing
     assert monitoring.events_sent == [("error", BLACKBOX_FLAG)]
     assert BLACKBOX_FLAG in monitoring.telemetry_sent[-1]["flags"]
     assert rec.blackbox_lost is not None
@@ -146,7 +118,7 @@ def test_z_filtered_is_null_until_the_filter_has_an_estimate() -> None:
     for k, reading in enumerate((np.nan, np.nan, 0.5, 0.5)):  # no sample yet, then z = 0.5
         light = LightReading(reading, "error" if np.isnan(reading) else "ok", k * 0.05)
         record = dataclasses.replace(
-            tick(k * 0.05),
+            plain_tick(k * 0.05),
             reading=light,
             output=core.step(np.array([reading]), offsets, valid, 0.05),
         )
