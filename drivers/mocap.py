@@ -236,7 +236,7 @@ class MotionCaptureNeighbours:
                     config.system,
                     config.hostname,
                     "the motioncapture package is not installed (pip install "
-                    "'.[hardware]' in the checkout, or the wheelhouse's)",
+                    "'.[robot]' in the checkout, or the release's wheelhouse)",
                 ) from exc
             connect = motioncapture.connect
         try:

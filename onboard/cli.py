@@ -14,6 +14,36 @@ from importlib.metadata import entry_points
 
 import click
 
+DISTRIBUTION = "active-perception-swarm"
+"""This project's distribution name (pyproject.toml): its version is the git tag's."""
+
+EXTRA_OF_MODULE: dict[str, str] = {
+    "rerun": "station",
+    "foxglove": "station",
+    "matplotlib": "station",
+    "scipy": "station",
+    "smbus2": "robot",
+    "serial": "robot",
+    "motioncapture": "robot",
+    "dask": "dask",
+    "distributed": "dask",
+}
+"""Optional dependencies by the extra (pyproject.toml) that installs them: a robot installs
+the agent's dependencies and ``robot`` only, so the ground station's are absent there."""
+
+
+def missing_extra_message(error: ImportError) -> str | None:
+    """What to install when ``error`` is an optional dependency missing, else None."""
+    module = (error.name or "").split(".")[0]
+    extra = EXTRA_OF_MODULE.get(module)
+    if extra is None:
+        return None
+    return (
+        f"{module} is not installed: it comes with the {extra!r} extra "
+        f"(in a checkout: pip install -e '.[{extra}]')"
+    )
+
+
 COMMAND_SUMMARIES: dict[str, str] = {
     "agent": "Run the onboard agent of one robot.",
     "calibrate": "Record the light sensor's dark level and noise and write them to the robot "
@@ -82,14 +112,16 @@ class EntryPointGroup(click.Group):
 def _unavailable(name: str, error: ImportError) -> click.Command:
     """A stand-in that says why a subcommand cannot run here, instead of a traceback."""
 
+    why = missing_extra_message(error) or str(error)
+
     def explain() -> None:
-        raise click.UsageError(f"swarm {name} is not available in this install: {error}")
+        raise click.UsageError(f"swarm {name} is not available in this install: {why}")
 
     return click.Command(name, callback=explain, help=f"(unavailable: {error})")
 
 
 @click.group(cls=EntryPointGroup, context_settings={"help_option_names": ["-h", "--help"]})
-@click.version_option(package_name="swarm-seek")
+@click.version_option(package_name=DISTRIBUTION)
 def main() -> None:
     """Communication-free source seeking and level curve tracking for robot swarms."""
 
@@ -127,6 +159,12 @@ def run() -> None:
     die_with_parent()
     try:
         main()
+    except ImportError as exc:  # a heavy module imported where it is used, not installed
+        why = missing_extra_message(exc)
+        if why is None:
+            raise
+        print(f"swarm: {why}", file=sys.stderr)
+        code = 1
     except SystemExit as exc:
         if isinstance(exc.code, int):
             code = exc.code

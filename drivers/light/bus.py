@@ -89,8 +89,8 @@ def open_i2c_bus(bus: int) -> SMBus2Bus:
     except ImportError as exc:
         raise BusUnavailableError(
             bus,
-            f"smbus2 is not installed ({exc}); install the hardware extra: pip install "
-            "'.[hardware]' in the checkout, or the release's wheelhouse",
+            f"smbus2 is not installed ({exc}); install the robot extra: pip install "
+            "'.[robot]' in the checkout, or the release's wheelhouse",
         ) from exc
     try:
         smbus = smbus2.SMBus(bus)

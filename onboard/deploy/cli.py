@@ -2,8 +2,11 @@
 
     swarm deploy render   --inventory swarm.yaml --out build/configs   # one YAML per robot
     swarm deploy unit     --inventory swarm.yaml                       # the systemd template
-    swarm deploy push     --inventory swarm.yaml --wheel dist/swarm_seek-0.2.0-py3-none-any.whl
-                          [--wheelhouse build/wheels] [--robot blimp1] [--restart] [--dry-run]
+    swarm deploy wheelhouse --wheel dist/active_perception_swarm-0.2.0-py3-none-any.whl \
+                          --out build/wheels [--platform manylinux2014_aarch64] \
+                          [--python-version 3.11]     # the robots' wheels, pinned and hashed
+    swarm deploy push     --inventory swarm.yaml --wheel dist/active_perception_swarm-0.2.0-... \
+                          --wheelhouse build/wheels [--robot blimp1] [--restart] [--dry-run]
     swarm deploy rollback --inventory swarm.yaml [--to 0.1.0] [--robot blimp1] [--restart]
     swarm deploy install-steps --inventory swarm.yaml --robot blimp1 --wheel FILE
                                                    # the same install, by hand, on the robot
@@ -18,6 +21,10 @@ signing too (``autopilot_signing``, onboard/deploy/signing_keys.py): a key per r
 to the CA (``<pki_dir>/mavlink/``), shipped as ``etc/pki/mavlink.key`` and named in its
 config; ``swarm fc-check --install-signing-key`` on the robot puts it into the flight
 controller.
+
+A robot installs only from the wheelhouse pushed with its release, every file against its
+SHA-256 in the wheelhouse's robot.lock, never from a package index
+(onboard/deploy/wheelhouse.py); the versions are those of the project's constraints file.
 
 Every subcommand validates the inventory and every robot's generated config first (keys
 named ``robots[<id>].<key>``). ``--dry-run`` prints the exact ssh/rsync commands and runs
@@ -48,6 +55,7 @@ from onboard.deploy.push import (
 )
 from onboard.deploy.release_script import SCRIPT_NAME
 from onboard.deploy.unit import render_unit, stop_timeout_s, unit_name
+from onboard.deploy.wheelhouse import LOCK_NAME
 
 _INVENTORY = click.option(
     "--inventory",
@@ -122,12 +130,13 @@ def _dry_run(plans: list[RobotPlan]) -> None:
     "--wheel",
     required=True,
     type=click.Path(exists=True, dir_okay=False, path_type=Path),
-    help="The swarm_seek wheel (python -m build / pip wheel . --no-deps).",
+    help="This project's wheel (pip wheel . --no-deps -w dist).",
 )
 @click.option(
     "--wheelhouse",
+    required=True,
     type=click.Path(exists=True, file_okay=False, path_type=Path),
-    help="Wheels of every dependency for the robots' platform: offline install.",
+    help="The robots' wheels and their robot.lock (swarm deploy wheelhouse).",
 )
 @click.option(
     "--version", "version", default=None, help="Release label (default: the wheel's version)."
@@ -139,7 +148,7 @@ def push_command(
     *,
     inventory_path: Path,
     wheel: Path,
-    wheelhouse: Path | None,
+    wheelhouse: Path,
     version: str | None,
     robot_ids: tuple[str, ...],
     restart: bool,
@@ -172,6 +181,55 @@ def push_command(
             "agents keep running their old release until restarted "
             f"(`systemctl restart {inventory.layout.service}@<robot>`, or --restart)"
         )
+
+
+@deploy_command.command("wheelhouse")
+@click.option(
+    "--wheel",
+    required=True,
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    help="This project's wheel (pip wheel . --no-deps -w dist).",
+)
+@click.option(
+    "--out", required=True, type=click.Path(file_okay=False, path_type=Path), help="Directory."
+)
+@click.option(
+    "--constraints",
+    default=Path("constraints.txt"),
+    show_default=True,
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    help="The versions to pin (the checkout's constraints.txt, which CI tests).",
+)
+@click.option(
+    "--platform",
+    "platforms",
+    multiple=True,
+    help="The robots' platform tag, if not this machine's (repeatable): "
+    "manylinux2014_aarch64 for a 64-bit Raspberry Pi OS.",
+)
+@click.option("--python-version", default=None, help="The robots' Python, e.g. 3.11.")
+def wheelhouse_command(
+    wheel: Path,
+    out: Path,
+    constraints: Path,
+    platforms: tuple[str, ...],
+    python_version: str | None,
+) -> None:
+    """Build the robots' wheelhouse: every wheel pinned and hashed in robot.lock."""
+    from onboard.deploy.wheelhouse import WheelhouseError, build_wheelhouse
+
+    try:
+        version_of(wheel)
+        build_wheelhouse(
+            wheel,
+            out,
+            constraints,
+            platforms=platforms,
+            python_version=python_version,
+            echo=click.echo,
+        )
+    except (DeployError, WheelhouseError) as exc:
+        raise click.ClickException(str(exc)) from exc
 
 
 @deploy_command.command("rollback")
@@ -221,9 +279,11 @@ def install_steps_command(inventory_path: Path, robot_id: str, wheel: Path) -> N
         layout, stop_timeout_s([inventory.agent_config(e) for e in inventory.robots])
     )
     lines = [
-        "# as root on the robot, with the wheel copied to it:",
+        "# as root on the robot, with the wheelhouse (swarm deploy wheelhouse) copied to "
+        f"{release}/wheels:",
         f"apt-get install -y python3-venv && mkdir -p {release}/etc",
-        f"python3 -m venv {venv} && {venv}/bin/pip install {q(wheel.name + '[hardware]')}",
+        f"python3 -m venv {venv} && {venv}/bin/pip install --no-index --find-links "
+        f"{release}/wheels --require-hashes --no-deps -r {release}/wheels/{LOCK_NAME}",
         f"# copy {robot_id}.yaml (swarm deploy render) to {release}/etc/{robot_id}.yaml, then:",
         f"ln -sfn releases/{version} {layout.root}/current",
         f"mkdir -p {layout.config_dir} && ln -sfn {layout.root}/current/etc/{robot_id}.yaml "

@@ -38,8 +38,10 @@ from onboard.deploy.inventory import Inventory, RobotEntry, render_agent_config
 from onboard.deploy.release_script import SCRIPT_NAME, render_release_script
 from onboard.deploy.signing_keys import stage_robot_key
 from onboard.deploy.unit import render_unit, stop_timeout_s, unit_name
+from onboard.deploy.wheelhouse import WheelhouseError, check_wheelhouse
 
-_WHEEL_VERSION = re.compile(r"^swarm_seek-(?P<version>[^-]+)-")
+WHEEL_PREFIX = "active_perception_swarm-"
+_WHEEL_VERSION = re.compile(r"^active_perception_swarm-(?P<version>[^-]+)-")
 _VERSION = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._+-]{0,63}$")
 RSYNC_OPTIONS = ("-rlpt", "--chmod=D755,F644", "--omit-dir-times")
 """Recursive, symlinks, permissions and times; no owner/group: the robot's root owns them."""
@@ -55,7 +57,9 @@ class DeployError(Exception):
 def version_of(wheel: Path) -> str:
     match = _WHEEL_VERSION.match(wheel.name)
     if match is None or wheel.suffix != ".whl":
-        raise DeployError(f"{wheel.name} is not a swarm_seek wheel (swarm_seek-<version>-...whl)")
+        raise DeployError(
+            f"{wheel.name} is not this project's wheel ({WHEEL_PREFIX}<version>-...whl)"
+        )
     return match.group("version")
 
 
@@ -151,7 +155,7 @@ def stage_release(
     entry: RobotEntry,
     wheel: Path,
     *,
-    wheelhouse: Path | None,
+    wheelhouse: Path,
     staging: Path,
     source: str,
     credentials: SwarmCredentials | None = None,
@@ -163,8 +167,7 @@ def stage_release(
     robot_dir = staging / entry.robot_id
     (robot_dir / "etc").mkdir(parents=True, exist_ok=True)
     shutil.copy2(wheel, robot_dir / wheel.name)
-    if wheelhouse is not None:
-        shutil.copytree(wheelhouse, robot_dir / "wheels", dirs_exist_ok=True)
+    shutil.copytree(wheelhouse, robot_dir / "wheels", dirs_exist_ok=True)
     (robot_dir / "etc" / f"{entry.robot_id}.yaml").write_text(
         render_agent_config(inventory, entry, source, credentials)
     )
@@ -192,13 +195,20 @@ def plan_push(
     *,
     source: str,
     version: str | None = None,
-    wheelhouse: Path | None = None,
+    wheelhouse: Path,
     robot_ids: Sequence[str] = (),
     restart: bool = False,
     echo: Callable[[str], None] | None = None,
 ) -> list[RobotPlan]:
-    """Stage every selected robot's release and build its steps (nothing is run here)."""
+    """Stage every selected robot's release and build its steps (nothing is run here).
+
+    ``wheelhouse`` (``swarm deploy wheelhouse``) must be the one built for ``wheel``: the
+    robot installs from it alone, each file against its hash."""
     version = checked_version(version or version_of(wheel))
+    try:
+        check_wheelhouse(wheelhouse, wheel)
+    except WheelhouseError as exc:
+        raise DeployError(str(exc)) from None
     layout = inventory.layout
     release = layout.release_dir(version)
     plans = []

@@ -7,9 +7,10 @@ tools of any Debian/Raspberry Pi OS image: python3-venv, ln, mv, systemctl.
     sh swarm-release.sh install VERSION ROBOT_ID [--no-systemd]
     sh swarm-release.sh rollback [VERSION]
 
-install: a venv in releases/VERSION/venv with the wheel pushed beside it and its
-``hardware`` extra (offline from releases/VERSION/wheels when that wheelhouse was pushed),
-redone when the wheel's SHA-256 differs from the one installed (a re-pushed version);
+install: a venv in releases/VERSION/venv with exactly the wheels pushed in
+releases/VERSION/wheels, each checked against its SHA-256 in their robot.lock, never from
+an index (onboard/deploy/wheelhouse.py), redone when the release wheel's SHA-256 differs
+from the one installed (a re-pushed version);
 then, before anything becomes current, ``swarm --help`` must run and the robot's config
 must load with the NEW release's schema; then ``current`` flips atomically (a new symlink
 renamed over the old one) and ``previous`` keeps what it replaced; <config_dir>/ROBOT.yaml
@@ -28,11 +29,12 @@ from __future__ import annotations
 
 from onboard.deploy.inventory import Layout
 from onboard.deploy.unit import unit_name
+from onboard.deploy.wheelhouse import LOCK_NAME
 
 SCRIPT_NAME = "swarm-release.sh"
 
 
-def render_release_script(layout: Layout, extras: str = "hardware") -> str:
+def render_release_script(layout: Layout) -> str:
     groups = " ".join(layout.extra_groups)
     return f"""\
 #!/bin/sh
@@ -44,7 +46,6 @@ ROOT="$PREFIX{layout.root}"
 CONFIG_DIR="$PREFIX{layout.config_dir}"
 UNIT_DIR="$PREFIX{layout.unit_dir}"
 SERVICE="{layout.service}"
-EXTRAS="${{SWARM_EXTRAS-{extras}}}"
 # The robot's config must load with the NEW release's schema before that release is current.
 LOAD_CONFIG="import sys; from onboard.agent_config import load_agent_config as load; \
 load(sys.argv[1]); print('config', sys.argv[1], 'loads')"
@@ -68,16 +69,17 @@ install_release() {{
     sum="$(sha256sum "$wheel" | cut -d ' ' -f 1)"
     # A version pushed again with another wheel is reinstalled, never silently kept.
     if [ "$(cat "$release/venv/.wheel-sha256" 2> /dev/null || true)" != "$sum" ]; then
-        pip_from=""
-        if [ -d "$release/wheels" ]; then pip_from="--no-index --find-links $release/wheels"; fi
-        if [ -x "$release/venv/bin/pip" ]; then
-            # shellcheck disable=SC2086
-            "$release/venv/bin/pip" install $pip_from --force-reinstall --no-deps "$wheel"
-        else
-            python3 -m venv "$release/venv"
+        if [ ! -f "$release/wheels/{LOCK_NAME}" ]; then
+            echo "no $release/wheels/{LOCK_NAME}: push with a wheelhouse" >&2; exit 1
         fi
+        reinstall=""
+        if [ -x "$release/venv/bin/pip" ]; then reinstall="--force-reinstall"
+        else python3 -m venv "$release/venv"; fi
+        # Only the pushed wheels, each checked against its SHA-256 in the lock; no index.
         # shellcheck disable=SC2086
-        "$release/venv/bin/pip" install $pip_from "$wheel${{EXTRAS:+[$EXTRAS]}}"
+        "$release/venv/bin/pip" install --disable-pip-version-check --no-index \
+            --find-links "$release/wheels" --require-hashes --no-deps $reinstall \
+            -r "$release/wheels/{LOCK_NAME}"
         echo "$sum" > "$release/venv/.wheel-sha256"
     fi
     if [ -d "$release/etc/pki" ] && id -u {layout.service_user} > /dev/null 2>&1; then

@@ -65,7 +65,7 @@ def test_a_machine_without_smbus2_gets_a_bus_error_with_the_install_hint(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     monkeypatch.setitem(sys.modules, "smbus2", None)  # import smbus2 now raises ImportError
-    with pytest.raises(BusUnavailableError, match=r"smbus2 is not installed.*\.\[hardware\]"):
+    with pytest.raises(BusUnavailableError, match=r"smbus2 is not installed.*\.\[robot\]"):
         open_i2c_bus(1)
 
 

@@ -57,3 +57,17 @@ def test_the_listing_says_what_each_command_says_of_itself() -> None:
         command = main.get_command(ctx, name)
         assert command is not None
         assert command.get_short_help_str(10_000) == summary, name
+
+
+def test_a_missing_station_module_on_a_robot_names_the_extra_to_install() -> None:
+    # A robot installs the agent's dependencies only: `swarm sitl` or `swarm gcs` there must
+    # say which extra brings rerun or matplotlib, not end in a traceback.
+    from onboard.cli import missing_extra_message
+
+    message = missing_extra_message(ModuleNotFoundError("No module named 'rerun'", name="rerun"))
+    assert message == (
+        "rerun is not installed: it comes with the 'station' extra "
+        "(in a checkout: pip install -e '.[station]')"
+    )
+    assert "'robot' extra" in str(missing_extra_message(ImportError(name="smbus2")))
+    assert missing_extra_message(ImportError(name="numpy")) is None  # a broken install: raise

@@ -18,6 +18,7 @@ from typing import Any
 import pytest
 import yaml
 from click.testing import CliRunner
+from deploy_fakes import wheelhouse_for
 from waiting import scaled
 
 from onboard.agent_config import load_agent_config
@@ -29,7 +30,7 @@ from onboard.deploy.unit import render_unit, stop_timeout_s
 
 REPO = Path(__file__).resolve().parents[2]
 EXAMPLE = REPO / "configs" / "inventory" / "example.yaml"
-WHEEL_NAME = "swarm_seek-0.1.0-py3-none-any.whl"
+WHEEL_NAME = "active_perception_swarm-0.1.0-py3-none-any.whl"
 WHEEL_BYTES = b"wheel bytes"
 
 
@@ -197,6 +198,8 @@ def test_push_dry_run_prints_the_exact_ssh_and_rsync_commands(tmp_path, example)
             str(example),
             "--wheel",
             str(wheel),
+            "--wheelhouse",
+            str(wheelhouse_for(wheel, tmp_path / "wheels")),
             "--robot",
             "blimp1",
             "--robot",
@@ -280,13 +283,19 @@ def test_push_to_local_targets_and_roll_back(tmp_path):
     inventory = local_inventory(tmp_path)
     wheel = tmp_path / WHEEL_NAME
     wheel.write_bytes(WHEEL_BYTES)
+    wheelhouse = wheelhouse_for(wheel, tmp_path / "wheels")
     for robot in ("r1", "r2"):
         preinstall(tmp_path / robot, "0.1.0")
         preinstall(tmp_path / robot, "0.2.0")
     log: list[str] = []
     for version in ("0.1.0", "0.2.0"):
         plans = plan_push(
-            inventory, wheel, tmp_path / f"staging-{version}", source="local.yaml", version=version
+            inventory,
+            wheel,
+            tmp_path / f"staging-{version}",
+            source="local.yaml",
+            version=version,
+            wheelhouse=wheelhouse,
         )
         report = execute(plans, log.append)
         assert report.failures == {}, "\n".join(log)
@@ -328,7 +337,13 @@ def test_one_robot_failing_does_not_stop_the_others(tmp_path):
         failing = "r1" in step.shell() and step.what.startswith("install")
         return subprocess.CompletedProcess(step.argv, 1 if failing else 0, "", "")
 
-    plans = plan_push(inventory, wheel, tmp_path / "staging", source="x")
+    plans = plan_push(
+        inventory,
+        wheel,
+        tmp_path / "staging",
+        source="x",
+        wheelhouse=wheelhouse_for(wheel, tmp_path / "wheels"),
+    )
     report = execute(plans, lambda _line: None, runner)
     assert report.failures == {"r1": "install and make current: exit 1"}
     assert report.done == ["r2"]

@@ -1,8 +1,10 @@
-"""The install as a robot gets it: the built wheel pushed to a local directory target, the
-release script making a clean venv with ``pip install <wheel>[hardware]``, and the installed
-``swarm`` (not the source tree's) answering ``--help`` and running ``swarm doctor`` against a
-SITL vehicle on 127.0.0.1. Slow: it builds a wheel and installs every dependency (from the
-pip cache where it has them).
+"""The install as a robot gets it: the built wheel and its wheelhouse (``swarm deploy
+wheelhouse``, within constraints.txt) pushed to a local directory target, the release script
+making a clean venv from those wheels alone (``--no-index --require-hashes``), nothing of the
+ground station's in it (no rerun, matplotlib, Foxglove or Dask), and the installed ``swarm``
+(not the source tree's) answering ``--help`` and running ``swarm doctor`` against a SITL
+vehicle on 127.0.0.1. Slow: it builds a wheel and fetches every dependency (from the pip
+cache where it has them).
 """
 
 from __future__ import annotations
@@ -16,10 +18,13 @@ from pathlib import Path
 
 import pytest
 import yaml
+from click.testing import CliRunner
 from waiting import scaled
 
+from onboard.deploy.cli import deploy_command
 from onboard.deploy.inventory import parse_inventory
 from onboard.deploy.push import execute, plan_push
+from onboard.deploy.wheelhouse import LOCK_NAME, canonical, locked_hashes
 from sim_hil.sitl_vehicle import SitlFleet, SitlFleetConfig, SitlVehicleConfig
 
 REPO = Path(__file__).resolve().parents[2]
@@ -42,13 +47,13 @@ def clean_env() -> dict[str, str]:
 @pytest.mark.timeout(1800)
 @pytest.mark.skipif(shutil.which("rsync") is None, reason="rsync is not installed")
 def test_clean_venv_install_of_the_wheel_runs_help_and_doctor(tmp_path):
-    # Built from a copy, so the build leaves nothing (build/, egg-info) in the work tree.
+    # Built from a copy, so the build leaves nothing (build/, egg-info) in the work tree; with
+    # its git history, which the version comes from.
     source = tmp_path / "source"
     shutil.copytree(
         REPO,
         source,
         ignore=shutil.ignore_patterns(
-            ".git",
             "logs",
             "build",
             "dist",
@@ -69,7 +74,25 @@ def test_clean_venv_install_of_the_wheel_runs_help_and_doctor(tmp_path):
         timeout=scaled(600.0),
         cwd=tmp_path,
     )
-    (wheel,) = dist.glob("swarm_seek-*.whl")
+    (wheel,) = dist.glob("active_perception_swarm-*.whl")
+    wheelhouse = tmp_path / "wheels"
+    built = CliRunner().invoke(
+        deploy_command,
+        [
+            "wheelhouse",
+            "--wheel",
+            str(wheel),
+            "--out",
+            str(wheelhouse),
+            "--constraints",
+            str(REPO / "constraints.txt"),
+        ],
+    )
+    assert built.exit_code == 0, built.output
+    locked = locked_hashes(wheelhouse / LOCK_NAME)
+    for station_only in ("matplotlib", "rerun-sdk", "foxglove-sdk", "dask"):
+        assert station_only not in locked
+    assert {"numpy", "filterpy", "numba", "pymavlink", "eclipse-zenoh", "smbus2"} <= set(locked)
     robot_root = tmp_path / "robot"
     fleet = SitlFleet(SitlFleetConfig(vehicles=(SitlVehicleConfig(profile="ardupilot_rover"),)))
     with fleet:
@@ -103,7 +126,14 @@ def test_clean_venv_install_of_the_wheel_runs_help_and_doctor(tmp_path):
         )
         log: list[str] = []
         report = execute(
-            plan_push(inventory, wheel, tmp_path / "staging", source="install-test"), log.append
+            plan_push(
+                inventory,
+                wheel,
+                tmp_path / "staging",
+                source="install-test",
+                wheelhouse=wheelhouse,
+            ),
+            log.append,
         )
         assert report.done == ["r1"], "\n".join(log)
 
@@ -123,6 +153,19 @@ def test_clean_venv_install_of_the_wheel_runs_help_and_doctor(tmp_path):
             env=clean_env(),
         )
         assert where.stdout.strip().startswith(str(robot_root)), where.stdout  # not the repo
+        installed = subprocess.run(
+            [str(current / "venv" / "bin" / "python"), "-m", "pip", "list", "--format=freeze"],
+            capture_output=True,
+            text=True,
+            check=True,
+            timeout=scaled(120.0),
+            env=clean_env(),
+        ).stdout.lower()
+        for station_only in ("matplotlib", "rerun-sdk", "foxglove-sdk", "dask"):
+            assert f"{station_only}==" not in installed, installed
+        # Exactly the lock, file for file: the robot took nothing from anywhere else.
+        names = {canonical(line.split("==")[0]) for line in installed.split()}
+        assert names - {"pip", "setuptools"} == set(locked), installed
 
         helped = subprocess.run(
             [str(swarm), "--help"],

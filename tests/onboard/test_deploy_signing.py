@@ -13,6 +13,7 @@ from typing import Any
 import pytest
 import yaml
 from click.testing import CliRunner
+from deploy_fakes import wheelhouse_for
 
 from drivers.mavlink.wire import signing_key_from_file
 from onboard.agent_config import load_agent_config
@@ -91,9 +92,15 @@ def test_push_ships_the_key_0600_beside_the_zenoh_credentials(tmp_path, example)
     document["defaults"]["blackbox"] = {"directory": str(tmp_path / "blackbox")}
     example.write_text(yaml.safe_dump(document))
     inventory = load_inventory(example)
-    wheel = tmp_path / "swarm_seek-0.1.0-py3-none-any.whl"
+    wheel = tmp_path / "active_perception_swarm-0.1.0-py3-none-any.whl"
     wheel.write_bytes(b"w")
-    plans = plan_push(inventory, wheel, tmp_path / "staging", source="x")
+    plans = plan_push(
+        inventory,
+        wheel,
+        tmp_path / "staging",
+        source="x",
+        wheelhouse=wheelhouse_for(wheel, tmp_path / "wheels"),
+    )
     (plan,) = plans
     pki_step = next(s for s in plan.steps if s.what.startswith("copy its credentials"))
     assert "--chmod=D700,F600" in pki_step.argv
