@@ -21,7 +21,7 @@ from collections.abc import Callable
 
 from drivers.mavlink.config import BlimpBridgeConfig
 from drivers.mavlink.errors import BridgeMismatchError, ParameterTimeoutError
-from drivers.mavlink.profiles import BlimpRcBridge, RcChannelCalibration
+from drivers.mavlink.rc_bridge import BlimpRcBridge, RcChannelCalibration
 
 GCS_SYSID_PARAMETERS = ("MAV_GCS_SYSID", "SYSID_MYGCS")
 """New name (ArduPilot 4.7+) first, then the old one."""

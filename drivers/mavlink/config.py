@@ -34,10 +34,9 @@ from drivers.mavlink.profiles import (
     MAV_COMP_ID_ONBOARD_COMPUTER,
     PROFILES,
     AutopilotProfile,
-    BlimpRcBridge,
-    RcChannelCalibration,
     VelocityCommand,
 )
+from drivers.mavlink.rc_bridge import BlimpRcBridge, RcChannelCalibration
 from drivers.mavlink.transport import ConnectionSpec, parse_connection
 from onboard.config import (
     ConfigError,
@@ -148,7 +147,7 @@ class TimeoutsConfig(StrictModel):
 
 
 class BlimpBridgeConfig(StrictModel):
-    """ArduPilot Blimp VELOCITY mode through RC_CHANNELS_OVERRIDE (see profiles.BlimpRcBridge).
+    """ArduPilot Blimp VELOCITY mode through RC_CHANNELS_OVERRIDE (see rc_bridge.BlimpRcBridge).
 
     With read_vehicle_parameters the driver reads LOIT_MAX_VELX/Y, SIMPLE, RCMAP_* and the
     GCS system id from the vehicle when taking control and uses the vehicle's values; a GCS

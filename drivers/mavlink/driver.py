@@ -52,6 +52,7 @@ from drivers.mavlink.fence import (
 from drivers.mavlink.geodesy import GeodeticOrigin, geodetic_to_local_ne
 from drivers.mavlink.link import LinkHealth, LinkState
 from drivers.mavlink.link_io import LinkIO, TrafficLog, TransportFactory
+from drivers.mavlink.rc_bridge import BlimpRcBridge
 from drivers.mavlink.setpoints import (
     SetpointHold,
     blimp_sticks_for,
@@ -120,7 +121,7 @@ class MavlinkDriver:
         self._setpoints = SetpointHold(config.max_speed_mps, config.timeouts.setpoint_stale_s)
         self._sent_setpoints = 0
         self._streaming = False
-        self._bridge: pf.BlimpRcBridge | None = None
+        self._bridge: BlimpRcBridge | None = None
         self._last_stream_reason = "no_command"
         self._opened_s = 0.0
         self._interval_failures: list[MavlinkError] = []
@@ -586,7 +587,7 @@ class MavlinkDriver:
         target = self._vehicle.target_system
         return target if target is not None else 1
 
-    def _bridge_or_default(self) -> pf.BlimpRcBridge:
+    def _bridge_or_default(self) -> BlimpRcBridge:
         return self._bridge if self._bridge is not None else self.config.blimp.rc_bridge()
 
     def _link_up(self) -> bool:

@@ -22,9 +22,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from drivers.mavlink.profiles import (
-    IGNORE_YAW,
-    AutopilotProfile,
+from drivers.mavlink.profiles import IGNORE_YAW, AutopilotProfile
+from drivers.mavlink.rc_bridge import (
     BlimpRcBridge,
     BlimpSticks,
     blimp_velocity_to_pwm,

@@ -50,15 +50,6 @@ VEHICLE_HEARTBEAT_INTERVAL_S = 1.0
 REJECTION_LOG_INTERVAL_S = 5.0
 MAV_SEVERITY_WARNING = 4
 
-# HEARTBEAT types each profile may report: Copter's depends on the frame, Rover's on boat or
-# rover, PX4's on the airframe (MAV_TYPE in common.xml). None: any type.
-ACCEPTED_MAV_TYPES: dict[str, frozenset[int] | None] = {
-    "ardupilot_rover": frozenset({10, 11}),
-    "ardupilot_copter": frozenset({2, 3, 4, 7, 13, 14, 15, 29}),
-    "ardupilot_blimp": frozenset({7}),
-    "px4": None,
-}
-
 
 def is_autopilot_heartbeat(message: Message) -> bool:
     """A HEARTBEAT from a flight controller, not from a GCS or another companion computer."""
@@ -295,7 +286,7 @@ class VehicleState:
                 f"MAV_AUTOPILOT {profile.mav_autopilot}",
                 f"MAV_AUTOPILOT {heartbeat.autopilot}",
             )
-        types = ACCEPTED_MAV_TYPES.get(profile.name)
+        types = profile.heartbeat_mav_types
         if types is not None and heartbeat.mav_type not in types:
             return ProfileMismatchError(
                 profile.name, f"MAV_TYPE in {sorted(types)}", f"MAV_TYPE {heartbeat.mav_type}"

@@ -26,6 +26,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from drivers.mavlink.profiles import MAV_TYPE_GROUND_ROVER, AutopilotProfile
+from sim_hil.sitl_vehicle.firmware import behaviour_for
 from sim_hil.sitl_vehicle.params import ParameterTable
 
 MAV_LANDED_STATE_ON_GROUND = 1
@@ -35,7 +36,6 @@ MAV_LANDED_STATE_LANDING = 4
 
 DEFAULT_HOLD_ALTITUDE_M = 1.0
 """Height above home an aerial vehicle climbs to when none is configured: indoor-swarm scale."""
-_BLIMP_VERTICAL_SPEED_MPS = 0.5
 _LANDING_MODES = frozenset({"LAND", "AUTO_LAND"})
 
 
@@ -59,6 +59,7 @@ class AltitudeModel:
         self, profile: AutopilotProfile, params: ParameterTable, hold_altitude_m: float | None
     ) -> None:
         self.profile = profile
+        self.behaviour = behaviour_for(profile)
         self.params = params
         self.ground = is_ground_vehicle(profile)
         self.hold_altitude_m = (
@@ -69,20 +70,6 @@ class AltitudeModel:
             else hold_altitude_m
         )
         self.state = VerticalState()
-
-    def _climb_rate_mps(self) -> float:
-        if self.profile.name == "ardupilot_copter":
-            return self.params.get("WPNAV_SPEED_UP", 250.0) / 100.0
-        if self.profile.name == "px4":
-            return self.params.get("MPC_TKO_SPEED", 1.5)
-        return _BLIMP_VERTICAL_SPEED_MPS
-
-    def _landing_rate_mps(self) -> float:
-        if self.profile.name == "ardupilot_copter":
-            return self.params.get("LAND_SPEED", 50.0) / 100.0
-        if self.profile.name == "px4":
-            return self.params.get("MPC_LAND_SPEED", 0.7)
-        return _BLIMP_VERTICAL_SPEED_MPS
 
     def step(self, dt_s: float, armed: bool, mode_name: str) -> bool:
         """Advance by dt_s; returns True when the vehicle has just landed in the landing mode
@@ -96,11 +83,12 @@ class AltitudeModel:
             if before_m <= 0.0:
                 self.state = VerticalState()
                 return state.landed_state != MAV_LANDED_STATE_ON_GROUND
-            state.height_m = max(0.0, before_m - self._landing_rate_mps() * dt_s)
+            landing_mps = self.behaviour.landing_rate_mps(self.params)
+            state.height_m = max(0.0, before_m - landing_mps * dt_s)
             state.landed_state = MAV_LANDED_STATE_LANDING
         else:
             goal_m = self.hold_altitude_m
-            step_m = self._climb_rate_mps() * dt_s
+            step_m = self.behaviour.climb_rate_mps(self.params) * dt_s
             state.height_m = min(goal_m, before_m + step_m) if before_m < goal_m else goal_m
             if state.landed_state in (MAV_LANDED_STATE_ON_GROUND, MAV_LANDED_STATE_TAKEOFF):
                 if goal_m <= 0.0:

@@ -4,9 +4,10 @@ This is what makes the SITL vehicle behave as the profile it impersonates, apart
 wire: a mode switch or arming is accepted or refused with a MAV_RESULT and the autopilot's
 STATUSTEXT; a velocity target is used only where the firmware would use it; and when the
 setpoints stop, the vehicle stops the way the firmware does. The numbers (mode numbers, the
-velocity mode, the timeout parameter and its default, the Blimp stick maths) come from
-drivers.mavlink.profiles, shared with the driver. The rules below are the vehicle's side,
-each with the firmware source it models:
+velocity mode, the timeout parameter and its default) come from drivers.mavlink.profiles and
+the Blimp stick maths from drivers.mavlink.rc_bridge, shared with the driver; where firmwares
+differ the rules ask the vehicle's FirmwareBehaviour (sim_hil.sitl_vehicle.firmware). The
+rules below are the vehicle's side, each with the firmware source it models:
 
 - Velocity targets (SET_POSITION_TARGET_LOCAL_NED): ArduPilot Rover and Copter use them in
   GUIDED only and drop others silently; they drop a target whose acceleration is not masked
@@ -50,127 +51,27 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
 
-from drivers.mavlink.profiles import (
-    MAV_AUTOPILOT_PX4,
-    AutopilotProfile,
-    BlimpRcBridge,
-    RcChannelCalibration,
-    VelocityCommand,
-    blimp_pwm_to_velocity,
+from drivers.mavlink.profiles import AutopilotProfile, VelocityCommand
+from drivers.mavlink.rc_bridge import BlimpRcBridge, RcChannelCalibration, blimp_pwm_to_velocity
+from sim_hil.sitl_vehicle.autopilot_types import (
+    ACCEPTED,
+    ACCEPTED_FRAMES,
+    IGNORE_VX,
+    IGNORE_VY,
+    MAV_RESULT_FAILED,
+    MAV_RESULT_TEMPORARILY_REJECTED,
+    MAV_SEVERITY_CRITICAL,
+    MAV_SEVERITY_WARNING,
+    CommandOutcome,
+    PositionTarget,
+    VelocityTarget,
 )
+from sim_hil.sitl_vehicle.firmware import FirmwareBehaviour, behaviour_for
 from sim_hil.sitl_vehicle.params import ParameterTable
 
-MAV_RESULT_ACCEPTED = 0
-MAV_RESULT_TEMPORARILY_REJECTED = 1
-MAV_RESULT_DENIED = 2
-MAV_RESULT_UNSUPPORTED = 3
-MAV_RESULT_FAILED = 4
-
-MAV_SEVERITY_CRITICAL = 2
-MAV_SEVERITY_WARNING = 4
-MAV_SEVERITY_INFO = 6
-
-MAV_FRAME_LOCAL_NED = 1
-MAV_FRAME_LOCAL_OFFSET_NED = 7
-MAV_FRAME_BODY_NED = 8
-MAV_FRAME_BODY_OFFSET_NED = 9
-_BODY_FRAMES = (MAV_FRAME_BODY_NED, MAV_FRAME_BODY_OFFSET_NED)
-_ACCEPTED_FRAMES = (MAV_FRAME_LOCAL_NED, MAV_FRAME_LOCAL_OFFSET_NED, *_BODY_FRAMES)
-
-_IGNORE_VX, _IGNORE_VY = 1 << 3, 1 << 4
-_IGNORE_ACCEL = (1 << 6) | (1 << 7) | (1 << 8)
-_IGNORE_YAW, _IGNORE_YAW_RATE = 1 << 10, 1 << 11
-
-_NOT_ARMABLE_MODES = {
-    "ardupilot_copter": frozenset(
-        {
-            "AUTO",
-            "RTL",
-            "LAND",
-            "BRAKE",
-            "CIRCLE",
-            "FLIP",
-            "SMART_RTL",
-            "AUTO_RTL",
-            "FOLLOW",
-            "AVOID_ADSB",
-            "AUTOROTATE",
-        }
-    ),
-    "ardupilot_blimp": frozenset({"LAND", "RTL"}),
-    "ardupilot_rover": frozenset({"INITIALISING"}),
-    "px4": frozenset({"AUTO_LAND", "AUTO_RTL"}),
-}
-_INITIAL_MODE = {
-    "ardupilot_copter": "STABILIZE",
-    "ardupilot_blimp": "MANUAL",
-    "ardupilot_rover": "MANUAL",
-    "px4": "POSCTL",
-}
-# COM_OBL_RC_ACT (PX4 commander_params.c): 0 position, 1 altitude, 2 manual, 3 return,
-# 4 land, 5 hold, 6 terminate, 7 disarm.
-_PX4_OFFBOARD_LOSS_MODES = {
-    0: "POSCTL",
-    1: "ALTCTL",
-    2: "MANUAL",
-    3: "AUTO_RTL",
-    4: "AUTO_LAND",
-    5: "AUTO_LOITER",
-}
 _RC_STICK_AXES = ("ROLL", "PITCH", "THROTTLE", "YAW")
 RC_OVERRIDE_IGNORE = 0xFFFF
-
-
-@dataclass(frozen=True)
-class CommandOutcome:
-    """The COMMAND_ACK result of a request, and the STATUSTEXT that explains a refusal."""
-
-    result: int
-    statustext: str | None = None
-
-    @property
-    def accepted(self) -> bool:
-        return self.result == MAV_RESULT_ACCEPTED
-
-
-ACCEPTED = CommandOutcome(MAV_RESULT_ACCEPTED)
-
-
-@dataclass(frozen=True)
-class PositionTarget:
-    """The fields of SET_POSITION_TARGET_LOCAL_NED the rules look at."""
-
-    type_mask: int
-    frame: int
-    vx_mps: float
-    vy_mps: float
-    yaw_rad: float = math.nan
-    yaw_rate_rps: float = math.nan
-
-    @property
-    def yaw_given(self) -> bool:
-        return not self.type_mask & _IGNORE_YAW and math.isfinite(self.yaw_rad)
-
-    @property
-    def yaw_rate_given(self) -> bool:
-        return not self.type_mask & _IGNORE_YAW_RATE and math.isfinite(self.yaw_rate_rps)
-
-
-@dataclass(frozen=True)
-class VelocityTarget:
-    """A velocity target as the autopilot holds it: north/east [m/s] and when it came, with
-    the heading it asks for: an absolute yaw [rad], a yaw rate [rad/s], or neither (None:
-    the profile's default heading, see heading.py). ``forward_mps`` is set for a Rover
-    turning at a yaw rate: it drives at that speed along whatever its heading is."""
-
-    north_mps: float
-    east_mps: float
-    received_s: float
-    yaw_rad: float | None = None
-    yaw_rate_rps: float | None = None
-    forward_mps: float | None = None
 
 
 class AutopilotRules:
@@ -188,8 +89,9 @@ class AutopilotRules:
         initial_mode: str | None = None,
     ) -> None:
         self.profile = profile
+        self.behaviour: FirmwareBehaviour = behaviour_for(profile)
         self.params = params
-        self.mode_name = initial_mode or _INITIAL_MODE[profile.name]
+        self.mode_name = initial_mode or self.behaviour.initial_mode
         profile.custom_mode(self.mode_name)  # KeyError names the modes if the name is wrong
         self.armed = False
         self.prearm_failure: str | None = None
@@ -211,10 +113,6 @@ class AutopilotRules:
     @property
     def custom_mode(self) -> int:
         return self.profile.custom_mode(self.mode_name)
-
-    @property
-    def is_px4(self) -> bool:
-        return self.profile.mav_autopilot == MAV_AUTOPILOT_PX4
 
     @property
     def in_velocity_mode(self) -> bool:
@@ -240,13 +138,13 @@ class AutopilotRules:
         """MAV_CMD_DO_SET_MODE / SET_MODE: switch if the profile's rules allow it."""
         name = self.profile.mode_name(custom_mode)
         if name is None:
-            text = f"Unknown mode {custom_mode}" if not self.is_px4 else "Unknown mode"
+            text = self.behaviour.unknown_mode_text(custom_mode)
             self._say(MAV_SEVERITY_WARNING, text)
             return CommandOutcome(MAV_RESULT_FAILED, text)
         if name == self.mode_name:
             return ACCEPTED
         if (
-            self.is_px4
+            self.behaviour.needs_offboard_signal
             and name == self.profile.velocity_mode
             and not self.offboard_signal_valid(now_s)
         ):
@@ -262,7 +160,7 @@ class AutopilotRules:
         self.mode_name = name
         # Entering GUIDED starts from a stop, as ArduPilot's mode init does; PX4 enters
         # OFFBOARD flying the stream it already has.
-        if not self.is_px4:
+        if self.behaviour.mode_entry_clears_target:
             self._target = None
         self._target_timed_out = False
 
@@ -277,22 +175,22 @@ class AutopilotRules:
             return ACCEPTED
         # ArduPilot answers a failed arming FAILED; PX4's commander TEMPORARILY_REJECTED
         # (Commander.cpp: arming_res == TRANSITION_DENIED).
-        refused = MAV_RESULT_TEMPORARILY_REJECTED if self.is_px4 else MAV_RESULT_FAILED
-        if self.mode_name in _NOT_ARMABLE_MODES[self.profile.name]:
-            text = (
-                f"Arming denied: not armable in {self.mode_name}"
-                if self.is_px4
-                else f"Arm: {self.mode_name} mode not armable"
-            )
+        behaviour = self.behaviour
+        refused = behaviour.arming_refusal_result
+        if self.mode_name in behaviour.not_armable_modes:
+            text = behaviour.not_armable_text(self.mode_name)
             self._say(MAV_SEVERITY_CRITICAL, text)
             return CommandOutcome(refused, text)
-        if self.is_px4 and self.in_velocity_mode and not self.offboard_signal_valid(now_s):
+        if (
+            behaviour.needs_offboard_signal
+            and self.in_velocity_mode
+            and not self.offboard_signal_valid(now_s)
+        ):
             text = "Arming denied: no offboard signal"
             self._say(MAV_SEVERITY_CRITICAL, text)
             return CommandOutcome(refused, text)
         if self.prearm_failure is not None and not force:
-            prefix = "Preflight Fail: " if self.is_px4 else "PreArm: "
-            text = prefix + self.prearm_failure
+            text = behaviour.prearm_prefix + self.prearm_failure
             self._say(MAV_SEVERITY_CRITICAL, text)
             return CommandOutcome(refused, text)
         self.armed = True
@@ -304,34 +202,26 @@ class AutopilotRules:
         if not self._target_acceptable(target, now_s):
             self.targets_dropped += 1
             return False
-        if self.profile.name == "ardupilot_rover":
-            self._target = _rover_target(target, yaw_rad, now_s)
-        else:
-            north, east = _to_north_east(target, yaw_rad)
-            heading: float | None = None
-            if target.yaw_given:
-                heading = target.yaw_rad
-                if target.frame in _BODY_FRAMES and not self.is_px4:
-                    heading += yaw_rad  # Copter: yaw relative to the heading (yaw_relative)
-            rate = target.yaw_rate_rps if target.yaw_rate_given else None
-            self._target = VelocityTarget(north, east, now_s, heading, rate)
+        # Rover: a speed and a heading; Copter: yaw relative to the heading in the BODY
+        # frames; PX4: yaw as given (firmware.py).
+        self._target = self.behaviour.velocity_target(target, yaw_rad, now_s)
         self._target_timed_out = False
         return True
 
     def _target_acceptable(self, target: PositionTarget, now_s: float) -> bool:
         if self.profile.velocity_command is not VelocityCommand.POSITION_TARGET_LOCAL_NED:
             return False  # ArduPilot Blimp: no handler, silently ignored
-        if target.frame not in _ACCEPTED_FRAMES:
+        if target.frame not in ACCEPTED_FRAMES:
             return False
-        if self.is_px4:
+        if self.behaviour.needs_offboard_signal:
             # Every target counts towards the offboard signal, whatever the mode.
             self._last_stream_s = now_s
-        elif not self.in_velocity_mode:
+        refusal = self.behaviour.target_refusal(target, self.in_velocity_mode)
+        if refusal is not None:
+            if refusal:
+                self._say(MAV_SEVERITY_WARNING, refusal)
             return False
-        elif target.type_mask & _IGNORE_ACCEL != _IGNORE_ACCEL:
-            self._say(MAV_SEVERITY_WARNING, "Ignoring SET_POSITION_TARGET: accel not supported")
-            return False
-        if target.type_mask & (_IGNORE_VX | _IGNORE_VY):
+        if target.type_mask & (IGNORE_VX | IGNORE_VY):
             return False  # position-only targets: not simulated
         return math.isfinite(target.vx_mps) and math.isfinite(target.vy_mps)
 
@@ -405,7 +295,7 @@ class AutopilotRules:
         self._check_gcs_failsafe(now_s)
         if self.profile.velocity_command is VelocityCommand.RC_CHANNELS_OVERRIDE:
             return self._blimp_velocity(now_s, yaw_rad)
-        if self.is_px4 and self.in_velocity_mode and self.armed:
+        if self.behaviour.needs_offboard_signal and self.in_velocity_mode and self.armed:
             last_s = self._last_stream_s
             if last_s is None or now_s - last_s > self._setpoint_timeout_s():
                 self._offboard_lost()
@@ -415,8 +305,9 @@ class AutopilotRules:
         if now_s - self._target.received_s > self._setpoint_timeout_s():
             if not self._target_timed_out:
                 self._target_timed_out = True
-                if self.profile.name == "ardupilot_rover":
-                    self._say(MAV_SEVERITY_WARNING, "target not received last 3secs, stopping")
+                text = self.behaviour.setpoint_timeout_text
+                if text is not None:
+                    self._say(MAV_SEVERITY_WARNING, text)
             return 0.0, 0.0
         forward = self._target.forward_mps
         if forward is not None:  # Rover at a turn rate: along the heading it has now
@@ -448,7 +339,7 @@ class AutopilotRules:
         # FS_GCS_TIMEOUT while armed, having heard one. Blimp disarms; Copter and Rover
         # return (RTL). PX4's data-link-loss action (NAV_DLL_ACT) is off by default and is
         # not modelled.
-        if self.is_px4 or self._gcs_heartbeat_s is None:
+        if not self.behaviour.has_gcs_failsafe or self._gcs_heartbeat_s is None:
             return
         if now_s - self._gcs_heartbeat_s <= self.params.get("FS_GCS_TIMEOUT", 5.0):
             self._gcs_failsafe_active = False
@@ -458,11 +349,12 @@ class AutopilotRules:
             return
         self._gcs_failsafe_active = True
         self._say(MAV_SEVERITY_CRITICAL, "GCS Failsafe")
-        if self.profile.name == "ardupilot_blimp":
+        mode = self.behaviour.gcs_failsafe_mode
+        if mode is None:
             self.armed = False
             self._rc_override_pwm.clear()
-        elif "RTL" in self.profile.modes:
-            self._enter_mode("RTL")
+        elif mode in self.profile.modes:
+            self._enter_mode(mode)
 
     def on_fence_breach(self, action: int) -> None:
         """A new fence breach while armed: FENCE_ACTION's mode (profiles.FenceSupport), or
@@ -480,7 +372,7 @@ class AutopilotRules:
 
     def _offboard_lost(self) -> None:
         action = int(self.params.get("COM_OBL_RC_ACT", 0.0))
-        mode = _PX4_OFFBOARD_LOSS_MODES.get(action)
+        mode = self.behaviour.offboard_loss_mode(action)
         self._say(MAV_SEVERITY_CRITICAL, "Failsafe activated: no offboard signal")
         if mode is None:
             self.armed = False
@@ -494,33 +386,3 @@ class AutopilotRules:
         right = self._rc_override_pwm.get(bridge.right_channel, bridge.right.trim_pwm)
         front = self._rc_override_pwm.get(bridge.front_channel, bridge.front.trim_pwm)
         return blimp_pwm_to_velocity(right, front, yaw_rad, bridge)
-
-
-def _to_north_east(target: PositionTarget, yaw_rad: float) -> tuple[float, float]:
-    """The target's velocity in north/east: BODY frames rotated by the yaw at receipt, as
-    ArduPilot (rotate_body_frame_to_NE) and PX4 do."""
-    if target.frame not in _BODY_FRAMES:
-        return target.vx_mps, target.vy_mps
-    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-    return c * target.vx_mps - s * target.vy_mps, s * target.vx_mps + c * target.vy_mps
-
-
-def _rover_target(target: PositionTarget, yaw_rad: float, now_s: float) -> VelocityTarget:
-    """What ArduPilot Rover makes of a velocity target (Rover/GCS_MAVLink_Rover.cpp
-    handle_set_position_target_local_ned): a speed |(vx, vy)| and a heading. Velocity alone:
-    heading atan2(vy, vx) (plus the yaw in the BODY frames), forward. With a yaw: that
-    heading; with a yaw rate: turning at it; either way backwards when vx < 0 (speed_dir).
-    The speed limit (WP_SPEED) is not modelled."""
-    body = target.frame in _BODY_FRAMES
-    speed = math.hypot(target.vx_mps, target.vy_mps)
-    heading = math.atan2(target.vy_mps, target.vx_mps) + (yaw_rad if body else 0.0)
-    if not (target.yaw_given or target.yaw_rate_given):
-        return VelocityTarget(speed * math.cos(heading), speed * math.sin(heading), now_s, heading)
-    signed = -speed if target.vx_mps < 0.0 else speed
-    if target.yaw_given:
-        heading = target.yaw_rad + (yaw_rad if body else 0.0)
-        return VelocityTarget(
-            signed * math.cos(heading), signed * math.sin(heading), now_s, heading
-        )
-    # Yaw rate (and no yaw): turn at it, driving along the heading as it turns.
-    return VelocityTarget(0.0, 0.0, now_s, None, target.yaw_rate_rps, forward_mps=signed)

@@ -30,12 +30,12 @@ from drivers.mavlink.profiles import (
     MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
 )
 from sim_hil.sitl_vehicle.altitude import AltitudeModel
-from sim_hil.sitl_vehicle.autopilot import (
+from sim_hil.sitl_vehicle.autopilot import AutopilotRules
+from sim_hil.sitl_vehicle.autopilot_types import (
     ACCEPTED,
     MAV_RESULT_DENIED,
     MAV_RESULT_FAILED,
     MAV_RESULT_UNSUPPORTED,
-    AutopilotRules,
     CommandOutcome,
 )
 from sim_hil.sitl_vehicle.telemetry import MessageFactory, TelemetrySchedule
@@ -128,15 +128,15 @@ class CommandHandler:
             return CommandReply(CommandOutcome(MAV_RESULT_FAILED, "Takeoff: not armed"))
         # ArduCopter: param7 is the altitude above home (Mode::do_user_takeoff); PX4's
         # VEHICLE_CMD_NAV_TAKEOFF: param7 is AMSL. NaN (cleaned to 0) keeps the altitude.
-        altitude_m = params[6]
-        if self.rules.is_px4 and altitude_m != 0.0:
-            altitude_m -= self.factory.frame.home.altitude_amsl_m
+        altitude_m = self.rules.behaviour.takeoff_height_m(
+            params[6], self.factory.frame.home.altitude_amsl_m
+        )
         if self.altitude is not None and not self.altitude.ground and altitude_m > 0.0:
             self.altitude.hold_altitude_m = altitude_m
         return CommandReply(ACCEPTED)
 
     def _reposition(self, _command: int, _params: Params, _now_s: float) -> CommandReply:
-        if self.rules.profile.name == "ardupilot_blimp":
+        if self.rules.behaviour.acks_reposition:
             return CommandReply(ACCEPTED)  # Blimp/GCS_MAVLink_Blimp.cpp: ACKed, not flown
         return CommandReply(CommandOutcome(MAV_RESULT_UNSUPPORTED))
 
@@ -155,11 +155,8 @@ class CommandHandler:
         return CommandReply(ACCEPTED, [name])
 
     def _named_mode(self, command: int, _params: Params, now_s: float) -> CommandReply:
-        px4 = self.rules.is_px4
-        if command == MAV_CMD_NAV_LAND:
-            name = "AUTO_LAND" if px4 else "LAND"
-        else:
-            name = "AUTO_RTL" if px4 else "RTL"
+        behaviour = self.rules.behaviour
+        name = behaviour.land_mode if command == MAV_CMD_NAV_LAND else behaviour.return_mode
         if name not in self.rules.profile.modes:
             return CommandReply(CommandOutcome(MAV_RESULT_UNSUPPORTED))
         return CommandReply(self.rules.request_mode(self.rules.profile.custom_mode(name), now_s))

@@ -114,19 +114,17 @@ class SitlVehicleConfig(StrictModel):
     @model_validator(mode="after")
     def _known_parameters(self) -> SitlVehicleConfig:
         # Checked against the very table the vehicle will carry, so a typo fails at load.
-        from drivers.mavlink.profiles import MAV_AUTOPILOT_PX4, profile_by_name
-        from sim_hil.sitl_vehicle.params import ParameterTable, profile_parameters
+        from drivers.mavlink.profiles import profile_by_name
+        from sim_hil.sitl_vehicle.altitude import is_ground_vehicle
+        from sim_hil.sitl_vehicle.firmware import behaviour_for
 
         profile = profile_by_name(self.profile)
-        table = ParameterTable(
-            profile_parameters(profile, self.system_id, self.gcs_system_id),
-            bytewise_integers=profile.mav_autopilot == MAV_AUTOPILOT_PX4,
-        )
+        table = behaviour_for(profile).parameter_table(self.system_id, self.gcs_system_id)
         for name, value in self.parameters.items():
             if name not in table:
                 raise ValueError(f"parameters.{name}: {self.profile} has no such parameter")
             table.set(name, value)  # ParameterError (a ValueError) names the bad value
-        if self.profile == "ardupilot_rover" and self.altitude_m:
+        if is_ground_vehicle(profile) and self.altitude_m:
             raise ValueError("altitude_m: a ground rover stays on the ground (0 or null)")
         if self.initial_mode is not None and self.initial_mode not in profile.modes:
             known = ", ".join(profile.modes)

@@ -15,9 +15,9 @@ points the vehicle its own way, and ATTITUDE.yaw and GLOBAL_POSITION_INT.hdg rep
 - PX4, OFFBOARD: yaw and yaw rate are passed on as given, NaN when ignored
   (mavlink_receiver.cpp); a finite yaw is flown, a yaw rate turns, both NaN holds the
   heading. Turns are limited to MC_YAWRATE_MAX.
-- ArduPilot Rover, GUIDED: the target's heading (autopilot.py _rover_target) or its turn
-  rate; with the point models it turns at once (steering rate limits are not modelled), with
-  the unicycle model the heading is the robot's own, from its physics.
+- ArduPilot Rover, GUIDED: the target's heading (firmware.py ArduRoverBehaviour.velocity_target)
+  or its turn rate; with the point models it turns at once (steering rate limits are not
+  modelled), with the unicycle model the heading is the robot's own, from its physics.
 - ArduPilot Blimp: no position targets; the yaw stick is at trim, so the heading is held.
 
 Without a target (disarmed, another mode, timed out) every vehicle holds its heading.
@@ -27,7 +27,9 @@ from __future__ import annotations
 
 import math
 
-from sim_hil.sitl_vehicle.autopilot import VelocityTarget
+from drivers.mavlink.profiles import AutopilotProfile
+from sim_hil.sitl_vehicle.autopilot_types import VelocityTarget
+from sim_hil.sitl_vehicle.firmware import behaviour_for
 from sim_hil.sitl_vehicle.params import ParameterTable
 
 WP_YAW_BEHAVIOR_NONE = 0
@@ -45,19 +47,11 @@ class HeadingModel:
     physics. ``step`` takes the target being flown (None: holding), the velocity target and
     the vehicle's velocity in north/east [m/s]."""
 
-    def __init__(self, profile_name: str, params: ParameterTable, yaw_rad: float) -> None:
-        self.profile_name = profile_name
+    def __init__(self, profile: AutopilotProfile, params: ParameterTable, yaw_rad: float) -> None:
+        self.behaviour = behaviour_for(profile)
         self.params = params
         self.yaw_rad = wrap_pi(yaw_rad)
         self.yaw_rate_rps = 0.0
-
-    def _max_rate_rps(self) -> float:
-        if self.profile_name == "ardupilot_copter":
-            return math.radians(self.params.get("ATC_SLEW_YAW", 6000.0) / 100.0)
-        if self.profile_name == "px4":
-            limit_deg = self.params.get("MC_YAWRATE_MAX", 200.0)
-            return math.radians(limit_deg) if limit_deg > 0 else math.inf
-        return math.inf
 
     def goal(
         self,
@@ -70,13 +64,13 @@ class HeadingModel:
         if target is None:
             return None, None
         if target.yaw_rad is not None:
-            if target.yaw_rate_rps is not None and self.profile_name == "ardupilot_copter":
+            if target.yaw_rate_rps is not None and self.behaviour.yaw_rate_moves_yaw_target:
                 # ANGLE_RATE: the angle target moves on at the rate from the given yaw.
                 return target.yaw_rad + target.yaw_rate_rps * (now_s - target.received_s), None
             return target.yaw_rad, None
         if target.yaw_rate_rps is not None:
             return None, target.yaw_rate_rps
-        if self.profile_name == "ardupilot_copter":
+        if self.behaviour.follows_wp_yaw_behavior:
             return self._copter_default(velocity_target_ne, velocity_ne), None
         return None, None  # PX4 holds on NaN; Rover and Blimp targets carry their heading
 
@@ -106,7 +100,8 @@ class HeadingModel:
         velocity_ne: tuple[float, float],
     ) -> None:
         yaw_goal, rate = self.goal(target, velocity_target_ne, velocity_ne, now_s)
-        limit = self._max_rate_rps()
+        # Copter ATC_SLEW_YAW, PX4 MC_YAWRATE_MAX; Rover and Blimp turn at once (firmware.py).
+        limit = self.behaviour.max_yaw_rate_rps(self.params)
         if yaw_goal is not None:
             error = wrap_pi(yaw_goal - self.yaw_rad)
             turn = max(-limit * dt_s, min(limit * dt_s, error))

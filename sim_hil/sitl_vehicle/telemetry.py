@@ -28,8 +28,9 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from drivers.mavlink.profiles import MAV_AUTOPILOT_PX4, AutopilotProfile
+from drivers.mavlink.profiles import AutopilotProfile
 from sim_hil.sitl_vehicle.config import TelemetryRatesConfig
+from sim_hil.sitl_vehicle.firmware import behaviour_for
 from sim_hil.sitl_vehicle.frame import SharedFrame
 from sim_hil.sitl_vehicle.transport import MavlinkMessage
 
@@ -62,10 +63,8 @@ CAPABILITIES_COMMON = (
     | _M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
     | _M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
 )
-# Version numbers the vehicle claims: ArduPilot 4.6.0 and PX4 1.15.0, official releases.
+# Version numbers the vehicle claims (firmware.py): official releases.
 _FIRMWARE_VERSION_TYPE_OFFICIAL = 255
-_ARDUPILOT_VERSION = (4, 6, 0)
-_PX4_VERSION = (1, 15, 0)
 
 # ArduPilot's REQUEST_DATA_STREAM groups (GCS_MAVLink/GCS_Common.cpp STREAM_*) for the
 # messages this vehicle sends; MAV_DATA_STREAM_ALL (0) is all of them.
@@ -172,6 +171,7 @@ class MessageFactory:
 
     def __init__(self, profile: AutopilotProfile, frame: SharedFrame, system_id: int) -> None:
         self.profile = profile
+        self.behaviour = behaviour_for(profile)
         self.frame = frame
         self.system_id = system_id
         self._builders: dict[str, Callable[[VehicleSnapshot], MavlinkMessage]] = {
@@ -192,7 +192,7 @@ class MessageFactory:
     def can_build(self, name: str) -> bool:
         if name == "PROTOCOL_VERSION":
             # ArduPilot answers MAV_CMD_REQUEST_MESSAGE(PROTOCOL_VERSION) as unsupported.
-            return self.profile.mav_autopilot == MAV_AUTOPILOT_PX4
+            return self.behaviour.answers_protocol_version
         return name in self._builders
 
     def build(self, name: str, snapshot: VehicleSnapshot) -> MavlinkMessage:
@@ -325,13 +325,12 @@ class MessageFactory:
         )
 
     def autopilot_version(self, snapshot: VehicleSnapshot) -> MavlinkMessage:
-        px4 = self.profile.mav_autopilot == MAV_AUTOPILOT_PX4
         encoding = (
             _M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
-            if px4
+            if self.behaviour.bytewise_parameters
             else _M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
         )
-        major, minor, patch = _PX4_VERSION if px4 else _ARDUPILOT_VERSION
+        major, minor, patch = self.behaviour.firmware_version
         version = (major << 24) | (minor << 16) | (patch << 8) | _FIRMWARE_VERSION_TYPE_OFFICIAL
         return _M.MAVLink_autopilot_version_message(
             CAPABILITIES_COMMON | encoding,

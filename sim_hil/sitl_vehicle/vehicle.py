@@ -29,13 +29,13 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from drivers.mavlink.profiles import MAV_AUTOPILOT_PX4, profile_by_name
+from drivers.mavlink.profiles import profile_by_name
 from sim_hil.scenario import BlimpVehicle, IntegratorVehicle, UnicycleVehicle, VehicleConfig
 from sim_hil.sitl_vehicle.altitude import AltitudeModel
-from sim_hil.sitl_vehicle.autopilot import (
+from sim_hil.sitl_vehicle.autopilot import AutopilotRules
+from sim_hil.sitl_vehicle.autopilot_types import (
     MAV_RESULT_DENIED,
     MAV_RESULT_FAILED,
-    AutopilotRules,
     PositionTarget,
 )
 from sim_hil.sitl_vehicle.commands import CommandHandler, Params
@@ -47,10 +47,11 @@ from sim_hil.sitl_vehicle.fence import (
     FenceStore,
     fence_flags,
 )
+from sim_hil.sitl_vehicle.firmware import behaviour_for
 from sim_hil.sitl_vehicle.frame import SharedFrame
 from sim_hil.sitl_vehicle.heading import HeadingModel
 from sim_hil.sitl_vehicle.microservices import ftp_reply, mission_reply, timesync_reply
-from sim_hil.sitl_vehicle.params import ParameterTable, parameter_request, profile_parameters
+from sim_hil.sitl_vehicle.params import parameter_request
 from sim_hil.sitl_vehicle.telemetry import MessageFactory, TelemetrySchedule, VehicleSnapshot
 from sim_hil.sitl_vehicle.transport import (
     Address,
@@ -118,9 +119,8 @@ class SitlVehicle:
         self.profile = profile_by_name(config.profile)
         now_s = clock()
         self._boot_s = now_s
-        self.params = ParameterTable(
-            profile_parameters(self.profile, config.system_id, config.gcs_system_id),
-            bytewise_integers=self.profile.mav_autopilot == MAV_AUTOPILOT_PX4,
+        self.params = behaviour_for(self.profile).parameter_table(
+            config.system_id, config.gcs_system_id
         )
         self.params.override(config.parameters)
         self.rules = AutopilotRules(self.profile, self.params, now_s, config.initial_mode)
@@ -130,7 +130,7 @@ class SitlVehicle:
         # A unicycle's heading is its physics (it steers to move); the point models' is the
         # autopilot's to choose (heading.py), not the lockstep models' direction of travel.
         self._physical_heading = isinstance(config.model, UnicycleVehicle)
-        self.heading = HeadingModel(self.profile.name, self.params, config.start_yaw_rad)
+        self.heading = HeadingModel(self.profile, self.params, config.start_yaw_rad)
         self.altitude = AltitudeModel(self.profile, self.params, config.altitude_m)
         self._commands = CommandHandler(self.rules, self.schedule, self.factory, self.altitude)
         self.codec = MavlinkCodec(config.system_id, config.component_id, config.signing_key)

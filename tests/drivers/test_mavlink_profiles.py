@@ -8,6 +8,7 @@ import random
 import pytest
 
 from drivers.mavlink import profiles as pf
+from drivers.mavlink import rc_bridge as rb
 
 
 def test_velocity_type_masks_are_the_documented_numbers():
@@ -77,7 +78,7 @@ def test_unknown_profile_and_mode_name_the_known_ones():
 
 # --- RC stick maths (ArduPilot RC_Channel::pwm_to_angle_dz_trim) ------------------------------
 
-STICK = pf.RcChannelCalibration(trim_pwm=1500, min_pwm=1100, max_pwm=1900, dead_zone_pwm=20)
+STICK = rb.RcChannelCalibration(trim_pwm=1500, min_pwm=1100, max_pwm=1900, dead_zone_pwm=20)
 
 
 @pytest.mark.parametrize(
@@ -95,7 +96,7 @@ STICK = pf.RcChannelCalibration(trim_pwm=1500, min_pwm=1100, max_pwm=1900, dead_
     ],
 )
 def test_stick_from_pwm_is_linear_from_the_dead_zone_edge(pwm, stick):
-    assert pf.stick_from_pwm(pwm, STICK) == pytest.approx(stick)
+    assert rb.stick_from_pwm(pwm, STICK) == pytest.approx(stick)
 
 
 @pytest.mark.parametrize(
@@ -103,69 +104,69 @@ def test_stick_from_pwm_is_linear_from_the_dead_zone_edge(pwm, stick):
     [(0.0, 1500), (0.5, 1710), (-0.5, 1290), (1.0, 1900), (3.0, 1900), (-1.0, 1100), (1e-17, 1500)],
 )
 def test_pwm_from_stick_inverts_it(stick, pwm):
-    assert pf.pwm_from_stick(stick, STICK) == pwm
+    assert rb.pwm_from_stick(stick, STICK) == pwm
 
 
 def test_reversed_channel_flips_the_sign_both_ways():
-    reversed_stick = pf.RcChannelCalibration(reversed=True)
-    assert pf.stick_from_pwm(1710, reversed_stick) == pytest.approx(-0.5)
-    assert pf.pwm_from_stick(-0.5, reversed_stick) == 1710
+    reversed_stick = rb.RcChannelCalibration(reversed=True)
+    assert rb.stick_from_pwm(1710, reversed_stick) == pytest.approx(-0.5)
+    assert rb.pwm_from_stick(-0.5, reversed_stick) == 1710
 
 
 def test_calibration_and_bridge_reject_impossible_settings():
     with pytest.raises(ValueError, match="min < trim"):
-        pf.RcChannelCalibration(trim_pwm=1500, dead_zone_pwm=450)
+        rb.RcChannelCalibration(trim_pwm=1500, dead_zone_pwm=450)
     with pytest.raises(ValueError, match="distinct"):
-        pf.BlimpRcBridge(right_channel=2)
+        rb.BlimpRcBridge(right_channel=2)
     with pytest.raises(ValueError, match="finite"):
-        pf.pwm_from_stick(math.nan, STICK)
+        rb.pwm_from_stick(math.nan, STICK)
 
 
 def test_blimp_body_frame_sticks_follow_the_yaw():
-    bridge = pf.BlimpRcBridge()  # LOIT_MAX_VELX/Y 0.5 m/s, SIMPLE = 0
-    north = pf.blimp_velocity_to_pwm(0.25, 0.0, 0.0, bridge)
+    bridge = rb.BlimpRcBridge()  # LOIT_MAX_VELX/Y 0.5 m/s, SIMPLE = 0
+    north = rb.blimp_velocity_to_pwm(0.25, 0.0, 0.0, bridge)
     assert (north.front_pwm, north.right_pwm) == (1710, 1500)
     assert (north.up_pwm, north.yaw_pwm) == (1500, 1500)  # hold altitude and heading
     # Facing east (yaw 90°): going east is forward, going north is to the left.
-    east = pf.blimp_velocity_to_pwm(0.0, 0.25, math.pi / 2, bridge)
+    east = rb.blimp_velocity_to_pwm(0.0, 0.25, math.pi / 2, bridge)
     assert (east.front_pwm, east.right_pwm) == (1710, 1500)
-    left = pf.blimp_velocity_to_pwm(0.25, 0.0, math.pi / 2, bridge)
+    left = rb.blimp_velocity_to_pwm(0.25, 0.0, math.pi / 2, bridge)
     assert (left.front_pwm, left.right_pwm) == (1500, 1290)
 
 
 def test_blimp_simple_mode_sticks_are_north_and_east():
-    bridge = pf.BlimpRcBridge(simple_mode=True)
-    sticks = pf.blimp_velocity_to_pwm(0.25, -0.25, math.pi / 2, bridge)
+    bridge = rb.BlimpRcBridge(simple_mode=True)
+    sticks = rb.blimp_velocity_to_pwm(0.25, -0.25, math.pi / 2, bridge)
     assert (sticks.front_pwm, sticks.right_pwm) == (1710, 1290)
 
 
 def test_blimp_velocity_beyond_its_limits_keeps_direction():
-    bridge = pf.BlimpRcBridge()
-    sticks = pf.blimp_velocity_to_pwm(1.0, 0.5, 0.0, bridge)  # sticks (2, 1) -> (1, 0.5)
+    bridge = rb.BlimpRcBridge()
+    sticks = rb.blimp_velocity_to_pwm(1.0, 0.5, 0.0, bridge)  # sticks (2, 1) -> (1, 0.5)
     assert (sticks.front_pwm, sticks.right_pwm) == (1900, 1710)
 
 
 @pytest.mark.parametrize("simple_mode", [False, True])
 def test_blimp_pwm_to_velocity_inverts_velocity_to_pwm_to_the_microsecond(simple_mode):
-    bridge = pf.BlimpRcBridge(max_vel_x_mps=0.4, max_vel_y_mps=0.6, simple_mode=simple_mode)
+    bridge = rb.BlimpRcBridge(max_vel_x_mps=0.4, max_vel_y_mps=0.6, simple_mode=simple_mode)
     rng = random.Random(3)
     resolution_mps = 0.6 / 380  # one microsecond of stick travel
     for _ in range(200):
         yaw = rng.uniform(-math.pi, math.pi)
         vn, ve = rng.uniform(-0.25, 0.25), rng.uniform(-0.25, 0.25)
-        sticks = pf.blimp_velocity_to_pwm(vn, ve, yaw, bridge)
-        back = pf.blimp_pwm_to_velocity(sticks.right_pwm, sticks.front_pwm, yaw, bridge)
+        sticks = rb.blimp_velocity_to_pwm(vn, ve, yaw, bridge)
+        back = rb.blimp_pwm_to_velocity(sticks.right_pwm, sticks.front_pwm, yaw, bridge)
         assert back == pytest.approx((vn, ve), abs=resolution_mps)
 
 
 def test_rc_override_touches_only_the_stick_channels_and_releases_them():
-    bridge = pf.BlimpRcBridge(right_channel=4, front_channel=3, up_channel=2, yaw_channel=1)
-    sticks = pf.BlimpSticks(right_pwm=1600, front_pwm=1700, up_pwm=1500, yaw_pwm=1400)
-    channels = pf.rc_override_channels(sticks, bridge)
+    bridge = rb.BlimpRcBridge(right_channel=4, front_channel=3, up_channel=2, yaw_channel=1)
+    sticks = rb.BlimpSticks(right_pwm=1600, front_pwm=1700, up_pwm=1500, yaw_pwm=1400)
+    channels = rb.rc_override_channels(sticks, bridge)
     assert len(channels) == 18
     assert channels[:4] == [1400, 1500, 1700, 1600]
     assert channels[4:8] == [0xFFFF] * 4  # chan5-8: UINT16_MAX = leave alone
     assert channels[8:] == [0] * 10  # chan9-18: 0 = leave alone
-    released = pf.rc_override_channels(None, bridge)
+    released = rb.rc_override_channels(None, bridge)
     assert released[:4] == [0, 0, 0, 0]  # 0 on chan1-8 hands the channel back to the radio
     assert released[4:8] == [0xFFFF] * 4

@@ -25,14 +25,15 @@ from sim_hil.sitl_vehicle.altitude import (
     MAV_LANDED_STATE_TAKEOFF,
     AltitudeModel,
 )
-from sim_hil.sitl_vehicle.autopilot import (
+from sim_hil.sitl_vehicle.autopilot import AutopilotRules
+from sim_hil.sitl_vehicle.autopilot_types import (
     MAV_FRAME_BODY_NED,
     MAV_FRAME_LOCAL_NED,
-    AutopilotRules,
     PositionTarget,
 )
+from sim_hil.sitl_vehicle.firmware import profile_parameters
 from sim_hil.sitl_vehicle.heading import HeadingModel
-from sim_hil.sitl_vehicle.params import ParameterTable, profile_parameters
+from sim_hil.sitl_vehicle.params import ParameterTable
 
 DT_S = 0.01
 WITH_YAW = VELOCITY_3D_TYPE_MASK & ~IGNORE_YAW  # 0x09C7: what MAVSDK's set_velocity_ned sends
@@ -112,7 +113,7 @@ def test_rover_turns_a_velocity_target_into_speed_and_heading(
 
 def test_rover_with_a_yaw_rate_turns_and_drives_along_its_heading() -> None:
     rules = flying("ardupilot_rover")
-    model = HeadingModel("ardupilot_rover", rules.params, 0.0)
+    model = HeadingModel(profile_by_name("ardupilot_rover"), rules.params, 0.0)
     rules.on_position_target(target(0.5, 0.0, WITH_YAW_RATE, yaw_rate=0.5), 0.0, 0.0)
     run(model, rules, 0.0, 1.0)
     assert model.yaw_rad == pytest.approx(0.5)
@@ -123,7 +124,7 @@ def test_rover_with_a_yaw_rate_turns_and_drives_along_its_heading() -> None:
 # ---------------------------------------------------------------- ArduPilot Copter
 def test_copter_without_yaw_looks_along_velocity_only_above_5_percent_of_wpnav_speed() -> None:
     rules = flying("ardupilot_copter")  # WP_YAW_BEHAVIOR 2, WPNAV_SPEED 1000 cm/s: 0.5 m/s
-    model = HeadingModel("ardupilot_copter", rules.params, 0.0)
+    model = HeadingModel(profile_by_name("ardupilot_copter"), rules.params, 0.0)
     rules.on_position_target(target(0.0, 0.4), 0.0, 0.0)  # the swarm's speeds: held
     now_s = run(model, rules, 0.0, 1.0)
     assert model.yaw_rad == 0.0
@@ -140,7 +141,7 @@ def test_copter_without_yaw_looks_along_velocity_only_above_5_percent_of_wpnav_s
 
 def test_copter_wp_yaw_behavior_0_holds_the_heading() -> None:
     rules = flying("ardupilot_copter", WP_YAW_BEHAVIOR=0)
-    model = HeadingModel("ardupilot_copter", rules.params, 0.3)
+    model = HeadingModel(profile_by_name("ardupilot_copter"), rules.params, 0.3)
     rules.on_position_target(target(0.0, 2.0), 0.0, 0.0)
     run(model, rules, 0.0, 1.0)
     assert model.yaw_rad == pytest.approx(0.3)
@@ -148,7 +149,7 @@ def test_copter_wp_yaw_behavior_0_holds_the_heading() -> None:
 
 def test_copter_body_frame_yaw_is_relative_to_its_heading() -> None:
     rules = flying("ardupilot_copter")
-    model = HeadingModel("ardupilot_copter", rules.params, 0.5)
+    model = HeadingModel(profile_by_name("ardupilot_copter"), rules.params, 0.5)
     rules.on_position_target(target(0.0, 0.0, WITH_YAW, MAV_FRAME_BODY_NED, yaw=0.2), 0.5, 0.0)
     run(model, rules, 0.0, 1.0)
     assert model.yaw_rad == pytest.approx(0.7)
@@ -157,7 +158,7 @@ def test_copter_body_frame_yaw_is_relative_to_its_heading() -> None:
 # ---------------------------------------------------------------- PX4
 def test_px4_holds_its_heading_on_nan_and_follows_yaw_and_yaw_rate() -> None:
     rules = flying("px4")
-    model = HeadingModel("px4", rules.params, -1.0)
+    model = HeadingModel(profile_by_name("px4"), rules.params, -1.0)
     rules.on_position_target(target(1.0, 1.0, yaw=math.nan), 0.0, 0.0)  # yaw NaN: hold
     now_s = run(model, rules, 0.0, 0.5)
     assert model.yaw_rad == pytest.approx(-1.0)
@@ -172,7 +173,7 @@ def test_px4_holds_its_heading_on_nan_and_follows_yaw_and_yaw_rate() -> None:
 
 def test_heading_is_held_once_the_target_times_out() -> None:
     rules = flying("ardupilot_copter", GUID_TIMEOUT=0.5)
-    model = HeadingModel("ardupilot_copter", rules.params, 0.0)
+    model = HeadingModel(profile_by_name("ardupilot_copter"), rules.params, 0.0)
     rules.on_position_target(target(0.0, 0.0, WITH_YAW_RATE, yaw_rate=1.0), 0.0, 0.0)
     run(model, rules, 0.0, 2.0)
     assert model.yaw_rad == pytest.approx(0.5, abs=0.011)  # turned for GUID_TIMEOUT only

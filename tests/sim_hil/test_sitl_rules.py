@@ -13,17 +13,18 @@ from drivers.mavlink.profiles import (
     VELOCITY_3D_TYPE_MASK,
     profile_by_name,
 )
-from sim_hil.sitl_vehicle.autopilot import (
+from sim_hil.sitl_vehicle.autopilot import AutopilotRules
+from sim_hil.sitl_vehicle.autopilot_types import (
     MAV_FRAME_BODY_NED,
     MAV_FRAME_LOCAL_NED,
     MAV_RESULT_FAILED,
     MAV_RESULT_TEMPORARILY_REJECTED,
-    AutopilotRules,
     PositionTarget,
 )
 from sim_hil.sitl_vehicle.config import HomeConfig
+from sim_hil.sitl_vehicle.firmware import profile_parameters
 from sim_hil.sitl_vehicle.frame import EARTH_RADIUS_M, GeodeticPosition, SharedFrame
-from sim_hil.sitl_vehicle.params import ParameterError, ParameterTable, profile_parameters
+from sim_hil.sitl_vehicle.params import ParameterError, ParameterTable
 
 
 def rules_for(profile: str, **parameters: float) -> AutopilotRules:
