@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import re
 
+import pytest
 from click.testing import CliRunner
 
 from drivers.mavlink.cli import fc_check_command
@@ -23,6 +24,7 @@ def _config_file(tmp_path, vehicle, profile: str, extra: str = "") -> str:
     return str(path)
 
 
+@pytest.mark.slow
 def test_fc_check_reports_a_healthy_blimp_and_its_bridge(sitl, tmp_path):
     vehicle = sitl("ardupilot_blimp")
     result = CliRunner().invoke(
@@ -40,6 +42,7 @@ def test_fc_check_reports_a_healthy_blimp_and_its_bridge(sitl, tmp_path):
     assert vehicle.mode_name == "MANUAL"  # read-only: nothing commanded
 
 
+@pytest.mark.slow
 def test_fc_check_take_control_holds_then_hands_back(sitl, tmp_path):
     vehicle = sitl("px4")
     config = _config_file(tmp_path, vehicle, "px4", "  arm: true\n")
@@ -49,6 +52,7 @@ def test_fc_check_take_control_holds_then_hands_back(sitl, tmp_path):
     assert vehicle.mode_name == "AUTO_LOITER"
 
 
+@pytest.mark.slow
 def test_fc_check_fails_when_the_blimp_would_ignore_our_override(sitl, tmp_path):
     vehicle = sitl("ardupilot_blimp", gcs_system_id=200)
     result = CliRunner().invoke(
@@ -58,6 +62,7 @@ def test_fc_check_fails_when_the_blimp_would_ignore_our_override(sitl, tmp_path)
     assert "PROBLEM: MAV_GCS_SYSID is 200 on the vehicle" in result.output
 
 
+@pytest.mark.slow
 def test_fc_check_without_the_key_fails_against_a_vehicle_that_requires_signing(sitl, tmp_path):
     vehicle = sitl("ardupilot_rover", signing_key_hex="ab" * 32)
     config = _config_file(

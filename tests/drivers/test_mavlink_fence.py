@@ -42,6 +42,7 @@ def _vehicle_vertices(vehicle: Any) -> list[tuple[float, float]]:
 EXPECTED = {"ardupilot_rover": (None, 4, 2), "ardupilot_copter": (30.0, 5, 4)}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("profile", sorted(EXPECTED))
 def test_polygon_is_uploaded_read_back_and_enabled(
     profile, sitl, open_driver, make_config, wait_for
@@ -106,6 +107,7 @@ def test_vehicle_without_an_ekf_origin_gets_no_fence(sitl, open_driver, make_con
     assert vehicle.fence.items == ()
 
 
+@pytest.mark.slow
 def test_lost_item_request_is_requested_again(sitl, open_driver, make_config):
     vehicle = sitl("ardupilot_rover")
     driver = open_driver(make_config(vehicle))
@@ -115,6 +117,7 @@ def test_lost_item_request_is_requested_again(sitl, open_driver, make_config):
     assert len(vehicle.fence.items) == len(verified.vertices) == 4
 
 
+@pytest.mark.slow
 def test_silent_vehicle_fails_within_the_timeout(sitl, open_driver, make_config):
     vehicle = sitl("ardupilot_copter")
     driver = open_driver(

@@ -15,6 +15,7 @@ import dataclasses
 import logging
 import math
 
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -147,6 +148,7 @@ def test_arbitrary_bytes_never_raise_and_leave_the_state_finite(data: bytes) -> 
     _assert_only_finite(state, commands)
 
 
+@pytest.mark.slow
 @FUZZ
 @given(mavlink_frames())
 def test_mutated_mavlink_never_raises_and_never_reaches_the_state_non_finite(

@@ -40,6 +40,7 @@ def _flown_speed(applied: AppliedSetpoint) -> float:
     return math.hypot(applied.north_mps, applied.east_mps)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("profile", MAVLINK_PROFILES)
 def test_connects_and_reads_telemetry(profile, sitl, open_driver, make_config, wait_for):
     vehicle = sitl(profile, start_position_m=(3.0, -2.0))
@@ -73,6 +74,7 @@ def test_gps_pose_about_the_shared_origin_agrees_with_local_ned(
     assert (pose.north_m, pose.east_m) == pytest.approx((12.0, -7.5), abs=0.03)
 
 
+@pytest.mark.slow
 def test_wrong_profile_is_refused_at_connect(sitl, open_driver, make_config):
     vehicle = sitl("ardupilot_copter")
     with pytest.raises(ProfileMismatchError, match="MAV_TYPE"):
@@ -82,6 +84,7 @@ def test_wrong_profile_is_refused_at_connect(sitl, open_driver, make_config):
         open_driver(make_config(px4, profile="ardupilot_copter"))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("profile", MAVLINK_PROFILES)
 def test_take_control_sets_the_velocity_mode_and_arms_only_when_asked(
     profile, sitl, open_driver, make_config
@@ -97,6 +100,7 @@ def test_take_control_sets_the_velocity_mode_and_arms_only_when_asked(
     assert driver.in_control
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("profile", MAVLINK_PROFILES)
 def test_streamed_velocity_moves_the_vehicle_as_the_integrator_predicts(
     profile, sitl, open_driver, make_config, wait_for
@@ -140,6 +144,7 @@ def test_streamed_velocity_moves_the_vehicle_as_the_integrator_predicts(
     assert steady == pytest.approx(np.array(command) * dt_s, abs=0.003)
 
 
+@pytest.mark.slow
 def test_blimp_body_frame_bridge_flies_the_blimp_model_as_predicted(
     sitl, open_driver, make_config, wait_for
 ):
@@ -169,6 +174,7 @@ def test_blimp_body_frame_bridge_flies_the_blimp_model_as_predicted(
     assert (pose.vn_mps, pose.ve_mps) == pytest.approx(prediction.velocities_mps[0], abs=0.02)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("profile", MAVLINK_PROFILES)
 def test_hold_and_a_silent_agent_both_stop_the_vehicle(
     profile, sitl, open_driver, make_config, wait_for
@@ -198,6 +204,7 @@ def test_hold_and_a_silent_agent_both_stop_the_vehicle(
     assert vehicle.mode_name == velocity_mode
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("profile", MAVLINK_PROFILES)
 def test_vehicle_stops_within_its_own_timeout_when_setpoints_stop(
     profile, sitl, open_driver, make_config, wait_for
@@ -218,6 +225,7 @@ def test_vehicle_stops_within_its_own_timeout_when_setpoints_stop(
     assert timeout_s - 0.02 <= stopped_after_s < timeout_s + 2.0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("profile", MAVLINK_PROFILES)
 def test_refused_arming_is_reported_with_the_vehicles_reason(
     profile, sitl, open_driver, make_config
@@ -239,6 +247,7 @@ def test_refused_arming_is_reported_with_the_vehicles_reason(
     assert not driver.in_control
 
 
+@pytest.mark.slow
 def test_px4_refuses_offboard_without_the_pre_stream(sitl, open_driver, make_config):
     vehicle = sitl("px4")
     driver = open_driver(make_config(vehicle))
@@ -258,6 +267,7 @@ def test_blimp_bridge_refuses_a_blimp_whose_gcs_is_someone_else(sitl, open_drive
     assert vehicle.mode_name != "VELOCITY"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("profile", MAVLINK_PROFILES)
 def test_close_hands_the_vehicle_back_in_its_hold_mode(
     profile, sitl, open_driver, make_config, wait_for
@@ -324,6 +334,7 @@ def _sent(recording: RecordingTransport, message_type: str) -> list[tuple[float,
     return decoded
 
 
+@pytest.mark.slow
 def test_blimp_override_is_rate_limited_and_released_on_hand_back(sitl, make_config, wait_for):
     from drivers.mavlink.driver import MavlinkDriver
     from drivers.mavlink.transport import open_transport

@@ -49,6 +49,7 @@ def test_silent_peer_is_a_heartbeat_timeout_naming_the_connection(sitl, make_con
         silent.close()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("profile", MAVLINK_PROFILES)
 def test_link_cut_is_detected_within_three_heartbeats_and_restored(
     profile, sitl, open_driver, make_config, wait_for
@@ -83,6 +84,7 @@ def test_link_cut_is_detected_within_three_heartbeats_and_restored(
     wait_for(moving(driver, vehicle, 0.0, 0.2), 5.0, "the vehicle moving after restoration")
 
 
+@pytest.mark.slow
 def test_tcp_stream_broken_is_reopened_and_the_vehicle_heard_again(
     sitl, tcp_relay, open_driver, make_config, wait_for
 ):
@@ -109,6 +111,7 @@ def test_tcp_stream_broken_is_reopened_and_the_vehicle_heard_again(
     wait_for(moving(driver, vehicle), 5.0, "the vehicle moving over the new stream")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("profile", MAVLINK_PROFILES)
 def test_signed_link_with_the_same_key_is_accepted(
     profile, sitl, open_driver, make_config, wait_for
@@ -122,6 +125,7 @@ def test_signed_link_with_the_same_key_is_accepted(
     assert vehicle.rejected_signature_count == 0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("profile", MAVLINK_PROFILES)
 def test_wrongly_signed_vehicle_is_rejected_and_counted(profile, sitl, make_config):
     vehicle = sitl(profile, signing_key_hex=OTHER_KEY_HEX)
@@ -131,6 +135,7 @@ def test_wrongly_signed_vehicle_is_rejected_and_counted(profile, sitl, make_conf
     assert vehicle.rejected_signature_count > 0  # and it rejected ours
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("profile", MAVLINK_PROFILES)
 def test_unsigned_vehicle_is_rejected_when_signing_is_required(profile, sitl, make_config):
     vehicle = sitl(profile)
@@ -143,6 +148,7 @@ def test_unsigned_vehicle_is_rejected_when_signing_is_required(profile, sitl, ma
     assert int(rejected.group(1)) > 0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("profile", MAVLINK_PROFILES)
 def test_unsigned_driver_cannot_command_a_signing_vehicle(profile, sitl, open_driver, make_config):
     vehicle = sitl(profile, signing_key_hex=KEY_HEX)
@@ -186,6 +192,7 @@ class NoisyTransport:
         self.inner.close()
 
 
+@pytest.mark.slow
 def test_line_noise_is_counted_and_the_link_stays_up(sitl, make_config, wait_for):
     from drivers.mavlink.transport import open_transport
 

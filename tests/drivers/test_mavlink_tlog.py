@@ -283,6 +283,7 @@ def record_a_session(tmp_path: Path, vehicle, config) -> tuple[Path, MavlinkDriv
     return files.paths[0], driver, started_s, time.time()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("signed", [False, True], ids=["unsigned", "signed"])
 @pytest.mark.parametrize("profile", ["ardupilot_rover", "ardupilot_blimp"])
 def test_the_link_records_both_directions_readable_by_pymavlink(
@@ -341,6 +342,7 @@ def test_the_link_records_both_directions_readable_by_pymavlink(
     assert summarise_tlog(path).problem is None
 
 
+@pytest.mark.slow
 def test_frames_refused_for_their_signature_are_not_logged(sitl, make_config, tmp_path):
     # As MAVProxy: what does not decode (here, every frame of a vehicle signing with another
     # key) is counted by the link, not written; what we sent is.

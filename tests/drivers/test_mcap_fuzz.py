@@ -125,6 +125,7 @@ TICK: dict[str, Any] = {
 }
 
 
+@pytest.mark.slow
 @FUZZ
 @given(field=st.sampled_from(["t_s", "dt_s", "reading", "neighbours", "core"]), value=json_values)
 def test_reexecution_of_a_mutated_tick_raises_only_its_own_error(field: str, value: Any) -> None:

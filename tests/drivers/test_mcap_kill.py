@@ -99,6 +99,7 @@ class ChildOutput:
         return {int(seq): float(time_s) for seq, time_s in pairs}
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(60)
 @pytest.mark.parametrize(
     ("rate_hz", "run_s", "kill_phase_s"),

@@ -227,6 +227,7 @@ def _free_port() -> int:
         return int(probe.getsockname()[1])
 
 
+@pytest.mark.slow
 def test_a_client_reaches_a_router_and_fails_at_once_without_one() -> None:
     port = _free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
@@ -267,6 +268,7 @@ def test_embedded_session_default_is_the_zenoh_section_default() -> None:
     assert ZenohConfig().session == EmbeddedSession()
 
 
+@pytest.mark.slow
 def test_a_rendezvous_held_by_something_else_is_a_clear_error() -> None:
     """A listener that accepts and never speaks Zenoh: the open fails naming the port
     (tests/drivers/test_zenoh_not_zenoh.py times it), never a process alone for good."""

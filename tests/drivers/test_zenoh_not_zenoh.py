@@ -56,6 +56,7 @@ def not_zenoh(request: pytest.FixtureRequest) -> Iterator[int]:
         server.close()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "session",
     [

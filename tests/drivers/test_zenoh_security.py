@@ -167,6 +167,7 @@ def test_members_exchange_poses_and_liveliness_over_mutual_tls(
         token.undeclare()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("how", ["plain tcp", "tls without a certificate", "another CA"])
 def test_an_outsider_cannot_join_or_be_heard(
     swarm: Swarm, honest: dict[str, tuple[zenoh.Session, Inbox]], tmp_path: Path, how: str
@@ -191,6 +192,7 @@ def test_an_outsider_cannot_join_or_be_heard(
         outsider.close()
 
 
+@pytest.mark.slow
 def test_an_insider_cannot_speak_for_another_robot(
     swarm: Swarm, honest: dict[str, tuple[zenoh.Session, Inbox]]
 ) -> None:
@@ -216,6 +218,7 @@ def test_an_insider_cannot_speak_for_another_robot(
         insider.close()
 
 
+@pytest.mark.slow
 def test_the_ground_station_may_subscribe_but_never_publish(
     honest: dict[str, tuple[zenoh.Session, Inbox]],
 ) -> None:

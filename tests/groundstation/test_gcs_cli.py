@@ -112,6 +112,7 @@ def test_an_unwritable_recording_directory_is_a_clear_error(tmp_path: Path, loop
     assert f"cannot write {blocker / 'rec'}: Not a directory" in result.output
 
 
+@pytest.mark.slow
 def test_an_unreachable_router_is_a_clear_error_and_leaves_no_file(
     tmp_path: Path, loopback: Any
 ) -> None:

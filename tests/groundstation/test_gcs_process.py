@@ -146,6 +146,7 @@ def robot_side(loopback: Any, tmp_path: Path) -> Iterator[tuple[Any, Path]]:
         yield session, config_path
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
 def test_a_stop_signal_closes_the_file_cleanly_with_every_message(
     robot_side: tuple[Any, Path], tmp_path: Path, loopback: Any, signum: int
@@ -177,6 +178,7 @@ def test_a_stop_signal_closes_the_file_cleanly_with_every_message(
     assert {"/swarm/robots", "/swarm/trails", "/swarm/graph"} <= entities
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("rate_hz", [2.0, 500.0])
 def test_sigkill_loses_at_most_the_last_second(
     robot_side: tuple[Any, Path], tmp_path: Path, loopback: Any, rate_hz: float
@@ -220,6 +222,7 @@ def test_sigkill_loses_at_most_the_last_second(
     )
 
 
+@pytest.mark.slow
 def test_restarted_gcs_records_into_the_next_file_and_robots_carry_on(
     robot_side: tuple[Any, Path], tmp_path: Path, loopback: Any
 ) -> None:

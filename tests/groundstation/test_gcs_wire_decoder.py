@@ -132,6 +132,7 @@ def test_arbitrary_bytes_get_the_same_verdict(kind: type[WireMessage], payload: 
     assert_same_as_reference(KEY_OF[kind]("s", "r1"), payload)
 
 
+@pytest.mark.slow
 @settings(max_examples=300, deadline=None)
 @given(kind=st.sampled_from(KINDS), data=st.data())
 def test_bytes_cut_or_flipped_in_a_valid_payload_get_the_same_verdict(

@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 from waiting import scaled
 
 from drivers.mcap_log.writer import ChannelSchema, McapLogWriter
@@ -116,6 +117,7 @@ def replay(*args: str) -> subprocess.CompletedProcess[str]:
     )
 
 
+@pytest.mark.slow
 def test_reexecution_is_exact_and_a_doctored_log_is_caught(tmp_path: Path) -> None:
     good, bad = tmp_path / "good.mcap", tmp_path / "bad.mcap"
     write_blackbox(good)
@@ -129,6 +131,7 @@ def test_reexecution_is_exact_and_a_doctored_log_is_caught(tmp_path: Path) -> No
     assert "largest setpoint deviation 1e-09 m/s" in caught.stdout
 
 
+@pytest.mark.slow
 def test_reexecute_without_black_box_says_so(tmp_path: Path) -> None:
     empty = tmp_path / "empty.mcap"
     with empty.open("wb") as stream, McapLogWriter(stream, flush_period_s=None) as writer:

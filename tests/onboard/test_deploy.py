@@ -278,6 +278,7 @@ def preinstall(root: Path, version: str) -> None:
     (bin_dir.parent / ".wheel-sha256").write_text(hashlib.sha256(WHEEL_BYTES).hexdigest())
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(shutil.which("rsync") is None, reason="rsync is not installed")
 def test_push_to_local_targets_and_roll_back(tmp_path):
     inventory = local_inventory(tmp_path)

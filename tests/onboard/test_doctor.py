@@ -184,6 +184,7 @@ def verdicts(results: list[Any]) -> dict[str, Verdict]:
     return {r.check: r.verdict for r in results}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "profile", ["ardupilot_rover", "ardupilot_copter", "px4", "ardupilot_blimp"]
 )
@@ -212,6 +213,7 @@ def test_healthy_robot_passes_every_check_and_the_vehicle_keeps_its_mode(
     assert "b2: d_min" in out
 
 
+@pytest.mark.slow
 def test_broken_setup_fails_each_check_with_its_fix(
     sitl: StartSitl, zenoh_port: int, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -253,6 +255,7 @@ def test_broken_setup_fails_each_check_with_its_fix(
     assert out.count("fix: ") == 6
 
 
+@pytest.mark.slow
 def test_wrong_profile_and_a_blimp_that_ignores_our_override_fail_flight_control(
     sitl: StartSitl, zenoh_port: int, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -273,6 +276,7 @@ def test_wrong_profile_and_a_blimp_that_ignores_our_override_fail_flight_control
     assert blimp.mode_name == "MANUAL"
 
 
+@pytest.mark.slow
 def test_a_vehicle_without_position_telemetry_fails_flight_control(
     sitl: StartSitl, zenoh_port: int, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -291,6 +295,7 @@ def test_a_vehicle_without_position_telemetry_fails_flight_control(
     assert verdicts(results)["setpoint_path"] is Verdict.SKIP
 
 
+@pytest.mark.slow
 def test_an_armed_vehicle_is_not_commanded(
     sitl: StartSitl, zenoh_port: int, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -393,6 +398,7 @@ def test_the_inventory_gives_the_robots_to_expect() -> None:
     )
 
 
+@pytest.mark.slow
 def test_a_vehicle_that_requires_signing_fails_flight_control_without_the_key(
     sitl: StartSitl, zenoh_port: int, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -161,6 +161,7 @@ def test_sigterm_hands_the_vehicle_back(profile, trigger, extra, sitl, tmp_path)
     assert watch.seen[-2:] == [velocity_mode, PROFILES[profile].hold_mode]
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(600)
 def test_normal_stop_hands_the_vehicle_back(sitl, tmp_path):
     # A process: after a clean stop `swarm agent` leaves with os._exit(0), which would end
@@ -177,6 +178,7 @@ def test_normal_stop_hands_the_vehicle_back(sitl, tmp_path):
     assert handed_back(vehicle), watch.seen
 
 
+@pytest.mark.slow
 def test_a_crash_in_the_loop_hands_the_vehicle_back(sitl, tmp_path, monkeypatch):
     vehicle = sitl("ardupilot_blimp")
     tick = Agent.tick
@@ -215,6 +217,7 @@ def test_the_flag_trigger_needs_go_and_go_needs_the_flag_trigger(sitl, tmp_path)
     assert vehicle.mode_name == "MANUAL"
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(600)
 def test_the_signal_trigger_waits_for_sigusr1_then_takes_control(sitl, tmp_path):
     # The swarm-wide go: agents started one by one all wait, running their loop, until the

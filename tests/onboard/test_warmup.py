@@ -25,6 +25,7 @@ def warmup(cache: Path, *args: str) -> subprocess.CompletedProcess[str]:
     )
 
 
+@pytest.mark.slow
 def test_a_cold_cache_is_compiled_and_said_then_found_warm(tmp_path: Path) -> None:
     first = warmup(tmp_path)
     assert first.returncode == 0, first.stderr

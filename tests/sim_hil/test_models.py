@@ -95,6 +95,7 @@ def test_static_graphs() -> None:
     assert edges == [{2}, set(), {0, 4}, set(), {2}]
 
 
+@pytest.mark.slow
 def test_dynamic_graphs_follow_positions_and_knn_is_directed() -> None:
     knn = neighbour_sets(NearestGraph(k=1), POINTS)
     assert knn == [{1}, {0}, {3}, {2}, {3}]  # 4 chooses 3; 3 does not choose 4

@@ -98,6 +98,7 @@ def test_closest_approach_finds_the_pair_and_the_moment() -> None:
     assert tuple(b) == (1.2, 0.0)
 
 
+@pytest.mark.slow
 def test_swarm_sim_reports_separation_and_fence_and_draws_them(tmp_path: Path) -> None:
     from click.testing import CliRunner
 

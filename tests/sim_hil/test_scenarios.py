@@ -60,6 +60,7 @@ def test_realistic_scenarios_respect_the_vehicle_speed_limit() -> None:
         assert metrics.max_speed <= limit + 1e-9
 
 
+@pytest.mark.slow
 def test_same_seed_gives_identical_trajectory_bytes(tmp_path: Path) -> None:
     path = "configs/scenarios/blimp_room.yaml"  # noise, dropouts and random draws
     a, b = tmp_path / "a", tmp_path / "b"
@@ -72,6 +73,7 @@ def test_same_seed_gives_identical_trajectory_bytes(tmp_path: Path) -> None:
     assert (other / "trajectory.csv").read_bytes() != (a / "trajectory.csv").read_bytes()
 
 
+@pytest.mark.slow
 def test_sim_command_writes_outputs_and_exit_codes(tmp_path: Path) -> None:
     ok = swarm(
         "sim",
@@ -111,6 +113,7 @@ def test_sim_command_writes_outputs_and_exit_codes(tmp_path: Path) -> None:
     assert json.loads((tmp_path / "fail" / "metrics.json").read_text())["success"] is False
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("override", "key"),
     [
@@ -131,6 +134,7 @@ def test_bad_scenario_exits_2_naming_the_key(tmp_path: Path, override: str, key:
     assert "Traceback" not in result.stderr
 
 
+@pytest.mark.slow
 def test_unreadable_and_non_mapping_files(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="cannot read"):
         load_scenario(tmp_path / "missing.yaml")
@@ -143,6 +147,7 @@ def test_unreadable_and_non_mapping_files(tmp_path: Path) -> None:
     assert "mapping" in result.stderr
 
 
+@pytest.mark.slow
 def test_the_terminal_and_metrics_json_count_the_same_steps(tmp_path: Path) -> None:
     # 0.5 s at dt 0.01: 50 steps taken, 51 states sampled (the initial one has no step).
     result = swarm(

@@ -225,6 +225,7 @@ def fleet() -> Iterator[list[SitlFleet]]:
         started.stop()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("profile", "fence_mode"), [("ardupilot_copter", "BRAKE"), ("ardupilot_rover", "HOLD")]
 )

@@ -124,6 +124,7 @@ def landed_states_until(client: Client, final: int, timeout_s: float) -> list[in
 
 
 # ---------------------------------------------------------------- landed state and height
+@pytest.mark.slow
 @pytest.mark.parametrize("profile", ["ardupilot_copter", "px4", "ardupilot_blimp"])
 def test_aerial_vehicle_reports_takeoff_in_air_landing_and_its_height(
     profile: str, fresh: Any
@@ -153,6 +154,7 @@ def test_aerial_vehicle_reports_takeoff_in_air_landing_and_its_height(
     assert not vehicle.armed
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("profile", "param7"), [("ardupilot_copter", 2.5), ("px4", 584.0 + 2.5)])
 def test_takeoff_command_sets_the_altitude_climbed_to(
     profile: str, param7: float, fresh: Any
@@ -221,6 +223,7 @@ def test_px4_yaw_target_is_flown_and_reported_in_attitude_and_heading(fresh: Any
     assert vehicle.velocity_ned_mps[0] == pytest.approx(0.3)
 
 
+@pytest.mark.slow
 def test_copter_without_yaw_turns_along_the_velocity_only_when_fast(fresh: Any) -> None:
     vehicle, gcs = fresh("ardupilot_copter")
     gcs.set_mode("ardupilot_copter", "GUIDED")
@@ -245,6 +248,7 @@ def test_copter_without_yaw_turns_along_the_velocity_only_when_fast(fresh: Any) 
 
 
 # ---------------------------------------------------------------- TCP
+@pytest.mark.slow
 def test_tcp_server_serves_several_clients_beside_udp(fresh: Any) -> None:
     vehicle, udp = fresh("ardupilot_copter", tcp_port=0)
     assert vehicle.tcp_port is not None

@@ -130,6 +130,7 @@ def falls_quiet(port: int, quiet_s: float, timeout_s: float) -> bool:
         return False
 
 
+@pytest.mark.slow
 def test_process_serves_several_vehicles_and_stops_cleanly_on_sigterm() -> None:
     process, _ = start("--profile", "ardupilot_blimp", "--count", "2", "--system-id", "5")
     try:
@@ -148,6 +149,7 @@ def test_process_serves_several_vehicles_and_stops_cleanly_on_sigterm() -> None:
             process.wait(timeout=5)
 
 
+@pytest.mark.slow
 def test_process_ready_lines_give_pasteable_udp_and_tcp_urls() -> None:
     """``--tcp-port 0 --bind 127.0.0.1``: each READY line ends with the URLs a client pastes
     (MAVProxy --master, pymavlink), the old prefix unchanged; both answer with MAVLink 2."""
@@ -182,6 +184,7 @@ def test_process_ready_lines_give_pasteable_udp_and_tcp_urls() -> None:
             process.wait(timeout=5)
 
 
+@pytest.mark.slow
 def test_process_link_fault_flag_silences_the_vehicle_for_a_while() -> None:
     # The silence starts just after the READY line (the process's main loop cuts the link on
     # its first pass), so the vehicle may still talk briefly as this test connects; on a

@@ -233,6 +233,7 @@ def shared_vehicle(fleets: Any, profile: str) -> Any:
 
 
 # ---------------------------------------------------------------- identity and status
+@pytest.mark.slow
 def test_heartbeat_identifies_the_profile_in_mavlink2_at_1hz(shared_fleet: Any) -> None:
     clients = [Gcs(shared_vehicle(shared_fleet, name).port) for name in PROFILE_NAMES]
     try:
@@ -417,6 +418,7 @@ def test_mavftp_requests_are_nacked_so_clients_fall_back(shared_fleet: Any) -> N
         gcs.close()
 
 
+@pytest.mark.slow
 def test_set_message_interval_and_request_data_stream_change_rates(fresh: Any) -> None:
     vehicle, gcs = fresh("ardupilot_rover")
     stamp = vehicle_clock(vehicle)
@@ -483,6 +485,7 @@ def test_arming_refused_in_a_mode_that_forbids_it_with_the_reason(fresh: Any) ->
     assert not vehicle.armed
 
 
+@pytest.mark.slow
 def test_failing_prearm_check_refuses_arming_unless_forced(fresh: Any) -> None:
     vehicle, gcs = fresh("ardupilot_blimp")
     vehicle.fail_prearm("Battery below minimum")
@@ -499,6 +502,7 @@ def test_failing_prearm_check_refuses_arming_unless_forced(fresh: Any) -> None:
 
 
 # ---------------------------------------------------------------- velocity and timeouts
+@pytest.mark.slow
 def test_rover_flies_velocity_only_in_guided_and_stops_after_3s(fresh: Any) -> None:
     vehicle, gcs = fresh("ardupilot_rover")
     gcs.command(400, 1)
@@ -541,6 +545,7 @@ def test_copter_stops_after_guid_timeout(fresh: Any) -> None:
     assert vehicle.mode_name == "GUIDED"
 
 
+@pytest.mark.slow
 def test_px4_offboard_needs_a_fresh_setpoint_and_fails_safe_when_they_stop(fresh: Any) -> None:
     """As PX4's commander (offboardCheck.cpp): OFFBOARD is refused without an offboard
     setpoint received within COM_OF_LOSS_T and accepted right after one (no pre-stream);
@@ -609,6 +614,7 @@ def test_every_peer_and_every_udpout_target_is_answered(fresh: Any) -> None:
         listener.close()
 
 
+@pytest.mark.slow
 def test_cut_link_silences_the_vehicle_then_it_resumes(fresh: Any) -> None:
     vehicle, gcs = fresh("ardupilot_rover")
     gcs.recv("HEARTBEAT", 5.0)
@@ -627,6 +633,7 @@ def test_cut_link_silences_the_vehicle_then_it_resumes(fresh: Any) -> None:
 KEY = bytes(range(32))
 
 
+@pytest.mark.slow
 def test_signing_rejects_unsigned_and_wrongly_signed_and_answers_signed(fresh: Any) -> None:
     vehicle, _ = fresh("ardupilot_rover", signing_key_hex=KEY.hex())
     unsigned = Gcs(vehicle.port)

@@ -146,6 +146,7 @@ def send_mode_change(
         )
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("profile", "other_mode", "link"),
     [
@@ -196,6 +197,7 @@ def test_mavproxy_detects_vehicle_shows_mode_and_fetches_parameters(
             stop_mavproxy(process)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("passphrase", "right"), [("swarm-bench", True), ("not-it", False)])
 def test_mavproxy_signing_key_is_required_by_a_signing_vehicle(
     passphrase: str, right: bool, tmp_path: Path
@@ -250,6 +252,7 @@ def mavsdk_url(link: str, vehicle: Any, gcs_port: int) -> str:
     }[link]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("profile", "link"),
     [
@@ -465,6 +468,7 @@ def test_mavsdk_discovers_and_arms_a_blimp_but_cannot_fly_it_offboard() -> None:
             sdk.destroy()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("profile", ["ardupilot_rover", "ardupilot_copter"])
 def test_mavproxy_fence_list_shows_the_fence_our_driver_uploaded(
     profile: str, tmp_path: Path

@@ -32,6 +32,7 @@ def test_a_study_is_a_valid_sweep_named_after_its_file_with_its_command(
     assert command in path.read_text()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", STUDIES, ids=lambda p: p.stem)
 def test_every_start_a_study_draws_can_be_placed(
     path: Path, monkeypatch: pytest.MonkeyPatch

@@ -352,10 +352,14 @@ def test_a_base_port_too_high_for_the_swarm_is_a_bad_scenario(tmp_path: Path) ->
 
 @pytest.mark.timeout(900)
 @pytest.mark.parametrize(
-    "path", sorted(Path("configs/scenarios").glob("*.yaml")), ids=lambda p: p.stem
+    "path",
+    [Path("configs/scenarios/sim2_right.yaml"), Path("configs/scenarios/mixed_room.yaml")],
+    ids=lambda p: p.stem,
 )
-def test_every_scenario_runs_in_process_mode(tmp_path: Path, path: Path) -> None:
-    """Both modes read every scenario file; a short process-mode run records every robot."""
+def test_the_largest_and_the_mixed_swarm_run_in_process_mode(tmp_path: Path, path: Path) -> None:
+    """A short process-mode run records every robot: the largest shipped swarm (20), and
+    blimps beside ground robots. Every scenario's process-mode plan is checked, without
+    running it, by test_sitl_plan.py."""
     count = load_scenario(path).swarm.count
     code, err, pids = run_and_watch(
         sitl(str(path), "--out", str(tmp_path), "--duration", "6", "--no-stop-at-goal"),

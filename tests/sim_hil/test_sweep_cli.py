@@ -39,6 +39,7 @@ def rows(out: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(stream))
 
 
+@pytest.mark.slow
 def test_the_2x3_example_gives_six_rows_a_report_and_exit_0(tmp_path: Path) -> None:
     spec = write_spec(
         tmp_path / "k1.yaml", {"seeds": 3, "grid": {"controller.mission.k1": [0.5, 1.0]}}
@@ -77,6 +78,7 @@ def test_the_2x3_example_gives_six_rows_a_report_and_exit_0(tmp_path: Path) -> N
     assert done.stderr.strip() == "" or "compiling" in done.stderr
 
 
+@pytest.mark.slow
 def test_a_finished_sweep_run_again_runs_nothing(tmp_path: Path) -> None:
     spec = write_spec(tmp_path / "s.yaml", {"seeds": 2, "set": {"run.duration_s": 1.0}})
     out = tmp_path / "out"
@@ -106,6 +108,7 @@ def test_a_bad_spec_exits_2_naming_the_path_and_runs_nothing(
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_an_out_holding_another_sweep_is_refused(tmp_path: Path) -> None:
     out = tmp_path / "out"
     first = write_spec(tmp_path / "a.yaml", {"seeds": 1, "set": {"run.duration_s": 1.0}})
@@ -122,6 +125,7 @@ def test_an_out_holding_another_sweep_is_refused(tmp_path: Path) -> None:
     assert json.loads((out / "sweep.json").read_text())["runs"] == 1
 
 
+@pytest.mark.slow
 def test_a_run_that_cannot_run_is_a_row_with_its_error_and_exit_1(tmp_path: Path) -> None:
     # Eight agents 1 m apart in a disc of radius 0.5 m: the random placement cannot succeed.
     spec = write_spec(

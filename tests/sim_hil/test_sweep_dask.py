@@ -109,6 +109,7 @@ def dask_cluster(tmp_path: Path) -> Iterator[str]:
         stop(processes[:1])
 
 
+@pytest.mark.slow
 def test_a_sweep_runs_on_a_dask_cluster(tmp_path: Path, dask_cluster: str) -> None:
     spec = tmp_path / "k1.yaml"
     spec.write_text(

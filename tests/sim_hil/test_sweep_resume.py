@@ -30,6 +30,7 @@ def finished_rows(results: Path) -> list[list[str]]:
     return list(csv.reader(complete.splitlines()))[1:]
 
 
+@pytest.mark.slow
 def test_a_killed_sweep_resumes_without_repeating_or_missing_a_run(tmp_path: Path) -> None:
     spec = tmp_path / "long.yaml"
     spec.write_text(

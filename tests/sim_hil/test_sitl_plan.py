@@ -1,0 +1,67 @@
+"""Every shipped scenario plans for process mode: what `swarm sitl` would start, built and
+validated without starting it. The scenario loads as the command loads it (a baseline
+strategy is refused there), the run's credentials are issued, each robot's agent config
+validates after the YAML round trip the runner makes, the vehicles' fleet builds from its
+own YAML, and the ground station's arguments and attach file are written. A real short run
+of every scenario used to prove the same, at 20 s a scenario; what only a real run shows is
+proven by the process-mode tests of test_swarm_sitl.py (four robots, ten, twenty, mixed
+kinds, ground robots, level curves, router mode, external vehicles)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import yaml
+
+from drivers.zenoh_link.config import ZenohConfig
+from onboard.agent_config import parse_agent_config
+from sim_hil.sitl.cli import load_for_processes
+from sim_hil.sitl.plan import agent_config_for, plan_swarm, zenoh_sessions
+from sim_hil.sitl.runner import gcs_safety_args, run_security, write_attach_config
+from sim_hil.sitl_vehicle import SitlFleet, SitlFleetConfig
+
+SCENARIOS = sorted((Path(__file__).parents[2] / "configs" / "scenarios").glob("*.yaml"))
+
+
+def test_the_shipped_scenarios_are_all_here() -> None:
+    assert {"blimp_room", "mixed_room", "sim2_right", "lct7_left"} <= {p.stem for p in SCENARIOS}
+
+
+@pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: p.stem)
+def test_every_scenario_plans_for_process_mode(tmp_path: Path, path: Path) -> None:
+    scenario = load_for_processes(path, [])
+    count = scenario.swarm.count
+    security = run_security(scenario, tmp_path, "sitl")
+    plan = plan_swarm(
+        scenario,
+        swarm_id="sitl",
+        zenoh_port=7447,
+        blackbox_dir=str(tmp_path / "blackbox"),
+        security=security,
+    )
+    assert len(plan.robot_ids) == len(plan.agent_documents) == count
+    assert plan.fleet is not None
+    assert len(plan.fleet.vehicles) == count
+    fleet = SitlFleetConfig.model_validate(
+        yaml.safe_load(yaml.safe_dump(plan.fleet.model_dump(mode="json")))
+    )
+    vehicles = SitlFleet(fleet).vehicles  # every vehicle model builds; nothing binds a port
+    assert [v.system_id for v in vehicles] == list(range(1, count + 1))
+    for i, document in enumerate(plan.agent_documents):
+        config = agent_config_for(document, 14_550 + i)
+        reread = parse_agent_config(
+            yaml.safe_load(yaml.safe_dump(config.model_dump(mode="json"))), "round trip"
+        )
+        assert reread == config
+        assert reread.autopilot.profile == scenario.autopilot_profile_of(i)
+    own, theirs = zenoh_sessions(scenario, 7447)
+    ZenohConfig.model_validate({"swarm_id": "sitl", "session": own, "security": security.monitor})
+    gcs_zenoh = ZenohConfig.model_validate(
+        {"swarm_id": "sitl", "session": theirs, "security": security.gcs}
+    )
+    assert all(isinstance(arg, str) for arg in gcs_safety_args(scenario))
+    attach = yaml.safe_load(
+        write_attach_config(tmp_path, gcs_zenoh, plan.robot_ids, scenario).read_text()
+    )
+    assert attach["station"]["robots"] == plan.robot_ids
