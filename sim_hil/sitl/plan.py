@@ -65,6 +65,7 @@ class SwarmPlan:
     start_positions_m: np.ndarray
     fleet: SitlFleetConfig | None  # None when the vehicles are external
     agent_documents: list[dict[str, Any]]  # one per robot, connection filled in by the runner
+    arena: dict[str, Any]  # the room every agent judges poses by (ArenaConfig, as JSON)
 
 
 def zenoh_sessions(scenario: Scenario, port: int) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -196,7 +197,7 @@ def plan_swarm(
                 "start": {"trigger": "signal"},
             }
         )
-    return SwarmPlan(scenario, ids, positions, fleet, documents)
+    return SwarmPlan(scenario, ids, positions, fleet, documents, arena.model_dump(mode="json"))
 
 
 def agent_config_for(document: dict[str, Any], vehicle_port: int | None) -> AgentConfig:

@@ -41,6 +41,8 @@ from drivers.zenoh_link.errors import WireError, ZenohLinkError
 from drivers.zenoh_link.keys import all_liveliness_key, all_poses_key, parse_topic_key
 from drivers.zenoh_link.messages import PoseMessage
 from drivers.zenoh_link.session import open_session
+from onboard.arena import Arena
+from onboard.config import ArenaConfig
 from sim_hil.fields import make_field
 from sim_hil.metrics import MetricsAccumulator, MissionMetrics, closest_approach
 from sim_hil.plot import save_figure, trajectory_figure
@@ -119,13 +121,20 @@ class LiveSwarm:
 
     RING_CAPACITY = 4096
 
-    def __init__(self, robot_ids: list[str]) -> None:
+    def __init__(self, robot_ids: list[str], arena: Arena | None = None) -> None:
         self.index = {rid: i for i, rid in enumerate(robot_ids)}
         self.positions = np.full((len(robot_ids), 2), np.nan)
         self.speeds = np.zeros(len(robot_ids))
         self.alive: set[str] = set()
         self.lock = threading.Lock()
         self._poses: Any = None
+        # The same plausibility the agents apply, so that nobody else's pose steers the
+        # run's own stop-at-goal: a pose outside the room (plus its margin) is skipped, and
+        # each robot's first sender keeps its id (the real agents are all seen before the
+        # go; an insider's second "r1" comes later and is skipped, as the agents refuse it).
+        self.arena = arena
+        self.sessions: dict[str, str | None] = {}
+        self.skipped = 0
 
     def subscribe(self, session: Any, swarm_id: str) -> list[Any]:
         """Declare the pose and liveliness subscribers; the caller undeclares them."""
@@ -154,6 +163,11 @@ class LiveSwarm:
             # The one bounded, validated decoder every receiver uses (size, depth, finite).
             pose = PoseMessage.decode(bytes(sample.payload), str(sample.key_expr))  # type: ignore[attr-defined]
             i = self.index[key.robot_id]
+            first = self.sessions.setdefault(key.robot_id, pose.session_id)
+            outside = self.arena is not None and not self.arena.contains(pose.north_m, pose.east_m)
+            if pose.session_id != first or outside:
+                self.skipped += 1
+                return
             with self.lock:
                 self.positions[i] = (pose.north_m, pose.east_m)
                 self.speeds[i] = float(np.hypot(pose.vn_mps, pose.ve_mps))
@@ -358,7 +372,7 @@ def run_sitl(
     )
     (out / "zenoh.yaml").write_text(yaml.safe_dump({"zenoh": gcs_zenoh.model_dump(mode="json")}))
     write_attach_config(out, gcs_zenoh, plan.robot_ids, scenario)
-    live = LiveSwarm(plan.robot_ids)
+    live = LiveSwarm(plan.robot_ids, ArenaConfig.model_validate(plan.arena).arena())
     result = SitlResult(None, "", out)
     # The outsiders' TLS handshakes fail at this process first (rendezvous or router):
     # Zenoh says so on stdout, which the tap counts on its way through.

@@ -101,3 +101,25 @@ class Broken:
 )
 def test_a_sample_that_misbehaves_is_skipped(sample: object) -> None:
     folded(sample)
+
+
+def test_nobody_else_moves_a_robot_in_the_runners_view() -> None:
+    # The run's stop-at-goal reads this view: an insider's second "r1" (another session,
+    # after the real one) and a pose outside the room are skipped, as the agents refuse
+    # them, so neither can end the run early nor keep it from its goal (a forged pose
+    # 100 km away once kept a successful mission flying to its full duration).
+    from onboard.arena import Arena
+
+    live = LiveSwarm(ROBOTS, Arena(((-2.0, -2.0), (2.0, -2.0), (2.0, 2.0), (-2.0, 2.0)), 0.5))
+    key = "swarm/sitl/r1/pose"
+
+    def fold(**fields: Any) -> None:
+        live._fold_pose(Sample(key, json.dumps(VALID | fields).encode()))
+
+    fold(session_id="real", north_m=1.0, east_m=1.0)
+    fold(session_id="insider", north_m=-1.9, east_m=-1.9, seq=99)
+    fold(session_id="real", north_m=1e5, east_m=1e5, seq=4)
+    assert live.positions[0].tolist() == [1.0, 1.0]
+    assert live.skipped == 2
+    fold(session_id="real", north_m=1.2, east_m=1.1, seq=5)
+    assert live.positions[0].tolist() == [1.2, 1.1]
