@@ -26,12 +26,10 @@ since poses go out DROP, a rare tick without a neighbour's pose is allowed for.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import signal
 import subprocess
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -480,35 +478,3 @@ def test_replay_summarises_the_killed_recording_and_the_black_boxes(flight: Flig
     assert result.returncode == 1, result.stderr  # 1: a damaged file, the rest still used
     summary = result.stdout + result.stderr
     assert all(robot_id in summary for robot_id in flight.robot_ids), summary
-
-
-def test_flight_figures_for_the_record(
-    flight: Flight, black_boxes: dict[str, BlackBox], gcs_log: RecoveredLog
-) -> None:
-    """Writes the measured figures next to the logs (for the issue notes)."""
-    figures: dict[str, Any] = {
-        "before_kill_s": flight.kill_wall_s - flight.moving_wall_s,
-        "after_kill_s": flight.stop_wall_s - flight.kill_wall_s,
-        "agents_exit_after_sigterm_s": flight.agents_exit_s,
-    }
-    for robot_id, box in black_boxes.items():
-        row: dict[str, Any] = {"ticks": len(box.ticks)}
-        for name, window in (
-            ("before", before_kill(flight, box)),
-            ("after", after_kill(flight, box)),
-        ):
-            times = np.array([t["t_s"] for t in window])
-            row[f"rate_{name}_kill_hz"] = round((len(times) - 1) / (times[-1] - times[0]), 3)
-            row[f"max_gap_{name}_kill_s"] = round(float(np.diff(times).max()), 4)
-            row[f"overruns_{name}_kill"] = (
-                window[-1]["deadline_overruns"] - window[0]["deadline_overruns"]
-            )
-        figures[robot_id] = row
-    recorded_before_kill = [m.log_time_s for m in gcs_log.messages]
-    figures["gcs"] = {
-        "messages_recovered": len(gcs_log.messages),
-        "last_message_before_kill_s": round(flight.kill_wall_s - max(recorded_before_kill), 3),
-    }
-    (flight.out / "figures.json").write_text(json.dumps(figures, indent=2))
-    print(json.dumps(figures, indent=2), file=sys.stderr)
-    assert len(gcs_log.messages) > 0

@@ -12,8 +12,9 @@ certificate (plain TCP, and TLS without a client certificate), and as an insider
 valid certificate, who forges the others and runs a second r1 (a plausible pose in a corner
 the real r1 never visits, and one 100 km away).
 
-Secure by default, in peer and in router mode: the mission succeeds, the outsiders never get
-a link, no foreign pose ever enters any agent's neighbour set (read from the black boxes),
+Secure by default, in peer and in router mode (with fixed ports, whose wiring it checks
+too): the mission succeeds, the outsiders never get a link, no foreign pose ever enters any
+agent's neighbour set (read from the black boxes),
 and what the insider says as r1 is refused by the plausibility checks, counted in the
 agents' telemetry and alarmed at the ground station. With ``--insecure`` the transport lets
 everything in (the control case that shows the check can fail), and the plausibility layer
@@ -49,6 +50,32 @@ SOURCE_M = (1.0, 0.9)  # blimp_room's lamp: forged poses there fake the verdict
 IN_ROOM_M = (1.9, -1.9)  # a corner no real robot visits: r9, and the insider's second r1
 FLOOD_IDS = 20_000
 ATTACK_S = 8.0
+
+
+def free_port_block(count: int) -> int:
+    """A base port with ``count`` free TCP and UDP ports above it on 127.0.0.1 (checked now;
+    a race with another program is possible but unlikely in a test's few seconds)."""
+    for base in range(23000, 60000, 97):
+        try:
+            for port in range(base, base + count):
+                for kind in (socket.SOCK_STREAM, socket.SOCK_DGRAM):
+                    with socket.socket(socket.AF_INET, kind) as probe:
+                        probe.bind(("127.0.0.1", port))
+        except OSError:
+            continue
+        return base
+    raise AssertionError("no free block of ports")
+
+
+def assert_router_wiring(out: Path, base: int) -> None:
+    """Router mode on fixed ports: Zenoh on ``base``, vehicle i on base + i, all clients."""
+    vehicles = (out / "logs" / "vehicles.log").read_text()
+    for i in range(4):
+        assert f"SITL-READY system_id={i + 1} port={base + 1 + i}" in vehicles
+    agent = yaml.safe_load((out / "configs" / "r1.yaml").read_text())
+    assert agent["zenoh"]["session"] == {"kind": "client", "connect": [f"tls/127.0.0.1:{base}"]}
+    gcs = yaml.safe_load((out / "zenoh.yaml").read_text())
+    assert gcs["zenoh"]["session"]["kind"] == "client"
 
 
 def pose(robot_id: str, north_m: float, east_m: float, seq: int) -> bytes:
@@ -228,8 +255,12 @@ def test_outsiders_and_an_insider_cannot_steer_the_default_mission(
 ) -> None:
     out = tmp_path / "run"
     argv = [sys.executable, "-m", "onboard.cli", "sitl", "--headless", "--out", str(out)]
+    base = free_port_block(5)
     if mode == "router":
-        argv += ["--set", "process.zenoh_mode=router"]
+        # Also the router mode's own wiring: the runner hosts the Zenoh router, every agent
+        # and the ground station are its clients, process.base_port fixes Zenoh's port and
+        # each vehicle's (checked at the end).
+        argv += ["--set", "process.zenoh_mode=router", "--set", f"process.base_port={base}"]
     if mode == "insecure":
         argv += ["--insecure"]
     progress = tmp_path / "runner.out"
@@ -329,6 +360,8 @@ def test_outsiders_and_an_insider_cannot_steer_the_default_mission(
     assert foreign == [], foreign[:5]  # ... and still cannot speak for anyone else
     assert {s[1] for s in seen} == set(ROBOTS)
     assert "security: mutual TLS" in console
+    if mode == "router":
+        assert_router_wiring(out, base)
     # The outsiders were refused at the transport, and counted there.
     report = json.loads((out / "security.json").read_text())
     assert report["transport_refusals_total"] > 0, report

@@ -292,51 +292,6 @@ def test_bad_scenario_fails_with_a_clear_message(tmp_path: Path) -> None:
     assert "Traceback" not in result.stderr
 
 
-def free_port_block(count: int) -> int:
-    """A base port with ``count`` free TCP and UDP ports above it on 127.0.0.1 (checked now;
-    a race with another program is possible but unlikely in a test's few seconds)."""
-    import socket
-
-    for base in range(23000, 60000, 97):
-        try:
-            for port in range(base, base + count):
-                for kind in (socket.SOCK_STREAM, socket.SOCK_DGRAM):
-                    with socket.socket(socket.AF_INET, kind) as probe:
-                        probe.bind(("127.0.0.1", port))
-        except OSError:
-            continue
-        return base
-    raise AssertionError("no free block of ports")
-
-
-def test_router_mode_and_fixed_ports(tmp_path: Path) -> None:
-    """process.zenoh_mode router: the runner hosts a Zenoh router, every agent and the ground
-    station are its clients; process.base_port fixes Zenoh's port and each vehicle's."""
-    import yaml
-
-    base = free_port_block(5)
-    code, err, pids = run_and_watch(
-        sitl(
-            "--out",
-            str(tmp_path),
-            "--set",
-            "process.zenoh_mode=router",
-            "--set",
-            f"process.base_port={base}",
-        )
-    )
-    assert code == 0, err
-    assert json.loads((tmp_path / "metrics.json").read_text())["success"]
-    vehicles = (tmp_path / "logs" / "vehicles.log").read_text()
-    for i in range(4):
-        assert f"SITL-READY system_id={i + 1} port={base + 1 + i}" in vehicles
-    agent = yaml.safe_load((tmp_path / "configs" / "r1.yaml").read_text())
-    assert agent["zenoh"]["session"] == {"kind": "client", "connect": [f"tls/127.0.0.1:{base}"]}
-    gcs = yaml.safe_load((tmp_path / "zenoh.yaml").read_text())
-    assert gcs["zenoh"]["session"]["kind"] == "client"
-    assert_nothing_left(pids)
-
-
 def test_a_base_port_too_high_for_the_swarm_is_a_bad_scenario(tmp_path: Path) -> None:
     result = subprocess.run(
         sitl("--out", str(tmp_path), "--set", "process.base_port=65533"),
