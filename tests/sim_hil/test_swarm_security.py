@@ -262,7 +262,9 @@ def test_outsiders_and_an_insider_cannot_steer_the_default_mission(
         # each vehicle's (checked at the end).
         argv += ["--set", "process.zenoh_mode=router", "--set", f"process.base_port={base}"]
     if mode == "insecure":
-        argv += ["--insecure"]
+        # The open network's run is judged by what got in, not by the mission's success
+        # (the outsiders may well pull it off course): it need not fly its whole 90 s.
+        argv += ["--insecure", "--duration", "30"]
     progress = tmp_path / "runner.out"
     with progress.open("w") as stdout:
         runner = subprocess.Popen(argv, stdout=stdout, stderr=subprocess.STDOUT)
