@@ -14,35 +14,10 @@ from importlib.metadata import entry_points
 
 import click
 
+from onboard.extras import missing_extra_message
+
 DISTRIBUTION = "active-perception-swarm"
 """This project's distribution name (pyproject.toml): its version is the git tag's."""
-
-EXTRA_OF_MODULE: dict[str, str] = {
-    "rerun": "station",
-    "foxglove": "station",
-    "matplotlib": "station",
-    "scipy": "station",
-    "smbus2": "robot",
-    "serial": "robot",
-    "motioncapture": "robot",
-    "dask": "dask",
-    "distributed": "dask",
-}
-"""Optional dependencies by the extra (pyproject.toml) that installs them: a robot installs
-the agent's dependencies and ``robot`` only, so the ground station's are absent there."""
-
-
-def missing_extra_message(error: ImportError) -> str | None:
-    """What to install when ``error`` is an optional dependency missing, else None."""
-    module = (error.name or "").split(".")[0]
-    extra = EXTRA_OF_MODULE.get(module)
-    if extra is None:
-        return None
-    return (
-        f"{module} is not installed: it comes with the {extra!r} extra "
-        f"(in a checkout: pip install -e '.[{extra}]')"
-    )
-
 
 COMMAND_SUMMARIES: dict[str, str] = {
     "agent": "Run the onboard agent of one robot.",

@@ -17,6 +17,7 @@ from pathlib import Path
 import click
 
 from onboard.config import ConfigError
+from onboard.extras import require_extras
 from onboard.output import OutputDirError, writable_directory
 from sim_hil.scenario import LevelCurveCriteria, Scenario, load_scenario
 
@@ -116,6 +117,7 @@ def sim_command(
     scenario_path: Path, out: Path, overrides: tuple[str, ...], record_every: int
 ) -> None:
     """Run SCENARIO.yaml in the deterministic lockstep simulator."""
+    require_extras("sim", "matplotlib", "scipy")  # the plot, the field's maximum
     from sim_hil.lockstep import run_lockstep
 
     scenario = load_or_exit(scenario_path, list(overrides))

@@ -34,6 +34,7 @@ from rich.live import Live
 from rich.text import Text
 
 from onboard.config import OFFBOARD_STRATEGIES
+from onboard.extras import require_extras
 from onboard.output import OutputDirError, writable_directory
 from sim_hil.cli import (
     EXIT_BAD_INPUT,
@@ -71,7 +72,10 @@ def describe(progress: Progress) -> Text:
 
 def load_for_processes(path: Path, overrides: list[str]) -> Scenario:
     """The scenario, or exit 2: also for a strategy the robots' agents refuse (a baseline),
-    said once here before any process starts, not by every agent."""
+    said once here before any process starts, not by every agent. Also exit 2 without the
+    station's modules: the ground station records Foxglove's MCAP, a run ends in a plot and
+    an .rrd."""
+    require_extras("sitl", "matplotlib", "scipy", "rerun", "foxglove")
     scenario = load_or_exit(path, overrides)
     refused = OFFBOARD_STRATEGIES.get(scenario.controller.strategy)
     if refused is not None:

@@ -21,6 +21,8 @@ from typing import Any, NoReturn
 
 import click
 
+from onboard.extras import require_extras
+
 EXIT_SUCCESS, EXIT_RUNS_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
 
@@ -68,6 +70,7 @@ def sweep_command(
     overrides: tuple[str, ...],
 ) -> None:
     """Run a parameter sweep of lockstep simulations; resumable."""
+    require_extras("sweep", "matplotlib", "scipy")  # the report's figures, the fields
     from onboard.config import ConfigError
     from onboard.output import OutputDirError, writable_directory
     from sim_hil.sweep.executors import DaskExecutor, ExecutorError, LocalExecutor

@@ -62,7 +62,7 @@ def test_the_listing_says_what_each_command_says_of_itself() -> None:
 def test_a_missing_station_module_on_a_robot_names_the_extra_to_install() -> None:
     # A robot installs the agent's dependencies only: `swarm sitl` or `swarm gcs` there must
     # say which extra brings rerun or matplotlib, not end in a traceback.
-    from onboard.cli import missing_extra_message
+    from onboard.extras import missing_extra_message
 
     message = missing_extra_message(ModuleNotFoundError("No module named 'rerun'", name="rerun"))
     assert message == (
@@ -71,3 +71,29 @@ def test_a_missing_station_module_on_a_robot_names_the_extra_to_install() -> Non
     )
     assert "'robot' extra" in str(missing_extra_message(ImportError(name="smbus2")))
     assert missing_extra_message(ImportError(name="numpy")) is None  # a broken install: raise
+
+
+def test_a_command_refuses_before_any_work_when_its_extra_is_missing(
+    tmp_path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # A robot's install has no matplotlib: `swarm sim` once simulated the whole mission and
+    # then lost it, failing to import the plotting module; now it refuses first, exit 2.
+    import importlib.util
+
+    from click.testing import CliRunner
+
+    from sim_hil.cli import sim_command
+
+    real_find_spec = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util,
+        "find_spec",
+        lambda name, *a: None if name == "matplotlib" else real_find_spec(name, *a),
+    )
+    result = CliRunner().invoke(
+        sim_command, ["configs/scenarios/blimp_room.yaml", "--out", str(tmp_path / "run")]
+    )
+    assert result.exit_code == 2, result.output
+    assert "swarm sim cannot run here: matplotlib is not installed" in result.output
+    assert "'station' extra" in result.output
+    assert not (tmp_path / "run").exists()
