@@ -57,6 +57,21 @@ def default_scenario_path() -> Path:
     return Path(__file__).resolve().parents[2] / "configs" / "scenarios" / DEFAULT_SCENARIO
 
 
+def default_scenario_or_exit() -> Path:
+    """The default scenario, or exit 2 saying where it lives: an installed wheel has no
+    configs/ (the scenarios come with a checkout of the repository)."""
+    path = default_scenario_path()
+    if not path.is_file():
+        Console(stderr=True).print(
+            f"[red]error:[/red] no SCENARIO given, and the default ({DEFAULT_SCENARIO}) is not "
+            f"here: this install has no {path.parent} (the shipped scenarios come with a "
+            "checkout of the repository); pass a scenario file",
+            soft_wrap=True,
+        )
+        sys.exit(EXIT_BAD_INPUT)
+    return path
+
+
 def describe(progress: Progress) -> Text:
     parts = [f"t = {progress.elapsed_s:6.1f} s", f"robots alive {progress.alive}/{progress.robots}"]
     if progress.level_error is not None:
@@ -191,7 +206,7 @@ def sitl_command(
     insecure: bool,
 ) -> None:
     """Run a scenario with real agent processes, SITL vehicles and the ground station."""
-    path = scenario_path or default_scenario_path()
+    path = scenario_path or default_scenario_or_exit()
     if insecure:
         overrides = (*overrides, "process.security=none")
     scenario = load_for_processes(path, list(overrides))

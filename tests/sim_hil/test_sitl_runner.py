@@ -108,3 +108,20 @@ def test_an_interrupted_sitl_run_says_so_and_exits_128_plus_the_signal(
     assert result.exit_code == code, result.output
     assert "sim1_left: INTERRUPTED" in result.stderr, result.stderr
     assert "criteria FAILED" not in result.stderr
+
+
+def test_without_a_scenario_an_installed_wheel_says_where_the_default_lives(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # An installed wheel has no configs/: `swarm sitl` there once said "bad scenario
+    # .../site-packages/configs/scenarios/blimp_room.yaml: cannot read".
+    from sim_hil.sitl import cli
+
+    monkeypatch.setattr(
+        cli, "default_scenario_path", lambda: tmp_path / "configs" / "scenarios" / "x.yaml"
+    )
+    result = CliRunner().invoke(sitl_command, ["--out", str(tmp_path / "run")])
+    assert result.exit_code == 2
+    assert "no SCENARIO given" in result.output
+    assert "checkout of the repository" in result.output
+    assert not (tmp_path / "run").exists()
