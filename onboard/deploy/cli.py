@@ -64,6 +64,12 @@ _INVENTORY = click.option(
     type=click.Path(exists=True, dir_okay=False, path_type=Path),
     help="The swarm inventory (configs/inventory/example.yaml).",
 )
+_WHEEL = click.option(
+    "--wheel",
+    required=True,
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    help="This project's wheel (pip wheel . --no-deps -w dist).",
+)
 _ROBOTS = click.option(
     "--robot",
     "robot_ids",
@@ -126,12 +132,7 @@ def _dry_run(plans: list[RobotPlan]) -> None:
 
 @deploy_command.command("push")
 @_INVENTORY
-@click.option(
-    "--wheel",
-    required=True,
-    type=click.Path(exists=True, dir_okay=False, path_type=Path),
-    help="This project's wheel (pip wheel . --no-deps -w dist).",
-)
+@_WHEEL
 @click.option(
     "--wheelhouse",
     required=True,
@@ -184,14 +185,13 @@ def push_command(
 
 
 @deploy_command.command("wheelhouse")
+@_WHEEL
 @click.option(
-    "--wheel",
+    "--out",
     required=True,
-    type=click.Path(exists=True, dir_okay=False, path_type=Path),
-    help="This project's wheel (pip wheel . --no-deps -w dist).",
-)
-@click.option(
-    "--out", required=True, type=click.Path(file_okay=False, path_type=Path), help="Directory."
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Where the wheels and their robot.lock go: a new or empty directory, or an "
+    "earlier wheelhouse (replaced).",
 )
 @click.option(
     "--constraints",

@@ -179,11 +179,9 @@ def build_wheelhouse(
         raise WheelhouseError(f"no constraints file {constraints}")
     project = wheel_pin(wheel)
     run = _run(echo)
+    _clear_for_rebuild(out, wheel)
     pins = robot_closure(pip_resolution(wheel, constraints, run), project.name)
     dependencies = [p for p in pins if p.name != project.name]
-    out.mkdir(parents=True, exist_ok=True)
-    for stale in out.glob("*.whl"):
-        stale.unlink()
     # Wheels where the index has them, built here from an sdist (filterpy) where it has not.
     run(
         [
@@ -203,6 +201,24 @@ def build_wheelhouse(
     write_lock(out, pins)
     echo(f"wheelhouse: {len(pins)} wheels pinned with their hashes in {out / LOCK_NAME}")
     return pins
+
+
+def _clear_for_rebuild(out: Path, wheel: Path) -> None:
+    """Make ``out`` an empty wheelhouse: it must be new, empty or an earlier wheelhouse
+    (it has a lock), never a folder of other files, nor the one holding the release wheel."""
+    if wheel.resolve().parent == out.resolve():
+        raise WheelhouseError(f"--out {out} holds the release wheel: give another directory")
+    if out.exists():
+        if not out.is_dir():
+            raise WheelhouseError(f"--out {out} is not a directory")
+        if any(out.iterdir()) and not (out / LOCK_NAME).is_file():
+            raise WheelhouseError(
+                f"--out {out} holds other files: give an empty directory or an earlier "
+                "wheelhouse (one with a robot.lock)"
+            )
+        for stale in (*out.glob("*.whl"), out / LOCK_NAME):
+            stale.unlink(missing_ok=True)
+    out.mkdir(parents=True, exist_ok=True)
 
 
 def _retarget(

@@ -16,6 +16,7 @@ from onboard.deploy.wheelhouse import (
     Pin,
     Resolved,
     WheelhouseError,
+    build_wheelhouse,
     check_wheelhouse,
     locked_hashes,
     robot_closure,
@@ -138,3 +139,22 @@ def test_a_wheel_of_another_distribution_is_refused(tmp_path, example):
     )
     assert result.exit_code == 1
     assert "is not this project's wheel (active_perception_swarm-" in result.output
+
+
+def test_the_wheelhouse_never_deletes_what_is_not_its_own(tmp_path):
+    # It replaces an earlier wheelhouse; it refuses the folder holding the release wheel
+    # (dist/), and a folder of other files, before resolving or downloading anything.
+    dist = tmp_path / "dist"
+    dist.mkdir()
+    wheel = make_wheel(dist)
+    constraints = tmp_path / "constraints.txt"
+    constraints.write_text("numpy==2.4.6\n")
+    with pytest.raises(WheelhouseError, match="holds the release wheel"):
+        build_wheelhouse(wheel, dist, constraints, echo=lambda _line: None)
+    assert wheel.exists()
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "keep-1.0-py3-none-any.whl").write_bytes(b"someone's")
+    with pytest.raises(WheelhouseError, match="holds other files"):
+        build_wheelhouse(wheel, other, constraints, echo=lambda _line: None)
+    assert (other / "keep-1.0-py3-none-any.whl").exists()
