@@ -33,6 +33,7 @@ import tempfile
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 LOCK_NAME = "robot.lock"
 ROBOT_EXTRAS = ("robot",)
@@ -73,7 +74,7 @@ def robot_closure(
     """The distributions the project with ``extras`` needs, walking requires_dist from it
     (markers evaluated here, each node's extras applied), minus ``left_out`` and whatever
     only they need. ``resolution`` is keyed by canonical name."""
-    from packaging.requirements import Requirement
+    from packaging.requirements import InvalidRequirement, Requirement
 
     skip = {canonical(n) for n in left_out}
     wanted: dict[str, set[str]] = {canonical(project): set(extras)}
@@ -84,7 +85,10 @@ def robot_closure(
         if node is None:
             raise WheelhouseError(f"{name} is required but pip's resolution does not have it")
         for line in node.requires_dist:
-            requirement = Requirement(line)
+            try:
+                requirement = Requirement(line)
+            except InvalidRequirement as exc:
+                raise WheelhouseError(f"{name} requires {line!r}: {exc}") from None
             dependency = canonical(requirement.name)
             if dependency in skip:
                 continue
@@ -151,17 +155,24 @@ def _run(echo: Callable[[str], None]) -> Callable[..., subprocess.CompletedProce
     return run
 
 
-def wheel_pin(path: Path) -> Pin:
-    from packaging.utils import parse_wheel_filename
+def _parsed_wheel_name(path: Path) -> Any:
+    """packaging's (name, version, build, tags) of a wheel's file name, or WheelhouseError
+    naming the file (a stray or misnamed .whl must not end a push in a traceback)."""
+    from packaging.utils import InvalidWheelFilename, parse_wheel_filename
 
-    name, version, _build, _tags = parse_wheel_filename(path.name)
+    try:
+        return parse_wheel_filename(path.name)
+    except InvalidWheelFilename as exc:
+        raise WheelhouseError(f"{path}: not a wheel's file name ({exc})") from None
+
+
+def wheel_pin(path: Path) -> Pin:
+    name, version, _build, _tags = _parsed_wheel_name(path)
     return Pin(str(name), str(version))
 
 
 def is_pure(path: Path) -> bool:
-    from packaging.utils import parse_wheel_filename
-
-    tags = parse_wheel_filename(path.name)[3]
+    tags = _parsed_wheel_name(path)[3]
     return all(tag.abi == "none" and tag.platform == "any" for tag in tags)
 
 

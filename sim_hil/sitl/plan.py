@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from onboard.agent_config import AgentConfig, parse_agent_config
+from onboard.config import ArenaConfig
 from sim_hil.fields import make_field
 from sim_hil.graphs import StaticGraph, make_graph
 from sim_hil.lockstep import initial_positions, initial_yaw_rad
@@ -65,7 +66,7 @@ class SwarmPlan:
     start_positions_m: np.ndarray
     fleet: SitlFleetConfig | None  # None when the vehicles are external
     agent_documents: list[dict[str, Any]]  # one per robot, connection filled in by the runner
-    arena: dict[str, Any]  # the room every agent judges poses by (ArenaConfig, as JSON)
+    arena: ArenaConfig  # the room every agent judges poses by
 
 
 def zenoh_sessions(scenario: Scenario, port: int) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -197,7 +198,7 @@ def plan_swarm(
                 "start": {"trigger": "signal"},
             }
         )
-    return SwarmPlan(scenario, ids, positions, fleet, documents, arena.model_dump(mode="json"))
+    return SwarmPlan(scenario, ids, positions, fleet, documents, arena)
 
 
 def agent_config_for(document: dict[str, Any], vehicle_port: int | None) -> AgentConfig:

@@ -42,7 +42,6 @@ from drivers.zenoh_link.keys import all_liveliness_key, all_poses_key, parse_top
 from drivers.zenoh_link.messages import PoseMessage
 from drivers.zenoh_link.session import open_session
 from onboard.arena import Arena
-from onboard.config import ArenaConfig
 from sim_hil.fields import make_field
 from sim_hil.metrics import MetricsAccumulator, MissionMetrics, closest_approach
 from sim_hil.plot import save_figure, trajectory_figure
@@ -163,9 +162,11 @@ class LiveSwarm:
             # The one bounded, validated decoder every receiver uses (size, depth, finite).
             pose = PoseMessage.decode(bytes(sample.payload), str(sample.key_expr))  # type: ignore[attr-defined]
             i = self.index[key.robot_id]
-            first = self.sessions.setdefault(key.robot_id, pose.session_id)
-            outside = self.arena is not None and not self.arena.contains(pose.north_m, pose.east_m)
-            if pose.session_id != first or outside:
+            # Outside the room first: an implausible pose never pins a robot's session.
+            if self.arena is not None and not self.arena.contains(pose.north_m, pose.east_m):
+                self.skipped += 1
+                return
+            if pose.session_id != self.sessions.setdefault(key.robot_id, pose.session_id):
                 self.skipped += 1
                 return
             with self.lock:
@@ -372,7 +373,7 @@ def run_sitl(
     )
     (out / "zenoh.yaml").write_text(yaml.safe_dump({"zenoh": gcs_zenoh.model_dump(mode="json")}))
     write_attach_config(out, gcs_zenoh, plan.robot_ids, scenario)
-    live = LiveSwarm(plan.robot_ids, ArenaConfig.model_validate(plan.arena).arena())
+    live = LiveSwarm(plan.robot_ids, plan.arena.arena())
     result = SitlResult(None, "", out)
     # The outsiders' TLS handshakes fail at this process first (rendezvous or router):
     # Zenoh says so on stdout, which the tap counts on its way through.

@@ -158,3 +158,29 @@ def test_the_wheelhouse_never_deletes_what_is_not_its_own(tmp_path):
     with pytest.raises(WheelhouseError, match="holds other files"):
         build_wheelhouse(wheel, other, constraints, echo=lambda _line: None)
     assert (other / "keep-1.0-py3-none-any.whl").exists()
+
+
+def test_a_misnamed_wheel_or_a_stray_file_is_a_clear_error(tmp_path, example):
+    wheel = make_wheel(tmp_path)
+    house = wheelhouse_for(wheel, tmp_path / "wheels")
+    (house / "junk.whl").write_bytes(b"not a wheel")
+    with pytest.raises(WheelhouseError, match=r"junk\.whl: not a wheel's file name"):
+        check_wheelhouse(house, wheel)
+    (house / "junk.whl").unlink()
+    misnamed = make_wheel(tmp_path, "active_perception_swarm-0.2.0-x.whl")
+    result = CliRunner().invoke(
+        deploy_command,
+        [
+            "push",
+            "--inventory",
+            str(example),
+            "--wheel",
+            str(misnamed),
+            "--wheelhouse",
+            str(house),
+            "--dry-run",
+        ],
+    )
+    assert result.exit_code == 1, result.output
+    assert "not a wheel's file name" in result.output
+    assert "Traceback" not in result.output
