@@ -32,6 +32,7 @@ COMMAND_SUMMARIES: dict[str, str] = {
     "sitl": "Run a scenario with real agent processes, SITL vehicles and the ground station.",
     "sitl-vehicle": "Run SITL MAVLink vehicles (ArduPilot Rover/Copter/Blimp or PX4) until "
     "stopped.",
+    "netlab": "Emulate a swarm across machines: namespaces joined by a delayed, lossy network.",
     "sweep": "Run a parameter sweep of lockstep simulations; resumable.",
     "warmup": "Compile the core, the safety filter and the simulator ahead of their first use.",
 }

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from ipaddress import IPv4Address
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -282,6 +283,31 @@ class LevelCurveCriteria(SafetyCriteria):
 CriteriaConfig = Annotated[SourceSeekingCriteria | LevelCurveCriteria, Field(discriminator="kind")]
 
 
+NETNS_NAME = r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$"
+
+
+class NetworkHost(StrictModel):
+    """A machine of the swarm, rehearsed as a Linux network namespace on this one
+    (``swarm netlab up``): where its processes run and the address the others reach it at."""
+
+    netns: str = Field(pattern=NETNS_NAME, description="the network namespace (ip netns)")
+    address: IPv4Address = Field(description="its address on the swarm's network")
+
+
+class HostsConfig(StrictModel):
+    """Where the processes of a run live, as on real machines joined by a network: the
+    ground station (the runner, its Zenoh router and the ground station process) on one
+    host, the robots (each agent beside its own SITL vehicle) spread over the others in
+    order, r1.. on the first, the next share on the second, and so on."""
+
+    ground_station: NetworkHost
+    robot_hosts: tuple[NetworkHost, ...] = Field(min_length=1)
+
+    def robot_host_of(self, index: int, count: int) -> NetworkHost:
+        """The host of robot ``index`` of ``count``: contiguous, nearly equal shares."""
+        return self.robot_hosts[index * len(self.robot_hosts) // count]
+
+
 class ProcessConfig(StrictModel):
     """What only ``swarm sitl`` (process mode) needs; ignored by the lockstep simulator."""
 
@@ -330,6 +356,26 @@ class ProcessConfig(StrictModel):
         "SITL, a hardware-in-the-loop rig), one per robot in order; then no SITL vehicle is "
         "started and only the light sensors are simulated, from the positions they report",
     )
+    hosts: HostsConfig | None = Field(
+        None,
+        description="None: every process on this machine's loopback; else the ground station "
+        "and the robots on separate hosts (network namespaces, swarm netlab), joined by the "
+        "ground station's Zenoh router (needs zenoh_mode: router)",
+    )
+
+    @model_validator(mode="after")
+    def _hosts_routed(self) -> ProcessConfig:
+        if self.hosts is not None and self.zenoh_mode != "router":
+            raise ValueError(
+                "hosts: robots on other hosts reach each other through the ground station's "
+                "Zenoh router: set process.zenoh_mode: router"
+            )
+        if self.hosts is not None and self.external_vehicles is not None:
+            raise ValueError(
+                "hosts: the SITL vehicles run beside their agents on each host; external "
+                "vehicles cannot be placed (give one or the other)"
+            )
+        return self
 
 
 class RobotConfig(StrictModel):

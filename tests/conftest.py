@@ -15,6 +15,7 @@ HEAVY_MODULES = (
     "test_swarm_security.py",
     "test_sitl_real_clients.py",
     "test_web_view_browser.py",
+    "test_swarm_netlab.py",
 )
 HEAVY_TESTS = ("test_push_to_local_targets_and_roll_back",)
 

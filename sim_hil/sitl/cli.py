@@ -22,6 +22,8 @@ interrupted by SIGINT, Ctrl-C (SIGTERM): metrics.json then holds the part that r
 from __future__ import annotations
 
 import datetime as dt
+import json
+import os
 import signal
 import sys
 from pathlib import Path
@@ -103,6 +105,71 @@ def load_for_processes(path: Path, overrides: list[str]) -> Scenario:
     return scenario
 
 
+def scenario_for_run(
+    scenario_path: Path | None, overrides: tuple[str, ...], *, insecure: bool, netlab: Path | None
+) -> Scenario:
+    """The scenario with the options' overrides, this process on its ground station's host;
+    or exit 2."""
+    path = scenario_path or default_scenario_or_exit()
+    if insecure:
+        overrides = (*overrides, "process.security=none")
+    if netlab is not None:
+        overrides = (*overrides, *netlab_overrides(netlab))
+    scenario = load_for_processes(path, list(overrides))
+    enter_ground_station_host(scenario)
+    return scenario
+
+
+def netlab_overrides(path: Path) -> list[str]:
+    """The scenario keys that place a run on a lab's hosts (process.hosts, router mode),
+    or exit 2 with what is wrong with the lab."""
+    from sim_hil.netlab.lab import LabError, load_lab
+
+    try:
+        lab = load_lab(path / "lab.json" if path.is_dir() else path)
+    except LabError as exc:
+        Console(stderr=True).print(f"[red]error:[/red] --netlab {path}: {exc}", soft_wrap=True)
+        sys.exit(EXIT_BAD_INPUT)
+    hosts = {
+        "ground_station": lab.ground_station.model_dump(mode="json", include={"netns", "address"}),
+        "robot_hosts": [
+            host.model_dump(mode="json", include={"netns", "address"}) for host in lab.robot_hosts
+        ],
+    }
+    return ["process.zenoh_mode=router", f"process.hosts={json.dumps(hosts)}"]
+
+
+def enter_ground_station_host(scenario: Scenario) -> None:
+    """With process.hosts, the runner is the ground station host's (it hosts the Zenoh
+    router the robots reach over the network): start over inside that network namespace if
+    this process is not there yet (``ip netns exec`` keeps the PID, so whoever started the
+    run still holds it and its signals), or exit 2 if it cannot be entered."""
+    hosts = scenario.process.hosts
+    if hosts is None:
+        return
+    from sim_hil.netlab.lab import current_netns_is
+
+    netns = hosts.ground_station.netns
+    if current_netns_is(netns):
+        return
+    if not Path("/run/netns", netns).exists():
+        Console(stderr=True).print(
+            f"[red]error:[/red] process.hosts.ground_station.netns: no network namespace "
+            f"{netns} (make the lab first: swarm netlab up)",
+            soft_wrap=True,
+        )
+        sys.exit(EXIT_BAD_INPUT)
+    argv = ["ip", "netns", "exec", netns, sys.executable, "-m", "onboard.cli", *sys.argv[1:]]
+    try:
+        os.execvp(argv[0], argv)  # noqa: S606 - argv is this command's own, into the namespace
+    except OSError as exc:
+        Console(stderr=True).print(
+            f"[red]error:[/red] cannot enter the ground station's network namespace {netns}: {exc}",
+            soft_wrap=True,
+        )
+        sys.exit(EXIT_BAD_INPUT)
+
+
 def say_what_runs(console: Console, scenario: Scenario, out: Path) -> None:
     """The first lines: what runs where, how the network is secured, what keeps robots safe."""
     console.print(f"swarm sitl: {scenario.name} ({scenario.swarm.count} robots) -> {out}")
@@ -115,6 +182,17 @@ def say_what_runs(console: Console, scenario: Scenario, out: Path) -> None:
         console.print(
             f"security: mutual TLS with a CA made for this run ({out / 'pki'}), "
             "per-robot access control"
+        )
+    hosts = scenario.process.hosts
+    if hosts is not None:
+        count = scenario.swarm.count
+        placed: dict[str, list[str]] = {}
+        for i in range(count):
+            placed.setdefault(hosts.robot_host_of(i, count).netns, []).append(f"r{i + 1}")
+        robots = "; ".join(f"{', '.join(ids)} on {netns}" for netns, ids in placed.items())
+        console.print(
+            f"hosts: the ground station and its Zenoh router on {hosts.ground_station.netns} "
+            f"({hosts.ground_station.address}); {robots}"
         )
     safety = scenario.safety
     if not safety.filter:
@@ -192,6 +270,16 @@ def exit_if_interrupted(
     help="An open Zenoh network (no TLS, no access control): any local process can "
     "join and steer the swarm. Default: a CA for the run, mutual TLS, access rules.",
 )
+@click.option(
+    "--netlab",
+    "netlab",
+    type=click.Path(path_type=Path, exists=True),
+    default=None,
+    metavar="DIR",
+    help="Run across the hosts of a lab made by `swarm netlab up` (its state folder or its "
+    "lab.json): the ground station and its Zenoh router in one network namespace, the robots "
+    "spread over the others, over the lab's delayed and lossy network. Needs root.",
+)
 def sitl_command(
     *,
     scenario_path: Path | None,
@@ -204,12 +292,10 @@ def sitl_command(
     web_port: int,
     web_bind: str,
     insecure: bool,
+    netlab: Path | None,
 ) -> None:
     """Run a scenario with real agent processes, SITL vehicles and the ground station."""
-    path = scenario_path or default_scenario_or_exit()
-    if insecure:
-        overrides = (*overrides, "process.security=none")
-    scenario = load_for_processes(path, list(overrides))
+    scenario = scenario_for_run(scenario_path, overrides, insecure=insecure, netlab=netlab)
     if out is None:
         stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%SZ")
         out = Path("logs") / f"{stamp}-{scenario.name}"

@@ -47,17 +47,27 @@ class RunSecurity:
 
     @classmethod
     def provision(
-        cls, directory: Path, swarm_id: str, robot_ids: list[str], *, runner_routes: bool = False
+        cls,
+        directory: Path,
+        swarm_id: str,
+        robot_ids: list[str],
+        *,
+        runner_routes: bool = False,
+        runner_hosts: tuple[str, ...] = (),
     ) -> RunSecurity:
         """A new CA in ``directory`` and a credential for every process of the run.
 
         ``runner_routes``: the runner's session is the swarm's Zenoh router (router mode),
-        trusted to forward; otherwise it is a subscribe-only monitor.
+        trusted to forward; otherwise it is a subscribe-only monitor. ``runner_hosts``: the
+        addresses the others reach the runner at beside loopback (the ground station host's,
+        process.hosts): its certificate must name them, as the clients check it does.
         """
         ca = CertificateAuthority.create(directory, swarm_id)
         robots = {robot_id: ca.issue("robot", robot_id) for robot_id in robot_ids}
         gcs = ca.issue("gcs", GCS_NAME)
-        monitor = ca.issue("router" if runner_routes else "monitor", MONITOR_NAME)
+        monitor = ca.issue(
+            "router" if runner_routes else "monitor", MONITOR_NAME, hosts=runner_hosts
+        )
         observers = (gcs.common_name,) if runner_routes else (gcs.common_name, monitor.common_name)
         roster = Roster(
             robots={r: c.common_name for r, c in robots.items()},

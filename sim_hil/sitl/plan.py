@@ -32,6 +32,7 @@ from sim_hil.lockstep import initial_positions, initial_yaw_rad
 from sim_hil.scenario import (
     CompleteGraph,
     NearestGraph,
+    NetworkHost,
     RangeGraph,
     Scenario,
     default_arena,
@@ -73,14 +74,43 @@ def zenoh_sessions(scenario: Scenario, port: int) -> tuple[dict[str, Any], dict[
     """(the runner's session, everyone else's) for process.zenoh_mode, on 127.0.0.1:port.
 
     peer: the embedded default (the runner, first up, holds the rendezvous; see
-    drivers.zenoh_link.config). router: the runner is the router, the others its clients.
+    drivers.zenoh_link.config). router: the runner is the router, the others its clients,
+    on the ground station's address when process.hosts places the processes on hosts.
     """
     if scenario.process.zenoh_mode == "router":
         protocol = "tls" if scenario.process.security == "mtls" else "tcp"
-        endpoint = f"{protocol}/127.0.0.1:{port}"
+        endpoint = f"{protocol}/{router_address(scenario)}:{port}"
         return {"kind": "router", "listen": [endpoint]}, {"kind": "client", "connect": [endpoint]}
     embedded = {"kind": "embedded", "rendezvous_port": port}
     return embedded, embedded
+
+
+def router_address(scenario: Scenario) -> str:
+    """Where the runner's router listens: the ground station host's address, else loopback."""
+    hosts = scenario.process.hosts
+    return "127.0.0.1" if hosts is None else str(hosts.ground_station.address)
+
+
+def robot_host(scenario: Scenario, index: int) -> NetworkHost | None:
+    """The host robot ``index``'s agent and SITL vehicle run on; None: this machine."""
+    hosts = scenario.process.hosts
+    return None if hosts is None else hosts.robot_host_of(index, scenario.swarm.count)
+
+
+def fleets_by_host(plan: SwarmPlan) -> list[tuple[NetworkHost | None, SitlFleetConfig]]:
+    """The SITL vehicles split by the host they run on (each beside its agent, as a flight
+    controller is wired to its companion computer), in robot order; one fleet without hosts."""
+    if plan.fleet is None:
+        return []
+    groups: dict[str | None, tuple[NetworkHost | None, list[SitlVehicleConfig]]] = {}
+    for i, vehicle in enumerate(plan.fleet.vehicles):
+        host = robot_host(plan.scenario, i)
+        key = None if host is None else host.netns
+        groups.setdefault(key, (host, []))[1].append(vehicle)
+    return [
+        (host, plan.fleet.model_copy(update={"vehicles": tuple(vehicles)}))
+        for host, vehicles in groups.values()
+    ]
 
 
 def vehicle_port(scenario: Scenario, index: int) -> int:

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import socket
 import subprocess
@@ -44,14 +45,18 @@ from drivers.zenoh_link.session import open_session
 from onboard.arena import Arena
 from sim_hil.fields import make_field
 from sim_hil.metrics import MetricsAccumulator, MissionMetrics, closest_approach
+from sim_hil.netlab.lab import current_netns_is
 from sim_hil.plot import save_figure, trajectory_figure
-from sim_hil.scenario import LevelCurveCriteria, Scenario
+from sim_hil.scenario import LevelCurveCriteria, NetworkHost, Scenario
 from sim_hil.sitl.credentials import RunSecurity
 from sim_hil.sitl.plan import (
     SwarmPlan,
     agent_config_for,
+    fleets_by_host,
     plan_swarm,
+    robot_host,
     robot_ids,
+    router_address,
     zenoh_sessions,
 )
 from sim_hil.sitl.processes import Child, ChildFailedError, Supervisor, swarm_argv
@@ -72,9 +77,9 @@ from sim_hil.sitl_vehicle.config import HomeConfig
 GOAL_GRACE_S = 2.0
 
 
-def free_tcp_port() -> int:
+def free_tcp_port(address: str = "127.0.0.1") -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
+        s.bind((address, 0))
         return int(s.getsockname()[1])
 
 
@@ -309,8 +314,13 @@ def run_security(scenario: Scenario, out: Path, swarm_id: str) -> RunSecurity:
     directory = out / "pki"
     if directory.exists():
         shutil.rmtree(directory)  # a re-used output folder: never a previous run's CA
+    hosts = scenario.process.hosts
     return RunSecurity.provision(
-        directory, swarm_id, ids, runner_routes=scenario.process.zenoh_mode == "router"
+        directory,
+        swarm_id,
+        ids,
+        runner_routes=scenario.process.zenoh_mode == "router",
+        runner_hosts=() if hosts is None else (str(hosts.ground_station.address),),
     )
 
 
@@ -345,6 +355,12 @@ def run_sitl(
     said, and carried by every Progress.
     """
     say = on_status or (lambda _line: None)
+    hosts = scenario.process.hosts
+    if hosts is not None and not current_netns_is(hosts.ground_station.netns):
+        raise ValueError(  # the CLI enters it first (sim_hil.sitl.cli)
+            f"process.hosts: the runner must run on the ground station's host, in network "
+            f"namespace {hosts.ground_station.netns}"
+        )
     out.mkdir(parents=True, exist_ok=True)
     if ready_timeout_s is None:
         ready_timeout_s = scenario.process.ready_timeout_s or default_ready_timeout_s(
@@ -352,7 +368,7 @@ def run_sitl(
         )
     stop_event = stop_event or threading.Event()
     duration = duration_s if duration_s is not None else scenario.run.duration_s
-    zenoh_port = scenario.process.base_port or free_tcp_port()
+    zenoh_port = scenario.process.base_port or free_tcp_port(router_address(scenario))
     swarm_id = "sitl"
     security = run_security(scenario, out, swarm_id)
     plan = plan_swarm(
@@ -532,6 +548,12 @@ def export_rrd(recordings: list[Path], rrd: Path, log: Path) -> str | None:
     return None
 
 
+def on_host(host: NetworkHost | None, argv: list[str]) -> list[str]:
+    """``argv`` run on ``host`` (in its network namespace: ``ip netns exec`` execs the
+    command, so the child's PID, signals and process group are the command's own)."""
+    return argv if host is None else ["ip", "netns", "exec", host.netns, *argv]
+
+
 def _start_agents(
     plan: SwarmPlan, ports: list[int] | None, out: Path, supervisor: Supervisor
 ) -> list[Child]:
@@ -541,38 +563,49 @@ def _start_agents(
         path = out / "configs" / f"{config.robot_id}.yaml"
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(yaml.safe_dump(config.model_dump(mode="json")))
-        agents.append(
-            supervisor.start(f"agent-{config.robot_id}", swarm_argv("agent", "--config", str(path)))
-        )
+        argv = on_host(robot_host(plan.scenario, i), swarm_argv("agent", "--config", str(path)))
+        agents.append(supervisor.start(f"agent-{config.robot_id}", argv))
     return agents
 
 
 def _start_vehicles(
     plan: SwarmPlan, out: Path, supervisor: Supervisor, timeout_s: float
 ) -> list[int] | None:
+    """One fleet process per host (one in all without process.hosts); every vehicle's port."""
     if plan.fleet is None:
         return None
-    path = out / "configs" / "fleet.yaml"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    # 0600 from the first byte: it holds the vehicles' MAVLink signing keys on a secured run.
-    descriptor = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-    with os.fdopen(descriptor, "w") as fleet_file:
-        fleet_file.write(yaml.safe_dump(plan.fleet.model_dump(mode="json")))
-    fleet = supervisor.start("vehicles", swarm_argv("sitl-vehicle", "--config", str(path)))
+    fleets = []
+    for host, fleet_config in fleets_by_host(plan):
+        name = "vehicles" if host is None else f"vehicles-{host.netns}"
+        path = out / "configs" / ("fleet.yaml" if host is None else f"fleet-{host.netns}.yaml")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        # 0600 from the first byte: it holds the vehicles' MAVLink signing keys on a secured
+        # run.
+        descriptor = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        with os.fdopen(descriptor, "w") as fleet_file:
+            fleet_file.write(yaml.safe_dump(fleet_config.model_dump(mode="json")))
+        argv = on_host(host, swarm_argv("sitl-vehicle", "--config", str(path)))
+        fleets.append((supervisor.start(name, argv), len(fleet_config.vehicles)))
     ports: dict[int, int] = {}
     deadline = time.monotonic() + timeout_s
-    import re
-
-    while len(ports) < len(plan.robot_ids):
-        fleet.wait_for(r"SITL-READY", max(0.1, deadline - time.monotonic()))
-        for sysid, port in re.findall(r"SITL-READY system_id=(\d+) port=(\d+)", fleet.log_text()):
-            ports[int(sysid)] = int(port)
-        if len(ports) < len(plan.robot_ids):
-            if time.monotonic() > deadline:
-                raise ChildFailedError(
-                    "vehicles", fleet.returncode(), fleet.tail(), "not every vehicle became ready"
-                )
-            time.sleep(0.05)
+    for fleet, count in fleets:
+        mine: dict[int, int] = {}
+        while len(mine) < count:
+            fleet.wait_for(r"SITL-READY", max(0.1, deadline - time.monotonic()))
+            for sysid, port in re.findall(
+                r"SITL-READY system_id=(\d+) port=(\d+)", fleet.log_text()
+            ):
+                mine[int(sysid)] = int(port)
+            if len(mine) < count:
+                if time.monotonic() > deadline:
+                    raise ChildFailedError(
+                        fleet.name,
+                        fleet.returncode(),
+                        fleet.tail(),
+                        "not every vehicle became ready",
+                    )
+                time.sleep(0.05)
+        ports |= mine
     return [ports[i + 1] for i in range(len(plan.robot_ids))]
 
 

@@ -65,3 +65,66 @@ def test_every_scenario_plans_for_process_mode(tmp_path: Path, path: Path) -> No
         write_attach_config(tmp_path, gcs_zenoh, plan.robot_ids, scenario).read_text()
     )
     assert attach["station"]["robots"] == plan.robot_ids
+
+
+HOSTS = (
+    '{"ground_station": {"netns": "lab-gcs", "address": "10.77.0.1"}, "robot_hosts": ['
+    '{"netns": "lab-robots-a", "address": "10.77.0.2"}, '
+    '{"netns": "lab-robots-b", "address": "10.77.0.3"}]}'
+)
+
+
+def test_a_run_placed_on_hosts_plans_routers_vehicles_and_certificates_by_host(
+    tmp_path: Path,
+) -> None:
+    """process.hosts (swarm sitl --netlab): each robot's agent and vehicle on its host, in
+    contiguous shares; everyone a client of the ground station's router at its address, and
+    the router's certificate names that address (the clients verify it)."""
+    from cryptography import x509
+
+    from sim_hil.sitl.plan import fleets_by_host, robot_host
+    from sim_hil.sitl.runner import on_host
+
+    path = SCENARIOS[0].parent / "blimp_room.yaml"
+    scenario = load_for_processes(path, ["process.zenoh_mode=router", f"process.hosts={HOSTS}"])
+    security = run_security(scenario, tmp_path, "sitl")
+    plan = plan_swarm(
+        scenario, swarm_id="sitl", zenoh_port=7447, blackbox_dir="b", security=security
+    )
+    hosts = [robot_host(scenario, i) for i in range(4)]
+    assert [h.netns if h else None for h in hosts] == ["lab-robots-a"] * 2 + ["lab-robots-b"] * 2
+    fleets = fleets_by_host(plan)
+    assert [(h.netns if h else None, [v.system_id for v in f.vehicles]) for h, f in fleets] == [
+        ("lab-robots-a", [1, 2]),
+        ("lab-robots-b", [3, 4]),
+    ]
+    own, theirs = zenoh_sessions(scenario, 7447)
+    assert own == {"kind": "router", "listen": ["tls/10.77.0.1:7447"]}
+    assert theirs == {"kind": "client", "connect": ["tls/10.77.0.1:7447"]}
+    assert all(d["zenoh"]["session"] == theirs for d in plan.agent_documents)
+    assert on_host(hosts[2], ["swarm", "agent"]) == [
+        "ip", "netns", "exec", "lab-robots-b", "swarm", "agent"
+    ]  # fmt: skip
+    assert on_host(None, ["swarm", "agent"]) == ["swarm", "agent"]
+    certificate = x509.load_pem_x509_certificate(Path(security.monitor["certificate"]).read_bytes())
+    names = certificate.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+    assert "10.77.0.1" in {str(ip) for ip in names.get_values_for_type(x509.IPAddress)}
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        ([], "set process.zenoh_mode: router"),
+        (
+            ["process.zenoh_mode=router", "process.external_vehicles=[a, b, c, d]"],
+            "external vehicles cannot be placed",
+        ),
+    ],
+)
+def test_hosts_need_the_router_and_their_own_vehicles(extra: list[str], message: str) -> None:
+    from onboard.config import ConfigError
+    from sim_hil.scenario import load_scenario
+
+    path = SCENARIOS[0].parent / "blimp_room.yaml"
+    with pytest.raises(ConfigError, match=message):
+        load_scenario(path, [f"process.hosts={HOSTS}", *extra])
