@@ -70,6 +70,22 @@ class PosePlausibility(StrictModel):
     latency_allowance_s: float = Field(0.25, ge=0, le=10)
 
 
+class LatencyCompensation(StrictModel):
+    """Each neighbour's pose carried forward to now along its own velocity, for its age:
+    local time since it arrived plus its network latency, from the swarm's synchronised wall
+    clocks (drivers/zenoh_link/neighbours.py; docs/netlab.md, "Latency").
+
+    ``max_s`` bounds the time it is carried (and so what a lying velocity can move it, with
+    plausibility.max_speed_mps bounding the velocity); ``clock_tolerance_s`` is how far behind
+    ours a sender's clock may read before its latency counts as unknown (then only the local
+    age is carried). ``enabled: false``: offsets as received (every version before).
+    """
+
+    enabled: bool = True
+    max_s: float = Field(0.5, ge=0, le=5)
+    clock_tolerance_s: float = Field(0.05, ge=0, le=5)
+
+
 class ZenohPoses(StrictModel):
     """Neighbours from the poses other agents publish over Zenoh (shared frame)."""
 
@@ -79,6 +95,7 @@ class ZenohPoses(StrictModel):
     frame_id: str = "swarm"
     require_liveliness: bool = True
     plausibility: PosePlausibility = Field(default_factory=PosePlausibility)
+    latency_compensation: LatencyCompensation = Field(default_factory=LatencyCompensation)
 
 
 class Rates(StrictModel):

@@ -26,7 +26,7 @@ from drivers.mcap_log.errors import McapLogError
 from drivers.mcap_log.rotation import RotatingMcapLog
 from drivers.mcap_log.writer import ChannelSchema
 from drivers.zenoh_link.errors import WireError, ZenohLinkError
-from drivers.zenoh_link.neighbours import NeighbourTracker, Plausibility
+from drivers.zenoh_link.neighbours import Extrapolation, NeighbourTracker, Plausibility
 from drivers.zenoh_link.publish import MonitoringPublisher, PosePublisher, Presence
 from drivers.zenoh_link.session import open_session
 from onboard.agent import Agent, AutopilotStatus, TickRecord
@@ -407,6 +407,12 @@ def open_relative_positions(
         position_jitter_m=checks.position_jitter_m,
         latency_allowance_s=checks.latency_allowance_s,
     )
+    compensation = source.latency_compensation
+    extrapolation = (
+        Extrapolation(max_s=compensation.max_s, clock_tolerance_s=compensation.clock_tolerance_s)
+        if compensation.enabled
+        else None
+    )
     return NeighbourTracker(
         session,
         swarm_id=config.zenoh.swarm_id,
@@ -418,6 +424,7 @@ def open_relative_positions(
         require_liveliness=source.require_liveliness,
         roster=roster,
         plausibility=plausibility,
+        extrapolation=extrapolation,
     )
 
 

@@ -5,7 +5,8 @@ subscribes to ``swarm/<swarm_id>/*/pose`` and to the swarm's liveliness tokens, 
 else: telemetry and events cannot reach it, by construction of the key space.
 
 For each other robot it keeps the latest valid pose, stamped with its receive time on the
-local monotonic clock (the sender's clock is another machine's and cannot be compared).
+local monotonic clock (the sender's monotonic clock is another machine's and cannot be
+compared; only its wall clock, synchronised, is, for the pose's latency below).
 A pose is refused when it does not decode (WireError), comes from an id outside the swarm's
 roster (when the network is secured and the roster known), is in another frame, or is
 implausible (docs/security.md, "Plausibility"):
@@ -24,7 +25,17 @@ implausible (docs/security.md, "Plausibility"):
 A robot is visible while its pose is younger than ``max_pose_age_s`` and its liveliness token
 is present (``require_liveliness``); when the token disappears, the robot leaves at once.
 
-    offset_j = r_j − r_i  (north, east) in the shared frame, from the own pose r_i.
+    offset_j = r_j + v_j τ_j − r_i  (north, east) in the shared frame, from the own pose r_i,
+
+τ_j the age of the neighbour's pose (docs/netlab.md, "Latency"): carried forward along its
+own velocity to now, since on a real network a pose is tens of milliseconds old when it
+arrives and the safety filter's barriers act on it at several hertz (uncompensated, 100 ms
+of latency set the default mission circling for good). The age is the local time since it
+arrived plus its network latency, measured at arrival on the wall clocks the swarm keeps
+synchronised (chrony); where a sender's clock disagrees with ours by more than the tolerance
+its latency is unknown and only the local age is carried forward (logged once per robot).
+Bounded against a liar: the carried age by ``Extrapolation.max_s``, the velocity by the
+plausible speed. Off (``Extrapolation`` None): offset_j = r_j − r_i as received.
 
 Refusals are counted per reason, with the last one kept, so the agent can report them in its
 telemetry; the log says each reason once and then sums it at most every 10 s.
@@ -66,10 +77,34 @@ PoseObserver = Callable[[PoseMessage, float, bool], None]
 
 @dataclass(frozen=True)
 class ReceivedPose:
-    """A neighbour's pose as received, with the local monotonic receive time."""
+    """A neighbour's pose as received, with the local monotonic receive time and its network
+    latency as measured then (None: unknown, the sender's clock disagrees with ours)."""
 
     message: PoseMessage
     received_s: float
+    network_latency_s: float | None = None
+
+
+@dataclass(frozen=True)
+class Extrapolation:
+    """How a neighbour's pose is carried forward to now along its velocity (module doc).
+
+    max_s: the longest it is carried; clock_tolerance_s: how far behind ours a sender's wall
+    clock may read (a latency below zero by at most this is taken as zero, beyond it as
+    unknown; one above max_s is unknown too)."""
+
+    max_s: float = 0.5
+    clock_tolerance_s: float = 0.05
+
+    def __post_init__(self) -> None:
+        if not (self.max_s >= 0 and self.clock_tolerance_s >= 0):
+            raise ValueError(f"extrapolation bounds must be >= 0, got {self}")
+
+    def network_latency_s(self, sent_wall_s: float, received_wall_s: float) -> float | None:
+        latency = received_wall_s - sent_wall_s
+        if not (-self.clock_tolerance_s <= latency <= self.max_s):
+            return None
+        return max(0.0, latency)
 
 
 @dataclass(frozen=True)
@@ -120,6 +155,7 @@ class PoseBook:
         require_liveliness: bool,
         roster: tuple[str, ...] | None = None,
         plausibility: Plausibility | None = None,
+        extrapolation: Extrapolation | None = None,
     ) -> None:
         if not max_pose_age_s > 0:
             raise ValueError(f"max_pose_age_s must be > 0, got {max_pose_age_s}")
@@ -130,6 +166,9 @@ class PoseBook:
         self.roster = frozenset(roster) if roster is not None else None
         """The swarm's robot ids (security roster); None: any id may be a neighbour."""
         self.plausibility = plausibility if plausibility is not None else Plausibility()
+        self.extrapolation = extrapolation
+        """None: offsets as received, not carried forward."""
+        self._unsynchronised: set[str] = set()  # robots whose clock disagreement was logged
         self.duplicate_after_s = 2.0 * max_pose_age_s
         """Two senders for one id for this long is not a restart (that takes max_pose_age_s)."""
         self.refusals: Counter[str] = Counter()
@@ -141,8 +180,12 @@ class PoseBook:
         self._logged: dict[str, tuple[float, int]] = {}  # reason -> (last log time, count then)
         self._lock = threading.Lock()
 
-    def offer(self, message: PoseMessage, received_s: float) -> bool:
-        """Keep ``message`` if it is usable and newer; False (and counted) if refused."""
+    def offer(
+        self, message: PoseMessage, received_s: float, received_wall_s: float | None = None
+    ) -> bool:
+        """Keep ``message`` if it is usable and newer; False (and counted) if refused.
+        ``received_wall_s``: our wall clock at arrival, for its network latency (None:
+        unknown)."""
         robot_id = message.robot_id
         if robot_id == self.own_robot_id:
             return False  # our own pose echoes back through the wildcard: not a neighbour
@@ -171,7 +214,9 @@ class PoseBook:
             elif held is not None and held.message.session_id != message.session_id:
                 # The held sender went quiet and another took over: a restart, a new seq.
                 self._contenders.pop(robot_id, None)
-            self._poses[robot_id] = ReceivedPose(message, received_s)
+            self._poses[robot_id] = ReceivedPose(
+                message, received_s, self._network_latency_s(message, received_wall_s)
+            )
         return True
 
     def _judge_against_held(
@@ -259,19 +304,54 @@ class PoseBook:
             ]
 
     def offsets_from(self, own: Pose2D, now_s: float) -> list[NeighbourOffset]:
-        """r_j − r_i for every visible robot, with the age of its pose."""
-        return [
-            NeighbourOffset(
-                robot_id=held.message.robot_id,
-                north_m=held.message.north_m - own.north_m,
-                east_m=held.message.east_m - own.east_m,
-                age_s=max(0.0, now_s - held.received_s),
-                vn_mps=held.message.vn_mps,
-                ve_mps=held.message.ve_mps,
-                altitude_band_m=held.message.altitude_band_m,
+        """r_j (+ v_j τ_j) − r_i for every visible robot, with the age τ_j of its pose
+        (since it was sent, where the clocks agree; else since it arrived)."""
+        offsets = []
+        for held in self.visible(now_s):
+            message = held.message
+            age_s = max(0.0, now_s - held.received_s) + (held.network_latency_s or 0.0)
+            ahead_n, ahead_e = self._carried_m(message, age_s)
+            offsets.append(
+                NeighbourOffset(
+                    robot_id=message.robot_id,
+                    north_m=message.north_m + ahead_n - own.north_m,
+                    east_m=message.east_m + ahead_e - own.east_m,
+                    age_s=age_s,
+                    vn_mps=message.vn_mps,
+                    ve_mps=message.ve_mps,
+                    altitude_band_m=message.altitude_band_m,
+                )
             )
-            for held in self.visible(now_s)
-        ]
+        return offsets
+
+    def _carried_m(self, message: PoseMessage, age_s: float) -> tuple[float, float]:
+        """How far the pose is carried forward (north, east): its velocity, at most the
+        plausible speed, for its age, at most Extrapolation.max_s."""
+        if self.extrapolation is None:
+            return 0.0, 0.0
+        speed = math.hypot(message.vn_mps, message.ve_mps)
+        if not speed > 0.0:
+            return 0.0, 0.0
+        scale = min(age_s, self.extrapolation.max_s) * min(
+            1.0, self.plausibility.max_speed_mps / speed
+        )
+        return message.vn_mps * scale, message.ve_mps * scale
+
+    def _network_latency_s(
+        self, message: PoseMessage, received_wall_s: float | None
+    ) -> float | None:
+        if self.extrapolation is None or received_wall_s is None:
+            return None
+        latency = self.extrapolation.network_latency_s(message.wall_time_s, received_wall_s)
+        if latency is None and message.robot_id not in self._unsynchronised:
+            self._unsynchronised.add(message.robot_id)
+            _LOG.warning(
+                "%s: its clock reads %+.3f s from ours: its poses are carried forward by their "
+                "local age only; synchronise the swarm's clocks (chrony)",
+                message.robot_id,
+                message.wall_time_s - received_wall_s,
+            )
+        return latency
 
     def _refuse(self, reason: str, detail: str, now_s: float | None) -> None:
         with self._lock:
@@ -319,7 +399,9 @@ class NeighbourTracker:
         require_liveliness: bool = True,
         roster: tuple[str, ...] | None = None,
         plausibility: Plausibility | None = None,
+        extrapolation: Extrapolation | None = None,
         monotonic: MonotonicClock = time.monotonic,
+        wall_clock: Callable[[], float] = time.time,
         on_pose: PoseObserver | None = None,
     ) -> None:
         self._session = session
@@ -328,6 +410,7 @@ class NeighbourTracker:
         self._own_pose = own_pose
         self._policy: NeighbourPolicy = policy if policy is not None else AllVisible()
         self._monotonic = monotonic
+        self._wall_clock = wall_clock
         self._pose_observer = on_pose
         self.book = PoseBook(
             own_robot_id=own_robot_id,
@@ -336,6 +419,7 @@ class NeighbourTracker:
             require_liveliness=require_liveliness,
             roster=roster,
             plausibility=plausibility,
+            extrapolation=extrapolation,
         )
         self._subscribers: list[Any] = []
 
@@ -394,7 +478,7 @@ class NeighbourTracker:
     def _on_pose(self, sample: zenoh.Sample) -> None:
         import zenoh
 
-        received_s = self._monotonic()
+        received_s, received_wall_s = self._monotonic(), self._wall_clock()
         if sample.kind != zenoh.SampleKind.PUT:
             return
         try:
@@ -402,7 +486,7 @@ class NeighbourTracker:
         except WireError as error:
             self.book.refuse_undecodable(error, received_s)
             return
-        kept = self.book.offer(message, received_s)
+        kept = self.book.offer(message, received_s, received_wall_s)
         if self._pose_observer is not None:
             try:
                 self._pose_observer(message, received_s, kept)

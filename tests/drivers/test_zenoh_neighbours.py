@@ -20,7 +20,7 @@ from drivers.zenoh_link.config import (
 )
 from drivers.zenoh_link.errors import ZenohLinkError
 from drivers.zenoh_link.messages import PoseMessage
-from drivers.zenoh_link.neighbours import PoseBook
+from drivers.zenoh_link.neighbours import Extrapolation, Plausibility, PoseBook
 from drivers.zenoh_link.policy import (
     AllVisible,
     ExplicitIds,
@@ -128,6 +128,77 @@ def test_offsets_are_neighbour_minus_own_with_receive_age() -> None:
     assert offset == NeighbourOffset(
         "b1", north_m=2.0, east_m=-2.0, age_s=0.25, vn_mps=0.0, ve_mps=0.0
     )
+
+
+def moving_pose(vn_mps: float, ve_mps: float = 0.0, sent_wall_s: float = 100.0) -> PoseMessage:
+    return PoseMessage(
+        robot_id="b1",
+        seq=1,
+        timestamp_s=0.0,
+        wall_time_s=sent_wall_s,
+        frame_id="ned",
+        north_m=3.0,
+        east_m=0.0,
+        vn_mps=vn_mps,
+        ve_mps=ve_mps,
+    )
+
+
+def carrying_book(max_speed_mps: float = 3.0) -> PoseBook:
+    return PoseBook(
+        own_robot_id="me",
+        frame_id="ned",
+        max_pose_age_s=1.0,
+        require_liveliness=False,
+        plausibility=Plausibility(max_speed_mps=max_speed_mps),
+        extrapolation=Extrapolation(max_s=0.5, clock_tolerance_s=0.05),
+    )
+
+
+OWN = Pose2D(0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+def test_a_pose_is_carried_forward_along_its_velocity_for_its_latency_and_local_age() -> None:
+    """Sent at wall 100.0, arrived at 100.08 (80 ms on the network), used 20 ms later: it
+    moved 0.3 m/s x 0.1 s since it was measured."""
+    poses = carrying_book()
+    poses.offer(moving_pose(0.3, -0.1), 10.0, received_wall_s=100.08)
+    (offset,) = poses.offsets_from(OWN, now_s=10.02)
+    assert offset.north_m == pytest.approx(3.0 + 0.3 * 0.1)
+    assert offset.east_m == pytest.approx(-0.1 * 0.1)
+    assert offset.age_s == pytest.approx(0.1)
+
+
+@pytest.mark.parametrize(
+    ("received_wall_s", "why"),
+    [(99.9, "the sender's clock is ahead of ours"), (102.0, "ours is 2 s ahead of its")],
+)
+def test_a_sender_whose_clock_disagrees_is_carried_by_its_local_age_only(
+    received_wall_s: float, why: str, caplog: pytest.LogCaptureFixture
+) -> None:
+    poses = carrying_book()
+    poses.offer(moving_pose(0.3), 10.0, received_wall_s=received_wall_s)
+    poses.offer(PoseMessage(**{**moving_pose(0.3).__dict__, "seq": 2}), 10.0, received_wall_s)
+    (offset,) = poses.offsets_from(OWN, now_s=10.2)
+    assert offset.north_m == pytest.approx(3.0 + 0.3 * 0.2), why
+    assert offset.age_s == pytest.approx(0.2)
+    assert len([r for r in caplog.records if "synchronise" in r.message]) == 1  # once
+
+
+def test_a_lying_velocity_moves_a_pose_no_further_than_the_plausible_speed_for_max_s() -> None:
+    poses = carrying_book(max_speed_mps=1.0)
+    poses.offer(moving_pose(30.0, 40.0), 10.0, received_wall_s=100.5)  # 50 m/s, 0.5 s late
+    (offset,) = poses.offsets_from(OWN, now_s=10.9)  # 1.4 s old in all
+    assert offset.north_m == pytest.approx(3.0 + 0.6 * 1.0 * 0.5)
+    assert offset.east_m == pytest.approx(0.8 * 1.0 * 0.5)
+
+
+def test_without_compensation_a_pose_is_used_as_received() -> None:
+    poses = book()
+    poses.offer(moving_pose(0.3), 10.0, received_wall_s=100.08)
+    (offset,) = poses.offsets_from(OWN, now_s=10.02)
+    assert offset.north_m == 3.0
+    assert offset.age_s == pytest.approx(0.02)
 
 
 # -- policies ------------------------------------------------------------------------------
