@@ -37,7 +37,12 @@ defaults:
 # Secure by default (this is the default, written out): mutual TLS with the swarm CA kept in
 # pki/ next to this file (created by the first render or push; keep pki/ca.key private),
 # per-robot access control; the ground station's config from `swarm deploy gcs-config`.
-security: {kind: mtls, pki_dir: pki, ground_stations: [gcs]}
+# The robots are clients of the router "lab" on the ground station laptop (192.168.1.10,
+# zenoh.session above): its certificate names that address, since each robot verifies the
+# name it connected to; `swarm deploy router-config` writes its config, and
+# `swarm gcs --zenoh-config <that>/zenoh.yaml` on the laptop hosts it.
+security: {kind: mtls, pki_dir: pki, ground_stations: [gcs], routers: [lab],
+           router_hosts: {lab: [192.168.1.10]}}
 ssh: {user: swarm}
 layout: {root: /opt/swarm, config_dir: /etc/swarm, service: swarm-agent}
 robots:

@@ -13,6 +13,9 @@
     swarm deploy pki status|rotate|revoke --inventory swarm.yaml [--robot blimp1]
     swarm deploy gcs-config --inventory swarm.yaml --out gcs/ [--name gcs]
                                                    # the ground station's Zenoh config
+    swarm deploy router-config --inventory swarm.yaml --out router/ [--name lab] \
+                          [--listen tls/192.168.1.10:7447]   # the swarm's router, on the
+                                                   # ground station: swarm gcs hosts it
 
 Secure by default: the inventory's ``security`` (onboard/deploy/credentials.py) is mutual
 TLS with a swarm CA kept next to the inventory (created on the first render or push); each
@@ -37,10 +40,12 @@ import shlex
 import sys
 import tempfile
 from pathlib import Path
+from typing import Any
 
 import click
 import yaml
 
+from drivers.zenoh_link.pki import Credential
 from onboard.config import ConfigError
 from onboard.deploy.credentials import MtlsDeployment, SwarmCredentials, copy_credential
 from onboard.deploy.inventory import Inventory, load_inventory, render_all
@@ -403,9 +408,80 @@ def gcs_config_command(inventory_path: Path, out_dir: Path, name: str) -> None:
             f"({', '.join(security.ground_stations)})"
         )
     credential = credentials.ca.issue("gcs", name)
+    session = inventory.defaults.get("zenoh", {}).get("session", {"kind": "embedded"})
+    path = _write_station_config(inventory, credentials, credential, session, out_dir)
+    click.echo(f"wrote {path}: swarm gcs --zenoh-config {path}")
+
+
+@deploy_command.command("router-config")
+@_INVENTORY
+@click.option(
+    "--out",
+    "out_dir",
+    required=True,
+    type=click.Path(path_type=Path),
+    help="Folder for zenoh.yaml and the router's credentials.",
+)
+@click.option("--name", default=None, help="One of security.routers (default: the only one).")
+@click.option(
+    "--listen",
+    "listen",
+    multiple=True,
+    metavar="ENDPOINT",
+    help="Where it listens (default: the endpoints the robots connect to, from the "
+    "inventory's zenoh.session.connect). Repeatable.",
+)
+def router_config_command(
+    inventory_path: Path, out_dir: Path, name: str | None, listen: tuple[str, ...]
+) -> None:
+    """The swarm's Zenoh router on the ground station (`swarm gcs --zenoh-config DIR/zenoh.yaml`
+    then hosts it): its own credential, naming the addresses the robots reach it at."""
+    inventory = _load(inventory_path)
+    security = inventory.security
+    if not isinstance(security, MtlsDeployment) or not security.routers:
+        raise click.ClickException(
+            "the inventory names no router: give security.routers (and security.router_hosts: "
+            "the addresses the robots connect to)"
+        )
+    if name is None:
+        if len(security.routers) > 1:
+            raise click.ClickException(
+                f"several routers ({', '.join(security.routers)}): say which with --name"
+            )
+        name = security.routers[0]
+    if name not in security.routers:
+        raise click.ClickException(
+            f"{name!r} is not one of security.routers ({', '.join(security.routers)})"
+        )
+    credentials = _credentials(inventory)
+    assert credentials.ca is not None
+    endpoints = list(listen) or list(
+        inventory.defaults.get("zenoh", {}).get("session", {}).get("connect", [])
+    )
+    if not endpoints:
+        raise click.ClickException(
+            "no endpoint to listen on: the robots' zenoh.session connects to none; give --listen"
+        )
+    credential = credentials.ca.issue("router", name, hosts=security.router_hosts.get(name, ()))
+    session = {"kind": "router", "listen": endpoints}
+    path = _write_station_config(inventory, credentials, credential, session, out_dir)
+    click.echo(
+        f"wrote {path}: the router listens on {', '.join(endpoints)}; run it on the ground "
+        f"station with: swarm gcs --zenoh-config {path}"
+    )
+
+
+def _write_station_config(
+    inventory: Inventory,
+    credentials: SwarmCredentials,
+    credential: Credential,
+    session: dict[str, Any],
+    out_dir: Path,
+) -> Path:
+    """DIR/zenoh.yaml for a ground-station process with ``credential`` (copied to DIR/pki)."""
+    assert credentials.ca is not None
     pki = out_dir / "pki"
     copy_credential(credential, credentials.ca.directory / "revoked.json", pki)
-    session = inventory.defaults.get("zenoh", {}).get("session", {"kind": "embedded"})
     document = {
         "zenoh": {
             "swarm_id": inventory.swarm_id,
@@ -420,5 +496,6 @@ def gcs_config_command(inventory_path: Path, out_dir: Path, name: str) -> None:
             },
         }
     }
-    (out_dir / "zenoh.yaml").write_text(yaml.safe_dump(document, sort_keys=False))
-    click.echo(f"wrote {out_dir / 'zenoh.yaml'}: swarm gcs --zenoh-config {out_dir / 'zenoh.yaml'}")
+    path = out_dir / "zenoh.yaml"
+    path.write_text(yaml.safe_dump(document, sort_keys=False))
+    return path

@@ -5,6 +5,8 @@
       pki_dir: pki               # the swarm CA, relative to the inventory file (created once)
       ground_stations: [gcs]     # observers: subscribe only (swarm deploy gcs-config)
       routers: []                # Zenoh routers the robots are clients of (trusted to forward)
+      router_hosts: {}           # router -> the addresses the robots reach it at (its
+                                 # certificate names them: the robots verify it)
    or security: {kind: none}     # an open network, said out loud
 
 ``swarm deploy render``/``push`` issue each robot's certificate on first use (the CA keeps
@@ -23,7 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 from typing import Annotated, Any, Literal
 
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from drivers.zenoh_link.pki import CertificateAuthority, Credential, common_name, write_private
 from drivers.zenoh_link.security import Roster
@@ -37,6 +39,21 @@ class MtlsDeployment(StrictModel):
     pki_dir: Path = Path("pki")
     ground_stations: tuple[str, ...] = ("gcs",)
     routers: tuple[str, ...] = ()
+    router_hosts: dict[str, tuple[str, ...]] = Field(
+        default_factory=dict,
+        description="each router's addresses as the robots connect to it (tls/<address>:port): "
+        "its certificate names them, since a client verifies the name it connected to",
+    )
+
+    @model_validator(mode="after")
+    def _hosts_of_routers(self) -> MtlsDeployment:
+        unknown = sorted(set(self.router_hosts) - set(self.routers))
+        if unknown:
+            raise ValueError(
+                f"router_hosts: {', '.join(unknown)} not in security.routers "
+                f"({', '.join(self.routers) or 'none'})"
+            )
+        return self
 
 
 class OpenDeployment(StrictModel):
@@ -112,7 +129,10 @@ def issue_credentials(
         ca = CertificateAuthority(directory)
     credentials = {r: ca.issue("robot", r, hosts=hosts) for r, hosts in robots.items()}
     observers = tuple(ca.issue("gcs", g).common_name for g in security.ground_stations)
-    routers = tuple(ca.issue("router", r).common_name for r in security.routers)
+    routers = tuple(
+        ca.issue("router", r, hosts=security.router_hosts.get(r, ())).common_name
+        for r in security.routers
+    )
     roster = Roster(
         robots={r: c.common_name for r, c in credentials.items()},
         observers=observers,

@@ -376,3 +376,94 @@ def test_install_steps_name_the_inventory_given_and_install_the_unit_it_renders(
         inventory.layout, stop_timeout_s([inventory.agent_config(e) for e in inventory.robots])
     )
     assert unit in result.output
+
+
+def test_the_router_config_names_its_address_and_carries_the_robots_through_it(tmp_path, example):
+    """`swarm deploy router-config`: the ground station's router, with a certificate that
+    names the address the robots connect to (they verify it), listening where they connect;
+    a robot and the ground station, clients of it with their own credentials, talk through
+    it under the access rules (here on 127.0.0.1; in the room on the laptop's address)."""
+    import socket
+    import time
+
+    from cryptography import x509
+
+    from drivers.zenoh_link.config import ZenohConfig
+    from drivers.zenoh_link.pki import CertificateAuthority
+    from drivers.zenoh_link.session import open_session
+
+    runner = CliRunner()
+    default = runner.invoke(
+        deploy_command, ["router-config", "--inventory", str(example), "--out", str(tmp_path / "a")]
+    )
+    assert default.exit_code == 0, default.output
+    document = yaml.safe_load((tmp_path / "a" / "zenoh.yaml").read_text())["zenoh"]
+    assert document["session"] == {"kind": "router", "listen": ["tls/192.168.1.10:7447"]}
+    certificate = x509.load_pem_x509_certificate(
+        Path(document["security"]["certificate"]).read_bytes()
+    )
+    names = certificate.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+    assert "192.168.1.10" in {str(ip) for ip in names.get_values_for_type(x509.IPAddress)}
+    assert document["security"]["roster"]["routers"] == ["router.lab.g1"]
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    endpoint = f"tls/127.0.0.1:{port}"
+    local = runner.invoke(
+        deploy_command,
+        [
+            "router-config",
+            *("--inventory", str(example), "--out", str(tmp_path / "b")),
+            *("--listen", endpoint),
+        ],
+    )
+    assert local.exit_code == 0, local.output
+    router = ZenohConfig.model_validate(
+        yaml.safe_load((tmp_path / "b" / "zenoh.yaml").read_text())["zenoh"]
+    )
+    ca = CertificateAuthority(example.parent / "pki")
+
+    def client(role: str, name: str) -> ZenohConfig:
+        credential = ca.issue(role, name)  # type: ignore[arg-type]
+        return ZenohConfig.model_validate(
+            {
+                "swarm_id": "lab",
+                "session": {"kind": "client", "connect": [endpoint]},
+                "security": {
+                    **router.model_dump(mode="json")["security"],
+                    "certificate": str(credential.certificate),
+                    "private_key": str(credential.private_key),
+                },
+            }
+        )
+
+    heard: list[str] = []
+    with (
+        open_session(router),
+        open_session(client("gcs", "gcs")) as station,
+        open_session(client("robot", "blimp1")) as robot,
+    ):
+        subscriber = station.declare_subscriber(
+            "swarm/lab/*/pose", lambda sample: heard.append(str(sample.key_expr))
+        )
+        deadline = time.monotonic() + scaled(20.0)
+        while not heard and time.monotonic() < deadline:
+            robot.put("swarm/lab/blimp1/pose", b"{}")
+            time.sleep(0.1)
+        subscriber.undeclare()
+    assert heard, "the ground station heard nothing through the router"
+    assert heard[0] == "swarm/lab/blimp1/pose"
+
+
+def test_router_hosts_must_name_a_router_and_router_config_needs_one(tmp_path, example):
+    document = example_document()
+    document["security"]["router_hosts"] = {"nobody": ["10.0.0.1"]}
+    with pytest.raises(ConfigError, match=r"router_hosts: nobody not in security\.routers"):
+        parse_inventory(document, example)
+    document["security"] = {"kind": "mtls", "pki_dir": "pki", "ground_stations": ["gcs"]}
+    example.write_text(yaml.safe_dump(document))
+    result = CliRunner().invoke(
+        deploy_command, ["router-config", "--inventory", str(example), "--out", str(tmp_path)]
+    )
+    assert result.exit_code != 0
+    assert "the inventory names no router" in result.output
