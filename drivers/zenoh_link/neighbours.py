@@ -61,7 +61,7 @@ from drivers.zenoh_link.keys import (
     parse_liveliness_key,
     validate_id,
 )
-from drivers.zenoh_link.messages import PoseMessage
+from drivers.zenoh_link.messages import PoseMessage, WireDecoder
 from drivers.zenoh_link.policy import AllVisible, NeighbourPolicy, select_neighbours
 from onboard.arena import Arena
 from onboard.interfaces import NeighbourOffset, OwnPoseSource, Pose2D
@@ -412,6 +412,10 @@ class NeighbourTracker:
         self._monotonic = monotonic
         self._wall_clock = wall_clock
         self._pose_observer = on_pose
+        # Every other robot's pose arrives here at the pose rate: N - 1 decodes per tick,
+        # the agent's largest cost in a large swarm, so the fast decoder (the same verdict
+        # as PoseMessage.decode for every payload: messages.WireDecoder).
+        self._decoder = WireDecoder()
         self.book = PoseBook(
             own_robot_id=own_robot_id,
             frame_id=frame_id,
@@ -482,9 +486,11 @@ class NeighbourTracker:
         if sample.kind != zenoh.SampleKind.PUT:
             return
         try:
-            message = PoseMessage.decode(sample.payload.to_bytes(), str(sample.key_expr))
+            message = self._decoder.decode(str(sample.key_expr), sample.payload.to_bytes())
         except WireError as error:
             self.book.refuse_undecodable(error, received_s)
+            return
+        if not isinstance(message, PoseMessage):  # a pose key carries a pose: never here
             return
         kept = self.book.offer(message, received_s, received_wall_s)
         if self._pose_observer is not None:
