@@ -152,6 +152,14 @@ def enter_ground_station_host(scenario: Scenario) -> None:
     netns = hosts.ground_station.netns
     if current_netns_is(netns):
         return
+    if os.geteuid() != 0:
+        Console(stderr=True).print(
+            f"[red]error:[/red] process.hosts: entering the ground station's network namespace "
+            f"{netns} needs root (run with sudo, or inside it: ip netns exec {netns} swarm sitl "
+            "...)",
+            soft_wrap=True,
+        )
+        sys.exit(EXIT_BAD_INPUT)
     if not Path("/run/netns", netns).exists():
         Console(stderr=True).print(
             f"[red]error:[/red] process.hosts.ground_station.netns: no network namespace "

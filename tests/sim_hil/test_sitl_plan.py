@@ -9,6 +9,8 @@ kinds, ground robots, level curves, router mode, external vehicles)."""
 
 from __future__ import annotations
 
+import json
+import os
 from pathlib import Path
 
 import pytest
@@ -128,3 +130,39 @@ def test_hosts_need_the_router_and_their_own_vehicles(extra: list[str], message:
     path = SCENARIOS[0].parent / "blimp_room.yaml"
     with pytest.raises(ConfigError, match=message):
         load_scenario(path, [f"process.hosts={HOSTS}", *extra])
+
+
+def test_a_broken_or_gone_lab_is_a_clear_refusal_before_anything_starts(tmp_path: Path) -> None:
+    """--netlab with a lab.json that does not parse, or whose namespaces are gone: exit 2
+    naming what is wrong, nothing started, no traceback."""
+    from click.testing import CliRunner
+
+    from sim_hil.sitl.cli import sitl_command
+
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    (broken / "lab.json").write_text('{"schema_version": 1, "name": "x"}')
+    result = CliRunner().invoke(sitl_command, ["--netlab", str(broken), "--out", str(tmp_path)])
+    assert result.exit_code == 2, result.output
+    assert f"--netlab {broken}" in result.output
+    assert "Traceback" not in result.output
+    gone = tmp_path / "gone.json"
+    gone.write_text(
+        json.dumps(
+            {
+                "schema_version": 1,
+                "name": "gone",
+                "subnet": "10.77.0.0/24",
+                "ground_station": {"netns": "gone-gcs-nowhere", "address": "10.77.0.1"},
+                "robot_hosts": [{"netns": "gone-robots-a-nowhere", "address": "10.77.0.2"}],
+                "impairment": {"delay_ms": 50, "jitter_ms": 10, "loss_percent": 5},
+                "forwarder_pid": 0,
+                "stats_file": str(tmp_path / "stats.json"),
+            }
+        )
+    )
+    result = CliRunner().invoke(sitl_command, ["--netlab", str(gone), "--out", str(tmp_path)])
+    assert result.exit_code == 2, result.output
+    expected = "no network namespace gone-gcs-nowhere" if os.geteuid() == 0 else "needs root"
+    assert expected in result.output, result.output
+    assert not (tmp_path / "pki").exists()  # refused before the run made anything
