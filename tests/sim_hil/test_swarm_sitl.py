@@ -255,13 +255,6 @@ def test_teardown_on_signal_leaves_nothing(tmp_path: Path, sig: int) -> None:
     assert_nothing_left(pids)
 
 
-def test_timeout_fails_the_criteria_and_leaves_nothing(tmp_path: Path) -> None:
-    code, err, pids = run_and_watch(sitl("--out", str(tmp_path), "--duration", "8"))
-    assert code == 1, err
-    assert json.loads((tmp_path / "metrics.json").read_text())["success"] is False
-    assert_nothing_left(pids)
-
-
 def test_crashed_child_is_reported_with_its_log_and_everything_stops(tmp_path: Path) -> None:
     code, err, pids = run_and_watch(
         sitl("--out", str(tmp_path)), kill_child="r2.yaml", kill_when=flying(tmp_path, 4)
@@ -307,21 +300,33 @@ def test_a_base_port_too_high_for_the_swarm_is_a_bad_scenario(tmp_path: Path) ->
 
 @pytest.mark.timeout(900)
 @pytest.mark.parametrize(
-    "path",
-    [Path("configs/scenarios/sim2_right.yaml"), Path("configs/scenarios/mixed_room.yaml")],
-    ids=lambda p: p.stem,
+    ("path", "until_goal"),
+    [
+        (Path("configs/scenarios/sim2_right.yaml"), ["--no-stop-at-goal"]),
+        (Path("configs/scenarios/mixed_room.yaml"), []),
+    ],
+    ids=["sim2_right", "mixed_room"],
 )
-def test_the_largest_and_the_mixed_swarm_run_in_process_mode(tmp_path: Path, path: Path) -> None:
+def test_the_largest_and_the_mixed_swarm_run_in_process_mode(
+    tmp_path: Path, path: Path, until_goal: list[str]
+) -> None:
     """A short process-mode run records every robot: the largest shipped swarm (20), and
     blimps beside ground robots. Every scenario's process-mode plan is checked, without
-    running it, by test_sitl_plan.py."""
+    running it, by test_sitl_plan.py. The mixed swarm's 6 s are also the timeout: it
+    reaches its goal after about 27 s, so the run ends at its duration with the criteria
+    failed (exit 1), and leaves nothing behind."""
     count = load_scenario(path).swarm.count
     code, err, pids = run_and_watch(
-        sitl(str(path), "--out", str(tmp_path), "--duration", "6", "--no-stop-at-goal"),
+        sitl(str(path), "--out", str(tmp_path), "--duration", "6", *until_goal),
         timeout_s=RUN_TIMEOUT_S + RUN_TIMEOUT_PER_ROBOT_S * count,
     )
-    assert code in (0, 1), err  # success is only required of the realistic ones (above)
     metrics = json.loads((tmp_path / "metrics.json").read_text())
+    if until_goal:
+        assert code in (0, 1), err  # success is only required of the realistic ones (above)
+    else:
+        assert code == 1, err
+        assert metrics["success"] is False
+        assert "criteria FAILED (stopped: duration)" in err, err
     assert metrics["steps"] > 10
     assert len(list((tmp_path / "blackbox").glob("blackbox-r*_0000.mcap"))) == count
     assert_nothing_left(pids)
