@@ -183,7 +183,10 @@ def status_command(name: str | None, state_dir: Path | None) -> None:
     except (OSError, ValueError):
         click.echo("  no counters yet")
     else:
-        _echo_counters(stats)
+        try:
+            _echo_counters(stats)
+        except (AttributeError, KeyError, TypeError, ValueError):  # not the forwarder's file
+            click.echo(f"  counters unreadable: {spec.stats_file} is not the forwarder's")
     if not running:
         sys.exit(EXIT_NOT_RUNNING)
 

@@ -28,7 +28,7 @@ import signal
 import sys
 from pathlib import Path
 from types import FrameType
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NoReturn
 
 import click
 from rich.console import Console
@@ -59,18 +59,22 @@ def default_scenario_path() -> Path:
     return Path(__file__).resolve().parents[2] / "configs" / "scenarios" / DEFAULT_SCENARIO
 
 
+def refuse(message: str) -> NoReturn:
+    """``error: message`` on stderr (one line for a path: soft-wrapped), exit 2."""
+    Console(stderr=True).print(f"[red]error:[/red] {message}", soft_wrap=True)
+    sys.exit(EXIT_BAD_INPUT)
+
+
 def default_scenario_or_exit() -> Path:
     """The default scenario, or exit 2 saying where it lives: an installed wheel has no
     configs/ (the scenarios come with a checkout of the repository)."""
     path = default_scenario_path()
     if not path.is_file():
-        Console(stderr=True).print(
-            f"[red]error:[/red] no SCENARIO given, and the default ({DEFAULT_SCENARIO}) is not "
+        refuse(
+            f"no SCENARIO given, and the default ({DEFAULT_SCENARIO}) is not "
             f"here: this install has no {path.parent} (the shipped scenarios come with a "
             "checkout of the repository); pass a scenario file",
-            soft_wrap=True,
         )
-        sys.exit(EXIT_BAD_INPUT)
     return path
 
 
@@ -96,12 +100,10 @@ def load_for_processes(path: Path, overrides: list[str]) -> Scenario:
     scenario = load_or_exit(path, overrides)
     refused = OFFBOARD_STRATEGIES.get(scenario.controller.strategy)
     if refused is not None:
-        Console(stderr=True).print(
-            f"[red]error:[/red] {path}: controller.strategy: {scenario.controller.strategy} "
+        refuse(
+            f"{path}: controller.strategy: {scenario.controller.strategy} "
             f"cannot run on the robots' agents: {refused}; run it with `swarm sim`",
-            soft_wrap=True,
         )
-        sys.exit(EXIT_BAD_INPUT)
     return scenario
 
 
@@ -128,8 +130,7 @@ def netlab_overrides(path: Path) -> list[str]:
     try:
         lab = load_lab(path / "lab.json" if path.is_dir() else path)
     except LabError as exc:
-        Console(stderr=True).print(f"[red]error:[/red] --netlab {path}: {exc}", soft_wrap=True)
-        sys.exit(EXIT_BAD_INPUT)
+        refuse(f"--netlab {path}: {exc}")
     hosts = {
         "ground_station": lab.ground_station.model_dump(mode="json", include={"netns", "address"}),
         "robot_hosts": [
@@ -153,29 +154,23 @@ def enter_ground_station_host(scenario: Scenario) -> None:
     if current_netns_is(netns):
         return
     if os.geteuid() != 0:
-        Console(stderr=True).print(
-            f"[red]error:[/red] process.hosts: entering the ground station's network namespace "
+        refuse(
+            f"process.hosts: entering the ground station's network namespace "
             f"{netns} needs root (run with sudo, or inside it: ip netns exec {netns} swarm sitl "
             "...)",
-            soft_wrap=True,
         )
-        sys.exit(EXIT_BAD_INPUT)
     if not Path("/run/netns", netns).exists():
-        Console(stderr=True).print(
-            f"[red]error:[/red] process.hosts.ground_station.netns: no network namespace "
+        refuse(
+            f"process.hosts.ground_station.netns: no network namespace "
             f"{netns} (make the lab first: swarm netlab up)",
-            soft_wrap=True,
         )
-        sys.exit(EXIT_BAD_INPUT)
     argv = ["ip", "netns", "exec", netns, sys.executable, "-m", "onboard.cli", *sys.argv[1:]]
     try:
         os.execvp(argv[0], argv)  # noqa: S606 - argv is this command's own, into the namespace
     except OSError as exc:
-        Console(stderr=True).print(
-            f"[red]error:[/red] cannot enter the ground station's network namespace {netns}: {exc}",
-            soft_wrap=True,
+        refuse(
+            f"cannot enter the ground station's network namespace {netns}: {exc}",
         )
-        sys.exit(EXIT_BAD_INPUT)
 
 
 def say_what_runs(console: Console, scenario: Scenario, out: Path) -> None:

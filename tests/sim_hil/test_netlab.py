@@ -506,3 +506,28 @@ def test_a_lab_whose_forwarder_fails_is_removed_and_says_why(
     assert "no TUN for you" in str(caught.value)
     assert not [netns for netns in list_namespaces() if netns.startswith(f"{name}-")]
     assert not lab_dir.exists()
+
+
+@pytest.mark.parametrize("stats", ['{"directions": {"a->b": {"offered": 3}}}', "[1, 2]"])
+def test_status_of_a_lab_with_a_foreign_counters_file_says_so(tmp_path: Path, stats: str) -> None:
+    """A stats.json that is not the forwarder's (edited, another tool's) is reported as
+    unreadable, not a traceback; a lab without a running forwarder exits 1."""
+    (tmp_path / "stats.json").write_text(stats)
+    (tmp_path / "lab.json").write_text(
+        json.dumps(
+            {
+                "schema_version": 1,
+                "name": "foreign",
+                "subnet": "10.77.0.0/24",
+                "ground_station": {"netns": "foreign-gcs", "address": "10.77.0.1"},
+                "robot_hosts": [{"netns": "foreign-robots-a", "address": "10.77.0.2"}],
+                "impairment": {"delay_ms": 50, "jitter_ms": 10, "loss_percent": 5},
+                "forwarder_pid": 0,
+                "stats_file": str(tmp_path / "stats.json"),
+            }
+        )
+    )
+    result = CliRunner().invoke(netlab_command, ["status", "--state-dir", str(tmp_path)])
+    assert result.exit_code == 1, result.output
+    assert "counters unreadable" in result.output
+    assert "NOT RUNNING" in result.output
