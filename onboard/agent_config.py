@@ -76,9 +76,11 @@ class LatencyCompensation(StrictModel):
     clocks (drivers/zenoh_link/neighbours.py; docs/netlab.md, "Latency").
 
     ``max_s`` bounds the time it is carried (and so what a lying velocity can move it, with
-    plausibility.max_speed_mps bounding the velocity); ``clock_tolerance_s`` is how far behind
-    ours a sender's clock may read before its latency counts as unknown (then only the local
-    age is carried). ``enabled: false``: offsets as received (every version before).
+    plausibility.max_speed_mps bounding the velocity); ``clock_tolerance_s`` is how far ahead
+    of ours a sender's clock may read before its latency counts as unknown (then only the
+    local age is carried). With compensation on, a pose older than max_pose_age_s when it
+    arrives is refused (``stale_on_arrival``). ``enabled: false``: offsets as received
+    (every version before).
     """
 
     enabled: bool = True

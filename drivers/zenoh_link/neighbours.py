@@ -32,8 +32,10 @@ own velocity to now, since on a real network a pose is tens of milliseconds old 
 arrives and the safety filter's barriers act on it at several hertz (uncompensated, 100 ms
 of latency set the default mission circling for good). The age is the local time since it
 arrived plus its network latency, measured at arrival on the wall clocks the swarm keeps
-synchronised (chrony); where a sender's clock disagrees with ours by more than the tolerance
-its latency is unknown and only the local age is carried forward (logged once per robot).
+synchronised (chrony); where a sender's clock reads ahead of ours by more than the tolerance
+its latency is unknown and only the local age is carried forward (logged once per robot). A
+pose older than ``max_pose_age_s`` when it arrives (the backlog of a stalled link) is refused
+(``stale_on_arrival``): no agent acts on where a robot was that long ago.
 Bounded against a liar: the carried age by ``Extrapolation.max_s``, the velocity by the
 plausible speed. Off (``Extrapolation`` None): offset_j = r_j − r_i as received.
 
@@ -89,9 +91,9 @@ class ReceivedPose:
 class Extrapolation:
     """How a neighbour's pose is carried forward to now along its velocity (module doc).
 
-    max_s: the longest it is carried; clock_tolerance_s: how far behind ours a sender's wall
+    max_s: the longest it is carried; clock_tolerance_s: how far ahead of ours a sender's wall
     clock may read (a latency below zero by at most this is taken as zero, beyond it as
-    unknown; one above max_s is unknown too)."""
+    unknown)."""
 
     max_s: float = 0.5
     clock_tolerance_s: float = 0.05
@@ -101,10 +103,10 @@ class Extrapolation:
             raise ValueError(f"extrapolation bounds must be >= 0, got {self}")
 
     def network_latency_s(self, sent_wall_s: float, received_wall_s: float) -> float | None:
+        """How long the pose was on its way; None when the sender's clock reads ahead of
+        ours by more than the tolerance (its latency cannot be told)."""
         latency = received_wall_s - sent_wall_s
-        if not (-self.clock_tolerance_s <= latency <= self.max_s):
-            return None
-        return max(0.0, latency)
+        return None if latency < -self.clock_tolerance_s else max(0.0, latency)
 
 
 @dataclass(frozen=True)
@@ -189,20 +191,21 @@ class PoseBook:
         robot_id = message.robot_id
         if robot_id == self.own_robot_id:
             return False  # our own pose echoes back through the wildcard: not a neighbour
-        if self.roster is not None and robot_id not in self.roster:
-            self._refuse("unknown_robot", f"{robot_id}: not in the swarm's roster", received_s)
-            return False
-        if message.frame_id != self.frame_id:
-            self._refuse("frame", f"{robot_id}: frame {message.frame_id!r}", received_s)
-            return False
-        arena = self.plausibility.arena
-        if arena is not None and not arena.contains(message.north_m, message.east_m):
-            self._refuse(
-                "outside_arena",
-                f"{robot_id}: at ({message.north_m:.1f}, "
-                f"{message.east_m:.1f}) m, outside the arena",
-                received_s,
+        refusal = self._refusal_on_its_own(message)
+        # Measured only for a pose from the swarm, so an invented id never reaches the log.
+        latency_s = None if refusal else self._network_latency_s(message, received_wall_s)
+        if refusal is None and latency_s is not None and latency_s > self.max_pose_age_s:
+            # A link that stalled delivers its backlog at once: each pose is "new" to the
+            # arrival clock but older than any this agent may act on (or the sender's clock
+            # is behind ours by that much). Used, it steered the swarm by where robots were.
+            refusal = (
+                "stale_on_arrival",
+                f"{robot_id}: {latency_s:.2f} s old on arrival, beyond max_pose_age_s "
+                f"{self.max_pose_age_s:g} s (a stalled link; or its clock is behind ours: "
+                "synchronise the swarm's clocks)",
             )
+        if refusal is not None:
+            self._refuse(*refusal, received_s)
             return False
         with self._lock:
             held = self._poses.get(robot_id)
@@ -214,10 +217,24 @@ class PoseBook:
             elif held is not None and held.message.session_id != message.session_id:
                 # The held sender went quiet and another took over: a restart, a new seq.
                 self._contenders.pop(robot_id, None)
-            self._poses[robot_id] = ReceivedPose(
-                message, received_s, self._network_latency_s(message, received_wall_s)
-            )
+            self._poses[robot_id] = ReceivedPose(message, received_s, latency_s)
         return True
+
+    def _refusal_on_its_own(self, message: PoseMessage) -> tuple[str, str] | None:
+        """Why ``message`` is refused whatever pose is held (reason, detail), or None."""
+        robot_id = message.robot_id
+        if self.roster is not None and robot_id not in self.roster:
+            return "unknown_robot", f"{robot_id}: not in the swarm's roster"
+        if message.frame_id != self.frame_id:
+            return "frame", f"{robot_id}: frame {message.frame_id!r}"
+        arena = self.plausibility.arena
+        if arena is not None and not arena.contains(message.north_m, message.east_m):
+            return (
+                "outside_arena",
+                f"{robot_id}: at ({message.north_m:.1f}, {message.east_m:.1f}) m, outside the "
+                "arena",
+            )
+        return None
 
     def _judge_against_held(
         self, message: PoseMessage, held: ReceivedPose, received_s: float
@@ -346,8 +363,8 @@ class PoseBook:
         if latency is None and message.robot_id not in self._unsynchronised:
             self._unsynchronised.add(message.robot_id)
             _LOG.warning(
-                "%s: its clock reads %+.3f s from ours: its poses are carried forward by their "
-                "local age only; synchronise the swarm's clocks (chrony)",
+                "%s: its clock reads %+.3f s ahead of ours: its poses are carried forward by "
+                "their local age only; synchronise the swarm's clocks (chrony)",
                 message.robot_id,
                 message.wall_time_s - received_wall_s,
             )

@@ -169,20 +169,26 @@ def test_a_pose_is_carried_forward_along_its_velocity_for_its_latency_and_local_
     assert offset.age_s == pytest.approx(0.1)
 
 
-@pytest.mark.parametrize(
-    ("received_wall_s", "why"),
-    [(99.9, "the sender's clock is ahead of ours"), (102.0, "ours is 2 s ahead of its")],
-)
-def test_a_sender_whose_clock_disagrees_is_carried_by_its_local_age_only(
-    received_wall_s: float, why: str, caplog: pytest.LogCaptureFixture
+def test_a_sender_whose_clock_reads_ahead_is_carried_by_its_local_age_only(
+    caplog: pytest.LogCaptureFixture,
 ) -> None:
     poses = carrying_book()
-    poses.offer(moving_pose(0.3), 10.0, received_wall_s=received_wall_s)
-    poses.offer(PoseMessage(**{**moving_pose(0.3).__dict__, "seq": 2}), 10.0, received_wall_s)
+    poses.offer(moving_pose(0.3), 10.0, received_wall_s=99.9)  # "sent" 0.1 s from now
+    poses.offer(PoseMessage(**{**moving_pose(0.3).__dict__, "seq": 2}), 10.0, 99.9)
     (offset,) = poses.offsets_from(OWN, now_s=10.2)
-    assert offset.north_m == pytest.approx(3.0 + 0.3 * 0.2), why
+    assert offset.north_m == pytest.approx(3.0 + 0.3 * 0.2)
     assert offset.age_s == pytest.approx(0.2)
     assert len([r for r in caplog.records if "synchronise" in r.message]) == 1  # once
+
+
+def test_a_pose_older_than_the_max_age_on_arrival_is_refused_as_stale() -> None:
+    """A stalled link's backlog (or a sender whose clock is 2 s behind ours): the pose is
+    2 s old when it arrives, older than max_pose_age_s (1 s), and no agent acts on it."""
+    poses = carrying_book()
+    assert not poses.offer(moving_pose(0.3), 10.0, received_wall_s=102.0)
+    assert poses.offsets_from(OWN, now_s=10.0) == []
+    assert poses.refusal_counts() == {"stale_on_arrival": 1}
+    assert poses.offer(moving_pose(0.3), 10.0, received_wall_s=100.9)  # 0.9 s: still usable
 
 
 def test_a_lying_velocity_moves_a_pose_no_further_than_the_plausible_speed_for_max_s() -> None:
