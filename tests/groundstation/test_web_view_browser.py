@@ -191,6 +191,11 @@ def test_live_and_replayed_web_views_in_a_real_browser(tmp_path: Path) -> None:
         received(browser, sitl_url, robots, tmp_path / "sitl_web_view.png")
 
         assert attached.stop() == 0, attached.text()[-2000:]
+        # The replay below must show more than the first seconds: stop once the mission has
+        # flown that long (on a fast machine the checks above take less).
+        mission.wait_for_line(
+            re.compile(r"t =\s+((?:[6-9]|\d{2,})\.\d) s"), 120.0, "six seconds of flight"
+        )
         mission.stop()
         assert (out / "gcs").is_dir()
 
