@@ -1,6 +1,6 @@
 """The link's I/O thread: one thread owns the transport and the codec's receive side.
 
-It waits in select() on the transport and on a wake-up socket, parses every frame it reads
+It waits in poll() on the transport and on a wake-up socket, parses every frame it reads
 into VehicleState, sends our HEARTBEAT at its rate, calls the stream tick at the stream rate
 (or at once, rate-capped, when the agent sends a new command), advances the link state
 machine, and reopens the transport after a failure (TCP closed, serial unplugged) or, for a
@@ -47,7 +47,7 @@ from drivers.mavlink.wire import Codec, FrameSink, Message
 MAV_STATE_ACTIVE = 4
 MAX_READS_PER_WAKE = 64
 MAX_WAIT_S = 0.05
-"""Longest select() wait, so stop() and loss detection are prompt."""
+"""Longest poll() wait, so stop() and loss detection are prompt."""
 STREAM_TRANSPORTS = ("tcp", "serial")
 """Transports reopened while the link is lost (a UDP socket needs no reopening)."""
 
@@ -258,7 +258,13 @@ class LinkIO:
             return
         try:
             fileno = transport.fileno()
-            readable, _, _ = select.select([fileno, wake.fileno()], [], [], wait_s)
+            # poll(), not select(): select() refuses descriptors numbered 1024 or more, which
+            # a process holding many sockets (agents hosted together, each with its Zenoh
+            # links) reaches, and the link then fails for good.
+            poller = select.poll()
+            poller.register(fileno, select.POLLIN)
+            poller.register(wake.fileno(), select.POLLIN)
+            readable = [fd for fd, _ in poller.poll(max(0.0, wait_s) * 1000.0)]
             if wake.fileno() in readable:
                 with contextlib.suppress(BlockingIOError):
                     while wake.recv(4096):

@@ -10,6 +10,7 @@ vehicle's own telemetry keeps flowing.
 from __future__ import annotations
 
 import logging
+import os
 import socket
 
 import pytest
@@ -131,3 +132,37 @@ def test_frames_from_another_system_id_are_refused_and_counted():
     assert state.telemetry.local_position is None
     assert state.telemetry.heartbeat is not None
     assert state.telemetry.heartbeat.system_id == 1
+
+
+@pytest.fixture
+def descriptors_past_1024():
+    """Enough open descriptors that the driver's socket gets a number of 1024 or more (as in
+    a process hosting several agents with their Zenoh links)."""
+    import resource
+
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    if min(soft, hard) < 1200:
+        pytest.skip(f"the open-file limit ({soft}) is below 1200")
+    taken = []
+    with open("/dev/null", "rb") as null:
+        while not taken or taken[-1] < 1030:
+            taken.append(os.dup(null.fileno()))
+    yield
+    for descriptor in taken:
+        os.close(descriptor)
+
+
+def test_the_link_works_on_a_socket_numbered_past_1024(
+    sitl, make_config, open_driver, descriptors_past_1024, wait_for
+):
+    # select() raised "filedescriptor out of range" there: the link reopened in a loop and
+    # the agent never saw a heartbeat (found with 10 agents in one SITL process).
+    vehicle = sitl("ardupilot_rover")
+    driver = open_driver(make_config(vehicle, message_rates_hz={}))
+    assert driver.link_state is LinkState.CONNECTED
+    wait_for(
+        lambda: driver.telemetry.local_position is not None,
+        5.0,
+        "the vehicle's LOCAL_POSITION_NED",
+    )
+    assert driver.io_errors == 0
