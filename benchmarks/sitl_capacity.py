@@ -3,7 +3,8 @@
     python benchmarks/sitl_capacity.py [--counts 4,8,12,16,20,24] [--steady-s 35]
                                        [--warmup-s 8] [--graph knn|complete] [--out DIR]
                                        [--pose-hz 20] [--zenoh-mode peer|router]
-                                       [--security mtls|none]
+                                       [--security mtls|none] [--agents-per-process K]
+                                       [--target N]
 
 Issue 5 point 9. For each swarm size N it runs the real process-mode runner
 (sim_hil.sitl.runner.run_sitl: one SITL fleet process, one ``swarm gcs``, one ``swarm agent``
@@ -35,6 +36,10 @@ not what a real swarm senses. Either way every agent receives every other robot'
 Zenoh (the tracker subscribes to all poses and then selects), so the graph changes only the
 core's neighbour count, not the traffic; ``--graph complete`` measures that worst case.
 
+``--agents-per-process K`` hosts K robots' agents in each agent process
+(process.agents_per_process: each its own Agent, driver, Zenoh session and credentials, one
+interpreter); the per-agent CPU and memory are then the agent processes' totals over N.
+
 ``--pose-hz`` sets process.pose_rate_hz, the rate each robot sends its pose to the others:
 every agent receives every other robot's pose, so that traffic grows as N², and it is most of
 what a robot costs here beyond its control loop (the own pose is read from the autopilot at
@@ -42,7 +47,7 @@ the control rate whatever this is). ``--zenoh-mode router`` runs the same throug
 
 The machine is shared (2 cores, other engineers' tests): the load average is printed with
 every row, and the figures to trust are ratios within one run. Exit code 0 when the target
-(20 robots or more under 1 % missed) is met.
+(``--target``, default 30 robots, under 1 % missed) is met.
 """
 
 from __future__ import annotations
@@ -65,7 +70,7 @@ from sim_hil.sitl.runner import Progress, run_sitl
 
 CONTROL_HZ = 20.0
 MISSED_LIMIT = 0.01
-TARGET_ROBOTS = 20
+TARGET_ROBOTS = 30
 
 
 def capacity_scenario(
@@ -74,6 +79,8 @@ def capacity_scenario(
     pose_hz: float = CONTROL_HZ,
     zenoh_mode: str = "peer",
     security: str = "mtls",
+    *,
+    agents_per_process: int = 1,
 ) -> Scenario:
     """N blimps seeking a lamp 6 m away: seeking throughout, never stopping at the goal."""
     return parse_scenario(
@@ -134,6 +141,7 @@ def capacity_scenario(
                 "zenoh_mode": zenoh_mode,
                 "autopilot_profile": "ardupilot_copter",
                 "security": security,
+                "agents_per_process": agents_per_process,
             },
         }
     )
@@ -141,15 +149,26 @@ def capacity_scenario(
 
 # ---------------------------------------------------------------- CPU and memory of the children
 def role_of(process: psutil.Process) -> str:
-    """'vehicles', 'gcs' or 'agent-rK', from the command line the runner gave the child."""
+    """'vehicles', 'gcs', 'agent-rK' or 'agent-rK..rM' (the robots an agent process hosts,
+    as the runner names it), from the command line the runner gave the child."""
     argv = process.cmdline()
     if "sitl-vehicle" in argv:
         return "vehicles"
     if "gcs" in argv:
         return "gcs"
     if "agent" in argv:
-        return "agent-" + Path(argv[argv.index("--config") + 1]).stem
+        robots = [Path(argv[i + 1]).stem for i, arg in enumerate(argv) if arg == "--config"]
+        return "agent-" + (robots[0] if len(robots) == 1 else f"{robots[0]}..{robots[-1]}")
     return "other:" + " ".join(argv[:4])
+
+
+def is_agent_process(role: str) -> bool:
+    return role.startswith("agent-")
+
+
+def hosts_first_robot(role: str) -> bool:
+    """The agent process that runs r1 (its threads are the ones broken down)."""
+    return role == "agent-r1" or role.startswith("agent-r1..")
 
 
 def cpu_seconds(process: psutil.Process) -> float:
@@ -166,6 +185,7 @@ def cpu_seconds(process: psutil.Process) -> float:
 
 CLOCK_TICKS_PER_S = os.sysconf("SC_CLK_TCK")
 THREAD_ROLES = ("agent-r1", "vehicles", "gcs")
+"""The processes whose threads are broken down; agent-r1 is the one that hosts r1."""
 
 
 def thread_cpu_s(pid: int) -> dict[str, float]:
@@ -234,7 +254,9 @@ class Sampler:
             try:
                 role = role_of(child)
                 cpu[role] = cpu_seconds(child)
-                if role in THREAD_ROLES:
+                if hosts_first_robot(role):
+                    threads["agent-r1"] = thread_cpu_s(child.pid)
+                elif role in THREAD_ROLES:
                     threads[role] = thread_cpu_s(child.pid)
             except (psutil.Error, FileNotFoundError):
                 continue
@@ -333,8 +355,11 @@ def measure(
     pose_hz: float = CONTROL_HZ,
     zenoh_mode: str = "peer",
     security: str = "mtls",
+    agents_per_process: int = 1,
 ) -> Row:
-    scenario = capacity_scenario(count, graph, pose_hz, zenoh_mode, security)
+    scenario = capacity_scenario(
+        count, graph, pose_hz, zenoh_mode, security, agents_per_process=agents_per_process
+    )
     sampler = Sampler(warmup_s, steady_s)
     result = run_sitl(
         scenario,
@@ -379,7 +404,7 @@ def measure(
     missed = sum(r.missed for r in robots)
     worst = max(robots, key=lambda r: r.missed_fraction)
     rates = np.concatenate([r.rates_hz for r in robots])
-    agents = [f"agent-r{i + 1}" for i in range(count)]
+    agents = [role for role in start.cpu_s if is_agent_process(role)]
     ours = sum(sampler.cpu_percent(role) for role in start.cpu_s)
     wall = end.monotonic_s - start.monotonic_s
     machine = 100.0 * (end.machine_busy_s - start.machine_busy_s) / wall
@@ -392,9 +417,10 @@ def measure(
         late_pct=100.0 * sum(r.late for r in robots) / max(1, ticks),
         rate_p50_hz=float(np.percentile(rates, 50)),
         rate_p5_hz=float(np.percentile(rates, 5)),
-        agent_cpu_pct=float(np.mean([sampler.cpu_percent(a) for a in agents])),
-        agent_rss_mb=float(np.mean([sampler.rss_mb.get(a, nan) for a in agents])),
-        agent_uss_mb=float(np.mean([sampler.uss_mb.get(a, nan) for a in agents])),
+        # Per robot: the agent processes' totals over the robots they host.
+        agent_cpu_pct=sum(sampler.cpu_percent(a) for a in agents) / count,
+        agent_rss_mb=sum(sampler.rss_mb.get(a, nan) for a in agents) / count,
+        agent_uss_mb=sum(sampler.uss_mb.get(a, nan) for a in agents) / count,
         fleet_cpu_pct=sampler.cpu_percent("vehicles"),
         gcs_cpu_pct=sampler.cpu_percent("gcs"),
         runner_cpu_pct=sampler.cpu_percent("runner"),
@@ -592,6 +618,18 @@ def main() -> None:
         "as deployed), or the open network, to see what security costs",
     )
     parser.add_argument(
+        "--agents-per-process",
+        type=int,
+        default=1,
+        help="process.agents_per_process: robots' agents hosted in each agent process",
+    )
+    parser.add_argument(
+        "--target",
+        type=int,
+        default=TARGET_ROBOTS,
+        help="the swarm size that must run under 1 %% missed for exit code 0",
+    )
+    parser.add_argument(
         "--out",
         type=Path,
         default=None,
@@ -614,7 +652,8 @@ def main() -> None:
         f"({'mutual TLS' if args.security == 'mtls' else 'OPEN network'}), {graph} graph, "
         "blimps on "
         f"ardupilot_copter SITL, light field; window {args.steady_s:.0f} s after "
-        f"{args.warmup_s:.0f} s warm-up; {psutil.cpu_count()} CPUs, load average at start "
+        f"{args.warmup_s:.0f} s warm-up; {args.agents_per_process} agent(s) per process; "
+        f"{psutil.cpu_count()} CPUs, load average at start "
         f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}; code {code_version()}"
     )
     print("CPU in % of one core (machine = 200 when both cores are busy); memory in MiB")
@@ -634,6 +673,7 @@ def main() -> None:
                 pose_hz=args.pose_hz,
                 zenoh_mode=args.zenoh_mode,
                 security=args.security,
+                agents_per_process=args.agents_per_process,
             )
             rows.append(row)
             print(format_row(row), flush=True)
@@ -660,11 +700,11 @@ def main() -> None:
         largest = under if label == "swarm" else largest
     print_cpu_budget(rows)
     print(
-        f"target {TARGET_ROBOTS} robots under 1 % (swarm): "
-        f"{'met' if largest >= TARGET_ROBOTS else 'MISSED'}; load average at end "
+        f"target {args.target} robots under 1 % (swarm): "
+        f"{'met' if largest >= args.target else 'MISSED'}; load average at end "
         f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}"
     )
-    raise SystemExit(0 if largest >= TARGET_ROBOTS else 1)
+    raise SystemExit(0 if largest >= args.target else 1)
 
 
 if __name__ == "__main__":

@@ -356,6 +356,14 @@ class ProcessConfig(StrictModel):
         "SITL, a hardware-in-the-loop rig), one per robot in order; then no SITL vehicle is "
         "started and only the light sensors are simulated, from the positions they report",
     )
+    agents_per_process: int = Field(
+        1,
+        ge=1,
+        description="robots' agents hosted in one agent process (consecutive robots, never "
+        "across hosts); each keeps its own Agent, MAVLink driver, Zenoh session and "
+        "credentials, the code a robot runs, and shares only the interpreter: 1 (a process per "
+        "robot, as deployed) up to a few tens for a swarm of a hundred on one machine",
+    )
     hosts: HostsConfig | None = Field(
         None,
         description="None: every process on this machine's loopback; else the ground station "

@@ -113,6 +113,21 @@ def fleets_by_host(plan: SwarmPlan) -> list[tuple[NetworkHost | None, SitlFleetC
     ]
 
 
+def agent_processes(scenario: Scenario) -> list[tuple[NetworkHost | None, list[int]]]:
+    """The agent processes to start: each its host and the robots (indices, in order) whose
+    agents it hosts, process.agents_per_process consecutive robots at most and never robots
+    of two hosts (an agent runs beside its vehicle)."""
+    per_process = scenario.process.agents_per_process
+    processes: list[tuple[NetworkHost | None, list[int]]] = []
+    for i in range(scenario.swarm.count):
+        host = robot_host(scenario, i)
+        if processes and processes[-1][0] == host and len(processes[-1][1]) < per_process:
+            processes[-1][1].append(i)
+        else:
+            processes.append((host, [i]))
+    return processes
+
+
 def vehicle_port(scenario: Scenario, index: int) -> int:
     """Robot ``index``'s SITL vehicle port: fixed from process.base_port, else 0 (free)."""
     base = scenario.process.base_port

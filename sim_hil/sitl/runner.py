@@ -4,7 +4,8 @@ Order: the runner joins the Zenoh network first (it holds the embedded rendezvou
 is the router with process.zenoh_mode router, so the network exists before anyone else),
 starts the SITL fleet (one process, every vehicle on its own UDP port, one shared frame) and
 waits for each vehicle's SITL-READY line, starts the ground station recording and waits
-until it listens, then one ``swarm agent`` per robot and waits for each AGENT-READY. The
+until it listens, then one ``swarm agent`` per robot (or per process.agents_per_process
+robots, each still its own agent) and waits for each robot's AGENT-READY. The
 agents run their loop but hold (start.trigger signal) until every robot is alive with a pose
 on Zenoh; then the runner gives the go (SIGUSR1) to all at once, so the swarm starts
 together, as in the lockstep simulator, however long each process took to start. The
@@ -52,9 +53,9 @@ from sim_hil.sitl.credentials import RunSecurity
 from sim_hil.sitl.plan import (
     SwarmPlan,
     agent_config_for,
+    agent_processes,
     fleets_by_host,
     plan_swarm,
-    robot_host,
     robot_ids,
     router_address,
     zenoh_sessions,
@@ -479,11 +480,14 @@ def _start_swarm(  # noqa: PLR0917
     say(f"to watch with another ground station: swarm gcs --attach {out}")
     say(f"starting the agents ({len(plan.robot_ids)})...")
     agents = _start_agents(plan, ports, out, supervisor)
-    for ready, child in enumerate(agents, 1):
-        child.wait_for(r"AGENT-READY", ready_timeout_s)
-        say(f"agents ready {ready}/{len(agents)}")
+    ready = 0
+    for child, hosted in agents:
+        for robot_id in hosted:
+            child.wait_for(rf"AGENT-READY robot_id={re.escape(robot_id)}\b", ready_timeout_s)
+            ready += 1
+            say(f"agents ready {ready}/{len(plan.robot_ids)}")
     say("waiting for every robot's pose on Zenoh, then the go...")
-    give_go(agents, live, ready_timeout_s)
+    give_go([child for child, _ in agents], live, ready_timeout_s)
     return web_url
 
 
@@ -556,15 +560,25 @@ def on_host(host: NetworkHost | None, argv: list[str]) -> list[str]:
 
 def _start_agents(
     plan: SwarmPlan, ports: list[int] | None, out: Path, supervisor: Supervisor
-) -> list[Child]:
-    agents = []
+) -> list[tuple[Child, list[str]]]:
+    """One ``swarm agent`` per robot, or per process.agents_per_process robots (one
+    ``--config`` each); every process with the robot ids it hosts."""
+    paths, ids = [], []
     for i, document in enumerate(plan.agent_documents):
         config = agent_config_for(document, None if ports is None else ports[i])
         path = out / "configs" / f"{config.robot_id}.yaml"
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(yaml.safe_dump(config.model_dump(mode="json")))
-        argv = on_host(robot_host(plan.scenario, i), swarm_argv("agent", "--config", str(path)))
-        agents.append(supervisor.start(f"agent-{config.robot_id}", argv))
+        paths.append(path)
+        ids.append(config.robot_id)
+    agents = []
+    for host, members in agent_processes(plan.scenario):
+        configs = [arg for i in members for arg in ("--config", str(paths[i]))]
+        argv = on_host(host, swarm_argv("agent", *configs))
+        hosted = [ids[i] for i in members]
+        # "agent-" names every agent process (Supervisor.stop_all stops those first).
+        name = f"agent-{hosted[0]}" if len(hosted) == 1 else f"agent-{hosted[0]}..{hosted[-1]}"
+        agents.append((supervisor.start(name, argv), hosted))
     return agents
 
 

@@ -92,3 +92,24 @@ def test_swarm_sitl_refuses_a_baseline_before_any_process_starts(tmp_path: Path)
     assert "controller.strategy: cooperative_gradient" in result.stderr
     assert "swarm sim" in result.stderr
     assert not (tmp_path / "run").exists()
+
+
+def test_only_simulated_robots_share_an_agent_process() -> None:
+    """process.agents_per_process is SITL's: a real robot's config (a light sensor chip) is
+    refused when several agents are asked of one process, as is one robot id twice."""
+    configs = Path(__file__).parents[2] / "configs" / "agents"
+    blimp, rover = str(configs / "blimp.yaml"), str(configs / "ground_robot.yaml")
+    result = subprocess.run(
+        [sys.executable, "-m", "onboard.cli", "agent", "--config", blimp, "--config", rover,
+         "--config", blimp],
+        capture_output=True,
+        text=True,
+        timeout=scaled(120.0),
+        check=False,
+    )  # fmt: skip
+    assert result.returncode == EXIT_BAD_CONFIG, result.stderr
+    assert "blimp1: light_sensor.kind is bh1750; only simulated robots share" in result.stderr
+    assert "rover1: light_sensor.kind is tsl2591" in result.stderr
+    assert "robot id blimp1 given twice" in result.stderr
+    assert "start triggers differ" in result.stderr
+    assert "AGENT-READY" not in result.stdout

@@ -166,3 +166,37 @@ def test_a_broken_or_gone_lab_is_a_clear_refusal_before_anything_starts(tmp_path
     expected = "no network namespace gone-gcs-nowhere" if os.geteuid() == 0 else "needs root"
     assert expected in result.output, result.output
     assert not (tmp_path / "pki").exists()  # refused before the run made anything
+
+
+@pytest.mark.parametrize(
+    ("overrides", "processes"),
+    [
+        ([], [(None, [0]), (None, [1]), (None, [2]), (None, [3])]),
+        (["process.agents_per_process=3"], [(None, [0, 1, 2]), (None, [3])]),
+        (["process.agents_per_process=10"], [(None, [0, 1, 2, 3])]),
+        (  # never across hosts: an agent runs beside its vehicle
+            [
+                "process.agents_per_process=3",
+                "process.zenoh_mode=router",
+                f"process.hosts={HOSTS}",
+            ],
+            [("lab-robots-a", [0, 1]), ("lab-robots-b", [2, 3])],
+        ),
+    ],
+)
+def test_agents_per_process_hosts_consecutive_robots_of_one_host(
+    overrides: list[str], processes: list[tuple[str | None, list[int]]]
+) -> None:
+    from sim_hil.sitl.plan import agent_processes
+
+    scenario = load_for_processes(SCENARIOS[0].parent / "blimp_room.yaml", overrides)
+    planned = agent_processes(scenario)
+    assert [(h.netns if h else None, members) for h, members in planned] == processes
+
+
+def test_agents_per_process_must_be_positive() -> None:
+    from onboard.config import ConfigError
+    from sim_hil.scenario import load_scenario
+
+    with pytest.raises(ConfigError, match="agents_per_process"):
+        load_scenario(SCENARIOS[0].parent / "blimp_room.yaml", ["process.agents_per_process=0"])

@@ -302,7 +302,12 @@ def test_a_base_port_too_high_for_the_swarm_is_a_bad_scenario(tmp_path: Path) ->
 @pytest.mark.parametrize(
     ("path", "until_goal"),
     [
-        (Path("configs/scenarios/sim2_right.yaml"), ["--no-stop-at-goal"]),
+        # Five robots' agents to a process (process.agents_per_process): the 20 then start
+        # as 4 interpreters, as a hundred robots fit on one machine.
+        (
+            Path("configs/scenarios/sim2_right.yaml"),
+            ["--no-stop-at-goal", "--set", "process.agents_per_process=5"],
+        ),
         (Path("configs/scenarios/mixed_room.yaml"), []),
     ],
     ids=["sim2_right", "mixed_room"],
@@ -310,11 +315,11 @@ def test_a_base_port_too_high_for_the_swarm_is_a_bad_scenario(tmp_path: Path) ->
 def test_the_largest_and_the_mixed_swarm_run_in_process_mode(
     tmp_path: Path, path: Path, until_goal: list[str]
 ) -> None:
-    """A short process-mode run records every robot: the largest shipped swarm (20), and
-    blimps beside ground robots. Every scenario's process-mode plan is checked, without
-    running it, by test_sitl_plan.py. The mixed swarm's 6 s are also the timeout: it
-    reaches its goal after about 27 s, so the run ends at its duration with the criteria
-    failed (exit 1), and leaves nothing behind."""
+    """A short process-mode run records every robot: the largest shipped swarm (20), five
+    agents to a process, and blimps beside ground robots. Every scenario's process-mode plan
+    is checked, without running it, by test_sitl_plan.py. The mixed swarm's 6 s are also the
+    timeout: it reaches its goal after about 27 s, so the run ends at its duration with the
+    criteria failed (exit 1), and leaves nothing behind."""
     count = load_scenario(path).swarm.count
     code, err, pids = run_and_watch(
         sitl(str(path), "--out", str(tmp_path), "--duration", "6", *until_goal),
@@ -323,6 +328,14 @@ def test_the_largest_and_the_mixed_swarm_run_in_process_mode(
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     if until_goal:
         assert code in (0, 1), err  # success is only required of the realistic ones (above)
+        # Hosted together, each robot is still its own agent: its own Zenoh identity (its
+        # certificate), its own black box, its own ticks.
+        logs = sorted(p.name for p in (tmp_path / "logs").glob("agent-*.log"))
+        assert logs == [f"agent-r{i}..r{i + 4}.log" for i in (1, 11, 16, 6)], logs
+        hosted = "".join((tmp_path / "logs" / name).read_text() for name in logs)
+        for i in range(1, count + 1):
+            assert f"mutual TLS as robot.r{i}.g1," in hosted
+            assert f"agent r{i}: " in hosted  # its own loop's final stats
     else:
         assert code == 1, err
         assert metrics["success"] is False
