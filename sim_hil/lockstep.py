@@ -241,6 +241,12 @@ class LockstepSimulation:
             ]
         self.altitude_bands_m = np.array(scenario.altitude_bands_m(), dtype=np.float64)
         self.last_safety: SafetyOutput | None = None
+        # A fence-only filter's neighbour slots: none (offsets, valid, ids).
+        self._no_others = (
+            np.zeros((self.count, 0, 2)),
+            np.zeros((self.count, 0), dtype=bool),
+            np.zeros((self.count, 0), dtype=np.int64),
+        )
 
     def step(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
         """One lockstep step; returns (positions before, q̂, n̂, setpoints) of this step."""
@@ -270,18 +276,20 @@ class LockstepSimulation:
         response time), against every other robot within reach."""
         assert self.safety is not None
         params = self.safety.params
-        fastest = float(np.hypot(setpoint[:, 0], setpoint[:, 1]).max(initial=0.0))
-        if params.max_speed_mps is not None:
-            fastest = max(fastest, params.max_speed_mps)
+        velocities = self.vehicles.velocities_mps
+        bands = self.altitude_bands_m
         if params.min_separation_m is None:  # a fence only: no neighbour search (O(N^2))
-            others, valid = np.zeros((self.count, 0, 2)), np.zeros((self.count, 0), dtype=bool)
-            ids = np.zeros((self.count, 0), dtype=np.int64)
+            # No neighbour slots: the same empty arrays every step, nothing to gather.
+            others, valid, ids = self._no_others
+            others_velocities = others_bands = others
         else:
+            fastest = float(np.hypot(setpoint[:, 0], setpoint[:, 1]).max(initial=0.0))
+            if params.max_speed_mps is not None:
+                fastest = max(fastest, params.max_speed_mps)
             reach = params.search_range_m(fastest if math.isfinite(fastest) else 0.0)
             # A grid search, the same answer as onboard.safety.near_offsets's every pair.
             others, valid, ids = near_others(positions, reach, MAX_CONSTRAINTS)
-        velocities = self.vehicles.velocities_mps
-        bands = self.altitude_bands_m
+            others_velocities, others_bands = velocities[ids], bands[ids]
         if len(self.safety_groups) == 1:
             return self.safety.apply(
                 setpoint,
@@ -289,9 +297,9 @@ class LockstepSimulation:
                 others,
                 valid,
                 velocities_mps=velocities,
-                others_velocities_mps=velocities[ids],
+                others_velocities_mps=others_velocities,
                 altitude_bands_m=bands,
-                others_altitude_bands_m=bands[ids],
+                others_altitude_bands_m=others_bands,
             )
         out = SafetyOutput(
             np.empty_like(setpoint),
