@@ -132,6 +132,7 @@ class LinkIO:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._transport: Transport | None = None
+        self._pinning: PeerPinning | None = None  # the transport, when it pins (see _attach)
         self._foreign_seen = 0
         self._pending_failure: BaseException | None = None
         self._wake_reader: socket.socket | None = None
@@ -294,23 +295,25 @@ class LinkIO:
         return messages
 
     def _note_foreign(self, transport: Transport) -> None:
-        if not isinstance(transport, PeerPinning):
+        pinning = self._pinning
+        if pinning is None or transport is not pinning:
             return
-        dropped = transport.foreign_datagrams - self._foreign_seen
+        dropped = pinning.foreign_datagrams - self._foreign_seen
         if dropped > 0:
-            self._foreign_seen = transport.foreign_datagrams
+            self._foreign_seen = pinning.foreign_datagrams
             self._vehicle.on_foreign_datagrams(
-                dropped, transport.last_foreign_source, self._monotonic()
+                dropped, pinning.last_foreign_source, self._monotonic()
             )
 
     def _pin_vehicle(self, transport: Transport) -> None:
         """The vehicle's heartbeat came in this datagram: from now on, only its address."""
-        if not isinstance(transport, PeerPinning) or transport.pinned_peer is not None:
+        pinning = self._pinning
+        if pinning is None or transport is not pinning or pinning.pinned_peer is not None:
             return
-        source = transport.last_source
+        source = pinning.last_source
         if source is None:
             return
-        transport.pin_peer(source)
+        pinning.pin_peer(source)
         self._log.info(
             "MAVLink %s: vehicle at %s:%d; datagrams from any other address are dropped",
             self.spec.text,
@@ -321,6 +324,9 @@ class LinkIO:
     def _attach(self, transport: Transport) -> None:
         self._foreign_seen = 0
         self._transport = transport
+        # Asked once: isinstance against a runtime-checkable Protocol costs tens of
+        # microseconds, and the reads that need the answer come in every datagram.
+        self._pinning = transport if isinstance(transport, PeerPinning) else None
         traffic = self._traffic
         if traffic is None:
             self._sink.write_frame = transport.write
