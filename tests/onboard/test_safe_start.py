@@ -240,3 +240,34 @@ def test_the_signal_trigger_waits_for_sigusr1_then_takes_control(sitl, tmp_path)
         assert agent.wait(timeout=scaled(120.0)) == 0
     assert set(watch.seen[:1]) == {"MANUAL"}
     assert handed_back(vehicle), watch.seen
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+def test_hosted_agents_one_that_fails_stops_the_others_which_hand_back(sitl, tmp_path):
+    """Two simulated robots' agents in one process (SITL's process.agents_per_process): r2's
+    vehicle never answers, so r2 cannot start; r1, already flying, is stopped with it and
+    hands its vehicle back, and the process exits 3 naming r2, as r2's own process would."""
+    vehicle = sitl("ardupilot_rover")
+    velocity_mode = PROFILES["ardupilot_rover"].velocity_mode
+    (tmp_path / "r1").mkdir()
+    r1 = agent_config(tmp_path / "r1", vehicle)
+    document = yaml.safe_load(r1.read_text())
+    document["robot_id"] = "r2"
+    document["autopilot"]["connection"] = f"udpout:127.0.0.1:{free_port()}"  # nobody there
+    document["autopilot"]["timeouts"]["heartbeat_wait_s"] = 8.0
+    document["blackbox"]["directory"] = str(tmp_path / "r2" / "blackbox")
+    r2 = tmp_path / "r2.yaml"
+    r2.write_text(yaml.safe_dump(document))
+    with (
+        ModeWatch(vehicle) as watch,
+        agent_process(r1, "--config", str(r2), "--duration", "300") as agent,
+    ):
+        stdout, stderr = agent.communicate(timeout=scaled(300.0))
+    assert agent.returncode == 3, stderr
+    assert "AGENT-READY robot_id=r1" in stdout
+    assert "AGENT-READY robot_id=r2" not in stdout
+    assert "error: agent r2 could not run: HeartbeatTimeoutError" in stderr
+    assert "agent r1: " in stdout  # its loop ran and stopped cleanly
+    assert velocity_mode in watch.seen, watch.seen  # r1 flew before r2 gave up
+    assert handed_back(vehicle), watch.seen
