@@ -36,6 +36,7 @@ import time
 from pathlib import Path
 from typing import Protocol
 
+import numba
 import numpy as np
 from numpy_reference import Fence, NumpyLockstep, k_nearest
 
@@ -43,7 +44,8 @@ from onboard.core import ActivePerception, CoreParams, FilterParams
 from onboard.safety import SafetyFilter, SafetyParams
 from sim_hil.graphs import NearestNeighbours
 from sim_hil.lockstep import LockstepSimulation
-from sim_hil.scenario import parse_scenario
+from sim_hil.scenario import Scenario, parse_scenario
+from sim_hil.threaded import THREADED_MIN_AGENTS
 
 DT_S = 0.01
 KNN: dict[str, object] = {"kind": "knn", "k": 6}
@@ -251,6 +253,18 @@ def rate_columns(rate: float | None, count: int) -> str:
     return f"{rate:>9.0f} {rate * DT_S:>11.2f} {1e6 / (rate * count):>13.2f}"
 
 
+def print_one_thread(parsed: Scenario, count: int, rate: float | None, seconds: float) -> None:
+    """The same swarm on one thread (the serial loops), and what the threads add."""
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        alone = steps_per_second(LockstepSimulation(parsed), seconds)
+    finally:
+        numba.set_num_threads(threads)
+    gain = "-" if alone is None or rate is None else f"{rate / alone:.2f}"
+    print(f"{'1 thread':>18} | {rate_columns(alone, count)} | threads / 1 thread: {gain}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     parser.add_argument("--seconds", type=float, default=2.0, help="per measurement")
@@ -284,6 +298,14 @@ def main() -> None:
             f"first use, numba cache warm:              core {warm_tick:.2f} s, "
             f"simulator step {warm_step:.2f} s more"
         )
+    from onboard.warmup import warm_up
+
+    warm_up(["threaded"], report=print)  # compiled before it is timed
+    threads = numba.get_num_threads()
+    print(
+        f"swarms of {THREADED_MIN_AGENTS} or more run their per-agent loops on {threads} "
+        f"numba threads ({numba.threading_layer()} layer); each is also timed on 1 thread"
+    )
     columns = f"{'steps/s':>9} {'real-time x':>11} {'us/agent-step':>13}"
     check = "" if args.no_check else f"same step, {args.check_steps} steps"
     print(
@@ -313,6 +335,8 @@ def main() -> None:
             f"{count:>7} {name:>10} | {rate_columns(rate, count)} | "
             f"{rate_columns(numpy_rate, count)} | {ratio:>8} | {difference}"
         )
+        if count >= THREADED_MIN_AGENTS and threads > 1:
+            print_one_thread(parsed, count, rate, args.seconds)
     for label, table in (("compiled", rates), ("numpy", numpy_rates)):
         print(
             f"step cost ~ N^a, {label:>8}: 6-nearest a = "

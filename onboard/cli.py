@@ -34,7 +34,8 @@ COMMAND_SUMMARIES: dict[str, str] = {
     "stopped.",
     "netlab": "Emulate a swarm across machines: namespaces joined by a delayed, lossy network.",
     "sweep": "Run a parameter sweep of lockstep simulations; resumable.",
-    "warmup": "Compile the core, the safety filter and the simulator ahead of their first use.",
+    "warmup": "Compile the core, the safety filter and the simulator (and its threaded loops, "
+    "for swarms of hundreds) ahead of their first use.",
 }
 """Each subcommand's one-line help, as its docstring says it (tests/test_cli_start.py keeps
 them equal): ``swarm --help`` lists the commands without importing a single one of them."""

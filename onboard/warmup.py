@@ -32,11 +32,16 @@ CacheState = Literal["warm", "cold", "unknown"]
 
 @dataclass(frozen=True)
 class CompiledCode:
-    """One unit of numba code: what it is, where its functions live, how to compile it."""
+    """One unit of numba code: what it is, where its functions live, how to compile it.
+
+    on_demand: compiled only when named (``swarm warmup`` names every unit; ``swarm sim``
+    names the threaded simulator for a large swarm), never by a plain warm-up: code that
+    only some runs use must not lengthen every first run."""
 
     title: str
     modules: tuple[str, ...]
     exercise: Callable[[], None]
+    on_demand: bool = False
 
 
 @dataclass(frozen=True)
@@ -98,6 +103,8 @@ def warm_up(
     """Compile (or load from the cache) each unit, telling ``report`` before a cold one."""
     results = []
     for name, unit in registered(names).items():
+        if names is None and unit.on_demand:
+            continue
         state = cache_state(unit.modules)
         if state != "warm":
             what = "compiling" if state == "cold" else "loading or compiling"

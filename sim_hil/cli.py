@@ -130,6 +130,10 @@ def sim_command(
 
     try:
         warm_up(report=lambda line: click.echo(line, err=True))
+        from sim_hil.threaded import THREADED_MIN_AGENTS
+
+        if scenario.swarm.count >= THREADED_MIN_AGENTS:  # its loops run on every core
+            warm_up(["threaded"], report=lambda line: click.echo(line, err=True))
         try:
             result = run_lockstep(scenario, record_every=record_every)
         except ValueError as exc:  # e.g. an impossible random placement

@@ -17,6 +17,7 @@ faster here than building and querying scipy's cKDTree every step (which, at N =
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import NamedTuple, Protocol
 
 import numpy as np
@@ -76,11 +77,15 @@ class NearestNeighbours:
         self._valid = np.ones((count, k), dtype=bool)
         # Last step's answer, the search's first guess (see _k_nearest_each_agent).
         self._previous = np.empty((0, k), dtype=np.intp)
+        # (positions, index, guess) -> finite: one thread, or threaded (sim_hil.threaded).
+        self.search: Callable[[FloatArray, NDArray[np.intp], NDArray[np.intp]], bool] = (
+            _k_nearest_each_agent
+        )
 
     def neighbours(self, positions_m: FloatArray) -> NeighbourTable:
         positions_m = np.asarray(positions_m, dtype=np.float64)
         index = np.empty((len(positions_m), self.k), dtype=np.intp)
-        if not _k_nearest_each_agent(positions_m, index, self._previous):
+        if not self.search(positions_m, index, self._previous):
             raise ValueError("k-nearest graph: agent positions must be finite")
         self._previous = index
         return NeighbourTable(index, self._valid)
@@ -92,24 +97,50 @@ _AGENTS_PER_CELL = 2.0
 
 
 @njit(cache=True, error_model="numpy")
-def _k_nearest_each_agent(  # noqa: PLR0912
+def _k_nearest_each_agent(
     positions_m: FloatArray, index: NDArray[np.intp], guess: NDArray[np.intp]
 ) -> bool:
     """Fill index (N, k): row i the k agents closest to agent i, nearest first, ties to the
     lower id. False, index unfilled, if a position is not finite.
 
     guess: (N, k) k distinct other agents per row to start from (last step's answer), or
-    (0, k) for none. Neighbours change little from step to step, so the guess makes the
-    k-th distance nearly final from the start and most candidates fail one comparison; the
-    answer does not depend on it. Then, for each agent, the grid's cells are visited in
-    square rings around its own cell, until every cell not yet visited is farther away than
-    the k-th closest agent found, or none is left. The scan over candidates is kept whole
-    on purpose: split into helpers called per candidate, it ran at half the speed.
-    """
-    count, k = index.shape
-    for i in range(count):
+    (0, k) for none (see _k_nearest_of)."""
+    if not _all_finite(positions_m):
+        return False
+    _k_nearest_of(positions_m, index, guess, 0, positions_m.shape[0])
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def _all_finite(positions_m: FloatArray) -> bool:
+    for i in range(positions_m.shape[0]):
         if not (math.isfinite(positions_m[i, 0]) and math.isfinite(positions_m[i, 1])):
             return False
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def _k_nearest_of(  # noqa: PLR0912
+    positions_m: FloatArray,
+    index: NDArray[np.intp],
+    guess: NDArray[np.intp],
+    first: int,
+    end: int,
+) -> None:
+    """Rows first..end-1 of the k-nearest table (finite positions).
+
+    The agents are binned into a grid here, by every caller alike (a threaded one bins once
+    per block: the same grid, since it depends on the positions alone).
+
+    Neighbours change little from step to step, so the guess makes the k-th distance nearly
+    final from the start and most candidates fail one comparison; the answer does not depend
+    on it. Then, for each agent, the grid's cells are visited in square rings around its own
+    cell, until every cell not yet visited is farther away than the k-th closest agent
+    found, or none is left. The scan over candidates is kept whole on purpose: split into
+    helpers called per candidate, it ran at half the speed. Each row depends on the
+    positions alone, so rows computed apart (sim_hil.threaded) are the same rows.
+    """
+    count, k = index.shape
     x, y = positions_m[:, 0], positions_m[:, 1]
     grid = _bin_agents(x, y)
     x_min, y_min, cell, nx, ny = grid.x_min, grid.y_min, grid.cell, grid.nx, grid.ny
@@ -118,7 +149,7 @@ def _k_nearest_each_agent(  # noqa: PLR0912
     slack = 1e-6 * cell + 1e-15 * max(abs(x_min), abs(y_min), abs(x.max()), abs(y.max()))
     best_sq = np.empty(k)  # the sorted list so far: best_j[s] at squared distance best_sq[s]
     best_j = np.empty(k, dtype=np.intp)
-    for i in range(count):
+    for i in range(first, end):
         cx, cy = cell_x[i], cell_y[i]
         found, ring = 0, 0
         if guess.shape[0] == count:
@@ -161,7 +192,6 @@ def _k_nearest_each_agent(  # noqa: PLR0912
                 break
             ring += 1
         index[i, :] = best_j
-    return True
 
 
 @njit(cache=True, error_model="numpy")

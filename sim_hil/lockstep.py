@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 
 from onboard.core import ActivePerception, TickOutput
 from onboard.safety import MAX_CONSTRAINTS, SafetyFilter, SafetyOutput
+from sim_hil import threaded
 from sim_hil.baselines import Baseline, BaselineOutput, make_baseline
 from sim_hil.fields import ScalarField, make_field
 from sim_hil.graphs import SensingGraph, make_graph, near_others
@@ -241,6 +242,8 @@ class LockstepSimulation:
             ]
         self.altitude_bands_m = np.array(scenario.altitude_bands_m(), dtype=np.float64)
         self.last_safety: SafetyOutput | None = None
+        # A swarm of hundreds runs its per-agent loops on every core, to the same bits.
+        self.threaded = threaded.use_threads(self)
         # A fence-only filter's neighbour slots: none (offsets, valid, ids).
         self._no_others = (
             np.zeros((self.count, 0, 2)),

@@ -16,6 +16,7 @@ loop (numba) per step, since the same few numpy operations cost about a microsec
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 from numba import njit
@@ -34,6 +35,10 @@ class SimulatedSensing:
         # The offsets' draws, refilled in place while the table keeps its shape: the same
         # numbers as a fresh array, without allocating N·K·2 doubles every step.
         self._offset_noise = np.empty((0, 0, 2))
+        # (positions, ids, noise, sigma) -> offsets: one thread, or threaded (sim_hil.threaded).
+        self.offset_kernel: Callable[
+            [FloatArray, NDArray[np.intp], FloatArray, float], FloatArray
+        ] = _sense_each_offset
 
     def readings(self, true_reading: FloatArray) -> FloatArray:
         c = self.config
@@ -59,7 +64,7 @@ class SimulatedSensing:
             if self._offset_noise.shape != (count, slots, 2):
                 self._offset_noise = np.empty((count, slots, 2))
             noise = self.rng.standard_normal(out=self._offset_noise)
-        return _sense_each_offset(
+        return self.offset_kernel(
             np.asarray(positions_m, dtype=np.float64), table.ids, noise, float(sigma)
         )
 
@@ -95,13 +100,25 @@ def _sense_each_offset(
     positions_m: FloatArray, index: NDArray[np.intp], noise: FloatArray, sigma_m: float
 ) -> FloatArray:
     """r_j − r_i (+ σ η) for every slot of the neighbour table."""
-    count, slots = index.shape
-    offsets = np.empty((count, slots, 2))
-    for i in range(count):
-        for s in range(slots):
-            j = index[i, s]
-            for axis in range(2):
-                offsets[i, s, axis] = positions_m[j, axis] - positions_m[i, axis]
-                if noise.shape[0]:
-                    offsets[i, s, axis] += sigma_m * noise[i, s, axis]
+    offsets = np.empty((index.shape[0], index.shape[1], 2))
+    for i in range(index.shape[0]):
+        sense_offsets_of(positions_m, index, noise, sigma_m, offsets, i)
     return offsets
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def sense_offsets_of(  # noqa: PLR0917
+    positions_m: FloatArray,
+    index: NDArray[np.intp],
+    noise: FloatArray,
+    sigma_m: float,
+    offsets: FloatArray,
+    i: int,
+) -> None:
+    """Agent i's row of offsets: its own, whichever thread computes it (sim_hil.threaded)."""
+    for s in range(index.shape[1]):
+        j = index[i, s]
+        for axis in range(2):
+            offsets[i, s, axis] = positions_m[j, axis] - positions_m[i, axis]
+            if noise.shape[0]:
+                offsets[i, s, axis] += sigma_m * noise[i, s, axis]

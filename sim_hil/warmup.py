@@ -60,3 +60,31 @@ SIMULATOR = CompiledCode(
     ("sim_hil.lockstep", "sim_hil.vehicles", "sim_hil.fields", "sim_hil.graphs", "sim_hil.sensing"),
     _exercise_simulator,
 )
+
+
+def _exercise_threaded() -> None:
+    from sim_hil import threaded
+    from sim_hil.lockstep import LockstepSimulation
+    from sim_hil.scenario import Scenario
+
+    count = threaded.THREADED_MIN_AGENTS
+    side = int(count**0.5) + 1
+    grid = [[0.5 * (i % side), 0.5 * (i // side)] for i in range(count)]
+    for variant in (
+        {"graph": {"kind": "knn", "k": 6}, "controller": {"filter": {"kind": "kalman"}}},
+        {"graph": {"kind": "knn", "k": 3}, "safety": {"min_separation_m": 0.3}},
+    ):
+        document = _COMMON | variant | {"swarm": {"positions_m": grid, "initial_heading": [1, 0]}}
+        sim = LockstepSimulation(Scenario.model_validate(document | {"field": {"kind": "convex"}}))
+        # Two blocks whatever this machine's threads: the kernels compile the same.
+        threaded.use_threads(sim, blocks=2)
+        for _ in range(2):
+            sim.step()
+
+
+THREADED = CompiledCode(
+    "the simulator's threaded loops (swarms of hundreds)",
+    ("sim_hil.threaded",),
+    _exercise_threaded,
+    on_demand=True,
+)

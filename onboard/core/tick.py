@@ -23,6 +23,7 @@ paper's termination condition z_i < z̄). Every hold is flagged with its reason.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -92,6 +93,10 @@ class ActivePerception:
     The step runs every agent through per_agent.tick_each, one compiled loop built from the
     same per-agent functions as local_covariance, oja_flow, control_law, formation_term,
     limit_speed and FieldFilter.step, in the order of the module docstring.
+
+    ``tick_kernel`` is that loop. The lockstep simulator gives a swarm of hundreds a threaded
+    one (sim_hil.threaded): tick_each over blocks of agents on numba's threads, each agent's
+    arithmetic the same, so the step's answer is the same to the last bit.
     """
 
     def __init__(self, count: int, params: CoreParams, initial_heading: FloatArray) -> None:
@@ -103,6 +108,7 @@ class ActivePerception:
             np.asarray(initial_heading, dtype=np.float64), (count, 2)
         ).copy()
         self.q_hat: FloatArray | None = None  # set on the first step
+        self.tick_kernel: Callable[..., per_agent.TickArrays] = per_agent.tick_each
         self.filter = FieldFilter(count, params.filter) if params.filter is not None else None
         # Without a filter the compiled step still takes filter arguments; it ignores them.
         self._filter = self.filter or FieldFilter(count, FilterParams())
@@ -134,7 +140,7 @@ class ActivePerception:
         """
         first_step = self.q_hat is None
         heading = unit_headings(self.initial_heading, self.count) if first_step else _NO_HEADING
-        arrays = per_agent.tick_each(
+        arrays = self.tick_kernel(
             np.asarray(reading, dtype=np.float64).reshape(-1),
             np.asarray(offsets_m, dtype=np.float64),
             np.asarray(valid, dtype=np.bool_),

@@ -40,6 +40,7 @@ is already too close to may be, up to max_speed_mps.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -51,6 +52,8 @@ from onboard.safety.params import BREACH_ACTIONS, SafetyParams
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 Point = tuple[float, float]
+SafetyArrays = tuple[FloatArray, NDArray[np.uint8], FloatArray, FloatArray]
+"""What the compiled loop returns: setpoints, flags, nearest neighbour, fence clearance."""
 
 SEPARATION_ACTIVE = compiled.SEPARATION_ACTIVE
 FENCE_ACTIVE = compiled.FENCE_ACTIVE
@@ -92,10 +95,15 @@ class SafetyOutput:
 
 
 class SafetyFilter:
-    """The filter for N agents (N = 1 onboard). Stateless: each call stands alone."""
+    """The filter for N agents (N = 1 onboard). Stateless: each call stands alone.
+
+    ``velocity_kernel`` is the compiled loop over agents (compiled.safe_velocity_each); the
+    lockstep simulator gives a swarm of hundreds a threaded one with the same per-agent
+    arithmetic (sim_hil.threaded)."""
 
     def __init__(self, params: SafetyParams) -> None:
         self.params = params
+        self.velocity_kernel: Callable[..., SafetyArrays] = compiled.safe_velocity_each
         fence = params.fence or ()
         self.edges = np.array(
             [(*fence[k], *fence[(k + 1) % len(fence)]) for k in range(len(fence))],
@@ -162,7 +170,7 @@ class SafetyFilter:
                 offsets.shape
             )
         )
-        out = compiled.safe_velocity_each(
+        out = self.velocity_kernel(
             u,
             np.ascontiguousarray(positions_m, dtype=np.float64).reshape(count, 2),
             velocities,

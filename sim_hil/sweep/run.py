@@ -28,6 +28,11 @@ def prepare_worker() -> None:
     # The sweep's own process warmed the cache before it started local workers, so this
     # only loads; a Dask worker on another machine may compile, and says so in its log.
     warm_up(report=lambda _line: None)
+    import numba
+
+    # The sweep runs a worker per core: a run's own threads (sim_hil.threaded) would only
+    # fight the other workers for the same cores.
+    numba.set_num_threads(1)
     _prepared = True
 
 
