@@ -152,7 +152,11 @@ class LinkIO:
         self._wake_reader.setblocking(False)
         self._wake_writer.setblocking(False)
         self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name="mavlink-io", daemon=True)
+        # Agents hosted in one process (SITL) each run on a thread named after their robot: an
+        # I/O thread started from one says whose it is in the shared log.
+        owner = threading.current_thread()
+        name = "mavlink-io" if owner is threading.main_thread() else f"{owner.name}-mavlink-io"
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self._thread.start()
 
     def stop(self) -> None:

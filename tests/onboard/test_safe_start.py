@@ -268,6 +268,7 @@ def test_hosted_agents_one_that_fails_stops_the_others_which_hand_back(sitl, tmp
     assert "AGENT-READY robot_id=r1" in stdout
     assert "AGENT-READY robot_id=r2" not in stdout
     assert "error: agent r2 could not run: HeartbeatTimeoutError" in stderr
+    assert " r1-mavlink-io drivers.mavlink " in stderr  # the shared log names the robot
     assert "agent r1: " in stdout  # its loop ran and stopped cleanly
     assert velocity_mode in watch.seen, watch.seen  # r1 flew before r2 gave up
     assert handed_back(vehicle), watch.seen
