@@ -136,6 +136,9 @@ class LinkIO:
         self._foreign_seen = 0
         self._pending_failure: BaseException | None = None
         self._wake_reader: socket.socket | None = None
+        # The poll set of (transport, wake-up) descriptors, built again when either changes.
+        self._poller: select.poll | None = None
+        self._polled: tuple[int, int] = (-1, -1)
         self._wake_writer: socket.socket | None = None
         self._new_command = False
         self._last_stream_s = -1e9
@@ -266,10 +269,12 @@ class LinkIO:
             # poll(), not select(): select() refuses descriptors numbered 1024 or more, which
             # a process holding many sockets (agents hosted together, each with its Zenoh
             # links) reaches, and the link then fails for good.
-            poller = select.poll()
-            poller.register(fileno, select.POLLIN)
-            poller.register(wake.fileno(), select.POLLIN)
-            readable = [fd for fd, _ in poller.poll(max(0.0, wait_s) * 1000.0)]
+            watched = (fileno, wake.fileno())
+            if self._poller is None or self._polled != watched:  # new transport or wake-up
+                self._poller, self._polled = select.poll(), watched
+                for descriptor in watched:
+                    self._poller.register(descriptor, select.POLLIN)
+            readable = [fd for fd, _ in self._poller.poll(max(0.0, wait_s) * 1000.0)]
             if wake.fileno() in readable:
                 with contextlib.suppress(BlockingIOError):
                     while wake.recv(4096):
