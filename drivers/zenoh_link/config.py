@@ -31,7 +31,9 @@ Zenoh closes that link (Zenoh's default is 5 s, far too long for a control loop)
 
 from __future__ import annotations
 
+import ipaddress
 import re
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Annotated, Any, Final, Literal
 
@@ -52,6 +54,30 @@ LOOPBACK_HOST: Final = "127.0.0.1"
 # endpoint is probed (session.py): a loopback or LAN handshake takes milliseconds, and the
 # issue's bound for reporting a port held by another program is 5 s.
 ANSWER_TIMEOUT_S: Final = 3.0
+# A client's handshake over a network path must outlive TCP's retransmissions: a lost segment
+# costs a 1 s retransmission timeout, a lost SYN 1 s and then 2 s more. Across the lab's
+# lossy link (5 % loss, docs/netlab.md) a robot's TLS handshake to the router took over 3 s
+# and the robot failed to start; loopback loses nothing, and keeps the quick report.
+NETWORK_ANSWER_TIMEOUT_S: Final = 10.0
+
+
+def answer_timeout_s(endpoints: Iterable[str]) -> float:
+    """How long a client's connect may take: ANSWER_TIMEOUT_S on loopback, else
+    NETWORK_ANSWER_TIMEOUT_S."""
+    return ANSWER_TIMEOUT_S if all(_on_loopback(e) for e in endpoints) else NETWORK_ANSWER_TIMEOUT_S
+
+
+def _on_loopback(endpoint: str) -> bool:
+    address = endpoint.partition("/")[2].split("#")[0].split("?")[0]
+    host = address.rsplit(":", 1)[0].strip("[]")
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False  # a name: assume a network path
+
+
 _ENDPOINT_RE: Final = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream)/[^\s]+$")
 
 
@@ -229,8 +255,8 @@ def zenoh_json(
     }
     connect_json: dict[str, Any] = {"endpoints": list(connect)}
     if mode == "client":
-        # Zenoh's own bound is the 10 s handshake timeout; fail in time to say why.
-        connect_json["timeout_ms"] = int(ANSWER_TIMEOUT_S * 1000)
+        # Zenoh's own bound is the 10 s handshake timeout; on loopback, fail in time to say why.
+        connect_json["timeout_ms"] = int(answer_timeout_s(connect) * 1000)
     document: dict[str, Any] = {
         "mode": mode,
         "listen": {"endpoints": list(listen)},

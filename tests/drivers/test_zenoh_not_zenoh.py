@@ -15,7 +15,7 @@ from collections.abc import Iterator
 import pytest
 from waiting import scaled
 
-from drivers.zenoh_link.config import ZenohConfig
+from drivers.zenoh_link.config import ZenohConfig, answer_timeout_s
 from drivers.zenoh_link.errors import ZenohLinkError
 from drivers.zenoh_link.session import open_session, tcp_address
 
@@ -112,3 +112,24 @@ def unused_tcp_port() -> int:
 )
 def test_tcp_address_of_an_endpoint(endpoint: str, address: tuple[str, int] | None) -> None:
     assert tcp_address(endpoint) == address
+
+
+@pytest.mark.parametrize(
+    ("endpoints", "timeout_s"),
+    [
+        (["tls/127.0.0.1:7447"], 3.0),
+        (["tcp/[::1]:7447", "tcp/localhost:7448"], 3.0),
+        (["tls/10.77.0.1:7447"], 10.0),  # the lab's router, across 5 % loss
+        (["tls/127.0.0.1:7447", "tls/ground.local:7447#iface=wlan0"], 10.0),
+    ],
+)
+def test_a_client_over_a_network_path_outlives_tcp_retransmissions(
+    endpoints: list[str], timeout_s: float
+) -> None:
+    """A robot's TLS handshake to the lab router took over 3 s at 5 % loss and it failed to
+    start: off loopback a client's connect may take Zenoh's own 10 s."""
+    from drivers.zenoh_link.config import ClientSession, zenoh_json
+
+    assert answer_timeout_s(endpoints) == timeout_s
+    document = zenoh_json(ClientSession(connect=tuple(endpoints)), block_timeout_s=0.5)
+    assert document["connect"]["timeout_ms"] == int(timeout_s * 1000)
